@@ -1,0 +1,1 @@
+"""pdr package."""
