@@ -1,0 +1,382 @@
+"""Kalman fusion of PDR steps with visual place-recognition candidates (paper 2.4, Algorithm 1).
+
+State ``x = p`` is the 2-D position (metres, x = east, y = north), ``A = H = I``
+(filterpy ``KalmanFilter(dim_x=2, dim_z=2)``). For every PDR step ``i``:
+
+1. **Predict** with the step as control input, ``B = I``::
+
+       u_i = L_i [cos psi_i, sin psi_i]      (psi: radians, counter-clockwise from east)
+       x   = x + u_i,     P = P + Q_i,
+       Q_i = R(psi_i) diag(sigma_L^2, sigma_psi^2 L_i^2) R(psi_i)^T,   sigma_L = 0.15 L_i
+
+   i.e. the step-length error acts along the walking direction and the heading error across it;
+   ``trace(Q_i)`` is the GES increment of :mod:`src.fusion.ges`.
+2. **Gross-error-suppressed update** (``mode="ges"``) when a visual observation falls on this step:
+   take the top-``top_k`` (25) candidate positions in rank order and update with the FIRST one
+   closer than the GES threshold ``T`` to the prediction (``z = candidate``, ``R = obs_std^2 I``).
+   None closer: no update. After an accepted update the GES accumulation restarts from
+   ``trace(P^+)`` (see :mod:`src.fusion.ges` for why).
+3. **Low-pass smoothing** at a step with an accepted update: ``x = a x + (1 - a) x_{i-1}`` with
+   ``x_{i-1}`` the fused position before the step (``a = smoothing``; 1 disables it). The
+   covariance is left at the Kalman posterior. Smoothing is not applied at steps without an
+   update (with ``a < 1`` it would shorten every PDR step by the factor ``a``) unless
+   ``smooth_every_step`` is set.
+
+Ablation modes: ``"ges"`` (above), ``"top1"`` (update with the rank-1 candidate every time, no
+gate), ``"voted"`` (update with the voted reference position of the top-``top_k`` list every
+time, :func:`src.retrieval.voting.reference_position`) and ``"none"`` (pure PDR, no updates).
+
+Observations fall on the first step whose time is at or after the observation time (or on an
+explicit step index). Several observations on one step are applied in the order given, each
+gated against the state left by the previous one.
+
+filterpy pitfall: ``batch_filter`` breaks on 1-D ``z`` in filterpy 2.0.0, so the loop below calls
+``predict``/``update`` itself with column vectors.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
+from src.fusion.ges import GESThreshold
+
+__all__ = ["FusionConfig", "Observation", "FusionResult", "StepOutcome", "FusionFilter", "fuse",
+           "step_process_noise", "voted_position", "MODES", "RANK_NONE", "RANK_VOTED"]
+
+MODES = ("ges", "top1", "voted", "none")
+RANK_NONE = -1    #: no update from this observation (rejected by GES, mode "none", or never reached)
+RANK_VOTED = -2   #: updated with the voted reference position (mode "voted")
+
+
+@dataclass
+class FusionConfig:
+    """Parameters of the fusion (all lengths in metres).
+
+    Parameters
+    ----------
+    mode : "ges" | "top1" | "voted" | "none".
+    gamma : GES margin, half the spacing of adjacent beacons (reference image positions).
+    sigma_l_frac : step-length standard deviation as a fraction of the step length (paper: 0.15).
+    obs_std : standard deviation of a visual fix, ``R = obs_std^2 I``.
+    init_std : standard deviation of the start position, ``P_0 = init_std^2 I``.
+    smoothing : low-pass factor ``a`` of ``x = a x + (1 - a) x_{i-1}`` (1 = off).
+    smooth_every_step : also smooth at steps without an update (shrinks PDR steps by ``a``).
+    top_k : number of ranked candidates considered per observation (paper: 25).
+    voting : keyword arguments for :func:`src.retrieval.voting.reference_position` (mode "voted").
+    """
+
+    mode: str = "ges"
+    gamma: float = 2.5
+    sigma_l_frac: float = 0.15
+    obs_std: float = 2.0
+    init_std: float = 0.5
+    smoothing: float = 0.8
+    smooth_every_step: bool = False
+    top_k: int = 25
+    voting: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"FusionConfig.mode must be one of {MODES}, got {self.mode!r}")
+        for name in ("gamma", "sigma_l_frac", "init_std"):
+            if not (getattr(self, name) >= 0 and math.isfinite(getattr(self, name))):
+                raise ValueError(f"FusionConfig.{name} must be finite and >= 0, got {getattr(self, name)!r}")
+        if not (self.obs_std > 0 and math.isfinite(self.obs_std)):
+            raise ValueError(f"FusionConfig.obs_std must be > 0, got {self.obs_std!r}")
+        if not 0.0 < self.smoothing <= 1.0:
+            raise ValueError(f"FusionConfig.smoothing must be in (0, 1], got {self.smoothing!r}")
+        if int(self.top_k) < 1:
+            raise ValueError(f"FusionConfig.top_k must be >= 1, got {self.top_k!r}")
+        self.top_k = int(self.top_k)
+        self.voting = dict(self.voting or {})
+
+
+@dataclass
+class Observation:
+    """Ranked visual candidates observed at time ``t`` (s) or at PDR step index ``step``.
+
+    ``candidates`` is (K, 2) reference positions, best first.
+    """
+
+    candidates: np.ndarray
+    t: float | None = None
+    step: int | None = None
+
+    def __post_init__(self) -> None:
+        if (self.t is None) == (self.step is None):
+            raise ValueError("Observation needs exactly one of t (seconds) or step (index)")
+
+
+@dataclass
+class StepOutcome:
+    """What one fused step produced."""
+
+    xy: np.ndarray            #: (2,) fused position after the step
+    cov: np.ndarray           #: (2, 2) position covariance after the step
+    threshold: float          #: GES threshold T used at this step (before any reset)
+    accepted: bool            #: whether any visual update was applied
+    ranks: list[int]          #: used candidate rank per observation on this step (RANK_NONE / RANK_VOTED)
+
+
+@dataclass
+class FusionResult:
+    """Fused trajectory.
+
+    Attributes
+    ----------
+    xy : (S+1, 2) positions, ``xy[0]`` = start, ``xy[i+1]`` after step ``i``.
+    cov : (S+1, 2, 2) position covariances.
+    t : (S+1,) times in seconds (``t[0]`` = start time, ``t[i+1]`` = time of step ``i``).
+    accepted : (S,) bool, a visual update was applied at step ``i``.
+    thresholds : (S,) GES threshold ``T`` at each step (computed in every mode).
+    used_rank : (n_obs,) int, candidate rank (0-based) used for each observation in input order;
+        ``RANK_NONE`` (-1) no update, ``RANK_VOTED`` (-2) voted position.
+    obs_step : (n_obs,) int, step each observation was applied at (-1: after the last step).
+    mode : fusion mode.
+    """
+
+    xy: np.ndarray
+    cov: np.ndarray
+    t: np.ndarray
+    accepted: np.ndarray
+    thresholds: np.ndarray
+    used_rank: np.ndarray
+    obs_step: np.ndarray
+    mode: str
+
+
+def step_process_noise(length: float, heading: float, heading_var: float, sigma_l_frac: float) -> np.ndarray:
+    """Process noise of one step: along-track ``(sigma_l_frac L)^2``, cross-track ``sigma_psi^2 L^2``.
+
+    Returns the (2, 2) covariance in the east/north frame; its trace is the GES increment.
+    """
+    c, s = math.cos(heading), math.sin(heading)
+    rot = np.array([[c, -s], [s, c]])
+    d = np.diag([(sigma_l_frac * length) ** 2, heading_var * length ** 2])
+    return rot @ d @ rot.T
+
+
+def voted_position(candidates: np.ndarray, **kwargs: Any) -> np.ndarray:
+    """Voted reference position of a ranked candidate list (adapter).
+
+    Calls :func:`src.retrieval.voting.reference_position` (contract: ``(K, 2) -> (2,)``, the most
+    frequent location among the top-25). Until that module exists a local stand-in is used: the
+    candidate with the most other candidates within ``radius`` metres (default 5; ties go to the
+    better rank), returning the mean of that neighbourhood.
+    """
+    try:
+        from src.retrieval.voting import reference_position  # type: ignore[import-not-found]
+    except ImportError:
+        reference_position = None
+    if reference_position is not None:
+        return np.asarray(reference_position(candidates, **kwargs), dtype=np.float64).reshape(2)
+    radius = float(kwargs.get("radius", 5.0))
+    c = np.asarray(candidates, dtype=np.float64)
+    d = np.linalg.norm(c[:, None, :] - c[None, :, :], axis=-1)
+    near = d <= radius
+    best = int(np.argmax(near.sum(axis=1)))  # argmax returns the first (best-ranked) on ties
+    return c[near[best]].mean(axis=0)
+
+
+def _check_candidates(candidates: Any, where: str) -> np.ndarray:
+    c = np.asarray(candidates, dtype=np.float64)
+    if c.ndim == 1 and c.shape == (2,):
+        c = c[None, :]
+    if c.ndim != 2 or c.shape[1] != 2 or len(c) == 0:
+        raise ValueError(f"{where}: candidates must be a non-empty (K, 2) array, got shape {c.shape}")
+    if not np.all(np.isfinite(c)):
+        raise ValueError(f"{where}: candidates contain non-finite positions")
+    return c
+
+
+class FusionFilter:
+    """Step-by-step fusion state: one filterpy Kalman filter plus the GES accumulator.
+
+    Both the batch :func:`fuse` and :class:`src.fusion.streaming.StreamingLocalizer` drive this
+    class through :meth:`step`, so they produce identical numbers.
+
+    Parameters
+    ----------
+    cfg : fusion parameters.
+    start_xy : (2,) start position (m).
+    start_cov : (2, 2) start covariance; default ``cfg.init_std^2 I``.
+    """
+
+    def __init__(self, cfg: FusionConfig, start_xy: Sequence[float] | np.ndarray,
+                 start_cov: np.ndarray | None = None):
+        self.cfg = cfg
+        start = np.asarray(start_xy, dtype=np.float64).reshape(-1)
+        if start.shape != (2,) or not np.all(np.isfinite(start)):
+            raise ValueError(f"FusionFilter: start_xy must be two finite numbers, got {start_xy!r}")
+        kf = KalmanFilter(dim_x=2, dim_z=2, dim_u=2)
+        kf.x = start.reshape(2, 1).copy()
+        kf.F = np.eye(2)
+        kf.H = np.eye(2)
+        kf.B = np.eye(2)
+        kf.R = np.eye(2) * cfg.obs_std ** 2
+        kf.P = (np.eye(2) * cfg.init_std ** 2 if start_cov is None
+                else np.asarray(start_cov, dtype=np.float64).reshape(2, 2).copy())
+        self.kf = kf
+        self.ges = GESThreshold(cfg.gamma, cfg.sigma_l_frac, init_var=float(np.trace(kf.P)))
+        self.num_steps = 0
+
+    @property
+    def position(self) -> np.ndarray:
+        """(2,) current fused position."""
+        return self.kf.x[:, 0].copy()
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """(2, 2) current position covariance."""
+        return self.kf.P.copy()
+
+    def _select(self, cands: np.ndarray) -> tuple[np.ndarray | None, int]:
+        """Pick the observation ``z`` for this candidate list according to the mode."""
+        mode = self.cfg.mode
+        c = cands[: self.cfg.top_k]
+        if mode == "none":
+            return None, RANK_NONE
+        if mode == "top1":
+            return c[0], 0
+        if mode == "voted":
+            return voted_position(c, **self.cfg.voting), RANK_VOTED
+        dist = np.linalg.norm(c - self.kf.x[:, 0], axis=1)
+        ok = np.flatnonzero(dist < self.ges.value)
+        if len(ok) == 0:
+            return None, RANK_NONE
+        return c[ok[0]], int(ok[0])
+
+    def step(self, length: float, heading: float, heading_var: float,
+             candidate_lists: Iterable[np.ndarray] = ()) -> StepOutcome:
+        """Fuse one PDR step and the candidate lists observed on it.
+
+        Parameters
+        ----------
+        length : step length ``L`` (m).
+        heading : heading ``psi`` (rad, counter-clockwise from east).
+        heading_var : yaw variance of the step (rad^2).
+        candidate_lists : ranked (K, 2) candidate positions of each observation on this step.
+        """
+        where = f"FusionFilter.step {self.num_steps}"
+        if not (math.isfinite(length) and math.isfinite(heading) and math.isfinite(heading_var)) \
+                or length < 0 or heading_var < 0:
+            raise ValueError(f"{where}: bad step (length={length!r}, heading={heading!r}, "
+                             f"heading_var={heading_var!r})")
+        kf, cfg = self.kf, self.cfg
+        prev = kf.x.copy()
+        u = np.array([[length * math.cos(heading)], [length * math.sin(heading)]])
+        kf.predict(u=u, Q=step_process_noise(length, heading, heading_var, cfg.sigma_l_frac))
+        threshold = self.ges.step(length, heading_var)
+        accepted = False
+        ranks: list[int] = []
+        for cands in candidate_lists:
+            z, rank = self._select(_check_candidates(cands, where))
+            ranks.append(rank)
+            if z is None:
+                continue
+            kf.update(np.asarray(z, dtype=np.float64).reshape(2, 1))
+            self.ges.reset(float(np.trace(kf.P)))
+            accepted = True
+        if accepted or cfg.smooth_every_step:
+            a = cfg.smoothing
+            kf.x = a * kf.x + (1.0 - a) * prev
+        self.num_steps += 1
+        return StepOutcome(self.position, self.covariance, threshold, accepted, ranks)
+
+
+def _steps_of(pdr: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    try:
+        length = np.asarray(pdr.length, dtype=np.float64).ravel()
+        heading = np.asarray(pdr.heading, dtype=np.float64).ravel()
+        heading_var = np.asarray(pdr.heading_var, dtype=np.float64).ravel()
+        step_t = np.asarray(pdr.step_t, dtype=np.float64).ravel()
+        xy = np.asarray(pdr.xy, dtype=np.float64)
+    except AttributeError as e:
+        raise ValueError(f"fuse: PDR result lacks a field ({e})") from None
+    n = len(length)
+    if not (len(heading) == len(heading_var) == len(step_t) == n) or xy.shape != (n + 1, 2):
+        raise ValueError(f"fuse: inconsistent PDR result (length {length.shape}, heading {heading.shape}, "
+                         f"heading_var {heading_var.shape}, step_t {step_t.shape}, xy {xy.shape})")
+    if n > 1 and np.any(np.diff(step_t) < 0):
+        raise ValueError("fuse: PDR step times are not sorted")
+    return length, heading, heading_var, step_t, xy
+
+
+def _as_observation(o: Any) -> Observation:
+    if isinstance(o, Observation):
+        return o
+    try:
+        key, cands = o
+    except (TypeError, ValueError):
+        raise ValueError(f"fuse: an observation must be Observation or (step_index|time, candidates), got {o!r}") \
+            from None
+    if isinstance(key, (bool, np.bool_)):
+        raise ValueError("fuse: observation key must be an int step index or a float time, got a bool")
+    if isinstance(key, (int, np.integer)):
+        return Observation(cands, step=int(key))
+    return Observation(cands, t=float(key))
+
+
+def fuse(pdr: Any, observations: Iterable[Any], cfg: FusionConfig, start_xy: Sequence[float] | None = None,
+         start_cov: np.ndarray | None = None, start_t: float | None = None) -> FusionResult:
+    """Fuse a PDR trajectory with visual observations (batch Algorithm 1).
+
+    Parameters
+    ----------
+    pdr : a :class:`src.pdr.pipeline.PDRResult` (or anything with ``step_t, length, heading,
+        heading_var`` (S,) and ``xy`` (S+1, 2)).
+    observations : :class:`Observation` items or ``(key, candidates)`` tuples; an ``int`` key is a
+        step index (0..S-1), a ``float`` key a time in seconds (applied at the first step with
+        ``step_t >= t``; later than the last step: never applied). ``candidates`` is (K, 2), best first.
+    cfg : fusion parameters.
+    start_xy : start position, default ``pdr.xy[0]``.
+    start_cov : start covariance, default ``cfg.init_std^2 I``.
+    start_t : time of the start position, default ``pdr.t_samples[0]`` if present, else the
+        first step time.
+
+    Returns
+    -------
+    FusionResult
+    """
+    length, heading, heading_var, step_t, xy = _steps_of(pdr)
+    n = len(length)
+    obs = [_as_observation(o) for o in observations]
+    obs_step = np.full(len(obs), -1, dtype=np.int64)
+    for j, o in enumerate(obs):
+        if o.step is not None:
+            if not 0 <= o.step < n:
+                raise ValueError(f"fuse: observation {j} has step index {o.step}, outside 0..{n - 1}")
+            obs_step[j] = o.step
+        else:
+            k = int(np.searchsorted(step_t, o.t, side="left"))
+            obs_step[j] = k if k < n else -1
+    by_step: dict[int, list[int]] = {}
+    for j, k in enumerate(obs_step):
+        if k >= 0:
+            by_step.setdefault(int(k), []).append(j)
+
+    filt = FusionFilter(cfg, xy[0] if start_xy is None else start_xy, start_cov)
+    out_xy = np.empty((n + 1, 2))
+    out_cov = np.empty((n + 1, 2, 2))
+    out_xy[0], out_cov[0] = filt.position, filt.covariance
+    accepted = np.zeros(n, dtype=bool)
+    thresholds = np.empty(n)
+    used_rank = np.full(len(obs), RANK_NONE, dtype=np.int64)
+    for i in range(n):
+        js = by_step.get(i, [])
+        res = filt.step(float(length[i]), float(heading[i]), float(heading_var[i]),
+                        [obs[j].candidates for j in js])
+        out_xy[i + 1], out_cov[i + 1] = res.xy, res.cov
+        accepted[i] = res.accepted
+        thresholds[i] = res.threshold
+        for j, r in zip(js, res.ranks):
+            used_rank[j] = r
+    if start_t is None:
+        ts = getattr(pdr, "t_samples", None)
+        start_t = float(ts[0]) if ts is not None and len(ts) else (float(step_t[0]) if n else 0.0)
+    t = np.concatenate([[float(start_t)], step_t])
+    return FusionResult(out_xy, out_cov, t, accepted, thresholds, used_rank, obs_step, cfg.mode)

@@ -1,0 +1,129 @@
+"""Streaming (online) localisation: IMU samples and visual candidates in, fused positions out.
+
+:class:`StreamingLocalizer` wraps :class:`src.pdr.online.StreamingPDR` (steps from raw IMU
+samples) and the same :class:`src.fusion.kalman.FusionFilter` that the batch :func:`fuse` uses.
+Candidate lists pushed with time ``t`` wait until the first step whose time is ``>= t`` (the
+next step) and are applied there — the same rule as the batch API, so feeding a recording
+sample by sample, with the candidate lists pushed in time order between the samples, reproduces
+``fuse(run_pdr(rec, cfg), observations, fusion_cfg)`` exactly.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+
+from src.fusion.kalman import RANK_NONE, FusionConfig, FusionFilter, FusionResult
+
+__all__ = ["StreamingLocalizer", "LocalizedStep"]
+
+
+@dataclass
+class LocalizedStep:
+    """One fused step as returned by :meth:`StreamingLocalizer.push_imu` / :meth:`push_step`."""
+
+    idx: int                 #: step number (0-based)
+    t: float                 #: step time (s)
+    xy: np.ndarray           #: (2,) fused position
+    cov: np.ndarray          #: (2, 2) covariance
+    threshold: float         #: GES threshold at this step
+    accepted: bool           #: a visual update was applied
+    ranks: list[int]         #: used rank of each candidate list applied here
+    step: Any = None         #: the PDR step object this came from
+
+
+class StreamingLocalizer:
+    """Online PDR + VPR fusion.
+
+    Parameters
+    ----------
+    pdr_cfg : :class:`src.pdr.pipeline.PDRConfig` for the internal StreamingPDR, or None to
+        feed precomputed steps through :meth:`push_step` only.
+    fusion_cfg : fusion parameters.
+    fs : IMU sampling rate (Hz).
+    start_xy : (2,) start position (m).
+    start_cov : (2, 2) start covariance (default ``fusion_cfg.init_std^2 I``).
+    start_t : time of the start position (s), used by :meth:`result`.
+    """
+
+    def __init__(self, pdr_cfg: Any, fusion_cfg: FusionConfig, fs: float, start_xy: Sequence[float],
+                 start_cov: np.ndarray | None = None, start_t: float | None = None):
+        self.fusion_cfg = fusion_cfg
+        self.fs = float(fs)
+        self._filter = FusionFilter(fusion_cfg, start_xy, start_cov)
+        self._pdr = None
+        if pdr_cfg is not None:
+            from src.pdr.online import StreamingPDR
+
+            self._pdr = StreamingPDR(pdr_cfg, fs)
+        self._pending: list[tuple[int, float, np.ndarray]] = []  # (push number, t, candidates)
+        self._num_obs = 0
+        self._used_rank: list[int] = []
+        self._obs_step: list[int] = []
+        self._start_t = start_t
+        self._t: list[float] = []
+        self._xy: list[np.ndarray] = [self._filter.position]
+        self._cov: list[np.ndarray] = [self._filter.covariance]
+        self._accepted: list[bool] = []
+        self._thr: list[float] = []
+
+    # -- input -----------------------------------------------------------------------------
+    def push_candidates(self, t: float, positions: np.ndarray) -> None:
+        """Queue ranked (K, 2) candidate positions observed at time ``t``; applied at the next step."""
+        pos = np.asarray(positions, dtype=np.float64)
+        if pos.ndim != 2 or pos.shape[1] != 2 or len(pos) == 0:
+            raise ValueError(f"StreamingLocalizer.push_candidates: positions must be (K, 2), got {pos.shape}")
+        self._pending.append((self._num_obs, float(t), pos.copy()))
+        self._used_rank.append(RANK_NONE)
+        self._obs_step.append(-1)
+        self._num_obs += 1
+
+    def push_imu(self, t: float, acc: np.ndarray, gyr: np.ndarray | None = None,
+                 mag: np.ndarray | None = None) -> list[LocalizedStep]:
+        """Feed one IMU sample; returns the fused steps it completed (often none)."""
+        if self._pdr is None:
+            raise RuntimeError("StreamingLocalizer was built without pdr_cfg; use push_step()")
+        return [self.push_step(s) for s in self._pdr.push(t, acc, gyr, mag)]
+
+    def push_step(self, step: Any) -> LocalizedStep:
+        """Fuse one PDR step (an object with ``t, length, heading, heading_var``)."""
+        t = float(step.t)
+        due = [p for p in self._pending if p[1] <= t]
+        if due:
+            self._pending = [p for p in self._pending if p[1] > t]
+        idx = self._filter.num_steps
+        res = self._filter.step(float(step.length), float(step.heading), float(step.heading_var),
+                                [p[2] for p in due])
+        for (j, _, _), r in zip(due, res.ranks):
+            self._used_rank[j] = r
+            self._obs_step[j] = idx
+        self._t.append(t)
+        self._xy.append(res.xy)
+        self._cov.append(res.cov)
+        self._accepted.append(res.accepted)
+        self._thr.append(res.threshold)
+        return LocalizedStep(idx, t, res.xy, res.cov, res.threshold, res.accepted, res.ranks, step)
+
+    # -- output ----------------------------------------------------------------------------
+    def position(self) -> np.ndarray:
+        """(2,) current fused position (m)."""
+        return self._filter.position
+
+    def covariance(self) -> np.ndarray:
+        """(2, 2) current position covariance (m^2)."""
+        return self._filter.covariance
+
+    @property
+    def num_steps(self) -> int:
+        return self._filter.num_steps
+
+    def result(self) -> FusionResult:
+        """Everything fused so far, in the layout of the batch :class:`FusionResult`."""
+        st = np.asarray(self._t, dtype=np.float64)
+        t0 = self._start_t if self._start_t is not None else (float(st[0]) if len(st) else 0.0)
+        return FusionResult(
+            xy=np.asarray(self._xy), cov=np.asarray(self._cov), t=np.concatenate([[t0], st]),
+            accepted=np.asarray(self._accepted, dtype=bool), thresholds=np.asarray(self._thr, dtype=np.float64),
+            used_rank=np.asarray(self._used_rank, dtype=np.int64), obs_step=np.asarray(self._obs_step, dtype=np.int64),
+            mode=self.fusion_cfg.mode)

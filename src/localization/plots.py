@@ -1,0 +1,100 @@
+"""Figures for localisation results: error CDFs of several methods and trajectory plots.
+
+Uses matplotlib's non-interactive Agg backend; files are written atomically.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+
+from src.localization.metrics import empirical_cdf, percentile
+from src.utils.io import atomic_write_with
+
+__all__ = ["plot_error_cdf", "plot_trajectories"]
+
+
+def _figure():
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_error_cdf(errors_by_method: Mapping[str, np.ndarray], path: str | Path, title: str = "Error CDF",
+                   mark_percentile: float | None = 75.0) -> Path:
+    """Write a step plot of the empirical error CDF of each method (PNG or any matplotlib format).
+
+    Parameters
+    ----------
+    errors_by_method : method name -> errors (m).
+    path : output file.
+    title : figure title.
+    mark_percentile : draw a horizontal line at this percentile and put each method's value in
+        the legend (None: no marker).
+    """
+    plt = _figure()
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    try:
+        for name, err in errors_by_method.items():
+            x, f = empirical_cdf(err)
+            label = name if mark_percentile is None else f"{name} (p{mark_percentile:g} = {percentile(err, mark_percentile):.2f} m)"
+            ax.step(np.concatenate([[0.0], x]), np.concatenate([[0.0], f]), where="post", label=label)
+        if mark_percentile is not None:
+            ax.axhline(mark_percentile / 100.0, color="0.6", lw=0.8, ls="--")
+        ax.set_xlabel("horizontal error (m)")
+        ax.set_ylabel("fraction of points")
+        ax.set_ylim(0, 1.02)
+        ax.set_xlim(left=0)
+        ax.grid(alpha=0.3)
+        ax.set_title(title)
+        ax.legend(loc="lower right", fontsize=8)
+        fig.tight_layout()
+        atomic_write_with(path, lambda tmp: fig.savefig(tmp, dpi=120))
+    finally:
+        plt.close(fig)
+    return Path(path)
+
+
+def plot_trajectories(trajectories: Mapping[str, np.ndarray], path: str | Path, gt_xy: np.ndarray | None = None,
+                      observations_xy: np.ndarray | None = None, title: str = "Trajectories") -> Path:
+    """Write a plan view (east/north, metres) of trajectories with ground-truth points.
+
+    Parameters
+    ----------
+    trajectories : name -> (S, 2) positions.
+    path : output file.
+    gt_xy : (P, 2) ground-truth points (drawn as numbered black markers).
+    observations_xy : (O, 2) points where visual observations were simulated / taken.
+    title : figure title.
+    """
+    plt = _figure()
+    fig, ax = plt.subplots(figsize=(6.4, 6.4))
+    try:
+        for name, xy in trajectories.items():
+            xy = np.asarray(xy, dtype=np.float64)
+            ax.plot(xy[:, 0], xy[:, 1], lw=1.2, label=name)
+        if gt_xy is not None:
+            g = np.asarray(gt_xy, dtype=np.float64).reshape(-1, 2)
+            ax.plot(g[:, 0], g[:, 1], "k--", lw=0.6, alpha=0.5)
+            ax.scatter(g[:, 0], g[:, 1], c="k", s=18, zorder=5, label="ground truth")
+            for i, (x, y) in enumerate(g):
+                ax.annotate(str(i + 1), (x, y), textcoords="offset points", xytext=(3, 3), fontsize=7)
+        if observations_xy is not None and len(observations_xy):
+            o = np.asarray(observations_xy, dtype=np.float64).reshape(-1, 2)
+            ax.scatter(o[:, 0], o[:, 1], marker="s", facecolors="none", edgecolors="r", s=60, zorder=6,
+                       label="visual observation")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("east (m)")
+        ax.set_ylabel("north (m)")
+        ax.grid(alpha=0.3)
+        ax.set_title(title)
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        atomic_write_with(path, lambda tmp: fig.savefig(tmp, dpi=120))
+    finally:
+        plt.close(fig)
+    return Path(path)

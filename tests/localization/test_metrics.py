@@ -1,0 +1,46 @@
+"""Localisation metrics on hand-computed cases."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from src.localization.metrics import (cdf_at, empirical_cdf, interpolate_trajectory, percentile,
+                                      position_errors, summarize)
+
+
+def test_interpolation_and_errors_by_hand():
+    t = np.array([0.0, 1.0, 3.0])
+    xy = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 4.0]])
+    np.testing.assert_allclose(interpolate_trajectory(t, xy, [0.5, 2.0, 3.0]), [[1.0, 0.0], [2.0, 2.0], [2.0, 4.0]])
+    np.testing.assert_allclose(interpolate_trajectory(t, xy, 2.5), [2.0, 3.0])
+    np.testing.assert_allclose(interpolate_trajectory(t, xy, [-1.0, 9.0]), [[0.0, 0.0], [2.0, 4.0]])  # clamped
+    e = position_errors(t, xy, [0.5, 2.0], [[1.0, 3.0], [5.0, 6.0]])
+    np.testing.assert_allclose(e, [3.0, 5.0])
+
+
+def test_percentile_75_by_hand():
+    # sorted 1,2,3,4,10: index 0.75*4 = 3 -> 4 ; for 1..4: index 2.25 -> 3 + 0.25*(4-3) = 3.25
+    assert percentile([10, 1, 3, 2, 4]) == pytest.approx(4.0)
+    assert percentile([4, 3, 2, 1]) == pytest.approx(3.25)
+    assert percentile([7.0]) == 7.0
+    with pytest.raises(ValueError):
+        percentile([])
+
+
+def test_empirical_cdf_by_hand():
+    x, f = empirical_cdf([3.0, 1.0, 2.0, 2.0])
+    np.testing.assert_allclose(x, [1, 2, 2, 3])
+    np.testing.assert_allclose(f, [0.25, 0.5, 0.75, 1.0])
+    assert cdf_at([3.0, 1.0, 2.0, 2.0], 2.0) == 0.75
+    assert cdf_at([3.0, 1.0, 2.0, 2.0], 0.5) == 0.0
+    np.testing.assert_allclose(cdf_at([1, 2, 3, 4], [1.5, 4.0]), [0.25, 1.0])
+
+
+def test_summarize_and_bad_input():
+    s = summarize([3.0, 4.0])
+    assert s["n"] == 2 and s["mean"] == 3.5 and s["rmse"] == pytest.approx(np.sqrt(12.5)) and s["max"] == 4.0
+    assert s["p75"] == pytest.approx(3.75)
+    with pytest.raises(ValueError, match="non-decreasing"):
+        interpolate_trajectory([0.0, 2.0, 1.0], np.zeros((3, 2)), 0.5)
+    with pytest.raises(ValueError, match="ground-truth"):
+        position_errors([0.0, 1.0], np.zeros((2, 2)), [0.5, 0.6], np.zeros((3, 2)))
