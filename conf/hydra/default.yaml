@@ -1,0 +1,11 @@
+# Run directories: logs/<task_name>/runs/<timestamp> and logs/<task_name>/multiruns/<timestamp>/<job>
+run:
+  dir: ${paths.log_dir}/${task_name}/runs/${now:%Y-%m-%d_%H-%M-%S}
+sweep:
+  dir: ${paths.log_dir}/${task_name}/multiruns/${now:%Y-%m-%d_%H-%M-%S}
+  subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+job:
+  chdir: false
+  config:
+    override_dirname:
+      exclude_keys: [ckpt_path, paths.root_dir, paths.log_dir, paths.data_dir, paths.cache_dir]

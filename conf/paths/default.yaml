@@ -1,0 +1,6 @@
+# Where data, logs and caches go. PDR_VPR_ROOT overrides the project root (default: cwd).
+root_dir: ${oc.env:PDR_VPR_ROOT,${hydra:runtime.cwd}}
+data_dir: ${paths.root_dir}/data
+log_dir: ${paths.root_dir}/logs
+cache_dir: ${paths.root_dir}/.cache
+output_dir: ${hydra:runtime.output_dir}

@@ -1,0 +1,48 @@
+# Triplet fine-tuning under the NetVLAD protocol (paper eq. 7: margin 0.1 on squared distances).
+name: finetune
+image_size: [120, 160]          # (H, W); Pitts30k cutouts are 480x640 (4:3)
+netvlad_init:                   # vladv1 k-means initialisation (skipped when resuming)
+  enabled: true
+  num_descriptors: 50000
+  num_images: 500
+  cache: true                   # cached per backbone weights, dataset and settings under paths.cache_dir
+datamodule:
+  _target_: src.data.datamodules.VPRDataModule
+  _partial_: true
+  image_size: ${..image_size}
+  batch_size: 4                 # queries per step (each with 1 positive + up to 10 negatives)
+  eval_batch_size: 32
+  num_workers: 0
+  on_error_train: skip          # corrupt training image: skip and count
+  on_error_eval: raise          # corrupt evaluation image: fatal
+  max_train_queries: null
+  seed: ${seed}
+  mining:
+    pos_thr: 10.0               # training positives within 10 m
+    neg_thr: 25.0               # negatives beyond 25 m
+    num_neg_samples: 1000
+    num_negs: 10
+    neg_cache_size: 10
+    margin: ${...module.margin}
+module:
+  _target_: src.training.finetune_module.FinetuneModule
+  _partial_: true
+  margin: 0.1
+  refresh_every: 1000           # queries between mining-cache refreshes
+  loader_threads: 2
+  recall_ns: [1, 5, 10, 20, 25]
+  log_images: true
+  channels_last: false
+  optimizer:
+    _target_: torch.optim.SGD
+    _partial_: true
+    lr: 1.0e-4
+    momentum: 0.9
+    weight_decay: 1.0e-3
+  scheduler:
+    _target_: torch.optim.lr_scheduler.StepLR
+    _partial_: true
+    step_size: 5
+    gamma: 0.5
+monitor: val/R@1
+early_stopping_monitor: val/R@5

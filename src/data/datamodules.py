@@ -1,0 +1,169 @@
+"""Lightning data modules.
+
+* :class:`VPRDataModule` -- place recognition (triplet fine-tuning): holds the
+  :class:`~src.data.sources.PlaceSource` of each split, the NetVLAD-protocol miner for the training
+  split, and the image datasets for descriptor extraction (mining cache, validation, test).
+* :class:`ClassificationDataModule` -- scene classification (Places365 pretraining).
+"""
+from __future__ import annotations
+
+from functools import cached_property
+from typing import Any, Callable, Mapping, Sequence
+
+import lightning as L
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset
+
+from src.data.images import ImageListDataset, make_transform
+from src.data.sources import PlaceSource
+from src.data.triplets import TripletMiner
+from src.retrieval.ground_truth import positives_within
+
+
+class _IndexDataset(Dataset):
+    def __init__(self, indices: np.ndarray):
+        self.indices = np.asarray(indices, dtype=np.int64)
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def __getitem__(self, i: int) -> int:
+        return int(self.indices[i])
+
+
+def _collate_indices(batch: list) -> torch.Tensor:
+    return torch.as_tensor(batch, dtype=torch.long)
+
+
+def _drop_failed(batch: list) -> Any:
+    """Collate that drops items a skipping dataset could not read (returned as ``None``)."""
+    batch = [b for b in batch if b is not None]
+    if not batch:
+        return None
+    return torch.utils.data.default_collate(batch)
+
+
+class VPRDataModule(L.LightningDataModule):
+    """Place-recognition splits for triplet fine-tuning, validation and test.
+
+    Parameters
+    ----------
+    sources : mapping split -> PlaceSource (``train`` needed for fitting; ``val``/``test`` optional).
+    image_size : (H, W) every image is resized to, or None to keep the native size.
+    batch_size : training queries per step (each brings 1 positive and up to ``num_negs`` negatives).
+    eval_batch_size : images per batch for descriptor extraction.
+    num_workers : DataLoader workers for extraction (training images are loaded by a thread pool).
+    mining : keyword arguments of :class:`~src.data.triplets.TripletMiner`.
+    on_error_train / on_error_eval : "skip" or "raise" for unreadable images.
+    max_train_queries : optional cap on the training queries (debugging).
+    """
+
+    def __init__(self, sources: Mapping[str, PlaceSource], image_size: Sequence[int] | None = (120, 160),
+                 batch_size: int = 4, eval_batch_size: int = 32, num_workers: int = 0,
+                 mining: Mapping[str, Any] | None = None, on_error_train: str = "skip",
+                 on_error_eval: str = "raise", max_train_queries: int | None = None, seed: int = 0):
+        super().__init__()
+        self.sources = dict(sources)
+        self.image_size = tuple(image_size) if image_size is not None else None
+        self.batch_size = int(batch_size)
+        self.eval_batch_size = int(eval_batch_size)
+        self.num_workers = int(num_workers)
+        self.mining_kwargs = dict(mining or {})
+        self.on_error_train = on_error_train
+        self.on_error_eval = on_error_eval
+        self.max_train_queries = max_train_queries
+        self.seed = int(seed)
+        self._eval_transform = make_transform(self.image_size, train=False)
+        self._train_transform = make_transform(self.image_size, train=True)
+
+    # ------------------------------------------------------------------ helpers
+    def source(self, split: str) -> PlaceSource:
+        if split not in self.sources or self.sources[split] is None:
+            raise KeyError(f"data has no '{split}' split (available: {sorted(self.sources)})")
+        return self.sources[split]
+
+    @cached_property
+    def miner(self) -> TripletMiner:
+        src = self.source("train")
+        kw = {"pos_thr": src.train_pos_thr, "neg_thr": src.pos_dist_thr, "seed": self.seed}
+        kw.update(self.mining_kwargs)
+        return TripletMiner(src.utm_db, src.utm_q, **kw)
+
+    def train_queries(self) -> np.ndarray:
+        q = self.miner.valid_queries
+        if self.max_train_queries is not None:
+            q = q[: int(self.max_train_queries)]
+        return q
+
+    def eval_positives(self, split: str) -> list[np.ndarray]:
+        """Ground-truth positives (within posDistThr) of each query of ``split``; cached."""
+        cache = self.__dict__.setdefault("_eval_pos", {})
+        if split not in cache:
+            src = self.source(split)
+            cache[split] = positives_within(src.utm_db, src.utm_q, src.pos_dist_thr)
+        return cache[split]
+
+    def image_dataset(self, paths: Sequence[str], train: bool = False) -> ImageListDataset:
+        return ImageListDataset(list(paths), self._train_transform if train else self._eval_transform,
+                                on_error=self.on_error_train if train else self.on_error_eval)
+
+    def split_dataloader(self, split: str) -> DataLoader:
+        """All database then query images of ``split``, yielding ``(images, index)``."""
+        src = self.source(split)
+        ds = self.image_dataset(src.db_paths + src.q_paths, train=False)
+        return DataLoader(ds, batch_size=self.eval_batch_size, shuffle=False, num_workers=self.num_workers,
+                          collate_fn=_drop_failed, persistent_workers=False)
+
+    # ------------------------------------------------------------------ Lightning hooks
+    def train_dataloader(self) -> DataLoader:
+        return DataLoader(_IndexDataset(self.train_queries()), batch_size=self.batch_size, shuffle=True,
+                          num_workers=0, collate_fn=_collate_indices)
+
+    def val_dataloader(self) -> DataLoader:
+        return self.split_dataloader("val")
+
+    def test_dataloader(self) -> DataLoader:
+        return self.split_dataloader("test")
+
+    def state_dict(self) -> dict:
+        return {"miner": self.miner.state_dict()} if "train" in self.sources else {}
+
+    def load_state_dict(self, state_dict: dict) -> None:
+        if "miner" in state_dict and "train" in self.sources:
+            self.miner.load_state_dict(state_dict["miner"])
+
+
+class ClassificationDataModule(L.LightningDataModule):
+    """Scene classification (Places365 or the embedded city's scene set) for pretraining.
+
+    ``dataset_factory(split, transform)`` builds a torch Dataset with a ``classes`` attribute for
+    ``split`` in {"train", "val"}.
+    """
+
+    def __init__(self, dataset_factory: Callable[..., Dataset], image_size: Sequence[int] = (224, 224),
+                 batch_size: int = 64, num_workers: int = 0):
+        super().__init__()
+        self.dataset_factory = dataset_factory
+        self.image_size = tuple(image_size)
+        self.batch_size = int(batch_size)
+        self.num_workers = int(num_workers)
+        self._datasets: dict[str, Dataset] = {}
+
+    def dataset(self, split: str) -> Dataset:
+        if split not in self._datasets:
+            tf = make_transform(self.image_size, train=(split == "train"))
+            self._datasets[split] = self.dataset_factory(split=split, transform=tf)
+        return self._datasets[split]
+
+    @property
+    def num_classes(self) -> int:
+        return len(self.dataset("train").classes)
+
+    def train_dataloader(self) -> DataLoader:
+        return DataLoader(self.dataset("train"), batch_size=self.batch_size, shuffle=True,
+                          num_workers=self.num_workers, drop_last=False)
+
+    def val_dataloader(self) -> DataLoader:
+        return DataLoader(self.dataset("val"), batch_size=self.batch_size, shuffle=False,
+                          num_workers=self.num_workers)

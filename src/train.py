@@ -1,0 +1,123 @@
+"""Training entry point: ``python -m src.train [overrides]``.
+
+Examples
+--------
+python -m src.train backbone=msgc                                  # triplet fine-tuning on the embedded city
+python -m src.train task=pretrain backbone=msgc                    # scene-classification pretraining
+python -m src.train -m backbone=vgg16,alexnet,mobilenetv3,ghostnet,msgc   # Hydra multirun
+python -m src.train ckpt_path=logs/train/runs/<run>/checkpoints/last.ckpt  # resume
+"""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import hydra
+import lightning as L
+import torch
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+from src.utils.io import atomic_write_json
+from src.utils.runtime import cli_errors, flatten, stage, to_dict
+
+
+def build_sources(cfg: DictConfig) -> dict[str, Any]:
+    """Prepare the dataset if it has a preparation step (the synthetic city) and load its splits."""
+    if cfg.data.get("prepare") is not None:
+        instantiate(cfg.data.prepare)
+    splits = cfg.data.get("splits") or {}
+    return {name: instantiate(split_cfg) for name, split_cfg in splits.items() if split_cfg is not None}
+
+
+def build_finetune(cfg: DictConfig, timings: dict[str, float]):
+    with stage("load dataset", timings):
+        sources = build_sources(cfg)
+    dm = instantiate(cfg.task.datamodule)(sources=sources)
+    model_cfg = {"backbone": to_dict(cfg.backbone), "aggregator": to_dict(cfg.aggregator)}
+    module = instantiate(cfg.task.module)(model_cfg=model_cfg)
+    init_cfg = cfg.task.get("netvlad_init")
+    if cfg.get("ckpt_path") is None and init_cfg is not None and init_cfg.enabled and "train" in sources:
+        from src.training.netvlad_setup import init_netvlad
+
+        with stage("netvlad k-means init", timings):
+            init_netvlad(module.model, dm, num_descriptors=init_cfg.num_descriptors, num_images=init_cfg.num_images,
+                         cache_dir=cfg.paths.cache_dir if init_cfg.cache else None, seed=cfg.seed,
+                         dataset_name=f"{cfg.data.name}", backbone_name=str(cfg.backbone.name))
+    return dm, module
+
+
+def build_pretrain(cfg: DictConfig, timings: dict[str, float]):
+    if cfg.data.get("scenes") is None:
+        raise ValueError(f"data={cfg.data.name} has no scene-classification set; use data=places365 or "
+                         "data=synthetic for task=pretrain")
+    if cfg.data.get("prepare") is not None:
+        with stage("prepare dataset", timings):
+            instantiate(cfg.data.prepare)
+    dm = instantiate(cfg.task.datamodule)(dataset_factory=instantiate(cfg.data.scenes))
+    module = instantiate(cfg.task.module)(backbone_cfg=to_dict(cfg.backbone), num_classes=dm.num_classes)
+    return dm, module
+
+
+def train(cfg: DictConfig) -> dict[str, Any]:
+    """Fit (and test) the configured task; returns the final metrics."""
+    timings: dict[str, float] = {}
+    t_start = time.perf_counter()
+    L.seed_everything(cfg.seed, workers=True)
+    torch.set_float32_matmul_precision("high")
+    task = cfg.task.name
+    if task == "finetune":
+        dm, module = build_finetune(cfg, timings)
+    elif task == "pretrain":
+        dm, module = build_pretrain(cfg, timings)
+    else:
+        raise ValueError(f"unknown task.name '{task}' (finetune | pretrain)")
+
+    loggers = [instantiate(lg) for lg in (cfg.get("logger") or {}).values() if lg is not None]
+    callbacks = [instantiate(cb) for cb in (cfg.get("callbacks") or {}).values() if cb is not None]
+    trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+    for lg in loggers:
+        lg.log_hyperparams(flatten(to_dict(cfg)))
+
+    with stage("fit", timings):
+        trainer.fit(module, datamodule=dm, ckpt_path=cfg.get("ckpt_path"))
+    metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if v.numel() == 1}
+
+    best = None
+    if trainer.checkpoint_callback is not None and getattr(trainer.checkpoint_callback, "best_model_path", ""):
+        best = trainer.checkpoint_callback.best_model_path
+    if task == "finetune" and cfg.get("test") and "test" in dm.sources and not trainer.fast_dev_run:
+        with stage("test", timings):
+            trainer.test(module, datamodule=dm, ckpt_path=best or None)
+        metrics.update({k: float(v) for k, v in trainer.callback_metrics.items()
+                        if k.startswith("test/") and v.numel() == 1})
+    elif task == "finetune" and trainer.fast_dev_run and "test" in dm.sources:
+        trainer.test(module, datamodule=dm)
+        metrics.update({k: float(v) for k, v in trainer.callback_metrics.items()
+                        if k.startswith("test/") and v.numel() == 1})
+    timings["total"] = round(time.perf_counter() - t_start, 3)
+    result = {"task": task, "backbone": str(cfg.backbone.name), "data": str(cfg.data.name),
+              "metrics": metrics, "best_checkpoint": best, "global_step": int(trainer.global_step),
+              "epoch": int(trainer.current_epoch), "timings_s": timings,
+              "output_dir": str(cfg.paths.output_dir)}
+    if trainer.is_global_zero and cfg.get("metrics_file"):
+        atomic_write_json(Path(cfg.paths.output_dir) / cfg.metrics_file, result)
+    for lg in loggers:
+        if hasattr(lg, "log_hyperparams"):
+            lg.log_hyperparams(flatten(to_dict(cfg)), metrics={k: v for k, v in metrics.items()
+                                                                if k.startswith(("val/", "test/"))})
+    return result
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="train")
+@cli_errors
+def main(cfg: DictConfig) -> float | None:
+    result = train(cfg)
+    print(json.dumps({"metrics": result["metrics"], "output_dir": result["output_dir"]}, indent=2))
+    return result["metrics"].get(str(cfg.task.monitor))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,242 @@
+"""Triplet fine-tuning of a place-recognition model under the NetVLAD protocol.
+
+Per training step: the batch is a set of training-query indices; each query is mined against
+the descriptor cache (best positive + hardest violating negatives, see :mod:`src.data.triplets`),
+its images are loaded by a thread pool, and the paper's eq. 7 loss (margin 0.1 on squared
+distances) is applied. The cache (descriptors of every training database image and query) is
+recomputed by batched no-grad inference at the start of each epoch and then every
+``refresh_every`` queries, exactly at those counts (mining happens inside the step, so no loader
+can run ahead of a refresh).
+
+Validation and test compute Recall@N with :class:`~src.retrieval.recall.RecallAtN` (a torchmetrics
+Metric, synced under DDP) over exact top-K search of the split's queries against its database.
+"""
+from __future__ import annotations
+
+import time
+from typing import Any, Callable, Mapping, Sequence
+
+import lightning as L
+import numpy as np
+import torch
+
+from src.data.triplets import Triplet
+from src.models.place_model import build_place_model
+from src.retrieval.recall import RecallAtN
+from src.retrieval.search import exact_topk
+from src.training.descriptors import ThreadedImageLoader, extract
+from src.training.losses import triplet_margin_sq
+
+
+class FinetuneModule(L.LightningModule):
+    """LightningModule for triplet fine-tuning.
+
+    Parameters
+    ----------
+    model_cfg : {"backbone": cfg, "aggregator": cfg} -- saved in the checkpoint so that
+        :func:`src.models.place_model.load_place_model` can rebuild the network.
+    optimizer, scheduler : partials (Hydra ``_partial_: true``) taking params / optimizer.
+    margin : m of eq. 7, on squared distances.
+    refresh_every : queries between descriptor-cache refreshes (NetVLAD: 1000).
+    loader_threads : threads decoding the images of a training step.
+    recall_ns : N of the logged Recall@N.
+    log_images : log a top-5 retrieval grid and the recall curve to TensorBoard at test time.
+    """
+
+    def __init__(self, model_cfg: Mapping[str, Any], optimizer: Callable, scheduler: Callable | None = None,
+                 margin: float = 0.1, refresh_every: int = 1000, loader_threads: int = 2,
+                 recall_ns: Sequence[int] = (1, 5, 10, 20, 25), log_images: bool = True,
+                 channels_last: bool = False, scheduler_interval: str = "epoch"):
+        super().__init__()
+        self.save_hyperparameters(logger=False)
+        self.model = build_place_model(dict(model_cfg["backbone"]), dict(model_cfg["aggregator"]))
+        self.margin = float(margin)
+        self.refresh_every = int(refresh_every)
+        self.recall_ns = tuple(int(n) for n in recall_ns)
+        self.val_recall = RecallAtN(ns=self.recall_ns)
+        self.test_recall = RecallAtN(ns=self.recall_ns)
+        self._cache: torch.Tensor | None = None
+        self._since_refresh = 0
+        self._refresh_seconds: list[float] = []
+        self._loader: ThreadedImageLoader | None = None
+        self._eval_buffers: dict[str, dict[str, torch.Tensor]] = {}
+        self.test_results: dict[str, Any] = {}
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.model(x)
+
+    # ------------------------------------------------------------------ setup
+    @property
+    def dm(self):
+        dm = self.trainer.datamodule
+        if dm is None:
+            raise RuntimeError("FinetuneModule needs a VPRDataModule (trainer.fit(module, datamodule=...))")
+        return dm
+
+    def _image_loader(self) -> ThreadedImageLoader:
+        if self._loader is None:
+            dm = self.dm
+            self._loader = ThreadedImageLoader(lambda paths: dm.image_dataset(paths, train=True),
+                                               threads=int(self.hparams.loader_threads))
+        return self._loader
+
+    # ------------------------------------------------------------------ mining cache
+    def refresh_cache(self) -> None:
+        """Recompute descriptors of every training database image and query (no grad, eval mode)."""
+        dm = self.dm
+        src = dm.source("train")
+        t0 = time.perf_counter()
+        self._cache = extract(self.model, dm.split_dataloader("train"), len(src.db_paths) + len(src.q_paths),
+                              self.device, channels_last=bool(self.hparams.channels_last),
+                              progress="mining cache").numpy()
+        self._since_refresh = 0
+        self._refresh_seconds.append(time.perf_counter() - t0)
+
+    def on_train_epoch_start(self) -> None:
+        self.refresh_cache()
+
+    def mine(self, queries: Sequence[int]) -> list[Triplet]:
+        dm = self.dm
+        n_db = len(dm.source("train").db_paths)
+        db_desc, q_desc = self._cache[:n_db], self._cache[n_db:]
+        out = []
+        for q in queries:
+            t = dm.miner.mine(int(q), q_desc[int(q)], db_desc, epoch=self.current_epoch)
+            if t is not None:
+                out.append(t)
+        return out
+
+    # ------------------------------------------------------------------ training
+    def training_step(self, batch: torch.Tensor, batch_idx: int):
+        if self._cache is None or self._since_refresh >= self.refresh_every:
+            self.refresh_cache()
+        if self._refresh_seconds:
+            self.log("train/cache_refresh_s", self._refresh_seconds.pop(), on_step=True, on_epoch=False,
+                     batch_size=len(batch))
+        queries = batch.tolist()
+        self._since_refresh += len(queries)
+        triplets = self.mine(queries)
+        self.log("train/mined_frac", len(triplets) / max(1, len(queries)), on_step=True, on_epoch=True,
+                 batch_size=len(queries))
+        if not triplets:
+            # no violating negative for any query: a zero loss that still touches every parameter,
+            # so that DDP ranks stay in step
+            return sum(p.sum() * 0.0 for p in self.model.parameters() if p.requires_grad)
+        src = self.dm.source("train")
+        paths, counts = [], []
+        for t in triplets:
+            paths.append(src.q_paths[t.query])
+            paths.append(src.db_paths[t.positive])
+            paths.extend(src.db_paths[i] for i in t.negatives)
+            counts.append(len(t.negatives))
+        images = self._image_loader().load(paths).to(self.device)
+        if self.hparams.channels_last:
+            images = images.contiguous(memory_format=torch.channels_last)
+        desc = self.model(images)
+        sizes = torch.tensor([2 + c for c in counts])
+        starts = torch.cumsum(sizes, 0) - sizes
+        q = desc[starts]
+        p = desc[starts + 1]
+        neg_mask = torch.ones(len(desc), dtype=torch.bool)
+        neg_mask[starts] = False
+        neg_mask[starts + 1] = False
+        n = desc[neg_mask.to(desc.device)]
+        loss = triplet_margin_sq(q, p, n, counts, margin=self.margin)
+        self.log("train/loss", loss, on_step=True, on_epoch=True, prog_bar=True, batch_size=len(triplets))
+        self.log("train/negatives_per_query", float(np.mean(counts)), on_step=False, on_epoch=True,
+                 batch_size=len(triplets))
+        return loss
+
+    # ------------------------------------------------------------------ evaluation
+    def _eval_step(self, split: str, batch) -> None:
+        if batch is None:
+            return
+        images, index = batch
+        if self.hparams.channels_last:
+            images = images.contiguous(memory_format=torch.channels_last)
+        d = self.model(images).float()
+        buf = self._eval_buffers.get(split)
+        if buf is None:
+            src = self.dm.source(split)
+            n = len(src.db_paths) + len(src.q_paths)
+            buf = {"desc": torch.zeros(n, d.shape[1], device=self.device),
+                   "count": torch.zeros(n, device=self.device)}
+            self._eval_buffers[split] = buf
+        buf["desc"].index_add_(0, index.to(self.device), d)
+        buf["count"].index_add_(0, index.to(self.device), torch.ones(len(index), device=self.device))
+
+    def validation_step(self, batch, batch_idx: int) -> None:
+        self._eval_step("val", batch)
+
+    def test_step(self, batch, batch_idx: int) -> None:
+        self._eval_step("test", batch)
+
+    def _gather_descriptors(self, split: str) -> torch.Tensor:
+        buf = self._eval_buffers.pop(split)
+        desc, count = buf["desc"], buf["count"]
+        if self.trainer.world_size > 1:
+            desc = self.all_gather(desc).sum(0)
+            count = self.all_gather(count).sum(0)
+        if bool((count == 0).any()):
+            raise RuntimeError(f"{int((count == 0).sum())} {split} images produced no descriptor "
+                               "(unreadable images are fatal at evaluation unless data.on_error_eval=skip)")
+        return desc / count[:, None]
+
+    def _eval_end(self, split: str, metric: RecallAtN) -> dict[str, float]:
+        if split not in self._eval_buffers:
+            return {}
+        src = self.dm.source(split)
+        desc = self._gather_descriptors(split).cpu()
+        n_db = len(src.db_paths)
+        db, q = desc[:n_db], desc[n_db:]
+        positives = self.dm.eval_positives(split)
+        k = min(max(self.recall_ns), n_db)
+        rank, world = self.trainer.global_rank, self.trainer.world_size
+        mine = np.arange(rank, len(q), world)  # each rank scores its share of the queries
+        _, idx = exact_topk(q[mine].numpy(), db.numpy(), k)
+        correct = torch.zeros(len(mine), k, dtype=torch.bool)
+        for row, qi in enumerate(mine):
+            correct[row] = torch.from_numpy(np.isin(idx[row], positives[qi]))
+        metric.update(correct.to(self.device))
+        recall = {name: float(v) for name, v in metric.compute().items()}
+        metric.reset()
+        for name, v in recall.items():
+            self.log(f"{split}/{name}", v, prog_bar=(name in ("R@1", "R@5")), sync_dist=False, rank_zero_only=False)
+        if split == "test":
+            self.test_results = {"recall": recall, "num_queries": len(q), "num_db": n_db}
+            if self.hparams.log_images and rank == 0:
+                self._log_test_figures(src, idx, correct, recall, mine)
+        return recall
+
+    def on_validation_epoch_end(self) -> None:
+        self._eval_end("val", self.val_recall)
+
+    def on_test_epoch_end(self) -> None:
+        self._eval_end("test", self.test_recall)
+
+    def _log_test_figures(self, src, idx: np.ndarray, correct: torch.Tensor, recall: dict, mine: np.ndarray) -> None:
+        exp = getattr(self.logger, "experiment", None)
+        if exp is None or not hasattr(exp, "add_image"):
+            return
+        try:
+            from src.retrieval.visualize import recall_curve_figure, topk_grid
+
+            n_show = min(8, len(mine))
+            grid = topk_grid([src.q_paths[i] for i in mine[:n_show]], src.db_paths, idx[:n_show],
+                             correct[:n_show].cpu().numpy(), k=min(5, idx.shape[1]))
+            grid = torch.as_tensor(np.asarray(grid))
+            if grid.ndim == 3 and grid.shape[-1] == 3:
+                grid = grid.permute(2, 0, 1)
+            exp.add_image("test/top5", grid, self.global_step)
+            exp.add_figure("test/recall_curve", recall_curve_figure(recall), self.global_step)
+        except Exception as exc:  # figures are a convenience; never fail a run for them
+            self.print(f"[warn] could not log test figures: {exc}")
+
+    # ------------------------------------------------------------------ optimisation
+    def configure_optimizers(self):
+        params = [p for p in self.model.parameters() if p.requires_grad]
+        opt = self.hparams.optimizer(params=params)
+        if self.hparams.scheduler is None:
+            return opt
+        sched = self.hparams.scheduler(optimizer=opt)
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": self.hparams.scheduler_interval}}

@@ -1,0 +1,58 @@
+"""NetVLAD vladv1 initialisation before fine-tuning, cached per backbone weights and dataset.
+
+k-means (faiss) on L2-normalised local descriptors sampled from the training database sets the
+cluster centres and alpha (see :mod:`src.models.netvlad_init`). The result depends on the
+backbone's weights, so the cache key hashes the backbone state dict together with the dataset,
+the image size and the sampling settings; a second run with the same inputs loads the cache.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Subset
+
+from src.models import netvlad_init
+
+
+def weights_fingerprint(module: torch.nn.Module) -> str:
+    h = hashlib.sha1()
+    for name, t in sorted(module.state_dict().items()):
+        h.update(name.encode())
+        h.update(t.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
+def init_netvlad(model: torch.nn.Module, dm, num_descriptors: int = 50000, num_images: int = 500,
+                 cache_dir: str | Path | None = None, seed: int = 0, dataset_name: str = "data",
+                 backbone_name: str = "backbone") -> dict[str, Any]:
+    """Initialise ``model.aggregator`` from the training database of ``dm``; returns a small report."""
+    src = dm.source("train")
+    n_img = min(int(num_images), len(src.db_paths))
+    rng = np.random.default_rng(seed)
+    chosen = np.sort(rng.choice(len(src.db_paths), size=n_img, replace=False))
+    ds = Subset(dm.image_dataset(src.db_paths, train=False), chosen.tolist())
+    loader = DataLoader(ds, batch_size=dm.eval_batch_size, shuffle=False, num_workers=dm.num_workers)
+    key = {"backbone": backbone_name, "weights": weights_fingerprint(model.backbone), "dataset": dataset_name,
+           "num_db": len(src.db_paths), "image_size": list(dm.image_size or []),
+           "num_clusters": int(model.aggregator.num_clusters), "num_descriptors": int(num_descriptors),
+           "num_images": n_img, "seed": int(seed)}
+    digest = hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()[:12]
+    cache_path = None
+    if cache_dir is not None:
+        cache_path = Path(cache_dir) / "netvlad_init" / f"{backbone_name}_{dataset_name}_{digest}.npz"
+    was_training = model.training
+    model.eval()
+    try:
+        report = netvlad_init.cached_init(model.aggregator, model.backbone, loader, cache_path=cache_path,
+                                          num_descriptors=int(num_descriptors), num_images=n_img, seed=int(seed))
+    finally:
+        model.train(was_training)
+    out = {"cache_path": str(cache_path) if cache_path else None, "key": key}
+    if isinstance(report, dict):
+        out.update(report)
+    return out

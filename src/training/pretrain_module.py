@@ -1,0 +1,71 @@
+"""Scene-classification pretraining of a backbone (Places365, or the embedded city's scene set).
+
+The backbone is stored as ``self.backbone`` and the classifier as ``self.head``, so a checkpoint
+of this module can be handed to fine-tuning with ``backbone.init_from=<ckpt>`` (the loader takes
+the ``backbone.*`` keys and ignores ``head.*``). At the end of fitting a plain backbone state dict
+is also written next to the checkpoints as ``backbone.pt``.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import hydra
+import lightning as L
+import torch
+from torch import nn
+from torchmetrics.classification import MulticlassAccuracy
+
+
+class PretrainModule(L.LightningModule):
+    def __init__(self, backbone_cfg: Mapping[str, Any], num_classes: int, optimizer: Callable,
+                 scheduler: Callable | None = None, label_smoothing: float = 0.0, dropout: float = 0.2):
+        super().__init__()
+        self.save_hyperparameters(logger=False)
+        self.backbone = hydra.utils.instantiate(dict(backbone_cfg))
+        self.head = nn.Sequential(nn.AdaptiveAvgPool2d(1), nn.Flatten(), nn.Dropout(dropout),
+                                  nn.Linear(int(self.backbone.out_channels), int(num_classes)))
+        self.criterion = nn.CrossEntropyLoss(label_smoothing=label_smoothing)
+        top5 = min(5, int(num_classes))
+        self.train_top1 = MulticlassAccuracy(num_classes, top_k=1, average="micro")
+        self.val_top1 = MulticlassAccuracy(num_classes, top_k=1, average="micro")
+        self.val_top5 = MulticlassAccuracy(num_classes, top_k=top5, average="micro")
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.head(self.backbone(x))
+
+    def training_step(self, batch, batch_idx: int):
+        x, y = batch
+        logits = self(x)
+        loss = self.criterion(logits, y)
+        self.train_top1(logits, y)
+        self.log("train/loss", loss, on_step=True, on_epoch=True, prog_bar=True, batch_size=len(y))
+        self.log("train/top1", self.train_top1, on_step=False, on_epoch=True, batch_size=len(y))
+        return loss
+
+    def validation_step(self, batch, batch_idx: int) -> None:
+        x, y = batch
+        logits = self(x)
+        self.val_top1(logits, y)
+        self.val_top5(logits, y)
+        self.log("val/loss", self.criterion(logits, y), on_epoch=True, sync_dist=True, batch_size=len(y))
+        self.log("val/top1", self.val_top1, on_epoch=True, prog_bar=True, batch_size=len(y))
+        self.log("val/top5", self.val_top5, on_epoch=True, batch_size=len(y))
+
+    def on_fit_end(self) -> None:
+        if self.trainer.is_global_zero and self.trainer.checkpoint_callback is not None:
+            dirpath = getattr(self.trainer.checkpoint_callback, "dirpath", None)
+            if dirpath:
+                from src.utils.io import atomic_path
+
+                path = Path(dirpath) / "backbone.pt"
+                with atomic_path(path) as tmp:
+                    torch.save({"backbone_cfg": dict(self.hparams.backbone_cfg),
+                                "state_dict": self.backbone.state_dict()}, tmp)
+
+    def configure_optimizers(self):
+        opt = self.hparams.optimizer(params=[p for p in self.parameters() if p.requires_grad])
+        if self.hparams.scheduler is None:
+            return opt
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": self.hparams.scheduler(optimizer=opt),
+                                                   "interval": "epoch"}}

@@ -1,0 +1,70 @@
+"""Helpers shared by the command-line entry points."""
+from __future__ import annotations
+
+import functools
+import sys
+import time
+from contextlib import contextmanager
+from typing import Any, Callable, Iterator
+
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import MissingMandatoryValue
+
+from src.utils.errors import DataError
+
+
+def cli_errors(fn: Callable) -> Callable:
+    """Turn data/config errors into one clear line on stderr and exit code 2 (no traceback)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any):
+        try:
+            return fn(*args, **kwargs)
+        except DataError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            sys.exit(2)
+        except MissingMandatoryValue as exc:
+            key = getattr(exc, "full_key", None) or str(exc)
+            print(f"error: config value '{key}' is required but not set; pass it on the command line, "
+                  f"e.g. {key}=/path/to/dataset", file=sys.stderr)
+            sys.exit(2)
+
+    return wrapper
+
+
+@contextmanager
+def stage(name: str, timings: dict[str, float] | None = None, echo: bool = True) -> Iterator[None]:
+    """Time a named stage; prints ``[stage] name ... 12.3 s`` and records it in ``timings``."""
+    if echo:
+        print(f"[stage] {name} ...", flush=True)
+    t0 = time.perf_counter()
+    yield
+    dt = time.perf_counter() - t0
+    if timings is not None:
+        timings[name] = round(dt, 3)
+    if echo:
+        print(f"[stage] {name} done in {dt:.1f} s", flush=True)
+
+
+def to_dict(cfg: DictConfig | dict | None) -> dict:
+    if cfg is None:
+        return {}
+    if isinstance(cfg, DictConfig):
+        return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]
+    return dict(cfg)
+
+
+def flatten(d: dict, prefix: str = "") -> dict[str, Any]:
+    """Flatten nested dicts to ``a/b/c`` keys with scalar values (for TensorBoard hparams)."""
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(flatten(v, key + "/"))
+        elif isinstance(v, (list, tuple)):
+            out[key] = str(list(v))
+        elif v is None or isinstance(v, (int, float, str, bool)):
+            out[key] = "null" if v is None else v
+        else:
+            out[key] = str(v)
+    return out
