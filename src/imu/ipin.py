@@ -1,0 +1,191 @@
+"""Reader for IPIN "GetSensorData" logfiles (one sensor reading per ``;``-separated line).
+
+Format (from the ``%`` header the app writes at the top of each file)::
+
+    ACCE;AppTimestamp(s);SensorTimestamp(s);Acc_X(m/s^2);Acc_Y(m/s^2);Acc_Z(m/s^2);Accuracy
+    GYRO;AppTimestamp(s);SensorTimestamp(s);Gyr_X(rad/s);Gyr_Y(rad/s);Gyr_Z(rad/s);Accuracy
+    MAGN;AppTimestamp(s);SensorTimestamp(s);Mag_X(uT);;Mag_Y(uT);Mag_Z(uT);Accuracy
+    AHRS;AppTimestamp(s);SensorTimestamp(s);PitchX(deg);RollY(deg);YawZ(deg);Quat(2);Quat(3);Quat(4);Accuracy
+    POSI;Timestamp(s);Counter;Latitude(degrees);Longitude(degrees);floor ID;Building ID
+
+The header's MAGN line has a stray ``;;`` the data lines do not have, so the reader maps fields by
+the *names* in the header after dropping empty fields, and checks the data lines' field count.
+
+Clocks. ``AppTimestamp`` is when the app read the value (common to all sensors, jittery);
+``SensorTimestamp`` is when the sensor captured it (accurate spacing, arbitrary origin). POSI
+lines carry only the app clock. The reader uses SensorTimestamp for sample spacing and maps it
+onto the app clock with one constant offset, ``offset = median(App - Sensor)`` over all ACCE,
+GYRO and MAGN lines (they share the sensor clock); per-sensor medians that disagree by more than
+``max_clock_disagreement_s`` raise a DataError. Clock drift between the two clocks (~2 ppm in the
+IPIN 2023 files, i.e. < 1 ms over a trial) is ignored. The recording's ``t`` and the POSI times
+are both on the app clock.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from src.imu.geo import polyline_length, wgs84_to_en
+from src.imu.recording import Recording
+from src.imu.streams import Stream, build_recording
+from src.utils.errors import DataError
+
+__all__ = ["read_ipin", "parse_ipin_header", "is_ipin_file"]
+
+_DEFAULT_SPEC = {
+    "ACCE": ["AppTimestamp", "SensorTimestamp", "Acc_X", "Acc_Y", "Acc_Z", "Accuracy"],
+    "GYRO": ["AppTimestamp", "SensorTimestamp", "Gyr_X", "Gyr_Y", "Gyr_Z", "Accuracy"],
+    "MAGN": ["AppTimestamp", "SensorTimestamp", "Mag_X", "Mag_Y", "Mag_Z", "Accuracy"],
+    "POSI": ["Timestamp", "Counter", "Latitude", "Longitude", "floor ID", "Building ID"],
+}
+_SENSOR_OF = {"ACCE": "acc", "GYRO": "gyr", "MAGN": "mag"}
+
+
+def is_ipin_file(path: str | Path) -> bool:
+    """True if the first non-empty lines look like a GetSensorData logfile."""
+    try:
+        with open(path, "r", encoding="utf-8", errors="replace") as f:
+            for _ in range(200):
+                line = f.readline()
+                if not line:
+                    break
+                if "GetSensorData" in line or line[:5] in ("ACCE;", "GYRO;", "MAGN;", "POSI;"):
+                    return True
+    except OSError:
+        return False
+    return False
+
+
+def _field_name(tok: str) -> str:
+    tok = tok.strip().strip("'").strip()
+    return tok.split("(")[0].strip()
+
+
+def parse_ipin_header(lines: list[str]) -> dict[str, list[str]]:
+    """Field names per line type from the ``%`` header (``ACCE``/``GYRO``/``MAGN``/``POSI``).
+
+    Empty fields (the header's ``;;`` typo) are dropped; missing types fall back to the
+    documented GetSensorData v2 layout.
+    """
+    spec = {k: list(v) for k, v in _DEFAULT_SPEC.items()}
+    for line in lines:
+        if not line.startswith("%") or "'" not in line:
+            continue
+        body = line.split("'", 1)[1].rsplit("'", 1)[0] if line.count("'") >= 2 else line.split("'", 1)[1]
+        toks = body.split(";")
+        kind = toks[0].strip()
+        if kind in spec:
+            names = [_field_name(t) for t in toks[1:]]
+            spec[kind] = [n for n in names if n]
+    return spec
+
+
+def _col(spec: list[str], *candidates: str) -> int:
+    low = [s.lower() for s in spec]
+    for c in candidates:
+        if c.lower() in low:
+            return low.index(c.lower())
+    raise KeyError(candidates)
+
+
+def read_ipin(path: str | Path, *, fs: float = 100.0, max_clock_disagreement_s: float = 0.05,
+              required: tuple[str, ...] = ("acc", "gyr", "mag"), max_gap_s: float = 0.5,
+              allow_gaps: bool = False, max_nan_s: float = 0.1, name: str | None = None,
+              gt_steps: int | None = None, gt_distance: float | None = None,
+              units: dict[str, str] | None = None) -> Recording:
+    """Read a GetSensorData logfile into a :class:`Recording` resampled to ``fs`` Hz.
+
+    Parameters
+    ----------
+    path : path
+        The ``.txt`` logfile.
+    fs : float
+        Output rate (linear interpolation, see :mod:`src.imu.streams`).
+    max_clock_disagreement_s : float
+        Largest allowed difference between the per-sensor App-minus-Sensor clock offsets.
+    required : tuple of str
+        Sensors that must be present.
+    gt_steps, gt_distance : optional
+        Known ground truth to attach. If ``gt_distance`` is None and the file has POSI lines,
+        the length of the polyline through the surveyed points is used.
+
+    Returns
+    -------
+    Recording
+        ``t`` on the app clock; ``gt_points`` = POSI points ``[t_app, east, north]`` with the first
+        POSI point as origin (``origin_wgs84``).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(path, "file not found")
+    header: list[str] = []
+    rows: dict[str, list[list[str]]] = {"ACCE": [], "GYRO": [], "MAGN": [], "POSI": []}
+    with open(path, "r", encoding="utf-8", errors="replace") as f:
+        for line in f:
+            if line.startswith("%"):
+                header.append(line)
+                continue
+            kind = line[:4]
+            if kind in rows and len(line) > 5 and line[4] == ";":
+                rows[kind].append([v for v in line.rstrip("\r\n").split(";")[1:] if v.strip()])
+    spec = parse_ipin_header(header)
+    if not any(rows[k] for k in ("ACCE", "GYRO", "MAGN")):
+        raise DataError(path, "no ACCE/GYRO/MAGN lines found", "a GetSensorData logfile")
+    raw: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+    for kind, sensor in _SENSOR_OF.items():
+        r = rows[kind]
+        if not r:
+            continue
+        sp = spec[kind]
+        try:
+            ia, iss = _col(sp, "AppTimestamp"), _col(sp, "SensorTimestamp")
+        except KeyError:
+            raise DataError(path, f"{kind} header has no AppTimestamp/SensorTimestamp fields")
+        ix = [i for i, n in enumerate(sp) if n.lower().endswith(("_x", "_y", "_z"))][:3]
+        if len(ix) != 3:
+            raise DataError(path, f"{kind} header does not name X/Y/Z fields: {sp}")
+        need = max([ia, iss] + ix) + 1
+        try:
+            arr = np.array([[float(v[ia]), float(v[iss]), float(v[ix[0]]), float(v[ix[1]]), float(v[ix[2]])]
+                            for v in r if len(v) >= need], dtype=np.float64)
+        except ValueError as e:
+            raise DataError(path, f"malformed {kind} line: {e}")
+        short = sum(1 for v in r if len(v) < need)
+        if short:
+            raise DataError(path, f"{short} {kind} lines have fewer than {need} fields", ";".join(sp))
+        raw[sensor] = (arr[:, 0], arr[:, 1], arr[:, 2:5])
+    # one clock offset: app = sensor + offset
+    offs = {s: float(np.median(a - b)) for s, (a, b, _) in raw.items()}
+    all_off = np.concatenate([a - b for (a, b, _) in raw.values()])
+    offset = float(np.median(all_off))
+    spread = max(offs.values()) - min(offs.values())
+    if spread > max_clock_disagreement_s:
+        raise DataError(path, f"SensorTimestamp clocks of the sensors disagree by {spread:.3f} s "
+                              f"(offsets {offs}); cannot map them onto one app clock")
+    streams = {s: Stream(t=b + offset, x=x, path=str(path)) for s, (a, b, x) in raw.items()}
+    gt: dict[str, Any] = {}
+    if rows["POSI"]:
+        sp = spec["POSI"]
+        it, ilat, ilon = _col(sp, "Timestamp"), _col(sp, "Latitude"), _col(sp, "Longitude")
+        try:
+            posi = np.array([[float(v[it]), float(v[ilat]), float(v[ilon])] for v in rows["POSI"]])
+        except (ValueError, IndexError) as e:
+            raise DataError(path, f"malformed POSI line: {e}")
+        if np.any(np.diff(posi[:, 0]) < 0):
+            raise DataError(path, "POSI time stamps are not monotonic")
+        lat0, lon0 = float(posi[0, 1]), float(posi[0, 2])
+        en = wgs84_to_en(posi[:, 1], posi[:, 2], lat0, lon0)
+        gt["gt_points"] = np.column_stack([posi[:, 0], en])
+        gt["origin_wgs84"] = (lat0, lon0)
+        gt["gt_distance"] = polyline_length(en) if gt_distance is None else float(gt_distance)
+    elif gt_distance is not None:
+        gt["gt_distance"] = float(gt_distance)
+    if gt_steps is not None:
+        gt["gt_steps"] = int(gt_steps)
+    meta = {"reader": "ipin", "clock_offset_s": offset, "clock_offsets_per_sensor_s": offs,
+            "header_fields": {k: spec[k] for k in ("ACCE", "GYRO", "MAGN", "POSI")}}
+    return build_recording(streams, fs=fs, name=name or path.stem, source=str(path), required=required,
+                           units=units, max_nan_s=max_nan_s, max_gap_s=max_gap_s, allow_gaps=allow_gaps,
+                           meta=meta, **gt)

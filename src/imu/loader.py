@@ -1,0 +1,62 @@
+"""One entry point for all recording formats, with format auto-detection."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from src.imu.csvfile import detect_csv_preset, read_csv
+from src.imu.ipin import is_ipin_file, read_ipin
+from src.imu.phyphox import is_phyphox_dir, read_phyphox
+from src.imu.recording import Recording
+from src.utils.errors import DataError
+
+__all__ = ["load_recording", "detect_format", "FORMATS"]
+
+FORMATS = ("auto", "ipin", "phyphox", "csv")
+
+
+def detect_format(path: str | Path) -> str:
+    """``"phyphox"`` for an export folder, ``"ipin"`` for a GetSensorData logfile, ``"csv"`` otherwise.
+
+    Raises :class:`DataError` when the path does not exist or is a folder without phyphox files.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise DataError(p, "recording not found")
+    if p.is_dir():
+        if is_phyphox_dir(p):
+            return "phyphox"
+        raise DataError(p, "folder is not a phyphox export", "Accelerometer.csv (+ Gyroscope.csv, Magnetometer.csv)")
+    if is_ipin_file(p):
+        return "ipin"
+    if p.suffix.lower() in (".csv", ".txt", ".tsv") or detect_csv_preset(p):
+        return "csv"
+    raise DataError(p, "cannot detect the recording format", "GetSensorData .txt, phyphox folder or CSV")
+
+
+def load_recording(path: str | Path, format: str = "auto", **kwargs: Any) -> Recording:
+    """Read a recording of any supported format.
+
+    Parameters
+    ----------
+    path : path
+        File or phyphox folder.
+    format : {"auto", "ipin", "phyphox", "csv"}
+        Reader to use; ``auto`` calls :func:`detect_format`.
+    **kwargs
+        Passed to the reader (``fs``, ``required``, ``allow_gaps``, ``gt_steps``, ``gt_distance``,
+        ``units``; for CSV also ``layout`` and layout fields).
+    """
+    if format not in FORMATS:
+        raise DataError(path, f"unknown format {format!r}", f"one of {FORMATS}")
+    fmt = detect_format(path) if format == "auto" else format
+    if fmt == "ipin":
+        kwargs.pop("gt_closed_loop", None)
+        kwargs.pop("layout", None)
+        return read_ipin(path, **kwargs)
+    if fmt == "phyphox":
+        kwargs.pop("layout", None)
+        return read_phyphox(path, **kwargs)
+    if "required" not in kwargs:
+        kwargs["required"] = ("acc",)
+    return read_csv(path, **kwargs)

@@ -1,0 +1,110 @@
+"""Reader for phyphox CSV exports: a folder with Accelerometer.csv, Gyroscope.csv, Magnetometer.csv.
+
+Each file has a quoted header such as ``"Time (s)","X (m/s^2)","Y (m/s^2)","Z (m/s^2)"`` and one
+row per sample; the first column is seconds since the start of the experiment, common to all
+files. Units are read from the header (``m/s^2`` or ``g``; ``rad/s`` or ``deg/s``; ``µT``/``uT``)
+and converted; the unit checks of :mod:`src.imu.streams` still apply.
+"""
+from __future__ import annotations
+
+import csv
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from src.imu.recording import Recording
+from src.imu.streams import Stream, build_recording
+from src.utils.errors import DataError
+
+__all__ = ["read_phyphox", "is_phyphox_dir", "PHYPHOX_FILES"]
+
+PHYPHOX_FILES = {"acc": "Accelerometer.csv", "gyr": "Gyroscope.csv", "mag": "Magnetometer.csv"}
+
+_UNIT_MAP = {
+    "m/s^2": "m/s^2", "m/s²": "m/s^2", "g": "g",
+    "rad/s": "rad/s", "deg/s": "deg/s", "°/s": "deg/s",
+    "µt": "uT", "μt": "uT", "ut": "uT", "nt": "nT", "g_mag": "G",
+}
+
+
+def is_phyphox_dir(path: str | Path) -> bool:
+    """True if ``path`` is a folder holding phyphox's Accelerometer.csv."""
+    p = Path(path)
+    return p.is_dir() and (p / PHYPHOX_FILES["acc"]).is_file()
+
+
+def _read_csv_3axis(path: Path, sensor: str) -> tuple[Stream, str | None]:
+    try:
+        with open(path, "r", encoding="utf-8-sig", errors="replace") as f:
+            first = f.readline()
+    except OSError as e:
+        raise DataError(path, f"cannot read: {e}")
+    delim = "\t" if first.count("\t") > first.count(",") else ("," if "," in first else ";")
+    header = next(csv.reader([first], delimiter=delim))
+    if len(header) < 4:
+        raise DataError(path, f"expected 4 columns (time, x, y, z), header has {len(header)}: {first.strip()!r}")
+    unit = None
+    m = re.search(r"\(([^)]*)\)", header[1])
+    if m:
+        u = m.group(1).strip()
+        key = u.lower()
+        if sensor == "mag" and key == "g":
+            key = "g_mag"
+        unit = _UNIT_MAP.get(key, u)
+    try:
+        data = np.loadtxt(path, delimiter=delim, skiprows=1, usecols=(0, 1, 2, 3), ndmin=2)
+    except ValueError as e:
+        raise DataError(path, f"malformed numeric data: {e}")
+    if data.shape[0] < 2:
+        raise DataError(path, f"only {data.shape[0]} data rows")
+    return Stream(t=data[:, 0], x=data[:, 1:4], path=str(path)), unit
+
+
+def read_phyphox(path: str | Path, *, fs: float = 100.0, required: tuple[str, ...] = ("acc", "gyr", "mag"),
+                 max_gap_s: float = 0.5, allow_gaps: bool = False, max_nan_s: float = 0.1,
+                 name: str | None = None, gt_steps: int | None = None, gt_distance: float | None = None,
+                 gt_closed_loop: bool = False, units: dict[str, str] | None = None) -> Recording:
+    """Read a phyphox export folder into a :class:`Recording`.
+
+    Parameters
+    ----------
+    path : path
+        Folder with ``Accelerometer.csv`` (+ ``Gyroscope.csv``, ``Magnetometer.csv``).
+    fs : float
+        Output rate, Hz.
+    required : tuple of str
+        Sensors that must be present; a missing file raises :class:`DataError` naming it.
+    gt_steps, gt_distance, gt_closed_loop : optional
+        Known ground truth (phyphox files carry none), e.g. from the dataset README.
+    units : dict, optional
+        Override the units read from the headers.
+    """
+    root = Path(path)
+    if not root.is_dir():
+        raise DataError(root, "phyphox export folder not found")
+    streams: dict[str, Stream | None] = {}
+    hdr_units: dict[str, str] = {}
+    for sensor, fname in PHYPHOX_FILES.items():
+        fp = root / fname
+        if not fp.is_file():
+            if sensor in required:
+                raise DataError(fp, f"missing {fname} in the phyphox export")
+            streams[sensor] = None
+            continue
+        streams[sensor], u = _read_csv_3axis(fp, sensor)
+        if u is not None:
+            hdr_units[sensor] = u
+    units_all: dict[str, Any] = {**hdr_units, **(units or {})}
+    for k in list(units_all):
+        if streams.get(k) is None:
+            units_all.pop(k)
+    gt: dict[str, Any] = {"gt_closed_loop": bool(gt_closed_loop)}
+    if gt_steps is not None:
+        gt["gt_steps"] = int(gt_steps)
+    if gt_distance is not None:
+        gt["gt_distance"] = float(gt_distance)
+    return build_recording(streams, fs=fs, name=name or root.name, source=str(root), required=required,
+                           units=units_all, max_nan_s=max_nan_s, max_gap_s=max_gap_s, allow_gaps=allow_gaps,
+                           meta={"reader": "phyphox"}, **gt)
