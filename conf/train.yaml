@@ -23,5 +23,7 @@ seed: 42
 ckpt_path: null
 # evaluate the best checkpoint on the test split after fitting (finetune only)
 test: true
+# also evaluate the test split before training (the demo reports untrained vs trained)
+test_before_fit: false
 # write metrics.json (final val/test figures and timings) into the run directory
 metrics_file: metrics.json

@@ -24,17 +24,17 @@ from src.utils.io import atomic_write_json
 from src.utils.runtime import cli_errors, flatten, stage, to_dict
 
 
-def build_sources(cfg: DictConfig) -> dict[str, Any]:
+def build_sources(cfg: DictConfig, timings: dict[str, float] | None = None) -> dict[str, Any]:
     """Prepare the dataset if it has a preparation step (the synthetic city) and load its splits."""
     if cfg.data.get("prepare") is not None:
-        instantiate(cfg.data.prepare)
+        with stage(f"prepare dataset ({cfg.data.name})", timings):
+            instantiate(cfg.data.prepare)
     splits = cfg.data.get("splits") or {}
     return {name: instantiate(split_cfg) for name, split_cfg in splits.items() if split_cfg is not None}
 
 
 def build_finetune(cfg: DictConfig, timings: dict[str, float]):
-    with stage("load dataset", timings):
-        sources = build_sources(cfg)
+    sources = build_sources(cfg, timings)
     dm = instantiate(cfg.task.datamodule)(sources=sources)
     model_cfg = {"backbone": to_dict(cfg.backbone), "aggregator": to_dict(cfg.aggregator)}
     module = instantiate(cfg.task.module)(model_cfg=model_cfg)
@@ -81,6 +81,13 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     for lg in loggers:
         lg.log_hyperparams(flatten(to_dict(cfg)))
 
+    untrained: dict[str, float] = {}
+    if task == "finetune" and cfg.get("test_before_fit") and "test" in dm.sources:
+        with stage("test before training", timings):
+            trainer.test(module, datamodule=dm, verbose=False)
+        untrained = {k: float(v) for k, v in trainer.callback_metrics.items()
+                     if k.startswith("test/") and v.numel() == 1}
+
     with stage("fit", timings):
         trainer.fit(module, datamodule=dm, ckpt_path=cfg.get("ckpt_path"))
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if v.numel() == 1}
@@ -88,18 +95,15 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     best = None
     if trainer.checkpoint_callback is not None and getattr(trainer.checkpoint_callback, "best_model_path", ""):
         best = trainer.checkpoint_callback.best_model_path
-    if task == "finetune" and cfg.get("test") and "test" in dm.sources and not trainer.fast_dev_run:
+    if task == "finetune" and cfg.get("test") and "test" in dm.sources:
         with stage("test", timings):
-            trainer.test(module, datamodule=dm, ckpt_path=best or None)
-        metrics.update({k: float(v) for k, v in trainer.callback_metrics.items()
-                        if k.startswith("test/") and v.numel() == 1})
-    elif task == "finetune" and trainer.fast_dev_run and "test" in dm.sources:
-        trainer.test(module, datamodule=dm)
+            trainer.test(module, datamodule=dm, ckpt_path=None if trainer.fast_dev_run else (best or None),
+                         verbose=False)
         metrics.update({k: float(v) for k, v in trainer.callback_metrics.items()
                         if k.startswith("test/") and v.numel() == 1})
     timings["total"] = round(time.perf_counter() - t_start, 3)
     result = {"task": task, "backbone": str(cfg.backbone.name), "data": str(cfg.data.name),
-              "metrics": metrics, "best_checkpoint": best, "global_step": int(trainer.global_step),
+              "metrics": metrics, "untrained_metrics": untrained, "best_checkpoint": best, "global_step": int(trainer.global_step),
               "epoch": int(trainer.current_epoch), "timings_s": timings,
               "output_dir": str(cfg.paths.output_dir)}
     if trainer.is_global_zero and cfg.get("metrics_file"):

@@ -1,0 +1,49 @@
+"""``python -m src.demo`` (``make demo``): the main job on the embedded default.
+
+Generates the `small` synthetic city (cached after the first run), initialises MSGC-NetVLAD
+(k-means), reports test-split Recall@N of the untrained model, trains it with the NetVLAD triplet
+protocol, reports Recall@N of the trained model side by side, the time of each stage and where
+the TensorBoard logs are. Any ``python -m src.train`` override works here too.
+"""
+from __future__ import annotations
+
+import time
+
+import hydra
+from omegaconf import DictConfig
+
+from src.train import train
+from src.utils.runtime import cli_errors
+
+
+def report(result: dict, elapsed: float) -> str:
+    ns = [k.split("/", 1)[1] for k in result["metrics"] if k.startswith("test/R@")]
+    ns = sorted(set(ns), key=lambda s: int(s[2:]))
+    head = "| MSGC-NetVLAD | " + " | ".join(ns) + " |"
+    sep = "|---|" + "---|" * len(ns)
+    rows = []
+    for label, m in (("untrained (k-means init)", result.get("untrained_metrics", {})),
+                     ("trained", result["metrics"])):
+        rows.append(f"| {label} | " + " | ".join(f"{m.get('test/' + n, float('nan')):.1f}" for n in ns) + " |")
+    u1 = result.get("untrained_metrics", {}).get("test/R@1", float("nan"))
+    t1 = result["metrics"].get("test/R@1", float("nan"))
+    lines = ["", f"Test split of the synthetic city ({result['data']}), Recall@N in %:", head, sep, *rows, "",
+             f"R@1 gain from training: {t1 - u1:+.1f} points", "", "Stage timings:"]
+    lines += [f"  {k:<28s}{v:8.1f} s" for k, v in result["timings_s"].items()]
+    lines += [f"  {'wall clock':<28s}{elapsed:8.1f} s", "",
+              f"Run directory: {result['output_dir']}",
+              f"TensorBoard:   tensorboard --logdir {result['output_dir']}/tensorboard",
+              f"Best checkpoint: {result['best_checkpoint']}"]
+    return "\n".join(lines)
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="demo")
+@cli_errors
+def main(cfg: DictConfig) -> None:
+    t0 = time.perf_counter()
+    result = train(cfg)
+    print(report(result, time.perf_counter() - t0), flush=True)
+
+
+if __name__ == "__main__":
+    main()
