@@ -1,0 +1,171 @@
+"""Image decoding, transforms and a path-list Dataset with a corrupt-image policy.
+
+``make_transform`` builds a torchvision *transforms v2* pipeline::
+
+    PIL / numpy RGB HxWx3 uint8  ->  tensor  ->  resize  ->  float32 in [0, 1]  ->  ImageNet normalisation
+
+``ImageListDataset(paths, transform, on_error="raise"|"skip")`` decodes with PIL (cv2 as a
+fallback for files PIL rejects). With ``on_error="raise"`` a corrupt or missing file raises one
+:class:`~src.utils.errors.DataError` naming it; with ``"skip"`` the item is ``None``, the path is
+appended to ``dataset.skipped`` (only visible in the main process when ``num_workers=0``) and
+:func:`collate_skip_none` drops such items from a batch.
+"""
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+import torch
+from PIL import Image
+from torch.utils.data import Dataset, default_collate
+from torchvision.transforms import v2
+
+from src.utils.errors import DataError
+
+log = logging.getLogger(__name__)
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+def load_image(path: str | Path) -> Image.Image:
+    """Decode ``path`` as an RGB PIL image; raise :class:`DataError` naming it if unreadable."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(path, "image file not found")
+    try:
+        with Image.open(path) as im:
+            im.load()
+            return im.convert("RGB")
+    except Exception as exc:  # PIL raises OSError, SyntaxError, ValueError, DecompressionBombError ...
+        pil_err = f"{type(exc).__name__}: {exc}"
+    try:  # cv2 reads a few files PIL rejects (e.g. some truncated JPEGs)
+        import cv2
+
+        arr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if arr is not None and arr.size:
+            return Image.fromarray(cv2.cvtColor(arr, cv2.COLOR_BGR2RGB))
+    except Exception:  # pragma: no cover - cv2 missing or crashing
+        pass
+    raise DataError(path, f"corrupt or unreadable image ({pil_err})")
+
+
+class ResizeLongSide(torch.nn.Module):
+    """Resize so that the longer image side equals ``size`` (aspect ratio kept)."""
+
+    def __init__(self, size: int, antialias: bool = True):
+        super().__init__()
+        self.size = int(size)
+        self.antialias = antialias
+
+    def forward(self, img: torch.Tensor) -> torch.Tensor:
+        h, w = img.shape[-2:]
+        s = self.size / max(h, w)
+        return v2.functional.resize(img, [max(1, round(h * s)), max(1, round(w * s))], antialias=self.antialias)
+
+    def extra_repr(self) -> str:
+        return f"size={self.size}"
+
+
+def make_transform(image_size: Sequence[int] | int | None = None, train: bool = False,
+                   mean: Sequence[float] = IMAGENET_MEAN, std: Sequence[float] = IMAGENET_STD,
+                   long_side: int | None = None, jitter: float = 0.0,
+                   random_crop_scale: Sequence[float] | None = None, hflip: bool = False) -> v2.Compose:
+    """ImageNet-normalised tensor pipeline for PIL images or RGB ``uint8`` HxWx3 arrays.
+
+    Parameters
+    ----------
+    image_size : ``(H, W)`` to resize to (an int gives a square); None keeps the size.
+    train : enable the augmentations below (they are ignored when False).
+    long_side : instead of ``image_size``, resize so that the longer side is ``long_side``
+        (aspect kept); e.g. 640 for Tokyo 24/7 queries to match the 640x480 database cutouts.
+    jitter : ColorJitter strength (brightness/contrast/saturation) when training.
+    random_crop_scale : e.g. ``(0.35, 1.0)``: RandomResizedCrop to ``image_size`` when training
+        (classification pre-training); None = plain resize.
+    hflip : random horizontal flip when training.
+
+    Returns
+    -------
+    callable ``img -> FloatTensor (3, H, W)``.
+    """
+    if isinstance(image_size, int):
+        image_size = (image_size, image_size)
+    if image_size is not None and long_side is not None:
+        raise ValueError("give image_size or long_side, not both")
+    ops: list[Any] = [v2.ToImage()]
+    size = None if image_size is None else [int(image_size[0]), int(image_size[1])]
+    if train and random_crop_scale is not None:
+        if size is None:
+            raise ValueError("random_crop_scale needs image_size")
+        ops.append(v2.RandomResizedCrop(size, scale=tuple(random_crop_scale), antialias=True))
+    elif size is not None:
+        ops.append(v2.Resize(size, antialias=True))
+    elif long_side is not None:
+        ops.append(ResizeLongSide(long_side))
+    if train and hflip:
+        ops.append(v2.RandomHorizontalFlip())
+    if train and jitter > 0:
+        ops.append(v2.ColorJitter(brightness=jitter, contrast=jitter, saturation=jitter))
+    ops += [v2.ToDtype(torch.float32, scale=True), v2.Normalize(mean=list(mean), std=list(std))]
+    return v2.Compose(ops)
+
+
+class ImageListDataset(Dataset):
+    """Images from a list of paths; item ``(tensor CxHxW float, index)``.
+
+    Parameters
+    ----------
+    paths : image paths.
+    transform : callable applied to the decoded RGB PIL image (default :func:`make_transform`).
+    on_error : ``"raise"`` -> :class:`DataError` naming the file; ``"skip"`` -> the item is
+        ``None`` and the path is recorded in :attr:`skipped` (use :func:`collate_skip_none`).
+    """
+
+    def __init__(self, paths: Sequence[str | Path], transform: Callable | None = None,
+                 on_error: str = "raise"):
+        if on_error not in ("raise", "skip"):
+            raise ValueError(f"on_error must be 'raise' or 'skip', got {on_error!r}")
+        self.paths = [str(p) for p in paths]
+        self.transform = transform if transform is not None else make_transform()
+        self.on_error = on_error
+        self.skipped: list[str] = []
+
+    def __len__(self) -> int:
+        return len(self.paths)
+
+    def __getitem__(self, index: int) -> tuple[torch.Tensor, int] | None:
+        path = self.paths[index]
+        try:
+            img = load_image(path)
+        except DataError as err:
+            if self.on_error == "raise":
+                raise
+            log.warning("skipping %s", err)
+            self.skipped.append(path)
+            return None
+        return self.transform(img), index
+
+
+def collate_skip_none(batch: list) -> Any:
+    """``default_collate`` without the ``None`` items; ``None`` if the whole batch was skipped.
+
+    If the remaining images differ in size (no resize in the transform) the images are returned
+    as a list of tensors instead of being stacked: ``(list[Tensor], LongTensor indices)``.
+    """
+    batch = [b for b in batch if b is not None]
+    if not batch:
+        return None
+    shapes = {tuple(b[0].shape) for b in batch}
+    if len(shapes) > 1:
+        return [b[0] for b in batch], torch.as_tensor([b[1] for b in batch], dtype=torch.long)
+    return default_collate(batch)
+
+
+def to_uint8_rgb(img: Image.Image | np.ndarray) -> np.ndarray:
+    """HxWx3 uint8 RGB array of a PIL image or array (helper for visualisation)."""
+    arr = np.asarray(img)
+    if arr.ndim == 2:
+        arr = np.repeat(arr[..., None], 3, axis=2)
+    return arr[..., :3].astype(np.uint8, copy=False)

@@ -1,0 +1,121 @@
+"""Geographic ground truth with a KD-tree (never an all-pairs distance matrix).
+
+NetVLAD protocol (Pittsburgh, Tokyo):
+
+* evaluation positives: database images within ``posDistThr`` = 25 m of the query;
+* training positives: within ``sqrt(nonTrivPosDistSqThr)`` = 10 m;
+* training negatives: farther than 25 m, i.e. the complement of the *potential positives*
+  ``positives_within(..., 25)`` (:func:`negatives_mask`, :func:`sample_negatives`).
+
+Distances are Euclidean in the UTM plane; a database image at exactly ``radius`` counts as
+positive (``<=``, as ``cKDTree.query_ball_point``).
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+def _xy(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(np.asarray(a, dtype=np.float64).reshape(-1, 2))
+
+
+def positives_within(utm_db: np.ndarray, utm_q: np.ndarray, radius: float, sort: bool = True,
+                     return_distances: bool = False, tree: cKDTree | None = None
+                     ) -> list[np.ndarray] | tuple[list[np.ndarray], list[np.ndarray]]:
+    """Indices of database points within ``radius`` metres of every query.
+
+    Parameters
+    ----------
+    utm_db : (N, 2) database positions (easting, northing).
+    utm_q : (M, 2) query positions.
+    radius : metres (inclusive).
+    sort : order each list by increasing distance (ties by index); else by index.
+    return_distances : also return the matching distance arrays.
+    tree : optional prebuilt ``cKDTree(utm_db)`` (reuse across radii).
+
+    Returns
+    -------
+    list of M int64 arrays (and, with ``return_distances``, M float64 arrays).
+    """
+    db, q = _xy(utm_db), _xy(utm_q)
+    m = len(q)
+    if m == 0:
+        return ([], []) if return_distances else []
+    if len(db) == 0:
+        empty = [np.zeros(0, np.int64) for _ in range(m)]
+        return (empty, [np.zeros(0) for _ in range(m)]) if return_distances else empty
+    tree = tree if tree is not None else cKDTree(db)
+    lists = tree.query_ball_point(q, r=float(radius))
+    counts = np.fromiter((len(x) for x in lists), dtype=np.int64, count=m)
+    flat = np.fromiter((j for x in lists for j in x), dtype=np.int64, count=int(counts.sum()))
+    qid = np.repeat(np.arange(m), counts)
+    d = np.sqrt(((db[flat] - q[qid]) ** 2).sum(1)) if (sort or return_distances) else None
+    order = np.lexsort((flat, d, qid)) if sort else np.lexsort((flat, qid))
+    flat = flat[order]
+    splits = np.cumsum(counts)[:-1]
+    idx = np.split(flat, splits)
+    if not return_distances:
+        return idx
+    return idx, np.split(d[order], splits)
+
+
+def train_positives(utm_db: np.ndarray, utm_q: np.ndarray, radius: float = 10.0) -> list[np.ndarray]:
+    """Training positives: database images within ``radius`` (10 m), nearest first."""
+    return positives_within(utm_db, utm_q, radius)
+
+
+def potential_positives(utm_db: np.ndarray, utm_q: np.ndarray, radius: float = 25.0) -> list[np.ndarray]:
+    """Potential positives within ``radius`` (25 m); negatives are their complement."""
+    return positives_within(utm_db, utm_q, radius, sort=False)
+
+
+def negatives_mask(potential_pos: np.ndarray, num_db: int) -> np.ndarray:
+    """(N,) bool, True for database images that may serve as negatives of one query."""
+    mask = np.ones(num_db, dtype=bool)
+    mask[np.asarray(potential_pos, dtype=np.int64)] = False
+    return mask
+
+
+def sample_negatives(potential_pos: np.ndarray, num_db: int, n: int,
+                     rng: np.random.Generator) -> np.ndarray:
+    """``n`` distinct random negatives (database indices outside ``potential_pos``), no N-sized matrix.
+
+    Rejection sampling; falls back to the explicit complement when positives are dense.
+    """
+    pos = np.unique(np.asarray(potential_pos, dtype=np.int64))
+    avail = num_db - pos.size
+    if avail <= 0 or n <= 0:
+        return np.zeros(0, dtype=np.int64)
+    n = min(n, avail)
+    if pos.size < num_db // 2:
+        got = np.zeros(0, dtype=np.int64)
+        while got.size < n:
+            cand = rng.integers(0, num_db, size=2 * (n - got.size) + 8)
+            cand = cand[~np.isin(cand, pos)]
+            got = np.unique(np.concatenate([got, cand]))
+        return rng.permutation(got)[:n]
+    return rng.choice(np.flatnonzero(negatives_mask(pos, num_db)), size=n, replace=False)
+
+
+def correct_matrix(pred_idx: np.ndarray, positives: list[np.ndarray]) -> np.ndarray:
+    """(M, K) bool: ``pred_idx[i, j]`` is one of ``positives[i]`` (``-1`` never is)."""
+    pred = np.asarray(pred_idx, dtype=np.int64)
+    if len(positives) != pred.shape[0]:
+        raise ValueError(f"{pred.shape[0]} ranked lists but {len(positives)} positive sets")
+    out = np.zeros(pred.shape, dtype=bool)
+    for i, p in enumerate(positives):
+        if len(p):
+            out[i] = np.isin(pred[i], p)
+    return out & (pred >= 0)
+
+
+def correct_by_distance(pred_idx: np.ndarray, utm_db: np.ndarray, utm_q: np.ndarray,
+                        radius: float) -> np.ndarray:
+    """(M, K) bool: retrieved image within ``radius`` of the query (same as :func:`correct_matrix`
+    with ``positives_within(..., radius)``, computed only for the retrieved pairs)."""
+    pred = np.asarray(pred_idx, dtype=np.int64)
+    db, q = _xy(utm_db), _xy(utm_q)
+    safe = np.where(pred >= 0, pred, 0)
+    d2 = ((db[safe] - q[:, None, :]) ** 2).sum(-1)
+    return (d2 <= float(radius) ** 2) & (pred >= 0)
