@@ -72,7 +72,7 @@ class FusionConfig:
     mode: str = "ges"
     gamma: float = 2.5
     sigma_l_frac: float = 0.15
-    obs_std: float = 2.0
+    obs_std: float = 1.0
     init_std: float = 0.5
     smoothing: float = 0.8
     smooth_every_step: bool = False
@@ -161,25 +161,14 @@ def step_process_noise(length: float, heading: float, heading_var: float, sigma_
 
 
 def voted_position(candidates: np.ndarray, **kwargs: Any) -> np.ndarray:
-    """Voted reference position of a ranked candidate list (adapter).
+    """Voted reference position of a ranked candidate list (mode ``"voted"``).
 
-    Calls :func:`src.retrieval.voting.reference_position` (contract: ``(K, 2) -> (2,)``, the most
-    frequent location among the top-25). Until that module exists a local stand-in is used: the
-    candidate with the most other candidates within ``radius`` metres (default 5; ties go to the
-    better rank), returning the mean of that neighbourhood.
+    Thin adapter over :func:`src.retrieval.voting.reference_position` (the location that appears
+    most often among the top-25; ``kwargs`` such as ``radius`` / ``mode`` are passed through).
     """
-    try:
-        from src.retrieval.voting import reference_position  # type: ignore[import-not-found]
-    except ImportError:
-        reference_position = None
-    if reference_position is not None:
-        return np.asarray(reference_position(candidates, **kwargs), dtype=np.float64).reshape(2)
-    radius = float(kwargs.get("radius", 5.0))
-    c = np.asarray(candidates, dtype=np.float64)
-    d = np.linalg.norm(c[:, None, :] - c[None, :, :], axis=-1)
-    near = d <= radius
-    best = int(np.argmax(near.sum(axis=1)))  # argmax returns the first (best-ranked) on ties
-    return c[near[best]].mean(axis=0)
+    from src.retrieval.voting import reference_position
+
+    return np.asarray(reference_position(candidates, **kwargs), dtype=np.float64).reshape(2)
 
 
 def _check_candidates(candidates: Any, where: str) -> np.ndarray:

@@ -1,0 +1,381 @@
+"""Semi-real ablation of the fusion: real IMU walk + ground-truth points, simulated VPR candidates.
+
+Protocol (one seed)
+-------------------
+* The ground-truth points ``gt (P, 3) [t, east, north]`` of a recording are split: every
+  ``obs_every``-th point (from ``obs_offset``) gets a simulated visual observation; the remaining
+  points are held out and scored.
+* At an observation point with true position ``g`` a ranked list of ``k`` (25) candidate
+  positions is drawn (:func:`simulate_candidates`): with probability ``p`` rank 1 is the right
+  place (``g`` plus the offset of the nearest reference image, ``N(0, true_noise^2)``);
+  otherwise rank 1 is a wrong place -- a *confusable* place (another ground-truth point, i.e. a
+  real spot of the same venue) or a random far position. Lower ranks mix near misses (a few
+  metres from ``g``: neighbouring reference images), confusable places and random far
+  positions; when rank 1 is wrong, further images of that wrong place also fill lower ranks
+  (``wrong_cluster_frac``) and the right place appears at rank 2..``true_rank_max`` with
+  probability ``true_in_list``.
+* Every method starts at the first ground-truth point at its time (the known start of an IPIN
+  walk); the PDR steps before it are dropped.
+* Errors are taken at the held-out points' timestamps (trajectory linearly interpolated).
+
+Methods: ``PDR`` (PDR without MDR, no vision), ``MDR-PDR`` (no vision), ``PDR-VPR (top1)`` (MDR-PDR
+updated with the rank-1 candidate every time, no GES), ``PDR-VPR (voted)`` (voted position every
+time, no GES) and ``PDR-VPR (GES)`` (Algorithm 1). The competition metric is the 75th
+percentile of the errors; it is reported per seed and as mean / std over seeds, plus the
+pooled errors over all seeds (used for the CDF plot).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from src.fusion.kalman import FusionConfig, FusionResult, Observation, fuse
+from src.localization.metrics import percentile, position_errors, summarize
+
+__all__ = ["SimConfig", "simulate_candidates", "simulate_observations", "trim_pdr", "TrimmedPDR",
+           "run_semireal", "sweep_p", "markdown_table", "run_recording", "METHODS"]
+
+METHODS = ("PDR", "MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (voted)", "PDR-VPR (GES)")
+CDF_METHODS = ("PDR", "MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (GES)")  #: the four methods of the CDF figure
+_FUSION_MODE = {"PDR-VPR (top1)": "top1", "PDR-VPR (voted)": "voted", "PDR-VPR (GES)": "ges"}
+
+
+@dataclass
+class SimConfig:
+    """How simulated VPR candidate lists are drawn (lengths in metres).
+
+    Parameters
+    ----------
+    p : probability that rank 1 is the right place.
+    k : candidates per list.
+    obs_every, obs_offset : ground-truth points ``obs_offset, obs_offset + obs_every, ...`` get
+        an observation; the others are scored.
+    true_noise : std of the right place around the truth (reference image offset).
+    near_miss_frac : probability that a lower-rank candidate is a near miss.
+    near_miss_min, near_miss_max : distance range of near misses from the truth.
+    confusable_frac : probability that a wrong candidate (rank 1 when wrong, or a lower rank that
+        is not a near miss) is a confusable place: another ground-truth point (+ ``true_noise``).
+    far_min : random far positions are at least this far from the truth.
+    area_margin : random far positions are uniform over the ground-truth bounding box grown by this.
+    true_in_list : when rank 1 is wrong, probability that the right place is at a lower rank.
+    true_rank_max : lowest (1-based) rank the right place is put at in that case.
+    wrong_cluster_frac : when rank 1 is wrong, probability that a lower rank is another reference
+        image of that wrong place (within ``near_miss_max``): a confusable place is retrieved with
+        several of its images, as the right place is, so voting cannot trivially outvote it.
+    """
+
+    p: float = 0.7
+    k: int = 25
+    obs_every: int = 2
+    obs_offset: int = 0
+    true_noise: float = 1.0
+    near_miss_frac: float = 0.3
+    near_miss_min: float = 1.5
+    near_miss_max: float = 5.0
+    confusable_frac: float = 0.5
+    far_min: float = 10.0
+    area_margin: float = 20.0
+    true_in_list: float = 0.8
+    true_rank_max: int = 5
+    wrong_cluster_frac: float = 0.3
+
+    def __post_init__(self) -> None:
+        for name in ("p", "near_miss_frac", "confusable_frac", "true_in_list", "wrong_cluster_frac"):
+            v = getattr(self, name)
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"SimConfig.{name} must be a probability in [0, 1], got {v!r}")
+        if self.k < 1 or self.obs_every < 1 or self.obs_offset < 0 or self.true_rank_max < 2:
+            raise ValueError("SimConfig: k >= 1, obs_every >= 1, obs_offset >= 0, true_rank_max >= 2 required")
+        if not 0 <= self.near_miss_min <= self.near_miss_max or self.far_min < 0 or self.true_noise < 0:
+            raise ValueError("SimConfig: need 0 <= near_miss_min <= near_miss_max, far_min >= 0, true_noise >= 0")
+
+
+def _far(rng: np.random.Generator, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, far_min: float) -> np.ndarray:
+    for _ in range(1000):
+        c = rng.uniform(lo, hi)
+        if np.linalg.norm(c - g) >= far_min:
+            return c
+    ang = rng.uniform(0, 2 * math.pi)  # box too small: put it on the far_min circle
+    return g + far_min * np.array([math.cos(ang), math.sin(ang)])
+
+
+def simulate_candidates(rng: np.random.Generator, truth: np.ndarray, places: np.ndarray, cfg: SimConfig,
+                        bounds: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, int]:
+    """One ranked candidate list (k, 2) for the true position ``truth``.
+
+    Parameters
+    ----------
+    rng : random generator (all randomness comes from it).
+    truth : (2,) true position.
+    places : (M, 2) confusable places (other ground-truth points; those within ``true_noise`` +
+        1 m of the truth are ignored).
+    cfg : simulation parameters.
+    bounds : (lo (2,), hi (2,)) box for random far positions.
+
+    Returns
+    -------
+    candidates (k, 2) and the 0-based rank of the right place (-1 if absent).
+    """
+    g = np.asarray(truth, dtype=np.float64)
+    places = np.asarray(places, dtype=np.float64).reshape(-1, 2)
+    conf = places[np.linalg.norm(places - g, axis=1) > cfg.true_noise + 1.0]
+    lo, hi = bounds
+
+    def right() -> np.ndarray:
+        return g + rng.normal(0.0, cfg.true_noise, 2)
+
+    def wrong() -> np.ndarray:
+        if len(conf) and rng.random() < cfg.confusable_frac:
+            return conf[rng.integers(len(conf))] + rng.normal(0.0, cfg.true_noise, 2)
+        return _far(rng, g, lo, hi, cfg.far_min)
+
+    def lower() -> np.ndarray:
+        if rng.random() < cfg.near_miss_frac:
+            ang = rng.uniform(0, 2 * math.pi)
+            r = rng.uniform(cfg.near_miss_min, cfg.near_miss_max)
+            return g + r * np.array([math.cos(ang), math.sin(ang)])
+        return wrong()
+
+    cands = np.empty((cfg.k, 2))
+    true_rank = -1
+    wrong_place: np.ndarray | None = None
+    if rng.random() < cfg.p:
+        cands[0], true_rank = right(), 0
+    else:
+        cands[0] = wrong_place = wrong()
+    for r in range(1, cfg.k):
+        if wrong_place is not None and rng.random() < cfg.wrong_cluster_frac:
+            ang = rng.uniform(0, 2 * math.pi)  # another reference image of the wrong place
+            cands[r] = wrong_place + rng.uniform(0.0, cfg.near_miss_max) * np.array([math.cos(ang), math.sin(ang)])
+        else:
+            cands[r] = lower()
+    if true_rank < 0 and cfg.k > 1 and rng.random() < cfg.true_in_list:
+        true_rank = int(rng.integers(1, min(cfg.true_rank_max, cfg.k)))
+        cands[true_rank] = right()
+    return cands, true_rank
+
+
+def _split(n_points: int, cfg: SimConfig) -> tuple[np.ndarray, np.ndarray]:
+    obs = np.arange(cfg.obs_offset, n_points, cfg.obs_every)
+    held = np.setdiff1d(np.arange(n_points), obs)
+    if len(obs) == 0 or len(held) == 0:
+        raise ValueError(f"semi-real split of {n_points} ground-truth points leaves no observation or no "
+                         f"held-out point (obs_every={cfg.obs_every}, obs_offset={cfg.obs_offset})")
+    return obs, held
+
+
+def simulate_observations(gt_points: np.ndarray, cfg: SimConfig, seed: int) -> tuple[list[Observation], np.ndarray]:
+    """Candidate lists at the observation points of ``gt_points`` (P, 3) ``[t, east, north]``.
+
+    Returns the observations (time-keyed) and the rank of the right place in each (-1 absent).
+    """
+    gt = np.asarray(gt_points, dtype=np.float64)
+    obs_idx, _ = _split(len(gt), cfg)
+    rng = np.random.default_rng(seed)
+    places = np.unique(gt[:, 1:3], axis=0)
+    lo = gt[:, 1:3].min(axis=0) - cfg.area_margin
+    hi = gt[:, 1:3].max(axis=0) + cfg.area_margin
+    out, ranks = [], []
+    for j in obs_idx:
+        c, r = simulate_candidates(rng, gt[j, 1:3], places, cfg, (lo, hi))
+        out.append(Observation(c, t=float(gt[j, 0])))
+        ranks.append(r)
+    return out, np.asarray(ranks, dtype=np.int64)
+
+
+@dataclass
+class TrimmedPDR:
+    """The steps of a PDR result after a start time, re-anchored at a start position."""
+
+    step_t: np.ndarray
+    length: np.ndarray
+    heading: np.ndarray
+    heading_var: np.ndarray
+    xy: np.ndarray
+    start_t: float
+
+
+def trim_pdr(pdr: Any, start_t: float, start_xy: Sequence[float]) -> TrimmedPDR:
+    """Keep the steps strictly after ``start_t`` and rebuild ``xy`` from ``start_xy``.
+
+    ``xy`` is re-accumulated as ``start + cumsum(L [cos psi, sin psi])`` (the PDR convention), so
+    pure dead reckoning from the known start is exactly the fusion's ``"none"`` mode.
+    """
+    t = np.asarray(pdr.step_t, dtype=np.float64)
+    keep = t > start_t
+    L = np.asarray(pdr.length, dtype=np.float64)[keep]
+    h = np.asarray(pdr.heading, dtype=np.float64)[keep]
+    hv = np.asarray(pdr.heading_var, dtype=np.float64)[keep]
+    s = np.asarray(start_xy, dtype=np.float64).reshape(2)
+    xy = np.vstack([s, s + np.cumsum(L[:, None] * np.c_[np.cos(h), np.sin(h)], axis=0)]) if len(L) else s[None]
+    return TrimmedPDR(t[keep], L, h, hv, xy, float(start_t))
+
+
+def _errors(res: FusionResult | TrimmedPDR, gt: np.ndarray, held: np.ndarray) -> np.ndarray:
+    if isinstance(res, TrimmedPDR):
+        t, xy = np.concatenate([[res.start_t], res.step_t]), res.xy
+    else:
+        t, xy = res.t, res.xy
+    return position_errors(t, xy, gt[held, 0], gt[held, 1:3])
+
+
+def run_semireal(pdr_by_name: Mapping[str, Any], gt_points: np.ndarray, sim: SimConfig, fusion: FusionConfig,
+                 seeds: Sequence[int], fused_base: str = "MDR-PDR", keep_trajectories: bool = False) -> dict[str, Any]:
+    """Run the ablation over seeds.
+
+    Parameters
+    ----------
+    pdr_by_name : ``{"PDR": result_without_mdr, "MDR-PDR": result_with_mdr}`` (PDRResult-like; any
+        subset; every entry is scored as a no-vision baseline).
+    gt_points : (P, 3) ``[t, east, north]``.
+    sim : candidate simulation.
+    fusion : fusion parameters (``mode`` is overridden per method).
+    seeds : random seeds of the candidate simulation.
+    fused_base : which PDR result the PDR-VPR methods fuse.
+    keep_trajectories : also return the seed-0 trajectories (for plots).
+
+    Returns
+    -------
+    dict with ``"methods"`` {name: {"p75_per_seed", "p75_mean", "p75_std", "p75_pooled",
+    "pooled": summary, "errors": pooled errors}}, ``"held_out"`` indices, ``"obs_points"``,
+    ``"rank1_correct_rate"``, ``"ges_accept_rate"`` ...
+    """
+    gt = np.asarray(gt_points, dtype=np.float64)
+    if gt.ndim != 2 or gt.shape[1] != 3 or len(gt) < 2:
+        raise ValueError(f"run_semireal: gt_points must be (P >= 2, 3) [t, east, north], got {gt.shape}")
+    if fused_base not in pdr_by_name:
+        raise ValueError(f"run_semireal: fused_base {fused_base!r} not among {list(pdr_by_name)}")
+    obs_idx, held = _split(len(gt), sim)
+    t0, start = float(gt[0, 0]), gt[0, 1:3]
+    trimmed = {name: trim_pdr(r, t0, start) for name, r in pdr_by_name.items()}
+    errs: dict[str, list[np.ndarray]] = {name: [] for name in trimmed}
+    errs.update({m: [] for m in _FUSION_MODE})
+    trajectories: dict[str, np.ndarray] = {}
+    for name, tr in trimmed.items():
+        e = _errors(tr, gt, held)
+        errs[name] = [e] * len(seeds)
+        trajectories[name] = tr.xy
+    rank1, accepted_any, used_true = [], [], []
+    for si, seed in enumerate(seeds):
+        obs, true_rank = simulate_observations(gt, sim, int(seed))
+        rank1.append(np.mean(true_rank == 0))
+        for m, mode in _FUSION_MODE.items():
+            res = fuse(trimmed[fused_base], obs, dataclasses.replace(fusion, mode=mode), start_t=t0)
+            errs[m].append(_errors(res, gt, held))
+            if mode == "ges":
+                applied = res.obs_step >= 0
+                accepted_any.append(np.mean(res.used_rank[applied] >= 0) if applied.any() else 0.0)
+                ok = res.used_rank >= 0
+                used_true.append(np.mean(res.used_rank[ok] == true_rank[ok]) if ok.any() else float("nan"))
+            if si == 0 and keep_trajectories:
+                trajectories[m] = res.xy
+    methods = {}
+    for name, lst in errs.items():
+        per_seed = np.array([percentile(e, 75.0) for e in lst])
+        pooled = np.concatenate(lst)
+        methods[name] = {"p75_per_seed": per_seed.tolist(), "p75_mean": float(per_seed.mean()),
+                         "p75_std": float(per_seed.std(ddof=1)) if len(per_seed) > 1 else 0.0,
+                         "p75_pooled": percentile(pooled, 75.0), "pooled": summarize(pooled),
+                         "errors": pooled.tolist()}
+    out: dict[str, Any] = {
+        "p": sim.p, "seeds": [int(s) for s in seeds], "methods": methods,
+        "obs_points": obs_idx.tolist(), "held_out": held.tolist(),
+        "rank1_correct_rate": float(np.mean(rank1)),
+        "ges_accept_rate": float(np.mean(accepted_any)),
+        "ges_used_right_place_rate": float(np.nanmean(used_true)) if used_true else float("nan"),
+        "num_steps": {k: int(len(v.length)) for k, v in trimmed.items()},
+    }
+    if keep_trajectories:
+        out["trajectories"] = trajectories
+    return out
+
+
+def sweep_p(pdr_by_name: Mapping[str, Any], gt_points: np.ndarray, sim: SimConfig, fusion: FusionConfig,
+            seeds: Sequence[int], ps: Sequence[float]) -> dict[float, dict[str, Any]]:
+    """:func:`run_semireal` for each rank-1 probability in ``ps``."""
+    return {float(p): run_semireal(pdr_by_name, gt_points, dataclasses.replace(sim, p=float(p)), fusion, seeds)
+            for p in ps}
+
+
+def markdown_table(results_by_p: Mapping[float, Mapping[str, Any]]) -> str:
+    """Markdown table: rows = methods, columns = p; cells ``mean ± std`` of the per-seed 75th percentile."""
+    ps = list(results_by_p)
+    names = list(next(iter(results_by_p.values()))["methods"])
+    nseeds = len(next(iter(results_by_p.values()))["seeds"])
+    head = "| method | " + " | ".join(f"p = {p:g}" for p in ps) + " |"
+    sep = "|---|" + "---|" * len(ps)
+    rows = [head, sep]
+    for n in names:
+        cells = []
+        for p in ps:
+            m = results_by_p[p]["methods"][n]
+            cells.append(f"{m['p75_mean']:.2f} ± {m['p75_std']:.2f}")
+        rows.append(f"| {n} | " + " | ".join(cells) + " |")
+    rows.append("")
+    rows.append(f"75th-percentile horizontal error (m) at held-out points, mean ± std over {nseeds} seeds.")
+    return "\n".join(rows)
+
+
+def run_recording(recording: str | Path, output: str | Path | None, fusion: FusionConfig, sim: SimConfig,
+                  seeds: int | Sequence[int] = 20, ps: Sequence[float] = (0.5, 0.7, 0.9),
+                  pdr_overrides: Mapping[str, Any] | None = None, plots: bool = True) -> dict[str, Any]:
+    """End-to-end semi-real ablation on a recording with ground-truth points.
+
+    Loads the recording (``src.imu.loader.load_recording``), runs PDR with and without MDR
+    (``src.pdr.pipeline.run_pdr``), runs :func:`run_semireal` at ``sim.p`` and the sweep over
+    ``ps``, and (if ``output`` is given) writes ``ablation.json``, ``error_cdf.png`` and
+    ``trajectories.png`` there.
+
+    Returns the JSON-able report (also containing the markdown table under ``"table"``).
+    """
+    from src.imu.loader import load_recording
+    from src.pdr.pipeline import PDRConfig, run_pdr
+    from src.utils.errors import DataError
+
+    rec = load_recording(recording)
+    if rec.gt_points is None or len(rec.gt_points) < 3:
+        raise DataError(recording, "no ground-truth points (need >= 3 for the semi-real ablation)")
+    base = PDRConfig(**dict(pdr_overrides or {}))
+    pdrs = {"PDR": run_pdr(rec, dataclasses.replace(base, use_mdr=False)),
+            "MDR-PDR": run_pdr(rec, dataclasses.replace(base, use_mdr=True))}
+    seed_list = list(range(seeds)) if isinstance(seeds, int) else [int(s) for s in seeds]
+    gt = np.asarray(rec.gt_points, dtype=np.float64)
+    main = run_semireal(pdrs, gt, sim, fusion, seed_list, keep_trajectories=True)
+    sweep = sweep_p(pdrs, gt, sim, fusion, seed_list, [p for p in ps if float(p) != float(sim.p)])
+    sweep[float(sim.p)] = {k: v for k, v in main.items() if k != "trajectories"}
+    sweep = dict(sorted(sweep.items()))
+    table = markdown_table(sweep)
+    report: dict[str, Any] = {
+        "recording": str(recording), "name": rec.name, "gt_points": len(gt),
+        "fusion": dataclasses.asdict(fusion), "sim": dataclasses.asdict(sim),
+        "main": {k: v for k, v in main.items() if k != "trajectories"},
+        "sweep": {f"{p:g}": {"methods": {n: {kk: vv for kk, vv in m.items() if kk != "errors"}
+                                         for n, m in r["methods"].items()},
+                             "rank1_correct_rate": r["rank1_correct_rate"], "ges_accept_rate": r["ges_accept_rate"]}
+                  for p, r in sweep.items()},
+        "table": table,
+        "pdr_distance_m": {k: float(np.sum(v.length)) for k, v in pdrs.items()},
+        "pdr_steps": {k: int(len(v.length)) for k, v in pdrs.items()},
+        "gt_steps": rec.gt_steps, "gt_distance_m": rec.gt_distance,
+    }
+    if output is not None:
+        from src.localization.plots import plot_error_cdf, plot_trajectories
+        from src.utils.io import atomic_write_json
+
+        out = Path(output)
+        if plots:
+            errs = {n: np.asarray(m["errors"]) for n, m in main["methods"].items() if n in CDF_METHODS}
+            report["cdf_png"] = str(plot_error_cdf(
+                errs, out / "error_cdf.png",
+                title=f"{rec.name}: errors at held-out points, p = {sim.p:g}, {len(seed_list)} seeds"))
+            report["trajectory_png"] = str(plot_trajectories(
+                main["trajectories"], out / "trajectories.png", gt_xy=gt[:, 1:3],
+                observations_xy=gt[main["obs_points"], 1:3], title=f"{rec.name} (seed {seed_list[0]})"))
+        report["json"] = str(out / "ablation.json")
+        atomic_write_json(out / "ablation.json", report)
+    return report
