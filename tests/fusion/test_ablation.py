@@ -13,7 +13,7 @@ from src.fusion.kalman import FusionConfig
 from ._synth import make_pdr
 
 REPO = Path(__file__).resolve().parents[2]
-IPIN = REPO / "../shared/data/imu/ipin2023"
+IPIN = REPO / "../shared/data/imu/ipin2023/IPIN2023_T3_TrainingTrial01_repetition01.txt"
 
 
 def _walk(n=300, seed=0):
