@@ -50,10 +50,10 @@ class RecallAtN(Metric):
         if correct.shape[1] == 0:
             self.total += correct.shape[0]
             return
-        # first hit rank per query (K if none): hit@N <=> first < N
+        # 0-based rank of the first hit per query (a huge sentinel if none): hit@N <=> first < N
         any_hit = correct.any(1)
-        first = torch.where(any_hit, correct.int().argmax(1), torch.full_like(any_hit, correct.shape[1],
-                                                                              dtype=torch.long))
+        never = torch.full(any_hit.shape, torch.iinfo(torch.long).max, dtype=torch.long, device=correct.device)
+        first = torch.where(any_hit, correct.int().argmax(1), never)
         ns = torch.as_tensor(self.ns, device=first.device)
         self.hits += (first[None, :] < ns[:, None]).sum(1)
         self.total += correct.shape[0]
