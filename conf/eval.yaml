@@ -20,6 +20,6 @@ device: auto                # auto | cpu | cuda
 recall_ns: [1, 5, 10, 20, 25]
 # PCA-whitening fitted on the training database descriptors (null = off)
 pca_dim: null
-search: exact               # exact | ivf | hnsw
+search: auto                # exact search backend: auto (blocked torch) | torch | numpy | faiss
 on_error: raise             # corrupt image: raise | skip
 log_tensorboard: true

@@ -19,7 +19,7 @@ from omegaconf import DictConfig
 
 from src.utils.errors import DataError
 from src.utils.io import atomic_write_json, atomic_write_text
-from src.utils.runtime import cli_errors, stage
+from src.utils.runtime import cli_errors, require_values, stage
 
 
 def _device(name: str) -> torch.device:
@@ -32,6 +32,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     from src.models.place_model import load_place_model
     from src.retrieval.evaluation import evaluate_source, recall_table_markdown
 
+    require_values(cfg)
     timings: dict[str, float] = {}
     ckpt = Path(str(cfg.ckpt_path))
     if not ckpt.is_file():
@@ -56,7 +57,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
                                  ns=tuple(cfg.recall_ns), pca_fit_source=pca_source,
                                  pca_dim=cfg.get("pca_dim"), query_resize=cfg.get("query_resize"),
                                  on_error=str(cfg.on_error), device=_device(cfg.device),
-                                 num_workers=int(cfg.num_workers), search=str(cfg.search))
+                                 num_workers=int(cfg.num_workers), backend=str(cfg.search))
     hp = torch.load(ckpt, map_location="cpu", weights_only=False).get("hyper_parameters", {})
     backbone = (hp.get("model_cfg") or {}).get("backbone", {}).get("name", "model")
     name = f"{backbone}"

@@ -3,6 +3,7 @@
 # For Pitts250k point mat_name at pitts250k.
 name: pitts30k
 root: ???
+expected_layout: "root/datasets/pitts30k_{train,val,test}.mat, database images under root/, queries under root/queries_real/"
 mat_name: pitts30k
 prepare: null
 splits:

@@ -3,6 +3,7 @@
 # day / sunset / night and the 12 cutouts of a panorama are merged by non-max suppression.
 name: tokyo247
 root: ???
+expected_layout: "root/datasets/tokyo247.mat, database cutouts (.png) under root/, queries under root/query/"
 prepare: null
 splits:
   test:

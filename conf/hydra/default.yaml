@@ -9,3 +9,6 @@ job:
   config:
     override_dirname:
       exclude_keys: [ckpt_path, paths.root_dir, paths.log_dir, paths.data_dir, paths.cache_dir]
+callbacks:
+  combine_results:
+    _target_: src.utils.hydra_callbacks.CombineResults

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset
 
-from src.data.images import ImageListDataset, make_transform
+from src.data.images import ImageListDataset, collate_skip_none, make_transform
 from src.data.sources import PlaceSource
 from src.data.triplets import TripletMiner
 from src.retrieval.ground_truth import positives_within
@@ -34,14 +34,6 @@ class _IndexDataset(Dataset):
 
 def _collate_indices(batch: list) -> torch.Tensor:
     return torch.as_tensor(batch, dtype=torch.long)
-
-
-def _drop_failed(batch: list) -> Any:
-    """Collate that drops items a skipping dataset could not read (returned as ``None``)."""
-    batch = [b for b in batch if b is not None]
-    if not batch:
-        return None
-    return torch.utils.data.default_collate(batch)
 
 
 class VPRDataModule(L.LightningDataModule):
@@ -113,7 +105,7 @@ class VPRDataModule(L.LightningDataModule):
         src = self.source(split)
         ds = self.image_dataset(src.db_paths + src.q_paths, train=False)
         return DataLoader(ds, batch_size=self.eval_batch_size, shuffle=False, num_workers=self.num_workers,
-                          collate_fn=_drop_failed, persistent_workers=False)
+                          collate_fn=collate_skip_none, persistent_workers=False)
 
     # ------------------------------------------------------------------ Lightning hooks
     def train_dataloader(self) -> DataLoader:

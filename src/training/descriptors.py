@@ -19,7 +19,8 @@ class ThreadedImageLoader:
         self.threads = max(1, int(threads))
         self._pool: ThreadPoolExecutor | None = None
 
-    def load(self, paths: Sequence[str]) -> torch.Tensor:
+    def load(self, paths: Sequence[str]) -> list[torch.Tensor | None]:
+        """Images of ``paths`` in order; ``None`` for an image a skipping dataset could not read."""
         ds = self.dataset_factory(list(paths))
         if self.threads == 1:
             items = [ds[i] for i in range(len(ds))]
@@ -27,7 +28,7 @@ class ThreadedImageLoader:
             if self._pool is None:
                 self._pool = ThreadPoolExecutor(self.threads)
             items = list(self._pool.map(ds.__getitem__, range(len(ds))))
-        return torch.stack([it[0] if isinstance(it, (tuple, list)) else it for it in items])
+        return [None if it is None else (it[0] if isinstance(it, (tuple, list)) else it) for it in items]
 
     def __getstate__(self):  # the pool cannot be pickled (ddp_spawn); it is recreated lazily
         state = self.__dict__.copy()
@@ -51,7 +52,12 @@ def extract(model: torch.nn.Module, loader: torch.utils.data.DataLoader, num_ite
 
         it = tqdm(loader, desc=progress, leave=False, dynamic_ncols=True)
     try:
-        for images, index in it:
+        for batch in it:
+            if batch is None:  # every image of the batch was unreadable (skip mode)
+                continue
+            images, index = batch
+            if isinstance(images, list):
+                raise RuntimeError("images of different sizes in one batch: set an image_size")
             images = images.to(device, non_blocking=True)
             if channels_last:
                 images = images.contiguous(memory_format=torch.channels_last)

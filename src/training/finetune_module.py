@@ -58,6 +58,7 @@ class FinetuneModule(L.LightningModule):
         self._cache: torch.Tensor | None = None
         self._since_refresh = 0
         self._refresh_seconds: list[float] = []
+        self.skipped_train_images = 0
         self._loader: ThreadedImageLoader | None = None
         self._eval_buffers: dict[str, dict[str, torch.Tensor]] = {}
         self.test_results: dict[str, Any] = {}
@@ -123,13 +124,25 @@ class FinetuneModule(L.LightningModule):
             # so that DDP ranks stay in step
             return sum(p.sum() * 0.0 for p in self.model.parameters() if p.requires_grad)
         src = self.dm.source("train")
-        paths, counts = [], []
+        flat = []
         for t in triplets:
-            paths.append(src.q_paths[t.query])
-            paths.append(src.db_paths[t.positive])
-            paths.extend(src.db_paths[i] for i in t.negatives)
-            counts.append(len(t.negatives))
-        images = self._image_loader().load(paths).to(self.device)
+            flat.append(src.q_paths[t.query])
+            flat.append(src.db_paths[t.positive])
+            flat.extend(src.db_paths[i] for i in t.negatives)
+        loaded = self._image_loader().load(flat)
+        images, counts, pos = [], [], 0
+        for t in triplets:  # drop unreadable images (skip mode): a triplet needs q, p and >= 1 negative
+            q_img, p_img = loaded[pos], loaded[pos + 1]
+            negs = [im for im in loaded[pos + 2: pos + 2 + len(t.negatives)] if im is not None]
+            pos += 2 + len(t.negatives)
+            if q_img is None or p_img is None or not negs:
+                continue
+            images.extend([q_img, p_img, *negs])
+            counts.append(len(negs))
+        self.skipped_train_images += sum(im is None for im in loaded)
+        if not counts:
+            return sum(p.sum() * 0.0 for p in self.model.parameters() if p.requires_grad)
+        images = torch.stack(images).to(self.device)
         if self.hparams.channels_last:
             images = images.contiguous(memory_format=torch.channels_last)
         desc = self.model(images)
@@ -142,9 +155,12 @@ class FinetuneModule(L.LightningModule):
         neg_mask[starts + 1] = False
         n = desc[neg_mask.to(desc.device)]
         loss = triplet_margin_sq(q, p, n, counts, margin=self.margin)
-        self.log("train/loss", loss, on_step=True, on_epoch=True, prog_bar=True, batch_size=len(triplets))
+        self.log("train/loss", loss, on_step=True, on_epoch=True, prog_bar=True, batch_size=len(counts))
         self.log("train/negatives_per_query", float(np.mean(counts)), on_step=False, on_epoch=True,
-                 batch_size=len(triplets))
+                 batch_size=len(counts))
+        if self.skipped_train_images:
+            self.log("train/skipped_images", float(self.skipped_train_images), on_step=False, on_epoch=True,
+                     reduce_fx="max", batch_size=len(counts))
         return loss
 
     # ------------------------------------------------------------------ evaluation

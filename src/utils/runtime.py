@@ -46,6 +46,23 @@ def stage(name: str, timings: dict[str, float] | None = None, echo: bool = True)
         print(f"[stage] {name} done in {dt:.1f} s", flush=True)
 
 
+def require_values(cfg: DictConfig) -> None:
+    """Fail with one clear line when a mandatory value (``???``) is not set, e.g. a dataset root.
+
+    Where the data config documents its layout (``data.expected_layout``) the message shows it.
+    """
+    missing = sorted(OmegaConf.missing_keys(cfg))
+    missing = [m for m in missing if not m.startswith("hydra.")]
+    if not missing:
+        return
+    key = missing[0]
+    hint = ""
+    if key.startswith("data.") and cfg.get("data") is not None and cfg.data.get("expected_layout"):
+        hint = f" (expected layout: {cfg.data.expected_layout})"
+    raise DataError(None, f"config value '{key}' is required but not set; pass it on the command line, "
+                          f"e.g. {key}=/path/to/dataset{hint}")
+
+
 def to_dict(cfg: DictConfig | dict | None) -> dict:
     if cfg is None:
         return {}

@@ -1,0 +1,44 @@
+"""Shared test fixtures: Hydra config composition and the tiny synthetic city."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+import torch
+
+REPO = Path(__file__).resolve().parents[1]
+CONF = REPO / "conf"
+SHARED = (REPO / ".." / "shared").resolve()
+
+torch.set_num_threads(min(2, os.cpu_count() or 1))
+
+
+def compose_cfg(config_name: str, overrides: list[str], root: Path):
+    """Compose a root config as the CLI would, with paths under ``root`` and HydraConfig set."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import open_dict
+
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose(config_name=config_name, overrides=overrides, return_hydra_config=True)
+    HydraConfig().set_config(cfg)
+    with open_dict(cfg):
+        cfg.paths.root_dir = str(root)
+        cfg.paths.output_dir = str(root / "out")
+        cfg.paths.data_dir = str(root / "data")
+        cfg.paths.cache_dir = str(root / "cache")
+        cfg.paths.log_dir = str(root / "logs")
+    return cfg
+
+
+@pytest.fixture(scope="session")
+def tiny_city(tmp_path_factory) -> Path:
+    """The `tiny` synthetic city, generated once per test session."""
+    from src.data.synthetic import prepare
+
+    root = tmp_path_factory.mktemp("city") / "tiny_seed0"
+    prepare(root=root, preset="tiny", seed=0)
+    return root

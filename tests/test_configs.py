@@ -1,0 +1,65 @@
+"""Every config option composes; unknown options fail with Hydra's list of valid ones."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+from omegaconf import OmegaConf
+
+from tests.conftest import CONF, REPO, compose_cfg
+
+
+def _options(group: str) -> list[str]:
+    return sorted(p.stem for p in (CONF / group).glob("*.yaml"))
+
+
+GROUPS = ["backbone", "aggregator", "data", "task", "trainer", "logger", "callbacks", "debug", "experiment"]
+
+
+@pytest.mark.parametrize("group,option", [(g, o) for g in GROUPS for o in _options(g)])
+def test_every_option_composes(group, option, tmp_path):
+    overrides = [f"{group}={option}"]
+    if group == "task" and option == "pretrain":
+        overrides.append("data=synthetic")
+    cfg = compose_cfg("train", overrides, tmp_path)
+    # resolve everything except mandatory dataset roots left as ??? on purpose
+    container = OmegaConf.to_container(cfg, resolve=True, throw_on_missing=False)
+    assert container["task"]["name"] in ("finetune", "pretrain")
+    assert "_target_" in container["backbone"] and "_target_" in container["trainer"]
+
+
+@pytest.mark.parametrize("name", ["eval", "demo"])
+def test_other_root_configs_compose(name, tmp_path):
+    overrides = ["ckpt_path=x.ckpt"] if name == "eval" else []
+    cfg = compose_cfg(name, overrides, tmp_path)
+    OmegaConf.to_container(cfg, resolve=True, throw_on_missing=False)
+
+
+def test_groups_mirror_code_modules():
+    # each backbone option names a buildable backbone; each data option has loaders with _target_
+    for opt in _options("backbone"):
+        cfg = OmegaConf.load(CONF / "backbone" / f"{opt}.yaml")
+        assert cfg.name == opt
+    for opt in _options("data"):
+        cfg = OmegaConf.load(CONF / "data" / f"{opt}.yaml")
+        for split in (cfg.get("splits") or {}).values():
+            assert split._target_.startswith("src.data.sources.")
+
+
+def test_unknown_option_lists_valid_options():
+    proc = subprocess.run([sys.executable, "-m", "src.train", "backbone=foo"], cwd=REPO,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode != 0
+    err = proc.stderr
+    assert "Could not find 'backbone/foo'" in err
+    for opt in ("msgc", "vgg16", "alexnet", "mobilenetv3", "ghostnet"):
+        assert opt in err
+
+
+def test_missing_dataset_root_is_one_clear_line(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "src.train", "data=pitts30k", f"paths.root_dir={tmp_path}",
+                           "logger=csv"], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last.startswith("error:") and "data.root" in last
