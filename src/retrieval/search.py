@@ -37,7 +37,8 @@ def _topk_torch(q: torch.Tensor, db: torch.Tensor, k: int, q_block: int, db_bloc
     m, n = q.shape[0], db.shape[0]
     out_d = torch.empty((m, k), dtype=torch.float32, device=q.device)
     out_i = torch.empty((m, k), dtype=torch.int64, device=q.device)
-    db_sq = (db * db).sum(1)
+    # squared norms without a database-sized temporary ((db * db).sum(1) would allocate one)
+    db_sq = torch.linalg.vector_norm(db, dim=1).square_()
     for qs in range(0, m, q_block):
         qb = q[qs:qs + q_block]
         qb_sq = (qb * qb).sum(1, keepdim=True)
