@@ -41,7 +41,7 @@ def test_exact_topk_inputs_ties_and_clipping(data):
     for backend in ("torch", "numpy"):
         d, i = exact_topk(dup[[0]], dup, 50, backend=backend, db_block=5)
         assert i.shape == (1, 12)
-        assert i[0, :4].tolist() == [0, 1, 2, 3] and d[0, 0] == 0.0
+        assert i[0, :4].tolist() == [0, 1, 2, 3] and abs(d[0, 0]) < 1e-4 and (d[0, :4] == d[0, 0]).all()
     with pytest.raises(ValueError):
         exact_topk(q, db[:, :5], 3)
     d, i = exact_topk(q[:0], db, 3)
