@@ -140,7 +140,8 @@ def _count_with_positives(source: Any) -> int:
 
 def evaluate_descriptors(q_desc: np.ndarray, db_desc: np.ndarray, source: Any, ns: Sequence[int] = DEFAULT_NS,
                          use_nms: bool = True, backend: str = "auto", q_valid: np.ndarray | None = None,
-                         db_valid: np.ndarray | None = None, k_keep: int | None = None) -> dict[str, Any]:
+                         db_valid: np.ndarray | None = None, k_keep: int | None = None,
+                         return_distances: bool = False) -> dict[str, Any]:
     """Recall@N of precomputed descriptors on ``source`` (a PlaceSource).
 
     Parameters
@@ -152,13 +153,15 @@ def evaluate_descriptors(q_desc: np.ndarray, db_desc: np.ndarray, source: Any, n
         panorama (Tokyo 24/7 protocol).
     q_valid, db_valid : masks of descriptors that exist (default: finite rows).
     k_keep : length of the stored prediction lists (default ``max(ns)``).
+    return_distances : also return the (M, K) float32 squared descriptor distances.
 
     Returns
     -------
     dict with ``recall`` {"R@N": %}, ``recall_by_condition`` {cond: {...}} or None, ``num_queries``,
     ``num_db``, ``num_queries_with_positives``, ``skipped`` {"db", "queries"}, ``timing``
-    {"search_s"}, ``predictions`` (M, K) int64 (``-1`` = none), ``distances`` (M, K) float32,
-    ``correct`` (M, K) bool.
+    {"search_s"}, ``predictions`` (M, K) int64 (``-1`` = none), ``correct`` (M, K) bool and, with
+    ``return_distances``, ``distances`` (M, K) float32 (``inf`` = none). The arrays are not
+    JSON material: write results with :func:`save_results_json`, which leaves them out.
     """
     ns = tuple(int(n) for n in ns)
     q_desc = np.asarray(q_desc, dtype=np.float32)
@@ -190,7 +193,7 @@ def evaluate_descriptors(q_desc: np.ndarray, db_desc: np.ndarray, source: Any, n
     by_cond = None
     if source.q_conditions is not None:
         by_cond = recall_by_group(correct[qi], [source.q_conditions[j] for j in qi], ns)
-    return {
+    out = {
         "name": source.name,
         "recall": recall,
         "recall_by_condition": by_cond,
@@ -201,9 +204,11 @@ def evaluate_descriptors(q_desc: np.ndarray, db_desc: np.ndarray, source: Any, n
         "nms": pano is not None,
         "timing": {"search_s": search_s},
         "predictions": pred,
-        "distances": dist,
         "correct": correct,
     }
+    if return_distances:
+        out["distances"] = dist
+    return out
 
 
 def evaluate_source(model: Callable, source: Any, image_size: Sequence[int] | None = None, batch_size: int = 32,
@@ -257,8 +262,9 @@ def evaluate_source(model: Callable, source: Any, image_size: Sequence[int] | No
     res = evaluate_descriptors(q_desc, db_desc, source, ns=ns, use_nms=use_nms, backend=backend,
                                q_valid=q_ok, db_valid=db_ok)
     res["timing"] = {**timing, **res["timing"]}
-    res["image_size"] = None if image_size is None else list(image_size)
-    res["query_resize"] = query_resize if not isinstance(query_resize, tuple) else list(query_resize)
+    res["image_size"] = None if image_size is None else [int(v) for v in image_size]
+    res["query_resize"] = (query_resize if query_resize is None or isinstance(query_resize, (int, str))
+                           else [int(v) for v in query_resize])
     return res
 
 

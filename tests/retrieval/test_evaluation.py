@@ -37,7 +37,12 @@ def test_evaluate_source_recall_and_conditions(colour_source, mean_colour_model)
     assert res["predictions"].shape == (8, 5) and res["correct"].shape == (8, 5)
     # top-3 of query 2 (place 1) are the three place-1 images
     assert sorted(res["predictions"][2, :3].tolist()) == [3, 4, 5]
-    assert set(res["timing"]) == {"extract_db_s", "extract_q_s", "search_s"}
+    assert set(res["timing"]) == {"extract_db_s", "extract_q_s", "search_s"} and "distances" not in res
+    # queries resized differently from the database (list as Hydra passes it; long side as for Tokyo)
+    for qr in ([6, 6], 10, "model"):
+        r = evaluate_source(mean_colour_model, colour_source, image_size=(8, 8), ns=(1,), query_resize=qr,
+                            progress=False)
+        assert r["recall"]["R@1"] == 87.5 and r["query_resize"] == qr
 
 
 def test_evaluate_descriptors_with_panorama_nms():
@@ -48,8 +53,10 @@ def test_evaluate_descriptors_with_panorama_nms():
     q_desc[0, [6, 7, 0, 3]] = [1.0, 0.9, 0.8, 0.7]  # nearest: far pano cutouts first, then 0, 3
     src = PlaceSource("pano", [f"{i}.png" for i in range(9)], ["q.jpg"], utm_db, np.array([[3.0, 0.0]]),
                       db_panorama=np.repeat([0, 1, 2], 3))
-    res = evaluate_descriptors(q_desc, db_desc, src, ns=(1, 2, 3))
+    res = evaluate_descriptors(q_desc, db_desc, src, ns=(1, 2, 3), return_distances=True)
     assert res["nms"] and res["predictions"][0].tolist() == [6, 0, 3]  # one cutout per panorama
+    q_sq = 1.0 + 0.81 + 0.64 + 0.49  # ||q - e_j||^2 = ||q||^2 + 1 - 2 q_j
+    np.testing.assert_allclose(res["distances"][0], q_sq + 1 - 2 * np.array([1.0, 0.8, 0.7]), rtol=1e-5)
     assert res["recall"] == {"R@1": 0.0, "R@2": 100.0, "R@3": 100.0}
     plain = evaluate_descriptors(q_desc, db_desc, src, ns=(1, 2, 3), use_nms=False)
     assert plain["predictions"][0].tolist() == [6, 7, 0] and plain["recall"]["R@2"] == 0.0
