@@ -1,0 +1,194 @@
+"""PDRConfig: every threshold of the MDR-PDR pipeline, with where its default comes from."""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+import numpy as np
+
+__all__ = ["PDRConfig", "DEFAULT_WEINBERG_K", "MDRReference"]
+
+#: Default Weinberg constant for L = K (a_max - a_min)^(1/4), a = smoothed vertical specific force
+#: in m/s^2 (0.15 s sliding mean). Calibrated with :func:`src.pdr.step_length.calibrate_weinberg_k`
+#: on the IPIN 2023 T3 training trial 01 (surveyed polyline between the first and the last POSI
+#: point, 101.6 m; see benchmarks/bench_pdr.py and the tests). It is NOT fitted to the aymdi-loop walk,
+#: which is used as the held-out check. Literature values for this form are 0.41-0.55.
+DEFAULT_WEINBERG_K = 0.45
+
+
+@dataclass(frozen=True)
+class MDRReference:
+    """Reference field for the band-mode disturbance test.
+
+    Attributes
+    ----------
+    m_ref : float
+        Reference field magnitude, uT.
+    i_ref : float
+        Reference inclination (dip below the horizon), radians.
+    t0, t1 : float
+        Time interval the reference was learned from (NaN when given).
+    source : str
+        ``"static"``, ``"window"`` or ``"given"``.
+    """
+
+    m_ref: float
+    i_ref: float
+    t0: float = float("nan")
+    t1: float = float("nan")
+    source: str = "given"
+
+
+@dataclass
+class PDRConfig:
+    """Parameters of :func:`src.pdr.pipeline.run_pdr` (and :class:`src.pdr.online.StreamingPDR`).
+
+    Step detection (paper: sliding mean of window N, peaks above T_peak, at least T_time apart)
+        step_window_s : sliding-mean length; N = nearest odd number of samples (0.15 s -> 15 @ 100 Hz).
+        peak_threshold : T_peak on the smoothed |a|, m/s^2 (gravity ~9.81 + 0.7). Chosen from the
+            oxford traces' published count and the IPIN walk (insensitive on aymdi: 10.3-10.8 all
+            give 168).
+        min_step_interval_s : T_time; 0.35 s ~ 2.9 steps/s max (running cadence). Below 0.33 s
+            the front-pocket trace double-counts (heel strike + toe off).
+        max_stride_s : longest step interval whose samples are used for the Weinberg range and
+            the mean heading (the first step after a stop uses only this much history).
+    Step length (Weinberg)
+        weinberg_k : K (see :data:`DEFAULT_WEINBERG_K`); per user, calibrate with
+            :func:`src.pdr.step_length.calibrate_weinberg_k`.
+        vertical : ``"attitude"`` = vertical component of the specific force from the
+            orientation filter (needs a gyroscope); ``"magnitude"`` = |a| (fallback when there is no
+            gyroscope). ``"auto"`` picks ``attitude`` when a gyroscope is present.
+        step_length_rel_std : sigma_L / L for ``PDRResult.step_length_var`` (0.15).
+    Orientation (Madgwick MARG)
+        beta : gain after start-up, rad/s (0.1; Madgwick's 0.041 converges too slowly for a phone
+            in hand; imufusion's default gain 0.5 is a different parametrisation).
+        beta_init, init_s : larger gain for the first seconds (fast convergence from the e-compass).
+        forward_axis : device axis that points in the walking direction (Android y = top edge,
+            phone held in front); its horizontal projection defines the heading.
+    MDR (magnetic disturbance rejection)
+        use_mdr : False = ablation (alpha always 1).
+        mdr_mode : ``"band"`` (default) -- alpha = 1 iff |mean|m| - m_ref| < mdr_t_m and
+            |mean I - I_ref| < mdr_t_i; ``"paper"`` -- the paper's one-sided form, alpha = 1 iff
+            mean|m| < mdr_t_m and mean I < mdr_t_i (absolute thresholds, uT and degrees).
+        mdr_window_s : trailing averaging window of |m| and I (1 s).
+        mdr_t_m : band half-width (uT) in band mode, absolute bound in paper mode.
+        mdr_t_i_deg : band half-width (deg) in band mode, absolute bound in paper mode.
+        mdr_ref : how the band centre is obtained: ``"static"`` -- median over the first
+            stationary stretch of mdr_ref_window_s (gyro norm < mdr_static_gyr, within the first
+            mdr_ref_search_s; falls back to ``"window"``), ``"window"`` -- median over
+            [mdr_ref_t0, mdr_ref_t0 + mdr_ref_window_s] (default: the first seconds), ``"given"`` --
+            mdr_m_ref / mdr_i_ref_deg.
+    Heading
+        heading_mode : ``"absolute"`` (magnetometer + declination), ``"initial"`` (rotate so the
+            first step's heading is ``initial_heading``), ``"gt_segment"`` (rotate so the mean
+            heading of the steps between the first two ground-truth points matches that segment),
+            ``"auto"`` = absolute if a magnetometer is present, else initial.
+        declination_deg : magnetic declination, east positive (true azimuth = magnetic + D).
+        initial_heading : psi of the first step for ``"initial"`` (rad, CCW from east; default 0).
+        heading_average : heading of a step = circular mean over its samples (else the value at
+            the peak).
+    Yaw-variance model (PDRResult.heading_var)
+        gyro_noise : white-noise density, rad/s/sqrt(Hz).
+        gyro_bias_std : initial yaw-rate bias std, rad/s; gyro_bias_rw : bias random walk,
+            rad/s/sqrt(s).
+        mag_noise : magnetometer noise, uT; acc_noise : accelerometer noise incl. unmodelled
+            linear acceleration seen by the tilt estimate, m/s^2; mag_heading_floor_deg : residual
+            (undetected) disturbance of the magnetometer heading. Together:
+            R_mag = (mag_noise / B_h)^2 + (tan(I) acc_noise / g)^2 + floor^2.
+        mag_tau_s : time constant with which the filter pulls yaw to the magnetometer.
+        align_heading_std_deg : initial yaw std in the aligned heading modes.
+    Start
+        start : ``"auto"`` -- at the first ground-truth point (time and position) when the
+            recording has ``gt_points``, else at the first sample at (0, 0); ``"recording"``;
+            ``"gt"``.
+    """
+
+    # step detection
+    step_window_s: float = 0.15
+    peak_threshold: float = 10.4
+    min_step_interval_s: float = 0.35
+    max_stride_s: float = 1.5
+    # step length
+    weinberg_k: float = DEFAULT_WEINBERG_K
+    vertical: str = "auto"
+    step_length_rel_std: float = 0.15
+    # orientation
+    beta: float = 0.05
+    beta_init: float = 1.0
+    init_s: float = 1.0
+    forward_axis: tuple[float, float, float] = (0.0, 1.0, 0.0)
+    # MDR
+    use_mdr: bool = True
+    mdr_mode: str = "band"
+    mdr_window_s: float = 1.0
+    mdr_t_m: float = 5.0
+    mdr_t_i_deg: float = 10.0
+    mdr_hold_s: float = 2.0
+    mdr_paper_t_m: float | None = None
+    mdr_paper_t_i_deg: float | None = None
+    mdr_ref: str = "static"
+    mdr_m_ref: float | None = None
+    mdr_i_ref_deg: float | None = None
+    mdr_ref_window_s: float = 2.0
+    mdr_ref_t0: float | None = None
+    mdr_ref_search_s: float = 120.0
+    mdr_static_gyr: float = 0.25
+    # heading
+    heading_mode: str = "auto"
+    declination_deg: float = 0.0
+    initial_heading: float | None = None
+    heading_average: bool = True
+    # yaw-variance model
+    gyro_noise: float = 0.003
+    gyro_bias_std: float = 0.005
+    gyro_bias_rw: float = 1e-4
+    mag_noise: float = 0.5
+    acc_noise: float = 0.3
+    mag_heading_floor_deg: float = 5.0
+    mag_tau_s: float = 1.0
+    align_heading_std_deg: float = 3.0
+    # start
+    start: str = "auto"
+
+    def __post_init__(self) -> None:
+        self.forward_axis = tuple(float(v) for v in self.forward_axis)  # type: ignore[assignment]
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` for out-of-range or unknown options."""
+        def pos(name: str) -> None:
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
+                raise ValueError(f"PDRConfig.{name} must be > 0, got {v!r}")
+        for name in ("step_window_s", "peak_threshold", "min_step_interval_s", "max_stride_s", "weinberg_k",
+                     "beta", "mdr_window_s", "mdr_t_m", "mdr_t_i_deg", "mdr_ref_window_s", "mag_tau_s"):
+            pos(name)
+        choices = {"vertical": ("auto", "attitude", "magnitude"), "mdr_mode": ("band", "paper"),
+                   "mdr_ref": ("static", "window", "given"),
+                   "heading_mode": ("auto", "absolute", "initial", "gt_segment"),
+                   "start": ("auto", "recording", "gt")}
+        for name, ok in choices.items():
+            if getattr(self, name) not in ok:
+                raise ValueError(f"PDRConfig.{name} must be one of {ok}, got {getattr(self, name)!r}")
+        if self.mdr_ref == "given" and (self.mdr_m_ref is None or self.mdr_i_ref_deg is None):
+            raise ValueError("PDRConfig.mdr_ref='given' needs mdr_m_ref and mdr_i_ref_deg")
+        if len(self.forward_axis) != 3 or not np.linalg.norm(self.forward_axis) > 0:
+            raise ValueError(f"PDRConfig.forward_axis must be a non-zero 3-vector, got {self.forward_axis}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict (for JSON output)."""
+        d = asdict(self)
+        d["forward_axis"] = list(self.forward_axis)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "PDRConfig":
+        """Build from a mapping, ignoring ``_target_`` and rejecting unknown keys."""
+        names = {f.name for f in fields(cls)}
+        d = {k: v for k, v in dict(d).items() if k != "_target_"}
+        unknown = set(d) - names
+        if unknown:
+            raise ValueError(f"unknown PDRConfig fields: {sorted(unknown)}")
+        if "forward_axis" in d and d["forward_axis"] is not None:
+            d["forward_axis"] = tuple(d["forward_axis"])
+        return cls(**d)

@@ -1,0 +1,235 @@
+"""Glue between :class:`PDRConfig` and the numba kernel, shared by batch and streaming PDR.
+
+:class:`PDRCore` owns the parameter vector and the kernel state; :func:`learn_mdr_reference`
+finds the band-mode reference field. Both batch (:func:`src.pdr.pipeline.run_pdr`) and streaming
+(:class:`src.pdr.online.StreamingPDR`) go through these, which is what makes them agree exactly.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from src.pdr import kernel as K
+from src.pdr.config import MDRReference, PDRConfig
+from src.pdr.madgwick import ecompass_quaternion
+
+__all__ = ["PDRCore", "StepArrays", "learn_mdr_reference", "reference_ready", "odd_window", "G_STD"]
+
+G_STD = 9.80665
+
+
+def odd_window(seconds: float, fs: float) -> int:
+    """Number of samples nearest to ``seconds * fs``, forced odd and >= 1."""
+    n = max(1, int(round(seconds * fs)))
+    return n if n % 2 == 1 else n + 1
+
+
+@dataclass
+class StepArrays:
+    """Steps confirmed by the kernel (raw heading, before alignment)."""
+
+    idx: np.ndarray
+    weinberg_range: np.ndarray
+    length: np.ndarray
+    psi_raw: np.ndarray
+    var: np.ndarray
+
+    @staticmethod
+    def empty() -> "StepArrays":
+        z = np.zeros(0)
+        return StepArrays(np.zeros(0, dtype=np.int64), z, z.copy(), z.copy(), z.copy())
+
+    @staticmethod
+    def concat(parts: list["StepArrays"]) -> "StepArrays":
+        if not parts:
+            return StepArrays.empty()
+        return StepArrays(*(np.concatenate([getattr(p, f) for p in parts])
+                            for f in ("idx", "weinberg_range", "length", "psi_raw", "var")))
+
+    def __len__(self) -> int:
+        return int(self.idx.shape[0])
+
+
+def _dip(acc: np.ndarray, mag: np.ndarray) -> np.ndarray:
+    """Per-sample inclination (dip below the horizon, rad) from raw accelerometer and field."""
+    an = np.linalg.norm(acc, axis=1)
+    mn = np.linalg.norm(mag, axis=1)
+    s = -np.einsum("ij,ij->i", acc, mag) / np.maximum(an * mn, 1e-12)
+    return np.arcsin(np.clip(s, -1.0, 1.0))
+
+
+def reference_ready(t: np.ndarray, gyr: np.ndarray | None, cfg: PDRConfig, fs: float) -> bool:
+    """Whether the samples so far (a prefix of the recording) determine the MDR reference."""
+    if cfg.mdr_ref == "given":
+        return True
+    n_win = max(2, int(round(cfg.mdr_ref_window_s * fs)))
+    if cfg.mdr_ref == "window" or gyr is None:
+        t0 = t[0] if cfg.mdr_ref_t0 is None else cfg.mdr_ref_t0
+        i0 = int(np.searchsorted(t, t0, side="left"))
+        return t.shape[0] >= i0 + n_win
+    if _first_static(gyr, n_win, cfg.mdr_static_gyr, int(round(cfg.mdr_ref_search_s * fs))) is not None:
+        return True
+    return t.shape[0] >= int(round(cfg.mdr_ref_search_s * fs)) + n_win
+
+
+def _first_static(gyr: np.ndarray, n_win: int, thr: float, n_search: int) -> int | None:
+    """Start index of the first run of ``n_win`` samples with |gyr| < thr starting before ``n_search``."""
+    g = np.linalg.norm(gyr[: n_search + n_win], axis=1) < thr
+    if g.shape[0] < n_win:
+        return None
+    c = np.concatenate([[0], np.cumsum(g.astype(np.int64))])
+    full = (c[n_win:] - c[:-n_win]) == n_win  # window starting at i is all-static
+    hits = np.flatnonzero(full[: n_search + 1])
+    return int(hits[0]) if hits.size else None
+
+
+def learn_mdr_reference(t: np.ndarray, acc: np.ndarray, gyr: np.ndarray | None, mag: np.ndarray,
+                        cfg: PDRConfig, fs: float) -> MDRReference:
+    """Reference field magnitude (uT) and inclination (rad) for the band-mode MDR test.
+
+    ``static``: medians of |m| and of the accelerometer/field dip over the first window of
+    ``mdr_ref_window_s`` where the gyroscope norm stays below ``mdr_static_gyr`` (starting within
+    ``mdr_ref_search_s``) -- i.e. the field where the user stood still before walking; when none
+    is found (or there is no gyroscope) it falls back to ``window``: the window starting at
+    ``mdr_ref_t0`` (default: the first sample). ``given``: the configured values.
+    Only a prefix of the data is read, so streaming can call this as soon as
+    :func:`reference_ready` is true and get the same result as batch.
+    """
+    if cfg.mdr_ref == "given":
+        return MDRReference(float(cfg.mdr_m_ref), math.radians(float(cfg.mdr_i_ref_deg)), source="given")
+    n_win = max(2, int(round(cfg.mdr_ref_window_s * fs)))
+    i0 = None
+    source = "window"
+    if cfg.mdr_ref == "static" and gyr is not None:
+        i0 = _first_static(gyr, n_win, cfg.mdr_static_gyr, int(round(cfg.mdr_ref_search_s * fs)))
+        if i0 is not None:
+            source = "static"
+    if i0 is None:
+        t0 = t[0] if cfg.mdr_ref_t0 is None else cfg.mdr_ref_t0
+        i0 = int(np.searchsorted(t, t0, side="left"))
+    i1 = min(i0 + n_win, t.shape[0])
+    if i1 - i0 < 2:
+        i0, i1 = 0, min(n_win, t.shape[0])
+    m = mag[i0:i1]
+    return MDRReference(m_ref=float(np.median(np.linalg.norm(m, axis=1))),
+                        i_ref=float(np.median(_dip(acc[i0:i1], m))),
+                        t0=float(t[i0]), t1=float(t[i1 - 1]), source=source)
+
+
+class PDRCore:
+    """Kernel parameters + state; ``process`` chunks, ``flush`` at the end.
+
+    Parameters
+    ----------
+    cfg : PDRConfig
+    fs : float
+        Sampling rate of the (uniform) input, Hz.
+    has_gyr, has_mag : bool
+        Which sensors are present (fixed for the whole stream).
+    ref : MDRReference or None
+        Band-mode reference (needed when ``has_mag``).
+    acc0, mag0 : ndarray (3,)
+        First sample, for the e-compass initial orientation.
+    aligned : bool
+        True for the aligned heading modes (initial yaw variance = align_heading_std_deg^2).
+    """
+
+    def __init__(self, cfg: PDRConfig, fs: float, has_gyr: bool, has_mag: bool, ref: MDRReference | None,
+                 acc0: np.ndarray, mag0: np.ndarray | None, aligned: bool) -> None:
+        self.cfg = cfg
+        self.fs = float(fs)
+        self.has_gyr = bool(has_gyr)
+        self.has_mag = bool(has_mag)
+        self.ref = ref
+        dt = 1.0 / self.fs
+        prm = np.zeros(K.N_PARAMS)
+        prm[K.P_DT] = dt
+        prm[K.P_BETA] = cfg.beta
+        prm[K.P_BETA_INIT] = cfg.beta_init
+        prm[K.P_NINIT] = round(cfg.init_s * self.fs)
+        prm[K.P_N] = odd_window(cfg.step_window_s, self.fs)
+        prm[K.P_TPEAK] = cfg.peak_threshold
+        prm[K.P_TTIME] = max(1, int(round(cfg.min_step_interval_s * self.fs)))
+        prm[K.P_MAXSTRIDE] = max(2, int(round(cfg.max_stride_s * self.fs)))
+        prm[K.P_K] = cfg.weinberg_k
+        prm[K.P_USEMDR] = 1.0 if cfg.use_mdr else 0.0
+        prm[K.P_MODE] = 1.0 if cfg.mdr_mode == "paper" else 0.0
+        prm[K.P_W] = max(1, int(round(cfg.mdr_window_s * self.fs)))
+        if ref is not None:
+            prm[K.P_MREF] = ref.m_ref
+            prm[K.P_IREF] = ref.i_ref
+        if cfg.mdr_mode == "paper":
+            # one-sided bounds: given, or the upper edges of the band around the reference
+            if cfg.mdr_paper_t_m is not None:
+                prm[K.P_TM] = cfg.mdr_paper_t_m
+            else:
+                prm[K.P_TM] = (ref.m_ref if ref is not None else 0.0) + cfg.mdr_t_m
+            if cfg.mdr_paper_t_i_deg is not None:
+                prm[K.P_TI] = math.radians(cfg.mdr_paper_t_i_deg)
+            else:
+                prm[K.P_TI] = (ref.i_ref if ref is not None else 0.0) + math.radians(cfg.mdr_t_i_deg)
+        else:
+            prm[K.P_TM] = cfg.mdr_t_m
+            prm[K.P_TI] = math.radians(cfg.mdr_t_i_deg)
+        f = np.asarray(cfg.forward_axis, dtype=np.float64)
+        f = f / np.linalg.norm(f)
+        prm[K.P_FX], prm[K.P_FY], prm[K.P_FZ] = f
+        prm[K.P_HASGYR] = 1.0 if self.has_gyr else 0.0
+        prm[K.P_HASMAG] = 1.0 if self.has_mag else 0.0
+        vert = cfg.vertical if cfg.vertical != "auto" else ("attitude" if self.has_gyr else "magnitude")
+        prm[K.P_VERT] = 1.0 if vert == "magnitude" else 0.0
+        prm[K.P_HAVG] = 1.0 if cfg.heading_average else 0.0
+        prm[K.P_QG] = cfg.gyro_noise ** 2
+        prm[K.P_QB] = cfg.gyro_bias_rw ** 2
+        prm[K.P_KMAG] = min(1.0, dt / cfg.mag_tau_s)
+        prm[K.P_RMAG] = self.mag_heading_variance()
+        prm[K.P_NOHEAD_VAR] = math.pi ** 2
+        prm[K.P_HOLD] = int(round(cfg.mdr_hold_s * self.fs))
+        self.prm = prm
+        self.vertical = vert
+        q0 = ecompass_quaternion(np.asarray(acc0, float), None if (mag0 is None or not self.has_mag) else mag0)
+        if aligned or not self.has_mag:
+            p_ee0 = math.radians(cfg.align_heading_std_deg) ** 2
+        else:
+            p_ee0 = prm[K.P_RMAG]
+        self.state = K.new_state(prm, q0, (p_ee0, 0.0, cfg.gyro_bias_std ** 2))
+        self.t_time = int(prm[K.P_TTIME])
+        self.latency = int((prm[K.P_N] - 1) // 2) + self.t_time + 1
+        self._empty3 = np.zeros((0, 3))
+
+    def mag_heading_variance(self) -> float:
+        """R_mag (rad^2): variance of the magnetometer heading from field/tilt noise plus a floor."""
+        cfg = self.cfg
+        floor = math.radians(cfg.mag_heading_floor_deg) ** 2
+        if self.ref is None:
+            return floor
+        i_ref = min(abs(self.ref.i_ref), math.radians(85.0))
+        b_h = max(self.ref.m_ref * math.cos(i_ref), 1.0)
+        return (cfg.mag_noise / b_h) ** 2 + (math.tan(i_ref) * cfg.acc_noise / G_STD) ** 2 + floor
+
+    def process(self, acc: np.ndarray, gyr: np.ndarray | None, mag: np.ndarray | None
+                ) -> tuple[dict[str, np.ndarray], StepArrays]:
+        """Run the kernel on a chunk; returns per-sample outputs and the steps confirmed."""
+        acc = np.ascontiguousarray(acc, dtype=np.float64)
+        n = acc.shape[0]
+        g = np.ascontiguousarray(gyr, dtype=np.float64) if self.has_gyr else self._empty3
+        m = np.ascontiguousarray(mag, dtype=np.float64) if self.has_mag else self._empty3
+        out = {"q": np.empty((n, 4)), "alpha": np.empty(n), "disturbed": np.empty(n), "psi_raw": np.empty(n),
+               "var": np.empty(n), "mdr_m": np.empty(n), "mdr_i": np.empty(n)}
+        cap = n // max(1, self.t_time) + 3
+        s = [np.empty(cap, dtype=np.int64)] + [np.empty(cap) for _ in range(4)]
+        S = self.state
+        ns = K.pdr_process(acc, g, m, self.prm, S["st"], S["si"], S["ring_a"], S["ring_v"], S["ring_m"],
+                           S["ring_i"], S["hist_f"], S["hist_v"], S["hist_psi"], S["hist_p"], out["q"],
+                           out["alpha"], out["disturbed"], out["psi_raw"], out["var"], out["mdr_m"], out["mdr_i"],
+                           *s)
+        return out, StepArrays(*(a[:ns].copy() for a in s))
+
+    def flush(self) -> StepArrays:
+        """Confirm the pending step candidate (end of data)."""
+        s = [np.empty(2, dtype=np.int64)] + [np.empty(2) for _ in range(4)]
+        S = self.state
+        ns = K.pdr_flush(self.prm, S["st"], S["si"], S["hist_f"], S["hist_v"], S["hist_psi"], S["hist_p"], *s)
+        return StepArrays(*(a[:ns].copy() for a in s))

@@ -1,0 +1,57 @@
+"""Ground-truth metrics for a PDR result: point errors, loop closure, step count and distance."""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from src.imu.recording import Recording
+from src.pdr.pipeline import PDRResult
+
+__all__ = ["point_errors", "evaluate_pdr"]
+
+
+def point_errors(res: PDRResult, gt_points: np.ndarray) -> np.ndarray:
+    """Horizontal error (m) at each ground-truth point ``[t, east, north]``.
+
+    The PDR position at the point's time is interpolated linearly between step positions
+    (:meth:`PDRResult.position_at`).
+    """
+    gt = np.asarray(gt_points, dtype=np.float64).reshape(-1, 3)
+    p = res.position_at(gt[:, 0])
+    return np.hypot(p[:, 0] - gt[:, 1], p[:, 1] - gt[:, 2])
+
+
+def evaluate_pdr(res: PDRResult, rec: Recording) -> dict[str, Any]:
+    """All metrics the recording's ground truth allows.
+
+    Returns a dict with ``steps``, ``distance_m`` and, where available: ``gt_steps``,
+    ``step_count_error`` (signed), ``step_count_error_pct``; ``gt_distance_m``,
+    ``distance_error_pct`` (signed, vs the walked distance; for surveyed points the PDR distance
+    between the first and the last point's times); ``loop_closure_m`` and
+    ``loop_closure_pct`` (closed loops: |end - start| / PDR distance); ``point_errors_m``
+    (per point), ``mean_error_m``, ``p75_error_m``, ``max_error_m``.
+    """
+    out: dict[str, Any] = {"steps": res.n_steps, "distance_m": res.distance}
+    if rec.gt_steps is not None:
+        err = res.n_steps - int(rec.gt_steps)
+        out.update(gt_steps=int(rec.gt_steps), step_count_error=err,
+                   step_count_error_pct=100.0 * err / max(1, int(rec.gt_steps)))
+    if rec.gt_points is not None and len(rec.gt_points):
+        gt = rec.gt_points
+        e = point_errors(res, gt)
+        out.update(point_errors_m=e.tolist(), mean_error_m=float(np.mean(e)),
+                   p75_error_m=float(np.percentile(e, 75)), max_error_m=float(np.max(e)))
+        sel = (res.step_t > gt[0, 0]) & (res.step_t <= gt[-1, 0])
+        d_pdr = float(np.sum(res.length[sel]))
+        out["distance_between_gt_m"] = d_pdr
+        if rec.gt_distance:
+            out.update(gt_distance_m=float(rec.gt_distance),
+                       distance_error_pct=100.0 * (d_pdr - rec.gt_distance) / rec.gt_distance)
+    elif rec.gt_distance:
+        out.update(gt_distance_m=float(rec.gt_distance),
+                   distance_error_pct=100.0 * (res.distance - rec.gt_distance) / rec.gt_distance)
+    if rec.gt_closed_loop:
+        lc = float(np.hypot(*(res.xy[-1] - res.xy[0])))
+        out.update(loop_closure_m=lc, loop_closure_pct=100.0 * lc / max(res.distance, 1e-9))
+    return out

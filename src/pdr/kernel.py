@@ -1,0 +1,346 @@
+"""The per-sample MDR-PDR state machine, compiled with numba.
+
+One function, :func:`pdr_process`, consumes a chunk of uniformly sampled acc/gyr/mag samples and
+advances a persistent state (orientation filter, MDR detector, yaw-variance model, step
+detector, ring buffers). Batch processing (:func:`src.pdr.pipeline.run_pdr`) calls it once on
+the whole recording; streaming (:class:`src.pdr.online.StreamingPDR`) calls it on each pushed
+chunk. Both execute the same floating-point operations in the same order, so they produce
+bit-identical steps.
+
+Per sample ``k`` (rate ``fs``, ``dt = 1/fs``):
+
+1. **MDR detector** on the field *before* the update: ``|m_k|`` and the inclination
+   ``I_k = asin(-m_k . u_k / |m_k|)`` (dip below the horizon, radians) where ``u_k`` is the
+   filter's current "up" direction in the sensor frame. Both are averaged over the last ``W``
+   samples (trailing window). ``band`` mode: ``alpha = 1`` iff ``|mean|m| - m_ref| < T_m`` and
+   ``|mean I - I_ref| < T_I``; ``paper`` mode: ``alpha = 1`` iff ``mean|m| < T_m`` and
+   ``mean I < T_I``. ``use_mdr = 0`` forces ``alpha = 1`` (the detector still runs; its raw
+   verdict is reported as ``disturbed``).
+2. **Madgwick update** with the magnetometer term weighted by ``alpha``
+   (:func:`src.pdr.madgwick.madgwick_update`); gain ``beta_init`` for the first ``n_init``
+   samples (fast convergence from the e-compass start), then ``beta``.
+3. **Heading** ``psi_k`` of the device forward axis (CCW from magnetic east, radians) and
+   vertical specific force ``v_k = (R(q) a)_z`` (or ``|a|`` when no gyroscope is present).
+4. **Yaw-variance model** (2 states: yaw error ``e``, yaw-rate bias ``b``)::
+
+       predict:  P <- F P F^T + diag(q_g dt, q_b dt),  F = [[1, -dt], [0, 1]]
+       alpha=1:  P_ee <- (1-k)^2 P_ee + (1-(1-k)^2) R_mag,  P_eb <- (1-k) P_eb,  k = dt / tau_mag
+
+   i.e. gyro noise and bias make the yaw variance grow between magnetometer corrections; while
+   the magnetometer is used, the yaw error relaxes (time constant ``tau_mag``) towards the
+   magnetometer heading error ``R_mag``, so the variance is bounded by it.
+5. **Step detector** on ``|a|`` smoothed by a centred sliding mean of ``N`` (odd) samples --
+   the smoothed value at ``j = k - h`` (``h = (N-1)/2``) becomes known at sample ``k``. A local
+   maximum ``f[j-1] < f[j] >= f[j+1]`` above ``T_peak`` becomes the *candidate* step; a later
+   maximum less than ``T_time`` samples after it replaces it only if higher; the candidate is
+   confirmed once ``T_time`` samples have passed without a higher maximum (and a maximum closer
+   than ``T_time`` to the last confirmed step is ignored). Fixed latency: ``h + T_time + 1``
+   samples.
+6. On confirmation of step ``j``: over the samples ``(s0, j]`` with
+   ``s0 = max(previous step, j - max_stride)``: Weinberg range ``d = max v~ - min v~`` of the
+   smoothed vertical force, length ``L = K d^(1/4)``, heading = circular mean of ``psi`` (or
+   ``psi_j``), heading variance ``P_ee`` at ``j``.
+"""
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from src.pdr.madgwick import madgwick_update
+
+# ---- parameter vector layout (float64) -------------------------------------------------------
+P_DT, P_BETA, P_BETA_INIT, P_NINIT, P_N, P_TPEAK, P_TTIME, P_MAXSTRIDE, P_K, P_USEMDR, P_MODE, P_W, \
+    P_MREF, P_IREF, P_TM, P_TI, P_FX, P_FY, P_FZ, P_HASGYR, P_HASMAG, P_VERT, P_HAVG, P_QG, P_QB, P_KMAG, \
+    P_RMAG, P_NOHEAD_VAR, P_HOLD = range(29)
+N_PARAMS = 29
+
+# ---- float state layout -----------------------------------------------------------------------
+S_Q0, S_Q1, S_Q2, S_Q3, S_PEE, S_PEB, S_PBB, S_SUMA, S_SUMV, S_SUMM, S_SUMI, S_CANDVAL = range(12)
+N_FSTATE = 12
+# ---- int state layout -------------------------------------------------------------------------
+I_K, I_CAND, I_LAST, I_NSTEPS, I_OKRUN = range(5)
+N_ISTATE = 5
+
+RESUM_EVERY = 4096  # running window sums are recomputed from the ring buffers this often
+
+
+@nb.njit(cache=True)
+def _confirm(j, prm, si, hist_f, hist_v, hist_psi, hist_p, H, out_idx, out_d, out_len, out_psi,
+             out_var, n_out):  # pragma: no cover - numba
+    """Emit step ``j`` into the output arrays at position ``n_out``; return the new count."""
+    max_stride = int(prm[P_MAXSTRIDE])
+    h = (int(prm[P_N]) - 1) // 2
+    last = si[I_LAST]
+    s0 = j - max_stride
+    if last >= 0 and last > s0:
+        s0 = last
+    if s0 < h - 1:
+        s0 = h - 1
+    vmax = -1e300
+    vmin = 1e300
+    c = 0.0
+    s = 0.0
+    for i in range(s0 + 1, j + 1):
+        v = hist_v[i % H]
+        if v > vmax:
+            vmax = v
+        if v < vmin:
+            vmin = v
+        c += math.cos(hist_psi[i % H])
+        s += math.sin(hist_psi[i % H])
+    d = vmax - vmin if vmax >= vmin else 0.0
+    if d < 0.0:
+        d = 0.0
+    if prm[P_HAVG] > 0.0 and (c != 0.0 or s != 0.0):
+        psi = math.atan2(s, c)
+    else:
+        psi = hist_psi[j % H]
+    out_idx[n_out] = j
+    out_d[n_out] = d
+    out_len[n_out] = prm[P_K] * math.sqrt(math.sqrt(d))
+    out_psi[n_out] = psi
+    out_var[n_out] = hist_p[j % H]
+    si[I_LAST] = j
+    si[I_NSTEPS] += 1
+    return n_out + 1
+
+
+@nb.njit(cache=True)
+def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, hist_f, hist_v, hist_psi,
+                hist_p, o_q, o_alpha, o_dist, o_psi, o_var, o_mm, o_mi, s_idx, s_d, s_len, s_psi,
+                s_var):  # pragma: no cover - numba
+    """Process one chunk of samples; returns the number of steps confirmed in this chunk.
+
+    ``acc`` (n, 3) m/s^2; ``gyr``/``mag`` (n, 3) or (0, 3) when absent. Per-sample outputs
+    ``o_*`` (length n) and step outputs ``s_*`` (capacity >= n // T_time + 2) are written.
+    """
+    n = acc.shape[0]
+    dt = prm[P_DT]
+    N = int(prm[P_N])
+    h = (N - 1) // 2
+    T = int(prm[P_TTIME])
+    W = int(prm[P_W])
+    H = hist_f.shape[0]
+    has_gyr = prm[P_HASGYR] > 0.0
+    has_mag = prm[P_HASMAG] > 0.0
+    use_mdr = prm[P_USEMDR] > 0.0
+    paper = prm[P_MODE] > 0.0
+    vert_mag = prm[P_VERT] > 0.0
+    fx, fy, fz = prm[P_FX], prm[P_FY], prm[P_FZ]
+    kmag = prm[P_KMAG]
+    one_k2 = (1.0 - kmag) * (1.0 - kmag)
+    q = st[0:4]
+    n_out = 0
+    for c in range(n):
+        k = si[I_K]
+        ax, ay, az = acc[c, 0], acc[c, 1], acc[c, 2]
+        if has_gyr:
+            gx, gy, gz = gyr[c, 0], gyr[c, 1], gyr[c, 2]
+        else:
+            gx, gy, gz = 0.0, 0.0, 0.0
+        # ---------------- 1. MDR detector (before the update) ----------------
+        alpha = 0.0
+        disturbed = 1.0
+        mx, my, mz = 0.0, 0.0, 0.0
+        if has_mag:
+            mx, my, mz = mag[c, 0], mag[c, 1], mag[c, 2]
+            qw, qx, qy, qz = q[0], q[1], q[2], q[3]
+            ux = 2.0 * (qx * qz - qw * qy)
+            uy = 2.0 * (qw * qx + qy * qz)
+            uz = 1.0 - 2.0 * (qx * qx + qy * qy)
+            mn = math.sqrt(mx * mx + my * my + mz * mz)
+            if mn > 0.0:
+                sdip = -(mx * ux + my * uy + mz * uz) / mn
+                if sdip > 1.0:
+                    sdip = 1.0
+                elif sdip < -1.0:
+                    sdip = -1.0
+                inc = math.asin(sdip)
+            else:
+                inc = 0.0
+            slot = k % W
+            if k >= W:
+                st[S_SUMM] -= ring_m[slot]
+                st[S_SUMI] -= ring_i[slot]
+            ring_m[slot] = mn
+            ring_i[slot] = inc
+            st[S_SUMM] += mn
+            st[S_SUMI] += inc
+            cnt = W if k + 1 >= W else k + 1
+            if (k + 1) % RESUM_EVERY == 0:
+                sm = 0.0
+                sii = 0.0
+                for i in range(cnt):
+                    sm += ring_m[i]
+                    sii += ring_i[i]
+                st[S_SUMM] = sm
+                st[S_SUMI] = sii
+            mm = st[S_SUMM] / cnt
+            mi = st[S_SUMI] / cnt
+            if paper:
+                ok = mm < prm[P_TM] and mi < prm[P_TI]
+            else:
+                ok = abs(mm - prm[P_MREF]) < prm[P_TM] and abs(mi - prm[P_IREF]) < prm[P_TI]
+            if ok:
+                si[I_OKRUN] += 1
+            else:
+                si[I_OKRUN] = 0
+            disturbed = 0.0 if ok else 1.0
+            alpha = 1.0 if ((ok and si[I_OKRUN] > prm[P_HOLD]) or not use_mdr) else 0.0
+            o_mm[c] = mm
+            o_mi[c] = mi
+        else:
+            o_mm[c] = 0.0
+            o_mi[c] = 0.0
+        # ---------------- 2. orientation ----------------
+        beta = prm[P_BETA_INIT] if k < prm[P_NINIT] else prm[P_BETA]
+        madgwick_update(q, gx, gy, gz, ax, ay, az, mx, my, mz, alpha, beta, dt)
+        qw, qx, qy, qz = q[0], q[1], q[2], q[3]
+        # ---------------- 3. heading and vertical force ----------------
+        vn = (1.0 - 2.0 * (qy * qy + qz * qz)) * fx + 2.0 * (qx * qy - qw * qz) * fy + 2.0 * (qx * qz + qw * qy) * fz
+        vw = 2.0 * (qx * qy + qw * qz) * fx + (1.0 - 2.0 * (qx * qx + qz * qz)) * fy + 2.0 * (qy * qz - qw * qx) * fz
+        psi = math.atan2(vn, -vw)
+        anorm = math.sqrt(ax * ax + ay * ay + az * az)
+        if vert_mag:
+            vz = anorm
+        else:
+            vz = 2.0 * (qx * qz - qw * qy) * ax + 2.0 * (qy * qz + qw * qx) * ay + (1.0 - 2.0 * (qx * qx + qy * qy)) * az
+        # ---------------- 4. yaw variance ----------------
+        if has_gyr:
+            pee = st[S_PEE]
+            peb = st[S_PEB]
+            pbb = st[S_PBB]
+            pee = pee - 2.0 * dt * peb + dt * dt * pbb + prm[P_QG] * dt
+            peb = peb - dt * pbb
+            pbb = pbb + prm[P_QB] * dt
+            if has_mag and alpha > 0.0:
+                pee = one_k2 * pee + (1.0 - one_k2) * prm[P_RMAG]
+                peb = (1.0 - kmag) * peb
+            st[S_PEE] = pee
+            st[S_PEB] = peb
+            st[S_PBB] = pbb
+            var = pee
+        else:
+            var = prm[P_NOHEAD_VAR]
+        # ---------------- per-sample outputs and history ----------------
+        o_q[c, 0] = qw
+        o_q[c, 1] = qx
+        o_q[c, 2] = qy
+        o_q[c, 3] = qz
+        o_alpha[c] = alpha
+        o_dist[c] = disturbed
+        o_psi[c] = psi
+        o_var[c] = var
+        hslot = k % H
+        hist_psi[hslot] = psi
+        hist_p[hslot] = var
+        # ---------------- 5. step detector ----------------
+        rs = k % N
+        if k >= N:
+            st[S_SUMA] -= ring_a[rs]
+            st[S_SUMV] -= ring_v[rs]
+        ring_a[rs] = anorm
+        ring_v[rs] = vz
+        st[S_SUMA] += anorm
+        st[S_SUMV] += vz
+        if (k + 1) % RESUM_EVERY == 0:
+            sa = 0.0
+            sv = 0.0
+            for i in range(N if k + 1 >= N else k + 1):
+                sa += ring_a[i]
+                sv += ring_v[i]
+            st[S_SUMA] = sa
+            st[S_SUMV] = sv
+        if k >= N - 1:
+            j = k - h  # centre of the full window: its smoothed value is now known
+            hist_f[j % H] = st[S_SUMA] / N
+            hist_v[j % H] = st[S_SUMV] / N
+            jm = j - 1  # can we decide whether j-1 is a local maximum?
+            if jm - 1 >= h:
+                f0 = hist_f[(jm - 1) % H]
+                f1 = hist_f[jm % H]
+                f2 = hist_f[j % H]
+                if f1 > f0 and f1 >= f2 and f1 > prm[P_TPEAK]:
+                    cand = si[I_CAND]
+                    last = si[I_LAST]
+                    if cand < 0:
+                        if last < 0 or jm - last >= T:
+                            si[I_CAND] = jm
+                            st[S_CANDVAL] = f1
+                    elif jm - cand < T:
+                        if f1 > st[S_CANDVAL]:
+                            si[I_CAND] = jm
+                            st[S_CANDVAL] = f1
+                    else:
+                        n_out = _confirm(cand, prm, si, hist_f, hist_v, hist_psi, hist_p, H, s_idx, s_d, s_len,
+                                         s_psi, s_var, n_out)
+                        si[I_CAND] = jm
+                        st[S_CANDVAL] = f1
+            cand = si[I_CAND]
+            if cand >= 0 and jm >= cand + T - 1:
+                n_out = _confirm(cand, prm, si, hist_f, hist_v, hist_psi, hist_p, H, s_idx, s_d, s_len, s_psi,
+                                 s_var, n_out)
+                si[I_CAND] = -1
+        si[I_K] = k + 1
+    return n_out
+
+
+@nb.njit(cache=True)
+def pdr_flush(prm, st, si, hist_f, hist_v, hist_psi, hist_p, s_idx, s_d, s_len, s_psi, s_var):  # pragma: no cover
+    """Confirm a pending candidate at the end of the data; returns 0 or 1 steps."""
+    cand = si[I_CAND]
+    if cand < 0:
+        return 0
+    H = hist_f.shape[0]
+    n = _confirm(cand, prm, si, hist_f, hist_v, hist_psi, hist_p, H, s_idx, s_d, s_len, s_psi, s_var, 0)
+    si[I_CAND] = -1
+    return n
+
+
+@nb.njit(cache=True)
+def integrate_steps(length, psi_raw, offset, x0, y0, psi_out, xy_out):  # pragma: no cover - numba
+    """``psi = wrap(psi_raw + offset)``; ``xy[i+1] = xy[i] + L_i [cos psi_i, sin psi_i]`` from (x0, y0).
+
+    ``xy_out`` has ``len(length) + 1`` rows; row 0 is the start.
+    """
+    x = x0
+    y = y0
+    xy_out[0, 0] = x
+    xy_out[0, 1] = y
+    for i in range(length.shape[0]):
+        p = psi_raw[i] + offset
+        p = math.atan2(math.sin(p), math.cos(p))
+        psi_out[i] = p
+        x = x + length[i] * math.cos(p)
+        y = y + length[i] * math.sin(p)
+        xy_out[i + 1, 0] = x
+        xy_out[i + 1, 1] = y
+
+
+def history_size(n_window: int, t_time: int, max_stride: int) -> int:
+    """Ring-buffer length able to hold a whole step segment plus the detector latency."""
+    need = max_stride + t_time + n_window + 8
+    size = 64
+    while size < need:
+        size *= 2
+    return size
+
+
+def new_state(prm: np.ndarray, q0: np.ndarray, p0: tuple[float, float, float]) -> dict[str, np.ndarray]:
+    """Fresh state arrays for :func:`pdr_process` (all float64 except ``si``)."""
+    N = int(prm[P_N])
+    W = int(prm[P_W])
+    H = history_size(N, int(prm[P_TTIME]), int(prm[P_MAXSTRIDE]))
+    st = np.zeros(N_FSTATE)
+    st[0:4] = q0
+    st[S_PEE], st[S_PEB], st[S_PBB] = p0
+    si = np.zeros(N_ISTATE, dtype=np.int64)
+    si[I_CAND] = -1
+    si[I_LAST] = -1
+    return {
+        "st": st, "si": si,
+        "ring_a": np.zeros(N), "ring_v": np.zeros(N), "ring_m": np.zeros(W), "ring_i": np.zeros(W),
+        "hist_f": np.zeros(H), "hist_v": np.zeros(H), "hist_psi": np.zeros(H), "hist_p": np.zeros(H),
+    }

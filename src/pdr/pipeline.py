@@ -1,0 +1,241 @@
+"""Batch MDR-PDR: ``run_pdr(recording, config) -> PDRResult``.
+
+Positions are metres in a local east/north frame (x = east, y = north). Headings ``psi`` are
+radians counter-clockwise from EAST (math convention): ``p_i = p_{i-1} + L_i [cos psi_i, sin psi_i]``.
+A compass azimuth ``az`` (clockwise from north) converts as ``psi = pi/2 - az``; the magnetic
+declination ``D`` (east positive) gives ``psi_true = psi_magnetic - D``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from src.imu.recording import Recording
+from src.pdr.config import MDRReference, PDRConfig
+from src.pdr.core import PDRCore, StepArrays, learn_mdr_reference
+from src.pdr.kernel import integrate_steps
+from src.utils.errors import DataError
+
+__all__ = ["PDRResult", "run_pdr", "resolve_heading_mode", "heading_offset", "start_of"]
+
+
+@dataclass
+class PDRResult:
+    """Output of :func:`run_pdr` (consumed by the Kalman fusion).
+
+    Per step (S steps, in time order, only steps at or after the start time):
+
+    step_t : (S,) s
+        Time of the step (its acceleration peak), same clock as ``Recording.t``.
+    step_idx : (S,) int
+        Sample index of the peak in the recording.
+    length : (S,) m
+        Weinberg step length.
+    heading : (S,) rad
+        Walking direction, CCW from east (math convention), wrapped to (-pi, pi].
+    xy : (S+1, 2) m
+        Positions east/north; ``xy[0]`` is the start, ``xy[i+1] = xy[i] + length[i] [cos, sin](heading[i])``.
+    heading_var : (S,) rad^2
+        Yaw variance at the step from the gyro/acc/mag noise model (grows while the magnetometer
+        is rejected, bounded while it is used).
+    step_length_var : (S,) m^2
+        ``(step_length_rel_std * length)^2``.
+
+    Per sample (N = recording length):
+
+    alpha : (N,) float
+        MDR weight of the magnetometer term actually used (1 = used, 0 = rejected).
+    t_samples : (N,) s
+    heading_samples : (N,) rad
+        Heading of the forward axis at every sample (same frame and offset as ``heading``).
+    disturbed : (N,) bool
+        Raw verdict of the disturbance detector (also computed when ``use_mdr=False``).
+    heading_var_samples : (N,) rad^2
+    quaternions : (N, 4)
+        Orientation (sensor -> NWU earth, [w, x, y, z]) after each sample.
+    mdr_m, mdr_i : (N,)
+        Windowed mean field magnitude (uT) and inclination (rad) seen by the detector.
+
+    Other:
+
+    start_t : float
+        Start time (first ground-truth point or first sample).
+    heading_offset : float
+        Rotation added to the raw magnetic heading (``-declination`` in absolute mode).
+    heading_mode : str
+        Mode actually used.
+    weinberg_range : (S,)
+        ``a_max - a_min`` of the vertical force per step (for K calibration).
+    mdr_reference : MDRReference or None
+    config : PDRConfig
+    meta : dict
+    """
+
+    step_t: np.ndarray
+    step_idx: np.ndarray
+    length: np.ndarray
+    heading: np.ndarray
+    xy: np.ndarray
+    heading_var: np.ndarray
+    alpha: np.ndarray
+    t_samples: np.ndarray
+    heading_samples: np.ndarray
+    step_length_var: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    disturbed: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    heading_var_samples: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    quaternions: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    mdr_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    mdr_i: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    start_t: float = 0.0
+    heading_offset: float = 0.0
+    heading_mode: str = "absolute"
+    weinberg_range: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    mdr_reference: MDRReference | None = None
+    config: PDRConfig | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_steps(self) -> int:
+        """Number of steps."""
+        return int(self.step_t.shape[0])
+
+    @property
+    def distance(self) -> float:
+        """Sum of step lengths, m."""
+        return float(np.sum(self.length))
+
+    def position_at(self, t: np.ndarray | float) -> np.ndarray:
+        """Position (.., 2) at time(s) ``t``: linear interpolation between step positions.
+
+        Before the first step the start position; after the last step the final position. The
+        position ``xy[i+1]`` is reached at ``step_t[i]``; ``xy[0]`` holds at ``start_t``.
+        """
+        t_arr = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        tk = np.concatenate([[self.start_t], self.step_t])
+        x = np.interp(t_arr, tk, self.xy[:, 0])
+        y = np.interp(t_arr, tk, self.xy[:, 1])
+        out = np.column_stack([x, y])
+        return out[0] if np.ndim(t) == 0 else out
+
+
+def resolve_heading_mode(cfg: PDRConfig, rec: Recording) -> str:
+    """The heading mode to use for ``rec`` (``auto`` -> absolute with a magnetometer, else initial)."""
+    mode = cfg.heading_mode
+    if mode == "auto":
+        mode = "absolute" if rec.mag is not None else "initial"
+    if mode == "absolute" and rec.mag is None:
+        raise DataError(rec.source or rec.name, "absolute heading needs a magnetometer; use heading_mode="
+                                                "'initial' or 'gt_segment'")
+    if mode == "gt_segment" and (rec.gt_points is None or len(rec.gt_points) < 2):
+        raise DataError(rec.source or rec.name, "heading_mode='gt_segment' needs at least 2 ground-truth points")
+    return mode
+
+
+def start_of(cfg: PDRConfig, rec: Recording) -> tuple[float, np.ndarray]:
+    """Start time and position for ``rec``."""
+    use_gt = cfg.start == "gt" or (cfg.start == "auto" and rec.gt_points is not None and len(rec.gt_points))
+    if use_gt:
+        if rec.gt_points is None or not len(rec.gt_points):
+            raise DataError(rec.source or rec.name, "start='gt' needs ground-truth points")
+        return float(rec.gt_points[0, 0]), rec.gt_points[0, 1:3].astype(np.float64).copy()
+    return float(rec.t[0]), np.zeros(2)
+
+
+def _circmean(a: np.ndarray, w: np.ndarray | None = None) -> float:
+    w = np.ones_like(a) if w is None else w
+    return float(math.atan2(np.sum(w * np.sin(a)), np.sum(w * np.cos(a))))
+
+
+def heading_offset(mode: str, cfg: PDRConfig, step_t: np.ndarray, psi_raw: np.ndarray, length: np.ndarray,
+                   gt_points: np.ndarray | None, source: str = "") -> float:
+    """Rotation added to raw (magnetic-east based) headings.
+
+    ``absolute``: ``-declination``. ``initial``: ``initial_heading - psi_raw[0]``. ``gt_segment``:
+    direction of the first ground-truth segment longer than 1 m minus the length-weighted circular
+    mean of the raw headings of the steps taken between its two points.
+    """
+    if mode == "absolute":
+        return -math.radians(cfg.declination_deg)
+    if mode == "initial":
+        if psi_raw.shape[0] == 0:
+            return 0.0
+        target = 0.0 if cfg.initial_heading is None else float(cfg.initial_heading)
+        return target - float(psi_raw[0])
+    assert gt_points is not None
+    for i in range(len(gt_points) - 1):
+        d = gt_points[i + 1, 1:3] - gt_points[i, 1:3]
+        if np.hypot(*d) < 1.0:
+            continue
+        sel = (step_t > gt_points[i, 0]) & (step_t <= gt_points[i + 1, 0])
+        if not np.any(sel):
+            raise DataError(source or None, f"no steps between ground-truth points {i} and {i + 1}; "
+                                            "cannot align the heading on that segment")
+        seg = math.atan2(d[1], d[0])
+        return seg - _circmean(psi_raw[sel], length[sel])
+    raise DataError(source or None, "no ground-truth segment longer than 1 m to align the heading on")
+
+
+def run_pdr(rec: Recording, cfg: PDRConfig | None = None, *, reference: MDRReference | None = None) -> PDRResult:
+    """Pedestrian dead reckoning with magnetic disturbance rejection (MDR-PDR).
+
+    Parameters
+    ----------
+    rec : Recording
+        Uniformly sampled recording (acc required; gyr for heading; mag for absolute heading/MDR).
+    cfg : PDRConfig, optional
+        Parameters (defaults: :class:`PDRConfig`).
+    reference : MDRReference, optional
+        Band-mode reference field; default learned per ``cfg.mdr_ref``.
+
+    Returns
+    -------
+    PDRResult
+        Steps at or after the start time, positions from the start position, per-sample
+        orientation/MDR diagnostics.
+    """
+    cfg = cfg or PDRConfig()
+    mode = resolve_heading_mode(cfg, rec)
+    if rec.gyr is None and mode != "initial":
+        raise DataError(rec.source or rec.name, "heading needs a gyroscope; without one only step counts "
+                                                "and lengths are meaningful (use heading_mode='initial')")
+    has_mag = rec.mag is not None
+    ref = reference
+    if has_mag and ref is None:
+        ref = learn_mdr_reference(rec.t, rec.acc, rec.gyr, rec.mag, cfg, rec.fs)
+    core = PDRCore(cfg, rec.fs, rec.gyr is not None, has_mag, ref, rec.acc[0],
+                   None if rec.mag is None else rec.mag[0], aligned=(mode != "absolute"))
+    out, steps = core.process(rec.acc, rec.gyr, rec.mag)
+    steps = StepArrays.concat([steps, core.flush()])
+    return assemble_result(rec.t, out, steps, core, cfg, mode, rec.gt_points, start_of(cfg, rec),
+                           source=rec.source or rec.name)
+
+
+def assemble_result(t: np.ndarray, out: dict[str, np.ndarray], steps: StepArrays, core: PDRCore, cfg: PDRConfig,
+                    mode: str, gt_points: np.ndarray | None, start: tuple[float, np.ndarray],
+                    source: str = "") -> PDRResult:
+    """Select steps after the start, align headings, integrate positions (shared with streaming)."""
+    t0, xy0 = start
+    step_t_all = t[steps.idx] if len(steps) else np.zeros(0)
+    keep = step_t_all >= t0
+    idx = steps.idx[keep]
+    step_t = step_t_all[keep]
+    length = steps.length[keep]
+    psi_raw = steps.psi_raw[keep]
+    offset = heading_offset(mode, cfg, step_t, psi_raw, length, gt_points, source)
+    psi = np.empty_like(psi_raw)
+    xy = np.empty((length.shape[0] + 1, 2))
+    integrate_steps(length, psi_raw, offset, float(xy0[0]), float(xy0[1]), psi, xy)
+    hs = out["psi_raw"] + offset
+    hs = np.arctan2(np.sin(hs), np.cos(hs))
+    return PDRResult(
+        step_t=step_t, step_idx=idx, length=length, heading=psi, xy=xy, heading_var=steps.var[keep],
+        alpha=out["alpha"], t_samples=np.asarray(t, dtype=np.float64), heading_samples=hs,
+        step_length_var=(cfg.step_length_rel_std * length) ** 2, disturbed=out["disturbed"] > 0.5,
+        heading_var_samples=out["var"], quaternions=out["q"], mdr_m=out["mdr_m"], mdr_i=out["mdr_i"],
+        start_t=float(t0), heading_offset=float(offset), heading_mode=mode, weinberg_range=steps.weinberg_range[keep],
+        mdr_reference=core.ref, config=cfg,
+        meta={"n_steps_before_start": int(np.sum(~keep)), "vertical": core.vertical, "latency_samples": core.latency},
+    )
