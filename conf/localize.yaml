@@ -15,6 +15,7 @@ seeds: 20                 # seeds 0..seeds-1 of the candidate simulation
 ps: [0.5, 0.7, 0.9]       # rank-1 probabilities of the sweep table
 output: null              # folder for ablation.json / error_cdf.png / trajectories.png (null: run dir)
 plots: true
+compare_white: true       # also run top1 / GES with the paper's white-noise error accumulation
 pdr: {}                   # overrides of src.pdr.pipeline.PDRConfig fields (use_mdr is set per method)
 sim:
   _target_: src.fusion.ablation.SimConfig

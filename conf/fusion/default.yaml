@@ -1,6 +1,7 @@
 # Fusion of PDR steps with VPR candidates (paper 2.4, Algorithm 1) -> src.fusion.kalman.FusionConfig
 _target_: src.fusion.kalman.FusionConfig
 mode: ges              # ges | top1 | voted | none
+heading_error: bias    # bias (default: heading error correlated since the last fix) | white (paper: independent per step)
 gamma: 2.5             # GES margin: half the spacing of adjacent beacons (reference images every 5 m)
 sigma_l_frac: 0.15     # step-length std = 15 % of the step length
 obs_std: 1.0           # visual fix std (m): R = obs_std^2 I

@@ -30,7 +30,7 @@ def localize(cfg: DictConfig) -> dict:
     out = Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir))
     pdr = OmegaConf.to_container(cfg.pdr, resolve=True) if cfg.get("pdr") else {}
     rep = run_recording(rec, out, fusion, sim, seeds=int(cfg.seeds), ps=[float(p) for p in cfg.ps],
-                        pdr_overrides=pdr, plots=bool(cfg.plots))
+                        pdr_overrides=pdr, plots=bool(cfg.plots), compare_white=bool(cfg.compare_white))
     main = rep["main"]
     print(f"# Semi-real fusion ablation: {rep['name']} ({rep['gt_points']} ground-truth points; observations at "
           f"{main['obs_points']}, scored at {main['held_out']})")

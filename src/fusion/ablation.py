@@ -20,7 +20,9 @@ Protocol (one seed)
 
 Methods: ``PDR`` (PDR without MDR, no vision), ``MDR-PDR`` (no vision), ``PDR-VPR (top1)`` (MDR-PDR
 updated with the rank-1 candidate every time, no GES), ``PDR-VPR (voted)`` (voted position every
-time, no GES) and ``PDR-VPR (GES)`` (Algorithm 1). The competition metric is the 75th
+time, no GES) and ``PDR-VPR (GES)`` (Algorithm 1). With the default ``heading_error="bias"``
+filter, ``compare_white=True`` adds ``... (top1, white model)`` and ``... (GES, white model)``:
+the same two with the paper's per-step independent error accumulation. The competition metric is the 75th
 percentile of the errors; it is reported per seed and as mean / std over seeds, plus the
 pooled errors over all seeds (used for the CDF plot).
 """
@@ -42,7 +44,10 @@ __all__ = ["SimConfig", "simulate_candidates", "simulate_observations", "trim_pd
 
 METHODS = ("PDR", "MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (voted)", "PDR-VPR (GES)")
 CDF_METHODS = ("PDR", "MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (GES)")  #: the four methods of the CDF figure
-_FUSION_MODE = {"PDR-VPR (top1)": "top1", "PDR-VPR (voted)": "voted", "PDR-VPR (GES)": "ges"}
+_FUSED = (("PDR-VPR (top1)", {"mode": "top1"}), ("PDR-VPR (voted)", {"mode": "voted"}),
+          ("PDR-VPR (GES)", {"mode": "ges"}))
+_FUSED_WHITE = (("PDR-VPR (top1, white model)", {"mode": "top1", "heading_error": "white"}),
+                ("PDR-VPR (GES, white model)", {"mode": "ges", "heading_error": "white"}))
 
 
 @dataclass
@@ -225,7 +230,8 @@ def _errors(res: FusionResult | TrimmedPDR, gt: np.ndarray, held: np.ndarray) ->
 
 
 def run_semireal(pdr_by_name: Mapping[str, Any], gt_points: np.ndarray, sim: SimConfig, fusion: FusionConfig,
-                 seeds: Sequence[int], fused_base: str = "MDR-PDR", keep_trajectories: bool = False) -> dict[str, Any]:
+                 seeds: Sequence[int], fused_base: str = "MDR-PDR", keep_trajectories: bool = False,
+                 compare_white: bool = True) -> dict[str, Any]:
     """Run the ablation over seeds.
 
     Parameters
@@ -238,6 +244,8 @@ def run_semireal(pdr_by_name: Mapping[str, Any], gt_points: np.ndarray, sim: Sim
     seeds : random seeds of the candidate simulation.
     fused_base : which PDR result the PDR-VPR methods fuse.
     keep_trajectories : also return the seed-0 trajectories (for plots).
+    compare_white : with ``fusion.heading_error == "bias"`` also run top1 / GES with the paper's
+        white-noise accumulation.
 
     Returns
     -------
@@ -254,7 +262,8 @@ def run_semireal(pdr_by_name: Mapping[str, Any], gt_points: np.ndarray, sim: Sim
     t0, start = float(gt[0, 0]), gt[0, 1:3]
     trimmed = {name: trim_pdr(r, t0, start) for name, r in pdr_by_name.items()}
     errs: dict[str, list[np.ndarray]] = {name: [] for name in trimmed}
-    errs.update({m: [] for m in _FUSION_MODE})
+    fused = list(_FUSED) + (list(_FUSED_WHITE) if compare_white and fusion.heading_error != "white" else [])
+    errs.update({m: [] for m, _ in fused})
     trajectories: dict[str, np.ndarray] = {}
     for name, tr in trimmed.items():
         e = _errors(tr, gt, held)
@@ -264,10 +273,10 @@ def run_semireal(pdr_by_name: Mapping[str, Any], gt_points: np.ndarray, sim: Sim
     for si, seed in enumerate(seeds):
         obs, true_rank = simulate_observations(gt, sim, int(seed))
         rank1.append(np.mean(true_rank == 0))
-        for m, mode in _FUSION_MODE.items():
-            res = fuse(trimmed[fused_base], obs, dataclasses.replace(fusion, mode=mode), start_t=t0)
+        for m, over in fused:
+            res = fuse(trimmed[fused_base], obs, dataclasses.replace(fusion, **over), start_t=t0)
             errs[m].append(_errors(res, gt, held))
-            if mode == "ges":
+            if m == "PDR-VPR (GES)":
                 applied = res.obs_step >= 0
                 accepted_any.append(np.mean(res.used_rank[applied] >= 0) if applied.any() else 0.0)
                 ok = res.used_rank >= 0
@@ -296,10 +305,10 @@ def run_semireal(pdr_by_name: Mapping[str, Any], gt_points: np.ndarray, sim: Sim
 
 
 def sweep_p(pdr_by_name: Mapping[str, Any], gt_points: np.ndarray, sim: SimConfig, fusion: FusionConfig,
-            seeds: Sequence[int], ps: Sequence[float]) -> dict[float, dict[str, Any]]:
+            seeds: Sequence[int], ps: Sequence[float], compare_white: bool = True) -> dict[float, dict[str, Any]]:
     """:func:`run_semireal` for each rank-1 probability in ``ps``."""
-    return {float(p): run_semireal(pdr_by_name, gt_points, dataclasses.replace(sim, p=float(p)), fusion, seeds)
-            for p in ps}
+    return {float(p): run_semireal(pdr_by_name, gt_points, dataclasses.replace(sim, p=float(p)), fusion, seeds,
+                                   compare_white=compare_white) for p in ps}
 
 
 def markdown_table(results_by_p: Mapping[float, Mapping[str, Any]]) -> str:
@@ -323,7 +332,8 @@ def markdown_table(results_by_p: Mapping[float, Mapping[str, Any]]) -> str:
 
 def run_recording(recording: str | Path, output: str | Path | None, fusion: FusionConfig, sim: SimConfig,
                   seeds: int | Sequence[int] = 20, ps: Sequence[float] = (0.5, 0.7, 0.9),
-                  pdr_overrides: Mapping[str, Any] | None = None, plots: bool = True) -> dict[str, Any]:
+                  pdr_overrides: Mapping[str, Any] | None = None, plots: bool = True,
+                  compare_white: bool = True) -> dict[str, Any]:
     """End-to-end semi-real ablation on a recording with ground-truth points.
 
     Loads the recording (``src.imu.loader.load_recording``), runs PDR with and without MDR
@@ -345,8 +355,9 @@ def run_recording(recording: str | Path, output: str | Path | None, fusion: Fusi
             "MDR-PDR": run_pdr(rec, dataclasses.replace(base, use_mdr=True))}
     seed_list = list(range(seeds)) if isinstance(seeds, int) else [int(s) for s in seeds]
     gt = np.asarray(rec.gt_points, dtype=np.float64)
-    main = run_semireal(pdrs, gt, sim, fusion, seed_list, keep_trajectories=True)
-    sweep = sweep_p(pdrs, gt, sim, fusion, seed_list, [p for p in ps if float(p) != float(sim.p)])
+    main = run_semireal(pdrs, gt, sim, fusion, seed_list, keep_trajectories=True, compare_white=compare_white)
+    sweep = sweep_p(pdrs, gt, sim, fusion, seed_list, [p for p in ps if float(p) != float(sim.p)],
+                    compare_white=compare_white)
     sweep[float(sim.p)] = {k: v for k, v in main.items() if k != "trajectories"}
     sweep = dict(sorted(sweep.items()))
     table = markdown_table(sweep)
@@ -372,10 +383,10 @@ def run_recording(recording: str | Path, output: str | Path | None, fusion: Fusi
             errs = {n: np.asarray(m["errors"]) for n, m in main["methods"].items() if n in CDF_METHODS}
             report["cdf_png"] = str(plot_error_cdf(
                 errs, out / "error_cdf.png",
-                title=f"{rec.name}: errors at held-out points, p = {sim.p:g}, {len(seed_list)} seeds"))
+                title=f"Errors at held-out points (p = {sim.p:g}, {len(seed_list)} seeds pooled)"))
             report["trajectory_png"] = str(plot_trajectories(
-                main["trajectories"], out / "trajectories.png", gt_xy=gt[:, 1:3],
-                observations_xy=gt[main["obs_points"], 1:3], title=f"{rec.name} (seed {seed_list[0]})"))
+                {n: xy for n, xy in main["trajectories"].items() if n in CDF_METHODS}, out / "trajectories.png", gt_xy=gt[:, 1:3],
+                observations_xy=gt[main["obs_points"], 1:3], title=f"{rec.name[:40]} (seed {seed_list[0]})"))
         report["json"] = str(out / "ablation.json")
         atomic_write_json(out / "ablation.json", report)
     return report

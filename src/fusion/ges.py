@@ -8,6 +8,21 @@ gyroscope, accelerometer and magnetometer noise model, ``PDRResult.heading_var``
     sigma^2_{p,i+1}    = sigma_L_i^2 + sigma_psi_i^2 * L_i^2 + sigma^2_{p,i}
     T_{i+1}            = sqrt(sigma^2_{p,i+1}) + gamma
 
+This is the paper's accumulation (``heading_error="white"``): heading errors are treated as
+independent from step to step. ``heading_error="bias"`` (the default of the fusion, see below)
+treats the heading error as a bias that persists since the last accepted update, so the
+cross-track standard deviation grows *linearly* with the distance walked::
+
+    c_{i+1}            = c_i + sigma_psi_i * L_i                  (c = 0 after a reset)
+    sigma^2_{p,i+1}    = sigma_L_i^2 + (c_{i+1}^2 - c_i^2) + sigma^2_{p,i}
+
+Why the bias model: PDR heading errors (undetected magnetic disturbances, gyro bias, the phone
+not pointing exactly along the walking direction) are strongly correlated over tens of steps.
+Summing them as independent variances underestimates the cross-track error after ``n`` steps by
+about ``sqrt(n)``; on the IPIN walk the MDR-PDR was 3.5-10 m off at the observation points while
+the white-model gate stayed at T = 3.3-4 m, so the right candidates were rejected from the second
+observation on (lock-out) and the few accepted updates got a small Kalman gain.
+
 ``gamma`` is half the spacing of adjacent beacons (reference image positions: a retrieved
 reference image can be up to half a spacing away from the query even when it is the right one).
 A visual candidate is only accepted when it lies closer than ``T`` to the PDR prediction.
@@ -29,6 +44,9 @@ zero. Justification:
   collapse to ``gamma`` and reject the next correct candidate after a short drift.
 * Not resetting at all would let ``T`` grow without bound, so late in a walk every gross outlier
   would be accepted.
+* In the bias model the accumulated cross-track deviation ``c`` restarts at 0: the position
+  error due to a heading bias grows with the distance walked *since the fix*; the fix's own
+  error is carried by ``trace(P^+)``.
 
 Only accepted updates reset; a rejected candidate list leaves the accumulation untouched.
 """
@@ -39,7 +57,9 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["GESThreshold", "ges_thresholds", "step_variance", "gamma_from_beacons"]
+__all__ = ["GESThreshold", "ges_thresholds", "step_variance", "gamma_from_beacons", "HEADING_ERROR_MODELS"]
+
+HEADING_ERROR_MODELS = ("white", "bias")
 
 
 def step_variance(length: float | np.ndarray, heading_var: float | np.ndarray,
@@ -83,6 +103,8 @@ class GESThreshold:
     sigma_l_frac : step-length standard deviation as a fraction of the step length (0.15).
     init_var : initial accumulated position variance ``sigma^2_{p,0}`` (m^2), normally
         ``trace(P_0)`` of the filter.
+    heading_error : ``"white"`` (paper: independent per step) or ``"bias"`` (correlated since the
+        last reset; see the module docstring).
 
     Examples
     --------
@@ -93,18 +115,38 @@ class GESThreshold:
     3.5
     """
 
-    def __init__(self, gamma: float, sigma_l_frac: float = 0.15, init_var: float = 0.0):
+    def __init__(self, gamma: float, sigma_l_frac: float = 0.15, init_var: float = 0.0,
+                 heading_error: str = "white"):
         if gamma < 0 or sigma_l_frac < 0 or init_var < 0:
             raise ValueError("GESThreshold: gamma, sigma_l_frac and init_var must be >= 0")
+        if heading_error not in HEADING_ERROR_MODELS:
+            raise ValueError(f"GESThreshold: heading_error must be one of {HEADING_ERROR_MODELS}, got {heading_error!r}")
         self.gamma = float(gamma)
         self.sigma_l_frac = float(sigma_l_frac)
+        self.heading_error = heading_error
         self.var = float(init_var)
+        self.cross_std = 0.0  #: accumulated cross-track std since the last reset (bias model)
+
+    def increments(self, length: float, heading_var: float) -> tuple[float, float]:
+        """(along-track, cross-track) variance the next step adds, without changing the state.
+
+        Their sum is the increment of ``sigma_p^2``; the Kalman filter uses them as the
+        diagonal of the step's process noise in the walking frame.
+        """
+        if not (math.isfinite(length) and math.isfinite(heading_var)) or length < 0 or heading_var < 0:
+            raise ValueError(f"GESThreshold: bad step length {length!r} / heading variance {heading_var!r}")
+        along = (self.sigma_l_frac * length) ** 2
+        if self.heading_error == "white":
+            return along, heading_var * length ** 2
+        s = math.sqrt(heading_var) * length
+        return along, (self.cross_std + s) ** 2 - self.cross_std ** 2
 
     def step(self, length: float, heading_var: float) -> float:
         """Add one step's variance and return the new threshold ``T``."""
-        if not (math.isfinite(length) and math.isfinite(heading_var)) or length < 0 or heading_var < 0:
-            raise ValueError(f"GESThreshold.step: bad step length {length!r} / heading variance {heading_var!r}")
-        self.var += step_variance(length, heading_var, self.sigma_l_frac)
+        along, cross = self.increments(length, heading_var)
+        self.var += along + cross
+        if self.heading_error == "bias":
+            self.cross_std += math.sqrt(heading_var) * length
         return self.value
 
     def reset(self, var: float) -> None:
@@ -112,6 +154,7 @@ class GESThreshold:
         if not math.isfinite(var) or var < 0:
             raise ValueError(f"GESThreshold.reset: variance must be finite and >= 0, got {var!r}")
         self.var = float(var)
+        self.cross_std = 0.0
 
     @property
     def value(self) -> float:
@@ -126,7 +169,7 @@ class GESThreshold:
 def ges_thresholds(lengths: Sequence[float] | np.ndarray, heading_vars: Sequence[float] | np.ndarray,
                    gamma: float, reset_mask: Sequence[bool] | np.ndarray | None = None,
                    reset_vars: float | Sequence[float] | np.ndarray = 0.0, sigma_l_frac: float = 0.15,
-                   init_var: float = 0.0) -> np.ndarray:
+                   init_var: float = 0.0, heading_error: str = "white") -> np.ndarray:
     """Vectorised GES thresholds ``T_i`` for a whole walk (same numbers as :class:`GESThreshold`).
 
     ``T[i]`` is the threshold used at step ``i`` (after adding step ``i``'s variance). Where
@@ -139,7 +182,7 @@ def ges_thresholds(lengths: Sequence[float] | np.ndarray, heading_vars: Sequence
     gamma : half the beacon spacing (m).
     reset_mask : (S,) bool, accepted updates; None = never reset.
     reset_vars : scalar or (S,) variance to restart from at the reset steps (m^2).
-    sigma_l_frac, init_var : see :class:`GESThreshold`.
+    sigma_l_frac, init_var, heading_error : see :class:`GESThreshold`.
 
     Returns
     -------
@@ -152,19 +195,27 @@ def ges_thresholds(lengths: Sequence[float] | np.ndarray, heading_vars: Sequence
     if np.any(~np.isfinite(lengths)) or np.any(lengths < 0) or np.any(~np.isfinite(heading_vars)) \
             or np.any(heading_vars < 0):
         raise ValueError("ges_thresholds: step lengths and heading variances must be finite and >= 0")
-    inc = step_variance(lengths, heading_vars, sigma_l_frac)
-    inc = np.atleast_1d(inc)
-    n = len(inc)
+    if heading_error not in HEADING_ERROR_MODELS:
+        raise ValueError(f"ges_thresholds: heading_error must be one of {HEADING_ERROR_MODELS}, got {heading_error!r}")
+    n = len(lengths)
     if reset_mask is None:
-        return np.sqrt(init_var + np.cumsum(inc)) + gamma
+        reset_mask = np.zeros(n, dtype=bool)
     reset_mask = np.asarray(reset_mask, dtype=bool).ravel()
     if reset_mask.shape != (n,):
         raise ValueError(f"ges_thresholds: reset_mask has shape {reset_mask.shape}, expected ({n},)")
     rv = np.broadcast_to(np.asarray(reset_vars, dtype=np.float64), (n,))
-    # Segment-wise cumulative sum: the base of step i is the reset value of the last reset before i.
-    csum = np.cumsum(inc)
+    if heading_error == "white":
+        inc_a = (sigma_l_frac * lengths) ** 2 + heading_vars * lengths ** 2
+        inc_c = np.zeros(n)
+    else:
+        inc_a = (sigma_l_frac * lengths) ** 2
+        inc_c = np.sqrt(heading_vars) * lengths
+    # Segment-wise sums: the base of step i is the reset value of the last reset before i.
     last = np.where(reset_mask, np.arange(n), -1)
-    last = np.maximum.accumulate(np.concatenate([[-1], last[:-1]]))  # last reset strictly before i
-    base = np.where(last >= 0, rv[np.maximum(last, 0)], init_var)
-    prev = np.where(last >= 0, csum[np.maximum(last, 0)], 0.0)
-    return np.sqrt(base + csum - prev) + gamma
+    last = np.maximum.accumulate(np.concatenate([[-1], last[:-1]])) if n else last  # last reset before i
+    safe = np.maximum(last, 0)
+    base = np.where(last >= 0, rv[safe], init_var)
+    ca, cc = np.cumsum(inc_a), np.cumsum(inc_c)
+    seg_a = ca - np.where(last >= 0, ca[safe], 0.0)
+    seg_c = cc - np.where(last >= 0, cc[safe], 0.0)   # bias model: sigma_p^2 gains (sum sigma_psi L)^2
+    return np.sqrt(base + seg_a + seg_c ** 2) + gamma

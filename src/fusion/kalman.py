@@ -7,10 +7,14 @@ State ``x = p`` is the 2-D position (metres, x = east, y = north), ``A = H = I``
 
        u_i = L_i [cos psi_i, sin psi_i]      (psi: radians, counter-clockwise from east)
        x   = x + u_i,     P = P + Q_i,
-       Q_i = R(psi_i) diag(sigma_L^2, sigma_psi^2 L_i^2) R(psi_i)^T,   sigma_L = 0.15 L_i
+       Q_i = R(psi_i) diag(sigma_L^2, q_cross,i) R(psi_i)^T,   sigma_L = 0.15 L_i
 
-   i.e. the step-length error acts along the walking direction and the heading error across it;
-   ``trace(Q_i)`` is the GES increment of :mod:`src.fusion.ges`.
+   i.e. the step-length error acts along the walking direction and the heading error across it.
+   ``q_cross,i = sigma_psi^2 L_i^2`` in the paper's model (``heading_error="white"``); in the
+   default ``"bias"`` model the heading error is correlated since the last accepted update and
+   ``q_cross,i = (c_i + sigma_psi L_i)^2 - c_i^2`` with ``c`` the accumulated cross-track std (see
+   :mod:`src.fusion.ges` for the evidence). ``trace(Q_i)`` is the GES increment, so the GES
+   accumulator equals ``trace(P^-)`` at every step.
 2. **Gross-error-suppressed update** (``mode="ges"``) when a visual observation falls on this step:
    take the top-``top_k`` (25) candidate positions in rank order and update with the FIRST one
    closer than the GES threshold ``T`` to the prediction (``z = candidate``, ``R = obs_std^2 I``).
@@ -42,7 +46,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-from src.fusion.ges import GESThreshold
+from src.fusion.ges import HEADING_ERROR_MODELS, GESThreshold
 
 __all__ = ["FusionConfig", "Observation", "FusionResult", "StepOutcome", "FusionFilter", "fuse",
            "step_process_noise", "voted_position", "MODES", "RANK_NONE", "RANK_VOTED"]
@@ -59,6 +63,9 @@ class FusionConfig:
     Parameters
     ----------
     mode : "ges" | "top1" | "voted" | "none".
+    heading_error : "bias" (default; heading error correlated since the last accepted update,
+        cross-track std grows linearly with distance) or "white" (the paper's per-step
+        independent accumulation ``sigma_p^2 += sigma_L^2 + sigma_psi^2 L^2``).
     gamma : GES margin, half the spacing of adjacent beacons (reference image positions).
     sigma_l_frac : step-length standard deviation as a fraction of the step length (paper: 0.15).
     obs_std : standard deviation of a visual fix, ``R = obs_std^2 I``.
@@ -70,6 +77,7 @@ class FusionConfig:
     """
 
     mode: str = "ges"
+    heading_error: str = "bias"
     gamma: float = 2.5
     sigma_l_frac: float = 0.15
     obs_std: float = 1.0
@@ -82,6 +90,9 @@ class FusionConfig:
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"FusionConfig.mode must be one of {MODES}, got {self.mode!r}")
+        if self.heading_error not in HEADING_ERROR_MODELS:
+            raise ValueError(f"FusionConfig.heading_error must be one of {HEADING_ERROR_MODELS}, "
+                             f"got {self.heading_error!r}")
         for name in ("gamma", "sigma_l_frac", "init_std"):
             if not (getattr(self, name) >= 0 and math.isfinite(getattr(self, name))):
                 raise ValueError(f"FusionConfig.{name} must be finite and >= 0, got {getattr(self, name)!r}")
@@ -149,15 +160,26 @@ class FusionResult:
     mode: str
 
 
-def step_process_noise(length: float, heading: float, heading_var: float, sigma_l_frac: float) -> np.ndarray:
-    """Process noise of one step: along-track ``(sigma_l_frac L)^2``, cross-track ``sigma_psi^2 L^2``.
+def step_process_noise(length: float, heading: float, heading_var: float, sigma_l_frac: float,
+                       cross_std_before: float | None = None) -> np.ndarray:
+    """Process noise of one step in the east/north frame (2, 2); its trace is the GES increment.
 
-    Returns the (2, 2) covariance in the east/north frame; its trace is the GES increment.
+    Along-track variance ``(sigma_l_frac L)^2``; cross-track ``sigma_psi^2 L^2`` (white model,
+    ``cross_std_before=None``) or ``(c + sigma_psi L)^2 - c^2`` with ``c = cross_std_before``
+    (bias model).
     """
+    along = (sigma_l_frac * length) ** 2
+    if cross_std_before is None:
+        cross = heading_var * length ** 2
+    else:
+        cross = (cross_std_before + math.sqrt(heading_var) * length) ** 2 - cross_std_before ** 2
+    return _rotate(heading, along, cross)
+
+
+def _rotate(heading: float, along: float, cross: float) -> np.ndarray:
     c, s = math.cos(heading), math.sin(heading)
     rot = np.array([[c, -s], [s, c]])
-    d = np.diag([(sigma_l_frac * length) ** 2, heading_var * length ** 2])
-    return rot @ d @ rot.T
+    return rot @ np.diag([along, cross]) @ rot.T
 
 
 def voted_position(candidates: np.ndarray, **kwargs: Any) -> np.ndarray:
@@ -210,7 +232,8 @@ class FusionFilter:
         kf.P = (np.eye(2) * cfg.init_std ** 2 if start_cov is None
                 else np.asarray(start_cov, dtype=np.float64).reshape(2, 2).copy())
         self.kf = kf
-        self.ges = GESThreshold(cfg.gamma, cfg.sigma_l_frac, init_var=float(np.trace(kf.P)))
+        self.ges = GESThreshold(cfg.gamma, cfg.sigma_l_frac, init_var=float(np.trace(kf.P)),
+                                heading_error=cfg.heading_error)
         self.num_steps = 0
 
     @property
@@ -258,7 +281,8 @@ class FusionFilter:
         kf, cfg = self.kf, self.cfg
         prev = kf.x.copy()
         u = np.array([[length * math.cos(heading)], [length * math.sin(heading)]])
-        kf.predict(u=u, Q=step_process_noise(length, heading, heading_var, cfg.sigma_l_frac))
+        along, cross = self.ges.increments(length, heading_var)
+        kf.predict(u=u, Q=_rotate(heading, along, cross))
         threshold = self.ges.step(length, heading_var)
         accepted = False
         ranks: list[int] = []

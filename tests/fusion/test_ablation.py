@@ -58,11 +58,15 @@ def test_semireal_synthetic_ges_beats_top1_and_pdr():
     _, pdr, gt = _walk()
     res = run_semireal({"MDR-PDR": pdr}, gt, SimConfig(p=0.6), FusionConfig(gamma=2.5), seeds=range(8))
     m = res["methods"]
-    assert set(m) == {"MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (voted)", "PDR-VPR (GES)"}
+    assert set(m) == {"MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (voted)", "PDR-VPR (GES)",
+                      "PDR-VPR (top1, white model)", "PDR-VPR (GES, white model)"}
     assert len(m["PDR-VPR (GES)"]["p75_per_seed"]) == 8
     assert len(m["MDR-PDR"]["errors"]) == 8 * len(res["held_out"])
     assert m["PDR-VPR (GES)"]["p75_mean"] < m["PDR-VPR (top1)"]["p75_mean"]
     assert m["PDR-VPR (GES)"]["p75_mean"] < m["MDR-PDR"]["p75_mean"]
+    assert m["PDR-VPR (GES, white model)"]["p75_mean"] < m["PDR-VPR (top1, white model)"]["p75_mean"]
+    only = run_semireal({"MDR-PDR": pdr}, gt, SimConfig(p=0.6), FusionConfig(heading_error="white"), seeds=range(2))
+    assert "PDR-VPR (GES, white model)" not in only["methods"]
     assert 0.3 < res["rank1_correct_rate"] < 0.9
     assert res["ges_used_right_place_rate"] > 0.5
 

@@ -14,7 +14,8 @@ from ._synth import make_pdr, straight_walk
 
 
 def cfg(**kw) -> FusionConfig:
-    base = dict(mode="ges", gamma=0.5, sigma_l_frac=0.1, obs_std=1.0, init_std=1.0, smoothing=1.0)
+    base = dict(mode="ges", heading_error="white", gamma=0.5, sigma_l_frac=0.1, obs_std=1.0, init_std=1.0,
+                smoothing=1.0)
     base.update(kw)
     return FusionConfig(**base)
 
@@ -81,23 +82,52 @@ def test_vectorised_thresholds_with_resets_match_stateful():
     mask = np.zeros(30, bool)
     mask[[4, 5, 17]] = True
     rv = rng.uniform(0.5, 2.0, 30)
-    g = GESThreshold(gamma=1.0, init_var=0.3)
-    seq = []
-    for i in range(30):
-        seq.append(g.step(L[i], hv[i]))
-        if mask[i]:
-            g.reset(rv[i])
-    np.testing.assert_allclose(ges_thresholds(L, hv, 1.0, mask, rv, init_var=0.3), seq, atol=1e-12)
+    for model in ("white", "bias"):
+        g = GESThreshold(gamma=1.0, init_var=0.3, heading_error=model)
+        seq = []
+        for i in range(30):
+            seq.append(g.step(L[i], hv[i]))
+            if mask[i]:
+                g.reset(rv[i])
+        np.testing.assert_allclose(ges_thresholds(L, hv, 1.0, mask, rv, init_var=0.3, heading_error=model), seq,
+                                   atol=1e-12, err_msg=model)
 
 
-def test_ges_accumulator_equals_trace_of_predicted_covariance():
+@pytest.mark.parametrize("model", ["white", "bias"])
+def test_ges_accumulator_equals_trace_of_predicted_covariance(model):
     pdr = make_pdr(np.full(30, 0.7), np.linspace(0, 3, 30), 0.02)
-    f = FusionFilter(cfg(gamma=1.0), pdr.xy[0])
+    f = FusionFilter(cfg(gamma=1.0, heading_error=model), pdr.xy[0])
+    accepted = 0
     for i in range(30):
         cands = [np.array([pdr.xy[i + 1] + 0.3])] if i % 7 == 3 else []
-        p_before = np.trace(f.covariance) + np.trace(step_process_noise(0.7, pdr.heading[i], 0.02, 0.1))
+        c = None if model == "white" else f.ges.cross_std
+        p_before = np.trace(f.covariance) + np.trace(step_process_noise(0.7, pdr.heading[i], 0.02, 0.1, c))
         out = f.step(0.7, pdr.heading[i], 0.02, cands)
+        accepted += out.accepted
         assert out.threshold == pytest.approx(math.sqrt(p_before) + 1.0, abs=1e-9)
+        assert f.ges.var == pytest.approx(np.trace(f.covariance), abs=1e-9)
+    assert accepted == 4
+
+
+def test_bias_model_hand_computed_and_grows_faster():
+    # two steps of L = 1 m, sigma_psi = 0.1 rad, sigma_L = 0.1 m: c = 0.1 then 0.2
+    # sigma_p^2 = 2 * 0.01 + 0.2^2 = 0.06 (bias) vs 2 * 0.01 + 2 * 0.01 = 0.04 (white)
+    b = GESThreshold(gamma=0.0, sigma_l_frac=0.1, heading_error="bias")
+    w = GESThreshold(gamma=0.0, sigma_l_frac=0.1, heading_error="white")
+    assert b.step(1.0, 0.01) == pytest.approx(math.sqrt(0.02))
+    assert b.step(1.0, 0.01) == pytest.approx(math.sqrt(0.06))
+    w.step(1.0, 0.01)
+    assert w.step(1.0, 0.01) == pytest.approx(math.sqrt(0.04))
+    b.reset(0.5)
+    assert b.cross_std == 0.0 and b.step(1.0, 0.01) == pytest.approx(math.sqrt(0.52))
+    # the filter's cross-track process noise of the 2nd step is (0.1 + 0.1)^2 - 0.1^2 = 0.03
+    f = FusionFilter(cfg(heading_error="bias", init_std=0.0), (0.0, 0.0))
+    f.step(1.0, 0.0, 0.01)
+    f.step(1.0, 0.0, 0.01)
+    np.testing.assert_allclose(f.covariance, np.diag([0.02, 0.04]), atol=1e-12)
+    rng = np.random.default_rng(3)
+    L, hv = rng.uniform(0.5, 0.9, 50), rng.uniform(0.001, 0.02, 50)
+    assert np.all(ges_thresholds(L, hv, 1.0, heading_error="bias")[1:] > ges_thresholds(L, hv, 1.0)[1:])
 
 
 def test_ges_rejects_far_accepts_near():
