@@ -192,6 +192,16 @@ def _resolve_files(names: Sequence[str], base: Path, what: str, layout: str, che
     return out
 
 
+def _query_base(root: Path, queries_dir: str | None, first_name: str | None) -> Path:
+    """``root/queries_dir``, or ``root`` when the query names already include that folder."""
+    if not queries_dir:
+        return root
+    base = root / queries_dir
+    if first_name is not None and not _join(base, first_name).is_file() and _join(root, first_name).is_file():
+        return root
+    return base
+
+
 def _conditions_from_pattern(q_names: Sequence[str], pattern: str | None, mat: Path) -> list[str] | None:
     if pattern is None:
         return None
@@ -222,7 +232,9 @@ def load_pitts(mat_path: str | Path, root: str | Path, queries_dir: str = "queri
     mat_path : the ``.mat``; a relative path is tried as given, under ``root`` and under
         ``root/datasets`` (e.g. ``"pitts30k_test.mat"``).
     root : dataset root; database images are ``root/<dbImageFns>``.
-    queries_dir : query folder below ``root`` (``"queries_real"``).
+    queries_dir : query folder below ``root`` (``"queries_real"``); if the first query is not
+        found there but directly under ``root`` (names that already include the folder), ``root``
+        is used.
     condition_pattern : optional regex with one group applied (``re.search``) to each query file
         name to obtain ``q_conditions``, e.g. ``r"_(day|sunset|night)\\.[a-z]+$"``.
     check_files : verify that every image exists (one ``stat`` per image).
@@ -232,8 +244,8 @@ def load_pitts(mat_path: str | Path, root: str | Path, queries_dir: str = "queri
     mat = _resolve_mat(mat_path, root, PITTS_LAYOUT)
     db = load_dbstruct(mat)
     db_paths = _resolve_files(db.db_image_fns, root, "database", PITTS_LAYOUT, check_files)
-    q_paths = _resolve_files(db.q_image_fns, root / queries_dir if queries_dir else root, "query",
-                             PITTS_LAYOUT, check_files)
+    q_base = _query_base(root, queries_dir, db.q_image_fns[0] if db.q_image_fns else None)
+    q_paths = _resolve_files(db.q_image_fns, q_base, "query", PITTS_LAYOUT, check_files)
     return PlaceSource(
         name=name or mat.stem, db_paths=db_paths, q_paths=q_paths, utm_db=db.utm_db, utm_q=db.utm_q,
         pos_dist_thr=db.pos_dist_thr, train_pos_thr=_train_thr(db),
@@ -258,10 +270,7 @@ def load_tokyo247(mat_path: str | Path, root: str | Path, queries_dir: str = "qu
         raise DataError(mat, "this is a 12-field TokyoTM dbStruct; use load_tokyotm", TOKYO_LAYOUT)
     alt = (".png", ".jpg", ".jpeg")
     db_paths = _resolve_files(db.db_image_fns, root, "database", TOKYO_LAYOUT, check_files, alt)
-    q_base = root / queries_dir if queries_dir else root
-    if db.q_image_fns and queries_dir and not _join(q_base, db.q_image_fns[0]).is_file() \
-            and _join(root, db.q_image_fns[0]).is_file():
-        q_base = root
+    q_base = _query_base(root, queries_dir, db.q_image_fns[0] if db.q_image_fns else None)
     q_paths = _resolve_files(db.q_image_fns, q_base, "query", TOKYO_LAYOUT, check_files, alt)
     return PlaceSource(
         name=name, db_paths=db_paths, q_paths=q_paths, utm_db=db.utm_db, utm_q=db.utm_q,
@@ -283,8 +292,8 @@ def load_tokyotm(mat_path: str | Path, root: str | Path, queries_dir: str = "",
     db = load_dbstruct(mat)
     alt = (".png", ".jpg", ".jpeg")
     db_paths = _resolve_files(db.db_image_fns, root, "database", TOKYOTM_LAYOUT, check_files, alt)
-    q_paths = _resolve_files(db.q_image_fns, root / queries_dir if queries_dir else root, "query",
-                             TOKYOTM_LAYOUT, check_files, alt)
+    q_base = _query_base(root, queries_dir, db.q_image_fns[0] if db.q_image_fns else None)
+    q_paths = _resolve_files(db.q_image_fns, q_base, "query", TOKYOTM_LAYOUT, check_files, alt)
     return PlaceSource(
         name=name or mat.stem, db_paths=db_paths, q_paths=q_paths, utm_db=db.utm_db, utm_q=db.utm_q,
         pos_dist_thr=db.pos_dist_thr, train_pos_thr=_train_thr(db),

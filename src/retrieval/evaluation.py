@@ -25,7 +25,7 @@ from src.data.images import ImageListDataset, collate_skip_none, make_transform
 from src.retrieval import tokyo as _tokyo
 from src.retrieval.ground_truth import correct_by_distance
 from src.retrieval.recall import DEFAULT_NS, recall_by_group, recall_from_correct
-from src.retrieval.search import exact_topk
+from src.retrieval.search import build_index, exact_topk
 from src.utils.io import atomic_write_json
 
 ARRAY_KEYS = ("predictions", "distances", "correct")
@@ -141,7 +141,8 @@ def _count_with_positives(source: Any) -> int:
 def evaluate_descriptors(q_desc: np.ndarray, db_desc: np.ndarray, source: Any, ns: Sequence[int] = DEFAULT_NS,
                          use_nms: bool = True, backend: str = "auto", q_valid: np.ndarray | None = None,
                          db_valid: np.ndarray | None = None, k_keep: int | None = None,
-                         return_distances: bool = False) -> dict[str, Any]:
+                         return_distances: bool = False, search_device: str | torch.device | None = None
+                         ) -> dict[str, Any]:
     """Recall@N of precomputed descriptors on ``source`` (a PlaceSource).
 
     Parameters
@@ -154,6 +155,10 @@ def evaluate_descriptors(q_desc: np.ndarray, db_desc: np.ndarray, source: Any, n
     q_valid, db_valid : masks of descriptors that exist (default: finite rows).
     k_keep : length of the stored prediction lists (default ``max(ns)``).
     return_distances : also return the (M, K) float32 squared descriptor distances.
+    backend : exact search backend (``"auto"``/``"torch"``/``"numpy"``/``"faiss"``, see
+        :func:`~src.retrieval.search.exact_topk`) or an approximate faiss index ``"ivf"``/``"hnsw"``
+        (:func:`~src.retrieval.search.build_index`) for databases too large for exact search.
+    search_device : torch device for exact search (e.g. ``"cuda"``); default CPU.
 
     Returns
     -------
@@ -181,8 +186,17 @@ def evaluate_descriptors(q_desc: np.ndarray, db_desc: np.ndarray, source: Any, n
     dist = np.full((m, k), np.inf, dtype=np.float32)
     qi = np.flatnonzero(q_valid)
     if len(qi) and depth > 0:
-        d, i = exact_topk(q_desc[qi], db_desc[db_ids], depth, backend=backend)
+        if backend in ("ivf", "hnsw"):
+            d, i = build_index(db_desc[db_ids], kind=backend).search(q_desc[qi], depth)
+            d = np.where(i >= 0, d, np.inf).astype(np.float32)
+            i = np.where(i >= 0, i, 0)  # mapped below; masked again after mapping
+            miss = d == np.inf
+        else:
+            d, i = exact_topk(q_desc[qi], db_desc[db_ids], depth, backend=backend, device=search_device)
+            miss = None
         i = db_ids[i]
+        if miss is not None:
+            i[miss] = -1
         if pano is not None:
             i, d = _tokyo.panorama_nms(i, pano, k, dist=d)
         kk = min(k, i.shape[1])
@@ -259,8 +273,9 @@ def evaluate_source(model: Callable, source: Any, image_size: Sequence[int] | No
     if pca is not None:
         db_desc = _pca_rows(pca, db_desc, db_ok)
         q_desc = _pca_rows(pca, q_desc, q_ok)
+    dev = torch.device(device)
     res = evaluate_descriptors(q_desc, db_desc, source, ns=ns, use_nms=use_nms, backend=backend,
-                               q_valid=q_ok, db_valid=db_ok)
+                               q_valid=q_ok, db_valid=db_ok, search_device=dev if dev.type == "cuda" else None)
     res["timing"] = {**timing, **res["timing"]}
     res["image_size"] = None if image_size is None else [int(v) for v in image_size]
     res["query_resize"] = (query_resize if query_resize is None or isinstance(query_resize, (int, str))

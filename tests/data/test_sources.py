@@ -13,6 +13,8 @@ from src.data.sources import PlaceSource, load_pitts, load_tokyo247, load_tokyot
 from src.retrieval import tokyo
 from src.utils.errors import DataError
 
+from _vpr_files import write_image
+
 SHARED = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "vpr"
 
 
@@ -42,6 +44,16 @@ def test_load_pitts_condition_pattern(tmp_path):
     with pytest.raises(DataError, match="condition_pattern"):
         load_pitts(root / "datasets" / "synthetic_test.mat", root, check_files=False,
                    condition_pattern=r"_(dawn)\.jpg$")
+
+
+def test_load_pitts_query_names_with_folder_prefix(tmp_path):
+    root = tmp_path / "p"
+    db = DbStruct("test", ["000/a.jpg"], np.zeros((1, 2)), ["queries_real/000/b.jpg"], np.zeros((1, 2)))
+    save_dbstruct(db, root / "datasets" / "pitts30k_val.mat")
+    write_image(root / "000" / "a.jpg", 0)
+    write_image(root / "queries_real" / "000" / "b.jpg", 1)
+    src = load_pitts("pitts30k_val.mat", root)
+    assert src.q_paths == [str(root.resolve() / "queries_real" / "000" / "b.jpg")]
 
 
 def test_missing_dataset_gives_one_clear_error(tmp_path, pitts_root):

@@ -60,6 +60,9 @@ def test_evaluate_descriptors_with_panorama_nms():
     assert res["recall"] == {"R@1": 0.0, "R@2": 100.0, "R@3": 100.0}
     plain = evaluate_descriptors(q_desc, db_desc, src, ns=(1, 2, 3), use_nms=False)
     assert plain["predictions"][0].tolist() == [6, 7, 0] and plain["recall"]["R@2"] == 0.0
+    for backend in ("numpy", "faiss", "hnsw", "ivf"):  # same answer on 9 points (ivf: 1 list)
+        r = evaluate_descriptors(q_desc, db_desc, src, ns=(1, 2, 3), backend=backend)
+        assert r["predictions"][0].tolist() == [6, 0, 3], backend
     with pytest.raises(ValueError):
         evaluate_descriptors(q_desc, db_desc[:3], src)
 
