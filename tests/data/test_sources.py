@@ -166,3 +166,19 @@ def test_placesource_validation_and_subset():
     assert sub.db_paths == ["c", "a"] and sub.db_panorama.tolist() == [1, 0] and sub.q_conditions == ["day"]
     with pytest.raises(ValueError):
         PlaceSource("bad", ["a"], [], np.zeros((2, 2)), np.zeros((0, 2)))
+
+
+def test_load_pitts_reads_the_synthetic_city(request):
+    """The synthetic city writes the Pitts30k layout; the same loader must read it (skips until
+    the synthetic writer exists)."""
+    synth = pytest.importorskip("src.data.synthetic")
+    if not hasattr(synth, "prepare"):
+        pytest.skip("src.data.synthetic.prepare not available yet")
+    root = Path(request.getfixturevalue("tiny_city"))
+    for split in ("train", "val", "test"):
+        src = load_pitts(root / "datasets" / f"synthetic_{split}.mat", root,
+                         condition_pattern=r"_(day|sunset|night)\.[a-z]+$")
+        assert src.num_db > 0 and src.num_queries > 0
+        assert all(Path(p).is_file() for p in src.db_paths[:50] + src.q_paths[:50])
+        assert set(src.q_conditions) <= {"day", "sunset", "night"}
+        assert np.isfinite(src.utm_db).all() and np.isfinite(src.utm_q).all()
