@@ -44,11 +44,14 @@ class StreamingLocalizer:
     fs : IMU sampling rate (Hz).
     start_xy : (2,) start position (m).
     start_cov : (2, 2) start covariance (default ``fusion_cfg.init_std^2 I``).
-    start_t : time of the start position (s), used by :meth:`result`.
+    start_t : time of the start position (s); the internal StreamingPDR drops steps before it
+        (batch ``run_pdr`` starts at the first ground-truth point), and :meth:`result` uses it.
+    **pdr_kwargs : further keyword arguments of :class:`src.pdr.online.StreamingPDR`
+        (``has_gyr``, ``has_mag``, ``reference``, ``heading_offset``, ...).
     """
 
     def __init__(self, pdr_cfg: Any, fusion_cfg: FusionConfig, fs: float, start_xy: Sequence[float],
-                 start_cov: np.ndarray | None = None, start_t: float | None = None):
+                 start_cov: np.ndarray | None = None, start_t: float | None = None, **pdr_kwargs: Any):
         self.fusion_cfg = fusion_cfg
         self.fs = float(fs)
         self._filter = FusionFilter(fusion_cfg, start_xy, start_cov)
@@ -56,7 +59,9 @@ class StreamingLocalizer:
         if pdr_cfg is not None:
             from src.pdr.online import StreamingPDR
 
-            self._pdr = StreamingPDR(pdr_cfg, fs)
+            xy0 = np.asarray(start_xy, dtype=np.float64).reshape(2)
+            self._pdr = StreamingPDR(pdr_cfg, fs, start_t=start_t, start_xy=(float(xy0[0]), float(xy0[1])),
+                                     **pdr_kwargs)
         self._pending: list[tuple[int, float, np.ndarray]] = []  # (push number, t, candidates)
         self._num_obs = 0
         self._used_rank: list[int] = []
@@ -85,6 +90,12 @@ class StreamingLocalizer:
         if self._pdr is None:
             raise RuntimeError("StreamingLocalizer was built without pdr_cfg; use push_step()")
         return [self.push_step(s) for s in self._pdr.push(t, acc, gyr, mag)]
+
+    def finish(self) -> list[LocalizedStep]:
+        """End of the IMU data: flush the PDR's pending step (as batch ``run_pdr`` does) and fuse it."""
+        if self._pdr is None:
+            return []
+        return [self.push_step(s) for s in self._pdr.finish()]
 
     def push_step(self, step: Any) -> LocalizedStep:
         """Fuse one PDR step (an object with ``t, length, heading, heading_var``)."""

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -69,3 +70,50 @@ def test_streaming_without_pdr_cfg_rejects_imu():
         loc.push_imu(0.0, np.zeros(3))
     with pytest.raises(ValueError, match=r"\(K, 2\)"):
         loc.push_candidates(0.0, np.zeros(3))
+
+
+REPO = Path(__file__).resolve().parents[2]
+IPIN = REPO / "../shared/data/imu/ipin2023/IPIN2023_T3_TrainingTrial01_repetition01.txt"
+
+
+def _streaming_pdr_available() -> bool:
+    try:
+        import src.imu.loader  # noqa: F401
+        import src.pdr.online  # noqa: F401
+        import src.pdr.pipeline  # noqa: F401
+    except ImportError:
+        return False
+    return IPIN.exists()
+
+
+@pytest.mark.skipif(not _streaming_pdr_available(), reason="IPIN recording (../shared) or src.pdr.online absent")
+def test_streaming_imu_sample_by_sample_equals_batch_on_ipin():
+    from src.fusion.ablation import SimConfig, simulate_observations
+    from src.imu.loader import load_recording
+    from src.pdr.config import PDRConfig
+    from src.pdr.pipeline import run_pdr
+
+    rec = load_recording(IPIN)
+    pcfg = PDRConfig()
+    pdr = run_pdr(rec, pcfg)
+    obs = (simulate_observations(rec.gt_points, SimConfig(p=0.6, obs_offset=0), seed=3)[0]
+           + simulate_observations(rec.gt_points, SimConfig(p=0.6, obs_offset=1), seed=4)[0])
+    obs.sort(key=lambda o: o.t)
+    fcfg = FusionConfig()
+    batch = fuse(pdr, obs, fcfg, start_t=pdr.start_t)
+    assert 0 < batch.accepted.sum()
+
+    loc = StreamingLocalizer(pcfg, fcfg, rec.fs, start_xy=pdr.xy[0], start_t=pdr.start_t)
+    k, n_steps = 0, 0
+    for i in range(len(rec.t)):
+        while k < len(obs) and obs[k].t <= rec.t[i]:
+            loc.push_candidates(obs[k].t, obs[k].candidates)
+            k += 1
+        n_steps += len(loc.push_imu(rec.t[i], rec.acc[i], rec.gyr[i], rec.mag[i]))
+    for o in obs[k:]:
+        loc.push_candidates(o.t, o.candidates)
+    n_steps += len(loc.finish())
+    stream = loc.result()
+    assert n_steps == len(pdr.length)
+    for f in ("xy", "cov", "t", "accepted", "thresholds", "used_rank", "obs_step"):
+        np.testing.assert_array_equal(getattr(stream, f), getattr(batch, f), err_msg=f)
