@@ -131,7 +131,7 @@ class PDRConfig:
     mdr_i_ref_deg: float | None = None
     mdr_ref_window_s: float = 2.0
     mdr_ref_t0: float | None = None
-    mdr_ref_search_s: float = 120.0
+    mdr_ref_search_s: float = 60.0
     mdr_static_gyr: float = 0.25
     # heading
     heading_mode: str = "auto"

@@ -19,7 +19,7 @@ from src.pdr.core import PDRCore, StepArrays, learn_mdr_reference
 from src.pdr.kernel import integrate_steps
 from src.utils.errors import DataError
 
-__all__ = ["PDRResult", "run_pdr", "resolve_heading_mode", "heading_offset", "start_of"]
+__all__ = ["PDRResult", "PDRConfig", "MDRReference", "run_pdr", "assemble_result", "resolve_heading_mode", "heading_offset", "start_of"]
 
 
 @dataclass

@@ -1,0 +1,4 @@
+# Ablation: PDR without magnetic disturbance rejection (alpha always 1)
+defaults:
+  - default
+use_mdr: false

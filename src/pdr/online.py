@@ -1,0 +1,217 @@
+"""Incremental MDR-PDR: :class:`StreamingPDR` emits steps as samples arrive.
+
+It drives the same numba kernel as :func:`src.pdr.pipeline.run_pdr` with persistent state, so
+fed with the same uniformly resampled samples it reproduces the batch steps *exactly* (same
+floats): indices, times, lengths, headings, heading variances and positions.
+
+Latency: a step is emitted ``h + T_time + 1`` samples after its peak (``h`` = half the
+sliding-mean window; 0.53 s with the defaults at 100 Hz). At the very start, when the MDR
+reference is learned from the data (``mdr_ref="static"``/``"window"``), samples are buffered
+until the reference is determined (the first stationary 2 s, at most ``mdr_ref_search_s``), then
+processed at once; pass ``reference=`` to avoid that. Call :meth:`StreamingPDR.finish` at the end
+of the data to flush the last pending step (batch does the same).
+
+Heading modes: ``absolute`` (offset = -declination) and ``initial`` (offset fixed at the first
+emitted step) work online; ``gt_segment`` needs the future, so give the rotation explicitly with
+``heading_offset=`` (e.g. the batch result's ``heading_offset``).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from src.pdr.config import MDRReference, PDRConfig
+from src.pdr.core import PDRCore, StepArrays, learn_mdr_reference, reference_ready
+from src.pdr.kernel import integrate_steps
+
+__all__ = ["Step", "StreamingPDR"]
+
+
+@dataclass(frozen=True)
+class Step:
+    """One detected step (heading CCW from east, radians; position after the step, metres)."""
+
+    t: float
+    idx: int
+    length: float
+    heading: float
+    heading_var: float
+    x: float
+    y: float
+    step_length_var: float = 0.0
+
+
+class StreamingPDR:
+    """Online PDR over uniformly sampled data.
+
+    Parameters
+    ----------
+    cfg : PDRConfig
+        Same meaning as for :func:`run_pdr`.
+    fs : float
+        Sampling rate of the pushed samples, Hz (samples must be uniform at this rate).
+    has_gyr, has_mag : bool
+        Sensors that will be pushed (fixed for the stream).
+    reference : MDRReference, optional
+        Band-mode reference; default learned from the first samples like batch.
+    start_t : float, optional
+        Steps before this time are dropped (batch: first ground-truth point or first sample).
+    start_xy : (2,) metres
+        Start position.
+    heading_offset : float, optional
+        Rotation added to the raw magnetic heading; default from ``cfg.heading_mode``
+        (absolute: -declination; initial: set at the first step).
+    keep_samples : bool
+        Keep per-sample outputs (alpha, heading, ...) in :attr:`samples`.
+    """
+
+    def __init__(self, cfg: PDRConfig | None, fs: float, *, has_gyr: bool = True, has_mag: bool = True,
+                 reference: MDRReference | None = None, start_t: float | None = None,
+                 start_xy: tuple[float, float] = (0.0, 0.0), heading_offset: float | None = None,
+                 keep_samples: bool = False) -> None:
+        self.cfg = cfg or PDRConfig()
+        self.fs = float(fs)
+        self.has_gyr = bool(has_gyr)
+        self.has_mag = bool(has_mag)
+        mode = self.cfg.heading_mode
+        if mode == "auto":
+            mode = "absolute" if has_mag else "initial"
+        if mode == "gt_segment" and heading_offset is None:
+            raise ValueError("heading_mode='gt_segment' needs heading_offset= in streaming")
+        if mode == "absolute" and not has_mag and heading_offset is None:
+            raise ValueError("absolute heading needs a magnetometer")
+        self.mode = mode
+        self._offset = heading_offset
+        if heading_offset is None and mode == "absolute":
+            self._offset = -math.radians(self.cfg.declination_deg)
+        self.reference = reference
+        self.start_t = start_t
+        self._xy = (float(start_xy[0]), float(start_xy[1]))
+        self.core: PDRCore | None = None
+        self._buf: list[tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]] = []
+        self._t_hist: np.ndarray | None = None
+        self._n = 0
+        self._checked = 0
+        self.keep_samples = keep_samples
+        self.samples: list[dict[str, np.ndarray]] = []
+        self.steps: list[Step] = []
+
+    # ------------------------------------------------------------------ api
+    def push(self, t: np.ndarray | float, acc: np.ndarray, gyr: np.ndarray | None = None,
+             mag: np.ndarray | None = None) -> list[Step]:
+        """Add one sample (``acc`` shape (3,)) or a chunk (``acc`` (n, 3), ``t`` (n,)); return new steps."""
+        t = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        acc = np.atleast_2d(np.asarray(acc, dtype=np.float64))
+        gyr = None if gyr is None else np.atleast_2d(np.asarray(gyr, dtype=np.float64))
+        mag = None if mag is None else np.atleast_2d(np.asarray(mag, dtype=np.float64))
+        if acc.shape != (t.shape[0], 3):
+            raise ValueError(f"acc shape {acc.shape} does not match {t.shape[0]} time stamps")
+        if self.has_gyr and (gyr is None or gyr.shape != acc.shape):
+            raise ValueError("gyroscope samples required (has_gyr=True)")
+        if self.has_mag and (mag is None or mag.shape != acc.shape):
+            raise ValueError("magnetometer samples required (has_mag=True)")
+        if self.core is None:
+            self._buf.append((t, acc, gyr, mag))
+            return self._try_start()
+        return self._run(t, acc, gyr, mag)
+
+    def finish(self) -> list[Step]:
+        """End of data: start if still buffering, then flush the pending step."""
+        out: list[Step] = []
+        if self.core is None:
+            if not self._buf:
+                return out
+            out += self._start_now()
+        assert self.core is not None
+        out += self._emit(self.core.flush())
+        return out
+
+    @property
+    def heading_offset(self) -> float | None:
+        """Rotation in use (None until known in ``initial`` mode)."""
+        return self._offset
+
+    @property
+    def position(self) -> tuple[float, float]:
+        """Current position (after the last emitted step)."""
+        return self._xy
+
+    # ------------------------------------------------------------ internals
+    def _concat_buf(self):
+        t = np.concatenate([b[0] for b in self._buf])
+        acc = np.concatenate([b[1] for b in self._buf])
+        gyr = np.concatenate([b[2] for b in self._buf]) if self.has_gyr else None
+        mag = np.concatenate([b[3] for b in self._buf]) if self.has_mag else None
+        return t, acc, gyr, mag
+
+    def _try_start(self) -> list[Step]:
+        if self.has_mag and self.reference is None:
+            # The reference depends only on a prefix of the data, so starting a little later than
+            # the earliest possible moment changes nothing; check every ~0.25 s of data (keeps
+            # sample-by-sample pushing linear in time).
+            nbuf = sum(b[0].shape[0] for b in self._buf)
+            if nbuf - self._checked < max(1, int(self.fs // 4)):
+                return []
+            self._checked = nbuf
+            t, acc, gyr, mag = self._concat_buf()
+            self._buf = [(t, acc, gyr, mag)]
+            if not reference_ready(t, gyr, self.cfg, self.fs):
+                return []
+        return self._start_now()
+
+    def _start_now(self) -> list[Step]:
+        t, acc, gyr, mag = self._concat_buf()
+        self._buf = []
+        if self.has_mag and self.reference is None:
+            self.reference = learn_mdr_reference(t, acc, gyr, mag, self.cfg, self.fs)
+        self.core = PDRCore(self.cfg, self.fs, self.has_gyr, self.has_mag, self.reference if self.has_mag else None,
+                            acc[0], None if mag is None else mag[0], aligned=(self.mode != "absolute"))
+        if self.start_t is None:
+            self.start_t = float(t[0])
+        self._t_hist = np.zeros(self.core.state["hist_f"].shape[0])
+        return self._run(t, acc, gyr, mag)
+
+    def _run(self, t, acc, gyr, mag) -> list[Step]:
+        assert self.core is not None and self._t_hist is not None
+        H = self._t_hist.shape[0]
+        out_all: list[Step] = []
+        # process in pieces no longer than the history ring so step times stay available
+        step = max(1, H - self.core.latency - 8)
+        for a in range(0, t.shape[0], step):
+            b = min(t.shape[0], a + step)
+            k0 = self._n
+            self._t_hist[(k0 + np.arange(b - a)) % H] = t[a:b]
+            out, steps = self.core.process(acc[a:b], None if gyr is None else gyr[a:b],
+                                           None if mag is None else mag[a:b])
+            self._n += b - a
+            if self.keep_samples:
+                self.samples.append(out)
+            out_all += self._emit(steps)
+        return out_all
+
+    def _emit(self, s: StepArrays) -> list[Step]:
+        if len(s) == 0:
+            return []
+        assert self._t_hist is not None and self.start_t is not None
+        H = self._t_hist.shape[0]
+        st = self._t_hist[s.idx % H]
+        keep = st >= self.start_t
+        if not np.any(keep):
+            return []
+        idx, st = s.idx[keep], st[keep]
+        length, psi_raw, var = s.length[keep], s.psi_raw[keep], s.var[keep]
+        if self._offset is None:  # initial mode: fix the rotation at the first step
+            target = 0.0 if self.cfg.initial_heading is None else float(self.cfg.initial_heading)
+            self._offset = target - float(psi_raw[0])
+        psi = np.empty_like(psi_raw)
+        xy = np.empty((length.shape[0] + 1, 2))
+        integrate_steps(length, psi_raw, float(self._offset), self._xy[0], self._xy[1], psi, xy)
+        self._xy = (float(xy[-1, 0]), float(xy[-1, 1]))
+        rel = self.cfg.step_length_rel_std
+        new = [Step(t=float(st[i]), idx=int(idx[i]), length=float(length[i]), heading=float(psi[i]),
+                    heading_var=float(var[i]), x=float(xy[i + 1, 0]), y=float(xy[i + 1, 1]),
+                    step_length_var=float((rel * length[i]) ** 2)) for i in range(length.shape[0])]
+        self.steps += new
+        return new
