@@ -19,9 +19,11 @@ cross-track standard deviation grows *linearly* with the distance walked::
 Why the bias model: PDR heading errors (undetected magnetic disturbances, gyro bias, the phone
 not pointing exactly along the walking direction) are strongly correlated over tens of steps.
 Summing them as independent variances underestimates the cross-track error after ``n`` steps by
-about ``sqrt(n)``; on the IPIN walk the MDR-PDR was 3.5-10 m off at the observation points while
-the white-model gate stayed at T = 3.3-4 m, so the right candidates were rejected from the second
-observation on (lock-out) and the few accepted updates got a small Kalman gain.
+about ``sqrt(n)``. On the IPIN 2023 walk the MDR-PDR drifted 5-9 m off within ~20 steps after the
+mid-walk stop while the white-model gate stayed below 4 m, so from then on every right candidate
+was rejected (lock-out): in the semi-real ablation (``python -m src.fusion``) white-model GES
+hardly improved on MDR-PDR alone, while the bias model's gate (5-8 m there) keeps accepting the
+right places. Both models are available; the ablation reports both.
 
 ``gamma`` is half the spacing of adjacent beacons (reference image positions: a retrieved
 reference image can be up to half a spacing away from the query even when it is the right one).
