@@ -7,7 +7,7 @@
    with random 4096-D float32 descriptors: faiss IndexFlatL2 vs blocked torch vs blocked numpy,
    with the peak extra resident memory of each (sampled from /proc/self/statm).
 
-    .venv/bin/python benchmarks/bench_retrieval.py [--threads 2] [--repeats 1] [--dim 4096]
+    .venv/bin/python benchmarks/bench_retrieval.py [--threads 2] [--repeats 3] [--dim 4096]
         [--scales pitts30k tokyo247] [--backends torch faiss numpy] [--device cpu|cuda]
 """
 from __future__ import annotations
@@ -110,26 +110,33 @@ def bench_search(scales, backends, dim: int, repeats: int, device: str, k: int) 
         q = rng.standard_normal((m, dim), dtype=np.float32)
         db = rng.standard_normal((n, dim), dtype=np.float32)
         print(f"{scale}: {m} x {n} (db {db.nbytes / 2**20:.0f} MB, queries {q.nbytes / 2**20:.0f} MB)")
-        ref = None
-        for backend in backends:
-            kw = {"device": device} if backend == "torch" else {}
-            exact_topk(q[:8], db[:2048], k, backend=backend, **kw)  # warm-up (threads, kernels)
-            times = []
-            with PeakRSS() as mem:
-                for _ in range(repeats):
+        times: dict[str, list[float]] = {b: [] for b in backends}
+        peak: dict[str, float] = {b: 0.0 for b in backends}
+        result: dict[str, np.ndarray] = {}
+        for backend in backends:  # warm-up (threads, kernels)
+            exact_topk(q[:8], db[:2048], k, backend=backend, **({"device": device} if backend == "torch" else {}))
+        for _ in range(repeats):  # interleaved, so that load from other processes hits all backends alike
+            for backend in backends:
+                kw = {"device": device} if backend == "torch" else {}
+                with PeakRSS() as mem:
                     t0 = time.perf_counter()
-                    _, idx = exact_topk(q, db, k, backend=backend, **kw)
-                    times.append(time.perf_counter() - t0)
-            agree = "" if ref is None else f", top-{k} agreement with {backends[0]}: {(idx == ref).mean() * 100:.2f}%"
-            ref = idx if ref is None else ref
-            print(f"  {backend:6s} {min(times):7.3f} s (best of {repeats}), peak extra RSS {mem.extra_mb:7.0f} MB{agree}")
+                    _, result[backend] = exact_topk(q, db, k, backend=backend, **kw)
+                    times[backend].append(time.perf_counter() - t0)
+                peak[backend] = max(peak[backend], mem.extra_mb)
+        ref = result[backends[0]]
+        for backend in backends:
+            t = np.array(times[backend])
+            agree = "" if backend == backends[0] else \
+                f", top-{k} agreement with {backends[0]}: {(result[backend] == ref).mean() * 100:.2f}%"
+            print(f"  {backend:6s} best {t.min():7.3f} s, median {np.median(t):7.3f} s ({repeats} runs), "
+                  f"peak extra RSS {peak[backend]:6.0f} MB{agree}")
         del q, db
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--dim", type=int, default=4096)
     ap.add_argument("--k", type=int, default=25)
     ap.add_argument("--scales", nargs="+", default=list(SCALES), choices=list(SCALES))

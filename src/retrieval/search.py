@@ -2,9 +2,11 @@
 
 Exact search (:func:`exact_topk`) is a blocked matmul + top-k in torch: memory is bounded by
 ``q_block x db_block`` float32 distances (64 MB by default), never a full distance matrix and
-never float64. Measured on this project's 2-core Xeon (benchmarks/bench_retrieval.py) the
-torch path beats faiss ``IndexFlatL2`` (whose bundled OpenBLAS is slower on this CPU), so
-``backend="auto"`` means torch; ``"faiss"`` and ``"numpy"`` remain selectable for comparison.
+never float64. Measured on this project's 2-core Xeon with 4096-D descriptors
+(benchmarks/bench_retrieval.py, best of 3, 2 threads, machine shared): Pitts30k-test scale
+6,816 x 10,000: torch 2.1 s, numpy 3.1 s, faiss ``IndexFlatL2`` 4.0 s; Tokyo 24/7 scale
+315 x 75,984: torch 0.8 s, numpy 1.05 s, faiss 2.1 s (faiss also copies the 1.2 GB database).
+So ``backend="auto"`` means torch; ``"faiss"`` and ``"numpy"`` remain selectable for comparison.
 faiss stays in use for approximate indexes (:func:`build_index` with ``kind="ivf"`` / ``"hnsw"``)
 when a database is too large for exact search (and for k-means elsewhere).
 
