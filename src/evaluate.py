@@ -18,7 +18,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig
 
 from src.utils.errors import DataError
-from src.utils.io import atomic_write_json, atomic_write_text
+from src.utils.io import atomic_write_text
 from src.utils.runtime import cli_errors, require_values, stage
 
 
@@ -30,7 +30,7 @@ def _device(name: str) -> torch.device:
 
 def evaluate(cfg: DictConfig) -> dict[str, Any]:
     from src.models.place_model import load_place_model
-    from src.retrieval.evaluation import evaluate_source, recall_table_markdown
+    from src.retrieval.evaluation import evaluate_source, recall_table_markdown, save_results_json
 
     require_values(cfg)
     timings: dict[str, float] = {}
@@ -62,10 +62,11 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     backbone = (hp.get("model_cfg") or {}).get("backbone", {}).get("name", "model")
     name = f"{backbone}"
     predictions = result.pop("predictions", None)
+    result.pop("correct", None)
     out = {"model": name, "checkpoint": str(ckpt), "data": str(cfg.data.name), "split": str(cfg.split),
            **result, "timings_s": {**timings, **result.get("timing", {})}}
     out_path = Path(cfg.output) if cfg.get("output") else Path(cfg.paths.output_dir) / "results.json"
-    atomic_write_json(out_path, out)
+    save_results_json(out_path, out)
     table = recall_table_markdown({name: out})
     atomic_write_text(out_path.with_suffix(".md"), table + "\n")
     if cfg.get("log_tensorboard"):

@@ -134,17 +134,21 @@ class ClassificationDataModule(L.LightningDataModule):
     """
 
     def __init__(self, dataset_factory: Callable[..., Dataset], image_size: Sequence[int] = (224, 224),
-                 batch_size: int = 64, num_workers: int = 0):
+                 batch_size: int = 64, num_workers: int = 0, random_crop_scale: Sequence[float] | None = (0.35, 1.0),
+                 hflip: bool = True, jitter: float = 0.2):
         super().__init__()
         self.dataset_factory = dataset_factory
         self.image_size = tuple(image_size)
         self.batch_size = int(batch_size)
         self.num_workers = int(num_workers)
+        self.augment = {"random_crop_scale": None if random_crop_scale is None else tuple(random_crop_scale),
+                        "hflip": bool(hflip), "jitter": float(jitter)}
         self._datasets: dict[str, Dataset] = {}
 
     def dataset(self, split: str) -> Dataset:
         if split not in self._datasets:
-            tf = make_transform(self.image_size, train=(split == "train"))
+            tf = (make_transform(self.image_size, train=True, **self.augment) if split == "train"
+                  else make_transform(self.image_size, train=False))
             self._datasets[split] = self.dataset_factory(split=split, transform=tf)
         return self._datasets[split]
 
