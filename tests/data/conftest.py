@@ -8,7 +8,7 @@ import pytest
 
 from src.data.dbstruct import DbStruct, save_dbstruct
 
-from _vpr_files import write_image
+from ._vpr_files import write_image
 
 
 @pytest.fixture

@@ -10,7 +10,7 @@ from torch.utils.data import DataLoader
 from src.data.images import IMAGENET_MEAN, IMAGENET_STD, ImageListDataset, collate_skip_none, load_image, make_transform
 from src.utils.errors import DataError
 
-from _vpr_files import write_image
+from ._vpr_files import write_image
 
 
 def test_make_transform_resize_and_normalise():

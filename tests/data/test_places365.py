@@ -10,7 +10,7 @@ from src.data.images import make_transform
 from src.data.places365 import Places365FileList, build_places365
 from src.utils.errors import DataError
 
-from _vpr_files import write_image
+from ._vpr_files import write_image
 
 CLASSES = ["/a/airfield", "/b/bakery/shop", "/c/canyon"]
 

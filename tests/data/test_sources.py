@@ -13,7 +13,7 @@ from src.data.sources import PlaceSource, load_pitts, load_tokyo247, load_tokyot
 from src.retrieval import tokyo
 from src.utils.errors import DataError
 
-from _vpr_files import write_image
+from ._vpr_files import write_image
 
 SHARED = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "vpr"
 
