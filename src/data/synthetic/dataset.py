@@ -1,0 +1,431 @@
+"""Dataset writer: the synthetic city in the Pitts30k and Places365 (torchvision) layouts.
+
+Output under ``root``::
+
+    manifest.json                         full generation config, its hash, counts, conventions
+    datasets/synthetic_{train,val,test}.mat   NetVLAD dbStruct (10 fields, written by save_dbstruct)
+    database/{split}/{i//1000:03d}/{i:06d}_yaw{k:02d}.jpg       12 yaw cutouts per place, by day
+    queries_real/{split}/{j//1000:03d}/{j:06d}_{condition}.jpg  condition = day | sunset | night
+    meta/{split}.json                     poses of every image (x east, y north, yaw, pitch ...)
+    places365/categories_places365.txt    "/b/brick_row 0"
+    places365/places365_train_standard.txt  "/b/brick_row/00000001.jpg 0"
+    places365/places365_val.txt           "Places365_val_00000001.jpg 3"
+    places365/data_256/<letter>/<category>/00000001.jpg   (+ symlink data_256_standard -> data_256)
+    places365/val_256/Places365_val_00000001.jpg
+
+``dbImageFns`` are relative to ``root`` and ``qImageFns`` relative to ``root/queries_real``, as
+in Pitts30k. UTM values are local metres plus :data:`~.config.UTM_OFFSET` (585000 E, 4477000 N).
+Splits come from disjoint districts of one city. Everything is deterministic from the
+config (same seed and knobs -> byte-identical images and .mat files).
+"""
+from __future__ import annotations
+
+import contextlib
+import json
+import multiprocessing as mp
+import os
+import shutil
+import time
+import uuid
+from pathlib import Path
+from typing import Any, Iterator, Mapping
+
+import numpy as np
+
+from src.data.dbstruct import DbStruct, save_dbstruct
+from src.utils.errors import DataError
+from src.utils.io import atomic_write_bytes, atomic_write_json, atomic_write_text
+
+from . import styles as st
+from .city import SPLITS, Pose, SyntheticCity
+from .config import CONDITIONS, GENERATOR_VERSION, UTM_OFFSET, config_hash, make_config
+from .effects import Effects, sample_effects, sample_pedestrians
+
+MANIFEST = "manifest.json"
+QUERIES_DIR = "queries_real"
+CONDITION_PATTERN = r"_(day|sunset|night)\.[a-z]+$"
+_MAT_HEADER = b"MATLAB 5.0 MAT-file, Platform: posix, written by src.data.synthetic (deterministic header)"
+
+_WORKER_CITY: SyntheticCity | None = None
+
+
+# ---------------------------------------------------------------------------------- tasks
+def _task_seed(cfg_seed: int, *parts: int) -> int:
+    return int(np.random.SeedSequence([cfg_seed, *parts]).generate_state(1)[0])
+
+
+def _split_rng(seed: int, split: str, what: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence([seed, SPLITS.index(split), what]))
+
+
+def _condition_list(mix: Mapping[str, float], n: int, rng: np.random.Generator) -> list[str]:
+    """Exactly proportional (largest remainder) condition labels, shuffled."""
+    names = [c for c in CONDITIONS if mix.get(c, 0) > 0]
+    w = np.array([mix[c] for c in names], dtype=np.float64)
+    w /= w.sum()
+    raw = w * n
+    cnt = np.floor(raw).astype(int)
+    for i in np.argsort(-(raw - cnt), kind="stable")[: n - cnt.sum()]:
+        cnt[i] += 1
+    out = [c for c, k in zip(names, cnt) for _ in range(k)]
+    return [out[i] for i in rng.permutation(len(out))]
+
+
+def plan_split(city: SyntheticCity, split: str) -> dict[str, Any]:
+    """Database places/cutouts and query poses of one split (no rendering)."""
+    cfg = city.cfg
+    seed = int(cfg["seed"])
+    rng = _split_rng(seed, split, 1)
+    xy, head = city.street_points(float(cfg["db_spacing"]), split)
+    if cfg["db_lateral"] > 0:
+        lat = rng.uniform(-cfg["db_lateral"], cfg["db_lateral"], len(xy))
+        xy = xy + lat[:, None] * np.stack([np.sin(head), -np.cos(head)], 1)
+    n_yaw = int(cfg["db_yaws"])
+    jit = np.deg2rad(cfg["db_yaw_jitter_deg"])
+    yaw0 = head + rng.uniform(-jit, jit, len(xy))
+    db = []
+    for i, (p, y0) in enumerate(zip(xy, yaw0)):
+        for k in range(n_yaw):
+            yaw = float((y0 + 2 * np.pi * k / n_yaw) % (2 * np.pi))
+            db.append({"name": f"database/{split}/{i // 1000:03d}/{i:06d}_yaw{k:02d}.jpg", "place": i,
+                       "x": float(p[0]), "y": float(p[1]), "yaw": yaw, "pitch": 0.0,
+                       "eye": float(cfg["eye_height"]), "fov": float(cfg["fov_deg"]),
+                       "condition": cfg["db_condition"], "seed": _task_seed(seed, SPLITS.index(split), 1, i, k)})
+    queries = _plan_queries(city, split, xy)
+    return {"db": db, "db_places": len(xy), "queries": queries}
+
+
+def _plan_queries(city: SyntheticCity, split: str, db_xy: np.ndarray) -> list[dict[str, Any]]:
+    from scipy.spatial import cKDTree
+
+    cfg = city.cfg
+    seed = int(cfg["seed"])
+    n = int(cfg[f"queries_{split}"])
+    if n == 0:
+        return []
+    if len(db_xy) == 0:
+        raise ValueError(f"synthetic city: split {split!r} has no database places (district too small)")
+    rng = _split_rng(seed, split, 2)
+    tree = cKDTree(db_xy)
+    segs = city.street_segments(split)
+    lengths = np.hypot(segs[:, 2] - segs[:, 0], segs[:, 3] - segs[:, 1])
+    prob = lengths / lengths.sum()
+    conds = _condition_list(cfg["condition_mix"], n, rng)
+    lo, hi, lat_max = cfg["query_offset_min"], cfg["query_offset_max"], cfg["query_lateral_max"]
+    out: list[dict[str, Any]] = []
+    attempts = 0
+    while len(out) < n:
+        attempts += 1
+        if attempts > 2000 * n + 10000:
+            raise ValueError(f"synthetic city: cannot place {n} {split} queries {lo}-{hi} m from a database place "
+                             f"(query_lateral_max={lat_max}, db_spacing={cfg['db_spacing']}); widen the range")
+        k = int(rng.choice(len(segs), p=prob))
+        x0, y0, x1, y1 = segs[k]
+        s = rng.uniform(0, 1)
+        d = np.array([x1 - x0, y1 - y0]) / lengths[k]
+        lat = rng.uniform(-lat_max, lat_max)
+        p = np.array([x0, y0]) + s * lengths[k] * d + lat * np.array([d[1], -d[0]])
+        dist, _ = tree.query(p)
+        if not (lo <= dist <= hi):
+            continue
+        j = len(out)
+        cond = conds[j]
+        yaw = float(rng.uniform(0, 2 * np.pi))
+        pitch = float(np.deg2rad(rng.normal(0, cfg["query_pitch_jitter_deg"])))
+        eye = float(cfg["eye_height"] + rng.normal(0, cfg["query_height_jitter"]))
+        fov = float(cfg["fov_deg"] + rng.uniform(-1, 1) * cfg["query_fov_jitter_deg"])
+        eff = sample_effects(rng, cfg, int(cfg["image_width"]))
+        n_ped = int(rng.integers(1, int(cfg["occluder_max"]) + 1)) if (
+            cfg["occluder_max"] > 0 and rng.random() < cfg["occluder_rate"]) else 0
+        out.append({"name": f"{split}/{j // 1000:03d}/{j:06d}_{cond}.jpg", "x": float(p[0]), "y": float(p[1]),
+                    "yaw": yaw, "pitch": pitch, "eye": eye, "fov": fov, "condition": cond,
+                    "exposure": eff.exposure, "white_balance": list(eff.white_balance), "blur": eff.blur_sigma,
+                    "pedestrians": n_ped, "nearest_db_m": float(dist),
+                    "seed": _task_seed(seed, SPLITS.index(split), 2, j)})
+    return out
+
+
+def _places_categories(city: SyntheticCity) -> list[tuple[str, str, np.ndarray]]:
+    """(category path '/b/brick_row', kind, candidate ids) for the scene set, sorted by name."""
+    n_styles = int(city.cfg["n_styles"])
+    bi = city.seg_block[:, 0]
+    kinds = np.array(city.col_kind, dtype=object)[bi]
+    pool = (kinds == "train") | (kinds == "buffer")    # never the val/test districts
+    out = []
+    for s in range(n_styles):
+        ids = np.flatnonzero((city.seg_style == s) & pool)
+        if len(ids) == 0:
+            ids = np.flatnonzero(city.seg_style == s)
+        if len(ids):
+            name = st.STYLE_NAMES[s]
+            out.append((f"/{name[0]}/{name}", "facade", ids))
+    hedges = np.flatnonzero((city.seg_style == st.HEDGE_STYLE) & pool)
+    if len(hedges) == 0:
+        hedges = np.flatnonzero(city.seg_style == st.HEDGE_STYLE)
+    if len(hedges):
+        out.append(("/p/park_edge", "facade", hedges))
+    if city.cfg["lakeside"]:
+        out.append(("/l/lakeside", "lake", np.zeros(0, np.int64)))
+    return sorted(out, key=lambda t: t[0])
+
+
+def plan_places(city: SyntheticCity) -> dict[str, Any]:
+    """Scene-classification views (Places365 layout): facade styles and district types."""
+    cfg = city.cfg
+    seed = int(cfg["seed"])
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 31]))
+    cats = _places_categories(city)
+    size = int(cfg["places_size"])
+    mix = {"day": 0.7, "sunset": 0.15, "night": 0.15}
+    train, val = [], []
+    for ci, (cat, kind, ids) in enumerate(cats):
+        for part, count in (("train", int(cfg["places_train_per_class"])), ("val", int(cfg["places_val_per_class"]))):
+            conds = _condition_list(mix, count, rng)
+            for j in range(count):
+                pose = _scene_pose(city, kind, ids, rng)
+                item = {"category": cat, "label": ci, "x": pose.x, "y": pose.y, "yaw": pose.yaw,
+                        "pitch": pose.pitch, "eye": float(cfg["eye_height"]), "fov": 70.0,
+                        "condition": conds[j], "seed": int(rng.integers(2 ** 31)), "size": size}
+                (train if part == "train" else val).append(item)
+    per_cat: dict[str, int] = {}
+    for it in train:
+        per_cat[it["category"]] = per_cat.get(it["category"], 0) + 1
+        it["list_name"] = f"{it['category']}/{per_cat[it['category']]:08d}.jpg"
+        it["name"] = f"places365/data_256{it['list_name']}"
+    for j, it in enumerate(val):
+        it["list_name"] = f"Places365_val_{j + 1:08d}.jpg"
+        it["name"] = f"places365/val_256/{it['list_name']}"
+    return {"categories": [c[0] for c in cats], "train": train, "val": val}
+
+
+def _scene_pose(city: SyntheticCity, kind: str, ids: np.ndarray, rng: np.random.Generator) -> Pose:
+    if kind == "lake":
+        x = float(rng.uniform(city.xs[1], city.xs[-2]))
+        y = float(city.ys[0] + rng.uniform(-city.road_half, city.road_half))
+        return Pose(x, y, float(-np.pi / 2 + rng.uniform(-0.6, 0.6)), float(np.deg2rad(rng.uniform(-3, 5))))
+    k = int(rng.choice(ids))
+    a, b, nrm = city.seg_a[k], city.seg_b[k], city.seg_n[k]
+    s = rng.uniform(0.3, 0.7)
+    d = rng.uniform(4.0, 2 * city.half_street - 2.0)
+    p = a + s * (b - a) + d * nrm
+    yaw = float(np.arctan2(-nrm[1], -nrm[0]) + rng.uniform(-0.45, 0.45))
+    return Pose(float(p[0]), float(p[1]), yaw, float(np.deg2rad(rng.uniform(0, 12))))
+
+
+# ---------------------------------------------------------------------------------- rendering
+def _render_task(task: tuple) -> None:
+    import cv2
+
+    city = _WORKER_CITY
+    assert city is not None
+    path, pose, cond, w, h, fov, eye, eff, ped, seed, quality = task
+    peds = None
+    if ped:
+        prng = np.random.default_rng(np.random.SeedSequence([seed, 5]))
+        peds = sample_pedestrians(prng, pose.x, pose.y, pose.yaw, fov, ped)
+    img = city.render(pose, cond, width=w, height=h, fov_deg=fov, eye_height=eye, effects=eff,
+                      extra_sprites=peds, seed=seed)
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(path), np.ascontiguousarray(img[:, :, ::-1]), [cv2.IMWRITE_JPEG_QUALITY, quality]):
+        raise OSError(f"{path}: could not write JPEG")
+
+
+def _init_worker(cfg: dict) -> None:  # pragma: no cover - only used with the spawn start method
+    global _WORKER_CITY
+    if _WORKER_CITY is None or _WORKER_CITY.cfg != cfg:
+        _WORKER_CITY = SyntheticCity(cfg)
+
+
+def _run_tasks(city: SyntheticCity, tasks: list[tuple], workers: int, progress: bool) -> None:
+    global _WORKER_CITY
+    from tqdm import tqdm
+
+    _WORKER_CITY = city
+    city.renderer()  # build lookup tables once, before forking (shared copy-on-write)
+    bar = tqdm(total=len(tasks), desc="synthetic city: rendering", unit="img", disable=not progress,
+               mininterval=1.0)
+    try:
+        if workers <= 1 or len(tasks) < 64:
+            for t in tasks:
+                _render_task(t)
+                bar.update(1)
+            return
+        methods = mp.get_all_start_methods()
+        ctx = mp.get_context("fork" if "fork" in methods else "spawn")
+        with ctx.Pool(workers, initializer=_init_worker, initargs=(city.cfg,)) as pool:
+            for _ in pool.imap_unordered(_render_task, tasks, chunksize=16):
+                bar.update(1)
+    finally:
+        bar.close()
+
+
+def _deterministic_mat_header(path: Path) -> None:
+    """scipy writes the creation time into the 116-byte MAT header; make it constant."""
+    data = bytearray(path.read_bytes())
+    data[:116] = _MAT_HEADER.ljust(116, b" ")[:116]
+    atomic_write_bytes(path, bytes(data))
+
+
+def generate(cfg: Mapping[str, Any], out_dir: str | Path, workers: int = 2, progress: bool = True,
+             city: SyntheticCity | None = None) -> dict[str, Any]:
+    """Write the whole dataset for ``cfg`` into ``out_dir`` (should be new/empty). Returns the manifest."""
+    t0 = time.perf_counter()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    city = city or SyntheticCity(cfg)
+    cfg = city.cfg
+    W, H, q = int(cfg["image_width"]), int(cfg["image_height"]), int(cfg["jpeg_quality"])
+    tasks: list[tuple] = []
+    plans = {}
+    for split in SPLITS:
+        plan = plan_split(city, split)
+        plans[split] = plan
+        for d in plan["db"]:
+            tasks.append((out / d["name"], Pose(d["x"], d["y"], d["yaw"], 0.0), d["condition"], W, H, d["fov"],
+                          d["eye"], None, 0, d["seed"], q))
+        for r in plan["queries"]:
+            eff = Effects(exposure=r["exposure"], white_balance=tuple(r["white_balance"]), blur_sigma=r["blur"])
+            tasks.append((out / QUERIES_DIR / r["name"], Pose(r["x"], r["y"], r["yaw"], r["pitch"]), r["condition"],
+                          W, H, r["fov"], r["eye"], eff, r["pedestrians"], r["seed"], q))
+    places = plan_places(city)
+    for it in places["train"] + places["val"]:
+        s = it["size"]
+        tasks.append((out / it["name"], Pose(it["x"], it["y"], it["yaw"], it["pitch"]), it["condition"], s, s,
+                      it["fov"], it["eye"], None, 0, it["seed"], q))
+    _run_tasks(city, tasks, workers, progress)
+
+    splits_summary = {}
+    for split in SPLITS:
+        plan = plans[split]
+        db, qs = plan["db"], plan["queries"]
+        utm_db = SyntheticCity.to_utm(np.array([[d["x"], d["y"]] for d in db]).reshape(-1, 2))
+        utm_q = SyntheticCity.to_utm(np.array([[r["x"], r["y"]] for r in qs]).reshape(-1, 2))
+        mat = out / "datasets" / f"synthetic_{split}.mat"
+        save_dbstruct(DbStruct(which_set=split, db_image_fns=[d["name"] for d in db], utm_db=utm_db,
+                               q_image_fns=[r["name"] for r in qs], utm_q=utm_q, pos_dist_thr=25.0,
+                               pos_dist_sq_thr=625.0, non_triv_pos_dist_sq_thr=100.0), mat)
+        _deterministic_mat_header(mat)
+        atomic_write_json(out / "meta" / f"{split}.json", {"split": split, "db": db, "queries": qs})
+        conds = {c: sum(r["condition"] == c for r in qs) for c in CONDITIONS}
+        splits_summary[split] = {"db_places": plan["db_places"], "db_images": len(db), "queries": len(qs),
+                                 "query_conditions": conds, "mat": f"datasets/synthetic_{split}.mat"}
+    _write_places(out, places)
+    manifest = {
+        "generator": "src.data.synthetic",
+        "generator_version": GENERATOR_VERSION,
+        "hash": config_hash(cfg),
+        "config": dict(cfg),
+        "conventions": {
+            "local_frame": "x = east, y = north, metres; yaw radians CCW from east; pitch radians, + = up",
+            "utm": "utm = local + utm_offset (easting, northing); utmDb/utmQ in the .mat are 2 x N",
+            "utm_offset": list(UTM_OFFSET),
+            "db_names": "relative to root", "query_names": f"relative to root/{QUERIES_DIR}",
+            "query_condition_regex": CONDITION_PATTERN,
+        },
+        "splits": splits_summary,
+        "places365": {"root": "places365", "classes": places["categories"], "train_images": len(places["train"]),
+                      "val_images": len(places["val"]), "image_size": int(cfg["places_size"])},
+        "generation_seconds": round(time.perf_counter() - t0, 2),
+    }
+    atomic_write_json(out / MANIFEST, manifest)
+    return manifest
+
+
+def _write_places(out: Path, places: dict[str, Any]) -> None:
+    root = out / "places365"
+    root.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(root / "categories_places365.txt",
+                      "".join(f"{c} {i}\n" for i, c in enumerate(places["categories"])))
+    atomic_write_text(root / "places365_train_standard.txt",
+                      "".join(f"{it['list_name']} {it['label']}\n" for it in places["train"]))
+    atomic_write_text(root / "places365_val.txt",
+                      "".join(f"{it['list_name']} {it['label']}\n" for it in places["val"]))
+    (root / "data_256").mkdir(exist_ok=True)
+    (root / "val_256").mkdir(exist_ok=True)
+    link = root / "data_256_standard"   # torchvision's name for the extracted train folder
+    if not link.exists():
+        try:
+            os.symlink("data_256", link, target_is_directory=True)
+        except OSError:  # pragma: no cover - filesystems without symlinks
+            shutil.copytree(root / "data_256", link)
+
+
+# ---------------------------------------------------------------------------------- cache
+def read_manifest(root: str | Path) -> dict[str, Any] | None:
+    """The manifest of a generated dataset, or ``None`` if absent/unreadable."""
+    p = Path(root) / MANIFEST
+    try:
+        return json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+def _complete(root: Path, manifest: Mapping[str, Any]) -> bool:
+    need = [root / "datasets" / f"synthetic_{s}.mat" for s in SPLITS]
+    need.append(root / "places365" / "categories_places365.txt")
+    return all(p.is_file() for p in need)
+
+
+@contextlib.contextmanager
+def _lock(root: Path) -> Iterator[None]:
+    import fcntl
+
+    root.parent.mkdir(parents=True, exist_ok=True)
+    lock_path = root.parent / f".{root.name}.lock"
+    with open(lock_path, "a+") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def prepare(root: str | Path, preset: str = "small", seed: int = 0, overrides: Mapping[str, Any] | None = None,
+            *, workers: int = 2, progress: bool = True, force: bool = False, **kw: Any) -> Path:
+    """Generate (or reuse) the synthetic datasets under ``root``; returns ``root``.
+
+    The full config (``preset`` + ``overrides`` + ``kw`` + ``seed``) is hashed; when
+    ``root/manifest.json`` holds the same hash the call is a fast no-op. Otherwise the data
+    are generated into a temporary sibling folder which then replaces ``root`` (an older
+    generated dataset there is removed; a non-empty folder without a manifest is refused).
+    ``workers`` processes render in parallel (output does not depend on it).
+    """
+    root = Path(root)
+    cfg = make_config(preset, seed, {**dict(overrides or {}), **kw})
+    h = config_hash(cfg)
+    m = read_manifest(root)
+    if not force and m is not None and m.get("hash") == h and _complete(root, m):
+        return root
+    with _lock(root):
+        m = read_manifest(root)
+        if not force and m is not None and m.get("hash") == h and _complete(root, m):
+            return root
+        if root.exists() and not root.is_dir():
+            raise DataError(root, "exists and is not a folder; cannot write the synthetic city there")
+        if root.is_dir() and any(root.iterdir()) and m is None:
+            raise DataError(root, "folder is not empty and holds no synthetic-city manifest.json; "
+                                  "refusing to overwrite it (choose another root)")
+        for stale in root.parent.glob(f".{root.name}.tmp-*"):
+            shutil.rmtree(stale, ignore_errors=True)   # left by a killed run (we hold the lock)
+        tmp = root.parent / f".{root.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        try:
+            generate(cfg, tmp, workers=workers, progress=progress)
+            old = None
+            if root.exists():
+                old = root.parent / f".{root.name}.old-{uuid.uuid4().hex[:8]}"
+                os.rename(root, old)
+            os.rename(tmp, root)
+            if old is not None:
+                shutil.rmtree(old, ignore_errors=True)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+    return root
+
+
+def load_city(root: str | Path) -> SyntheticCity:
+    """Rebuild the city of a generated dataset from its manifest (e.g. to render routes)."""
+    m = read_manifest(root)
+    if m is None or "config" not in m:
+        raise DataError(Path(root) / MANIFEST, "missing or unreadable synthetic-city manifest")
+    return SyntheticCity(m["config"])
