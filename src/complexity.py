@@ -1,0 +1,200 @@
+"""Model complexity (paper Table 1): ``python -m src.complexity [output=PATH]``.
+
+Prints, for VGG16/AlexNet/MobileNetV3/GhostNet/MSGC-Net each topped with NetVLAD (K=64), the
+FLOPS (M) and parameters (M) as the paper reports them, next to the real totals; with
+``output=PATH`` writes JSON (per backbone: ``macs_224``, ``params_paper``, ``params_total``,
+``params_trainable``, ``descriptor_dim`` plus the extra fields below).
+
+The paper's convention (established by measurement)
+---------------------------------------------------
+thop (``thop.profile``) on the whole model at 1x3x224x224:
+
+* **MACs** ("FLOPS" in the paper) = multiply-accumulates of the network's ``nn`` modules as
+  thop counts them: convolutions (no bias term), BatchNorm (2 per element), adaptive average
+  pooling, linear layers; ReLU/pooling/functional ops (``torch.cat``, residual ``+``, the
+  NetVLAD softmax and aggregation matmul) count zero. The NetVLAD soft-assignment 1x1
+  convolution *is* included (it is an ``nn.Conv2d``).
+* **Params** = parameters of the leaf modules that thop has a rule for, which leaves out the
+  NetVLAD centroids (a parameter of the non-leaf NetVLAD module) and keeps the soft-assignment
+  conv (weights + bias).
+
+This rule reproduces the paper's baselines: VGG16 15353.05 / 14.75, AlexNet 658.34 / 2.49,
+MobileNetV3 235.29 / 3.03 exactly (to the printed digits), GhostNet 155.62 / 2.73 vs the
+paper's 156.31 / 2.73 (-0.44 %). The GhostNet gap: timm's ``ghostnet_100`` computes the SE
+squeeze with a functional ``x.mean((2, 3))`` whereas the original (Huawei) implementation uses
+an ``nn.AdaptiveAvgPool2d`` that thop counts ((H*W + 1) * C per SE block, +0.51 M); counted
+that way (``macs_224_ref_impl``) the gap shrinks to -0.12 %. The remaining ~0.18 M come from
+other implementation details we cannot identify without the authors' exact code; the
+parameter count matches.
+
+Real totals (reported next to it)
+---------------------------------
+* ``macs_224_total``: the paper-convention MACs plus the NetVLAD aggregation that thop cannot
+  see: ``sum_i a_ik x_i`` (K*D*N MACs for N local features) and the centroid term (K*D).
+* ``macs_224_aten``: ``torch.utils.flop_counter.FlopCounterMode`` (aten-level) FLOPs / 2 —
+  every convolution *and* matrix product, i.e. including the NetVLAD aggregation ``bmm``
+  (K*D*N MACs) — but no BatchNorm/activation/element-wise work.
+* ``params_total``: all parameters including the NetVLAD centroids (K*D).
+* ``params_trainable``: parameters with ``requires_grad`` under the configured freezing
+  (``backbone.trainable_from``; VGG16 trains conv5 on by default, the NetVLAD protocol).
+"""
+from __future__ import annotations
+
+import copy
+import warnings
+from pathlib import Path
+from typing import Any, Mapping
+
+import torch
+import torch.nn as nn
+
+PAPER_TABLE1 = {  # paper Table 1: FLOPS (M) at 224x224, params (M)
+    "vgg16": (15353.05, 14.75),
+    "alexnet": (658.34, 2.49),
+    "mobilenetv3": (235.29, 3.03),
+    "ghostnet": (156.31, 2.73),
+    "msgc": (181.24, 1.11),
+}
+DISPLAY = {"vgg16": "VGG16-NetVLAD", "alexnet": "AlexNet-NetVLAD", "mobilenetv3": "MobileNetV3-NetVLAD",
+           "ghostnet": "GhostNet-NetVLAD", "msgc": "MSGC-NetVLAD"}
+
+
+def thop_counts(model: nn.Module, input_size: tuple[int, int] = (224, 224),
+                custom_ops: Mapping[type, Any] | None = None) -> tuple[float, float]:
+    """Paper-convention ``(MACs, params)`` of ``model`` (thop on a copy, 1x3xHxW input)."""
+    import thop
+
+    m = copy.deepcopy(model).eval()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        macs, params = thop.profile(m, inputs=(torch.randn(1, 3, *input_size),), verbose=False,
+                                    custom_ops=dict(custom_ops or {}))
+    return float(macs), float(params)
+
+
+def aten_macs(model: nn.Module, input_size: tuple[int, int] = (224, 224)) -> float:
+    """MACs of all convolutions and matrix products (FlopCounterMode FLOPs / 2)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    model = model.eval()
+    counter = FlopCounterMode(display=False)
+    with torch.no_grad(), counter:
+        model(torch.randn(1, 3, *input_size))
+    return counter.get_total_flops() / 2.0
+
+
+def netvlad_aggregation_macs(model: nn.Module, input_size: tuple[int, int] = (224, 224)) -> float:
+    """MACs of NetVLAD's functional aggregation: ``K*D*N + K*D`` (0 for other aggregators)."""
+    agg = getattr(model, "aggregator", None)
+    if not hasattr(agg, "num_clusters"):
+        return 0.0
+    with torch.no_grad():
+        was = model.backbone.training
+        model.backbone.eval()
+        f = model.backbone(torch.randn(1, 3, *input_size))
+        model.backbone.train(was)
+    n = f.shape[2] * f.shape[3]
+    return float(agg.num_clusters * agg.dim * (n + 1))
+
+
+def _timm_se_pool_rule():
+    """thop rule for timm's SqueezeExcite counting its functional mean as nn.AdaptiveAvgPool2d."""
+    from timm.models._efficientnet_blocks import SqueezeExcite
+
+    def count_se(m: nn.Module, x: tuple[torch.Tensor], y: torch.Tensor) -> None:
+        b, c, h, w = x[0].shape
+        ops = (h * w + 1) * b * c  # thop's adaptive-avg-pool rule: (kernel + 1) * output elements
+        for conv in (m.conv_reduce, m.conv_expand):
+            ops += b * conv.out_channels * (conv.in_channels // conv.groups)
+        m.total_ops += torch.DoubleTensor([ops])
+
+    return {SqueezeExcite: count_se}
+
+
+def model_complexity(model: nn.Module, name: str | None = None,
+                     input_size: tuple[int, int] = (224, 224)) -> dict[str, Any]:
+    """Complexity record of a :class:`~src.models.place_model.PlaceModel`."""
+    macs, params = thop_counts(model, input_size)
+    rec: dict[str, Any] = {
+        "macs_224": macs / 1e6,
+        "params_paper": params / 1e6,
+        "params_total": sum(p.numel() for p in model.parameters()) / 1e6,
+        "params_trainable": sum(p.numel() for p in model.parameters() if p.requires_grad) / 1e6,
+        "descriptor_dim": int(model.descriptor_dim),
+        "macs_224_total": (macs + netvlad_aggregation_macs(model, input_size)) / 1e6,
+        "macs_224_aten": aten_macs(model, input_size) / 1e6,
+        "local_dim": int(model.backbone.out_channels),
+        "input_size": list(input_size),
+    }
+    if name == "ghostnet":
+        rec["macs_224_ref_impl"] = thop_counts(model, input_size, _timm_se_pool_rule())[0] / 1e6
+    if name in PAPER_TABLE1:
+        pm, pp = PAPER_TABLE1[name]
+        rec["paper_macs"], rec["paper_params"] = pm, pp
+        rec["macs_rel_err"] = rec["macs_224"] / pm - 1.0
+        rec["params_rel_err"] = rec["params_paper"] / pp - 1.0
+    return rec
+
+
+def complexity_table(models: Mapping[str, Mapping], aggregator: Mapping,
+                     input_size: tuple[int, int] = (224, 224)) -> dict[str, dict[str, Any]]:
+    """Build every ``name -> backbone cfg`` with the aggregator cfg and count it."""
+    from src.models.place_model import build_place_model
+
+    out: dict[str, dict[str, Any]] = {}
+    for name, bcfg in models.items():
+        bcfg = dict(bcfg)
+        bcfg["pretrained"] = False  # counting needs no weights
+        model = build_place_model(bcfg, aggregator)
+        out[name] = model_complexity(model, str(bcfg.get("name", name)).lower(), input_size)
+    return out
+
+
+def markdown_table(results: Mapping[str, Mapping[str, Any]]) -> str:
+    """Table 1 layout plus the real totals."""
+    head = ("| Model | FLOPS (M) | Params (M) | paper FLOPS / Params | total MACs incl. aggregation (M) "
+            "| params total (M) | params trainable (M) | descriptor dim |\n"
+            "|---|---:|---:|---:|---:|---:|---:|---:|\n")
+    rows = []
+    for name, r in results.items():
+        paper = (f"{r['paper_macs']:.2f} / {r['paper_params']:.2f}" if "paper_macs" in r else "-")
+        rows.append(f"| {DISPLAY.get(name, name)} | {r['macs_224']:.2f} | {r['params_paper']:.2f} | {paper} | "
+                    f"{r['macs_224_total']:.2f} | {r['params_total']:.3f} | {r['params_trainable']:.3f} | "
+                    f"{r['descriptor_dim']} |")
+    return head + "\n".join(rows) + "\n"
+
+
+def main_cfg(cfg: Any) -> dict[str, dict[str, Any]]:
+    """Run from a (Hydra) config with ``models``, ``aggregator``, ``input_size``, ``output``."""
+    from omegaconf import OmegaConf
+
+    from src.utils.io import atomic_write_json
+
+    torch.set_num_threads(int(cfg.get("num_threads", 2)))
+    models = OmegaConf.to_container(cfg.models, resolve=True)
+    selected = cfg.get("only")
+    if selected:
+        models = {k: v for k, v in models.items() if k in set(selected)}
+    results = complexity_table(models, OmegaConf.to_container(cfg.aggregator, resolve=True),
+                               tuple(cfg.input_size))
+    print(markdown_table(results), end="")
+    print("FLOPS/Params: paper convention (thop MACs of the nn modules; params without NetVLAD centroids). "
+          "total MACs: that plus the NetVLAD aggregation matmul; params total includes the centroids.")
+    if cfg.get("output"):
+        atomic_write_json(Path(cfg.output), results)
+        print(f"wrote {cfg.output}")
+    return results
+
+
+def _hydra_main() -> None:
+    import hydra
+
+    @hydra.main(version_base="1.3", config_path="../conf", config_name="complexity")
+    def _run(cfg):  # noqa: ANN001
+        main_cfg(cfg)
+
+    _run()
+
+
+if __name__ == "__main__":
+    _hydra_main()

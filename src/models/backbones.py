@@ -1,0 +1,378 @@
+"""Backbones (local feature extractors) for NetVLAD place recognition.
+
+Every backbone is an ``nn.Module`` mapping ``(B, 3, H, W)`` ImageNet-normalised images to a
+``(B, D, h, w)`` feature map and exposes ``out_channels = D``:
+
+============  ==========================================================  =====
+name          crop                                                        D
+============  ==========================================================  =====
+vgg16         torchvision VGG16 ``features`` up to conv5_3, before ReLU    512
+alexnet       torchvision AlexNet ``features`` up to conv5, before ReLU    256
+mobilenetv3   torchvision MobileNetV3-Large ``features`` (last stage 960)  960
+ghostnet      timm ``ghostnet_100`` stem + blocks (last 1x1 conv to 960)   960
+msgc          :class:`src.models.msgc.MSGCNet`                             cfg
+============  ==========================================================  =====
+
+Sub-module names follow the source model (``features.N`` for torchvision, ``conv_stem``/
+``bn1``/``blocks.N`` for timm), so a state dict of the full, uncropped torchvision/timm model
+loads directly into the cropped part.
+
+Weights, applied in this order by :func:`build_backbone`:
+
+* ``pretrained=True``: torchvision / timm ImageNet weights (needs internet; a clear
+  :class:`PretrainedWeightsError` otherwise);
+* ``weights=PATH``: a local state dict (of the full source model or of the cropped backbone);
+* ``init_from=CKPT``: this project's own checkpoint (Places365 pretraining: keys
+  ``backbone.*`` plus an ignored ``head.*``; fine-tuning: ``model.backbone.*``; or a plain
+  state dict).
+
+``trainable_from`` freezes everything before a layer (a stage name such as ``"conv5"``, a
+layer name such as ``"blocks.3"`` or an integer index into :meth:`Backbone.layer_names`).
+Frozen layers keep BatchNorm statistics fixed (they stay in eval mode under ``.train()``).
+"""
+from __future__ import annotations
+
+import os
+import socket
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import torch
+import torch.nn as nn
+
+from src.utils.errors import DataError
+
+BACKBONE_NAMES = ("vgg16", "alexnet", "mobilenetv3", "ghostnet", "msgc")
+_ALIASES = {"vgg": "vgg16", "mobilenet_v3_large": "mobilenetv3", "mobilenetv3_large": "mobilenetv3",
+            "ghostnet_100": "ghostnet", "msgcnet": "msgc", "msgc_net": "msgc"}
+
+
+class PretrainedWeightsError(RuntimeError):
+    """ImageNet weights could not be obtained (no internet, no cache)."""
+
+
+class Backbone(nn.Module):
+    """Base class: an ordered list of top-level layers, freezing, ``out_channels``.
+
+    Subclasses set ``self.out_channels`` and implement :meth:`layers` (ordered
+    ``(name, module)`` pairs whose composition is the forward pass) and ``stages`` (stage name
+    -> index into the layer list).
+    """
+
+    out_channels: int
+    stages: dict[str, int] = {}
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._frozen_upto = 0  # layers [0, _frozen_upto) are frozen
+
+    def layers(self) -> list[tuple[str, nn.Module]]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def layer_names(self) -> list[str]:
+        """Names of the top-level layers, in forward order."""
+        return [n for n, _ in self.layers()]
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        for _, layer in self.layers():
+            x = layer(x)
+        return x
+
+    def freeze(self, trainable_from: int | str | None) -> None:
+        """Freeze all layers before ``trainable_from`` (None or 0: everything trainable).
+
+        ``trainable_from`` is an index into :meth:`layer_names`, a layer name, or a stage name
+        from ``self.stages`` (e.g. ``"conv5"`` for VGG16/AlexNet). ``"none"``/``"frozen"``
+        freezes the whole backbone.
+        """
+        idx = self.resolve_layer_index(trainable_from)
+        layers = self.layers()
+        for i, (_, layer) in enumerate(layers):
+            for p in layer.parameters():
+                p.requires_grad_(i >= idx)
+        self._frozen_upto = idx
+        self.train(self.training)
+
+    def resolve_layer_index(self, trainable_from: int | str | None) -> int:
+        """Index of the first trainable layer for a ``trainable_from`` spec."""
+        names = self.layer_names()
+        if trainable_from is None:
+            return 0
+        if isinstance(trainable_from, str):
+            key = trainable_from.strip()
+            if key.lower() in ("none", "frozen"):
+                return len(names)
+            if key.lower() in ("all", ""):
+                return 0
+            if key in self.stages:
+                return self.stages[key]
+            if key in names:
+                return names.index(key)
+            if key.lstrip("-").isdigit():
+                trainable_from = int(key)
+            else:
+                raise ValueError(f"{type(self).__name__}: unknown trainable_from={trainable_from!r}; "
+                                 f"use a stage {sorted(self.stages)}, a layer name {names[:3]}... or an index")
+        idx = int(trainable_from)
+        if idx < 0:
+            idx += len(names)
+        if not 0 <= idx <= len(names):
+            raise ValueError(f"{type(self).__name__}: trainable_from={trainable_from} out of range "
+                             f"[0, {len(names)}]")
+        return idx
+
+    def train(self, mode: bool = True) -> "Backbone":
+        super().train(mode)
+        if mode and self._frozen_upto:
+            for _, layer in self.layers()[: self._frozen_upto]:
+                layer.eval()
+        return self
+
+
+class TorchvisionFeatures(Backbone):
+    """A prefix of a torchvision ``features`` Sequential (keys ``features.N.*``)."""
+
+    def __init__(self, features: nn.Sequential, out_channels: int, stages: dict[str, int]) -> None:
+        super().__init__()
+        self.features = features
+        self.out_channels = int(out_channels)
+        self.stages = dict(stages)
+
+    def layers(self) -> list[tuple[str, nn.Module]]:
+        return [(f"features.{n}", m) for n, m in self.features.named_children()]
+
+
+class GhostNetFeatures(Backbone):
+    """timm GhostNet without pooling/head: ``conv_stem, bn1, act1, blocks`` (D = 960)."""
+
+    def __init__(self, model: nn.Module) -> None:
+        super().__init__()
+        self.conv_stem, self.bn1, self.act1, self.blocks = model.conv_stem, model.bn1, model.act1, model.blocks
+        convs = [m for m in self.blocks[-1].modules() if isinstance(m, nn.Conv2d)]
+        self.out_channels = int(convs[-1].out_channels)
+        n_blocks = len(self.blocks)
+        self.stages = {f"stage{i}": 3 + i for i in range(n_blocks)}
+
+    def layers(self) -> list[tuple[str, nn.Module]]:
+        head = [("conv_stem", self.conv_stem), ("bn1", self.bn1), ("act1", self.act1)]
+        return head + [(f"blocks.{n}", m) for n, m in self.blocks.named_children()]
+
+
+class MSGCBackbone(Backbone):
+    """:class:`~src.models.msgc.MSGCNet` as a backbone (layers ``net.stem``, ``net.blocks.N``)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__()
+        from src.models.msgc import MSGCNet
+
+        self.net = MSGCNet(**kwargs)
+        self.out_channels = self.net.out_channels
+        self.stages = {"stem": 0, **{f"block{i + 1}": i + 1 for i in range(len(self.net.blocks))}}
+
+    def layers(self) -> list[tuple[str, nn.Module]]:
+        return [("net.stem", self.net.stem)] + [(f"net.blocks.{n}", m) for n, m in self.net.blocks.named_children()]
+
+    def fuse_dilations(self) -> "MSGCBackbone":
+        """Inference speed-up, see :meth:`MSGCNet.fuse_dilations`."""
+        self.net.fuse_dilations()
+        return self
+
+
+# --------------------------------------------------------------------------------------------
+# construction
+
+def canonical_name(name: str) -> str:
+    """Normalise a backbone name (aliases accepted); raise ``ValueError`` for unknown names."""
+    key = str(name).strip().lower()
+    key = _ALIASES.get(key, key)
+    if key not in BACKBONE_NAMES:
+        raise ValueError(f"unknown backbone {name!r}; choose one of {', '.join(BACKBONE_NAMES)}")
+    return key
+
+
+def build_backbone(name: str, pretrained: bool = False, weights: str | None = None,
+                   init_from: str | None = None, trainable_from: int | str | None = None,
+                   **kwargs: Any) -> Backbone:
+    """Build a cropped backbone, load weights and apply freezing.
+
+    Parameters
+    ----------
+    name : str
+        One of ``vgg16, alexnet, mobilenetv3, ghostnet, msgc``.
+    pretrained : bool
+        Load the torchvision / timm ImageNet weights (internet or a warm cache needed).
+    weights : str, optional
+        Path of a local state dict: of the full torchvision/timm model (the cropped part is
+        loaded) or of the cropped backbone itself.
+    init_from : str, optional
+        This project's checkpoint (Lightning ``.ckpt`` of the pretraining or fine-tuning module,
+        or a plain state dict) whose backbone weights are loaded.
+    trainable_from : int or str, optional
+        First trainable layer (see :meth:`Backbone.freeze`); None trains everything.
+    **kwargs
+        Architecture hyper-parameters (MSGC only: see :class:`~src.models.msgc.MSGCNet`).
+    """
+    key = canonical_name(name)
+    if kwargs and key != "msgc":
+        raise ValueError(f"backbone {key!r} takes no architecture arguments, got {sorted(kwargs)}")
+    if key == "msgc":
+        if pretrained:
+            raise ValueError("backbone msgc has no ImageNet weights; use backbone.init_from=CKPT "
+                             "(Places365 pretraining) or backbone.weights=PATH")
+        bb: Backbone = MSGCBackbone(**kwargs)
+    else:
+        bb = _build_reference(key, pretrained)
+    if weights:
+        load_weights(bb, weights)
+    if init_from:
+        load_init_checkpoint(bb, init_from)
+    bb.freeze(trainable_from)
+    return bb
+
+
+def _build_reference(key: str, pretrained: bool) -> Backbone:
+    if key == "ghostnet":
+        import timm
+
+        if pretrained:
+            _check_online("huggingface.co", key)
+            try:
+                model = timm.create_model("ghostnet_100", pretrained=True)
+            except Exception as exc:  # noqa: BLE001 - re-raised as one clear line
+                raise _pretrained_error(key, exc) from exc
+        else:
+            model = timm.create_model("ghostnet_100", pretrained=False)
+        return GhostNetFeatures(model)
+
+    import torchvision.models as tvm
+
+    if key == "vgg16":
+        ctor, enum, crop, dim = tvm.vgg16, tvm.VGG16_Weights.IMAGENET1K_V1, 29, 512
+        stages = {"conv1": 0, "conv2": 5, "conv3": 10, "conv4": 17, "conv5": 24}
+    elif key == "alexnet":
+        ctor, enum, crop, dim = tvm.alexnet, tvm.AlexNet_Weights.IMAGENET1K_V1, 11, 256
+        stages = {"conv1": 0, "conv2": 3, "conv3": 6, "conv4": 8, "conv5": 10}
+    else:  # mobilenetv3
+        ctor, enum, crop, dim = tvm.mobilenet_v3_large, tvm.MobileNet_V3_Large_Weights.IMAGENET1K_V1, None, 960
+        stages = {f"stage{i}": i for i in range(17)}
+    if pretrained:
+        try:
+            model = ctor(weights=enum)
+        except Exception as exc:  # noqa: BLE001
+            raise _pretrained_error(key, exc) from exc
+    else:
+        model = ctor(weights=None)
+    feats = model.features if crop is None else model.features[:crop]
+    return TorchvisionFeatures(feats, dim, stages)
+
+
+def _check_online(host: str, key: str, timeout: float = 3.0) -> None:
+    """Fail fast (instead of the hub's ~45 s of retries) when ``host`` is unreachable.
+
+    With a warm local cache and no network, set ``HF_HUB_OFFLINE=1``: the check is skipped and
+    the hub client reads the cache.
+    """
+    if any(os.environ.get(v) for v in ("HTTPS_PROXY", "https_proxy", "ALL_PROXY", "all_proxy")):
+        return  # a proxy decides; let the hub client try
+    if os.environ.get("HF_HUB_OFFLINE", "0") not in ("", "0", "false", "False"):
+        return  # offline mode: only the local cache is consulted, which fails fast by itself
+    try:
+        with socket.create_connection((host, 443), timeout=timeout):
+            pass
+    except OSError as exc:
+        raise _pretrained_error(key, exc) from exc
+
+
+def _pretrained_error(key: str, exc: BaseException) -> PretrainedWeightsError:
+    msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    return PretrainedWeightsError(
+        f"could not download the ImageNet weights of backbone {key!r} ({type(exc).__name__}: {msg}); "
+        f"without internet pass backbone.pretrained=false backbone.weights=PATH (a local state dict)")
+
+
+# --------------------------------------------------------------------------------------------
+# state-dict loading
+
+def _torch_load(path: str | Path) -> Any:
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(path, "file not found")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception:  # noqa: BLE001 - Lightning checkpoints may pickle hyper-parameter objects
+        try:
+            # trusted input only: this project's own checkpoints
+            return torch.load(path, map_location="cpu", weights_only=False)
+        except Exception as exc:  # noqa: BLE001
+            raise DataError(path, f"cannot be read as a torch checkpoint ({type(exc).__name__}: "
+                                  f"{str(exc).splitlines()[0] if str(exc) else ''})") from exc
+
+
+def _as_state_dict(obj: Any, path: str | Path) -> dict[str, torch.Tensor]:
+    if isinstance(obj, nn.Module):
+        obj = obj.state_dict()
+    if isinstance(obj, Mapping):
+        for k in ("state_dict", "model_state_dict", "model"):
+            if k in obj and isinstance(obj[k], Mapping):
+                obj = obj[k]
+                break
+    if not isinstance(obj, Mapping) or not obj or not all(torch.is_tensor(v) for v in obj.values()):
+        raise DataError(path, "is not a state dict of tensors")
+    return dict(obj)
+
+
+def _load_matching(module: nn.Module, sd: Mapping[str, torch.Tensor], path: str | Path, what: str) -> None:
+    """Load ``sd`` into ``module``; every key of the module must be present with its shape."""
+    own = module.state_dict()
+    missing = [k for k in own if k not in sd]
+    bad = [k for k in own if k in sd and tuple(sd[k].shape) != tuple(own[k].shape)]
+    if len(missing) == len(own):
+        raise DataError(path, f"no {what} keys match the backbone (e.g. expected {next(iter(own))!r}, "
+                              f"file has {next(iter(sd))!r})")
+    if missing or bad:
+        detail = (f"{len(missing)} missing (e.g. {missing[0]!r})" if missing else "") + \
+                 ("; " if missing and bad else "") + \
+                 (f"{len(bad)} with another shape (e.g. {bad[0]!r}: {tuple(sd[bad[0]].shape)} vs "
+                  f"{tuple(own[bad[0]].shape)})" if bad else "")
+        raise DataError(path, f"{what} weights do not fit the backbone: {detail}")
+    module.load_state_dict({k: sd[k] for k in own}, strict=True)
+
+
+def load_weights(backbone: Backbone, path: str | Path) -> None:
+    """Load a local state dict of the full source model or of the cropped backbone.
+
+    Keys may carry a ``module.``/``backbone.``/``model.backbone.`` prefix; extra keys (the
+    classifier of a full torchvision/timm model) are ignored.
+    """
+    sd = _as_state_dict(_torch_load(path), path)
+    own = backbone.state_dict()
+    best, best_hits = sd, -1
+    for prefix in ("", "module.", "backbone.", "model.backbone.", "model."):
+        cand = {k[len(prefix):]: v for k, v in sd.items() if k.startswith(prefix)}
+        hits = sum(k in cand for k in own)
+        if hits > best_hits:
+            best, best_hits = cand, hits
+    _load_matching(backbone, best, path, "weights-file")
+
+
+def load_init_checkpoint(backbone: Backbone, path: str | Path) -> None:
+    """Load the backbone part of this project's checkpoint.
+
+    Accepted: a Lightning ``.ckpt`` of the Places365 pretraining module (``state_dict`` keys
+    ``backbone.*``; ``head.*`` ignored), of the fine-tuning module (``model.backbone.*``;
+    ``model.aggregator.*``/``model.pca.*`` ignored), or a plain state dict (with or without a
+    ``backbone.`` prefix).
+    """
+    sd = _as_state_dict(_torch_load(path), path)
+    for prefix in ("model.backbone.", "backbone."):
+        if any(k.startswith(prefix) for k in sd):
+            sd = {k[len(prefix):]: v for k, v in sd.items() if k.startswith(prefix)}
+            break
+    _load_matching(backbone, sd, path, "init_from backbone")
+
+
+def count_parameters(module: nn.Module, trainable_only: bool = False) -> int:
+    """Number of (trainable) parameters."""
+    return sum(p.numel() for p in module.parameters() if p.requires_grad or not trainable_only)
+

@@ -1,0 +1,135 @@
+"""Place-recognition model = backbone + aggregator (+ optional PCA-whitening).
+
+Checkpoint contract (fine-tuning LightningModule of the training code):
+``ckpt["hyper_parameters"]["model_cfg"] = {"backbone": {...,"_target_": ...},
+"aggregator": {..., "_target_": ...}}`` and ``ckpt["state_dict"]`` keys ``model.backbone.*``,
+``model.aggregator.*``, ``model.pca.*`` (the module stores ``self.model = PlaceModel(...)``).
+"""
+from __future__ import annotations
+
+import copy
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import torch
+import torch.nn as nn
+
+from src.utils.errors import DataError
+
+
+class PlaceModel(nn.Module):
+    """Image -> global descriptor.
+
+    Parameters
+    ----------
+    backbone : nn.Module
+        Local feature extractor with ``out_channels``.
+    aggregator : nn.Module
+        Pooling layer (e.g. :class:`~src.models.netvlad.NetVLAD`) mapping the feature map to a
+        ``(B, D)`` L2-normalised descriptor.
+    pca : nn.Module, optional
+        Applied after the aggregator (e.g. :class:`~src.models.pca.PCAWhitening`).
+    """
+
+    def __init__(self, backbone: nn.Module, aggregator: nn.Module, pca: nn.Module | None = None) -> None:
+        super().__init__()
+        self.backbone = backbone
+        self.aggregator = aggregator
+        self.pca = pca
+
+    @property
+    def descriptor_dim(self) -> int:
+        """Output dimension (after PCA when present)."""
+        if self.pca is not None:
+            return int(self.pca.out_dim)
+        return int(getattr(self.aggregator, "output_dim"))
+
+    def features(self, x: torch.Tensor) -> torch.Tensor:
+        """Local feature map ``(B, C, h, w)``."""
+        return self.backbone(x)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``(B, 3, H, W)`` ImageNet-normalised images -> ``(B, D)`` unit-norm descriptors."""
+        d = self.aggregator(self.backbone(x))
+        if self.pca is not None:
+            d = self.pca(d)
+        return d
+
+
+def _to_plain(cfg: Any) -> dict:
+    try:
+        from omegaconf import DictConfig, OmegaConf
+
+        if isinstance(cfg, DictConfig):
+            return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]
+    except ImportError:  # pragma: no cover
+        pass
+    if not isinstance(cfg, Mapping):
+        raise TypeError(f"expected a config mapping, got {type(cfg).__name__}")
+    return copy.deepcopy(dict(cfg))
+
+
+def build_place_model(backbone_cfg: Mapping, aggregator_cfg: Mapping, pca_dim: int | None = None) -> PlaceModel:
+    """Instantiate backbone and aggregator from ``_target_`` configs.
+
+    The aggregator's ``dim`` is filled from ``backbone.out_channels`` when null/absent (an
+    explicit, different value is an error). With ``pca_dim`` an (unfitted)
+    :class:`~src.models.pca.PCAWhitening` of that output size is attached.
+    """
+    from hydra.utils import instantiate
+
+    from src.models.pca import PCAWhitening
+
+    bcfg, acfg = _to_plain(backbone_cfg), _to_plain(aggregator_cfg)
+    for what, c in (("backbone", bcfg), ("aggregator", acfg)):
+        if "_target_" not in c:
+            raise ValueError(f"{what} config has no _target_: {sorted(c)}")
+    backbone = instantiate(bcfg, _convert_="all")
+    dim = int(backbone.out_channels)
+    if acfg.get("dim") is None:
+        acfg["dim"] = dim
+    elif int(acfg["dim"]) != dim:
+        raise ValueError(f"aggregator dim={acfg['dim']} does not match backbone out_channels={dim}; "
+                         f"leave aggregator.dim null")
+    aggregator = instantiate(acfg, _convert_="all")
+    pca = PCAWhitening(int(aggregator.output_dim), int(pca_dim)) if pca_dim else None
+    return PlaceModel(backbone, aggregator, pca)
+
+
+def load_place_model(ckpt_path: str | Path, map_location: str | torch.device = "cpu") -> PlaceModel:
+    """Rebuild the fine-tuned model of a Lightning checkpoint and load its weights (eval mode).
+
+    The backbone is rebuilt with ``pretrained=False, weights=None, init_from=None`` (the
+    checkpoint holds all weights). A ``model.pca.*`` block in the state dict attaches a
+    PCA-whitening layer of the stored size.
+    """
+    path = Path(ckpt_path)
+    if not path.is_file():
+        raise DataError(path, "checkpoint not found")
+    try:
+        # this project's own checkpoint (may pickle omegaconf containers in hyper_parameters)
+        ckpt = torch.load(path, map_location=map_location, weights_only=False)
+    except Exception as exc:  # noqa: BLE001
+        raise DataError(path, f"cannot be read as a torch checkpoint ({type(exc).__name__})") from exc
+    if not isinstance(ckpt, Mapping) or "state_dict" not in ckpt:
+        raise DataError(path, "not a Lightning checkpoint", "dict with 'state_dict' and 'hyper_parameters'")
+    hp = ckpt.get("hyper_parameters") or {}
+    model_cfg = hp.get("model_cfg") if isinstance(hp, Mapping) else None
+    if model_cfg is None or "backbone" not in model_cfg or "aggregator" not in model_cfg:
+        raise DataError(path, "hyper_parameters lack model_cfg",
+                        "hyper_parameters['model_cfg'] = {'backbone': {...}, 'aggregator': {...}}")
+    sd = {k[len("model."):]: v for k, v in ckpt["state_dict"].items() if k.startswith("model.")}
+    if not sd:
+        raise DataError(path, "state_dict has no 'model.*' keys (not a fine-tuning checkpoint?)")
+    bcfg = _to_plain(model_cfg["backbone"])
+    bcfg.update(pretrained=False, weights=None, init_from=None)
+    pca_dim = int(sd["pca.proj"].shape[0]) if "pca.proj" in sd else None
+    try:
+        model = build_place_model(bcfg, model_cfg["aggregator"], pca_dim=pca_dim)
+        # fused MSGC kernels (inference-only) are derived, not stored
+        sd = {k: v for k, v in sd.items() if ".fused." not in k}
+        model.load_state_dict(sd, strict=True)
+    except (RuntimeError, ValueError, TypeError) as exc:
+        raise DataError(path, f"weights do not fit model_cfg ({str(exc).splitlines()[0]})") from exc
+    return model.eval()
