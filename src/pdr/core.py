@@ -196,7 +196,7 @@ class PDRCore:
             p_ee0 = prm[K.P_RMAG]
         self.state = K.new_state(prm, q0, (p_ee0, 0.0, cfg.gyro_bias_std ** 2))
         self.t_time = int(prm[K.P_TTIME])
-        self.latency = int((prm[K.P_N] - 1) // 2) + self.t_time + 1
+        self.latency = int((prm[K.P_N] - 1) // 2) + self.t_time  # samples from peak to emission
         self._empty3 = np.zeros((0, 3))
 
     def mag_heading_variance(self) -> float:

@@ -34,8 +34,8 @@ Per sample ``k`` (rate ``fs``, ``dt = 1/fs``):
    maximum ``f[j-1] < f[j] >= f[j+1]`` above ``T_peak`` becomes the *candidate* step; a later
    maximum less than ``T_time`` samples after it replaces it only if higher; the candidate is
    confirmed once ``T_time`` samples have passed without a higher maximum (and a maximum closer
-   than ``T_time`` to the last confirmed step is ignored). Fixed latency: ``h + T_time + 1``
-   samples.
+   than ``T_time`` to the last confirmed step is ignored). Fixed latency: a step is emitted
+   exactly ``h + T_time`` samples after its peak.
 6. On confirmation of step ``j``: over the samples ``(s0, j]`` with
    ``s0 = max(previous step, j - max_stride)``: Weinberg range ``d = max v~ - min v~`` of the
    smoothed vertical force, length ``L = K d^(1/4)``, heading = circular mean of ``psi`` (or

@@ -4,8 +4,8 @@ It drives the same numba kernel as :func:`src.pdr.pipeline.run_pdr` with persist
 fed with the same uniformly resampled samples it reproduces the batch steps *exactly* (same
 floats): indices, times, lengths, headings, heading variances and positions.
 
-Latency: a step is emitted ``h + T_time + 1`` samples after its peak (``h`` = half the
-sliding-mean window; 0.53 s with the defaults at 100 Hz). At the very start, when the MDR
+Latency: a step is emitted ``h + T_time`` samples after its peak (``h`` = half the
+sliding-mean window; 7 + 35 samples = 0.42 s with the defaults at 100 Hz). At the very start, when the MDR
 reference is learned from the data (``mdr_ref="static"``/``"window"``), samples are buffered
 until the reference is determined (the first stationary 2 s, at most ``mdr_ref_search_s``), then
 processed at once; pass ``reference=`` to avoid that. Call :meth:`StreamingPDR.finish` at the end

@@ -1,0 +1,146 @@
+"""Readers on tiny fixture files written in the exact on-disk formats."""
+from __future__ import annotations
+
+import numpy as np
+import pymap3d
+import pytest
+
+from src.imu import detect_format, load_recording, read_csv, read_ipin, read_phyphox
+from src.imu.csvfile import CsvLayout, detect_csv_preset
+from src.utils.errors import DataError
+
+from ._fixtures import smooth_signals, write_ipin, write_oxford, write_phyphox, write_xio
+
+LAT0, LON0 = 49.461316433032, 11.110964442580
+
+
+def test_ipin_reader_clock_mapping_and_resampling(tmp_path):
+    offset = -65093.5
+    posi = [(1.0, LAT0, LON0), (3.0, LAT0 + 1e-4, LON0), (5.0, LAT0 + 1e-4, LON0 + 1e-4)]
+    p = write_ipin(tmp_path / "log.txt", duration=6.0, offset=offset, posi=posi)
+    rec = read_ipin(p, fs=100.0)
+    # sensor clock mapped onto the app clock: the constant is the median app-minus-sensor offset,
+    # (sensor = capture time - offset, app = capture time + latency uniform in 0.5..4 ms)
+    assert rec.meta["clock_offset_s"] == pytest.approx(offset + 0.00225, abs=0.001)
+    # uniform 100 Hz grid on the app clock, within the common interval of the three sensors
+    assert np.allclose(np.diff(rec.t), 0.01)
+    assert rec.fs == 100.0 and rec.t[0] >= 0.05
+    # linear interpolation of 50 Hz ACCE reproduces the smooth signal at the grid times
+    # (capture time of a grid time t: sensor time t - clock_offset, plus offset)
+    ts = rec.t - rec.meta["clock_offset_s"] + offset
+    acc, gyr, mag = smooth_signals(ts)
+    assert np.max(np.abs(rec.acc - acc)) < 0.05
+    assert np.max(np.abs(rec.gyr - gyr)) < 2e-3
+    assert np.max(np.abs(rec.mag - mag)) < 0.02  # MAGN header has the ';;' typo, data lines do not
+    # POSI -> local east/north with the first point as origin
+    assert rec.origin_wgs84 == pytest.approx((LAT0, LON0))
+    g = rec.gt_points
+    assert g.shape == (3, 3)
+    assert np.allclose(g[:, 0], [1.0, 3.0, 5.0])
+    assert np.allclose(g[0, 1:], 0.0)
+    e, n, _ = pymap3d.geodetic2enu(LAT0 + 1e-4, LON0 + 1e-4, 0, LAT0, LON0, 0)
+    assert np.allclose(g[2, 1:], [e, n], atol=1e-6)
+    assert 11.0 < g[1, 2] < 11.2 and abs(g[1, 1]) < 1e-6       # 1e-4 deg of latitude ~ 11.1 m north
+    assert rec.gt_distance == pytest.approx(g[1, 2] + e, rel=1e-3)
+    assert detect_format(p) == "ipin"
+
+
+def test_ipin_missing_sensor_and_bad_lines(tmp_path):
+    p = write_ipin(tmp_path / "nogyro.txt", rate={"ACCE": 50.0, "MAGN": 50.0})
+    with pytest.raises(DataError, match="gyroscope.*missing") as ei:
+        read_ipin(p)
+    assert str(p) in str(ei.value)
+    rec = read_ipin(p, required=("acc", "mag"))
+    assert rec.gyr is None and rec.mag is not None
+
+    def drop_fields(kind, rows):
+        if kind == "GYRO":
+            rows[10] = rows[10][:4] + [float("nan"), 3]
+        return rows
+    p2 = write_ipin(tmp_path / "nan.txt", mutate=drop_fields)
+    rec = read_ipin(p2)  # one NaN gyro sample: interpolated (documented repair)
+    assert np.all(np.isfinite(rec.gyr))
+    assert any("interpolated" in r for r in rec.meta["repairs"])
+
+
+def test_ipin_disagreeing_clocks(tmp_path):
+    def shift(kind, rows):
+        if kind == "MAGN":
+            for r in rows:
+                r[1] += 0.5
+        return rows
+    p = write_ipin(tmp_path / "clock.txt", mutate=shift)
+    with pytest.raises(DataError, match="clocks"):
+        read_ipin(p)
+
+
+def test_phyphox_reader(tmp_path):
+    d = write_phyphox(tmp_path / "walk")
+    rec = load_recording(d, gt_steps=12, gt_distance=8.0, gt_closed_loop=True)
+    assert detect_format(d) == "phyphox"
+    assert rec.meta["reader"] == "phyphox"
+    assert rec.gt_steps == 12 and rec.gt_distance == 8.0 and rec.gt_closed_loop
+    acc, gyr, mag = smooth_signals(rec.t)
+    assert np.max(np.abs(rec.acc - acc)) < 0.01   # 100.7 Hz -> 100 Hz linear interpolation
+    assert np.max(np.abs(rec.mag - mag)) < 1e-3
+    # a missing file is named in the error
+    (d / "Gyroscope.csv").unlink()
+    with pytest.raises(DataError, match="Gyroscope.csv"):
+        read_phyphox(d)
+    rec = read_phyphox(d, required=("acc",))
+    assert rec.gyr is None
+
+
+def test_phyphox_units_from_header(tmp_path):
+    d = write_phyphox(tmp_path / "g", acc_unit="g")
+    rec = read_phyphox(d)   # header says (g): converted
+    assert np.median(np.linalg.norm(rec.acc, axis=1)) == pytest.approx(9.83, abs=0.2)
+
+
+def test_oxford_csv_preset(tmp_path):
+    p = write_oxford(tmp_path / "user1_hand_1.csv", gt_steps=9)
+    assert detect_csv_preset(p) == "oxford"
+    rec = load_recording(p)
+    assert rec.gyr is None and rec.mag is None
+    assert rec.gt_steps == 9                               # last row of the ground-truth column
+    assert any("all-zero" in r for r in rec.meta["repairs"])  # the leading zero row is dropped
+    assert rec.t[0] == pytest.approx(1012.47154, abs=1e-4)  # ns -> s
+    assert np.allclose(np.diff(rec.t), 0.01)
+
+
+def test_xio_csv_units(tmp_path):
+    p = write_xio(tmp_path / "sensor_data.csv")
+    assert detect_csv_preset(p) == "xio"
+    rec = load_recording(p)
+    acc, gyr, mag = smooth_signals(rec.t)
+    assert np.max(np.abs(rec.acc - acc)) < 1e-4          # g -> m/s^2
+    assert np.max(np.abs(rec.gyr - gyr)) < 1e-6          # deg/s -> rad/s
+    # declaring the wrong units is caught by the unit checks
+    with pytest.raises(DataError, match="look like g"):
+        read_csv(p, "xio", units={"acc": "m/s^2"})
+
+
+def test_generic_csv_column_map(tmp_path):
+    t = np.arange(0, 4, 0.005)
+    acc, gyr, _ = smooth_signals(t)
+    p = tmp_path / "custom.csv"
+    rows = ["ms;gx;gy;gz;ax;ay;az"] + [";".join(f"{v:.6f}" for v in (ti * 1000, *g, *a)) for ti, g, a in zip(t, gyr, acc)]
+    p.write_text("\n".join(rows) + "\n")
+    layout = CsvLayout(t="ms", acc=("ax", "ay", "az"), gyr=("gx", "gy", "gz"), time_unit="ms")
+    rec = read_csv(p, layout, fs=50.0)
+    assert rec.fs == 50.0 and np.allclose(np.diff(rec.t), 0.02)
+    acc2, gyr2, _ = smooth_signals(rec.t)
+    assert np.max(np.abs(rec.acc - acc2)) < 1e-3
+    assert np.max(np.abs(rec.gyr - gyr2)) < 1e-4
+    with pytest.raises(DataError, match="no column named"):
+        read_csv(p, CsvLayout(t="time", acc=("ax", "ay", "az")))
+
+
+def test_detect_format_errors(tmp_path):
+    with pytest.raises(DataError, match="not found"):
+        detect_format(tmp_path / "nope.txt")
+    (tmp_path / "empty_dir").mkdir()
+    with pytest.raises(DataError, match="not a phyphox"):
+        detect_format(tmp_path / "empty_dir")
+    with pytest.raises(DataError, match="unknown format"):
+        load_recording(tmp_path, format="matlab")

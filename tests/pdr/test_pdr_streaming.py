@@ -1,0 +1,102 @@
+"""StreamingPDR reproduces run_pdr's steps exactly (same floats) on the same samples."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from src.imu.recording import Recording
+from src.pdr.config import PDRConfig
+from src.pdr.online import StreamingPDR
+from src.pdr.pipeline import run_pdr
+from src.pdr.synthetic import synthetic_walk
+
+
+def _batch_table(res):
+    return np.column_stack([res.step_t, res.step_idx, res.length, res.heading, res.heading_var,
+                            res.xy[1:, 0], res.xy[1:, 1]])
+
+
+def _stream_table(steps):
+    return np.array([[s.t, s.idx, s.length, s.heading, s.heading_var, s.x, s.y] for s in steps]).reshape(-1, 7)
+
+
+def _feed(sp, rec, sizes):
+    out = []
+    i = 0
+    for n in sizes:
+        if i >= rec.n:
+            break
+        sl = slice(i, i + n)
+        out += sp.push(rec.t[sl], rec.acc[sl], None if rec.gyr is None else rec.gyr[sl],
+                       None if rec.mag is None else rec.mag[sl])
+        i += n
+    while i < rec.n:
+        out += sp.push(rec.t[i], rec.acc[i], None if rec.gyr is None else rec.gyr[i],
+                       None if rec.mag is None else rec.mag[i])
+        i += 1
+    return out + sp.finish()
+
+
+@pytest.fixture(scope="module")
+def walk():
+    return synthetic_walk(duration_s=60.0, psi0=0.3, yaw_rate=0.05, disturbance=(20.0, 35.0, (5.0, 20.0, 8.0)),
+                          noise={"acc": 0.3, "gyr": 0.01, "mag": 0.5}, seed=7)
+
+
+@pytest.mark.parametrize("mode", ["absolute", "initial"])
+def test_stream_equals_batch_random_chunks(walk, mode):
+    cfg = PDRConfig(heading_mode=mode, declination_deg=3.5)
+    res = run_pdr(walk, cfg)
+    assert res.n_steps > 60
+    rng = np.random.default_rng(0)
+    sizes = list(rng.integers(1, 400, size=40))
+    sp = StreamingPDR(cfg, walk.fs)
+    steps = _feed(sp, walk, sizes)
+    assert np.array_equal(_stream_table(steps), _batch_table(res))  # bit-identical
+    assert sp.heading_offset == res.heading_offset
+
+
+def test_stream_single_samples_and_one_chunk(walk):
+    cfg = PDRConfig()
+    res = run_pdr(walk, cfg)
+    one = _feed(StreamingPDR(cfg, walk.fs), walk, [walk.n])
+    singles = _feed(StreamingPDR(cfg, walk.fs), walk, [])
+    assert np.array_equal(_stream_table(one), _batch_table(res))
+    assert np.array_equal(_stream_table(singles), _batch_table(res))
+
+
+def test_stream_latency_is_fixed(walk):
+    cfg = PDRConfig(mdr_ref="given", mdr_m_ref=48.0, mdr_i_ref_deg=65.0)  # no start-up buffering
+    sp = StreamingPDR(cfg, walk.fs)
+    lat = []
+    for k in range(walk.n):
+        for s in sp.push(walk.t[k], walk.acc[k], walk.gyr[k], walk.mag[k]):
+            lat.append(k - s.idx)
+    n = int((15 - 1) // 2 + round(0.35 * walk.fs))
+    assert sp.core.latency == n
+    assert set(lat) == {n}
+
+
+def test_stream_gt_segment_offset_and_start(walk):
+    rec = Recording(t=walk.t, fs=walk.fs, acc=walk.acc, gyr=walk.gyr, mag=walk.mag,
+                    gt_points=np.array([[5.0, 0.0, 0.0], [15.0, 3.0, 9.0], [50.0, 10.0, 30.0]]))
+    cfg = PDRConfig(heading_mode="gt_segment")
+    res = run_pdr(rec, cfg)
+    assert res.start_t == 5.0 and res.step_t[0] >= 5.0
+    with pytest.raises(ValueError, match="heading_offset"):
+        StreamingPDR(cfg, rec.fs)
+    sp = StreamingPDR(cfg, rec.fs, start_t=res.start_t, start_xy=tuple(res.xy[0]), heading_offset=res.heading_offset)
+    steps = _feed(sp, rec, [123, 77, 1000, 5])
+    assert np.array_equal(_stream_table(steps), _batch_table(res))
+
+
+def test_stream_without_magnetometer_or_gyroscope(walk):
+    g = Recording(t=walk.t, fs=walk.fs, acc=walk.acc, gyr=walk.gyr)
+    cfg = PDRConfig(heading_mode="initial", initial_heading=1.0)
+    res = run_pdr(g, cfg)
+    steps = _feed(StreamingPDR(cfg, g.fs, has_mag=False), g, [333] * 20)
+    assert np.array_equal(_stream_table(steps), _batch_table(res))
+    a = Recording(t=walk.t, fs=walk.fs, acc=walk.acc)
+    res_a = run_pdr(a, cfg)
+    steps_a = _feed(StreamingPDR(cfg, a.fs, has_gyr=False, has_mag=False), a, [250] * 30)
+    assert np.array_equal(_stream_table(steps_a), _batch_table(res_a))
