@@ -1,0 +1,118 @@
+"""prepare(): deterministic output, manifest cache (no-op / regeneration), atomic replacement."""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from src.data.dbstruct import load_dbstruct
+from src.data.synthetic import config_hash, make_config, prepare, preset_config, read_manifest
+from src.data.synthetic import dataset as ds
+from src.utils.errors import DataError
+
+# a smaller tiny: fewer cutouts and scene images, so each generation takes ~1 s
+SMALLER = {"db_yaws": 4, "places_train_per_class": 1, "places_val_per_class": 1, "queries_train": 8,
+           "queries_val": 6, "queries_test": 6}
+
+
+def _files(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
+            if p.is_file() and p.name != "manifest.json"}
+
+
+def test_same_seed_gives_byte_identical_dataset_any_worker_count(tmp_path):
+    a = prepare(tmp_path / "a", preset="tiny", seed=0, overrides=SMALLER, workers=2, progress=False)
+    b = prepare(tmp_path / "b", preset="tiny", seed=0, overrides=SMALLER, workers=1, progress=False)
+    fa, fb = _files(a), _files(b)
+    assert fa.keys() == fb.keys()
+    assert any(k.endswith(".mat") for k in fa) and sum(k.endswith(".jpg") for k in fa) > 100
+    diff = [k for k in fa if fa[k] != fb[k]]
+    assert diff == []
+    assert read_manifest(a)["hash"] == read_manifest(b)["hash"]
+    c = prepare(tmp_path / "c", preset="tiny", seed=1, overrides=SMALLER, progress=False)
+    fc = _files(c)
+    assert fc["datasets/synthetic_test.mat"] != fa["datasets/synthetic_test.mat"]
+    common = [k for k in fa if k.endswith(".jpg") and k in fc]
+    assert sum(fa[k] != fc[k] for k in common) > 0.9 * len(common)
+
+
+def test_manifest_cache_noop_and_regeneration(tmp_path):
+    root = tmp_path / "syn"
+    prepare(root, preset="tiny", seed=0, overrides=SMALLER, progress=False)
+    m1 = read_manifest(root)
+    mtime = (root / "manifest.json").stat().st_mtime_ns
+    t0 = time.perf_counter()
+    assert prepare(root, preset="tiny", seed=0, overrides=dict(SMALLER), progress=False) == root
+    assert time.perf_counter() - t0 < 0.5
+    assert (root / "manifest.json").stat().st_mtime_ns == mtime       # nothing rewritten
+    # a changed knob regenerates (here: fewer test queries)
+    prepare(root, preset="tiny", seed=0, overrides={**SMALLER, "queries_test": 3}, progress=False)
+    m2 = read_manifest(root)
+    assert m2["hash"] != m1["hash"]
+    assert load_dbstruct(root / "datasets" / "synthetic_test.mat").num_queries == 3
+    assert m2["config"]["queries_test"] == 3
+    leftovers = [p.name for p in tmp_path.iterdir() if ".tmp-" in p.name or ".old-" in p.name]
+    assert leftovers == []
+    # kwargs overrides are equivalent to the overrides mapping (still a no-op)
+    mtime2 = (root / "manifest.json").stat().st_mtime_ns
+    assert prepare(root, preset="tiny", seed=0, progress=False, **{**SMALLER, "queries_test": 3}) == root
+    assert (root / "manifest.json").stat().st_mtime_ns == mtime2
+
+
+def test_failed_generation_keeps_the_old_dataset(tmp_path, monkeypatch):
+    root = tmp_path / "syn"
+    prepare(root, preset="tiny", seed=0, overrides=SMALLER, progress=False)
+    before = read_manifest(root)["hash"]
+
+    def boom(*a, **k):
+        raise RuntimeError("render crashed")
+
+    monkeypatch.setattr(ds, "_run_tasks", boom)
+    with pytest.raises(RuntimeError, match="render crashed"):
+        prepare(root, preset="tiny", seed=0, overrides={**SMALLER, "queries_val": 2}, progress=False)
+    assert read_manifest(root)["hash"] == before
+    assert load_dbstruct(root / "datasets" / "synthetic_val.mat").num_queries == SMALLER["queries_val"]
+    assert [p.name for p in tmp_path.iterdir() if ".tmp-" in p.name] == []
+
+
+def test_refuses_to_overwrite_a_foreign_folder(tmp_path):
+    root = tmp_path / "mine"
+    root.mkdir()
+    (root / "thesis.txt").write_text("precious")
+    with pytest.raises(DataError, match="refusing"):
+        prepare(root, preset="tiny", overrides=SMALLER, progress=False)
+    assert (root / "thesis.txt").read_text() == "precious"
+
+
+def test_config_validation_and_hash():
+    with pytest.raises(ValueError, match="unknown synthetic-city option 'no_such_knob'"):
+        make_config("tiny", 0, {"no_such_knob": 1})
+    with pytest.raises(ValueError, match="unknown synthetic preset"):
+        preset_config("huge")
+    with pytest.raises(ValueError, match="query_offset_min"):
+        make_config("tiny", 0, {"query_offset_min": 5.0, "query_offset_max": 4.0})
+    a = make_config("tiny", 0, {})
+    assert config_hash(a) == config_hash(make_config("tiny", 0, {}))
+    assert config_hash(a) != config_hash(make_config("tiny", 1, {}))
+    assert config_hash(a) != config_hash(make_config("tiny", 0, {"occluder_rate": 0.5}))
+    # values are coerced to the preset's types (CLI / Hydra strings)
+    b = make_config("tiny", 0, {"db_spacing": "20", "lakeside": "true"})
+    assert config_hash(a) == config_hash(b)
+    for name in ("tiny", "small"):
+        cfg = preset_config(name)
+        for knob in ("db_spacing", "query_offset_min", "query_offset_max", "db_yaw_jitter_deg", "condition_mix",
+                     "occluder_rate", "noise", "n_styles", "repeat_frac", "park_frac"):
+            assert knob in cfg
+
+
+def test_cli_generates_and_prints_summary(tmp_path, capsys):
+    from src.data.synthetic.__main__ import main
+
+    args = [f"root={tmp_path / 'cli'}", "preset=tiny", "progress=false"] + [f"{k}={v}" for k, v in SMALLER.items()]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "train:" in out and "places365:" in out
+    assert main([f"root={tmp_path / 'cli'}", "preset=tiny", "bogus_knob=3"]) == 2
+    assert np.isfinite(read_manifest(tmp_path / "cli")["generation_seconds"])
