@@ -1,0 +1,151 @@
+"""CPU inference speed of the five NetVLAD models: ``python -m src.bench [--quick]``.
+
+Prints images/s for every model at 224x224 and 480x640, batch 1 and 8, NCHW and
+channels_last, fp32 and bf16 autocast, with ``--threads`` (default 2) intra-op threads.
+
+Fair measurement on a shared machine: all models of one setting are timed *interleaved*
+(round-robin, ``--repeats`` rounds) after a warm-up, and the best round is kept (the least
+disturbed one). Each timing runs enough iterations to last about ``--min-time`` seconds.
+Random weights (speed does not depend on them); ``torch.inference_mode``.
+
+``msgc-fused`` is MSGC-Net with the parallel dilated branches folded into one identical
+convolution (:meth:`src.models.msgc.MSGCModule.fuse_dilations`); same outputs, different
+kernel shapes.
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import itertools
+import json
+import time
+from typing import Any, Sequence
+
+import torch
+import torch.nn as nn
+
+MODEL_NAMES = ("vgg16", "alexnet", "mobilenetv3", "ghostnet", "msgc", "msgc-fused")
+
+
+def build_models(names: Sequence[str]) -> dict[str, nn.Module]:
+    """PlaceModels from the repository's backbone yamls (random weights, eval mode)."""
+    from pathlib import Path
+
+    from omegaconf import OmegaConf
+
+    from src.models.place_model import build_place_model
+
+    conf = Path(__file__).resolve().parents[1] / "conf"
+    agg = OmegaConf.to_container(OmegaConf.load(conf / "aggregator" / "netvlad.yaml"))
+    models: dict[str, nn.Module] = {}
+    for name in names:
+        base = name.replace("-fused", "")
+        bcfg = OmegaConf.to_container(OmegaConf.load(conf / "backbone" / f"{base}.yaml"))
+        bcfg["pretrained"] = False
+        m = build_place_model(bcfg, agg).eval()
+        if name.endswith("-fused"):
+            m.backbone.fuse_dilations()
+        models[name] = m
+    return models
+
+
+def _time_once(model: nn.Module, x: torch.Tensor, ctx, min_time: float) -> float:
+    """Seconds per forward pass, averaged over enough iterations to last ``min_time``."""
+    n, elapsed = 0, 0.0
+    with ctx():
+        t0 = time.perf_counter()
+        while True:
+            model(x)
+            n += 1
+            elapsed = time.perf_counter() - t0
+            if elapsed >= min_time:
+                break
+    return elapsed / n
+
+
+def run_benchmark(names: Sequence[str], sizes: Sequence[tuple[int, int]], batches: Sequence[int],
+                  formats: Sequence[str], dtypes: Sequence[str], threads: int = 2, repeats: int = 3,
+                  min_time: float = 0.5, warmup: int = 2, verbose: bool = True) -> list[dict[str, Any]]:
+    """Benchmark every setting; returns one record per (model, size, batch, format, dtype)."""
+    torch.set_num_threads(threads)
+    models = build_models(names)
+    results: list[dict[str, Any]] = []
+    for (h, w), b, fmt, dt in itertools.product(sizes, batches, formats, dtypes):
+        mf = torch.channels_last if fmt == "channels_last" else torch.contiguous_format
+        x = torch.randn(b, 3, h, w).contiguous(memory_format=mf)
+        if dt == "bf16":
+            def ctx():  # noqa: ANN202
+                return torch.autocast("cpu", dtype=torch.bfloat16)
+        else:
+            ctx = contextlib.nullcontext
+        best = {n: float("inf") for n in models}
+        with torch.inference_mode():
+            for n, m in models.items():
+                m.to(memory_format=mf)
+                with ctx():
+                    for _ in range(warmup):
+                        m(x)
+            for _ in range(repeats):
+                for n, m in models.items():  # interleaved: every round visits all models
+                    best[n] = min(best[n], _time_once(m, x, ctx, min_time))
+        for n in models:
+            rec = {"model": n, "height": h, "width": w, "batch": b, "format": fmt, "dtype": dt,
+                   "threads": threads, "sec_per_batch": best[n], "images_per_s": b / best[n]}
+            results.append(rec)
+            if verbose:
+                print(f"{n:12s} {h}x{w} b{b} {fmt:13s} {dt:4s} {rec['images_per_s']:8.1f} img/s "
+                      f"({1e3 * best[n]:.1f} ms/batch)", flush=True)
+    return results
+
+
+def markdown(results: list[dict[str, Any]]) -> str:
+    """One row per model, one column per setting."""
+    settings = list(dict.fromkeys((r["height"], r["width"], r["batch"], r["format"], r["dtype"]) for r in results))
+    names = list(dict.fromkeys(r["model"] for r in results))
+    table = {(r["model"], (r["height"], r["width"], r["batch"], r["format"], r["dtype"])): r["images_per_s"]
+             for r in results}
+    hdr = "| model | " + " | ".join(f"{h}x{w} b{b} {'CL' if f == 'channels_last' else 'NCHW'} {d}"
+                                     for h, w, b, f, d in settings) + " |"
+    lines = [hdr, "|---|" + "---:|" * len(settings)]
+    for n in names:
+        lines.append(f"| {n} | " + " | ".join(f"{table[(n, s)]:.1f}" for s in settings) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--quick", action="store_true",
+                   help="short run: 224x224, batch 1, fp32, NCHW+channels_last, 2 rounds of 0.3 s")
+    p.add_argument("--models", nargs="+", default=list(MODEL_NAMES), choices=MODEL_NAMES)
+    p.add_argument("--sizes", nargs="+", default=["224x224", "480x640"], help="HxW")
+    p.add_argument("--batches", nargs="+", type=int, default=[1, 8])
+    p.add_argument("--formats", nargs="+", default=["nchw", "channels_last"], choices=["nchw", "channels_last"])
+    p.add_argument("--dtypes", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"])
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--min-time", type=float, default=1.0, help="seconds per timing")
+    p.add_argument("--output", default=None, help="write the records as JSON")
+    a = p.parse_args(argv)
+    if a.quick:
+        a.sizes, a.batches, a.dtypes, a.repeats, a.min_time = ["224x224"], [1], ["fp32"], 2, 0.3
+    sizes = [tuple(int(v) for v in s.lower().split("x")) for s in a.sizes]
+    res = run_benchmark(a.models, sizes, a.batches, a.formats, a.dtypes, a.threads, a.repeats, a.min_time)
+    print()
+    print(markdown(res), end="")
+    ref = {(r["model"], r["format"]): r["images_per_s"] for r in res
+           if r["batch"] == 1 and (r["height"], r["width"]) == (224, 224) and r["dtype"] == "fp32"}
+    for fmt in ("nchw", "channels_last"):
+        mb = ref.get(("mobilenetv3", fmt))
+        for m in ("msgc", "msgc-fused"):
+            if mb and (m, fmt) in ref:
+                print(f"{m} vs mobilenetv3 at 224, batch 1, {fmt}, fp32: {ref[(m, fmt)]:.1f} vs {mb:.1f} img/s "
+                      f"(x{ref[(m, fmt)] / mb:.2f})")
+    if a.output:
+        from src.utils.io import atomic_write_json
+
+        atomic_write_json(a.output, res)
+    return res
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,150 @@
+"""Deployment export: ``python -m src.export ckpt_path=CKPT format=onnx [output=PATH]``.
+
+Loads the fine-tuned model with :func:`src.models.place_model.load_place_model` and writes a
+descriptor model: input ``images`` ``(B, 3, H, W)`` float32, ImageNet-normalised (mean
+0.485/0.456/0.406, std 0.229/0.224/0.225), dynamic batch and image size; output
+``descriptors`` ``(B, D)`` float32, unit L2 norm. Formats: ``onnx`` (the TorchScript-based
+ONNX exporter with dynamic axes; onnxruntime parity is checked after writing) and
+``torchscript`` (``torch.jit.trace``).
+
+With ``fuse_dilations=true`` the parallel dilated branches of MSGC-Net are folded into one
+identical convolution before export (see :meth:`src.models.msgc.MSGCModule.fuse_dilations`).
+"""
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn as nn
+
+from src.utils.io import atomic_path
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+FORMATS = {"onnx": ".onnx", "torchscript": ".pt"}
+
+
+def _export_onnx(model: nn.Module, dummy: torch.Tensor, path: Path, opset: int) -> None:
+    kwargs: dict[str, Any] = dict(input_names=["images"], output_names=["descriptors"], opset_version=opset)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            torch.onnx.export(model, (dummy,), str(path), dynamo=False, do_constant_folding=True,
+                              dynamic_axes={"images": {0: "batch", 2: "height", 3: "width"},
+                                            "descriptors": {0: "batch"}}, **kwargs)
+        except TypeError:  # a torch without the TorchScript-based exporter
+            dim = torch.export.Dim.AUTO
+            torch.onnx.export(model, (dummy,), str(path), dynamo=True, external_data=False,
+                              dynamic_shapes={"x": {0: dim, 2: dim, 3: dim}}, **kwargs)
+
+
+def _add_metadata(path: Path, meta: dict[str, Any]) -> None:
+    import onnx
+
+    m = onnx.load(str(path))
+    for k, v in meta.items():
+        p = m.metadata_props.add()
+        p.key, p.value = k, json.dumps(v)
+    onnx.save(m, str(path))
+
+
+def onnx_parity(model: nn.Module, onnx_path: str | Path, x: torch.Tensor) -> float:
+    """Largest cosine distance between onnxruntime and torch descriptors for input ``x``."""
+    import onnxruntime as ort
+
+    sess = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
+    out = sess.run(None, {sess.get_inputs()[0].name: x.numpy().astype(np.float32)})[0]
+    with torch.no_grad():
+        ref = model(x).numpy()
+    cos = (out * ref).sum(1) / (np.linalg.norm(out, axis=1) * np.linalg.norm(ref, axis=1))
+    return float(np.max(1.0 - cos))
+
+
+def export_model(model: nn.Module, output: str | Path, fmt: str = "onnx",
+                 image_size: tuple[int, int] = (224, 224), opset: int = 17, check: bool = True,
+                 tolerance: float = 1e-4, check_size: tuple[int, int] | None = None) -> dict[str, Any]:
+    """Export ``model`` (eval mode, CPU) and optionally verify it.
+
+    Returns a dict with ``path``, ``format``, ``descriptor_dim`` and (when checked)
+    ``max_cosine_distance`` measured on a random batch of 2 at ``check_size`` (default: a
+    size different from ``image_size``, to exercise the dynamic axes). Raises ``RuntimeError``
+    when the check exceeds ``tolerance``.
+    """
+    if fmt not in FORMATS:
+        raise ValueError(f"unknown export format {fmt!r}; choose one of {sorted(FORMATS)}")
+    model = model.cpu().eval()
+    out = Path(output)
+    dummy = torch.randn(1, 3, *image_size)
+    with torch.no_grad():
+        dim = int(model(dummy).shape[1])
+    meta = {"descriptor_dim": dim, "input": "images (B,3,H,W) float32 RGB, ImageNet-normalised",
+            "mean": IMAGENET_MEAN, "std": IMAGENET_STD, "output": "descriptors (B,D) unit L2 norm"}
+    with atomic_path(out) as tmp:
+        if fmt == "onnx":
+            _export_onnx(model, dummy, tmp, opset)
+            _add_metadata(tmp, meta)
+        else:
+            with warnings.catch_warnings(), torch.no_grad():
+                warnings.simplefilter("ignore")
+                traced = torch.jit.trace(model, dummy, check_trace=False)
+            torch.jit.save(traced, str(tmp), _extra_files={"meta.json": json.dumps(meta)})
+    info: dict[str, Any] = {"path": str(out), "format": fmt, "descriptor_dim": dim}
+    if check:
+        h, w = check_size or (image_size[0] + 32, image_size[1] + 64)
+        x = torch.randn(2, 3, h, w, generator=torch.Generator().manual_seed(0))
+        if fmt == "onnx":
+            dist = onnx_parity(model, out, x)
+        else:
+            loaded = torch.jit.load(str(out))
+            with torch.no_grad():
+                a, b = loaded(x), model(x)
+            dist = float((1 - torch.nn.functional.cosine_similarity(a, b, dim=1)).max())
+        info["max_cosine_distance"] = dist
+        if not dist < tolerance:
+            raise RuntimeError(f"{out}: exported model differs from torch (cosine distance {dist:.2e} "
+                               f">= {tolerance:.0e})")
+    return info
+
+
+def main_cfg(cfg: Any) -> dict[str, Any]:
+    """Entry from a (Hydra) config: ckpt_path, format, output, image_size, opset, fuse_dilations, check."""
+    from src.models.place_model import load_place_model
+
+    torch.set_num_threads(int(cfg.get("num_threads", 2)))
+    fmt = str(cfg.format)
+    if fmt not in FORMATS:
+        raise ValueError(f"unknown export format {fmt!r}; choose one of {sorted(FORMATS)}")
+    model = load_place_model(cfg.ckpt_path)
+    if cfg.get("fuse_dilations") and hasattr(model.backbone, "fuse_dilations"):
+        model.backbone.fuse_dilations()
+    output = cfg.get("output") or str(Path(cfg.ckpt_path).with_suffix(FORMATS[fmt]))
+    info = export_model(model, output, fmt, tuple(cfg.image_size), int(cfg.opset), bool(cfg.check),
+                        float(cfg.tolerance))
+    msg = f"wrote {info['path']} ({fmt}, descriptor dim {info['descriptor_dim']})"
+    if "max_cosine_distance" in info:
+        msg += f"; runtime vs torch max cosine distance {info['max_cosine_distance']:.2e}"
+    print(msg)
+    return info
+
+
+def _hydra_main() -> None:
+    import hydra
+
+    @hydra.main(version_base="1.3", config_path="../conf", config_name="export")
+    def _run(cfg):  # noqa: ANN001
+        from src.utils.errors import DataError
+
+        try:
+            main_cfg(cfg)
+        except (DataError, ValueError, RuntimeError) as exc:
+            raise SystemExit(f"error: {exc}") from None
+
+    _run()
+
+
+if __name__ == "__main__":
+    _hydra_main()
