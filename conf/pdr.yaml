@@ -22,6 +22,9 @@ allow_gaps: false       # interpolate across gaps > max_gap_s instead of failing
 max_gap_s: 0.5
 csv_layout: null        # CSV preset (oxford | xio) or null = detect
 units: {}               # source units, e.g. {acc: g, gyr: deg/s, mag: uT}
+acc_unit: null          # shorthands: acc_unit=g gyr_unit=deg/s mag_unit=nT
+gyr_unit: null
+mag_unit: null
 # known ground truth the file itself does not carry (e.g. from the dataset README)
 gt_steps: null
 gt_distance: null

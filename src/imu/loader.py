@@ -45,8 +45,17 @@ def load_recording(path: str | Path, format: str = "auto", **kwargs: Any) -> Rec
         Reader to use; ``auto`` calls :func:`detect_format`.
     **kwargs
         Passed to the reader (``fs``, ``required``, ``allow_gaps``, ``gt_steps``, ``gt_distance``,
-        ``units``; for CSV also ``layout`` and layout fields).
+        ``units``; for CSV also ``layout`` and layout fields). ``acc_unit``, ``gyr_unit`` and
+        ``mag_unit`` are shorthands for ``units={"acc": ..., ...}`` (e.g. ``acc_unit="g"`` converts
+        data in g instead of rejecting them).
     """
+    units = dict(kwargs.pop("units", None) or {})
+    for sensor in ("acc", "gyr", "mag"):
+        u = kwargs.pop(f"{sensor}_unit", None)
+        if u is not None:
+            units[sensor] = u
+    if units:
+        kwargs["units"] = units
     if format not in FORMATS:
         raise DataError(path, f"unknown format {format!r}", f"one of {FORMATS}")
     fmt = detect_format(path) if format == "auto" else format

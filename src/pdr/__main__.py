@@ -28,6 +28,9 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     require_values(cfg)
     kw: dict[str, Any] = {"fs": float(cfg.fs), "allow_gaps": bool(cfg.allow_gaps), "max_gap_s": float(cfg.max_gap_s)}
     units = OmegaConf.to_container(cfg.units, resolve=True) if cfg.get("units") else {}
+    for sensor in ("acc", "gyr", "mag"):
+        if cfg.get(f"{sensor}_unit"):
+            units[sensor] = cfg.get(f"{sensor}_unit")
     if units:
         kw["units"] = {str(k): str(v) for k, v in units.items()}
     if cfg.get("gt_steps") is not None:

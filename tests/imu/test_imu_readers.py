@@ -144,3 +144,19 @@ def test_detect_format_errors(tmp_path):
         detect_format(tmp_path / "empty_dir")
     with pytest.raises(DataError, match="unknown format"):
         load_recording(tmp_path, format="matlab")
+
+
+def test_unit_shorthands(tmp_path):
+    d = write_phyphox(tmp_path / "w", acc_unit="m/s^2")
+    rec_ok = load_recording(d)
+    # a phyphox folder whose header claims m/s^2 but holds g: rejected, then converted on request
+    for f in ("Accelerometer.csv",):
+        lines = (d / f).read_text(encoding="utf-8").splitlines()
+        vals = np.array([[float(v) for v in l.split(",")] for l in lines[1:]])
+        vals[:, 1:] /= 9.80665
+        (d / f).write_text(lines[0] + "\n" + "\n".join(",".join(f"{v:.9E}" for v in r) for r in vals) + "\n",
+                           encoding="utf-8")
+    with pytest.raises(DataError, match="acc_unit='g'"):
+        load_recording(d)
+    rec = load_recording(d, acc_unit="g")
+    assert np.allclose(rec.acc, rec_ok.acc, atol=1e-6)
