@@ -162,3 +162,18 @@ def test_manifest_records_config_and_conventions(tiny_root):
         db = load_dbstruct(_mat(tiny_root, split))
         assert m["splits"][split]["db_images"] == db.num_images
         assert m["splits"][split]["queries"] == db.num_queries
+
+
+def test_loaded_city_renders_the_dataset_images(tiny_root):
+    """load_city(root) rebuilds the world: re-rendering a database entry gives the same JPEG bytes."""
+    import json
+
+    from src.data.synthetic import Pose
+
+    city = load_city(tiny_root)
+    cfg = read_manifest(tiny_root)["config"]
+    meta = json.loads((tiny_root / "meta" / "val.json").read_text())
+    for d in meta["db"][:: max(1, len(meta["db"]) // 5)]:
+        img = city.render(Pose(d["x"], d["y"], d["yaw"], d["pitch"]), d["condition"], seed=d["seed"])
+        ok, buf = cv2.imencode(".jpg", img[:, :, ::-1].copy(), [cv2.IMWRITE_JPEG_QUALITY, cfg["jpeg_quality"]])
+        assert ok and buf.tobytes() == (tiny_root / d["name"]).read_bytes()

@@ -200,3 +200,15 @@ def test_street_points_lie_on_streets_of_their_district(tiny_city):
         dd = np.hypot(*(xy[:, None] - xy[None]).transpose(2, 0, 1))
         np.fill_diagonal(dd, np.inf)
         assert dd.min() >= 10.0 - 1e-6
+
+
+def test_street_graph_edges_follow_streets(tiny_city):
+    nodes, edges = tiny_city.street_graph("train")
+    assert np.allclose(nodes, tiny_city.intersections("train"))
+    reg = tiny_city.regions["train"]
+    n_cols, n_rows = reg.cols[1] - reg.cols[0], reg.rows[1] - reg.rows[0]
+    assert len(edges) == (n_cols * (n_rows + 1)) + (n_rows * (n_cols + 1)) == len(tiny_city.street_segments("train"))
+    a, b = nodes[edges[:, 0]], nodes[edges[:, 1]]
+    assert np.all((np.isclose(a[:, 0], b[:, 0])) ^ (np.isclose(a[:, 1], b[:, 1])))   # axis-aligned
+    mid = (a + b) / 2
+    assert np.allclose(tiny_city.distance_to_street(mid), 0.0)

@@ -26,7 +26,7 @@ blocks whose facades are identical copies of a template shared with other repeat
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Mapping
 
 import numpy as np
@@ -462,6 +462,24 @@ class SyntheticCity:
             ys = self.ys[reg.rows[0]:reg.rows[1] + 1]
         gx, gy = np.meshgrid(xs, ys, indexing="ij")
         return np.stack([gx.ravel(), gy.ravel()], 1)
+
+    def street_graph(self, region: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Street network for route planning: ``(nodes (K, 2) intersections, edges (E, 2) node ids)``.
+
+        Edges join neighbouring intersections along a street centreline (straight, walkable).
+        """
+        if region is None:
+            ci, rj = (0, len(self.xs) - 1), (0, len(self.ys) - 1)
+        else:
+            reg = self.regions[region]
+            ci, rj = reg.cols, reg.rows
+        nx, ny = ci[1] - ci[0] + 1, rj[1] - rj[0] + 1
+        gx, gy = np.meshgrid(self.xs[ci[0]:ci[1] + 1], self.ys[rj[0]:rj[1] + 1], indexing="ij")
+        nodes = np.stack([gx.ravel(), gy.ravel()], 1)
+        nid = np.arange(nx * ny).reshape(nx, ny)
+        edges = np.concatenate([np.stack([nid[:-1].ravel(), nid[1:].ravel()], 1),
+                                np.stack([nid[:, :-1].ravel(), nid[:, 1:].ravel()], 1)])
+        return nodes, edges
 
     def street_points(self, spacing: float, region: str | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Points every ``spacing`` m along street centrelines, and the street heading there.

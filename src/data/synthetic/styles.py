@@ -56,7 +56,7 @@ def _shop(p: dict, rng: np.random.Generator) -> None:
     p["gf_mode"] = GF_SHOP
     p["gf_h"] = rng.uniform(3.6, 4.4)
     if rng.random() < 0.5:
-        p["glyph_col"] = hsv(0, 0, 0.05) if p["sign_col"][:].mean() > 0.6 else hsv(0, 0, 0.97)
+        p["glyph_col"] = hsv(0, 0, 0.05) if p["sign_col"].mean() > 0.6 else hsv(0, 0, 0.97)
     else:
         p["glyph_col"] = hsv(rng.uniform(0, 1), 0.3, 0.97)
 
@@ -301,9 +301,10 @@ def sample_facade(style: int, rng: np.random.Generator) -> dict:
     """Random parameter record for one facade of style ``style`` (index into STYLES)."""
     p = _default(rng)
     STYLES[style][1](p, rng)
-    p["height"] = p["floors"] * p["floor_h"] + p["gf_h"] * 0 + p["parapet"]
-    if p["gf_mode"] == GF_SHOP:
+    if p["gf_mode"] == GF_SHOP:   # taller shop ground floor, then regular floors
         p["height"] = p["gf_h"] + (p["floors"] - 1) * p["floor_h"] + p["parapet"]
+    else:
+        p["height"] = p["floors"] * p["floor_h"] + p["parapet"]
     return p
 
 
