@@ -45,39 +45,53 @@ class PDRConfig:
 
     Step detection (paper: sliding mean of window N, peaks above T_peak, at least T_time apart)
         step_window_s : sliding-mean length; N = nearest odd number of samples (0.15 s -> 15 @ 100 Hz).
-        peak_threshold : T_peak on the smoothed |a|, m/s^2 (gravity ~9.81 + 0.7). Chosen from the
-            oxford traces' published count and the IPIN walk (insensitive on aymdi: 10.3-10.8 all
-            give 168).
-        min_step_interval_s : T_time; 0.35 s ~ 2.9 steps/s max (running cadence). Below 0.33 s
-            the front-pocket trace double-counts (heel strike + toe off).
+        peak_threshold : T_peak on the smoothed |a|, m/s^2 (gravity + 0.6). Chosen on the oxford
+            traces (published counts) and the regularity of the IPIN step intervals (10.4 leaves the
+            fewest >0.9 s gaps without adding <0.45 s intervals); aymdi counts 168-170 for anything in
+            10.3-10.8.
+        min_step_interval_s : T_time; 0.35 s ~ 2.9 steps/s max (running cadence). At 0.30 s the
+            front-pocket trace double-counts (heel strike + push-off).
         max_stride_s : longest step interval whose samples are used for the Weinberg range and
             the mean heading (the first step after a stop uses only this much history).
     Step length (Weinberg)
         weinberg_k : K (see :data:`DEFAULT_WEINBERG_K`); per user, calibrate with
-            :func:`src.pdr.step_length.calibrate_weinberg_k`.
+            :func:`src.pdr.step_length.calibrate_weinberg_k`. K depends on step_window_s and
+            vertical (re-calibrate when changing them).
         vertical : ``"attitude"`` = vertical component of the specific force from the
             orientation filter (needs a gyroscope); ``"magnitude"`` = |a| (fallback when there is no
             gyroscope). ``"auto"`` picks ``attitude`` when a gyroscope is present.
         step_length_rel_std : sigma_L / L for ``PDRResult.step_length_var`` (0.15).
     Orientation (Madgwick MARG)
-        beta : gain after start-up, rad/s (0.1; Madgwick's 0.041 converges too slowly for a phone
-            in hand; imufusion's default gain 0.5 is a different parametrisation).
-        beta_init, init_s : larger gain for the first seconds (fast convergence from the e-compass).
+        beta : gain after start-up, rad/s. 0.05 = Madgwick's rule beta = sqrt(3/4) w_err with a
+            gyro error of ~3.3 deg/s (phone gyros); 0.1 is also fine (see the sensitivity table of
+            benchmarks/bench_pdr.py --sweep).
+        beta_init, init_s : gain 1.0 for the first 1 s (fast convergence from the e-compass start).
         forward_axis : device axis that points in the walking direction (Android y = top edge,
             phone held in front); its horizontal projection defines the heading.
     MDR (magnetic disturbance rejection)
         use_mdr : False = ablation (alpha always 1).
-        mdr_mode : ``"band"`` (default) -- alpha = 1 iff |mean|m| - m_ref| < mdr_t_m and
-            |mean I - I_ref| < mdr_t_i; ``"paper"`` -- the paper's one-sided form, alpha = 1 iff
-            mean|m| < mdr_t_m and mean I < mdr_t_i (absolute thresholds, uT and degrees).
+        mdr_mode : ``"band"`` (default) -- the field is trusted iff |mean|m| - m_ref| < mdr_t_m and
+            |mean I - I_ref| < mdr_t_i; ``"paper"`` -- the paper's one-sided form, trusted iff
+            mean|m| < T_m and mean I < T_I with T_m = mdr_paper_t_m, T_I = mdr_paper_t_i_deg, or, when
+            those are None, the upper edges of the band (m_ref + mdr_t_m, I_ref + mdr_t_i). The band is
+            the default because a disturbance can lower the field as well as raise it (steel
+            structures shield; the IPIN museum reads 20-45 uT against ~49 uT from the IGRF); the
+            one-sided test accepts any weakened field.
+            ``I`` is the inclination (dip below the horizon) between the field and the filter's
+            horizontal plane, i.e. 90 deg minus the angle between the field and "up".
         mdr_window_s : trailing averaging window of |m| and I (1 s).
-        mdr_t_m : band half-width (uT) in band mode, absolute bound in paper mode.
-        mdr_t_i_deg : band half-width (deg) in band mode, absolute bound in paper mode.
+        mdr_t_m : band half-width, uT (5 uT ~ 10 % of the Earth field).
+        mdr_t_i_deg : band half-width, degrees (10).
+        mdr_hold_s : alpha returns to 1 only after the field has stayed in the band this long (2 s,
+            ~3 steps): a field passing *through* the band while the walker crosses a disturbance is
+            not trusted. 0 = the paper's instantaneous switch. (T_m, T_I, hold and beta were chosen on
+            a small grid where MDR was not worse than no MDR on IPIN (both heading modes) and aymdi
+            (loop closure) -- see the report / bench --sweep; the choice is sensitive.)
         mdr_ref : how the band centre is obtained: ``"static"`` -- median over the first
-            stationary stretch of mdr_ref_window_s (gyro norm < mdr_static_gyr, within the first
-            mdr_ref_search_s; falls back to ``"window"``), ``"window"`` -- median over
+            stationary stretch of mdr_ref_window_s (gyro norm < mdr_static_gyr, starting within the
+            first mdr_ref_search_s; falls back to ``"window"``), ``"window"`` -- median over
             [mdr_ref_t0, mdr_ref_t0 + mdr_ref_window_s] (default: the first seconds), ``"given"`` --
-            mdr_m_ref / mdr_i_ref_deg.
+            mdr_m_ref (uT) / mdr_i_ref_deg.
     Heading
         heading_mode : ``"absolute"`` (magnetometer + declination), ``"initial"`` (rotate so the
             first step's heading is ``initial_heading``), ``"gt_segment"`` (rotate so the mean
