@@ -13,8 +13,8 @@ from src.data.synthetic import dataset as ds
 from src.utils.errors import DataError
 
 # a smaller tiny: fewer cutouts and scene images, so each generation takes ~1 s
-SMALLER = {"db_yaws": 4, "places_train_per_class": 1, "places_val_per_class": 1, "queries_train": 8,
-           "queries_val": 6, "queries_test": 6}
+SMALLER = {"db_yaws": 3, "image_width": 48, "image_height": 36, "places_train_per_class": 1,
+           "places_val_per_class": 1, "queries_train": 8, "queries_val": 6, "queries_test": 6}
 
 
 def _files(root: Path) -> dict[str, bytes]:
@@ -27,7 +27,7 @@ def test_same_seed_gives_byte_identical_dataset_any_worker_count(tmp_path):
     b = prepare(tmp_path / "b", preset="tiny", seed=0, overrides=SMALLER, workers=1, progress=False)
     fa, fb = _files(a), _files(b)
     assert fa.keys() == fb.keys()
-    assert any(k.endswith(".mat") for k in fa) and sum(k.endswith(".jpg") for k in fa) > 100
+    assert any(k.endswith(".mat") for k in fa) and sum(k.endswith(".jpg") for k in fa) > 100  # ~190 images
     diff = [k for k in fa if fa[k] != fb[k]]
     assert diff == []
     assert read_manifest(a)["hash"] == read_manifest(b)["hash"]
