@@ -26,6 +26,7 @@ def compose_cfg(config_name: str, overrides: list[str], root: Path):
         cfg = compose(config_name=config_name, overrides=overrides, return_hydra_config=True)
     HydraConfig().set_config(cfg)
     with open_dict(cfg):
+        del cfg["hydra"]  # its run-time fields (job.num, ...) exist only inside a real run
         cfg.paths.root_dir = str(root)
         cfg.paths.output_dir = str(root / "out")
         cfg.paths.data_dir = str(root / "data")
