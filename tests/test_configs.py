@@ -7,6 +7,7 @@ import sys
 import pytest
 from omegaconf import OmegaConf
 
+from src.utils.runtime import missing_keys
 from tests.conftest import CONF, REPO, compose_cfg
 
 
@@ -23,7 +24,9 @@ def test_every_option_composes(group, option, tmp_path):
     if group == "task" and option == "pretrain":
         overrides.append("data=synthetic")
     cfg = compose_cfg("train", overrides, tmp_path)
-    # resolve everything except mandatory dataset roots left as ??? on purpose
+    # real datasets leave their root mandatory (???): give one so that everything resolves
+    for key in missing_keys(cfg):
+        OmegaConf.update(cfg, key, str(tmp_path / "dataset"))
     container = OmegaConf.to_container(cfg, resolve=True, throw_on_missing=False)
     assert container["task"]["name"] in ("finetune", "pretrain")
     assert "_target_" in container["backbone"] and "_target_" in container["trainer"]

@@ -46,13 +46,27 @@ def stage(name: str, timings: dict[str, float] | None = None, echo: bool = True)
         print(f"[stage] {name} done in {dt:.1f} s", flush=True)
 
 
+def missing_keys(cfg: DictConfig, prefix: str = "") -> list[str]:
+    """Dotted keys whose value is ``???`` (without resolving interpolations)."""
+    out: list[str] = []
+    for key in cfg.keys() if isinstance(cfg, DictConfig) else []:
+        if OmegaConf.is_missing(cfg, key):
+            out.append(f"{prefix}{key}")
+            continue
+        if OmegaConf.is_interpolation(cfg, key):
+            continue
+        node = cfg._get_node(key)
+        if isinstance(node, DictConfig):
+            out.extend(missing_keys(node, f"{prefix}{key}."))
+    return sorted(out)
+
+
 def require_values(cfg: DictConfig) -> None:
     """Fail with one clear line when a mandatory value (``???``) is not set, e.g. a dataset root.
 
     Where the data config documents its layout (``data.expected_layout``) the message shows it.
     """
-    missing = sorted(OmegaConf.missing_keys(cfg))
-    missing = [m for m in missing if not m.startswith("hydra.")]
+    missing = [m for m in missing_keys(cfg) if not m.startswith("hydra.")]
     if not missing:
         return
     key = missing[0]
