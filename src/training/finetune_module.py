@@ -187,31 +187,40 @@ class FinetuneModule(L.LightningModule):
     def test_step(self, batch, batch_idx: int) -> None:
         self._eval_step("test", batch)
 
-    def _gather_descriptors(self, split: str) -> torch.Tensor:
+    def _gather_descriptors(self, split: str) -> tuple[torch.Tensor, torch.Tensor]:
+        """All-gathered descriptors of ``split`` and a mask of the images that were seen.
+
+        Images can be missing when the loop is limited (``fast_dev_run``, ``limit_val_batches``)
+        or an unreadable image was skipped; Recall@N is then computed over the images seen.
+        """
         buf = self._eval_buffers.pop(split)
         desc, count = buf["desc"], buf["count"]
         if self.trainer.world_size > 1:
             desc = self.all_gather(desc).sum(0)
             count = self.all_gather(count).sum(0)
-        if bool((count == 0).any()):
-            raise RuntimeError(f"{int((count == 0).sum())} {split} images produced no descriptor "
-                               "(unreadable images are fatal at evaluation unless data.on_error_eval=skip)")
-        return desc / count[:, None]
+        seen = count > 0
+        return desc / count.clamp(min=1)[:, None], seen
 
     def _eval_end(self, split: str, metric: RecallAtN) -> dict[str, float]:
         if split not in self._eval_buffers:
             return {}
         src = self.dm.source(split)
-        desc = self._gather_descriptors(split).cpu()
+        desc, seen = self._gather_descriptors(split)
+        desc, seen = desc.cpu(), seen.cpu().numpy()
         n_db = len(src.db_paths)
-        db, q = desc[:n_db], desc[n_db:]
+        db_ids = np.flatnonzero(seen[:n_db])
+        q_ids = np.flatnonzero(seen[n_db:])
+        if len(db_ids) == 0 or len(q_ids) == 0:
+            return {}
+        db, q = desc[:n_db][db_ids], desc[n_db:][q_ids]
         positives = self.dm.eval_positives(split)
-        k = min(max(self.recall_ns), n_db)
+        k = min(max(self.recall_ns), len(db_ids))
         rank, world = self.trainer.global_rank, self.trainer.world_size
-        mine = np.arange(rank, len(q), world)  # each rank scores its share of the queries
+        mine = np.arange(rank, len(q_ids), world)  # each rank scores its share of the queries
         _, idx = exact_topk(q[mine].numpy(), db.numpy(), k)
+        idx = db_ids[idx]  # back to database indices of the split
         correct = torch.zeros(len(mine), k, dtype=torch.bool)
-        for row, qi in enumerate(mine):
+        for row, qi in enumerate(q_ids[mine]):
             correct[row] = torch.from_numpy(np.isin(idx[row], positives[qi]))
         metric.update(correct.to(self.device))
         recall = {name: float(v) for name, v in metric.compute().items()}
@@ -219,9 +228,9 @@ class FinetuneModule(L.LightningModule):
         for name, v in recall.items():
             self.log(f"{split}/{name}", v, prog_bar=(name in ("R@1", "R@5")), sync_dist=False, rank_zero_only=False)
         if split == "test":
-            self.test_results = {"recall": recall, "num_queries": len(q), "num_db": n_db}
+            self.test_results = {"recall": recall, "num_queries": int(len(q_ids)), "num_db": int(len(db_ids))}
             if self.hparams.log_images and rank == 0:
-                self._log_test_figures(src, idx, correct, recall, mine)
+                self._log_test_figures(src, idx, correct, recall, q_ids[mine])
         return recall
 
     def on_validation_epoch_end(self) -> None:

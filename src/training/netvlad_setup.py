@@ -48,11 +48,15 @@ def init_netvlad(model: torch.nn.Module, dm, num_descriptors: int = 50000, num_i
     was_training = model.training
     model.eval()
     try:
-        report = netvlad_init.cached_init(model.aggregator, model.backbone, loader, cache_path=cache_path,
-                                          num_descriptors=int(num_descriptors), num_images=n_img, seed=int(seed))
+        if cache_path is not None:
+            report = netvlad_init.cached_init(model.aggregator, model.backbone, loader, cache_path=cache_path,
+                                              num_descriptors=int(num_descriptors), num_images=n_img,
+                                              seed=int(seed))
+        else:
+            desc = netvlad_init.sample_local_descriptors(model.backbone, loader, int(num_descriptors), n_img,
+                                                         int(seed))
+            centroids = netvlad_init.kmeans_centroids(desc, int(model.aggregator.num_clusters), seed=int(seed))
+            report = model.aggregator.init_from_centroids(centroids, desc)
     finally:
         model.train(was_training)
-    out = {"cache_path": str(cache_path) if cache_path else None, "key": key}
-    if isinstance(report, dict):
-        out.update(report)
-    return out
+    return {"cache_path": str(cache_path) if cache_path else None, "key": key, "alpha": float(report)}
