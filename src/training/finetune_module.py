@@ -48,7 +48,9 @@ class FinetuneModule(L.LightningModule):
                  recall_ns: Sequence[int] = (1, 5, 10, 20, 25), log_images: bool = True,
                  channels_last: bool = False, scheduler_interval: str = "epoch"):
         super().__init__()
-        self.save_hyperparameters(logger=False)
+        # optimiser/scheduler factories are not saved: checkpoints stay loadable with weights_only=True
+        self.save_hyperparameters(logger=False, ignore=["optimizer", "scheduler"])
+        self.optimizer_factory, self.scheduler_factory = optimizer, scheduler
         self.model = build_place_model(dict(model_cfg["backbone"]), dict(model_cfg["aggregator"]))
         self.margin = float(margin)
         self.refresh_every = int(refresh_every)
@@ -260,8 +262,8 @@ class FinetuneModule(L.LightningModule):
     # ------------------------------------------------------------------ optimisation
     def configure_optimizers(self):
         params = [p for p in self.model.parameters() if p.requires_grad]
-        opt = self.hparams.optimizer(params=params)
-        if self.hparams.scheduler is None:
+        opt = self.optimizer_factory(params=params)
+        if self.scheduler_factory is None:
             return opt
-        sched = self.hparams.scheduler(optimizer=opt)
+        sched = self.scheduler_factory(optimizer=opt)
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": self.hparams.scheduler_interval}}

@@ -21,7 +21,9 @@ class PretrainModule(L.LightningModule):
     def __init__(self, backbone_cfg: Mapping[str, Any], num_classes: int, optimizer: Callable,
                  scheduler: Callable | None = None, label_smoothing: float = 0.0, dropout: float = 0.2):
         super().__init__()
-        self.save_hyperparameters(logger=False)
+        # optimiser/scheduler factories are not saved: checkpoints stay loadable with weights_only=True
+        self.save_hyperparameters(logger=False, ignore=["optimizer", "scheduler"])
+        self.optimizer_factory, self.scheduler_factory = optimizer, scheduler
         self.backbone = hydra.utils.instantiate(dict(backbone_cfg))
         self.head = nn.Sequential(nn.AdaptiveAvgPool2d(1), nn.Flatten(), nn.Dropout(dropout),
                                   nn.Linear(int(self.backbone.out_channels), int(num_classes)))
@@ -64,8 +66,8 @@ class PretrainModule(L.LightningModule):
                                 "state_dict": self.backbone.state_dict()}, tmp)
 
     def configure_optimizers(self):
-        opt = self.hparams.optimizer(params=[p for p in self.parameters() if p.requires_grad])
-        if self.hparams.scheduler is None:
+        opt = self.optimizer_factory(params=[p for p in self.parameters() if p.requires_grad])
+        if self.scheduler_factory is None:
             return opt
-        return {"optimizer": opt, "lr_scheduler": {"scheduler": self.hparams.scheduler(optimizer=opt),
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": self.scheduler_factory(optimizer=opt),
                                                    "interval": "epoch"}}
