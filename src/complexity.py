@@ -20,12 +20,15 @@ thop (``thop.profile``) on the whole model at 1x3x224x224:
 
 This rule reproduces the paper's baselines: VGG16 15353.05 / 14.75, AlexNet 658.34 / 2.49,
 MobileNetV3 235.29 / 3.03 exactly (to the printed digits), GhostNet 155.62 / 2.73 vs the
-paper's 156.31 / 2.73 (-0.44 %). The GhostNet gap: timm's ``ghostnet_100`` computes the SE
-squeeze with a functional ``x.mean((2, 3))`` whereas the original (Huawei) implementation uses
-an ``nn.AdaptiveAvgPool2d`` that thop counts ((H*W + 1) * C per SE block, +0.51 M); counted
-that way (``macs_224_ref_impl``) the gap shrinks to -0.12 %. The remaining ~0.18 M come from
-other implementation details we cannot identify without the authors' exact code; the
-parameter count matches.
+paper's 156.31 / 2.73 (-0.44 %). The GhostNet gap is a thop blind spot in timm's
+``ghostnet_100``, not a different network: (1) timm computes the SE squeeze with a functional
+``x.mean((2, 3))`` where the original (Huawei) implementation has an ``nn.AdaptiveAvgPool2d``
+that thop counts ((H*W + 1) * C per SE block: +0.507 M); (2) timm's final ``ConvBnAct`` uses
+``BatchNormAct2d``, an ``nn.BatchNorm2d`` subclass that thop's exact-type lookup skips
+(+0.094 M MACs, +1,920 params). Counted as the original implementation would be
+(``macs_224_ref_impl`` / ``params_paper_ref_impl``, see :func:`timm_reference_rules`):
+156.22 M / 2.73 M, -0.06 % from the paper; the last ~0.09 M we cannot attribute without the
+authors' exact code.
 
 Real totals (reported next to it)
 ---------------------------------
@@ -72,33 +75,48 @@ def thop_counts(model: nn.Module, input_size: tuple[int, int] = (224, 224),
     return float(macs), float(params)
 
 
-def aten_macs(model: nn.Module, input_size: tuple[int, int] = (224, 224)) -> float:
-    """MACs of all convolutions and matrix products (FlopCounterMode FLOPs / 2)."""
+def aten_macs(model: nn.Module, input_size: tuple[int, int] = (224, 224)) -> tuple[float, tuple[int, ...] | None]:
+    """MACs of all convolutions and matrix products (FlopCounterMode FLOPs / 2).
+
+    Also returns the backbone's output shape when ``model`` has a ``backbone`` (None otherwise).
+    """
     from torch.utils.flop_counter import FlopCounterMode
 
-    model = model.eval()
+    was = model.training
+    model.eval()
+    shape: list[tuple[int, ...]] = []
+    bb = getattr(model, "backbone", None)
+    hook = bb.register_forward_hook(lambda m, i, o: shape.append(tuple(o.shape))) if bb is not None else None
     counter = FlopCounterMode(display=False)
-    with torch.no_grad(), counter:
-        model(torch.randn(1, 3, *input_size))
-    return counter.get_total_flops() / 2.0
+    try:
+        with torch.no_grad(), counter:
+            model(torch.randn(1, 3, *input_size))
+    finally:
+        if hook is not None:
+            hook.remove()
+        model.train(was)
+    return counter.get_total_flops() / 2.0, (shape[0] if shape else None)
 
 
-def netvlad_aggregation_macs(model: nn.Module, input_size: tuple[int, int] = (224, 224)) -> float:
+def netvlad_aggregation_macs(model: nn.Module, feature_shape: tuple[int, ...] | None) -> float:
     """MACs of NetVLAD's functional aggregation: ``K*D*N + K*D`` (0 for other aggregators)."""
     agg = getattr(model, "aggregator", None)
-    if not hasattr(agg, "num_clusters"):
+    if not hasattr(agg, "num_clusters") or feature_shape is None:
         return 0.0
-    with torch.no_grad():
-        was = model.backbone.training
-        model.backbone.eval()
-        f = model.backbone(torch.randn(1, 3, *input_size))
-        model.backbone.train(was)
-    n = f.shape[2] * f.shape[3]
+    n = int(feature_shape[2] * feature_shape[3])
     return float(agg.num_clusters * agg.dim * (n + 1))
 
 
-def _timm_se_pool_rule():
-    """thop rule for timm's SqueezeExcite counting its functional mean as nn.AdaptiveAvgPool2d."""
+def timm_reference_rules() -> dict[type, Any]:
+    """thop rules that count timm's GhostNet as the original (Huawei) implementation would be.
+
+    * ``SqueezeExcite``: timm squeezes with a functional ``x.mean((2, 3))``; the original uses
+      ``nn.AdaptiveAvgPool2d``, which thop counts as ``(H*W + 1) * C``.
+    * ``BatchNormAct2d`` (timm's BN+activation of the final 1x1 ``ConvBnAct``): thop matches
+      module types exactly, so this ``nn.BatchNorm2d`` subclass (with a child activation) is
+      silently skipped (ops *and* its 2*C parameters); the original uses ``nn.BatchNorm2d``.
+    """
+    from timm.layers import BatchNormAct2d
     from timm.models._efficientnet_blocks import SqueezeExcite
 
     def count_se(m: nn.Module, x: tuple[torch.Tensor], y: torch.Tensor) -> None:
@@ -108,26 +126,31 @@ def _timm_se_pool_rule():
             ops += b * conv.out_channels * (conv.in_channels // conv.groups)
         m.total_ops += torch.DoubleTensor([ops])
 
-    return {SqueezeExcite: count_se}
+    def count_bn_act(m: nn.Module, x: tuple[torch.Tensor], y: torch.Tensor) -> None:
+        m.total_ops += torch.DoubleTensor([2 * x[0].numel()])  # thop's affine BatchNorm rule
+
+    return {SqueezeExcite: count_se, BatchNormAct2d: count_bn_act}
 
 
 def model_complexity(model: nn.Module, name: str | None = None,
                      input_size: tuple[int, int] = (224, 224)) -> dict[str, Any]:
     """Complexity record of a :class:`~src.models.place_model.PlaceModel`."""
     macs, params = thop_counts(model, input_size)
+    aten, fshape = aten_macs(model, input_size)
     rec: dict[str, Any] = {
         "macs_224": macs / 1e6,
         "params_paper": params / 1e6,
         "params_total": sum(p.numel() for p in model.parameters()) / 1e6,
         "params_trainable": sum(p.numel() for p in model.parameters() if p.requires_grad) / 1e6,
         "descriptor_dim": int(model.descriptor_dim),
-        "macs_224_total": (macs + netvlad_aggregation_macs(model, input_size)) / 1e6,
-        "macs_224_aten": aten_macs(model, input_size) / 1e6,
+        "macs_224_total": (macs + netvlad_aggregation_macs(model, fshape)) / 1e6,
+        "macs_224_aten": aten / 1e6,
         "local_dim": int(model.backbone.out_channels),
         "input_size": list(input_size),
     }
     if name == "ghostnet":
-        rec["macs_224_ref_impl"] = thop_counts(model, input_size, _timm_se_pool_rule())[0] / 1e6
+        ref_macs, ref_params = thop_counts(model, input_size, timm_reference_rules())
+        rec["macs_224_ref_impl"], rec["params_paper_ref_impl"] = ref_macs / 1e6, ref_params / 1e6
     if name in PAPER_TABLE1:
         pm, pp = PAPER_TABLE1[name]
         rec["paper_macs"], rec["paper_params"] = pm, pp

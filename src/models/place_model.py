@@ -70,6 +70,19 @@ def _to_plain(cfg: Any) -> dict:
     return copy.deepcopy(dict(cfg))
 
 
+def _instantiate(cfg: dict) -> Any:
+    """``hydra.utils.instantiate`` that re-raises the target's own error (one clear line)."""
+    from hydra.errors import InstantiationException
+    from hydra.utils import instantiate
+
+    try:
+        return instantiate(cfg, _convert_="all")
+    except InstantiationException as exc:
+        if exc.__cause__ is not None:
+            raise exc.__cause__ from None
+        raise
+
+
 def build_place_model(backbone_cfg: Mapping, aggregator_cfg: Mapping, pca_dim: int | None = None) -> PlaceModel:
     """Instantiate backbone and aggregator from ``_target_`` configs.
 
@@ -77,22 +90,20 @@ def build_place_model(backbone_cfg: Mapping, aggregator_cfg: Mapping, pca_dim: i
     explicit, different value is an error). With ``pca_dim`` an (unfitted)
     :class:`~src.models.pca.PCAWhitening` of that output size is attached.
     """
-    from hydra.utils import instantiate
-
     from src.models.pca import PCAWhitening
 
     bcfg, acfg = _to_plain(backbone_cfg), _to_plain(aggregator_cfg)
     for what, c in (("backbone", bcfg), ("aggregator", acfg)):
         if "_target_" not in c:
             raise ValueError(f"{what} config has no _target_: {sorted(c)}")
-    backbone = instantiate(bcfg, _convert_="all")
+    backbone = _instantiate(bcfg)
     dim = int(backbone.out_channels)
     if acfg.get("dim") is None:
         acfg["dim"] = dim
     elif int(acfg["dim"]) != dim:
         raise ValueError(f"aggregator dim={acfg['dim']} does not match backbone out_channels={dim}; "
                          f"leave aggregator.dim null")
-    aggregator = instantiate(acfg, _convert_="all")
+    aggregator = _instantiate(acfg)
     pca = PCAWhitening(int(aggregator.output_dim), int(pca_dim)) if pca_dim else None
     return PlaceModel(backbone, aggregator, pca)
 
