@@ -4,8 +4,10 @@ Prints images/s for every model at 224x224 and 480x640, batch 1 and 8, NCHW and
 channels_last, fp32 and bf16 autocast, with ``--threads`` (default 2) intra-op threads.
 
 Fair measurement on a shared machine: all models of one setting are timed *interleaved*
-(round-robin, ``--repeats`` rounds) after a warm-up, and the best round is kept (the least
-disturbed one). Each timing runs enough iterations to last about ``--min-time`` seconds.
+(round-robin, ``--repeats`` rounds of about ``--min-time`` seconds each) after a warm-up; the
+reported figure uses the best (minimum) single-forward time over all rounds — the least
+disturbed one — and the median is printed next to it. The load average before and after is
+printed so that a disturbed run can be recognised.
 Random weights (speed does not depend on them); ``torch.inference_mode``.
 
 ``msgc-fused`` is MSGC-Net with the parallel dilated branches folded into one identical
@@ -17,7 +19,8 @@ from __future__ import annotations
 import argparse
 import contextlib
 import itertools
-import json
+import os
+import statistics
 import time
 from typing import Any, Sequence
 
@@ -49,24 +52,29 @@ def build_models(names: Sequence[str]) -> dict[str, nn.Module]:
     return models
 
 
-def _time_once(model: nn.Module, x: torch.Tensor, ctx, min_time: float) -> float:
-    """Seconds per forward pass, averaged over enough iterations to last ``min_time``."""
-    n, elapsed = 0, 0.0
+def _time_iters(model: nn.Module, x: torch.Tensor, ctx, min_time: float) -> list[float]:
+    """Per-iteration forward times (s), for at least ``min_time`` seconds (and >= 1 iteration)."""
+    times: list[float] = []
     with ctx():
-        t0 = time.perf_counter()
+        start = time.perf_counter()
         while True:
+            t0 = time.perf_counter()
             model(x)
-            n += 1
-            elapsed = time.perf_counter() - t0
-            if elapsed >= min_time:
+            t1 = time.perf_counter()
+            times.append(t1 - t0)
+            if t1 - start >= min_time:
                 break
-    return elapsed / n
+    return times
 
 
 def run_benchmark(names: Sequence[str], sizes: Sequence[tuple[int, int]], batches: Sequence[int],
-                  formats: Sequence[str], dtypes: Sequence[str], threads: int = 2, repeats: int = 3,
-                  min_time: float = 0.5, warmup: int = 2, verbose: bool = True) -> list[dict[str, Any]]:
-    """Benchmark every setting; returns one record per (model, size, batch, format, dtype)."""
+                  formats: Sequence[str], dtypes: Sequence[str], threads: int = 2, repeats: int = 5,
+                  min_time: float = 0.4, warmup: int = 2, verbose: bool = True) -> list[dict[str, Any]]:
+    """Benchmark every setting; returns one record per (model, size, batch, format, dtype).
+
+    ``sec_per_batch`` is the best (minimum) single-forward time over all rounds, the estimator
+    least affected by other processes; ``median_sec_per_batch`` is reported next to it.
+    """
     torch.set_num_threads(threads)
     models = build_models(names)
     results: list[dict[str, Any]] = []
@@ -78,7 +86,7 @@ def run_benchmark(names: Sequence[str], sizes: Sequence[tuple[int, int]], batche
                 return torch.autocast("cpu", dtype=torch.bfloat16)
         else:
             ctx = contextlib.nullcontext
-        best = {n: float("inf") for n in models}
+        times: dict[str, list[float]] = {n: [] for n in models}
         with torch.inference_mode():
             for n, m in models.items():
                 m.to(memory_format=mf)
@@ -87,14 +95,17 @@ def run_benchmark(names: Sequence[str], sizes: Sequence[tuple[int, int]], batche
                         m(x)
             for _ in range(repeats):
                 for n, m in models.items():  # interleaved: every round visits all models
-                    best[n] = min(best[n], _time_once(m, x, ctx, min_time))
+                    times[n] += _time_iters(m, x, ctx, min_time)
         for n in models:
+            best, med = min(times[n]), statistics.median(times[n])
             rec = {"model": n, "height": h, "width": w, "batch": b, "format": fmt, "dtype": dt,
-                   "threads": threads, "sec_per_batch": best[n], "images_per_s": b / best[n]}
+                   "threads": threads, "sec_per_batch": best, "median_sec_per_batch": med,
+                   "iterations": len(times[n]), "images_per_s": b / best, "images_per_s_median": b / med}
             results.append(rec)
             if verbose:
-                print(f"{n:12s} {h}x{w} b{b} {fmt:13s} {dt:4s} {rec['images_per_s']:8.1f} img/s "
-                      f"({1e3 * best[n]:.1f} ms/batch)", flush=True)
+                print(f"{n:12s} {h}x{w} b{b} {fmt:13s} {dt:4s} {rec['images_per_s']:8.1f} img/s best "
+                      f"({1e3 * best:.1f} ms/batch; median {rec['images_per_s_median']:.1f} img/s, "
+                      f"{len(times[n])} it)", flush=True)
     return results
 
 
@@ -115,22 +126,25 @@ def markdown(results: list[dict[str, Any]]) -> str:
 def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--quick", action="store_true",
-                   help="short run: 224x224, batch 1, fp32, NCHW+channels_last, 2 rounds of 0.3 s")
+                   help="short run: 224x224, batch 1, fp32, NCHW+channels_last, 4 rounds of 0.25 s")
     p.add_argument("--models", nargs="+", default=list(MODEL_NAMES), choices=MODEL_NAMES)
     p.add_argument("--sizes", nargs="+", default=["224x224", "480x640"], help="HxW")
     p.add_argument("--batches", nargs="+", type=int, default=[1, 8])
     p.add_argument("--formats", nargs="+", default=["nchw", "channels_last"], choices=["nchw", "channels_last"])
     p.add_argument("--dtypes", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"])
     p.add_argument("--threads", type=int, default=2)
-    p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--min-time", type=float, default=1.0, help="seconds per timing")
+    p.add_argument("--repeats", type=int, default=5, help="interleaved rounds")
+    p.add_argument("--min-time", type=float, default=0.4, help="seconds per model per round")
     p.add_argument("--output", default=None, help="write the records as JSON")
     a = p.parse_args(argv)
     if a.quick:
-        a.sizes, a.batches, a.dtypes, a.repeats, a.min_time = ["224x224"], [1], ["fp32"], 2, 0.3
+        a.sizes, a.batches, a.dtypes, a.repeats, a.min_time = ["224x224"], [1], ["fp32"], 4, 0.25
     sizes = [tuple(int(v) for v in s.lower().split("x")) for s in a.sizes]
+    load0 = os.getloadavg()
     res = run_benchmark(a.models, sizes, a.batches, a.formats, a.dtypes, a.threads, a.repeats, a.min_time)
-    print()
+    load1 = os.getloadavg()
+    print(f"\nload average (1 min) before/after: {load0[0]:.2f} / {load1[0]:.2f} on {os.cpu_count()} CPUs; "
+          f"torch {torch.__version__}, {a.threads} threads")
     print(markdown(res), end="")
     ref = {(r["model"], r["format"]): r["images_per_s"] for r in res
            if r["batch"] == 1 and (r["height"], r["width"]) == (224, 224) and r["dtype"] == "fp32"}
@@ -143,7 +157,7 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
     if a.output:
         from src.utils.io import atomic_write_json
 
-        atomic_write_json(a.output, res)
+        atomic_write_json(a.output, {"load_average": [load0[0], load1[0]], "results": res})
     return res
 
 

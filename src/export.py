@@ -91,7 +91,9 @@ def export_model(model: nn.Module, output: str | Path, fmt: str = "onnx",
             with warnings.catch_warnings(), torch.no_grad():
                 warnings.simplefilter("ignore")
                 traced = torch.jit.trace(model, dummy, check_trace=False)
-            torch.jit.save(traced, str(tmp), _extra_files={"meta.json": json.dumps(meta)})
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                torch.jit.save(traced, str(tmp), _extra_files={"meta.json": json.dumps(meta)})
     info: dict[str, Any] = {"path": str(out), "format": fmt, "descriptor_dim": dim}
     if check:
         h, w = check_size or (image_size[0] + 32, image_size[1] + 64)
@@ -99,7 +101,9 @@ def export_model(model: nn.Module, output: str | Path, fmt: str = "onnx",
         if fmt == "onnx":
             dist = onnx_parity(model, out, x)
         else:
-            loaded = torch.jit.load(str(out))
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                loaded = torch.jit.load(str(out))
             with torch.no_grad():
                 a, b = loaded(x), model(x)
             dist = float((1 - torch.nn.functional.cosine_similarity(a, b, dim=1)).max())

@@ -304,9 +304,11 @@ def _make_divisible(v: float, divisor: int) -> int:
 
 
 def _split(channels: int, ratio: float, groups: int) -> int:
-    """Point-wise branch width: ``ratio*channels`` rounded so the grouped rest divides by ``groups``."""
-    gc = _make_divisible(channels * (1.0 - ratio), groups)
-    gc = min(gc, channels - 1 - (channels - 1) % groups) if gc >= channels else gc
+    """Point-wise branch width: ``ratio*channels``, rounded so the grouped rest divides by ``groups``."""
+    gc = max(groups, int(round(channels * (1.0 - ratio) / groups)) * groups)
+    if gc >= channels:
+        raise ValueError(f"MSGC: {channels} channels leave no point-wise branch with groups={groups} "
+                         f"and pointwise_ratio={ratio}")
     return channels - gc
 
 

@@ -42,7 +42,8 @@ class PCAWhitening(nn.Module):
         """Fit on ``(n, in_dim)`` database descriptors; needs ``n > out_dim``.
 
         Uses the ``n x n`` Gram matrix when ``n < in_dim`` (memory ``O(n^2)`` instead of
-        ``O(in_dim^2)``), the covariance otherwise; float64 eigen-decomposition.
+        ``O(in_dim^2)``), the covariance otherwise; products in float32, eigen-decomposition in
+        float64.
         """
         x = descriptors.detach().cpu().numpy() if torch.is_tensor(descriptors) else np.asarray(descriptors)
         if x.ndim != 2 or x.shape[1] != self.in_dim:
@@ -51,17 +52,18 @@ class PCAWhitening(nn.Module):
         if n <= self.out_dim:
             raise ValueError(f"PCAWhitening.fit: {n} descriptors cannot give {self.out_dim} components; "
                              f"need more than out_dim descriptors (lower pca_dim)")
-        x = x.astype(np.float64)
-        mu = x.mean(axis=0)
-        xc = x - mu
+        # big products in float32 (the data's own size), eigen-decomposition in float64
+        mu = x.astype(np.float64).mean(axis=0)
+        xc = (x - mu).astype(np.float32)
         if n < self.in_dim:
-            gram = xc @ xc.T
+            gram = (xc @ xc.T).astype(np.float64)
             lam, v = np.linalg.eigh(gram)
             order = np.argsort(lam)[::-1][: self.out_dim]
             lam, v = np.maximum(lam[order], 0.0), v[:, order]
-            u = xc.T @ v / np.sqrt(np.maximum(lam, 1e-300))[None, :]  # (in_dim, out_dim) unit columns
+            u = (xc.T @ v.astype(np.float32)).astype(np.float64)
+            u /= np.sqrt(np.maximum(lam, 1e-300))[None, :]  # (in_dim, out_dim) unit columns
         else:
-            cov = xc.T @ xc
+            cov = (xc.T @ xc).astype(np.float64)
             lam, u = np.linalg.eigh(cov)
             order = np.argsort(lam)[::-1][: self.out_dim]
             lam, u = np.maximum(lam[order], 0.0), u[:, order]

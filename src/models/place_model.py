@@ -119,10 +119,13 @@ def load_place_model(ckpt_path: str | Path, map_location: str | torch.device = "
     if not path.is_file():
         raise DataError(path, "checkpoint not found")
     try:
-        # this project's own checkpoint (may pickle omegaconf containers in hyper_parameters)
-        ckpt = torch.load(path, map_location=map_location, weights_only=False)
-    except Exception as exc:  # noqa: BLE001
-        raise DataError(path, f"cannot be read as a torch checkpoint ({type(exc).__name__})") from exc
+        ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception:  # noqa: BLE001
+        try:
+            # this project's own (trusted) checkpoint pickling e.g. omegaconf containers
+            ckpt = torch.load(path, map_location=map_location, weights_only=False)
+        except Exception as exc:  # noqa: BLE001
+            raise DataError(path, f"cannot be read as a torch checkpoint ({type(exc).__name__})") from exc
     if not isinstance(ckpt, Mapping) or "state_dict" not in ckpt:
         raise DataError(path, "not a Lightning checkpoint", "dict with 'state_dict' and 'hyper_parameters'")
     hp = ckpt.get("hyper_parameters") or {}
