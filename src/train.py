@@ -21,7 +21,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from src.utils.io import atomic_write_json
-from src.utils.runtime import cli_errors, flatten, stage, to_dict
+from src.utils.runtime import cli_errors, flatten, require_values, stage, to_dict
 
 
 def build_sources(cfg: DictConfig, timings: dict[str, float] | None = None) -> dict[str, Any]:
@@ -63,6 +63,7 @@ def build_pretrain(cfg: DictConfig, timings: dict[str, float]):
 
 def train(cfg: DictConfig) -> dict[str, Any]:
     """Fit (and test) the configured task; returns the final metrics."""
+    require_values(cfg)
     timings: dict[str, float] = {}
     t_start = time.perf_counter()
     L.seed_everything(cfg.seed, workers=True)
@@ -108,8 +109,10 @@ def train(cfg: DictConfig) -> dict[str, Any]:
               "output_dir": str(cfg.paths.output_dir)}
     if trainer.is_global_zero and cfg.get("metrics_file"):
         atomic_write_json(Path(cfg.paths.output_dir) / cfg.metrics_file, result)
-    for lg in loggers:
-        if hasattr(lg, "log_hyperparams"):
+    from lightning.pytorch.loggers import TensorBoardLogger
+
+    for lg in loggers:  # TensorBoard's HPARAMS tab: the config next to the final figures
+        if isinstance(lg, TensorBoardLogger):
             lg.log_hyperparams(flatten(to_dict(cfg)), metrics={k: v for k, v in metrics.items()
                                                                 if k.startswith(("val/", "test/"))})
     return result

@@ -1,5 +1,6 @@
 csv:
   _target_: lightning.pytorch.loggers.csv_logs.CSVLogger
   save_dir: ${paths.output_dir}
-  name: csv/
+  name: csv
+  version: ""
   prefix: ""

@@ -9,6 +9,7 @@ netvlad_init:                   # vladv1 k-means initialisation (skipped when re
 datamodule:
   _target_: src.data.datamodules.VPRDataModule
   _partial_: true
+  _convert_: all
   image_size: ${..image_size}
   batch_size: 4                 # queries per step (each with 1 positive + up to 10 negatives)
   eval_batch_size: 32
@@ -27,6 +28,7 @@ datamodule:
 module:
   _target_: src.training.finetune_module.FinetuneModule
   _partial_: true
+  _convert_: all
   margin: 0.1
   refresh_every: 1000           # queries between mining-cache refreshes
   loader_threads: 2

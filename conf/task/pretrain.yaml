@@ -5,12 +5,14 @@ image_size: [128, 128]
 datamodule:
   _target_: src.data.datamodules.ClassificationDataModule
   _partial_: true
+  _convert_: all
   image_size: ${..image_size}
   batch_size: 64
   num_workers: 0
 module:
   _target_: src.training.pretrain_module.PretrainModule
   _partial_: true
+  _convert_: all
   label_smoothing: 0.1
   dropout: 0.2
   optimizer:

@@ -10,3 +10,8 @@ log_every_n_steps: 5
 deterministic: false
 gradient_clip_val: null
 num_sanity_val_steps: 0
+limit_train_batches: 1.0
+limit_val_batches: 1.0
+limit_test_batches: 1.0
+overfit_batches: 0.0
+fast_dev_run: false

@@ -52,10 +52,13 @@ class TripletMiner:
 
     # ----------------------------------------------------------------- state (checkpointed)
     def state_dict(self) -> dict:
-        return {"neg_cache": self.neg_cache.copy()}
+        import torch  # a tensor keeps checkpoints loadable with torch.load(weights_only=True)
+
+        return {"neg_cache": torch.from_numpy(self.neg_cache.copy())}
 
     def load_state_dict(self, state: dict) -> None:
-        cache = np.asarray(state["neg_cache"])
+        cache = state["neg_cache"]
+        cache = cache.numpy() if hasattr(cache, "numpy") else np.asarray(cache)
         if cache.shape != self.neg_cache.shape:
             raise ValueError(f"negative cache shape {cache.shape} does not match {self.neg_cache.shape}")
         self.neg_cache = cache.astype(np.int64).copy()
