@@ -3,9 +3,9 @@
 Prints images/s for every model at 224x224 and 480x640, batch 1 and 8, NCHW and
 channels_last, fp32 and bf16 autocast, with ``--threads`` (default 2) intra-op threads.
 
-Fair measurement on a shared machine: all models of one setting are timed *interleaved*
-(round-robin, ``--repeats`` rounds of about ``--min-time`` seconds each) after a warm-up; the
-reported figure uses the best (minimum) single-forward time over all rounds — the least
+Fair measurement on a shared machine: models and settings are timed *interleaved*
+(``--repeats`` rounds; each round visits every setting and every model for about
+``--min-time`` seconds) after a warm-up; the reported figure uses the best (minimum) single-forward time over all rounds — the least
 disturbed one — and the median is printed next to it. The load average before and after is
 printed so that a disturbed run can be recognised.
 Random weights (speed does not depend on them); ``torch.inference_mode``.
@@ -72,40 +72,43 @@ def run_benchmark(names: Sequence[str], sizes: Sequence[tuple[int, int]], batche
                   min_time: float = 0.4, warmup: int = 2, verbose: bool = True) -> list[dict[str, Any]]:
     """Benchmark every setting; returns one record per (model, size, batch, format, dtype).
 
+    Each of the ``repeats`` rounds visits every setting and, within it, every model, so a
+    setting's timings are spread over the whole run (robust to minutes-long interference).
     ``sec_per_batch`` is the best (minimum) single-forward time over all rounds, the estimator
     least affected by other processes; ``median_sec_per_batch`` is reported next to it.
     """
     torch.set_num_threads(threads)
     models = build_models(names)
-    results: list[dict[str, Any]] = []
-    for (h, w), b, fmt, dt in itertools.product(sizes, batches, formats, dtypes):
-        mf = torch.channels_last if fmt == "channels_last" else torch.contiguous_format
-        x = torch.randn(b, 3, h, w).contiguous(memory_format=mf)
-        if dt == "bf16":
-            def ctx():  # noqa: ANN202
-                return torch.autocast("cpu", dtype=torch.bfloat16)
-        else:
-            ctx = contextlib.nullcontext
-        times: dict[str, list[float]] = {n: [] for n in models}
-        with torch.inference_mode():
-            for n, m in models.items():
-                m.to(memory_format=mf)
-                with ctx():
-                    for _ in range(warmup):
-                        m(x)
-            for _ in range(repeats):
-                for n, m in models.items():  # interleaved: every round visits all models
-                    times[n] += _time_iters(m, x, ctx, min_time)
-        for n in models:
-            best, med = min(times[n]), statistics.median(times[n])
-            rec = {"model": n, "height": h, "width": w, "batch": b, "format": fmt, "dtype": dt,
-                   "threads": threads, "sec_per_batch": best, "median_sec_per_batch": med,
-                   "iterations": len(times[n]), "images_per_s": b / best, "images_per_s_median": b / med}
-            results.append(rec)
+    cells = list(itertools.product(sizes, batches, formats, dtypes))
+    gen = torch.Generator().manual_seed(0)
+    inputs = {(hw, b): torch.randn(b, 3, *hw, generator=gen) for hw, b in itertools.product(sizes, batches)}
+    times: dict[tuple, list[float]] = {}
+    with torch.inference_mode():
+        for r in range(repeats):
+            for hw, b, fmt, dt in cells:
+                mf = torch.channels_last if fmt == "channels_last" else torch.contiguous_format
+                x = inputs[(hw, b)].contiguous(memory_format=mf)
+                ctx = (lambda: torch.autocast("cpu", dtype=torch.bfloat16)) if dt == "bf16" else contextlib.nullcontext
+                for n, m in models.items():
+                    m.to(memory_format=mf)
+                    if r == 0:
+                        with ctx():
+                            for _ in range(warmup):
+                                m(x)
+                    times.setdefault((hw, b, fmt, dt, n), []).extend(_time_iters(m, x, ctx, min_time))
             if verbose:
-                print(f"{n:12s} {h}x{w} b{b} {fmt:13s} {dt:4s} {rec['images_per_s']:8.1f} img/s best "
-                      f"({1e3 * best:.1f} ms/batch; median {rec['images_per_s_median']:.1f} img/s, "
-                      f"{len(times[n])} it)", flush=True)
+                print(f"round {r + 1}/{repeats} done (load average {os.getloadavg()[0]:.2f})", flush=True)
+    results: list[dict[str, Any]] = []
+    for (hw, b, fmt, dt, n), ts in times.items():
+        best, med = min(ts), statistics.median(ts)
+        results.append({"model": n, "height": hw[0], "width": hw[1], "batch": b, "format": fmt, "dtype": dt,
+                        "threads": threads, "sec_per_batch": best, "median_sec_per_batch": med,
+                        "iterations": len(ts), "images_per_s": b / best, "images_per_s_median": b / med})
+    if verbose:
+        for rec in results:
+            print(f"{rec['model']:12s} {rec['height']}x{rec['width']} b{rec['batch']} {rec['format']:13s} "
+                  f"{rec['dtype']:4s} {rec['images_per_s']:8.1f} img/s best ({1e3 * rec['sec_per_batch']:.1f} "
+                  f"ms/batch; median {rec['images_per_s_median']:.1f} img/s, {rec['iterations']} it)")
     return results
 
 
@@ -126,19 +129,19 @@ def markdown(results: list[dict[str, Any]]) -> str:
 def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--quick", action="store_true",
-                   help="short run: 224x224, batch 1, fp32, NCHW+channels_last, 4 rounds of 0.25 s")
+                   help="short run: 224x224, batch 1, fp32, NCHW+channels_last, 5 rounds of 0.25 s")
     p.add_argument("--models", nargs="+", default=list(MODEL_NAMES), choices=MODEL_NAMES)
     p.add_argument("--sizes", nargs="+", default=["224x224", "480x640"], help="HxW")
     p.add_argument("--batches", nargs="+", type=int, default=[1, 8])
     p.add_argument("--formats", nargs="+", default=["nchw", "channels_last"], choices=["nchw", "channels_last"])
     p.add_argument("--dtypes", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"])
-    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--threads", type=int, default=2, help="intra-op threads (torch.set_num_threads)")
     p.add_argument("--repeats", type=int, default=5, help="interleaved rounds")
-    p.add_argument("--min-time", type=float, default=0.4, help="seconds per model per round")
+    p.add_argument("--min-time", type=float, default=0.4, help="seconds per model and setting per round")
     p.add_argument("--output", default=None, help="write the records as JSON")
     a = p.parse_args(argv)
     if a.quick:
-        a.sizes, a.batches, a.dtypes, a.repeats, a.min_time = ["224x224"], [1], ["fp32"], 4, 0.25
+        a.sizes, a.batches, a.dtypes, a.repeats, a.min_time = ["224x224"], [1], ["fp32"], 5, 0.25
     sizes = [tuple(int(v) for v in s.lower().split("x")) for s in a.sizes]
     load0 = os.getloadavg()
     res = run_benchmark(a.models, sizes, a.batches, a.formats, a.dtypes, a.threads, a.repeats, a.min_time)

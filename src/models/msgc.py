@@ -182,7 +182,7 @@ class MSGCBlock(nn.Module):
     stride : int
         1 or 2 (spatial compression in the middle group convolution and in the shortcut).
     expansion : float
-        Bottleneck expansion: ``C_mid = make_divisible(expansion * in_channels, groups)``.
+        Bottleneck expansion: ``C_mid = make_divisible(expansion * in_channels, 2 * groups)``.
     groups : int
         Channel groups of the MSGC dilated convolutions.
     spatial_groups : int or None

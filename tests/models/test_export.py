@@ -106,6 +106,7 @@ def test_onnx_export_matches_torch(tmp_path):
     assert out.shape == (3, 256) and np.all(1 - cos < 1e-4)
 
 
+@pytest.mark.filterwarnings("ignore::FutureWarning")
 def test_fused_torchscript_export_matches(tmp_path):
     ref = _write_ckpt(tmp_path / "ft.ckpt")
     model = load_place_model(tmp_path / "ft.ckpt")
