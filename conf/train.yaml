@@ -25,5 +25,9 @@ ckpt_path: null
 test: true
 # also evaluate the test split before training (the demo reports untrained vs trained)
 test_before_fit: false
+# optional scene-classification pretraining run first (the paper's Places365 stage); its best
+# checkpoint becomes backbone.init_from. Keys: data_config (a conf/data option, null = this
+# data's own scene set), data / task / trainer (overrides of that stage). See experiment/.
+pretrain_stage: null
 # write metrics.json (final val/test figures and timings) into the run directory
 metrics_file: metrics.json

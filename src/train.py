@@ -18,7 +18,7 @@ import hydra
 import lightning as L
 import torch
 from hydra.utils import instantiate
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 from src.utils.io import atomic_write_json
 from src.utils.runtime import cli_errors, flatten, require_values, stage, to_dict
@@ -61,11 +61,52 @@ def build_pretrain(cfg: DictConfig, timings: dict[str, float]):
     return dm, module
 
 
+CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+
+
+def pretrain_stage_cfg(cfg: DictConfig) -> DictConfig:
+    """The config of the pretraining stage that runs before fine-tuning (``pretrain_stage``).
+
+    It is the run's own config with ``task`` replaced by ``conf/task/pretrain.yaml`` (merged with
+    ``pretrain_stage.task``), ``trainer`` merged with ``pretrain_stage.trainer``, ``data`` replaced
+    by ``conf/data/<pretrain_stage.data_config>.yaml`` merged with ``pretrain_stage.data`` (or kept:
+    the synthetic city carries its own scene set), and outputs in ``<output_dir>/pretrain``.
+    """
+    st = cfg.pretrain_stage
+    out = OmegaConf.create(OmegaConf.to_container(cfg, resolve=False))
+    with open_dict(out):
+        out.task = OmegaConf.merge(OmegaConf.load(CONF_DIR / "task" / "pretrain.yaml"), st.get("task") or {})
+        out.trainer = OmegaConf.merge(cfg.trainer, st.get("trainer") or {})
+        if st.get("data_config"):
+            out.data = OmegaConf.merge(OmegaConf.load(CONF_DIR / "data" / f"{st.data_config}.yaml"),
+                                       st.get("data") or {})
+        elif st.get("data"):
+            out.data = OmegaConf.merge(cfg.data, st.data)
+        out.paths.output_dir = str(Path(str(cfg.paths.output_dir)) / "pretrain")
+        out.pretrain_stage = None
+        out.test_before_fit = False
+        out.test = False
+        out.ckpt_path = None
+        out.metrics_file = "metrics.json"
+    return out
+
+
 def train(cfg: DictConfig) -> dict[str, Any]:
     """Fit (and test) the configured task; returns the final metrics."""
     require_values(cfg)
     timings: dict[str, float] = {}
     t_start = time.perf_counter()
+    pretrain_result = None
+    if cfg.get("pretrain_stage") and cfg.task.name == "finetune" and cfg.get("ckpt_path") is None:
+        if cfg.backbone.get("init_from"):
+            print(f"[stage] pretraining skipped: backbone.init_from={cfg.backbone.init_from}")
+        else:
+            with stage("pretrain (scene classification)", timings):
+                pretrain_result = train(pretrain_stage_cfg(cfg))
+            if not pretrain_result.get("best_checkpoint"):
+                raise RuntimeError("the pretraining stage wrote no checkpoint")
+            with open_dict(cfg):
+                cfg.backbone.init_from = pretrain_result["best_checkpoint"]
     L.seed_everything(cfg.seed, workers=True)
     torch.set_float32_matmul_precision("high")
     task = cfg.task.name
@@ -107,6 +148,9 @@ def train(cfg: DictConfig) -> dict[str, Any]:
               "metrics": metrics, "untrained_metrics": untrained, "best_checkpoint": best, "global_step": int(trainer.global_step),
               "epoch": int(trainer.current_epoch), "timings_s": timings,
               "output_dir": str(cfg.paths.output_dir)}
+    if pretrain_result is not None:
+        result["pretrain"] = {"metrics": pretrain_result["metrics"], "best_checkpoint": pretrain_result["best_checkpoint"],
+                              "timings_s": pretrain_result["timings_s"]}
     if trainer.is_global_zero and cfg.get("metrics_file"):
         atomic_write_json(Path(cfg.paths.output_dir) / cfg.metrics_file, result)
     from lightning.pytorch.loggers import TensorBoardLogger
