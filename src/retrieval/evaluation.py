@@ -106,27 +106,18 @@ def _apply_pca(pca: Any, x: np.ndarray) -> np.ndarray:
     return np.asarray(pca(x), dtype=np.float32)
 
 
-def fit_pca_whitening(desc: np.ndarray, dim: int | None = None, eps: float = 1e-9) -> Callable[[np.ndarray], np.ndarray]:
-    """PCA-whitening fitted on (n, D) descriptors -> callable ``x -> L2-normalised (., dim)``.
+def fit_pca_whitening(desc: np.ndarray, dim: int | None = None, eps: float = 1e-6) -> torch.nn.Module:
+    """PCA-whitening (:class:`src.models.pca.PCAWhitening`) fitted on (n, D) descriptors.
 
-    Fallback used when no PCA module is passed; ``src.models.pca`` provides the layer used in
-    models. ``dim`` defaults to ``min(n - 1, D)``.
+    ``dim`` defaults to ``min(n - 1, D)`` and is clipped to that (a PCA of n descriptors has at
+    most n - 1 informative directions). The returned layer maps ``(., D) -> L2-normalised (., dim)``.
     """
-    x = np.asarray(desc, dtype=np.float64)
+    from src.models.pca import PCAWhitening
+
+    x = np.asarray(desc, dtype=np.float32)
     x = x[np.isfinite(x).all(1)]
-    mean = x.mean(0)
-    xc = x - mean
-    _, s, vt = np.linalg.svd(xc, full_matrices=False)
-    dim = int(min(dim or len(s), len(s), max(1, len(x) - 1)))
-    var = (s[:dim] ** 2) / max(1, len(x) - 1)
-    proj = (vt[:dim].T / np.sqrt(var + eps)).astype(np.float32)
-    mean32 = mean.astype(np.float32)
-
-    def transform(z: np.ndarray) -> np.ndarray:
-        y = (np.asarray(z, dtype=np.float32) - mean32) @ proj
-        return y / np.maximum(np.linalg.norm(y, axis=1, keepdims=True), 1e-12)
-
-    return transform
+    dim = int(min(dim or x.shape[1], x.shape[1], max(1, len(x) - 1)))
+    return PCAWhitening(x.shape[1], dim, eps=eps).fit(x).eval()
 
 
 def _count_with_positives(source: Any) -> int:
