@@ -87,7 +87,7 @@ def test_pca_options(colour_source, mean_colour_model):
     assert "pca_fit_s" in res["timing"] and res["recall"]["R@1"] == 87.5
     x = np.random.default_rng(0).standard_normal((200, 6)).astype(np.float32) * [5, 1, 1, 1, 1, 0.1]
     tf = fit_pca_whitening(x, dim=3)
-    y = tf(torch.from_numpy(x)).numpy()
+    y = tf(torch.from_numpy(x.astype(np.float32))).numpy()
     assert y.shape == (200, 3)
     np.testing.assert_allclose(np.linalg.norm(y, axis=1), 1.0, rtol=1e-5)
     # a callable and an nn.Module are both accepted as `pca`
