@@ -37,7 +37,14 @@ def init_netvlad(model: torch.nn.Module, dm, num_descriptors: int = 50000, num_i
     chosen = np.sort(rng.choice(len(src.db_paths), size=n_img, replace=False))
     ds = Subset(dm.image_dataset(src.db_paths, train=False), chosen.tolist())
     loader = DataLoader(ds, batch_size=dm.eval_batch_size, shuffle=False, num_workers=dm.num_workers)
-    key = {"backbone": backbone_name, "weights": weights_fingerprint(model.backbone), "dataset": dataset_name,
+    # the sampled images themselves (paths, sizes, modification times): a regenerated or replaced
+    # dataset with the same number of images gets a new cache entry
+    files = hashlib.sha1()
+    for i in chosen:
+        p = Path(src.db_paths[i])
+        st = p.stat() if p.exists() else None
+        files.update(f"{p}|{st.st_size if st else -1}|{st.st_mtime_ns if st else -1}".encode())
+    key = {"backbone": backbone_name, "images": files.hexdigest()[:16], "weights": weights_fingerprint(model.backbone), "dataset": dataset_name,
            "num_db": len(src.db_paths), "image_size": list(dm.image_size or []),
            "num_clusters": int(model.aggregator.num_clusters), "num_descriptors": int(num_descriptors),
            "num_images": n_img, "seed": int(seed)}
