@@ -40,8 +40,13 @@ def build_finetune(cfg: DictConfig, timings: dict[str, float]):
     module = instantiate(cfg.task.module)(model_cfg=model_cfg)
     init_cfg = cfg.task.get("netvlad_init")
     if cfg.get("ckpt_path") is None and init_cfg is not None and init_cfg.enabled and "train" in sources:
+        from src.training.descriptors import recalibrate_batchnorm
         from src.training.netvlad_setup import init_netvlad
 
+        if cfg.task.module.get("bn_mode", "train") == "recalibrate":
+            # BatchNorm statistics of the (untrained or pretrained) backbone on this data first:
+            # the k-means init and the untrained baseline then see well-scaled features
+            recalibrate_batchnorm(module.model, dm, int(cfg.task.module.get("bn_images", 256)), seed=cfg.seed)
         with stage("netvlad k-means init", timings):
             init_netvlad(module.model, dm, num_descriptors=init_cfg.num_descriptors, num_images=init_cfg.num_images,
                          cache_dir=cfg.paths.cache_dir if init_cfg.cache else None, seed=cfg.seed,

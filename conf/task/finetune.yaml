@@ -35,6 +35,8 @@ module:
   recall_ns: [1, 5, 10, 20, 25]
   log_images: true
   channels_last: false
+  bn_mode: recalibrate         # BatchNorm on running statistics, re-estimated at each cache refresh (or: train)
+  bn_images: 256
   optimizer:
     _target_: torch.optim.SGD
     _partial_: true

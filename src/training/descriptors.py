@@ -70,3 +70,48 @@ def extract(model: torch.nn.Module, loader: torch.utils.data.DataLoader, num_ite
     if out is None:
         raise RuntimeError("descriptor extraction saw no images")
     return out
+
+
+@torch.no_grad()
+def recalibrate_batchnorm(model: torch.nn.Module, dm, num_images: int = 256, seed=0,
+                          device: torch.device | str = "cpu", channels_last: bool = False) -> int:
+    """Re-estimate the running statistics of ``model.backbone``'s trainable BatchNorm layers.
+
+    A cumulative average (``momentum=None``) over ``num_images`` random images of ``dm``'s training
+    database, in no-grad mode; layers whose parameters are frozen keep their statistics. The
+    model's train/eval mode is restored. Returns the number of layers recalibrated.
+    """
+    import numpy as np
+
+    from src.data.images import collate_skip_none
+
+    bns = [m for m in model.backbone.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)
+           and m.track_running_stats and any(p.requires_grad for p in m.parameters())]
+    if not bns:
+        return 0
+    src = dm.source("train")
+    rng = np.random.default_rng(seed)
+    ids = rng.choice(len(src.db_paths), size=min(int(num_images), len(src.db_paths)), replace=False)
+    ds = dm.image_dataset([src.db_paths[i] for i in ids], train=False)
+    loader = torch.utils.data.DataLoader(ds, batch_size=dm.eval_batch_size, shuffle=False,
+                                         num_workers=dm.num_workers, collate_fn=collate_skip_none)
+    was_training = model.training
+    momenta = [b.momentum for b in bns]
+    model.eval()
+    for b in bns:
+        b.reset_running_stats()
+        b.momentum = None
+        b.train()
+    try:
+        for batch in loader:
+            if batch is None:
+                continue
+            images = batch[0].to(device)
+            if channels_last:
+                images = images.contiguous(memory_format=torch.channels_last)
+            model.backbone(images)
+    finally:
+        for b, m in zip(bns, momenta):
+            b.momentum = m
+        model.train(was_training)
+    return len(bns)

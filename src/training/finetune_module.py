@@ -8,6 +8,14 @@ recomputed by batched no-grad inference at the start of each epoch and then ever
 ``refresh_every`` queries, exactly at those counts (mining happens inside the step, so no loader
 can run ahead of a refresh).
 
+BatchNorm: a triplet batch is far from i.i.d. (a query, its positive and its negatives all come
+from one neighbourhood), so batch statistics leak which images belong together and the loss can
+fall while retrieval in inference mode does not improve. With ``bn_mode="recalibrate"`` (default)
+BatchNorm layers run on their running statistics during the triplet steps, and those statistics
+are re-estimated (cumulative average, no gradients) on ``bn_images`` random training-database
+images at every cache refresh -- the same moments as the descriptors used for mining.
+``bn_mode="train"`` keeps standard batch-statistics BatchNorm.
+
 Validation and test compute Recall@N with :class:`~src.retrieval.recall.RecallAtN` (a torchmetrics
 Metric, synced under DDP) over exact top-K search of the split's queries against its database.
 """
@@ -24,7 +32,7 @@ from src.data.triplets import Triplet
 from src.models.place_model import build_place_model
 from src.retrieval.recall import RecallAtN
 from src.retrieval.search import exact_topk
-from src.training.descriptors import ThreadedImageLoader, extract
+from src.training.descriptors import ThreadedImageLoader, extract, recalibrate_batchnorm
 from src.training.losses import triplet_margin_sq
 
 
@@ -46,8 +54,11 @@ class FinetuneModule(L.LightningModule):
     def __init__(self, model_cfg: Mapping[str, Any], optimizer: Callable, scheduler: Callable | None = None,
                  margin: float = 0.1, refresh_every: int = 1000, loader_threads: int = 2,
                  recall_ns: Sequence[int] = (1, 5, 10, 20, 25), log_images: bool = True,
-                 channels_last: bool = False, scheduler_interval: str = "epoch"):
+                 channels_last: bool = False, scheduler_interval: str = "epoch", bn_mode: str = "recalibrate",
+                 bn_images: int = 256):
         super().__init__()
+        if bn_mode not in ("recalibrate", "train"):
+            raise ValueError(f"bn_mode must be 'recalibrate' or 'train', got {bn_mode!r}")
         # optimiser/scheduler factories are not saved: checkpoints stay loadable with weights_only=True
         self.save_hyperparameters(logger=False, ignore=["optimizer", "scheduler"])
         self.optimizer_factory, self.scheduler_factory = optimizer, scheduler
@@ -61,6 +72,7 @@ class FinetuneModule(L.LightningModule):
         self._since_refresh = 0
         self._refresh_seconds: list[float] = []
         self.skipped_train_images = 0
+        self._n_refresh = 0
         self._loader: ThreadedImageLoader | None = None
         self._eval_buffers: dict[str, dict[str, torch.Tensor]] = {}
         self.test_results: dict[str, Any] = {}
@@ -84,11 +96,30 @@ class FinetuneModule(L.LightningModule):
         return self._loader
 
     # ------------------------------------------------------------------ mining cache
+    def _batchnorms(self) -> list[torch.nn.modules.batchnorm._BatchNorm]:
+        return [m for m in self.model.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
+
+    def recalibrate_batchnorm(self) -> None:
+        """Re-estimate BatchNorm running statistics on random training-database images."""
+        seed = [self.current_epoch, self._n_refresh]
+        recalibrate_batchnorm(self.model, self.dm, int(self.hparams.bn_images), seed, self.device,
+                              channels_last=bool(self.hparams.channels_last))
+        if self.model.training:
+            self._bn_inference_mode()
+
+    def _bn_inference_mode(self) -> None:
+        if self.hparams.bn_mode == "recalibrate":
+            for b in self._batchnorms():
+                b.eval()
+
     def refresh_cache(self) -> None:
         """Recompute descriptors of every training database image and query (no grad, eval mode)."""
         dm = self.dm
         src = dm.source("train")
         t0 = time.perf_counter()
+        if self.hparams.bn_mode == "recalibrate":
+            self.recalibrate_batchnorm()
+        self._n_refresh += 1
         self._cache = extract(self.model, dm.split_dataloader("train"), len(src.db_paths) + len(src.q_paths),
                               self.device, channels_last=bool(self.hparams.channels_last),
                               progress="mining cache").numpy()
@@ -116,6 +147,7 @@ class FinetuneModule(L.LightningModule):
         if self._refresh_seconds:
             self.log("train/cache_refresh_s", self._refresh_seconds.pop(), on_step=True, on_epoch=False,
                      batch_size=len(batch))
+        self._bn_inference_mode()
         queries = batch.tolist()
         self._since_refresh += len(queries)
         triplets = self.mine(queries)
