@@ -22,8 +22,11 @@ def report(result: dict, elapsed: float) -> str:
     head = "| MSGC-NetVLAD | " + " | ".join(ns) + " |"
     sep = "|---|" + "---|" * len(ns)
     rows = []
-    for label, m in (("untrained (k-means init)", result.get("untrained_metrics", {})),
-                     ("trained", result["metrics"])):
+    table = [("untrained (random init, k-means NetVLAD)", result.get("untrained_metrics", {}))]
+    if result.get("before_finetune_metrics"):
+        table.append(("after pretraining, before fine-tuning", result["before_finetune_metrics"]))
+    table.append(("trained" + (" (pretraining + fine-tuning)" if result.get("pretrain") else ""), result["metrics"]))
+    for label, m in table:
         rows.append(f"| {label} | " + " | ".join(f"{m.get('test/' + n, float('nan')):.1f}" for n in ns) + " |")
     u1 = result.get("untrained_metrics", {}).get("test/R@1", float("nan"))
     t1 = result["metrics"].get("test/R@1", float("nan"))

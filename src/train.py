@@ -96,12 +96,31 @@ def pretrain_stage_cfg(cfg: DictConfig) -> DictConfig:
     return out
 
 
+def test_untrained(cfg: DictConfig) -> dict[str, float]:
+    """Recall@N on the test split of the randomly initialised network (after its k-means init)."""
+    timings: dict[str, float] = {}
+    dm, module = build_finetune(cfg, timings)
+    if "test" not in dm.sources:
+        return {}
+    trainer = L.Trainer(accelerator=cfg.trainer.get("accelerator", "cpu"), devices=1, logger=False,
+                        enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False)
+    trainer.test(module, datamodule=dm, verbose=False)
+    return {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("test/") and v.numel() == 1}
+
+
 def train(cfg: DictConfig) -> dict[str, Any]:
     """Fit (and test) the configured task; returns the final metrics."""
     require_values(cfg)
     timings: dict[str, float] = {}
     t_start = time.perf_counter()
     pretrain_result = None
+    untrained_first: dict[str, float] = {}
+    run_pretrain = (cfg.get("pretrain_stage") and cfg.task.name == "finetune" and cfg.get("ckpt_path") is None
+                    and not cfg.backbone.get("init_from"))
+    if run_pretrain and cfg.get("test_before_fit"):
+        # the randomly initialised network (k-means NetVLAD), before any training stage
+        with stage("test untrained network", timings):
+            untrained_first = test_untrained(cfg)
     if cfg.get("pretrain_stage") and cfg.task.name == "finetune" and cfg.get("ckpt_path") is None:
         if cfg.backbone.get("init_from"):
             print(f"[stage] pretraining skipped: backbone.init_from={cfg.backbone.init_from}")
@@ -130,7 +149,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
 
     untrained: dict[str, float] = {}
     if task == "finetune" and cfg.get("test_before_fit") and "test" in dm.sources:
-        with stage("test before training", timings):
+        with stage("test before fine-tuning", timings):
             trainer.test(module, datamodule=dm, verbose=False)
         untrained = {k: float(v) for k, v in trainer.callback_metrics.items()
                      if k.startswith("test/") and v.numel() == 1}
@@ -150,7 +169,8 @@ def train(cfg: DictConfig) -> dict[str, Any]:
                         if k.startswith("test/") and v.numel() == 1})
     timings["total"] = round(time.perf_counter() - t_start, 3)
     result = {"task": task, "backbone": str(cfg.backbone.name), "data": str(cfg.data.name),
-              "metrics": metrics, "untrained_metrics": untrained, "best_checkpoint": best, "global_step": int(trainer.global_step),
+              "metrics": metrics, "untrained_metrics": untrained_first or untrained,
+              "before_finetune_metrics": untrained if untrained_first else {}, "best_checkpoint": best, "global_step": int(trainer.global_step),
               "epoch": int(trainer.current_epoch), "timings_s": timings,
               "output_dir": str(cfg.paths.output_dir)}
     if pretrain_result is not None:

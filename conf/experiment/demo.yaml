@@ -1,5 +1,5 @@
 # @package _global_
-# The `make demo` run: MSGC-NetVLAD trained from scratch on the embedded `small` city on CPU,
+# The `make demo` run: MSGC-NetVLAD trained (scene pretraining + triplet fine-tuning) on the embedded `small` city on CPU,
 # test-split Recall@N reported before and after training.
 defaults:
   - override /data: synthetic
@@ -8,10 +8,25 @@ defaults:
 task_name: demo
 tags: [demo, synthetic, msgc]
 test_before_fit: true
+# the paper's two stages: scene-classification pretraining on the city's Places365-layout scene
+# set, then triplet fine-tuning (the "untrained" row is the randomly initialised network)
+pretrain_stage:
+  data_config: null
+  task:
+    image_size: [64, 64]
+    datamodule: {batch_size: 64}
+  trainer:
+    max_epochs: 30
 data:
   preset: small
+  # Pitts30k-like: mostly daytime queries (Tokyo-like night/sunset stays a third of the default mix)
+  overrides:
+    condition_mix: {day: 0.7, sunset: 0.15, night: 0.15}
+    occluder_rate: 0.2
+    exposure_jitter: 0.2
+    repeat_frac: 0.05
 trainer:
-  max_epochs: 6
+  max_epochs: 3
   log_every_n_steps: 5
 task:
   netvlad_init:
@@ -19,10 +34,14 @@ task:
     num_images: 300
   datamodule:
     batch_size: 4
+    mining:
+      num_negs: 5
     eval_batch_size: 64
   module:
-    optimizer:
-      lr: 0.01
+    optimizer:          # gentle fine-tuning of the pretrained backbone (Adam; SGD needs far more steps)
+      name: adam
+      lr: 1.0e-4
+      weight_decay: 0.0
     scheduler:
       step_size: 3
       gamma: 0.5

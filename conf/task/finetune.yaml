@@ -37,9 +37,10 @@ module:
   channels_last: false
   bn_mode: recalibrate         # BatchNorm on running statistics, re-estimated at each cache refresh (or: train)
   bn_images: 256
-  optimizer:
-    _target_: torch.optim.SGD
+  optimizer:                    # the NetVLAD protocol: SGD lr 1e-4, momentum 0.9, weight decay 1e-3
+    _target_: src.training.optim.make_optimizer
     _partial_: true
+    name: sgd                   # sgd | adam | adamw
     lr: 1.0e-4
     momentum: 0.9
     weight_decay: 1.0e-3

@@ -16,8 +16,9 @@ module:
   label_smoothing: 0.1
   dropout: 0.2
   optimizer:
-    _target_: torch.optim.SGD
+    _target_: src.training.optim.make_optimizer
     _partial_: true
+    name: sgd
     lr: 0.05
     momentum: 0.9
     weight_decay: 1.0e-4
