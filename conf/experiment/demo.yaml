@@ -16,7 +16,7 @@ pretrain_stage:
     image_size: [64, 64]
     datamodule: {batch_size: 64}
   trainer:
-    max_epochs: 30
+    max_epochs: 45
 data:
   preset: small
   # Pitts30k-like: mostly daytime queries (Tokyo-like night/sunset stays a third of the default mix)
@@ -26,7 +26,7 @@ data:
     exposure_jitter: 0.2
     repeat_frac: 0.05
 trainer:
-  max_epochs: 3
+  max_epochs: 2
   log_every_n_steps: 5
 task:
   netvlad_init:
@@ -40,7 +40,7 @@ task:
   module:
     optimizer:          # gentle fine-tuning of the pretrained backbone (Adam; SGD needs far more steps)
       name: adam
-      lr: 1.0e-4
+      lr: 3.0e-5
       weight_decay: 0.0
     scheduler:
       step_size: 3

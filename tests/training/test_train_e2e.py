@@ -79,10 +79,13 @@ def test_pretrain_then_init_from(tmp_path, tiny_city):
 def test_ddp_spawn_two_cpu_processes(tmp_path, tiny_city):
     cmd = [sys.executable, "-m", "src.train", *TINY, "trainer=ddp", "trainer.accelerator=cpu", "trainer.devices=2",
            "trainer.strategy=ddp_spawn", "trainer.max_epochs=1", "trainer.limit_train_batches=2",
-           "trainer.sync_batchnorm=false", f"paths.root_dir={tmp_path}", f"data.root={tiny_city}"]
+           "trainer.sync_batchnorm=false", "logger=tensorboard", f"paths.root_dir={tmp_path}",
+           f"data.root={tiny_city}"]
     proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
     metrics = next(Path(tmp_path, "logs").rglob("metrics.json"))
     result = json.loads(metrics.read_text())
-    assert result["global_step"] == 2
+    # ddp_spawn trains in the child processes: the step count is read from their checkpoint
+    last = next(Path(tmp_path, "logs").rglob("last.ckpt"))
+    assert torch.load(last, map_location="cpu", weights_only=True)["global_step"] == 2
     assert 0.0 <= result["metrics"]["test/R@1"] <= 100.0
