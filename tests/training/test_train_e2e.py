@@ -89,3 +89,13 @@ def test_ddp_spawn_two_cpu_processes(tmp_path, tiny_city):
     last = next(Path(tmp_path, "logs").rglob("last.ckpt"))
     assert torch.load(last, map_location="cpu", weights_only=True)["global_step"] == 2
     assert 0.0 <= result["metrics"]["test/R@1"] <= 100.0
+
+
+def test_paper_pipeline_shape_on_the_city(tmp_path, tiny_city):
+    """experiment=paper_synthetic: scene pretraining, then fine-tuning from its checkpoint, then test."""
+    result = train(_cfg(tmp_path, tiny_city, ["experiment=paper_synthetic", "trainer.max_epochs=1",
+                                              "trainer.limit_train_batches=2", "pretrain_stage.trainer.max_epochs=1",
+                                              "pretrain_stage.task.image_size=[32,32]", "data.preset=tiny"]))
+    assert result["pretrain"]["best_checkpoint"].endswith(".ckpt")
+    assert "val/top1" in result["pretrain"]["metrics"]
+    assert 0.0 <= result["metrics"]["test/R@1"] <= 100.0
