@@ -113,6 +113,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     require_values(cfg)
     timings: dict[str, float] = {}
     t_start = time.perf_counter()
+    L.seed_everything(cfg.seed, workers=True)
     pretrain_result = None
     untrained_first: dict[str, float] = {}
     run_pretrain = (cfg.get("pretrain_stage") and cfg.task.name == "finetune" and cfg.get("ckpt_path") is None
@@ -121,6 +122,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         # the randomly initialised network (k-means NetVLAD), before any training stage
         with stage("test untrained network", timings):
             untrained_first = test_untrained(cfg)
+        L.seed_everything(cfg.seed, workers=True)
     if cfg.get("pretrain_stage") and cfg.task.name == "finetune" and cfg.get("ckpt_path") is None:
         if cfg.backbone.get("init_from"):
             print(f"[stage] pretraining skipped: backbone.init_from={cfg.backbone.init_from}")
