@@ -1,7 +1,6 @@
 """StreamingLocalizer reproduces the batch fuse() exactly."""
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -11,17 +10,7 @@ from src.fusion.kalman import FusionConfig, fuse
 from src.fusion.streaming import StreamingLocalizer
 
 from ._synth import make_pdr
-
-
-@dataclass
-class Step:
-    t: float
-    idx: int
-    length: float
-    heading: float
-    heading_var: float
-    x: float
-    y: float
+from src.pdr.online import Step
 
 
 def _case(seed=0, n=80):
