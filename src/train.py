@@ -113,26 +113,23 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     require_values(cfg)
     timings: dict[str, float] = {}
     t_start = time.perf_counter()
-    L.seed_everything(cfg.seed, workers=True)
     pretrain_result = None
     untrained_first: dict[str, float] = {}
-    run_pretrain = (cfg.get("pretrain_stage") and cfg.task.name == "finetune" and cfg.get("ckpt_path") is None
-                    and not cfg.backbone.get("init_from"))
-    if run_pretrain and cfg.get("test_before_fit"):
-        # the randomly initialised network (k-means NetVLAD), before any training stage
-        with stage("test untrained network", timings):
-            untrained_first = test_untrained(cfg)
-        L.seed_everything(cfg.seed, workers=True)
-    if cfg.get("pretrain_stage") and cfg.task.name == "finetune" and cfg.get("ckpt_path") is None:
-        if cfg.backbone.get("init_from"):
-            print(f"[stage] pretraining skipped: backbone.init_from={cfg.backbone.init_from}")
-        else:
-            with stage("pretrain (scene classification)", timings):
-                pretrain_result = train(pretrain_stage_cfg(cfg))
-            if not pretrain_result.get("best_checkpoint"):
-                raise RuntimeError("the pretraining stage wrote no checkpoint")
-            with open_dict(cfg):
-                cfg.backbone.init_from = pretrain_result["best_checkpoint"]
+    wants_pretrain = cfg.get("pretrain_stage") and cfg.task.name == "finetune" and cfg.get("ckpt_path") is None
+    if wants_pretrain and cfg.backbone.get("init_from"):
+        print(f"[stage] pretraining skipped: backbone.init_from={cfg.backbone.init_from}")
+    elif wants_pretrain:
+        if cfg.get("test_before_fit"):
+            # the randomly initialised network (k-means NetVLAD), before any training stage
+            L.seed_everything(cfg.seed, workers=True)
+            with stage("test untrained network", timings):
+                untrained_first = test_untrained(cfg)
+        with stage("pretrain (scene classification)", timings):
+            pretrain_result = train(pretrain_stage_cfg(cfg))
+        if not pretrain_result.get("best_checkpoint"):
+            raise RuntimeError("the pretraining stage wrote no checkpoint")
+        with open_dict(cfg):
+            cfg.backbone.init_from = pretrain_result["best_checkpoint"]
     L.seed_everything(cfg.seed, workers=True)
     torch.set_float32_matmul_precision("high")
     task = cfg.task.name

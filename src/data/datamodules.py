@@ -66,6 +66,7 @@ class VPRDataModule(L.LightningDataModule):
         self.on_error_eval = on_error_eval
         self.max_train_queries = max_train_queries
         self.seed = int(seed)
+        self._eval_positives: dict[str, list[np.ndarray]] = {}
         self._eval_transform = make_transform(self.image_size, train=False)
         self._train_transform = make_transform(self.image_size, train=True)
 
@@ -90,11 +91,10 @@ class VPRDataModule(L.LightningDataModule):
 
     def eval_positives(self, split: str) -> list[np.ndarray]:
         """Ground-truth positives (within posDistThr) of each query of ``split``; cached."""
-        cache = self.__dict__.setdefault("_eval_pos", {})
-        if split not in cache:
+        if split not in self._eval_positives:
             src = self.source(split)
-            cache[split] = positives_within(src.utm_db, src.utm_q, src.pos_dist_thr)
-        return cache[split]
+            self._eval_positives[split] = positives_within(src.utm_db, src.utm_q, src.pos_dist_thr)
+        return self._eval_positives[split]
 
     def image_dataset(self, paths: Sequence[str], train: bool = False) -> ImageListDataset:
         return ImageListDataset(list(paths), self._train_transform if train else self._eval_transform,
