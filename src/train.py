@@ -46,7 +46,8 @@ def build_finetune(cfg: DictConfig, timings: dict[str, float]):
         if cfg.task.module.get("bn_mode", "train") == "recalibrate":
             # BatchNorm statistics of the (untrained or pretrained) backbone on this data first:
             # the k-means init and the untrained baseline then see well-scaled features
-            recalibrate_batchnorm(module.model, dm, int(cfg.task.module.get("bn_images", 256)), seed=cfg.seed)
+            recalibrate_batchnorm(module.model, dm, int(cfg.task.module.get("bn_images", 256)), seed=cfg.seed,
+                                  query_frac=float(cfg.task.module.get("bn_query_frac", 0.5)))
         with stage("netvlad k-means init", timings):
             init_netvlad(module.model, dm, num_descriptors=init_cfg.num_descriptors, num_images=init_cfg.num_images,
                          cache_dir=cfg.paths.cache_dir if init_cfg.cache else None, seed=cfg.seed,

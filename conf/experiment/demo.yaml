@@ -19,12 +19,18 @@ pretrain_stage:
     max_epochs: 45
 data:
   preset: small
-  # Pitts30k-like: mostly daytime queries (Tokyo-like night/sunset stays a third of the default mix)
   overrides:
+    # Pitts30k-like queries: mostly by day (Tokyo-like night/sunset keep 30 %), taken from the
+    # street (within 2.5 m of the centreline, where the database was captured) rather than
+    # pressed against a facade
     condition_mix: {day: 0.7, sunset: 0.15, night: 0.15}
+    query_lateral_max: 2.5
     occluder_rate: 0.2
     exposure_jitter: 0.2
     repeat_frac: 0.05
+    # 1,000 test queries: Recall@1 to +-1.5 points (binomial s.d.) instead of +-3 with 200
+    queries_val: 400
+    queries_test: 1000
 trainer:
   max_epochs: 2
   log_every_n_steps: 5

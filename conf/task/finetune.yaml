@@ -37,6 +37,7 @@ module:
   channels_last: false
   bn_mode: recalibrate         # BatchNorm on running statistics, re-estimated at each cache refresh (or: train)
   bn_images: 256
+  bn_query_frac: 0.5            # share of training queries among the recalibration images (rest: database)
   optimizer:                    # the NetVLAD protocol: SGD lr 1e-4, momentum 0.9, weight decay 1e-3
     _target_: src.training.optim.make_optimizer
     _partial_: true

@@ -74,12 +74,14 @@ def extract(model: torch.nn.Module, loader: torch.utils.data.DataLoader, num_ite
 
 @torch.no_grad()
 def recalibrate_batchnorm(model: torch.nn.Module, dm, num_images: int = 256, seed=0,
-                          device: torch.device | str = "cpu", channels_last: bool = False) -> int:
+                          device: torch.device | str = "cpu", channels_last: bool = False,
+                          query_frac: float = 0.5) -> int:
     """Re-estimate the running statistics of ``model.backbone``'s trainable BatchNorm layers.
 
     A cumulative average (``momentum=None``) over ``num_images`` random images of ``dm``'s training
-    database, in no-grad mode; layers whose parameters are frozen keep their statistics. The
-    model's train/eval mode is restored. Returns the number of layers recalibrated.
+    split -- a share ``query_frac`` of them training queries (other conditions: night, sunset), the
+    rest database images -- in no-grad mode; layers whose parameters are frozen keep their
+    statistics. The model's train/eval mode is restored. Returns the number of layers recalibrated.
     """
     import numpy as np
 
@@ -91,8 +93,14 @@ def recalibrate_batchnorm(model: torch.nn.Module, dm, num_images: int = 256, see
         return 0
     src = dm.source("train")
     rng = np.random.default_rng(seed)
-    ids = rng.choice(len(src.db_paths), size=min(int(num_images), len(src.db_paths)), replace=False)
-    ds = dm.image_dataset([src.db_paths[i] for i in ids], train=False)
+    if not 0.0 <= float(query_frac) <= 1.0:
+        raise ValueError(f"query_frac must lie in [0, 1], got {query_frac}")
+    n_q = min(int(round(float(query_frac) * int(num_images))), len(src.q_paths))
+    n_db = min(int(num_images) - n_q, len(src.db_paths))
+    paths = [src.db_paths[i] for i in rng.choice(len(src.db_paths), size=n_db, replace=False)]
+    paths += [src.q_paths[i] for i in rng.choice(len(src.q_paths), size=n_q, replace=False)]
+    paths = [paths[i] for i in rng.permutation(len(paths))]
+    ds = dm.image_dataset(paths, train=False)
     loader = torch.utils.data.DataLoader(ds, batch_size=dm.eval_batch_size, shuffle=False,
                                          num_workers=dm.num_workers, collate_fn=collate_skip_none)
     was_training = model.training

@@ -55,7 +55,7 @@ class FinetuneModule(L.LightningModule):
                  margin: float = 0.1, refresh_every: int = 1000, loader_threads: int = 2,
                  recall_ns: Sequence[int] = (1, 5, 10, 20, 25), log_images: bool = True,
                  channels_last: bool = False, scheduler_interval: str = "epoch", bn_mode: str = "recalibrate",
-                 bn_images: int = 256):
+                 bn_images: int = 256, bn_query_frac: float = 0.5):
         super().__init__()
         if bn_mode not in ("recalibrate", "train"):
             raise ValueError(f"bn_mode must be 'recalibrate' or 'train', got {bn_mode!r}")
@@ -100,10 +100,11 @@ class FinetuneModule(L.LightningModule):
         return [m for m in self.model.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
 
     def recalibrate_batchnorm(self) -> None:
-        """Re-estimate BatchNorm running statistics on random training-database images."""
+        """Re-estimate BatchNorm running statistics on random training images (database and queries)."""
         seed = [self.current_epoch, self._n_refresh]
         recalibrate_batchnorm(self.model, self.dm, int(self.hparams.bn_images), seed, self.device,
-                              channels_last=bool(self.hparams.channels_last))
+                              channels_last=bool(self.hparams.channels_last),
+                              query_frac=float(self.hparams.bn_query_frac))
         if self.model.training:
             self._bn_inference_mode()
 
