@@ -16,7 +16,7 @@ pretrain_stage:
     image_size: [64, 64]
     datamodule: {batch_size: 64}
   trainer:
-    max_epochs: 45
+    max_epochs: 30
 data:
   preset: small
   overrides:
@@ -28,6 +28,10 @@ data:
     occluder_rate: 0.2
     exposure_jitter: 0.2
     repeat_frac: 0.05
+    # scene set of the pretraining stage: 100 views per category (22 categories), 30 epochs; chosen
+    # by the scene set's val top-1 at about the same CPU time: 40 views x 45 epochs 0.655,
+    # 40 x 70 0.705, 150 x 20 0.695, 100 x 30 0.755
+    places_train_per_class: 100
     # 1,000 test queries: Recall@1 to +-1.5 points (binomial s.d.) instead of +-3 with 200
     queries_val: 400
     queries_test: 1000
