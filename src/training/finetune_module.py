@@ -12,8 +12,9 @@ BatchNorm: a triplet batch is far from i.i.d. (a query, its positive and its neg
 from one neighbourhood), so batch statistics leak which images belong together and the loss can
 fall while retrieval in inference mode does not improve. With ``bn_mode="recalibrate"`` (default)
 BatchNorm layers run on their running statistics during the triplet steps, and those statistics
-are re-estimated (cumulative average, no gradients) on ``bn_images`` random training-database
-images at every cache refresh -- the same moments as the descriptors used for mining.
+are re-estimated (cumulative average, no gradients) on ``bn_images`` random training images (a
+share ``bn_query_frac`` of them queries, the rest database images) at every cache refresh -- the
+same moments as the descriptors used for mining.
 ``bn_mode="train"`` keeps standard batch-statistics BatchNorm.
 
 Validation and test compute Recall@N with :class:`~src.retrieval.recall.RecallAtN` (a torchmetrics
