@@ -23,6 +23,7 @@ from typing import Any, Sequence, Union
 
 import numpy as np
 
+from src.imu.compressed import open_text, strip_compression_suffix
 from src.imu.recording import Recording
 from src.imu.streams import Stream, build_recording
 from src.utils.errors import DataError
@@ -74,7 +75,7 @@ PRESETS: dict[str, CsvLayout] = {
 
 
 def _sniff(path: Path) -> tuple[str, list[str], bool]:
-    with open(path, "r", encoding="utf-8-sig", errors="replace") as f:
+    with open_text(path, encoding="utf-8-sig") as f:
         first = f.readline()
     if not first.strip():
         raise DataError(path, "empty CSV file")
@@ -108,6 +109,17 @@ def detect_csv_preset(path: str | Path) -> str | None:
         if t0 > 1e9 and float(toks[0]).is_integer():  # nanosecond time stamps
             return "oxford"
     return None
+
+
+def _not_another_format(path: Path) -> None:
+    """One clear line when a GetSensorData or ILC file is read as CSV (``format=csv``)."""
+    from src.imu.ilc import is_ilc_file
+    from src.imu.ipin import is_ipin_file
+
+    if is_ipin_file(path):
+        raise DataError(path, "this is an IPIN GetSensorData logfile, not a CSV; use format=ipin (or auto)")
+    if is_ilc_file(path):
+        raise DataError(path, "this is an ILC 2.0 path file, not a CSV; use format=ilc (or auto)")
 
 
 def _resolve(col: Col, names: list[str] | None, path: Path) -> int:
@@ -160,16 +172,21 @@ def read_csv(path: str | Path, layout: CsvLayout | str | None = None, *, fs: flo
         layout = replace(layout, **layout_overrides)
     if layout.time_unit not in TIME_UNITS:
         raise DataError(path, f"unknown time unit {layout.time_unit!r}", f"one of {sorted(TIME_UNITS)}")
+    _not_another_format(path)
     delim, toks, is_header = _sniff(path)
     if layout.delimiter is not None:
         delim = layout.delimiter
     header = is_header if layout.header is None else layout.header
     names = toks if header else None
     try:
-        data = np.genfromtxt(path, delimiter=delim, skip_header=1 if header else 0, dtype=np.float64,
-                             invalid_raise=True, ndmin=2)
+        with open_text(path, encoding="utf-8-sig") as fh:
+            data = np.genfromtxt(fh, delimiter=delim, skip_header=1 if header else 0, dtype=np.float64,
+                                 invalid_raise=True, ndmin=2)
     except ValueError as e:
         raise DataError(path, f"malformed CSV: {e}".splitlines()[0])
+    if data.ndim != 2 or data.shape[1] < 2:
+        raise DataError(path, f"CSV has {data.shape[1] if data.ndim == 2 else 1} column(s); "
+                              "a time column and sensor columns expected")
     if data.shape[0] < 2:
         raise DataError(path, f"only {data.shape[0]} data rows")
     ncol = data.shape[1]
@@ -200,7 +217,7 @@ def read_csv(path: str | Path, layout: CsvLayout | str | None = None, *, fs: flo
     if gt_distance is not None:
         gt["gt_distance"] = float(gt_distance)
     u = {**layout.units, **(units or {})}
-    return build_recording(streams, fs=fs, name=name or path.stem, source=str(path), required=required,
+    return build_recording(streams, fs=fs, name=name or strip_compression_suffix(path).stem, source=str(path), required=required,
                            units={k: v for k, v in u.items() if streams.get(k) is not None},
                            max_nan_s=max_nan_s, max_gap_s=max_gap_s, allow_gaps=allow_gaps,
                            meta={"reader": "csv", "layout": repr(layout)}, **gt)

@@ -8,6 +8,14 @@ Format (from the ``%`` header the app writes at the top of each file)::
     AHRS;AppTimestamp(s);SensorTimestamp(s);PitchX(deg);RollY(deg);YawZ(deg);Quat(2);Quat(3);Quat(4);Accuracy
     POSI;Timestamp(s);Counter;Latitude(degrees);Longitude(degrees);floor ID;Building ID
 
+Compressed logfiles (``.xz``, ``.gz``, ``.bz2``) are read transparently
+(:func:`src.imu.compressed.open_text`). A file whose last line has no line end was cut mid-line
+(an interrupted copy or download) and is rejected rather than scored on what is left.
+
+``AHRS`` lines (Android's own orientation: ``Quat(2..4)`` = x, y, z of the rotation vector,
+device -> ENU, ``w = sqrt(1 - x^2 - y^2 - z^2)``) become ``Recording.phone_orientation``, on the
+same clock as the other sensors.
+
 The header's MAGN line has a stray ``;;`` the data lines do not have, so the reader maps fields by
 the *names* in the header after dropping empty fields, and checks the data lines' field count.
 
@@ -27,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from src.imu.compressed import open_text, strip_compression_suffix
 from src.imu.geo import polyline_length, wgs84_to_en
 from src.imu.recording import Recording
 from src.imu.streams import Stream, build_recording
@@ -39,6 +48,8 @@ _DEFAULT_SPEC = {
     "GYRO": ["AppTimestamp", "SensorTimestamp", "Gyr_X", "Gyr_Y", "Gyr_Z", "Accuracy"],
     "MAGN": ["AppTimestamp", "SensorTimestamp", "Mag_X", "Mag_Y", "Mag_Z", "Accuracy"],
     "POSI": ["Timestamp", "Counter", "Latitude", "Longitude", "floor ID", "Building ID"],
+    "AHRS": ["AppTimestamp", "SensorTimestamp", "PitchX", "RollY", "YawZ", "Quat(2)", "Quat(3)", "Quat(4)",
+             "Accuracy"],
 }
 _SENSOR_OF = {"ACCE": "acc", "GYRO": "gyr", "MAGN": "mag"}
 
@@ -46,20 +57,22 @@ _SENSOR_OF = {"ACCE": "acc", "GYRO": "gyr", "MAGN": "mag"}
 def is_ipin_file(path: str | Path) -> bool:
     """True if the first non-empty lines look like a GetSensorData logfile."""
     try:
-        with open(path, "r", encoding="utf-8", errors="replace") as f:
+        with open_text(path) as f:
             for _ in range(200):
                 line = f.readline()
                 if not line:
                     break
                 if "GetSensorData" in line or line[:5] in ("ACCE;", "GYRO;", "MAGN;", "POSI;"):
                     return True
-    except OSError:
+    except (OSError, DataError):
         return False
     return False
 
 
 def _field_name(tok: str) -> str:
     tok = tok.strip().strip("'").strip()
+    if tok.startswith("Quat("):  # Quat(2), Quat(3), Quat(4): keep the component number
+        return tok.split(")")[0] + ")"
     return tok.split("(")[0].strip()
 
 
@@ -121,15 +134,20 @@ def read_ipin(path: str | Path, *, fs: float = 100.0, max_clock_disagreement_s: 
     if not path.is_file():
         raise DataError(path, "file not found")
     header: list[str] = []
-    rows: dict[str, list[list[str]]] = {"ACCE": [], "GYRO": [], "MAGN": [], "POSI": []}
-    with open(path, "r", encoding="utf-8", errors="replace") as f:
+    rows: dict[str, list[list[str]]] = {"ACCE": [], "GYRO": [], "MAGN": [], "POSI": [], "AHRS": []}
+    last = "\n"
+    with open_text(path) as f:
         for line in f:
+            last = line
             if line.startswith("%"):
                 header.append(line)
                 continue
             kind = line[:4]
             if kind in rows and len(line) > 5 and line[4] == ";":
                 rows[kind].append([v for v in line.rstrip("\r\n").split(";")[1:] if v.strip()])
+    if not last.endswith("\n"):
+        raise DataError(path, f"the file ends in the middle of a line ({last[:40].strip()!r}...): truncated; "
+                              "re-copy the complete logfile")
     spec = parse_ipin_header(header)
     if not any(rows[k] for k in ("ACCE", "GYRO", "MAGN")):
         raise DataError(path, "no ACCE/GYRO/MAGN lines found", "a GetSensorData logfile")
@@ -184,8 +202,38 @@ def read_ipin(path: str | Path, *, fs: float = 100.0, max_clock_disagreement_s: 
         gt["gt_distance"] = float(gt_distance)
     if gt_steps is not None:
         gt["gt_steps"] = int(gt_steps)
+    phone = _phone_orientation(rows["AHRS"], spec["AHRS"], offset, path)
     meta = {"reader": "ipin", "clock_offset_s": offset, "clock_offsets_per_sensor_s": offs,
             "header_fields": {k: spec[k] for k in ("ACCE", "GYRO", "MAGN", "POSI")}}
-    return build_recording(streams, fs=fs, name=name or path.stem, source=str(path), required=required,
-                           units=units, max_nan_s=max_nan_s, max_gap_s=max_gap_s, allow_gaps=allow_gaps,
-                           meta=meta, **gt)
+    rec = build_recording(streams, fs=fs, name=name or strip_compression_suffix(path).stem, source=str(path),
+                          required=required, units=units, max_nan_s=max_nan_s, max_gap_s=max_gap_s,
+                          allow_gaps=allow_gaps, meta=meta, **gt)
+    rec.phone_orientation = phone
+    return rec
+
+
+def _phone_orientation(rows: list[list[str]], sp: list[str], offset: float, path: Path) -> np.ndarray | None:
+    """``[t, w, x, y, z]`` rows from AHRS lines (SensorTimestamp + offset; app clock if that is off)."""
+    if not rows:
+        return None
+    try:
+        ia, iss = _col(sp, "AppTimestamp"), _col(sp, "SensorTimestamp")
+        iq = [_col(sp, f"Quat({k})") for k in (2, 3, 4)]
+    except KeyError:
+        return None
+    need = max([ia, iss] + iq) + 1
+    try:
+        a = np.array([[float(v[ia]), float(v[iss])] + [float(v[i]) for i in iq] for v in rows if len(v) >= need])
+    except ValueError as e:
+        raise DataError(path, f"malformed AHRS line: {e}")
+    if a.shape[0] < 2:
+        return None
+    t = a[:, 1] + offset
+    if not np.median(np.abs(t - a[:, 0])) < 1.0:  # AHRS sensor clock not the IMU's: use the app clock
+        t = a[:, 0]
+    xyz = a[:, 2:5]
+    w = np.sqrt(np.clip(1.0 - np.sum(xyz ** 2, axis=1), 0.0, None))
+    q = np.column_stack([w, xyz])
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    order = np.argsort(t, kind="stable")
+    return np.column_stack([t[order], q[order]])

@@ -4,7 +4,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from src.imu.compressed import strip_compression_suffix
 from src.imu.csvfile import detect_csv_preset, read_csv
+from src.imu.ilc import is_ilc_file, read_ilc
 from src.imu.ipin import is_ipin_file, read_ipin
 from src.imu.phyphox import is_phyphox_dir, read_phyphox
 from src.imu.recording import Recording
@@ -12,11 +14,12 @@ from src.utils.errors import DataError
 
 __all__ = ["load_recording", "detect_format", "FORMATS"]
 
-FORMATS = ("auto", "ipin", "phyphox", "csv")
+FORMATS = ("auto", "ipin", "ilc", "phyphox", "csv")
 
 
 def detect_format(path: str | Path) -> str:
-    """``"phyphox"`` for an export folder, ``"ipin"`` for a GetSensorData logfile, ``"csv"`` otherwise.
+    """``"phyphox"`` for an export folder, ``"ipin"`` for a GetSensorData logfile, ``"ilc"`` for an
+    ILC 2.0 path file, ``"csv"`` otherwise. Files may be ``.xz``/``.gz``/``.bz2`` compressed.
 
     Raises :class:`DataError` when the path does not exist or is a folder without phyphox files.
     """
@@ -29,7 +32,9 @@ def detect_format(path: str | Path) -> str:
         raise DataError(p, "folder is not a phyphox export", "Accelerometer.csv (+ Gyroscope.csv, Magnetometer.csv)")
     if is_ipin_file(p):
         return "ipin"
-    if p.suffix.lower() in (".csv", ".txt", ".tsv") or detect_csv_preset(p):
+    if is_ilc_file(p):
+        return "ilc"
+    if strip_compression_suffix(p).suffix.lower() in (".csv", ".txt", ".tsv") or detect_csv_preset(p):
         return "csv"
     raise DataError(p, "cannot detect the recording format", "GetSensorData .txt, phyphox folder or CSV")
 
@@ -41,7 +46,7 @@ def load_recording(path: str | Path, format: str = "auto", **kwargs: Any) -> Rec
     ----------
     path : path
         File or phyphox folder.
-    format : {"auto", "ipin", "phyphox", "csv"}
+    format : {"auto", "ipin", "ilc", "phyphox", "csv"}
         Reader to use; ``auto`` calls :func:`detect_format`.
     **kwargs
         Passed to the reader (``fs``, ``required``, ``allow_gaps``, ``gt_steps``, ``gt_distance``,
@@ -63,6 +68,10 @@ def load_recording(path: str | Path, format: str = "auto", **kwargs: Any) -> Rec
         kwargs.pop("gt_closed_loop", None)
         kwargs.pop("layout", None)
         return read_ipin(path, **kwargs)
+    if fmt == "ilc":
+        kwargs.pop("gt_closed_loop", None)
+        kwargs.pop("layout", None)
+        return read_ilc(path, **kwargs)
     if fmt == "phyphox":
         kwargs.pop("layout", None)
         return read_phyphox(path, **kwargs)

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from src.imu.compressed import COMPRESSED_SUFFIXES, open_text
 from src.imu.recording import Recording
 from src.imu.streams import Stream, build_recording
 from src.utils.errors import DataError
@@ -29,15 +30,23 @@ _UNIT_MAP = {
 }
 
 
+def _find(root: Path, fname: str) -> Path | None:
+    """``root/fname`` or its ``.xz``/``.gz``/``.bz2`` compressed version."""
+    for suf in ("",) + COMPRESSED_SUFFIXES:
+        if (root / (fname + suf)).is_file():
+            return root / (fname + suf)
+    return None
+
+
 def is_phyphox_dir(path: str | Path) -> bool:
-    """True if ``path`` is a folder holding phyphox's Accelerometer.csv."""
+    """True if ``path`` is a folder holding phyphox's Accelerometer.csv (possibly compressed)."""
     p = Path(path)
-    return p.is_dir() and (p / PHYPHOX_FILES["acc"]).is_file()
+    return p.is_dir() and _find(p, PHYPHOX_FILES["acc"]) is not None
 
 
 def _read_csv_3axis(path: Path, sensor: str) -> tuple[Stream, str | None]:
     try:
-        with open(path, "r", encoding="utf-8-sig", errors="replace") as f:
+        with open_text(path, encoding="utf-8-sig") as f:
             first = f.readline()
     except OSError as e:
         raise DataError(path, f"cannot read: {e}")
@@ -54,7 +63,8 @@ def _read_csv_3axis(path: Path, sensor: str) -> tuple[Stream, str | None]:
             key = "g_mag"
         unit = _UNIT_MAP.get(key, u)
     try:
-        data = np.loadtxt(path, delimiter=delim, skiprows=1, usecols=(0, 1, 2, 3), ndmin=2)
+        with open_text(path, encoding="utf-8-sig") as fh:
+            data = np.loadtxt(fh, delimiter=delim, skiprows=1, usecols=(0, 1, 2, 3), ndmin=2)
     except ValueError as e:
         raise DataError(path, f"malformed numeric data: {e}")
     if data.shape[0] < 2:
@@ -87,7 +97,7 @@ def read_phyphox(path: str | Path, *, fs: float = 100.0, required: tuple[str, ..
     streams: dict[str, Stream | None] = {}
     hdr_units: dict[str, str] = {}
     for sensor, fname in PHYPHOX_FILES.items():
-        fp = root / fname
+        fp = _find(root, fname) or root / fname
         if not fp.is_file():
             if sensor in required:
                 raise DataError(fp, f"missing {fname} in the phyphox export")

@@ -9,7 +9,12 @@ file carries. Frames and units are fixed:
 * ``gyr``: (N, 3) angular rate in rad/s, device frame, or ``None``.
 * ``mag``: (N, 3) magnetic flux density in microtesla, device frame, or ``None``.
 * ``gt_points``: (P, 3) rows ``[t, east, north]`` -- time on the same clock as ``t`` and metres
-  in a local east/north frame whose origin is ``origin_wgs84`` (the first surveyed point).
+  in a local east/north frame whose origin is ``origin_wgs84`` (the first surveyed point), or,
+  for ILC 2.0 files, the floor plan's own ``[x, y]`` frame (``meta["gt_frame"] == "floor_plan"``).
+* ``phone_orientation``: (M, 5) rows ``[t, w, x, y, z]`` -- the phone's own orientation estimate
+  (IPIN ``AHRS`` lines, Android ``TYPE_ROTATION_VECTOR``): unit quaternion rotating device-frame
+  vectors into Android's ENU world frame (x east, y magnetic north, z up), at its own irregular
+  times on the clock of ``t``; or ``None``.
 """
 from __future__ import annotations
 
@@ -57,6 +62,8 @@ class Recording:
         True when the walk is known to end where it started (loop-closure error is meaningful).
     meta : dict
         Provenance: reader name, repairs applied, clock mapping, original rates, units.
+    phone_orientation : ndarray (M, 5) or None
+        ``[t, w, x, y, z]`` rows of the phone's own orientation (device -> ENU), see above.
     """
 
     t: np.ndarray
@@ -72,6 +79,7 @@ class Recording:
     origin_wgs84: tuple[float, float] | None = None
     gt_closed_loop: bool = False
     meta: dict[str, Any] = field(default_factory=dict)
+    phone_orientation: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.t = np.ascontiguousarray(self.t, dtype=np.float64)
@@ -82,6 +90,8 @@ class Recording:
             self.mag = np.ascontiguousarray(self.mag, dtype=np.float64)
         if self.gt_points is not None:
             self.gt_points = np.asarray(self.gt_points, dtype=np.float64).reshape(-1, 3)
+        if self.phone_orientation is not None:
+            self.phone_orientation = np.asarray(self.phone_orientation, dtype=np.float64).reshape(-1, 5)
         self.fs = float(self.fs)
         self.validate()
 
@@ -130,7 +140,7 @@ class Recording:
             mag=None if self.mag is None else self.mag[sl],
             name=self.name, source=self.source, gt_points=self.gt_points, gt_steps=self.gt_steps,
             gt_distance=self.gt_distance, origin_wgs84=self.origin_wgs84,
-            gt_closed_loop=self.gt_closed_loop, meta=dict(self.meta),
+            gt_closed_loop=self.gt_closed_loop, meta=dict(self.meta), phone_orientation=self.phone_orientation,
         )
 
     def __repr__(self) -> str:  # compact: never dump arrays
