@@ -3,3 +3,7 @@ import logging as _logging
 
 # faiss' loader logs every CPU-specific build it could not import (harmless) at INFO level
 _logging.getLogger("faiss.loader").setLevel(_logging.WARNING)
+
+from src.utils.resolvers import register as _register_resolvers  # noqa: E402
+
+_register_resolvers()

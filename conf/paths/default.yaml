@@ -1,5 +1,5 @@
 # Where data, logs and caches go. PDR_VPR_ROOT overrides the project root (default: cwd).
-root_dir: ${oc.env:PDR_VPR_ROOT,${hydra:runtime.cwd}}
+root_dir: ${oc.env:PDR_VPR_ROOT,${cwd:}}
 data_dir: ${paths.root_dir}/data
 log_dir: ${paths.root_dir}/logs
 cache_dir: ${paths.root_dir}/.cache
