@@ -17,6 +17,7 @@ datamodule:
   on_error_train: skip          # corrupt training image: skip and count
   on_error_eval: raise          # corrupt evaluation image: fatal
   max_train_queries: null
+  augment: null                 # triplet-image augmentation (src.data.augment.make_train_transform options; null = none)
   seed: ${seed}
   mining:
     pos_thr: 10.0               # training positives within 10 m
@@ -38,6 +39,7 @@ module:
   bn_mode: recalibrate         # BatchNorm on running statistics, re-estimated at each cache refresh (or: train)
   bn_images: 256
   bn_query_frac: 0.5            # share of training queries among the recalibration images (rest: database)
+  aggregator_lr_mult: 1.0       # NetVLAD learning rate = optimizer.lr x this (separate parameter group)
   optimizer:                    # the NetVLAD protocol: SGD lr 1e-4, momentum 0.9, weight decay 1e-3
     _target_: src.training.optim.make_optimizer
     _partial_: true

@@ -49,12 +49,15 @@ class VPRDataModule(L.LightningDataModule):
     mining : keyword arguments of :class:`~src.data.triplets.TripletMiner`.
     on_error_train / on_error_eval : "skip" or "raise" for unreadable images.
     max_train_queries : optional cap on the training queries (debugging).
+    augment : options of :func:`src.data.augment.make_train_transform` for the triplet images
+        (None = no augmentation).
     """
 
     def __init__(self, sources: Mapping[str, PlaceSource], image_size: Sequence[int] | None = (120, 160),
                  batch_size: int = 4, eval_batch_size: int = 32, num_workers: int = 0,
                  mining: Mapping[str, Any] | None = None, on_error_train: str = "skip",
-                 on_error_eval: str = "raise", max_train_queries: int | None = None, seed: int = 0):
+                 on_error_eval: str = "raise", max_train_queries: int | None = None, seed: int = 0,
+                 augment: Mapping[str, Any] | None = None):
         super().__init__()
         self.sources = dict(sources)
         self.image_size = tuple(image_size) if image_size is not None else None
@@ -69,6 +72,10 @@ class VPRDataModule(L.LightningDataModule):
         self._eval_positives: dict[str, list[np.ndarray]] = {}
         self._eval_transform = make_transform(self.image_size, train=False)
         self._train_transform = make_transform(self.image_size, train=True)
+        if augment is not None:  # condition + framing augmentation of the triplet images (src.data.augment)
+            from src.data.augment import make_train_transform
+
+            self._train_transform = make_train_transform(self.image_size, augment)
 
     # ------------------------------------------------------------------ helpers
     def source(self, split: str) -> PlaceSource:
@@ -135,7 +142,7 @@ class ClassificationDataModule(L.LightningDataModule):
 
     def __init__(self, dataset_factory: Callable[..., Dataset], image_size: Sequence[int] = (224, 224),
                  batch_size: int = 64, num_workers: int = 0, random_crop_scale: Sequence[float] | None = (0.35, 1.0),
-                 hflip: bool = True, jitter: float = 0.2):
+                 hflip: bool = True, jitter: float = 0.2, augment: Mapping[str, Any] | None = None):
         super().__init__()
         self.dataset_factory = dataset_factory
         self.image_size = tuple(image_size)
@@ -143,12 +150,18 @@ class ClassificationDataModule(L.LightningDataModule):
         self.num_workers = int(num_workers)
         self.augment = {"random_crop_scale": None if random_crop_scale is None else tuple(random_crop_scale),
                         "hflip": bool(hflip), "jitter": float(jitter)}
+        self.condition_augment = None if augment is None else dict(augment)  # src.data.augment options
         self._datasets: dict[str, Dataset] = {}
 
     def dataset(self, split: str) -> Dataset:
         if split not in self._datasets:
             tf = (make_transform(self.image_size, train=True, **self.augment) if split == "train"
                   else make_transform(self.image_size, train=False))
+            if split == "train" and self.condition_augment is not None:
+                from src.data.augment import make_train_transform
+
+                opts = {"crop_scale": self.augment["random_crop_scale"], "crop_ratio": (0.75, 1.333)}
+                tf = make_train_transform(self.image_size, {**opts, **self.condition_augment})
             self._datasets[split] = self.dataset_factory(split=split, transform=tf)
         return self._datasets[split]
 

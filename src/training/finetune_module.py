@@ -50,13 +50,15 @@ class FinetuneModule(L.LightningModule):
     loader_threads : threads decoding the images of a training step.
     recall_ns : N of the logged Recall@N.
     log_images : log a top-5 retrieval grid and the recall curve to TensorBoard at test time.
+    aggregator_lr_mult : learning rate of the aggregator (NetVLAD) and PCA parameters relative to
+        the backbone's (two optimiser parameter groups; 1 = one learning rate).
     """
 
     def __init__(self, model_cfg: Mapping[str, Any], optimizer: Callable, scheduler: Callable | None = None,
                  margin: float = 0.1, refresh_every: int = 1000, loader_threads: int = 2,
                  recall_ns: Sequence[int] = (1, 5, 10, 20, 25), log_images: bool = True,
                  channels_last: bool = False, scheduler_interval: str = "epoch", bn_mode: str = "recalibrate",
-                 bn_images: int = 256, bn_query_frac: float = 0.5):
+                 bn_images: int = 256, bn_query_frac: float = 0.5, aggregator_lr_mult: float = 1.0):
         super().__init__()
         if bn_mode not in ("recalibrate", "train"):
             raise ValueError(f"bn_mode must be 'recalibrate' or 'train', got {bn_mode!r}")
@@ -295,8 +297,20 @@ class FinetuneModule(L.LightningModule):
 
     # ------------------------------------------------------------------ optimisation
     def configure_optimizers(self):
+        mult = float(self.hparams.get("aggregator_lr_mult", 1.0))
         params = [p for p in self.model.parameters() if p.requires_grad]
-        opt = self.optimizer_factory(params=params)
+        if mult != 1.0:  # two groups: backbone at the base lr, aggregator (+ PCA) at lr * mult
+            head_ids = {id(p) for n, p in self.model.named_parameters() if not n.startswith("backbone.")}
+            body = [p for p in params if id(p) not in head_ids]
+            head = [p for p in params if id(p) in head_ids]
+            opt = self.optimizer_factory(params=body or head)
+            base_lr = opt.param_groups[0]["lr"]
+            if body and head:
+                opt.add_param_group({"params": head, "lr": base_lr * mult})
+            elif not body:
+                opt.param_groups[0]["lr"] = base_lr * mult
+        else:
+            opt = self.optimizer_factory(params=params)
         if self.scheduler_factory is None:
             return opt
         sched = self.scheduler_factory(optimizer=opt)

@@ -110,7 +110,8 @@ def _plan_queries(city: SyntheticCity, split: str, db_xy: np.ndarray) -> list[di
     segs = city.street_segments(split)
     lengths = np.hypot(segs[:, 2] - segs[:, 0], segs[:, 3] - segs[:, 1])
     prob = lengths / lengths.sum()
-    conds = _condition_list(cfg["condition_mix"], n, rng)
+    mix = cfg.get("train_condition_mix") if split == "train" else None
+    conds = _condition_list(mix or cfg["condition_mix"], n, rng)
     lo, hi, lat_max = cfg["query_offset_min"], cfg["query_offset_max"], cfg["query_lateral_max"]
     out: list[dict[str, Any]] = []
     attempts = 0
