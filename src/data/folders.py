@@ -1,0 +1,366 @@
+"""A user's own images: a folder (or one file) of images with optional positions and times.
+
+Positions of an image, in this order of preference:
+
+1. a **CSV beside the images** -- ``name, east, north`` (metres, any metric frame, e.g. UTM) or
+   ``name, lat, lon`` (WGS84 degrees); ``name`` is the path relative to the folder or the bare
+   file name. By default the one ``*.csv`` at the top of the folder is used (several: pass the
+   file explicitly);
+2. an **``@UTM`` file name** ``@east@north@...@.jpg`` (deep-visual-geo-localization-benchmark
+   convention, :func:`src.data.sources.parse_utm_name`);
+3. **EXIF GPS** (``GPSLatitude`` / ``GPSLongitude``, read with Pillow).
+
+Images without any position are kept (retrievable, never scored). Inside, positions are metres
+in a local east/north frame: metric positions are used as given; latitude/longitude are mapped
+with :func:`src.imu.geo.wgs84_to_en` around one origin shared by the database and the queries
+(the database's first geotagged image unless given). A folder that mixes metric and
+latitude/longitude positions, or a query folder in another kind of frame than its database, is an
+error (one line naming the folder).
+
+Times (:func:`exif_datetime`): EXIF ``DateTimeOriginal`` (+ ``SubSecTimeOriginal``; with
+``OffsetTimeOriginal`` the time is converted to UTC, without it the wall-clock time is read as
+if it were UTC) in seconds since the Unix epoch.
+"""
+from __future__ import annotations
+
+import csv
+import datetime as _dt
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from src.utils.errors import DataError
+
+__all__ = ["ImageFolder", "list_images", "read_name_table", "read_positions_csv", "exif_gps", "exif_datetime",
+           "load_folder", "to_local", "IMAGE_SUFFIXES", "POSITIONS_LAYOUT"]
+
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
+POSITIONS_LAYOUT = "CSV header 'name,east,north' or 'name,lat,lon'"
+_NAME_COLS = ("name", "file", "filename", "image", "path")
+_EAST_COLS = ("east", "easting", "x", "utm_east")
+_NORTH_COLS = ("north", "northing", "y", "utm_north")
+_LAT_COLS = ("lat", "latitude")
+_LON_COLS = ("lon", "lng", "long", "longitude")
+
+
+@dataclass
+class ImageFolder:
+    """Images of a folder with their positions (before :func:`to_local`: raw values).
+
+    Attributes
+    ----------
+    root : the folder (for a single file: its parent).
+    paths : absolute image paths, sorted by relative name.
+    names : paths relative to ``root`` (posix).
+    raw : (N, 2) float64 raw position values (east/north or lat/lon), NaN when unknown.
+    kind : per image ``"en"`` (metres), ``"ll"`` (lat/lon degrees) or ``""`` (no position).
+    source : per image where the position came from: ``"csv"``, ``"utm"``, ``"exif"`` or ``""``.
+    xy : (N, 2) local east/north metres after :func:`to_local` (NaN when unknown).
+    csv_path : the positions CSV used, if any.
+    """
+
+    root: Path
+    paths: list[str]
+    names: list[str]
+    raw: np.ndarray
+    kind: list[str]
+    source: list[str]
+    xy: np.ndarray | None = None
+    csv_path: Path | None = None
+    unmatched_csv_rows: int = 0
+    origin_wgs84: tuple[float, float] | None = None
+    notes: list[str] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.paths)
+
+    @property
+    def has_position(self) -> np.ndarray:
+        """(N,) bool: the image has a position."""
+        return np.array([k != "" for k in self.kind], dtype=bool)
+
+    def summary(self, what: str) -> str:
+        """One line: how many images, how many with a position and from where."""
+        n, pos = len(self), int(self.has_position.sum())
+        by = {s: self.source.count(s) for s in ("csv", "utm", "exif") if self.source.count(s)}
+        src = ", ".join(f"{v} from {k}" for k, v in by.items())
+        line = f"{what}: {n} images in {self.root}, {pos} with a position" + (f" ({src})" if src else "")
+        if pos < n:
+            line += f"; {n - pos} without a position (retrievable, not scored)"
+        if self.unmatched_csv_rows:
+            line += f"; {self.unmatched_csv_rows} rows of {self.csv_path} name no image"
+        return line
+
+
+def list_images(folder: str | Path) -> list[Path]:
+    """Image files under ``folder`` (recursively, sorted; hidden files and folders skipped)."""
+    folder = Path(folder)
+    out = []
+    for dirpath, dirnames, filenames in os.walk(folder):
+        dirnames[:] = sorted(d for d in dirnames if not d.startswith("."))
+        for f in filenames:
+            if not f.startswith(".") and Path(f).suffix.lower() in IMAGE_SUFFIXES:
+                out.append(Path(dirpath) / f)
+    return sorted(out, key=lambda p: p.relative_to(folder).as_posix())
+
+
+def read_name_table(path: str | Path, columns: dict[str, Sequence[str]], layout: str) -> dict[str, list]:
+    """Read a CSV with a header into ``{"name": [...], <col>: [float, ...]}``.
+
+    ``columns`` maps output keys to accepted header names (case-insensitive); the first column
+    whose header is a name column gives ``name``. Raises :class:`DataError` (naming the file and
+    the line) for a missing header column or a value that is not a number.
+    """
+    path = Path(path)
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            rows = [r for r in csv.reader(fh) if r and any(c.strip() for c in r)]
+    except OSError as exc:
+        raise DataError(path, f"cannot read ({exc.strerror or exc})") from None
+    if not rows:
+        raise DataError(path, "empty CSV", layout)
+    header = [h.strip().lower() for h in rows[0]]
+
+    def col(names: Sequence[str]) -> int | None:
+        for n in names:
+            if n in header:
+                return header.index(n)
+        return None
+
+    name_i = col(_NAME_COLS)
+    if name_i is None:
+        raise DataError(path, f"no name column in the header {rows[0]}", layout)
+    idx = {}
+    for key, names in columns.items():
+        i = col(names)
+        if i is None:
+            raise DataError(path, f"header {rows[0]} has no '{names[0]}' column", layout)
+        idx[key] = i
+    out: dict[str, list] = {"name": [], **{k: [] for k in columns}}
+    for lineno, r in enumerate(rows[1:], start=2):
+        if len(r) <= max([name_i, *idx.values()]):
+            raise DataError(path, f"line {lineno} has {len(r)} fields, expected {len(header)}", layout)
+        out["name"].append(r[name_i].strip().replace("\\", "/"))
+        for k, i in idx.items():
+            try:
+                v = float(r[i])
+            except ValueError:
+                raise DataError(path, f"line {lineno}: {k} value {r[i]!r} is not a number", layout) from None
+            if not np.isfinite(v):
+                raise DataError(path, f"line {lineno}: {k} value {r[i]!r} is not finite", layout)
+            out[k].append(v)
+    return out
+
+
+def read_positions_csv(path: str | Path) -> tuple[str, dict[str, tuple[float, float]]]:
+    """``("en" | "ll", {name: (a, b)})`` from a ``name,east,north`` or ``name,lat,lon`` CSV."""
+    path = Path(path)
+    with open(path, newline="", encoding="utf-8-sig") as fh:
+        first = next(csv.reader(fh), [])
+    header = [h.strip().lower() for h in first]
+    if any(c in header for c in _LAT_COLS) and any(c in header for c in _LON_COLS):
+        kind, table = "ll", read_name_table(path, {"a": _LAT_COLS, "b": _LON_COLS}, POSITIONS_LAYOUT)
+        for lineno, (la, lo) in enumerate(zip(table["a"], table["b"]), start=2):
+            if not (-90 <= la <= 90 and -180 <= lo <= 180):
+                raise DataError(path, f"line {lineno}: lat/lon ({la}, {lo}) out of range", POSITIONS_LAYOUT)
+    else:
+        kind, table = "en", read_name_table(path, {"a": _EAST_COLS, "b": _NORTH_COLS}, POSITIONS_LAYOUT)
+    pos: dict[str, tuple[float, float]] = {}
+    for n, a, b in zip(table["name"], table["a"], table["b"]):
+        if n in pos:
+            raise DataError(path, f"image {n!r} is listed twice", POSITIONS_LAYOUT)
+        pos[n] = (a, b)
+    return kind, pos
+
+
+def _exif(path: str | Path):
+    from PIL import Image
+
+    try:
+        with Image.open(path) as im:
+            return im.getexif()
+    except Exception:  # noqa: BLE001 - unreadable files fail later, when decoded, with a clear line
+        return None
+
+
+def _ratio(v) -> float:
+    try:
+        return float(v)
+    except (TypeError, ValueError, ZeroDivisionError):
+        num, den = v
+        return float(num) / float(den)
+
+
+def exif_gps(path: str | Path) -> tuple[float, float] | None:
+    """(lat, lon) in degrees from the EXIF GPS block of an image, or None."""
+    exif = _exif(path)
+    if exif is None:
+        return None
+    try:
+        gps = exif.get_ifd(0x8825)
+    except Exception:  # noqa: BLE001
+        return None
+    if not gps or 2 not in gps or 4 not in gps:
+        return None
+    try:
+        lat = sum(_ratio(x) / 60 ** i for i, x in enumerate(gps[2]))
+        lon = sum(_ratio(x) / 60 ** i for i, x in enumerate(gps[4]))
+    except (TypeError, ValueError, ZeroDivisionError):
+        return None
+    if str(gps.get(1, "N")).strip().upper().startswith("S"):
+        lat = -lat
+    if str(gps.get(3, "E")).strip().upper().startswith("W"):
+        lon = -lon
+    if not (np.isfinite(lat) and np.isfinite(lon) and -90 <= lat <= 90 and -180 <= lon <= 180):
+        return None
+    return float(lat), float(lon)
+
+
+def exif_datetime(path: str | Path) -> float | None:
+    """EXIF ``DateTimeOriginal`` (+ sub-seconds, + UTC offset if present) as Unix seconds, or None."""
+    exif = _exif(path)
+    if exif is None:
+        return None
+    try:
+        sub = exif.get_ifd(0x8769)
+    except Exception:  # noqa: BLE001
+        sub = {}
+    text = sub.get(36867) or sub.get(36868) or exif.get(306)
+    if not text:
+        return None
+    try:
+        t = _dt.datetime.strptime(str(text).strip().rstrip("\x00"), "%Y:%m:%d %H:%M:%S")
+    except ValueError:
+        return None
+    frac = str(sub.get(37521, "") or "").strip().rstrip("\x00")
+    off = str(sub.get(36881, "") or "").strip().rstrip("\x00")
+    tz = _dt.timezone.utc
+    if len(off) == 6 and off[0] in "+-" and off[3] == ":":
+        try:
+            sign = 1 if off[0] == "+" else -1
+            tz = _dt.timezone(sign * _dt.timedelta(hours=int(off[1:3]), minutes=int(off[4:6])))
+        except ValueError:
+            pass
+    sec = t.replace(tzinfo=tz).timestamp()
+    if frac.isdigit():
+        sec += int(frac) / 10 ** len(frac)
+    return float(sec)
+
+
+def _find_csv(folder: Path) -> Path | None:
+    cands = sorted(p for p in folder.glob("*.csv") if p.is_file() and not p.name.startswith("."))
+    if len(cands) > 1:
+        raise DataError(folder, f"{len(cands)} CSV files ({', '.join(p.name for p in cands)}); "
+                                "say which one holds the positions", POSITIONS_LAYOUT)
+    return cands[0] if cands else None
+
+
+def load_folder(path: str | Path, csv_path: str | Path | None = None, use_exif: bool = True,
+                what: str = "images") -> ImageFolder:
+    """List the images of a folder (or one image file) and read their raw positions.
+
+    Parameters
+    ----------
+    path : folder (searched recursively) or a single image file.
+    csv_path : positions CSV; default the single ``*.csv`` at the top of the folder (none: no CSV).
+    use_exif : read EXIF GPS for images with neither a CSV row nor an ``@UTM`` name.
+    what : name used in error messages ("database", "queries").
+    """
+    from src.data.sources import parse_utm_name
+
+    p = Path(path).expanduser()
+    if p.is_file():
+        if p.suffix.lower() not in IMAGE_SUFFIXES:
+            raise DataError(p, f"{what}: not an image file", f"one of {', '.join(IMAGE_SUFFIXES)} or a folder")
+        root, files = p.parent.resolve(), [p.resolve()]
+    elif p.is_dir():
+        root = p.resolve()
+        files = list_images(root)
+        if not files:
+            raise DataError(p, f"{what}: no images found", f"a folder of {', '.join(IMAGE_SUFFIXES)} files")
+    else:
+        raise DataError(p, f"{what}: folder or image not found")
+    names = [f.relative_to(root).as_posix() for f in files]
+    n = len(files)
+    raw = np.full((n, 2), np.nan)
+    kind, source = [""] * n, [""] * n
+    csv_file = Path(csv_path).expanduser() if csv_path else (_find_csv(root) if p.is_dir() else None)
+    unmatched = 0
+    if csv_file is not None:
+        if not csv_file.is_file():
+            raise DataError(csv_file, f"{what}: positions CSV not found", POSITIONS_LAYOUT)
+        k, table = read_positions_csv(csv_file)
+        by_base: dict[str, list[int]] = {}
+        for i, nm in enumerate(names):
+            by_base.setdefault(nm.rsplit("/", 1)[-1], []).append(i)
+        index = {nm: i for i, nm in enumerate(names)}
+        for nm, ab in table.items():
+            nm = nm[2:] if nm.startswith("./") else nm
+            i = index.get(nm)
+            if i is None and len(by_base.get(nm, [])) == 1:
+                i = by_base[nm][0]
+            if i is None:
+                unmatched += 1
+                continue
+            raw[i], kind[i], source[i] = ab, k, "csv"
+    for i, f in enumerate(files):
+        if kind[i]:
+            continue
+        if f.name.startswith("@"):
+            try:
+                raw[i], kind[i], source[i] = parse_utm_name(f), "en", "utm"
+                continue
+            except ValueError:
+                pass
+        if use_exif:
+            ll = exif_gps(f)
+            if ll is not None:
+                raw[i], kind[i], source[i] = ll, "ll", "exif"
+    folder = ImageFolder(root, [str(f) for f in files], names, raw, kind, source, csv_path=csv_file,
+                         unmatched_csv_rows=unmatched)
+    kinds = {k for k in kind if k}
+    if len(kinds) > 1:
+        n_ll = kind.count("ll")
+        raise DataError(root, f"{what}: {n_ll} images have latitude/longitude positions and "
+                              f"{kind.count('en')} metric ones (east/north or @UTM names); use one kind")
+    return folder
+
+
+def to_local(database: ImageFolder, queries: ImageFolder | None = None,
+             origin_wgs84: Sequence[float] | None = None) -> tuple[float, float] | None:
+    """Fill ``xy`` (local east/north metres) of the database and the queries in one frame.
+
+    Metric positions are kept as they are; latitude/longitude go through
+    :func:`src.imu.geo.wgs84_to_en` around ``origin_wgs84`` (default: the database's first
+    geotagged image, else the queries' first). Returns the origin used (None for metric frames).
+    """
+    from src.imu.geo import wgs84_to_en
+
+    folders = [f for f in (database, queries) if f is not None]
+    kinds = [next((k for k in f.kind if k), "") for f in folders]
+    db_kind = kinds[0]
+    if queries is not None and db_kind and kinds[1] and kinds[1] != db_kind:
+        names = {"en": "metres (east/north or @UTM)", "ll": "latitude/longitude"}
+        raise DataError(queries.root, f"query positions are {names[kinds[1]]} but the database's are "
+                                      f"{names[db_kind]}; give both in one kind of frame")
+    origin = None
+    if "ll" in kinds:
+        if origin_wgs84 is not None:
+            origin = (float(origin_wgs84[0]), float(origin_wgs84[1]))
+        else:
+            ref = folders[kinds.index("ll")]
+            origin = tuple(float(v) for v in ref.raw[ref.kind.index("ll")])
+    for f in folders:
+        f.xy = np.full((len(f), 2), np.nan)
+        m = f.has_position
+        if not m.any():
+            continue
+        if f.kind[int(np.flatnonzero(m)[0])] == "ll":
+            f.xy[m] = wgs84_to_en(f.raw[m, 0], f.raw[m, 1], origin[0], origin[1])
+        else:
+            f.xy[m] = f.raw[m]
+        f.origin_wgs84 = origin
+    return origin

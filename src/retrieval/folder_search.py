@@ -1,0 +1,245 @@
+"""Retrieval against a user's own folder of (geotagged) database images.
+
+:func:`retrieve_folders` is the logic of ``python -m src.retrieve``: list the database and query
+images (:mod:`src.data.folders`), load or build the database index (:mod:`src.retrieval.index`),
+extract the query descriptors, search the top-k, and write
+
+* ``retrieval.csv`` -- one row per (query, rank): ``query, rank, name, distance, east, north``
+  (+ ``lat, lon`` when the positions came as latitude/longitude, + ``correct`` when the query has
+  a position);
+* ``retrieval.json`` -- the same per query, plus the settings, the index information and Recall@N;
+* ``grids/<query>.png`` -- the query and its top-5, framed green / red (within / beyond
+  ``pos_thr`` of the query) when the query has a position, blue otherwise, grey where the database
+  image has no position.
+
+Recall@N is computed over the queries that have a position (database images without one are
+never correct).
+"""
+from __future__ import annotations
+
+import csv
+import io
+import time
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+import torch
+
+from src.data.folders import ImageFolder, load_folder, to_local
+from src.retrieval.index import CACHE_DIRNAME, DatabaseIndex, load_or_build
+from src.utils.errors import DataError
+from src.utils.io import atomic_path, atomic_write_json, atomic_write_text
+
+__all__ = ["load_model", "open_database", "extract", "search_topk", "retrieve_folders", "query_grid"]
+
+BLUE = (60, 110, 230)
+
+
+def load_model(ckpt_path: str | Path | None, device: str | torch.device = "cpu") -> torch.nn.Module:
+    """The descriptor model of a ``python -m src.train`` checkpoint (eval mode, on ``device``)."""
+    from src.models.place_model import load_place_model
+
+    if ckpt_path in (None, "", "null"):
+        raise DataError(None, "ckpt_path is required: a checkpoint of `python -m src.train` (e.g. "
+                              "logs/train/runs/<run>/checkpoints/last.ckpt; `make demo` writes one)")
+    return load_place_model(Path(str(ckpt_path)).expanduser()).to(torch.device(device)).eval()
+
+
+def device_of(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def extract(model: torch.nn.Module, paths: Sequence[str], image_size: Sequence[int] | None, batch_size: int = 32,
+            device: str | torch.device = "cpu", num_workers: int = 0, on_error: str = "raise",
+            progress: bool = True, desc: str = "descriptors") -> tuple[np.ndarray, np.ndarray]:
+    """(descriptors (n, D) float32, valid (n,) bool) through the evaluation's extraction code."""
+    from src.data.images import make_transform
+    from src.retrieval.evaluation import extract_descriptors
+
+    if len(paths) == 0:
+        return np.zeros((0, 0), np.float32), np.zeros(0, bool)
+    return extract_descriptors(model, list(paths), make_transform(image_size), batch_size=batch_size,
+                               device=device, num_workers=num_workers, on_error=on_error, progress=progress,
+                               desc=desc, return_valid=True)
+
+
+def open_database(model: torch.nn.Module, db: ImageFolder, cache_dir: str | Path | None = None,
+                  image_size: Sequence[int] | None = (120, 160), batch_size: int = 32,
+                  device: str | torch.device = "cpu", num_workers: int = 0, index: str = "exact",
+                  index_params: dict | None = None, rebuild: bool = False, on_error: str = "raise",
+                  progress: bool = True, log: Callable[[str], None] = print) -> DatabaseIndex:
+    """Load or build the cached index of a database folder (see :mod:`src.retrieval.index`)."""
+    cache = Path(cache_dir) if cache_dir else db.root / CACHE_DIRNAME
+    size = None if image_size is None else [int(v) for v in image_size]
+
+    def _extract(paths: list[str]) -> tuple[np.ndarray, np.ndarray]:
+        return extract(model, paths, size, batch_size, device, num_workers, on_error, progress,
+                       desc=f"indexing {len(paths)} database images")
+
+    return load_or_build(model, db.paths, db.names, cache, _extract, {"image_size": size}, kind=index,
+                         index_params=index_params, rebuild=rebuild, log=log)
+
+
+def search_topk(dbi: DatabaseIndex, q_desc: np.ndarray, q_valid: np.ndarray, k: int,
+                device: str | torch.device | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(pred (M, k) int64 database indices, ``-1`` = none; dist (M, k) float32 squared L2)."""
+    m = len(q_valid)
+    pred = np.full((m, k), -1, np.int64)
+    dist = np.full((m, k), np.inf, np.float32)
+    qi = np.flatnonzero(q_valid)
+    if len(qi):
+        dev = torch.device(device) if device is not None else None
+        d, i = dbi.search(q_desc[qi], k, device=dev if dev is not None and dev.type == "cuda" else None)
+        pred[qi, :i.shape[1]], dist[qi, :d.shape[1]] = i, d
+    return pred, dist
+
+
+def query_grid(query_path: str, db_paths: Sequence[str], pred: np.ndarray, correct: np.ndarray | None,
+               has_pos: np.ndarray, k: int = 5, thumb: tuple[int, int] = (96, 128)) -> np.ndarray:
+    """(H, W, 3) uint8 RGB row: the query (light frame) then its top-``k``, framed green/red when
+    the query position is known, blue when it is not, grey for a database image without position."""
+    from src.retrieval.visualize import GREEN, GREY, RED, _framed, _thumb
+
+    border, gap = 4, 4
+    th, tw = thumb
+    cells = [_framed(_thumb(query_path, thumb), (200, 200, 200), border)]
+    for j in range(min(k, len(pred))):
+        i = int(pred[j])
+        if i < 0:
+            cells.append(_framed(_thumb(None, thumb), GREY, border))
+            continue
+        if not has_pos[i]:
+            color = GREY
+        elif correct is None:
+            color = BLUE
+        else:
+            color = GREEN if correct[j] else RED
+        cells.append(_framed(_thumb(db_paths[i], thumb), color, border))
+    h = th + 2 * border
+    spacer = np.full((h, gap, 3), 255, np.uint8)
+    row = [cells[0], np.full((h, 3 * gap, 3), 255, np.uint8)]
+    for c in cells[1:]:
+        row += [c, spacer]
+    return np.concatenate(row[:-1] if len(cells) > 1 else row, axis=1)
+
+
+def _safe_name(name: str) -> str:
+    return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name.replace("/", "__"))
+
+
+def _write_png(path: Path, rgb: np.ndarray) -> None:
+    import cv2
+
+    with atomic_path(path) as tmp:
+        if not cv2.imwrite(str(tmp), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
+            raise DataError(path, "cannot write the image")
+
+
+def _fmt(v: float) -> str:
+    return "" if not np.isfinite(v) else f"{v:.6g}"
+
+
+def retrieve_folders(model: torch.nn.Module, database: str | Path, queries: str | Path, k: int = 25,
+                     output_dir: str | Path = "retrieval", image_size: Sequence[int] | None = (120, 160),
+                     batch_size: int = 32, device: str | torch.device = "cpu", num_workers: int = 0,
+                     cache_dir: str | Path | None = None, index: str = "exact", index_params: dict | None = None,
+                     rebuild: bool = False, database_csv: str | Path | None = None,
+                     queries_csv: str | Path | None = None, origin_wgs84: Sequence[float] | None = None,
+                     pos_thr: float = 25.0, recall_ns: Sequence[int] = (1, 5, 10, 20, 25), grids: bool = True,
+                     grid_k: int = 5, max_grids: int = 100, on_error: str = "raise", progress: bool = True,
+                     log: Callable[[str], None] = print) -> dict[str, Any]:
+    """Top-``k`` database images of every query; writes CSV, JSON and grids to ``output_dir``.
+
+    Returns the report (``results`` per query, ``recall`` or None, ``index`` info, ``timings_s``
+    and the output paths); ``predictions`` / ``distances`` hold the (M, k) arrays.
+    """
+    from src.retrieval.ground_truth import correct_by_distance
+    from src.retrieval.recall import recall_from_correct
+
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    db = load_folder(database, database_csv, what="database")
+    qf = load_folder(queries, queries_csv, what="queries")
+    origin = to_local(db, qf, origin_wgs84)
+    log(db.summary("database"))
+    log(qf.summary("queries"))
+    timings["list_s"] = round(time.perf_counter() - t0, 3)
+    t1 = time.perf_counter()
+    dbi = open_database(model, db, cache_dir, image_size, batch_size, device, num_workers, index, index_params,
+                        rebuild, on_error, progress, log)
+    timings["index_s"] = round(time.perf_counter() - t1, 3)
+    t2 = time.perf_counter()
+    size = None if image_size is None else [int(v) for v in image_size]
+    q_desc, q_valid = extract(model, qf.paths, size, batch_size, device, num_workers, on_error, progress,
+                              desc="queries")
+    if dbi.valid.any() and q_valid.any() and q_desc.shape[1] != dbi.descriptors.shape[1]:
+        raise DataError(dbi.path, f"cached descriptors are {dbi.descriptors.shape[1]}-D, the model gives "
+                                  f"{q_desc.shape[1]}-D; delete the cache or pass rebuild=true")
+    timings["queries_s"] = round(time.perf_counter() - t2, 3)
+    t3 = time.perf_counter()
+    k = int(k)
+    pred, dist = search_topk(dbi, q_desc, q_valid, k, device)
+    timings["search_s"] = round(time.perf_counter() - t3, 3)
+    q_has, db_has = qf.has_position, db.has_position
+    correct = correct_by_distance(pred, db.xy, qf.xy, pos_thr)
+    recall = None
+    scored = np.flatnonzero(q_has & q_valid)
+    if len(scored) and db_has.any():
+        ns = [n for n in recall_ns if n <= k] or [k]
+        recall = recall_from_correct(correct[scored], ns)
+    latlon = None
+    if origin is not None:
+        import pymap3d
+
+        lat, lon, _ = pymap3d.enu2geodetic(db.xy[:, 0], db.xy[:, 1], 0.0, origin[0], origin[1], 0.0)
+        latlon = np.column_stack([np.atleast_1d(lat), np.atleast_1d(lon)])
+    out = Path(output_dir)
+    results = []
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["query", "rank", "name", "distance", "east", "north"] + (["lat", "lon"] if latlon is not None else [])
+               + ["correct"])
+    for qi, qname in enumerate(qf.names):
+        top = []
+        for r in range(k):
+            i = int(pred[qi, r])
+            if i < 0:
+                break
+            xy = db.xy[i]
+            item = {"rank": r + 1, "name": db.names[i], "distance": float(dist[qi, r]),
+                    "position": None if not db_has[i] else [float(xy[0]), float(xy[1])],
+                    "correct": bool(correct[qi, r]) if q_has[qi] and db_has[i] else None}
+            if latlon is not None and db_has[i]:
+                item["lat_lon"] = [float(latlon[i, 0]), float(latlon[i, 1])]
+            top.append(item)
+            row = [qname, r + 1, db.names[i], f"{dist[qi, r]:.6g}", _fmt(xy[0]), _fmt(xy[1])]
+            if latlon is not None:
+                row += [_fmt(latlon[i, 0]), _fmt(latlon[i, 1])]
+            row.append("" if item["correct"] is None else int(item["correct"]))
+            w.writerow(row)
+        qpos = None if not q_has[qi] else [float(qf.xy[qi, 0]), float(qf.xy[qi, 1])]
+        results.append({"query": qname, "position": qpos, "readable": bool(q_valid[qi]), "top": top})
+    atomic_write_text(out / "retrieval.csv", buf.getvalue())
+    report: dict[str, Any] = {
+        "database": str(db.root), "queries": str(qf.root), "k": k, "image_size": size,
+        "num_db": len(db), "num_db_with_position": int(db_has.sum()), "num_queries": len(qf),
+        "num_queries_with_position": int(q_has.sum()), "pos_thr_m": float(pos_thr), "origin_wgs84": origin,
+        "frame": "local east/north metres" + (" around origin_wgs84" if origin else " (as given)"),
+        "index": {**dbi.info, "kind": dbi.kind}, "recall": recall, "results": results,
+    }
+    if grids:
+        t4 = time.perf_counter()
+        gdir = out / "grids"
+        for qi in range(min(len(qf), int(max_grids))):
+            img = query_grid(qf.paths[qi], db.paths, pred[qi], correct[qi] if q_has[qi] else None, db_has, grid_k)
+            _write_png(gdir / f"{_safe_name(qf.names[qi].rsplit('.', 1)[0])}.png", img)
+        timings["grids_s"] = round(time.perf_counter() - t4, 3)
+        report["grids"] = str(gdir)
+    report["timings_s"] = timings
+    report["csv"], report["json"] = str(out / "retrieval.csv"), str(out / "retrieval.json")
+    atomic_write_json(out / "retrieval.json", report)
+    report["predictions"], report["distances"], report["db_folder"], report["query_folder"] = pred, dist, db, qf
+    return report

@@ -1,0 +1,248 @@
+"""Build once, query many: database descriptors and search index cached next to the database.
+
+One cache file per (model, image size, index kind) holds the descriptors of every database image,
+their content hashes (SHA-1 of the file bytes), the file sizes / modification times that let a
+later call skip re-hashing unchanged files, and (for faiss IVF/HNSW) the serialised index. It is
+one ``.npz`` written to a temporary name and renamed, so an interrupted build never leaves a
+half-written cache behind.
+
+On a later call (:func:`load_or_build`):
+
+* the same model (SHA-1 of its state dict), image size, index settings and image contents: the
+  cache is loaded, nothing is extracted;
+* images added, removed or changed (content hash): only the new / changed images are extracted,
+  the descriptors of the others are reused, and the index is rebuilt and saved;
+* another model or image size: another cache file (the old one stays for that model).
+
+Location: ``<database>/.pdr_vpr_index/`` by default (hidden, so the image listing skips it) or
+``cache_dir``.
+"""
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+import torch
+
+from src.utils.errors import DataError
+from src.utils.io import atomic_path
+
+__all__ = ["DatabaseIndex", "load_or_build", "model_fingerprint", "content_hashes", "INDEX_KINDS",
+           "CACHE_DIRNAME", "CACHE_VERSION"]
+
+INDEX_KINDS = ("exact", "ivf", "hnsw", "auto")
+CACHE_DIRNAME = ".pdr_vpr_index"
+CACHE_VERSION = 1
+
+
+def model_fingerprint(model: torch.nn.Module) -> str:
+    """SHA-1 (16 hex) of a model's state dict (names, dtypes, shapes and values)."""
+    h = hashlib.sha1()
+    for name, t in sorted(model.state_dict().items()):
+        t = t.detach().cpu().contiguous()
+        h.update(f"{name}|{t.dtype}|{tuple(t.shape)}".encode())
+        h.update(t.numpy().tobytes() if t.dtype != torch.bfloat16 else t.float().numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
+def _file_sha1(path: str) -> str:
+    h = hashlib.sha1()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def content_hashes(paths: Sequence[str], previous: dict[str, tuple[int, int, str]] | None = None
+                   ) -> tuple[list[str], list[tuple[int, int]], int]:
+    """SHA-1 of each file; a file whose (size, mtime_ns) equal ``previous[path][:2]`` reuses its
+    stored hash. Returns (hashes, stats, number of files actually read)."""
+    previous = previous or {}
+    hashes, stats, n_read = [], [], 0
+    for p in paths:
+        try:
+            st = Path(p).stat()
+        except OSError:
+            raise DataError(p, "database image disappeared while indexing") from None
+        stat = (int(st.st_size), int(st.st_mtime_ns))
+        old = previous.get(p)
+        if old is not None and (old[0], old[1]) == stat:
+            hashes.append(old[2])
+        else:
+            hashes.append(_file_sha1(p))
+            n_read += 1
+        stats.append(stat)
+    return hashes, stats, n_read
+
+
+@dataclass
+class DatabaseIndex:
+    """Descriptors of a database and a search index over the valid ones.
+
+    ``search(q, k)`` returns ``(dist_sq (M, k), idx (M, k))`` with ``idx`` into the database
+    order (``-1`` = no hit).
+    """
+
+    descriptors: np.ndarray      #: (N, D) float32 (NaN rows: unreadable images with on_error=skip)
+    valid: np.ndarray            #: (N,) bool
+    kind: str                    #: "exact" | "ivf" | "hnsw"
+    path: Path                   #: cache file
+    info: dict[str, Any] = field(default_factory=dict)   #: reused, extracted, hashed, timings
+    _index: Any = None
+
+    def search(self, q: np.ndarray, k: int, device: str | torch.device | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
+        from src.retrieval.search import exact_topk
+
+        q = np.ascontiguousarray(np.asarray(q, dtype=np.float32))
+        ids = np.flatnonzero(self.valid)
+        k = int(min(k, len(ids)))
+        m = len(q)
+        if k == 0 or m == 0:
+            return np.full((m, max(k, 0)), np.inf, np.float32), np.full((m, max(k, 0)), -1, np.int64)
+        if self._index is None:
+            d, i = exact_topk(q, self.descriptors[ids], k, device=device)
+        else:
+            d, i = self._index.search(q, k)
+            d = np.where(i >= 0, d, np.inf).astype(np.float32)
+        out = np.where(i >= 0, ids[np.clip(i, 0, None)], -1)
+        return d, out
+
+
+def _build_search(desc: np.ndarray, kind: str, params: dict) -> tuple[str, Any]:
+    from src.retrieval.search import build_index
+
+    if kind == "auto":
+        kind = "exact" if desc.size <= int(params.get("exact_limit", 2_000_000_000)) else "ivf"
+    if kind == "exact" or len(desc) == 0:
+        return "exact", None
+    idx = build_index(desc, kind=kind, **{k: v for k, v in params.items() if k != "exact_limit"})
+    return kind, idx
+
+
+def _serialise(kind: str, index: Any) -> np.ndarray:
+    if index is None:
+        return np.zeros(0, np.uint8)
+    import faiss
+
+    return np.asarray(faiss.serialize_index(index.index), dtype=np.uint8)
+
+
+def _deserialise(kind: str, blob: np.ndarray) -> Any:
+    if kind == "exact" or blob.size == 0:
+        return None
+    import faiss
+
+    from src.retrieval.search import FaissIndex
+
+    return FaissIndex(faiss.deserialize_index(np.ascontiguousarray(blob)), kind)
+
+
+def _read_cache(path: Path) -> dict[str, Any] | None:
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            if meta.get("version") != CACHE_VERSION:
+                return None
+            return {"meta": meta, "descriptors": z["descriptors"], "valid": z["valid"],
+                    "index": z["index"]}
+    except Exception:  # noqa: BLE001 - a corrupt or foreign cache is rebuilt, never trusted
+        return None
+
+
+def load_or_build(model: torch.nn.Module, paths: Sequence[str], names: Sequence[str], cache_dir: str | Path,
+                  extract: Callable[[list[str]], tuple[np.ndarray, np.ndarray]], settings: dict[str, Any],
+                  kind: str = "exact", index_params: dict[str, Any] | None = None, rebuild: bool = False,
+                  log: Callable[[str], None] = print) -> DatabaseIndex:
+    """Load the database index from ``cache_dir`` or (re)build it.
+
+    Parameters
+    ----------
+    model : descriptor model (its state dict is fingerprinted).
+    paths, names : absolute paths and names (relative to the database folder) of the images, in
+        database order.
+    cache_dir : folder of the cache files.
+    extract : ``paths -> (descriptors (n, D) float32, valid (n,) bool)`` for the images to (re)compute.
+    settings : everything else that changes descriptors (image size, ...): part of the cache key.
+    kind : ``"exact"`` (default), ``"ivf"``, ``"hnsw"`` or ``"auto"`` (exact up to 2e9 floats).
+    index_params : keyword arguments of :func:`src.retrieval.search.build_index`.
+    rebuild : ignore the cache.
+    """
+    if kind not in INDEX_KINDS:
+        raise DataError(None, f"index={kind!r} is not one of {INDEX_KINDS}")
+    params = dict(index_params or {})
+    t0 = time.perf_counter()
+    fp = model_fingerprint(model)
+    key = {"model": fp, "settings": settings, "kind": kind, "params": params}
+    digest = hashlib.sha1(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:12]
+    cache_dir = Path(cache_dir)
+    path = cache_dir / f"index_{fp}_{digest}.npz"
+    old = None if rebuild else _read_cache(path)
+    prev = {}
+    if old is not None and old["meta"].get("key") == key:
+        m = old["meta"]
+        prev = {p: (s[0], s[1], h) for p, s, h in zip(m["paths"], m["stats"], m["hashes"])}
+    else:
+        old = None
+    hashes, stats, n_hashed = content_hashes(list(paths), prev)
+    info: dict[str, Any] = {"cache": str(path), "model": fp, "hashed": n_hashed, "num_db": len(paths)}
+    if old is not None and old["meta"]["hashes"] == hashes and old["meta"]["names"] == list(names):
+        kind_used = old["meta"]["kind"]
+        index = _deserialise(kind_used, old["index"])
+        info.update(reused=True, extracted=0, load_s=round(time.perf_counter() - t0, 3))
+        if old["meta"]["stats"] != [list(s) for s in stats]:  # touched, same bytes: refresh the stats only
+            _write(path, old["descriptors"], old["valid"], old["index"], {**old["meta"], "paths": list(paths),
+                                                                         "stats": [list(s) for s in stats]})
+        log(f"index: reused {path} ({len(paths)} images, model {fp})")
+        return DatabaseIndex(old["descriptors"], old["valid"].astype(bool), kind_used, path, info, index)
+    # which descriptors can be reused (same content hash, same model/settings)
+    reuse: dict[str, int] = {}
+    if old is not None:
+        for j, h in enumerate(old["meta"]["hashes"]):
+            if old["valid"][j]:
+                reuse.setdefault(h, j)
+    todo = [i for i, h in enumerate(hashes) if h not in reuse]
+    t1 = time.perf_counter()
+    new_desc, new_valid = extract([paths[i] for i in todo]) if todo else (np.zeros((0, 0), np.float32),
+                                                                          np.zeros(0, bool))
+    extract_s = time.perf_counter() - t1
+    dim = new_desc.shape[1] if len(todo) and new_desc.size else (old["descriptors"].shape[1] if old is not None else 0)
+    desc = np.full((len(paths), dim), np.nan, np.float32)
+    valid = np.zeros(len(paths), bool)
+    for i, h in enumerate(hashes):
+        if h in reuse:
+            desc[i], valid[i] = old["descriptors"][reuse[h]], True
+    if todo:
+        desc[todo] = new_desc
+        valid[todo] = new_valid
+    t2 = time.perf_counter()
+    kind_used, index = _build_search(desc[valid], kind, params)
+    build_s = time.perf_counter() - t2
+    meta = {"version": CACHE_VERSION, "key": key, "kind": kind_used, "names": list(names), "paths": list(paths),
+            "hashes": hashes, "stats": [list(s) for s in stats], "created": time.strftime("%Y-%m-%dT%H:%M:%S")}
+    _write(path, desc, valid, _serialise(kind_used, index), meta)
+    info.update(reused=False, extracted=len(todo), reused_descriptors=len(paths) - len(todo),
+                extract_s=round(extract_s, 3), index_build_s=round(build_s, 3),
+                total_s=round(time.perf_counter() - t0, 3))
+    what = "built" if old is None else f"updated ({len(todo)} new or changed images)"
+    log(f"index: {what} {path} ({len(paths)} images, {kind_used}, model {fp})")
+    return DatabaseIndex(desc, valid, kind_used, path, info, index)
+
+
+def _write(path: Path, desc: np.ndarray, valid: np.ndarray, index_blob: np.ndarray, meta: dict) -> None:
+    buf = io.BytesIO()
+    np.savez(buf, descriptors=desc, valid=valid, index=index_blob, meta=np.array(json.dumps(meta)))
+    try:
+        with atomic_path(path) as tmp:
+            tmp.write_bytes(buf.getvalue())
+    except OSError as exc:
+        raise DataError(path.parent, f"cannot write the index cache ({exc.strerror or exc}); "
+                                     "set cache_dir= to a writable folder") from None

@@ -1,0 +1,54 @@
+"""``python -m src.retrieve database=FOLDER queries=FOLDER_OR_FILE ckpt_path=CKPT [k=25]``.
+
+Top-k database images for each query image of a user's own folders. Database positions come from a
+CSV beside the images, ``@UTM`` file names or EXIF GPS (:mod:`src.data.folders`); descriptors and
+the search index are cached next to the database and reused (:mod:`src.retrieval.index`). Writes
+``retrieval.csv``, ``retrieval.json`` and ``grids/`` (see :mod:`src.retrieval.folder_search`);
+prints Recall@N when the queries have positions. ``ckpt_path`` is required (one clear line if not).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from src.utils.runtime import cli_errors, require_values
+
+
+def retrieve(cfg: DictConfig) -> dict:
+    from src.retrieval.folder_search import device_of, load_model, retrieve_folders
+
+    require_values(cfg)
+    device = device_of(str(cfg.device))
+    model = load_model(cfg.get("ckpt_path"), device)
+    out = Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir))
+    plain = OmegaConf.to_container(cfg, resolve=True)
+    rep = retrieve_folders(
+        model, str(cfg.database), str(cfg.queries), k=int(cfg.k), output_dir=out,
+        image_size=plain.get("image_size"), batch_size=int(cfg.batch_size), device=device,
+        num_workers=int(cfg.num_workers), cache_dir=cfg.get("cache_dir"), index=str(cfg.index),
+        index_params=plain.get("index_params") or {}, rebuild=bool(cfg.rebuild),
+        database_csv=cfg.get("database_csv"), queries_csv=cfg.get("queries_csv"),
+        origin_wgs84=plain.get("origin_wgs84"), pos_thr=float(cfg.pos_thr), recall_ns=list(cfg.recall_ns),
+        grids=bool(cfg.grids), grid_k=int(cfg.grid_k), max_grids=int(cfg.max_grids), on_error=str(cfg.on_error),
+        progress=bool(cfg.progress))
+    t = rep["timings_s"]
+    how = "reused" if rep["index"]["reused"] else f"built ({rep['index']['extracted']} images extracted)"
+    print(f"index {how} in {t['index_s']:.2f} s; {rep['num_queries']} queries in {t['queries_s']:.2f} s, "
+          f"search {t['search_s']:.3f} s")
+    if rep["recall"] is not None:
+        print(f"Recall@N ({rep['num_queries_with_position']} queries with a position, {cfg.pos_thr:g} m): "
+              + "  ".join(f"{n} {v:.1f}" for n, v in rep["recall"].items()))
+    print(f"csv: {rep['csv']}\njson: {rep['json']}" + (f"\ngrids: {rep['grids']}" if "grids" in rep else ""))
+    return rep
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="retrieve")
+@cli_errors
+def main(cfg: DictConfig) -> None:
+    retrieve(cfg)
+
+
+if __name__ == "__main__":
+    main()
