@@ -1,4 +1,9 @@
-"""``python -m src.pdr recording=PATH [format=auto|ipin|phyphox|csv] [output=out.json]``.
+"""``python -m src.pdr recording=PATH [format=auto|ipin|ilc|phyphox|csv] [output=out.json]``.
+
+``recording=FOLDER`` (a folder that is not a phyphox export) runs every recording in it and writes
+one table (``pdr_folder.md``/``.json``: steps, distance, p50/p75/max error per file and the mean)
+and one error CDF (``pdr_folder_cdf.png``) for PDR, MDR-PDR and the phone's own orientation
+(:mod:`src.pdr.folder`), into the folder of ``output`` (default: the Hydra run directory).
 
 Runs MDR-PDR on one recording, writes the JSON report atomically (steps, distance, per-step
 t/x/y/heading/length, ground-truth errors where the recording has them: per point, mean, 75th
@@ -16,7 +21,17 @@ import hydra
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+from src.imu.phyphox import is_phyphox_dir
+from src.utils.errors import DataError
 from src.utils.runtime import cli_errors, require_values
+
+
+def _number(key: str, value: Any, kind: type) -> Any:
+    """``int``/``float`` of a command-line value, or a one-line DataError naming the key."""
+    try:
+        return kind(value)
+    except (TypeError, ValueError):
+        raise DataError(None, f"{key}={value!r} is not a{'n integer' if kind is int else ' number'}") from None
 
 
 def run(cfg: DictConfig) -> dict[str, Any]:
@@ -34,15 +49,29 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     if units:
         kw["units"] = {str(k): str(v) for k, v in units.items()}
     if cfg.get("gt_steps") is not None:
-        kw["gt_steps"] = int(cfg.gt_steps)
+        kw["gt_steps"] = _number("gt_steps", cfg.gt_steps, int)
     if cfg.get("gt_distance") is not None:
-        kw["gt_distance"] = float(cfg.gt_distance)
+        kw["gt_distance"] = _number("gt_distance", cfg.gt_distance, float)
     if cfg.get("closed_loop"):
         kw["gt_closed_loop"] = True
     if cfg.get("csv_layout"):
         kw["layout"] = str(cfg.csv_layout)
+    try:
+        pdr_cfg = instantiate(cfg.pdr, _convert_="all")
+    except Exception as e:  # ValueError from PDRConfig.validate, wrapped by hydra's instantiate
+        raise DataError(None, f"invalid pdr.* setting: {str(e).splitlines()[-1]}") from None
+    path = Path(str(cfg.recording))
+    if path.is_dir() and not is_phyphox_dir(path):
+        from src.pdr.folder import run_folder
+
+        out_dir = Path(str(cfg.output)).parent if cfg.get("output") else Path(str(cfg.paths.output_dir))
+        rep = run_folder(path, pdr_cfg, out_dir, plot=bool(cfg.plot), **kw)
+        print(rep["table"], end="")
+        print(f"table: {rep['markdown']}")
+        if "plot" in rep:
+            print(f"plot: {rep['plot']}")
+        return rep
     rec = load_recording(str(cfg.recording), format=str(cfg.format), **kw)
-    pdr_cfg = instantiate(cfg.pdr, _convert_="all")
     res = run_pdr(rec, pdr_cfg)
     out = Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir)) / "pdr.json"
     rep = write_outputs(rec, res, out, plot=bool(cfg.plot))
@@ -57,7 +86,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
 @cli_errors
 def main(cfg: DictConfig) -> float:
     rep = run(cfg)
-    return float(rep["distance_m"])
+    return float(rep.get("distance_m", 0.0))
 
 
 if __name__ == "__main__":

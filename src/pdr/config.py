@@ -15,6 +15,9 @@ __all__ = ["PDRConfig", "DEFAULT_WEINBERG_K", "MDRReference"]
 #: which is used as the held-out check. Literature values for this form are 0.41-0.55.
 DEFAULT_WEINBERG_K = 0.45
 
+#: Tests of the magnetic-offset heading filter, combinable in ``mdr_mode`` (e.g. ``"qsf+magdip"``).
+MDR_STRATEGIES = ("qsf", "xio", "magdip")
+
 
 @dataclass(frozen=True)
 class MDRReference:
@@ -147,6 +150,17 @@ class PDRConfig:
     mdr_ref_t0: float | None = None
     mdr_ref_search_s: float = 60.0
     mdr_static_gyr: float = 0.25
+    mdr_qsf_deg: float = 5.0
+    mdr_qsf_window_s: float = 0.5
+    mdr_xio_deg: float = 10.0
+    mdr_recover_s: float = 0.0
+    mdr_ref_tau_s: float = 0.0
+    mdr_offset_tau_s: float = 2.0
+    mdr_rate_tau_s: float = 0.0
+    mdr_max_rate_dps: float = 1.0
+    # gyro bias while (nearly) static
+    gyro_bias_tau_s: float = 0.0
+    gyro_static_rad_s: float = 0.1
     # heading
     heading_mode: str = "auto"
     declination_deg: float = 0.0
@@ -177,7 +191,15 @@ class PDRConfig:
         for name in ("step_window_s", "peak_threshold", "min_step_interval_s", "max_stride_s", "weinberg_k",
                      "beta", "mdr_window_s", "mdr_t_m", "mdr_t_i_deg", "mdr_ref_window_s", "mag_tau_s"):
             pos(name)
-        choices = {"vertical": ("auto", "attitude", "magnitude"), "mdr_mode": ("band", "paper"),
+        self.mdr_strategies()
+        for name in ("mdr_qsf_deg", "mdr_qsf_window_s", "mdr_xio_deg", "mdr_offset_tau_s"):
+            pos(name)
+        for name in ("mdr_recover_s", "mdr_ref_tau_s", "mdr_rate_tau_s", "mdr_max_rate_dps", "gyro_bias_tau_s",
+                     "gyro_static_rad_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
+                raise ValueError(f"PDRConfig.{name} must be >= 0 (0 = off), got {v!r}")
+        choices = {"vertical": ("auto", "attitude", "magnitude"),
                    "mdr_ref": ("static", "window", "given"),
                    "heading_mode": ("auto", "absolute", "initial", "gt_segment"),
                    "start": ("auto", "recording", "gt")}
@@ -188,6 +210,17 @@ class PDRConfig:
             raise ValueError("PDRConfig.mdr_ref='given' needs mdr_m_ref and mdr_i_ref_deg")
         if len(self.forward_axis) != 3 or not np.linalg.norm(self.forward_axis) > 0:
             raise ValueError(f"PDRConfig.forward_axis must be a non-zero 3-vector, got {self.forward_axis}")
+
+    def mdr_strategies(self) -> tuple[str, ...]:
+        """The offset-filter tests named by ``mdr_mode`` (empty for ``band``/``paper``)."""
+        if self.mdr_mode in ("band", "paper"):
+            return ()
+        toks = tuple(t.strip() for t in str(self.mdr_mode).split("+"))
+        bad = [t for t in toks if t not in MDR_STRATEGIES]
+        if bad or not toks:
+            raise ValueError(f"PDRConfig.mdr_mode must be 'band', 'paper' or a '+'-joined set of "
+                             f"{MDR_STRATEGIES}, got {self.mdr_mode!r}")
+        return toks
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict (for JSON output)."""

@@ -187,6 +187,23 @@ class PDRCore:
         prm[K.P_RMAG] = self.mag_heading_variance()
         prm[K.P_NOHEAD_VAR] = math.pi ** 2
         prm[K.P_HOLD] = int(round(cfg.mdr_hold_s * self.fs))
+        tokens = cfg.mdr_strategies()
+        if tokens:
+            prm[K.P_ARCH] = 1.0
+            prm[K.P_QSF] = math.radians(cfg.mdr_qsf_deg) if "qsf" in tokens else 0.0
+            prm[K.P_XIO] = math.radians(cfg.mdr_xio_deg) if "xio" in tokens else 0.0
+            prm[K.P_MAGDIP] = 1.0 if "magdip" in tokens else 0.0
+            prm[K.P_RECOVER] = round(cfg.mdr_recover_s * self.fs) if cfg.mdr_recover_s else 0.0
+            prm[K.P_KREF] = min(1.0, dt / cfg.mdr_ref_tau_s) if cfg.mdr_ref_tau_s else 0.0
+            prm[K.P_KOFF] = min(1.0, dt / cfg.mdr_offset_tau_s)
+            # second-order loop: the offset's drift rate (gyro yaw bias) with time constant mdr_rate_tau_s
+            prm[K.P_KRATE] = (dt / cfg.mdr_rate_tau_s ** 2) if cfg.mdr_rate_tau_s else 0.0
+            prm[K.P_MAXRATE] = math.radians(cfg.mdr_max_rate_dps)
+            prm[K.P_TM] = cfg.mdr_t_m
+            prm[K.P_TI] = math.radians(cfg.mdr_t_i_deg)
+        prm[K.P_KBIAS] = min(1.0, dt / cfg.gyro_bias_tau_s) if cfg.gyro_bias_tau_s else 0.0
+        prm[K.P_GSTATIC] = cfg.gyro_static_rad_s
+        prm[K.P_W_QSF] = max(1, int(round(cfg.mdr_qsf_window_s * self.fs)))
         self.prm = prm
         self.vertical = vert
         q0 = ecompass_quaternion(np.asarray(acc0, float), None if (mag0 is None or not self.has_mag) else mag0)
@@ -194,7 +211,8 @@ class PDRCore:
             p_ee0 = math.radians(cfg.align_heading_std_deg) ** 2
         else:
             p_ee0 = prm[K.P_RMAG]
-        self.state = K.new_state(prm, q0, (p_ee0, 0.0, cfg.gyro_bias_std ** 2))
+        self.state = K.new_state(prm, q0, (p_ee0, 0.0, cfg.gyro_bias_std ** 2),
+                                 (0.0, 0.0) if ref is None else (ref.m_ref, ref.i_ref))
         self.t_time = int(prm[K.P_TTIME])
         self.latency = int((prm[K.P_N] - 1) // 2) + self.t_time  # samples from peak to emission
         self._empty3 = np.zeros((0, 3))
@@ -222,7 +240,7 @@ class PDRCore:
         s = [np.empty(cap, dtype=np.int64)] + [np.empty(cap) for _ in range(4)]
         S = self.state
         ns = K.pdr_process(acc, g, m, self.prm, S["st"], S["si"], S["ring_a"], S["ring_v"], S["ring_m"],
-                           S["ring_i"], S["hist_f"], S["hist_v"], S["hist_psi"], S["hist_p"], out["q"],
+                           S["ring_i"], S["ring_z"], S["hist_f"], S["hist_v"], S["hist_psi"], S["hist_p"], out["q"],
                            out["alpha"], out["disturbed"], out["psi_raw"], out["var"], out["mdr_m"], out["mdr_i"],
                            *s)
         return out, StepArrays(*(a[:ns].copy() for a in s))

@@ -53,15 +53,16 @@ from src.pdr.madgwick import madgwick_update
 # ---- parameter vector layout (float64) -------------------------------------------------------
 P_DT, P_BETA, P_BETA_INIT, P_NINIT, P_N, P_TPEAK, P_TTIME, P_MAXSTRIDE, P_K, P_USEMDR, P_MODE, P_W, \
     P_MREF, P_IREF, P_TM, P_TI, P_FX, P_FY, P_FZ, P_HASGYR, P_HASMAG, P_VERT, P_HAVG, P_QG, P_QB, P_KMAG, \
-    P_RMAG, P_NOHEAD_VAR, P_HOLD = range(29)
-N_PARAMS = 29
+    P_RMAG, P_NOHEAD_VAR, P_HOLD, P_ARCH, P_QSF, P_XIO, P_MAGDIP, P_RECOVER, P_KREF, P_KOFF, P_W_QSF, P_KRATE, P_MAXRATE, P_KBIAS, P_GSTATIC = range(41)
+N_PARAMS = 41
 
 # ---- float state layout -----------------------------------------------------------------------
-S_Q0, S_Q1, S_Q2, S_Q3, S_PEE, S_PEB, S_PBB, S_SUMA, S_SUMV, S_SUMM, S_SUMI, S_CANDVAL = range(12)
-N_FSTATE = 12
+S_Q0, S_Q1, S_Q2, S_Q3, S_PEE, S_PEB, S_PBB, S_SUMA, S_SUMV, S_SUMM, S_SUMI, S_CANDVAL, S_DOFF, S_MREF, \
+    S_IREF, S_DRATE, S_BX, S_BY, S_BZ = range(19)
+N_FSTATE = 19
 # ---- int state layout -------------------------------------------------------------------------
-I_K, I_CAND, I_LAST, I_NSTEPS, I_OKRUN = range(5)
-N_ISTATE = 5
+I_K, I_CAND, I_LAST, I_NSTEPS, I_OKRUN, I_BADRUN = range(6)
+N_ISTATE = 6
 
 RESUM_EVERY = 4096  # running window sums are recomputed from the ring buffers this often
 
@@ -108,7 +109,7 @@ def _confirm(j, prm, si, hist_f, hist_v, hist_psi, hist_p, H, out_idx, out_d, ou
 
 
 @nb.njit(cache=True)
-def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, hist_f, hist_v, hist_psi,
+def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring_z, hist_f, hist_v, hist_psi,
                 hist_p, o_q, o_alpha, o_dist, o_psi, o_var, o_mm, o_mi, s_idx, s_d, s_len, s_psi,
                 s_var):  # pragma: no cover - numba
     """Process one chunk of samples; returns the number of steps confirmed in this chunk.
@@ -131,6 +132,18 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, hist
     fx, fy, fz = prm[P_FX], prm[P_FY], prm[P_FZ]
     kmag = prm[P_KMAG]
     one_k2 = (1.0 - kmag) * (1.0 - kmag)
+    offset_arch = prm[P_ARCH] > 0.0
+    thr_qsf = prm[P_QSF]
+    thr_xio = prm[P_XIO]
+    magdip = prm[P_MAGDIP] > 0.0
+    n_recover = prm[P_RECOVER]
+    kref = prm[P_KREF]
+    koff = prm[P_KOFF]
+    krate = prm[P_KRATE]
+    maxrate = prm[P_MAXRATE]
+    kbias = prm[P_KBIAS]
+    gstatic2 = prm[P_GSTATIC] * prm[P_GSTATIC]
+    WQ = ring_z.shape[0]
     q = st[0:4]
     n_out = 0
     for c in range(n):
@@ -138,6 +151,16 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, hist
         ax, ay, az = acc[c, 0], acc[c, 1], acc[c, 2]
         if has_gyr:
             gx, gy, gz = gyr[c, 0], gyr[c, 1], gyr[c, 2]
+            if kbias > 0.0:
+                # gyro bias: slow mean of the rate while the phone barely turns (standing still)
+                ex, ey, ez = gx - st[S_BX], gy - st[S_BY], gz - st[S_BZ]
+                if ex * ex + ey * ey + ez * ez < gstatic2:
+                    st[S_BX] += kbias * ex
+                    st[S_BY] += kbias * ey
+                    st[S_BZ] += kbias * ez
+                gx -= st[S_BX]
+                gy -= st[S_BY]
+                gz -= st[S_BZ]
         else:
             gx, gy, gz = 0.0, 0.0, 0.0
         # ---------------- 1. MDR detector (before the update) ----------------
@@ -179,16 +202,70 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, hist
                 st[S_SUMI] = sii
             mm = st[S_SUMM] / cnt
             mi = st[S_SUMI] / cnt
-            if paper:
-                ok = mm < prm[P_TM] and mi < prm[P_TI]
+            if offset_arch:
+                # magnetic yaw offset z = -(direction of the horizontal field in the gyro/acc frame)
+                hn = (1.0 - 2.0 * (qy * qy + qz * qz)) * mx + 2.0 * (qx * qy - qw * qz) * my + 2.0 * (qx * qz + qw * qy) * mz
+                hw = 2.0 * (qx * qy + qw * qz) * mx + (1.0 - 2.0 * (qx * qx + qz * qz)) * my + 2.0 * (qy * qz - qw * qx) * mz
+                zk = -math.atan2(hw, hn)
+                zslot = k % WQ
+                z_old = ring_z[zslot] if k >= WQ else zk
+                ring_z[zslot] = zk
+                if k < prm[P_NINIT]:
+                    # start-up: follow the magnetometer (e-compass), reference = current field
+                    st[S_DOFF] = zk
+                    ok = True
+                else:
+                    ok = True
+                    if magdip:
+                        ok = abs(mm - st[S_MREF]) < prm[P_TM] and abs(mi - st[S_IREF]) < prm[P_TI]
+                    if ok and thr_qsf > 0.0:
+                        dz = zk - z_old
+                        dz = math.atan2(math.sin(dz), math.cos(dz))
+                        ok = abs(dz) < thr_qsf
+                    if ok and thr_xio > 0.0:
+                        e = zk - st[S_DOFF]
+                        e = math.atan2(math.sin(e), math.cos(e))
+                        ok = abs(e) < thr_xio
+                if ok:
+                    si[I_OKRUN] += 1
+                    si[I_BADRUN] = 0
+                else:
+                    si[I_OKRUN] = 0
+                    si[I_BADRUN] += 1
+                disturbed = 0.0 if ok else 1.0
+                alpha = 1.0 if ((ok and si[I_OKRUN] > prm[P_HOLD]) or not use_mdr) else 0.0
+                if use_mdr and n_recover > 0.0 and si[I_BADRUN] > n_recover:
+                    # recovery trigger (x-io Fusion): rejected for too long -> trust the field again
+                    st[S_DOFF] = zk
+                    si[I_BADRUN] = 0
+                    alpha = 1.0
+                d = st[S_DOFF] + st[S_DRATE] * dt  # the offset drifts with the estimated gyro yaw bias
+                if alpha > 0.0 and k >= prm[P_NINIT]:
+                    e = zk - d
+                    e = math.atan2(math.sin(e), math.cos(e))
+                    d = d + koff * e
+                    r = st[S_DRATE] + krate * e
+                    if r > maxrate:
+                        r = maxrate
+                    elif r < -maxrate:
+                        r = -maxrate
+                    st[S_DRATE] = r
+                st[S_DOFF] = math.atan2(math.sin(d), math.cos(d))
+                if kref > 0.0 and ok:
+                    # adaptive reference: follows the field slowly while it is trusted
+                    st[S_MREF] += kref * (mm - st[S_MREF])
+                    st[S_IREF] += kref * (mi - st[S_IREF])
             else:
-                ok = abs(mm - prm[P_MREF]) < prm[P_TM] and abs(mi - prm[P_IREF]) < prm[P_TI]
-            if ok:
-                si[I_OKRUN] += 1
-            else:
-                si[I_OKRUN] = 0
-            disturbed = 0.0 if ok else 1.0
-            alpha = 1.0 if ((ok and si[I_OKRUN] > prm[P_HOLD]) or not use_mdr) else 0.0
+                if paper:
+                    ok = mm < prm[P_TM] and mi < prm[P_TI]
+                else:
+                    ok = abs(mm - prm[P_MREF]) < prm[P_TM] and abs(mi - prm[P_IREF]) < prm[P_TI]
+                if ok:
+                    si[I_OKRUN] += 1
+                else:
+                    si[I_OKRUN] = 0
+                disturbed = 0.0 if ok else 1.0
+                alpha = 1.0 if ((ok and si[I_OKRUN] > prm[P_HOLD]) or not use_mdr) else 0.0
             o_mm[c] = mm
             o_mi[c] = mi
         else:
@@ -196,12 +273,21 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, hist
             o_mi[c] = 0.0
         # ---------------- 2. orientation ----------------
         beta = prm[P_BETA_INIT] if k < prm[P_NINIT] else prm[P_BETA]
-        madgwick_update(q, gx, gy, gz, ax, ay, az, mx, my, mz, alpha, beta, dt)
+        if offset_arch:
+            madgwick_update(q, gx, gy, gz, ax, ay, az, 0.0, 0.0, 0.0, 0.0, beta, dt)
+        else:
+            madgwick_update(q, gx, gy, gz, ax, ay, az, mx, my, mz, alpha, beta, dt)
         qw, qx, qy, qz = q[0], q[1], q[2], q[3]
         # ---------------- 3. heading and vertical force ----------------
         vn = (1.0 - 2.0 * (qy * qy + qz * qz)) * fx + 2.0 * (qx * qy - qw * qz) * fy + 2.0 * (qx * qz + qw * qy) * fz
         vw = 2.0 * (qx * qy + qw * qz) * fx + (1.0 - 2.0 * (qx * qx + qz * qz)) * fy + 2.0 * (qy * qz - qw * qx) * fz
         psi = math.atan2(vn, -vw)
+        if offset_arch:
+            psi = psi + st[S_DOFF]
+            if psi > math.pi:
+                psi -= 2.0 * math.pi
+            elif psi <= -math.pi:
+                psi += 2.0 * math.pi
         anorm = math.sqrt(ax * ax + ay * ay + az * az)
         if vert_mag:
             vz = anorm
@@ -225,10 +311,19 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, hist
         else:
             var = prm[P_NOHEAD_VAR]
         # ---------------- per-sample outputs and history ----------------
-        o_q[c, 0] = qw
-        o_q[c, 1] = qx
-        o_q[c, 2] = qy
-        o_q[c, 3] = qz
+        if offset_arch:
+            # rotate the gyro/acc frame about "up" by the magnetic offset: q_out = q_z(d) (x) q
+            hc = math.cos(0.5 * st[S_DOFF])
+            hs = math.sin(0.5 * st[S_DOFF])
+            o_q[c, 0] = hc * qw - hs * qz
+            o_q[c, 1] = hc * qx - hs * qy
+            o_q[c, 2] = hc * qy + hs * qx
+            o_q[c, 3] = hc * qz + hs * qw
+        else:
+            o_q[c, 0] = qw
+            o_q[c, 1] = qx
+            o_q[c, 2] = qy
+            o_q[c, 3] = qz
         o_alpha[c] = alpha
         o_dist[c] = disturbed
         o_psi[c] = psi
@@ -328,19 +423,23 @@ def history_size(n_window: int, t_time: int, max_stride: int) -> int:
     return size
 
 
-def new_state(prm: np.ndarray, q0: np.ndarray, p0: tuple[float, float, float]) -> dict[str, np.ndarray]:
+def new_state(prm: np.ndarray, q0: np.ndarray, p0: tuple[float, float, float],
+              ref: tuple[float, float] = (0.0, 0.0)) -> dict[str, np.ndarray]:
     """Fresh state arrays for :func:`pdr_process` (all float64 except ``si``)."""
     N = int(prm[P_N])
     W = int(prm[P_W])
+    WQ = max(1, int(prm[P_W_QSF]))
     H = history_size(N, int(prm[P_TTIME]), int(prm[P_MAXSTRIDE]))
     st = np.zeros(N_FSTATE)
     st[0:4] = q0
     st[S_PEE], st[S_PEB], st[S_PBB] = p0
+    st[S_MREF], st[S_IREF] = ref
     si = np.zeros(N_ISTATE, dtype=np.int64)
     si[I_CAND] = -1
     si[I_LAST] = -1
     return {
         "st": st, "si": si,
         "ring_a": np.zeros(N), "ring_v": np.zeros(N), "ring_m": np.zeros(W), "ring_i": np.zeros(W),
+        "ring_z": np.zeros(WQ),
         "hist_f": np.zeros(H), "hist_v": np.zeros(H), "hist_psi": np.zeros(H), "hist_p": np.zeros(H),
     }

@@ -1,0 +1,185 @@
+"""Leave-one-ROUTE-out cross-validation of the PDR parameters.
+
+    python -m src.pdr.crossval [--folder ../shared/data/imu/ipin2023/more] [--grid mdr] [--out cv.json]
+
+Several IPIN 2023 logs walk the same route twice (``..._TrainingTrial27_repetition01`` and
+``..._repetition02``): two repetitions of one route are nearly the same walk, so tuning on one and
+scoring on the other would leak. The unit of the split is therefore the *route*, parsed from the
+file name (:func:`route_of`: ``TrialNN`` for IPIN; ``<site>_<floor>`` for ILC 2.0 path files, whose
+walks on one floor may share corridors); every repetition of the left-out route is scored with the
+parameters chosen on the other routes (:func:`loro_splits`).
+
+Selection rule: the candidate (a set of :class:`PDRConfig` overrides from :data:`GRIDS`) with the
+lowest mean 75th-percentile error at the ground-truth points over the training logs, ties broken
+by the order of the grid. The score is the competition metric: p75 of the horizontal error at the
+POSI points, absolute heading (magnetometer + declination), start at the first POSI point, no
+ground truth used after it.
+
+:func:`choose_on_all` runs the same selection on ALL the given logs: that is how the defaults in
+``conf/pdr/default.yaml`` were chosen (on the fifteen logs of ``ipin2023/more/``; the reported
+figures for those logs are the cross-validated ones, the other recordings are held out entirely).
+"""
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from src.imu.recording import Recording
+from src.pdr.config import PDRConfig
+from src.pdr.evaluate import evaluate_pdr
+from src.pdr.pipeline import run_pdr
+from src.utils.errors import DataError
+
+__all__ = ["route_of", "loro_splits", "GRIDS", "score_matrix", "crossvalidate", "choose_on_all", "CVResult",
+           "IPIN_DECLINATION_DEG"]
+
+#: Magnetic declination at the IPIN 2023 venue (Nuremberg, 2023), degrees east (NOAA WMM: +3.5).
+IPIN_DECLINATION_DEG = 3.5
+
+_TRIAL = re.compile(r"Trial(\d+)", re.IGNORECASE)
+_ILC = re.compile(r"^(site\d+_[A-Z]\d+)_", re.IGNORECASE)
+
+
+def route_of(name: str) -> str:
+    """Route id of a recording name: ``"T27"`` for ``IPIN2023_T3_TrainingTrial27_repetition02``,
+    ``"site2_F4"`` for ``site2_F4_5dd3b10f44333f00067aa751``, else the name itself."""
+    base = Path(name).name
+    m = _TRIAL.search(base)
+    if m:
+        return f"T{int(m.group(1)):02d}"
+    m = _ILC.match(base)
+    if m:
+        return m.group(1)
+    return base.split(".")[0]
+
+
+def loro_splits(names: Sequence[str]) -> list[tuple[str, list[int], list[int]]]:
+    """``[(route, train indices, test indices)]``: one fold per route, all its repetitions held out."""
+    routes = [route_of(n) for n in names]
+    out = []
+    for r in dict.fromkeys(routes):
+        test = [i for i, x in enumerate(routes) if x == r]
+        train = [i for i, x in enumerate(routes) if x != r]
+        out.append((r, train, test))
+    return out
+
+
+def _grid_mdr() -> list[dict[str, Any]]:
+    g: list[dict[str, Any]] = [{"mdr_mode": "band"}, {"mdr_mode": "paper"}]
+    for tm in (5.0, 10.0):
+        for hold in (0.0, 2.0):
+            g.append({"mdr_mode": "band", "mdr_t_m": tm, "mdr_hold_s": hold})
+    for mode in ("qsf", "magdip", "qsf+magdip", "xio", "xio+magdip"):
+        for tau in (2.0, 5.0):
+            for rate in (0.0, 30.0):
+                for rec in (0.0, 10.0):
+                    g.append({"mdr_mode": mode, "mdr_offset_tau_s": tau, "mdr_rate_tau_s": rate,
+                              "mdr_recover_s": rec})
+    for ref_tau in (10.0, 60.0):
+        for tm in (5.0, 10.0):
+            g.append({"mdr_mode": "magdip", "mdr_t_m": tm, "mdr_ref_tau_s": ref_tau, "mdr_offset_tau_s": 5.0,
+                      "mdr_rate_tau_s": 30.0, "mdr_recover_s": 10.0})
+    return g
+
+
+#: Candidate override sets per grid name.
+GRIDS: dict[str, list[dict[str, Any]]] = {"mdr": _grid_mdr(), "none": [{}]}
+
+
+def score_matrix(recs: Sequence[Recording], candidates: Sequence[dict[str, Any]], base: PDRConfig,
+                 verbose: bool = False) -> np.ndarray:
+    """``p75[c, i]``: 75th-percentile error of candidate ``c`` on recording ``i`` (m)."""
+    out = np.full((len(candidates), len(recs)), np.nan)
+    for c, ov in enumerate(candidates):
+        cfg = replace(base, **ov)
+        for i, r in enumerate(recs):
+            out[c, i] = evaluate_pdr(run_pdr(r, cfg), r)["p75_error_m"]
+        if verbose:
+            print(f"  candidate {c + 1}/{len(candidates)} {ov}: mean p75 {np.mean(out[c]):.2f} m", file=sys.stderr)
+    return out
+
+
+@dataclass
+class CVResult:
+    """Per-log cross-validated scores and the candidate each fold chose."""
+
+    names: list[str]
+    routes: list[str]
+    p75: np.ndarray                 # (n,) cross-validated p75 per log
+    chosen: list[dict[str, Any]]    # (n,) overrides chosen on the other routes
+    matrix: np.ndarray              # (n_candidates, n)
+
+    @property
+    def mean(self) -> float:
+        return float(np.mean(self.p75))
+
+
+def crossvalidate(matrix: np.ndarray, names: Sequence[str], candidates: Sequence[dict[str, Any]]) -> CVResult:
+    """Leave-one-route-out selection on a precomputed :func:`score_matrix`."""
+    p75 = np.full(len(names), np.nan)
+    chosen: list[dict[str, Any]] = [{} for _ in names]
+    for _, train, test in loro_splits(names):
+        c = int(np.argmin(np.mean(matrix[:, train], axis=1)))
+        for i in test:
+            p75[i] = matrix[c, i]
+            chosen[i] = dict(candidates[c])
+    return CVResult(list(names), [route_of(n) for n in names], p75, chosen, matrix)
+
+
+def choose_on_all(matrix: np.ndarray, candidates: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The candidate the same rule picks on all logs (how the shipped defaults were chosen)."""
+    return dict(candidates[int(np.argmin(np.mean(matrix, axis=1)))])
+
+
+def _load_folder(folder: Path) -> list[Recording]:
+    from src.pdr.folder import recordings_in
+
+    return [rec for _, rec in recordings_in(folder)]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m src.pdr.crossval", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--folder", default="../shared/data/imu/ipin2023/more")
+    ap.add_argument("--grid", default="mdr", choices=sorted(GRIDS))
+    ap.add_argument("--declination", type=float, default=IPIN_DECLINATION_DEG)
+    ap.add_argument("--limit", type=int, default=0, help="use only the first N candidates (quick runs)")
+    ap.add_argument("--out", default=None, help="JSON with the per-log table")
+    a = ap.parse_args(argv)
+    try:
+        recs = _load_folder(Path(a.folder))
+        names = [r.name for r in recs]
+        base = PDRConfig(heading_mode="absolute", declination_deg=a.declination)
+        cands = GRIDS[a.grid][: a.limit or None]
+        m = score_matrix(recs, cands, base)
+        nomdr = score_matrix(recs, [{"use_mdr": False}], base)[0]
+        default = score_matrix(recs, [{}], base)[0]
+        cv = crossvalidate(m, names, cands)
+    except DataError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"| log | route | no MDR p75 (m) | default p75 (m) | LORO MDR p75 (m) | chosen on the other routes |")
+    print("|---|---|---:|---:|---:|---|")
+    for i, n in enumerate(names):
+        print(f"| {n} | {cv.routes[i]} | {nomdr[i]:.2f} | {default[i]:.2f} | {cv.p75[i]:.2f} | {cv.chosen[i]} |")
+    print(f"| **mean** | | {np.mean(nomdr):.2f} | {np.mean(default):.2f} | {cv.mean:.2f} | |")
+    best = choose_on_all(m, cands)
+    print(f"\nchosen on all {len(names)} logs (-> conf/pdr/default.yaml): {best}")
+    print(f"LORO MDR / no-MDR mean p75 = {cv.mean / np.mean(nomdr):.2f}; worst log vs no MDR "
+          f"{np.max(cv.p75 - nomdr):+.2f} m")
+    if a.out:
+        from src.utils.io import atomic_write_json
+
+        atomic_write_json(a.out, {"names": names, "routes": cv.routes, "loro_p75": cv.p75.tolist(),
+                                  "no_mdr_p75": nomdr.tolist(), "default_p75": default.tolist(),
+                                  "chosen": cv.chosen, "chosen_on_all": best, "candidates": cands})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,155 @@
+"""Folder mode: every recording in a folder -> one table and one error CDF (``python -m src.pdr recording=DIR``).
+
+Methods compared on each recording (same steps and step lengths, only the heading differs between
+the first and the last):
+
+* ``PDR`` -- the configured PDR with ``use_mdr=False`` (magnetometer always trusted);
+* ``MDR-PDR`` -- the configured PDR as given (``pdr=...`` / ``pdr.<field>=...``);
+* ``phone`` -- the phone's own orientation (IPIN ``AHRS`` lines, ILC ``TYPE_ROTATION_VECTOR``), see
+  :mod:`src.pdr.phone`; skipped for recordings without one.
+
+Heading alignment: the configured ``heading_mode`` (``absolute`` = magnetometer + declination,
+which assumes the ground-truth frame points north). For recordings whose ground truth is in a
+floor plan's own frame (ILC 2.0: ``meta["gt_frame"] == "floor_plan"``), whose axes need not point
+north, the table also reports ``gt_segment`` (heading rotated onto the first waypoint segment).
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+
+from src.imu.compressed import COMPRESSED_SUFFIXES
+from src.imu.recording import Recording
+from src.pdr.config import PDRConfig
+from src.pdr.evaluate import evaluate_pdr
+from src.pdr.phone import run_phone_pdr
+from src.pdr.pipeline import run_pdr
+from src.utils.errors import DataError
+from src.utils.io import atomic_write_json, atomic_write_text, atomic_write_with
+
+__all__ = ["recording_paths", "recordings_in", "run_folder", "METHODS"]
+
+METHODS = ("PDR", "MDR-PDR", "phone")
+_EXT = (".txt", ".csv", ".tsv")
+
+
+def recording_paths(folder: str | Path) -> list[Path]:
+    """Recording files (``.txt``/``.csv``, plain or compressed) and phyphox sub-folders, sorted by name."""
+    from src.imu.phyphox import is_phyphox_dir
+
+    root = Path(folder)
+    if not root.is_dir():
+        raise DataError(root, "not a folder")
+    out = []
+    for p in sorted(root.iterdir()):
+        if p.is_dir() and is_phyphox_dir(p):
+            out.append(p)
+            continue
+        if not p.is_file():
+            continue
+        name = p.name.lower()
+        for suf in COMPRESSED_SUFFIXES:
+            if name.endswith(suf):
+                name = name[: -len(suf)]
+        if name.endswith(_EXT):
+            out.append(p)
+    if not out:
+        raise DataError(root, "no recordings in the folder", "GetSensorData/ILC .txt[.xz], CSV files or phyphox folders")
+    return out
+
+
+def recordings_in(folder: str | Path, **load_kw: Any) -> Iterator[tuple[Path, Recording]]:
+    """Load every recording of :func:`recording_paths` (auto-detected format)."""
+    from src.imu.loader import load_recording
+
+    for p in recording_paths(folder):
+        yield p, load_recording(p, **load_kw)
+
+
+def _row(rec: Recording, res, method: str, mode: str) -> dict[str, Any]:
+    ev = evaluate_pdr(res, rec)
+    return {"file": rec.name, "method": method, "heading_mode": res.heading_mode, "steps": res.n_steps,
+            "distance_m": res.distance, "p50_m": float(np.median(ev["point_errors_m"])) if "point_errors_m" in ev else None,
+            "p75_m": ev.get("p75_error_m"), "max_m": ev.get("max_error_m"), "errors_m": ev.get("point_errors_m", []),
+            "magnetometer_used": float(np.mean(res.alpha)) if res.alpha.size else None}
+
+
+def run_folder(folder: str | Path, cfg: PDRConfig, out_dir: str | Path, plot: bool = True,
+               **load_kw: Any) -> dict[str, Any]:
+    """Run the three methods on every recording of ``folder``; write ``pdr_folder.{json,md}`` and the CDF."""
+    rows: list[dict[str, Any]] = []
+    for _, rec in recordings_in(folder, **load_kw):
+        modes = [cfg.heading_mode]
+        if rec.meta.get("gt_frame") == "floor_plan" and "gt_segment" not in modes:
+            modes.append("gt_segment")
+        for mode in modes:
+            c = replace(cfg, heading_mode=mode)
+            rows.append(_row(rec, run_pdr(rec, replace(c, use_mdr=False)), "PDR", mode))
+            rows.append(_row(rec, run_pdr(rec, c), "MDR-PDR", mode))
+            if rec.phone_orientation is not None:
+                rows.append(_row(rec, run_phone_pdr(rec, c), "phone", mode))
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    summary = _summary(rows)
+    table = _markdown(rows, summary)
+    atomic_write_text(out_dir / "pdr_folder.md", table)
+    atomic_write_json(out_dir / "pdr_folder.json", {"folder": str(folder), "config": cfg.to_dict(), "rows": rows,
+                                                    "mean": summary})
+    rep: dict[str, Any] = {"rows": rows, "mean": summary, "table": table, "markdown": str(out_dir / "pdr_folder.md"),
+                           "json": str(out_dir / "pdr_folder.json")}
+    if plot:
+        rep["plot"] = str(_plot_cdf(rows, out_dir / "pdr_folder_cdf.png"))
+    return rep
+
+
+def _summary(rows: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
+    out: dict[str, dict[str, float]] = {}
+    for key in dict.fromkeys((r["method"], r["heading_mode"]) for r in rows):
+        sel = [r for r in rows if (r["method"], r["heading_mode"]) == key and r["p75_m"] is not None]
+        if not sel:
+            continue
+        out[f"{key[0]} [{key[1]}]"] = {k: float(np.mean([r[k] for r in sel])) for k in ("steps", "distance_m", "p50_m",
+                                                                                      "p75_m", "max_m")}
+        out[f"{key[0]} [{key[1]}]"]["files"] = len(sel)
+    return out
+
+
+def _fmt(v: Any) -> str:
+    return "-" if v is None else (f"{v:.2f}" if isinstance(v, float) else str(v))
+
+
+def _markdown(rows: list[dict[str, Any]], summary: dict[str, dict[str, float]]) -> str:
+    lines = ["| file | method | heading | steps | distance (m) | p50 (m) | p75 (m) | max (m) |",
+             "|---|---|---|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        lines.append(f"| {r['file']} | {r['method']} | {r['heading_mode']} | {r['steps']} | {_fmt(r['distance_m'])} | "
+                     f"{_fmt(r['p50_m'])} | {_fmt(r['p75_m'])} | {_fmt(r['max_m'])} |")
+    for k, s in summary.items():
+        lines.append(f"| **mean over {int(s['files'])} files** | {k} | | {s['steps']:.1f} | {s['distance_m']:.2f} | "
+                     f"{s['p50_m']:.2f} | {s['p75_m']:.2f} | {s['max_m']:.2f} |")
+    return "\n".join(lines) + "\n"
+
+
+def _plot_cdf(rows: list[dict[str, Any]], path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    for key in dict.fromkeys((r["method"], r["heading_mode"]) for r in rows):
+        e = np.sort(np.concatenate([r["errors_m"] for r in rows if (r["method"], r["heading_mode"]) == key] or [[]]))
+        if e.size:
+            ax.step(e, np.arange(1, e.size + 1) / e.size, where="post", label=f"{key[0]} [{key[1]}] p75 "
+                                                                             f"{np.percentile(e, 75):.2f} m")
+    ax.set_xlabel("horizontal error at the ground-truth points (m)")
+    ax.set_ylabel("fraction of points")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    atomic_write_with(path, lambda p: fig.savefig(p, dpi=110))
+    plt.close(fig)
+    return path
