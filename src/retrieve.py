@@ -34,7 +34,9 @@ def retrieve(cfg: DictConfig) -> dict:
         grids=bool(cfg.grids), grid_k=int(cfg.grid_k), max_grids=int(cfg.max_grids), on_error=str(cfg.on_error),
         progress=bool(cfg.progress))
     t = rep["timings_s"]
-    how = "reused" if rep["index"]["reused"] else f"built ({rep['index']['extracted']} images extracted)"
+    ix = rep["index"]
+    how = "reused" if ix["reused"] else ("updated" if ix.get("reused_descriptors") else "built") + \
+        f" ({ix['extracted']} images extracted)"
     print(f"index {how} in {t['index_s']:.2f} s; {rep['num_queries']} queries in {t['queries_s']:.2f} s, "
           f"search {t['search_s']:.3f} s")
     if rep["recall"] is not None:

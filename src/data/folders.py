@@ -162,14 +162,16 @@ def read_positions_csv(path: str | Path) -> tuple[str, dict[str, tuple[float, fl
         first = next(csv.reader(fh), [])
     header = [h.strip().lower() for h in first]
     if any(c in header for c in _LAT_COLS) and any(c in header for c in _LON_COLS):
-        kind, table = "ll", read_name_table(path, {"a": _LAT_COLS, "b": _LON_COLS}, POSITIONS_LAYOUT)
-        for lineno, (la, lo) in enumerate(zip(table["a"], table["b"]), start=2):
+        kind, table = "ll", read_name_table(path, {"lat": _LAT_COLS, "lon": _LON_COLS}, POSITIONS_LAYOUT)
+        a, b = table["lat"], table["lon"]
+        for lineno, (la, lo) in enumerate(zip(a, b), start=2):
             if not (-90 <= la <= 90 and -180 <= lo <= 180):
                 raise DataError(path, f"line {lineno}: lat/lon ({la}, {lo}) out of range", POSITIONS_LAYOUT)
     else:
-        kind, table = "en", read_name_table(path, {"a": _EAST_COLS, "b": _NORTH_COLS}, POSITIONS_LAYOUT)
+        kind, table = "en", read_name_table(path, {"east": _EAST_COLS, "north": _NORTH_COLS}, POSITIONS_LAYOUT)
+        a, b = table["east"], table["north"]
     pos: dict[str, tuple[float, float]] = {}
-    for n, a, b in zip(table["name"], table["a"], table["b"]):
+    for n, a, b in zip(table["name"], a, b):
         if n in pos:
             raise DataError(path, f"image {n!r} is listed twice", POSITIONS_LAYOUT)
         pos[n] = (a, b)

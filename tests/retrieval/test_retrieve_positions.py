@@ -103,7 +103,7 @@ def test_bad_inputs_name_the_file(tmp_path):
     d = tmp_path / "db"
     _img(d / "a.jpg")
     (d / "p.csv").write_text("name,east,north\na.jpg,12,abc\n")
-    with pytest.raises(DataError, match=r"p\.csv: line 2: b value 'abc' is not a number"):
+    with pytest.raises(DataError, match=r"p\.csv: line 2: north value 'abc' is not a number"):
         load_folder(d)
     (d / "p.csv").write_text("name,foo\na.jpg,1\n")
     with pytest.raises(DataError, match=r"p\.csv: header .* has no 'east' column"):
