@@ -1,22 +1,47 @@
 # @package _global_
-# Semi-real fusion ablation: `python -m src.fusion recording=PATH [p=0.7 seeds=20 output=DIR]`
-# Real IMU walk (PDR with and without MDR) + simulated VPR candidate lists at every other
-# ground-truth point, scored at the held-out points (75th-percentile error, mean ± std over seeds).
+# `python -m src.localize` -- localisation end to end, three modes:
+#   (default)                       simulated walk through the city's test district: IMU -> MDR-PDR,
+#                                   beacon frames -> VPR (vpr=model|oracle|simulated) -> fusion; the
+#                                   paper's ablation over `walks` seeds (src.localization.ablation)
+#   recording=IMU photos=DIR database=DIR   a real walk with photos (src.localization.recorded)
+#   recording=IMU                   the semi-real ablation on a recording with ground-truth points:
+#                                   real IMU + simulated candidate lists (src.fusion.ablation; also
+#                                   `python -m src.fusion recording=...`)
 defaults:
   - _self_
   - paths: default
   - hydra: default
   - fusion: default
+  - pdr: default
+  - walk: default
+  - vpr: model
 
 task_name: localize
-recording: ???            # IMU recording with ground-truth points, e.g. ../shared/data/imu/ipin2023
+# ---- simulated walk (default mode)
+ckpt_path: null           # vpr=model: checkpoint of the place model (any backbone)
+walks: 3                  # walk seeds walk.seed .. walk.seed + walks - 1 (mean ± std over them)
+data:                     # the synthetic city whose test split is the database
+  root: ${paths.data_dir}/synthetic/${.preset}_seed${.seed}
+  preset: small           # used only to generate the city when root has none
+  seed: 0
+  overrides: {}
+methods:                  # fused methods: name -> overrides of the composed fusion config
+  PDR-VPR (top1): {mode: top1}
+  PDR-VPR (voted): {mode: voted}
+  PDR-VPR (GES): {mode: ges}
+tensorboard: true
+# ---- real walk with photos (Q's src.localization.recorded)
+photos: null
+database: null
+# ---- semi-real ablation: real IMU walk + simulated VPR candidate lists at every other
+# ground-truth point, scored at the held-out points (75th-percentile error, mean ± std over seeds)
+recording: null           # IMU recording with ground-truth points, e.g. ../shared/data/imu/ipin2023
 p: 0.7                    # probability that the rank-1 candidate is the right place
 seeds: 20                 # seeds 0..seeds-1 of the candidate simulation
 ps: [0.5, 0.7, 0.9]       # rank-1 probabilities of the sweep table
-output: null              # folder for ablation.json / error_cdf.png / trajectories.png (null: run dir)
+output: null              # output folder (null: run dir)
 plots: true
 compare_white: true       # also run top1 / GES with the paper's white-noise error accumulation
-pdr: {}                   # overrides of src.pdr.pipeline.PDRConfig fields (use_mdr is set per method)
 sim:
   _target_: src.fusion.ablation.SimConfig
   p: ${p}
@@ -33,3 +58,7 @@ sim:
   true_in_list: 0.8       # rank 1 wrong: right place at rank 2..true_rank_max with this probability
   true_rank_max: 5
   wrong_cluster_frac: 0.3 # rank 1 wrong: lower ranks that are further images of that wrong place
+hydra:
+  callbacks:
+    combine_localize:     # a multirun (-m ckpt_path=A,B / walk.condition=day,night) -> one combined.md
+      _target_: src.localization.multirun.CombineLocalize

@@ -29,6 +29,7 @@ def localize(cfg: DictConfig) -> dict:
     sim = instantiate(cfg.sim)
     out = Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir))
     pdr = OmegaConf.to_container(cfg.pdr, resolve=True) if cfg.get("pdr") else {}
+    pdr = {k: v for k, v in pdr.items() if k != "_target_"}  # conf/pdr group (PDRConfig fields)
     rep = run_recording(rec, out, fusion, sim, seeds=int(cfg.seeds), ps=[float(p) for p in cfg.ps],
                         pdr_overrides=pdr, plots=bool(cfg.plots), compare_white=bool(cfg.compare_white))
     main = rep["main"]

@@ -12,7 +12,7 @@ import numpy as np
 from src.localization.metrics import empirical_cdf, percentile
 from src.utils.io import atomic_write_with
 
-__all__ = ["plot_error_cdf", "plot_trajectories"]
+__all__ = ["plot_error_cdf", "plot_trajectories", "plot_city_walk"]
 
 
 def _figure():
@@ -93,6 +93,50 @@ def plot_trajectories(trajectories: Mapping[str, np.ndarray], path: str | Path, 
         ax.grid(alpha=0.3)
         ax.set_title(title)
         ax.legend(fontsize=8)
+        fig.tight_layout()
+        atomic_write_with(path, lambda tmp: fig.savefig(tmp, dpi=120))
+    finally:
+        plt.close(fig)
+    return Path(path)
+
+
+def plot_city_walk(city, walk, trajectories: Mapping[str, np.ndarray], recognised, path: str | Path,
+                   db_xy: np.ndarray | None = None, title: str = "Walk") -> Path:
+    """Plan view of a simulated walk on the city map (as the paper's Figs. 3-4).
+
+    Facades (grey), database positions (light dots), the true route (black), each method's
+    trajectory, and the beacons: recognised (rank 1 within 25 m) red, unrecognised green.
+    """
+    plt = _figure()
+    fig, ax = plt.subplots(figsize=(7.0, 7.0))
+    try:
+        lo = walk.xy.min(0) - 30
+        hi = walk.xy.max(0) + 30
+        a, b = city.seg_a, city.seg_b
+        sel = np.all((np.minimum(a, b) < hi) & (np.maximum(a, b) > lo), axis=1)
+        for (x0, y0), (x1, y1) in zip(a[sel], b[sel]):
+            ax.plot([x0, x1], [y0, y1], color="0.75", lw=1.0, zorder=1)
+        if db_xy is not None and len(db_xy):
+            d = np.asarray(db_xy)
+            m = np.all((d > lo) & (d < hi), axis=1)
+            ax.scatter(d[m, 0], d[m, 1], s=3, c="0.6", zorder=2, label="database images")
+        ax.plot(walk.xy[:, 0], walk.xy[:, 1], "k-", lw=1.6, zorder=3, label="truth")
+        for name, xy in trajectories.items():
+            xy = np.asarray(xy, dtype=np.float64)
+            ax.plot(xy[:, 0], xy[:, 1], lw=1.0, zorder=4, label=name)
+        rec = np.asarray(recognised, dtype=bool)
+        bx = np.array([bb.xy for bb in walk.beacons]).reshape(-1, 2)
+        if len(bx):
+            ax.scatter(bx[rec, 0], bx[rec, 1], marker="o", c="red", s=30, zorder=6, label="beacon recognised")
+            ax.scatter(bx[~rec, 0], bx[~rec, 1], marker="o", c="limegreen", s=30, zorder=6,
+                       label="beacon not recognised")
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_aspect("equal")
+        ax.set_xlabel("east (m)")
+        ax.set_ylabel("north (m)")
+        ax.set_title(title)
+        ax.legend(fontsize=7, loc="best")
         fig.tight_layout()
         atomic_write_with(path, lambda tmp: fig.savefig(tmp, dpi=120))
     finally:

@@ -1,0 +1,61 @@
+"""Hydra callback: a ``python -m src.localize -m ...`` multirun -> one combined table.
+
+Each job writes ``localize.json`` into its folder; at the end of the multirun this gathers them
+into ``combined.json`` and ``combined.md`` in the sweep directory (as :class:`src.utils.hydra_callbacks.CombineResults`
+does for training / evaluation), one row per job: VPR recall at the beacons and the p75 of
+MDR-PDR, PDR-VPR without GES and with GES -- how VPR quality turns into metres.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from hydra.experimental.callback import Callback
+from omegaconf import DictConfig
+
+from src.utils.io import atomic_write_json, atomic_write_text
+
+COLUMNS = ("MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (voted)", "PDR-VPR (GES)")
+
+
+def rows(sweep_dir: Path) -> list[dict[str, Any]]:
+    out = []
+    for job in sorted(p for p in Path(sweep_dir).iterdir() if p.is_dir()):
+        f = job / "localize.json"
+        if f.is_file():
+            try:
+                d = json.loads(f.read_text())
+            except json.JSONDecodeError:
+                continue
+            d["job"] = job.name
+            out.append(d)
+    return out
+
+
+def combined_table(rs: list[dict[str, Any]]) -> str:
+    cols = [c for c in COLUMNS if any(c in r.get("methods", {}) for r in rs)]
+    lines = ["| job | VPR | condition | beacon R@1 (covered) | " + " | ".join(f"{c} p75 (m)" for c in cols)
+             + " | GES vs MDR-PDR p75 |", "|---|---|---|---|" + "---|" * len(cols) + "---|"]
+    for r in rs:
+        m = r.get("methods", {})
+        cells = [f"{m[c]['steps_p75_mean']:.2f} ± {m[c]['steps_p75_std']:.2f}" if c in m else "-" for c in cols]
+        imp = r.get("p75_improvement_ges_over_mdr_pct") or {}
+        vpr = r.get("vpr", "?") + (f" ({Path(r['ckpt_path']).name})" if r.get("ckpt_path") else "")
+        lines.append(f"| {r['job']} | {vpr} | {r.get('condition', '?')} | {100 * r.get('beacon_recall_covered', 0):.1f} % | "
+                     + " | ".join(cells) + f" | {imp.get('mean', float('nan')):+.1f} % |")
+    return "\n".join(lines)
+
+
+class CombineLocalize(Callback):
+    def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
+        sweep = Path(config.hydra.sweep.dir)
+        if not sweep.is_dir():
+            return
+        rs = rows(sweep)
+        if not rs:
+            return
+        atomic_write_json(sweep / "combined.json", rs)
+        table = combined_table(rs)
+        atomic_write_text(sweep / "combined.md", table + "\n")
+        print(f"\nCombined localisation results of {len(rs)} jobs ({sweep / 'combined.md'}):\n{table}")
