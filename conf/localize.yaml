@@ -25,10 +25,11 @@ data:                     # the synthetic city whose test split is the database
   preset: small           # used only to generate the city when root has none
   seed: 0
   overrides: {}
-methods:                  # fused methods: name -> overrides of the composed fusion config
-  PDR-VPR (top1): {mode: top1}
-  PDR-VPR (voted): {mode: voted}
-  PDR-VPR (GES): {mode: ges}
+methods:                  # fused methods: name -> {base: paper | fusion, overrides of that FusionConfig}
+  PDR-VPR (top1): {base: paper, mode: top1}    # paper: the paper's position-only KF (fusion=paper, or its defaults)
+  PDR-VPR (voted): {base: paper, mode: voted}
+  PDR-VPR (GES): {base: paper, mode: ges}
+  PDR-VPR (EKF): {base: fusion}                # the composed fusion= config (default filter); skipped if it is the KF
 tensorboard: true
 # ---- real walk with photos (Q's src.localization.recorded)
 photos: null
@@ -38,7 +39,8 @@ database: null
 recording: null           # IMU recording with ground-truth points, e.g. ../shared/data/imu/ipin2023
 p: 0.7                    # probability that the rank-1 candidate is the right place
 seeds: 20                 # seeds 0..seeds-1 of the candidate simulation
-ps: [0.5, 0.7, 0.9]       # rank-1 probabilities of the sweep table
+ps: [0.3, 0.5, 0.7, 0.9]  # rank-1 probabilities of the sweep table
+oracle: true              # plus the oracle column (the right place at rank 1 of every list)
 output: null              # output folder (null: run dir)
 plots: true
 compare_white: true       # also run top1 / GES with the paper's white-noise error accumulation

@@ -46,12 +46,14 @@ class StreamingLocalizer:
     start_cov : (2, 2) start covariance (default ``fusion_cfg.init_std^2 I``).
     start_t : time of the start position (s); the internal StreamingPDR drops steps before it
         (batch ``run_pdr`` starts at the first ground-truth point), and :meth:`result` uses it.
+    observer : optional ``observer(beacons, images) -> candidate lists`` used by :meth:`push_image`.
     **pdr_kwargs : further keyword arguments of :class:`src.pdr.online.StreamingPDR`
         (``has_gyr``, ``has_mag``, ``reference``, ``heading_offset``, ...).
     """
 
     def __init__(self, pdr_cfg: Any, fusion_cfg: FusionConfig, fs: float, start_xy: Sequence[float],
-                 start_cov: np.ndarray | None = None, start_t: float | None = None, **pdr_kwargs: Any):
+                 start_cov: np.ndarray | None = None, start_t: float | None = None, observer: Any = None,
+                 **pdr_kwargs: Any):
         self.fusion_cfg = fusion_cfg
         self.fs = float(fs)
         self._filter = FusionFilter(fusion_cfg, start_xy, start_cov)
@@ -67,6 +69,7 @@ class StreamingLocalizer:
         self._used_rank: list[int] = []
         self._obs_step: list[int] = []
         self._start_t = start_t
+        self._observer = observer  # images -> candidate lists (src.localization.observer), for push_image
         self._t: list[float] = []
         self._xy: list[np.ndarray] = [self._filter.position]
         self._cov: list[np.ndarray] = [self._filter.covariance]
@@ -83,6 +86,16 @@ class StreamingLocalizer:
         self._used_rank.append(RANK_NONE)
         self._obs_step.append(-1)
         self._num_obs += 1
+
+    def push_image(self, t: float, image: np.ndarray) -> np.ndarray:
+        """Describe and retrieve a camera frame taken at ``t`` with the ``observer`` given at construction
+        (e.g. :class:`src.localization.observer.ModelVPR`) and queue its ranked candidates as
+        :meth:`push_candidates` does; returns them (K, 2)."""
+        if self._observer is None:
+            raise RuntimeError("StreamingLocalizer.push_image needs an observer (images -> candidates) at construction")
+        cands = np.asarray(self._observer([None], [image])[0], dtype=np.float64)
+        self.push_candidates(t, cands)
+        return cands
 
     def push_imu(self, t: float, acc: np.ndarray, gyr: np.ndarray | None = None,
                  mag: np.ndarray | None = None) -> list[LocalizedStep]:

@@ -25,7 +25,7 @@ __all__ = ["run_ablation", "markdown_table", "write_outputs", "GES_METHOD", "BAS
 
 GES_METHOD = "PDR-VPR (GES)"
 BASE_METHOD = "MDR-PDR"
-CDF_METHODS = ("PDR", "MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (GES)")
+CDF_METHODS = ("PDR", "MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (GES)", "PDR-VPR (EKF)")
 
 
 def _mean_std(v: Sequence[float]) -> tuple[float, float]:

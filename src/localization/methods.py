@@ -21,8 +21,22 @@ from src.localization.walk import Beacon, Walk
 
 __all__ = ["DEFAULT_FUSED", "run_methods", "error_stats", "ges_outcomes"]
 
-DEFAULT_FUSED: dict[str, dict[str, Any]] = {"PDR-VPR (top1)": {"mode": "top1"}, "PDR-VPR (voted)": {"mode": "voted"},
-                                            "PDR-VPR (GES)": {"mode": "ges"}}
+#: fused methods: name -> {"base": "paper" | "fusion", **FusionConfig overrides}. ``paper`` = the
+#: paper's position-only KF + GES (the composed config itself when it is one, e.g. ``fusion=paper``,
+#: else :func:`src.fusion.kalman.paper_config`); ``fusion`` = the composed config (the project's
+#: default filter), skipped when that is the paper's KF already.
+DEFAULT_FUSED: dict[str, dict[str, Any]] = {"PDR-VPR (top1)": {"base": "paper", "mode": "top1"},
+                                            "PDR-VPR (voted)": {"base": "paper", "mode": "voted"},
+                                            "PDR-VPR (GES)": {"base": "paper", "mode": "ges"},
+                                            "PDR-VPR (EKF)": {"base": "fusion"}}
+
+
+def _paper(fusion: FusionConfig) -> FusionConfig:
+    if getattr(fusion, "filter", "kf") == "kf":
+        return fusion
+    from src.fusion.kalman import paper_config
+
+    return paper_config()
 
 
 def _pdr_config(base: Any, walk: Walk, use_mdr: bool):
@@ -51,8 +65,12 @@ def run_methods(walk: Walk, candidates: Sequence[np.ndarray], pdr: Any, fusion: 
         out[name] = {"t": np.concatenate([[r.start_t], r.step_t]), "xy": r.xy, "fusion": None, "pdr": r}
     obs = [Observation(np.asarray(c, dtype=np.float64), t=float(b.t)) for b, c in zip(walk.beacons, candidates)]
     base = res["MDR-PDR"]
-    for name, over in (fused if fused is not None else DEFAULT_FUSED).items():
-        cfg = dataclasses.replace(fusion, **dict(over or {}))
+    for name, spec in (fused if fused is not None else DEFAULT_FUSED).items():
+        over = dict(spec or {})
+        base_kind = over.pop("base", "paper")
+        if base_kind == "fusion" and getattr(fusion, "filter", "kf") == "kf":
+            continue  # the composed config is the paper's KF: already covered by the paper methods
+        cfg = dataclasses.replace(_paper(fusion) if base_kind == "paper" else fusion, **over)
         fr = fuse(base, obs, cfg, start_t=float(base.start_t))
         out[name] = {"t": fr.t, "xy": fr.xy, "fusion": fr, "pdr": None}
     return out

@@ -16,7 +16,7 @@ from omegaconf import DictConfig
 
 from src.utils.io import atomic_write_json, atomic_write_text
 
-COLUMNS = ("MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (voted)", "PDR-VPR (GES)")
+COLUMNS = ("MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (voted)", "PDR-VPR (GES)", "PDR-VPR (EKF)")
 
 
 def rows(sweep_dir: Path) -> list[dict[str, Any]]:
