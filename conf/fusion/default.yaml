@@ -1,12 +1,26 @@
-# Fusion of PDR steps with VPR candidates (paper 2.4, Algorithm 1) -> src.fusion.kalman.FusionConfig
+# Default fusion: extended Kalman filter over [x, y, heading offset, step-length scale]
+# (src.fusion.ekf), candidate clusters gated by a chi-square innovation test -> src.fusion.kalman.FusionConfig
+# fusion=paper: the paper's position-only KF + GES; fusion=pf: particle filter over the same state.
 _target_: src.fusion.kalman.FusionConfig
-mode: ges              # ges | top1 | voted | none
-heading_error: bias    # bias (default: heading error correlated since the last fix) | white (paper: independent per step)
-gamma: 2.5             # GES margin: half the spacing of adjacent beacons (IPIN POSI points: gamma_from_beacons = 2.50 m)
-sigma_l_frac: 0.15     # step-length std = 15 % of the step length
-obs_std: 1.0           # visual fix std (m): R = obs_std^2 I
-init_std: 0.5          # start position std (m): P0 = init_std^2 I
-smoothing: 0.8         # low-pass a in x = a x + (1 - a) x_{i-1} at update steps (1 = off)
+filter: ekf            # ekf | pf | kf (kf = the paper's position-only filter, see fusion=paper)
+mode: ges              # ges (gated) | top1 | voted | none
+gate: chi2             # chi2: Mahalanobis distance of each candidate cluster vs chi-square(2) | paper: T = sqrt(trace P) + gamma
+gate_prob: 0.9999      # chi-square gate probability (d^2 < 18.4)
+cluster_radius: 5.0    # candidates within 5 m of a better-ranked one are scored together (0 = rank order only)
+heading_std0: 0.2      # start std of the heading offset (rad); null = the PDR's own yaw std at the first step
+heading_rw: 0.05       # heading-offset random walk (rad per sqrt(m) walked)
+scale_std0: 0.1        # start std of the step-length scale
+scale_rw: 0.01         # step-length scale random walk (per sqrt(m))
+smoother: none         # none (causal) | rts (offline Rauch-Tung-Striebel, batch fuse() only)
+heading_error: bias    # (kf) bias | white, see fusion=paper
+gamma: 2.5             # half the spacing of adjacent beacons (gate=paper / kf); IPIN POSI points: 2.50 m
+sigma_l_frac: 0.15     # white step-length std = 15 % of the step length (the paper's)
+obs_std: 1.0           # std of one right visual fix (m); a cluster adds its spread
+init_std: 0.5          # start position std (m)
+smoothing: 1.0         # low-pass a in x = a x + (1 - a) x_{i-1} at update steps (1 = off)
 smooth_every_step: false
 top_k: 25
 voting: {}             # kwargs of src.retrieval.voting.reference_position (radius, mode) for mode=voted
+particles: 1000        # (pf)
+outlier_prob: 0.2      # (pf) weight of the outlier component of the mixture likelihood
+seed: 0                # (pf)

@@ -20,9 +20,13 @@ Protocol (one seed)
 
 Methods: ``PDR`` (PDR without MDR, no vision), ``MDR-PDR`` (no vision), ``PDR-VPR (top1)`` (MDR-PDR
 updated with the rank-1 candidate every time, no GES), ``PDR-VPR (voted)`` (voted position every
-time, no GES) and ``PDR-VPR (GES)`` (Algorithm 1). With the default ``heading_error="bias"``
-filter, ``compare_white=True`` adds ``... (top1, white model)`` and ``... (GES, white model)``:
-the same two with the paper's per-step independent error accumulation. The competition metric is the 75th
+time, no GES) and ``PDR-VPR (GES)`` (Algorithm 1): the paper's position-only filter
+(``fusion=paper``) on the MDR-PDR. With its ``heading_error="bias"``, ``compare_white=True`` adds
+``... (top1, white model)`` and ``... (GES, white model)``: the same two with the paper's per-step
+independent error accumulation. Then the extended filters (:mod:`src.fusion.ekf`,
+:mod:`src.fusion.particle`) on the PDR without MDR (``ext_base``): ``PDR-VPR (EKF)`` (the default
+fusion, causal), ``PDR-VPR (PF)`` (particle filter, causal) and ``PDR-VPR (EKF + RTS, offline)``
+(the EKF smoothed over the whole recorded walk). The competition metric is the 75th
 percentile of the errors; it is reported per seed and as mean / std over seeds, plus the
 pooled errors over all seeds (used for the CDF plot).
 """
@@ -36,18 +40,25 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from src.fusion.kalman import FusionConfig, FusionResult, Observation, fuse
+from src.fusion.kalman import FusionConfig, FusionResult, Observation, fuse, paper_config
 from src.localization.metrics import percentile, position_errors, summarize
 
-__all__ = ["SimConfig", "simulate_candidates", "simulate_observations", "trim_pdr", "TrimmedPDR",
+__all__ = ["DEFAULT_METHOD", "SimConfig", "simulate_candidates", "simulate_observations", "trim_pdr", "TrimmedPDR",
            "run_semireal", "sweep_p", "markdown_table", "run_recording", "METHODS"]
 
-METHODS = ("PDR", "MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (voted)", "PDR-VPR (GES)")
-CDF_METHODS = ("PDR", "MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (GES)")  #: the four methods of the CDF figure
+DEFAULT_METHOD = "PDR-VPR (EKF)"   #: the default fusion (fusion=default): extended filter on the PDR without MDR
+METHODS = ("PDR", "MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (voted)", "PDR-VPR (GES)", DEFAULT_METHOD,
+           "PDR-VPR (PF)", "PDR-VPR (EKF + RTS, offline)")
+CDF_METHODS = ("PDR", "MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (GES)", DEFAULT_METHOD, "PDR-VPR (PF)")
+#: the paper's position-only filter (fusion=paper) on the MDR-PDR: (name, overrides of the paper config)
 _FUSED = (("PDR-VPR (top1)", {"mode": "top1"}), ("PDR-VPR (voted)", {"mode": "voted"}),
           ("PDR-VPR (GES)", {"mode": "ges"}))
 _FUSED_WHITE = (("PDR-VPR (top1, white model)", {"mode": "top1", "heading_error": "white"}),
                 ("PDR-VPR (GES, white model)", {"mode": "ges", "heading_error": "white"}))
+#: the extended filters (fusion=default / pf) on ``ext_base``: (name, overrides of the extended config)
+_EXTENDED = ((DEFAULT_METHOD, {"filter": "ekf", "smoother": "none"}),
+             ("PDR-VPR (PF)", {"filter": "pf", "smoother": "none"}),
+             ("PDR-VPR (EKF + RTS, offline)", {"filter": "ekf", "smoother": "rts"}))
 
 
 @dataclass
@@ -231,7 +242,8 @@ def _errors(res: FusionResult | TrimmedPDR, gt: np.ndarray, held: np.ndarray) ->
 
 def run_semireal(pdr_by_name: Mapping[str, Any], gt_points: np.ndarray, sim: SimConfig, fusion: FusionConfig,
                  seeds: Sequence[int], fused_base: str = "MDR-PDR", keep_trajectories: bool = False,
-                 compare_white: bool = True) -> dict[str, Any]:
+                 compare_white: bool = True, ext_base: str = "PDR", extended: bool = True,
+                 candidates: Any = None) -> dict[str, Any]:
     """Run the ablation over seeds.
 
     Parameters
@@ -240,12 +252,21 @@ def run_semireal(pdr_by_name: Mapping[str, Any], gt_points: np.ndarray, sim: Sim
         subset; every entry is scored as a no-vision baseline).
     gt_points : (P, 3) ``[t, east, north]``.
     sim : candidate simulation.
-    fusion : fusion parameters (``mode`` is overridden per method).
+    fusion : fusion parameters. With ``fusion.filter`` "ekf" / "pf" (``fusion=default``) they are
+        the extended filters' (``filter`` / ``smoother`` overridden per method) and the paper's rows
+        use :func:`src.fusion.kalman.paper_config`; with ``filter="kf"`` (``fusion=paper``) the
+        paper's rows use them and the extended rows the :class:`FusionConfig` defaults.
+        ``mode`` is overridden per paper method.
     seeds : random seeds of the candidate simulation.
-    fused_base : which PDR result the PDR-VPR methods fuse.
+    fused_base : which PDR result the paper's PDR-VPR methods fuse (the paper: MDR-PDR).
     keep_trajectories : also return the seed-0 trajectories (for plots).
-    compare_white : with ``fusion.heading_error == "bias"`` also run top1 / GES with the paper's
-        white-noise accumulation.
+    compare_white : with ``heading_error == "bias"`` in the paper's config also run top1 / GES with
+        the paper's white-noise accumulation.
+    ext_base : which PDR result the extended filters (EKF, PF, EKF + RTS) fuse (falls back to
+        ``fused_base`` when absent).
+    extended : run the extended filters.
+    candidates : optional ``callable(gt_points, sim, seed) -> (observations, true_rank)`` replacing
+        :func:`simulate_observations` (e.g. measured candidate lists).
 
     Returns
     -------
@@ -262,19 +283,28 @@ def run_semireal(pdr_by_name: Mapping[str, Any], gt_points: np.ndarray, sim: Sim
     t0, start = float(gt[0, 0]), gt[0, 1:3]
     trimmed = {name: trim_pdr(r, t0, start) for name, r in pdr_by_name.items()}
     errs: dict[str, list[np.ndarray]] = {name: [] for name in trimmed}
-    fused = list(_FUSED) + (list(_FUSED_WHITE) if compare_white and fusion.heading_error != "white" else [])
-    errs.update({m: [] for m, _ in fused})
+    paper, ext = (fusion, FusionConfig()) if fusion.filter == "kf" else (paper_config(), fusion)
+    if ext_base not in trimmed:
+        ext_base = fused_base
+    fused = [(m, paper, over, fused_base) for m, over in _FUSED]
+    if compare_white and paper.heading_error != "white":
+        fused += [(m, paper, over, fused_base) for m, over in _FUSED_WHITE]
+    if extended:
+        fused += [(m, ext, over, ext_base) for m, over in _EXTENDED]
+    errs.update({m: [] for m, *_ in fused})
+    simulate = candidates or simulate_observations
     trajectories: dict[str, np.ndarray] = {}
     for name, tr in trimmed.items():
         e = _errors(tr, gt, held)
         errs[name] = [e] * len(seeds)
         trajectories[name] = tr.xy
     rank1, accepted_any, used_true = [], [], []
+    cfgs = {m: dataclasses.replace(base_cfg, **over) for m, base_cfg, over, _ in fused}
     for si, seed in enumerate(seeds):
-        obs, true_rank = simulate_observations(gt, sim, int(seed))
+        obs, true_rank = simulate(gt, sim, int(seed))
         rank1.append(np.mean(true_rank == 0))
-        for m, over in fused:
-            res = fuse(trimmed[fused_base], obs, dataclasses.replace(fusion, **over), start_t=t0)
+        for m, _, _, base in fused:
+            res = fuse(trimmed[base], obs, cfgs[m], start_t=t0)
             errs[m].append(_errors(res, gt, held))
             if m == "PDR-VPR (GES)":
                 applied = res.obs_step >= 0
@@ -298,6 +328,7 @@ def run_semireal(pdr_by_name: Mapping[str, Any], gt_points: np.ndarray, sim: Sim
         "ges_accept_rate": float(np.mean(accepted_any)),
         "ges_used_right_place_rate": float(np.nanmean(used_true)) if used_true else float("nan"),
         "num_steps": {k: int(len(v.length)) for k, v in trimmed.items()},
+        "bases": {m: base for m, _, _, base in fused},
     }
     if keep_trajectories:
         out["trajectories"] = trajectories
@@ -305,18 +336,22 @@ def run_semireal(pdr_by_name: Mapping[str, Any], gt_points: np.ndarray, sim: Sim
 
 
 def sweep_p(pdr_by_name: Mapping[str, Any], gt_points: np.ndarray, sim: SimConfig, fusion: FusionConfig,
-            seeds: Sequence[int], ps: Sequence[float], compare_white: bool = True) -> dict[float, dict[str, Any]]:
-    """:func:`run_semireal` for each rank-1 probability in ``ps``."""
+            seeds: Sequence[int], ps: Sequence[float], compare_white: bool = True,
+            **kwargs: Any) -> dict[float, dict[str, Any]]:
+    """:func:`run_semireal` for each rank-1 probability in ``ps`` (``kwargs`` passed through)."""
     return {float(p): run_semireal(pdr_by_name, gt_points, dataclasses.replace(sim, p=float(p)), fusion, seeds,
-                                   compare_white=compare_white) for p in ps}
+                                   compare_white=compare_white, **kwargs) for p in ps}
 
 
-def markdown_table(results_by_p: Mapping[float, Mapping[str, Any]]) -> str:
-    """Markdown table: rows = methods, columns = p; cells ``mean ± std`` of the per-seed 75th percentile."""
+def markdown_table(results_by_p: Mapping[float, Mapping[str, Any]], oracle: bool = False) -> str:
+    """Markdown table: rows = methods, columns = p; cells ``mean ± std`` of the per-seed 75th percentile.
+
+    With ``oracle`` the column ``p = 1`` is headed "oracle" (the right place at rank 1 of every list).
+    """
     ps = list(results_by_p)
     names = list(next(iter(results_by_p.values()))["methods"])
     nseeds = len(next(iter(results_by_p.values()))["seeds"])
-    head = "| method | " + " | ".join(f"p = {p:g}" for p in ps) + " |"
+    head = "| method | " + " | ".join("oracle" if oracle and p == 1.0 else f"p = {p:g}" for p in ps) + " |"
     sep = "|---|" + "---|" * len(ps)
     rows = [head, sep]
     for n in names:
@@ -331,14 +366,14 @@ def markdown_table(results_by_p: Mapping[float, Mapping[str, Any]]) -> str:
 
 
 def run_recording(recording: str | Path, output: str | Path | None, fusion: FusionConfig, sim: SimConfig,
-                  seeds: int | Sequence[int] = 20, ps: Sequence[float] = (0.5, 0.7, 0.9),
+                  seeds: int | Sequence[int] = 20, ps: Sequence[float] = (0.3, 0.5, 0.7, 0.9),
                   pdr_overrides: Mapping[str, Any] | None = None, plots: bool = True,
-                  compare_white: bool = True) -> dict[str, Any]:
+                  compare_white: bool = True, oracle: bool = True, ext_base: str = "PDR") -> dict[str, Any]:
     """End-to-end semi-real ablation on a recording with ground-truth points.
 
     Loads the recording (``src.imu.loader.load_recording``), runs PDR with and without MDR
     (``src.pdr.pipeline.run_pdr``), runs :func:`run_semireal` at ``sim.p`` and the sweep over
-    ``ps``, and (if ``output`` is given) writes ``ablation.json``, ``error_cdf.png`` and
+    ``ps`` (plus the oracle column, ``p = 1``, with ``oracle``), and (if ``output`` is given) writes ``ablation.json``, ``error_cdf.png`` and
     ``trajectories.png`` there.
 
     Returns the JSON-able report (also containing the markdown table under ``"table"``).
@@ -355,12 +390,13 @@ def run_recording(recording: str | Path, output: str | Path | None, fusion: Fusi
             "MDR-PDR": run_pdr(rec, dataclasses.replace(base, use_mdr=True))}
     seed_list = list(range(seeds)) if isinstance(seeds, int) else [int(s) for s in seeds]
     gt = np.asarray(rec.gt_points, dtype=np.float64)
-    main = run_semireal(pdrs, gt, sim, fusion, seed_list, keep_trajectories=True, compare_white=compare_white)
-    sweep = sweep_p(pdrs, gt, sim, fusion, seed_list, [p for p in ps if float(p) != float(sim.p)],
-                    compare_white=compare_white)
+    kw = dict(compare_white=compare_white, ext_base=ext_base)
+    main = run_semireal(pdrs, gt, sim, fusion, seed_list, keep_trajectories=True, **kw)
+    cols = sorted({float(p) for p in ps} | ({1.0} if oracle else set()))
+    sweep = sweep_p(pdrs, gt, sim, fusion, seed_list, [p for p in cols if p != float(sim.p)], **kw)
     sweep[float(sim.p)] = {k: v for k, v in main.items() if k != "trajectories"}
     sweep = dict(sorted(sweep.items()))
-    table = markdown_table(sweep)
+    table = markdown_table(sweep, oracle=oracle)
     report: dict[str, Any] = {
         "recording": str(recording), "name": rec.name, "gt_points": len(gt),
         "fusion": dataclasses.asdict(fusion), "sim": dataclasses.asdict(sim),

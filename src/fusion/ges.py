@@ -55,28 +55,40 @@ Only accepted updates reset; a rejected candidate list leaves the accumulation u
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
-__all__ = ["GESThreshold", "ges_thresholds", "step_variance", "gamma_from_beacons", "HEADING_ERROR_MODELS"]
+__all__ = ["GESThreshold", "ges_thresholds", "step_noise", "step_variance", "gamma_from_beacons", "HEADING_ERROR_MODELS"]
 
 HEADING_ERROR_MODELS = ("white", "bias")
+
+
+def step_noise(length: float | np.ndarray, heading_var: float | np.ndarray, sigma_l_frac: float = 0.15,
+               cross_std_before: float | np.ndarray | None = None) -> tuple[Any, Any]:
+    """(along-track, cross-track) position variance one step adds (m^2): the one step-noise formula.
+
+    Along-track ``(sigma_l_frac L)^2``; cross-track ``sigma_psi^2 L^2`` (independent heading errors,
+    the paper) or, with ``cross_std_before = c`` (heading error correlated since the last fix, the
+    bias model), ``(c + sigma_psi L)^2 - c^2``. Used by the GES accumulator, the paper's Kalman
+    filter (its ``Q`` in the walking frame) and the extended filters. Scalars or arrays.
+    """
+    along = (sigma_l_frac * length) ** 2
+    if cross_std_before is None:
+        return along, heading_var * length ** 2
+    s = (np.sqrt(heading_var) if isinstance(heading_var, np.ndarray) else math.sqrt(heading_var)) * length
+    return along, (cross_std_before + s) ** 2 - cross_std_before ** 2
 
 
 def step_variance(length: float | np.ndarray, heading_var: float | np.ndarray,
                   sigma_l_frac: float = 0.15) -> float | np.ndarray:
     """Position variance added by one step: ``(sigma_l_frac L)^2 + sigma_psi^2 L^2`` (m^2).
 
-    Parameters
-    ----------
-    length : step length(s) ``L`` in metres.
-    heading_var : attitude (yaw) variance(s) ``sigma_psi^2`` in rad^2.
-    sigma_l_frac : step-length standard deviation as a fraction of ``L`` (paper: 15 %).
+    The trace of :func:`step_noise` (white model). Scalars or arrays.
     """
-    length = np.asarray(length, dtype=np.float64)
-    heading_var = np.asarray(heading_var, dtype=np.float64)
-    out = (sigma_l_frac * length) ** 2 + heading_var * length ** 2
+    along, cross = step_noise(np.asarray(length, dtype=np.float64), np.asarray(heading_var, dtype=np.float64),
+                              sigma_l_frac)
+    out = along + cross
     return float(out) if out.ndim == 0 else out
 
 
@@ -137,11 +149,8 @@ class GESThreshold:
         """
         if not (math.isfinite(length) and math.isfinite(heading_var)) or length < 0 or heading_var < 0:
             raise ValueError(f"GESThreshold: bad step length {length!r} / heading variance {heading_var!r}")
-        along = (self.sigma_l_frac * length) ** 2
-        if self.heading_error == "white":
-            return along, heading_var * length ** 2
-        s = math.sqrt(heading_var) * length
-        return along, (self.cross_std + s) ** 2 - self.cross_std ** 2
+        return step_noise(length, heading_var, self.sigma_l_frac,
+                          None if self.heading_error == "white" else self.cross_std)
 
     def step(self, length: float, heading_var: float) -> float:
         """Add one step's variance and return the new threshold ``T``."""
@@ -206,12 +215,11 @@ def ges_thresholds(lengths: Sequence[float] | np.ndarray, heading_vars: Sequence
     if reset_mask.shape != (n,):
         raise ValueError(f"ges_thresholds: reset_mask has shape {reset_mask.shape}, expected ({n},)")
     rv = np.broadcast_to(np.asarray(reset_vars, dtype=np.float64), (n,))
+    along, cross = step_noise(lengths, heading_vars, sigma_l_frac)
     if heading_error == "white":
-        inc_a = (sigma_l_frac * lengths) ** 2 + heading_vars * lengths ** 2
-        inc_c = np.zeros(n)
-    else:
-        inc_a = (sigma_l_frac * lengths) ** 2
-        inc_c = np.sqrt(heading_vars) * lengths
+        inc_a, inc_c = along + cross, np.zeros(n)
+    else:  # cross-track std adds up linearly: sigma_p^2 gains (sum sigma_psi L)^2 = (sum sqrt(cross))^2
+        inc_a, inc_c = along, np.sqrt(cross)
     # Segment-wise sums: the base of step i is the reset value of the last reset before i.
     last = np.where(reset_mask, np.arange(n), -1)
     last = np.maximum.accumulate(np.concatenate([[-1], last[:-1]])) if n else last  # last reset before i

@@ -46,12 +46,15 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-from src.fusion.ges import HEADING_ERROR_MODELS, GESThreshold
+from src.fusion.ges import HEADING_ERROR_MODELS, GESThreshold, step_noise
 
-__all__ = ["FusionConfig", "Observation", "FusionResult", "StepOutcome", "FusionFilter", "fuse",
-           "step_process_noise", "voted_position", "MODES", "RANK_NONE", "RANK_VOTED"]
+__all__ = ["FusionConfig", "Observation", "FusionResult", "StepOutcome", "FusionFilter", "fuse", "make_filter",
+           "step_process_noise", "voted_position", "paper_config", "MODES", "FILTERS", "RANK_NONE", "RANK_VOTED"]
 
 MODES = ("ges", "top1", "voted", "none")
+FILTERS = ("ekf", "pf", "kf")   #: extended (default), particle, the paper's position-only Kalman filter
+GATES = ("chi2", "paper")
+SMOOTHERS = ("none", "rts")
 RANK_NONE = -1    #: no update from this observation (rejected by GES, mode "none", or never reached)
 RANK_VOTED = -2   #: updated with the voted reference position (mode "voted")
 
@@ -62,7 +65,10 @@ class FusionConfig:
 
     Parameters
     ----------
-    mode : "ges" | "top1" | "voted" | "none".
+    filter : "ekf" (default: position + heading offset + step-length scale, :mod:`src.fusion.ekf`),
+        "pf" (particle filter over the same state, mixture likelihood, :mod:`src.fusion.particle`)
+        or "kf" (the paper's position-only filter, this module; ``fusion=paper``).
+    mode : "ges" (gated: gross-error suppression) | "top1" | "voted" | "none".
     heading_error : "bias" (default; heading error correlated since the last accepted update,
         cross-track std grows linearly with distance) or "white" (the paper's per-step
         independent accumulation ``sigma_p^2 += sigma_L^2 + sigma_psi^2 L^2``).
@@ -74,20 +80,68 @@ class FusionConfig:
     smooth_every_step : also smooth at steps without an update (shrinks PDR steps by ``a``).
     top_k : number of ranked candidates considered per observation (paper: 25).
     voting : keyword arguments for :func:`src.retrieval.voting.reference_position` (mode "voted").
+    gate : (ekf / pf) "chi2": innovation test, squared Mahalanobis distance of a candidate cluster
+        below the chi-square quantile ``gate_prob`` (2 dof); "paper": the paper's radius
+        ``T = sqrt(trace P) + gamma``. The "kf" filter always uses the paper's radius.
+    gate_prob : chi-square gate probability.
+    cluster_radius : (ekf / pf) candidates within this distance of a better-ranked one are scored
+        together (:mod:`src.fusion.gating`); 0 = rank order only.
+    heading_std0 : (ekf / pf) start std of the heading offset (rad); None = the PDR's own yaw std at
+        the first step.
+    heading_rw : (ekf / pf) heading-offset random walk (rad per sqrt(metre walked)).
+    scale_std0, scale_rw : (ekf / pf) start std of the step-length scale and its random walk (per
+        sqrt(metre)).
+    smoother : (ekf) "none" (causal) or "rts" (offline Rauch-Tung-Striebel over the whole walk; batch
+        :func:`fuse` only, the streaming localiser stays causal).
+    particles : (pf) number of particles.
+    outlier_prob : (pf) weight of the outlier component of the mixture likelihood.
+    seed : (pf) random seed.
     """
 
+    filter: str = "ekf"
     mode: str = "ges"
     heading_error: str = "bias"
     gamma: float = 2.5
     sigma_l_frac: float = 0.15
     obs_std: float = 1.0
     init_std: float = 0.5
-    smoothing: float = 0.8
+    smoothing: float = 1.0
     smooth_every_step: bool = False
     top_k: int = 25
     voting: dict[str, Any] = field(default_factory=dict)
+    gate: str = "chi2"
+    gate_prob: float = 0.9999
+    cluster_radius: float = 5.0
+    heading_std0: float | None = 0.2
+    heading_rw: float = 0.05
+    scale_std0: float = 0.1
+    scale_rw: float = 0.01
+    smoother: str = "none"
+    particles: int = 1000
+    outlier_prob: float = 0.2
+    seed: int = 0
 
     def __post_init__(self) -> None:
+        if self.filter not in FILTERS:
+            raise ValueError(f"FusionConfig.filter must be one of {FILTERS}, got {self.filter!r}")
+        if self.gate not in GATES:
+            raise ValueError(f"FusionConfig.gate must be one of {GATES}, got {self.gate!r}")
+        if self.smoother not in SMOOTHERS:
+            raise ValueError(f"FusionConfig.smoother must be one of {SMOOTHERS}, got {self.smoother!r}")
+        if self.smoother == "rts" and self.filter != "ekf":
+            raise ValueError(f"FusionConfig.smoother=rts needs filter=ekf, got filter={self.filter!r}")
+        if not 0.0 < self.gate_prob < 1.0:
+            raise ValueError(f"FusionConfig.gate_prob must be in (0, 1), got {self.gate_prob!r}")
+        if not 0.0 <= self.outlier_prob < 1.0:
+            raise ValueError(f"FusionConfig.outlier_prob must be in [0, 1), got {self.outlier_prob!r}")
+        if int(self.particles) < 1:
+            raise ValueError(f"FusionConfig.particles must be >= 1, got {self.particles!r}")
+        self.particles = int(self.particles)
+        if self.heading_std0 is not None and not (self.heading_std0 >= 0 and math.isfinite(self.heading_std0)):
+            raise ValueError(f"FusionConfig.heading_std0 must be finite and >= 0 (or null), got {self.heading_std0!r}")
+        for name in ("cluster_radius", "heading_rw", "scale_std0", "scale_rw"):
+            if not (getattr(self, name) >= 0 and math.isfinite(getattr(self, name))):
+                raise ValueError(f"FusionConfig.{name} must be finite and >= 0, got {getattr(self, name)!r}")
         if self.mode not in MODES:
             raise ValueError(f"FusionConfig.mode must be one of {MODES}, got {self.mode!r}")
         if self.heading_error not in HEADING_ERROR_MODELS:
@@ -158,6 +212,8 @@ class FusionResult:
     used_rank: np.ndarray
     obs_step: np.ndarray
     mode: str
+    state: np.ndarray | None = None          #: (S+1, 4) [x, y, heading offset, scale] (ekf / pf)
+    filtered_xy: np.ndarray | None = None    #: (S+1, 2) causal positions when ``xy`` is RTS-smoothed
 
 
 def step_process_noise(length: float, heading: float, heading_var: float, sigma_l_frac: float,
@@ -168,12 +224,7 @@ def step_process_noise(length: float, heading: float, heading_var: float, sigma_
     ``cross_std_before=None``) or ``(c + sigma_psi L)^2 - c^2`` with ``c = cross_std_before``
     (bias model).
     """
-    along = (sigma_l_frac * length) ** 2
-    if cross_std_before is None:
-        cross = heading_var * length ** 2
-    else:
-        cross = (cross_std_before + math.sqrt(heading_var) * length) ** 2 - cross_std_before ** 2
-    return _rotate(heading, along, cross)
+    return _rotate(heading, *step_noise(length, heading_var, sigma_l_frac, cross_std_before))
 
 
 def _rotate(heading: float, along: float, cross: float) -> np.ndarray:
@@ -372,7 +423,10 @@ def fuse(pdr: Any, observations: Iterable[Any], cfg: FusionConfig, start_xy: Seq
         if k >= 0:
             by_step.setdefault(int(k), []).append(j)
 
-    filt = FusionFilter(cfg, xy[0] if start_xy is None else start_xy, start_cov)
+    filt = make_filter(cfg, xy[0] if start_xy is None else start_xy, start_cov, record=cfg.smoother == "rts")
+    out_state = np.empty((n + 1, 4)) if cfg.filter != "kf" else None
+    if out_state is not None:
+        out_state[0] = filt.state
     out_xy = np.empty((n + 1, 2))
     out_cov = np.empty((n + 1, 2, 2))
     out_xy[0], out_cov[0] = filt.position, filt.covariance
@@ -384,6 +438,8 @@ def fuse(pdr: Any, observations: Iterable[Any], cfg: FusionConfig, start_xy: Seq
         res = filt.step(float(length[i]), float(heading[i]), float(heading_var[i]),
                         [obs[j].candidates for j in js])
         out_xy[i + 1], out_cov[i + 1] = res.xy, res.cov
+        if out_state is not None:
+            out_state[i + 1] = filt.state
         accepted[i] = res.accepted
         thresholds[i] = res.threshold
         for j, r in zip(js, res.ranks):
@@ -392,4 +448,33 @@ def fuse(pdr: Any, observations: Iterable[Any], cfg: FusionConfig, start_xy: Seq
         ts = getattr(pdr, "t_samples", None)
         start_t = float(ts[0]) if ts is not None and len(ts) else (float(step_t[0]) if n else 0.0)
     t = np.concatenate([[float(start_t)], step_t])
-    return FusionResult(out_xy, out_cov, t, accepted, thresholds, used_rank, obs_step, cfg.mode)
+    filtered = None
+    if cfg.smoother == "rts":
+        from src.fusion.ekf import rts_smooth
+
+        xs, ps = rts_smooth(filt.history)
+        filtered, out_xy, out_cov, out_state = out_xy, xs[:, :2].copy(), ps[:, :2, :2].copy(), xs
+    return FusionResult(out_xy, out_cov, t, accepted, thresholds, used_rank, obs_step, cfg.mode,
+                        state=out_state, filtered_xy=filtered)
+
+
+def paper_config(**overrides: Any) -> FusionConfig:
+    """The paper's fusion (``fusion=paper``, conf/fusion/paper.yaml): position-only KF + GES, low-pass 0.8."""
+    base = dict(filter="kf", mode="ges", heading_error="bias", gamma=2.5, sigma_l_frac=0.15, obs_std=1.0,
+                init_std=0.5, smoothing=0.8, gate="paper")
+    base.update(overrides)
+    return FusionConfig(**base)
+
+
+def make_filter(cfg: FusionConfig, start_xy: Sequence[float] | np.ndarray, start_cov: np.ndarray | None = None,
+                record: bool = False) -> Any:
+    """The step-by-step filter ``cfg.filter`` selects (all share ``step(...) -> StepOutcome``)."""
+    if cfg.filter == "kf":
+        return FusionFilter(cfg, start_xy, start_cov)
+    if cfg.filter == "ekf":
+        from src.fusion.ekf import ExtendedFusionFilter
+
+        return ExtendedFusionFilter(cfg, start_xy, start_cov, record=record)
+    from src.fusion.particle import ParticleFusionFilter
+
+    return ParticleFusionFilter(cfg, start_xy, start_cov)

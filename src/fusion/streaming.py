@@ -1,5 +1,8 @@
 """Streaming (online) localisation: IMU samples and visual candidates in, fused positions out.
 
+The filter is the one ``fusion_cfg.filter`` selects (:func:`src.fusion.kalman.make_filter`); the
+online result is always causal (``smoother=rts`` applies to the batch :func:`fuse` only).
+
 :class:`StreamingLocalizer` wraps :class:`src.pdr.online.StreamingPDR` (steps from raw IMU
 samples) and the same :class:`src.fusion.kalman.FusionFilter` that the batch :func:`fuse` uses.
 Candidate lists pushed with time ``t`` wait until the first step whose time is ``>= t`` (the
@@ -14,7 +17,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from src.fusion.kalman import RANK_NONE, FusionConfig, FusionFilter, FusionResult
+from src.fusion.kalman import RANK_NONE, FusionConfig, FusionResult, make_filter
 
 __all__ = ["StreamingLocalizer", "LocalizedStep"]
 
@@ -56,7 +59,7 @@ class StreamingLocalizer:
                  **pdr_kwargs: Any):
         self.fusion_cfg = fusion_cfg
         self.fs = float(fs)
-        self._filter = FusionFilter(fusion_cfg, start_xy, start_cov)
+        self._filter = make_filter(fusion_cfg, start_xy, start_cov)  # causal: no RTS smoothing online
         self._pdr = None
         if pdr_cfg is not None:
             from src.pdr.online import StreamingPDR
@@ -75,6 +78,7 @@ class StreamingLocalizer:
         self._cov: list[np.ndarray] = [self._filter.covariance]
         self._accepted: list[bool] = []
         self._thr: list[float] = []
+        self._state: list[np.ndarray] | None = [self._filter.state] if hasattr(self._filter, "state") else None
 
     # -- input -----------------------------------------------------------------------------
     def push_candidates(self, t: float, positions: np.ndarray) -> None:
@@ -127,6 +131,8 @@ class StreamingLocalizer:
         self._cov.append(res.cov)
         self._accepted.append(res.accepted)
         self._thr.append(res.threshold)
+        if self._state is not None:
+            self._state.append(self._filter.state)
         return LocalizedStep(idx, t, res.xy, res.cov, res.threshold, res.accepted, res.ranks, step)
 
     # -- output ----------------------------------------------------------------------------
@@ -150,4 +156,4 @@ class StreamingLocalizer:
             xy=np.asarray(self._xy), cov=np.asarray(self._cov), t=np.concatenate([[t0], st]),
             accepted=np.asarray(self._accepted, dtype=bool), thresholds=np.asarray(self._thr, dtype=np.float64),
             used_rank=np.asarray(self._used_rank, dtype=np.int64), obs_step=np.asarray(self._obs_step, dtype=np.int64),
-            mode=self.fusion_cfg.mode)
+            mode=self.fusion_cfg.mode, state=None if self._state is None else np.asarray(self._state))

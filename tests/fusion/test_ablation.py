@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from src.fusion.ablation import SimConfig, run_semireal, simulate_candidates, trim_pdr
-from src.fusion.kalman import FusionConfig
+from src.fusion.kalman import FusionConfig, paper_config
 
 from ._synth import make_pdr
 
@@ -59,13 +59,19 @@ def test_semireal_synthetic_ges_beats_top1_and_pdr():
     res = run_semireal({"MDR-PDR": pdr}, gt, SimConfig(p=0.6), FusionConfig(gamma=2.5), seeds=range(8))
     m = res["methods"]
     assert set(m) == {"MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (voted)", "PDR-VPR (GES)",
-                      "PDR-VPR (top1, white model)", "PDR-VPR (GES, white model)"}
+                      "PDR-VPR (top1, white model)", "PDR-VPR (GES, white model)",
+                      "PDR-VPR (EKF)", "PDR-VPR (PF)", "PDR-VPR (EKF + RTS, offline)"}
+    # the heading drift and length error are what the extended state corrects
+    assert m["PDR-VPR (EKF)"]["p75_mean"] < m["PDR-VPR (GES)"]["p75_mean"]
+    assert m["PDR-VPR (PF)"]["p75_mean"] < m["MDR-PDR"]["p75_mean"]
+    assert m["PDR-VPR (EKF + RTS, offline)"]["p75_mean"] < m["PDR-VPR (EKF)"]["p75_mean"]
     assert len(m["PDR-VPR (GES)"]["p75_per_seed"]) == 8
     assert len(m["MDR-PDR"]["errors"]) == 8 * len(res["held_out"])
     assert m["PDR-VPR (GES)"]["p75_mean"] < m["PDR-VPR (top1)"]["p75_mean"]
     assert m["PDR-VPR (GES)"]["p75_mean"] < m["MDR-PDR"]["p75_mean"]
     assert m["PDR-VPR (GES, white model)"]["p75_mean"] < m["PDR-VPR (top1, white model)"]["p75_mean"]
-    only = run_semireal({"MDR-PDR": pdr}, gt, SimConfig(p=0.6), FusionConfig(heading_error="white"), seeds=range(2))
+    only = run_semireal({"MDR-PDR": pdr}, gt, SimConfig(p=0.6), paper_config(heading_error="white"), seeds=range(2),
+                        extended=False)
     assert "PDR-VPR (GES, white model)" not in only["methods"]
     assert 0.3 < res["rank1_correct_rate"] < 0.9
     assert res["ges_used_right_place_rate"] > 0.5
@@ -88,9 +94,10 @@ def test_ipin_semireal_end_to_end(tmp_path):
 
     rep = run_recording(IPIN, tmp_path, FusionConfig(gamma=2.5), SimConfig(p=0.7), seeds=20, ps=(0.7,))
     m = rep["main"]["methods"]
-    for name in ("PDR", "MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (GES)"):
+    for name in ("PDR", "MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (GES)", "PDR-VPR (EKF)", "PDR-VPR (PF)"):
         assert np.isfinite(m[name]["p75_mean"])
     assert m["PDR-VPR (GES)"]["p75_mean"] <= m["PDR-VPR (top1)"]["p75_mean"]
+    assert "| oracle |" in rep["table"] and set(rep["sweep"]) == {"0.7", "1"}
     saved = json.loads((tmp_path / "ablation.json").read_text())
     assert saved["main"]["methods"]["PDR-VPR (GES)"]["p75_mean"] == pytest.approx(m["PDR-VPR (GES)"]["p75_mean"])
     assert (tmp_path / "error_cdf.png").read_bytes()[:4] == b"\x89PNG"

@@ -14,7 +14,7 @@ from ._synth import make_pdr, straight_walk
 
 
 def cfg(**kw) -> FusionConfig:
-    base = dict(mode="ges", heading_error="white", gamma=0.5, sigma_l_frac=0.1, obs_std=1.0, init_std=1.0,
+    base = dict(filter="kf", gate="paper", mode="ges", heading_error="white", gamma=0.5, sigma_l_frac=0.1, obs_std=1.0, init_std=1.0,
                 smoothing=1.0)
     base.update(kw)
     return FusionConfig(**base)

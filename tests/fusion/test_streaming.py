@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from src.fusion.kalman import FusionConfig, fuse
+from src.fusion.kalman import FusionConfig, fuse, paper_config
 from src.fusion.streaming import StreamingLocalizer
 
 from ._synth import make_pdr
@@ -29,7 +29,7 @@ def _case(seed=0, n=80):
 @pytest.mark.parametrize("mode", ["ges", "top1", "voted", "none"])
 def test_streaming_over_precomputed_steps_equals_batch(mode):
     pdr, obs = _case()
-    cfg = FusionConfig(mode=mode, gamma=1.5, smoothing=0.8)
+    cfg = FusionConfig(filter="kf", mode=mode, gamma=1.5, smoothing=0.8)
     batch = fuse(pdr, obs, cfg, start_t=10.0)
     loc = StreamingLocalizer(None, cfg, fs=100.0, start_xy=pdr.xy[0], start_t=10.0)
     steps = [Step(float(pdr.step_t[i]), i, float(pdr.length[i]), float(pdr.heading[i]),
@@ -88,7 +88,7 @@ def test_streaming_imu_sample_by_sample_equals_batch_on_ipin():
     obs = (simulate_observations(rec.gt_points, SimConfig(p=0.6, obs_offset=0), seed=3)[0]
            + simulate_observations(rec.gt_points, SimConfig(p=0.6, obs_offset=1), seed=4)[0])
     obs.sort(key=lambda o: o.t)
-    fcfg = FusionConfig()
+    fcfg = paper_config()
     batch = fuse(pdr, obs, fcfg, start_t=pdr.start_t)
     assert 0 < batch.accepted.sum()
 
