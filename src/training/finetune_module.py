@@ -265,11 +265,26 @@ class FinetuneModule(L.LightningModule):
         metric.reset()
         for name, v in recall.items():
             self.log(f"{split}/{name}", v, prog_bar=(name in ("R@1", "R@5")), sync_dist=False, rank_zero_only=False)
+        by_cond = self._recall_by_condition(src, correct, q_ids[mine]) if world == 1 else {}
+        for cond, rec in by_cond.items():  # e.g. val/night/R@1 (single process: every query is here)
+            for name, v in rec.items():
+                self.log(f"{split}/{cond}/{name}", v, sync_dist=False, rank_zero_only=False)
         if split == "test":
             self.test_results = {"recall": recall, "num_queries": int(len(q_ids)), "num_db": int(len(db_ids))}
             if self.hparams.log_images and rank == 0:
                 self._log_test_figures(src, idx, correct, recall, q_ids[mine])
         return recall
+
+    def _recall_by_condition(self, src, correct: torch.Tensor, q_ids: np.ndarray) -> dict[str, dict[str, float]]:
+        """Recall@N (%) per query condition (day / sunset / night) where the source labels them."""
+        conds = getattr(src, "q_conditions", None)
+        if conds is None:
+            return {}
+        from src.retrieval.recall import recall_from_correct
+
+        labels = np.asarray([conds[i] for i in q_ids])
+        hit = correct.cpu().numpy()
+        return {str(c): recall_from_correct(hit[labels == c], self.recall_ns) for c in sorted(set(labels.tolist()))}
 
     def on_validation_epoch_end(self) -> None:
         self._eval_end("val", self.val_recall)
