@@ -21,15 +21,16 @@ COLUMNS = ("MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (voted)", "PDR-VPR (GES)", "PDR
 
 def rows(sweep_dir: Path) -> list[dict[str, Any]]:
     out = []
-    for job in sorted(p for p in Path(sweep_dir).iterdir() if p.is_dir()):
-        f = job / "localize.json"
-        if f.is_file():
-            try:
-                d = json.loads(f.read_text())
-            except json.JSONDecodeError:
-                continue
-            d["job"] = job.name
-            out.append(d)
+    sweep_dir = Path(sweep_dir)
+    # job folders are named after the overrides; a path-valued override nests them, so search
+    for f in sorted(sweep_dir.rglob("localize.json"), key=lambda p: int(p.relative_to(sweep_dir).parts[0].split("_")[0])
+                    if p.relative_to(sweep_dir).parts[0].split("_")[0].isdigit() else 0):
+        try:
+            d = json.loads(f.read_text())
+        except json.JSONDecodeError:
+            continue
+        d["job"] = f.relative_to(sweep_dir).parts[0].split("_")[0]
+        out.append(d)
     return out
 
 

@@ -1,0 +1,117 @@
+"""`python -m src.localize` end to end on the tiny city (seconds), streaming = batch with images."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.conftest import REPO, compose_cfg
+
+BASE = ["walk=short", "walk.length_m=120", "walks=2"]
+
+
+def _cfg(tmp_path, tiny_city, extra):
+    return compose_cfg("localize", BASE + [f"data.root={tiny_city}"] + extra, tmp_path)
+
+
+@pytest.fixture(scope="module")
+def tiny_ckpt(tiny_city, tmp_path_factory):
+    from src.localization.observer import load_database
+    from tests._own_data import write_tiny_checkpoint
+
+    db = load_database(tiny_city)
+    return write_tiny_checkpoint(tmp_path_factory.mktemp("ckpt") / "tiny.ckpt", db.paths[::3])
+
+
+def test_tiny_city_simulated_vpr_end_to_end(tmp_path, tiny_city):
+    from src.localize import localize
+
+    rep = localize(_cfg(tmp_path, tiny_city, ["vpr=simulated", "vpr.sim.p=0.8"]))
+    out = tmp_path / "out"
+    saved = json.loads((out / "localize.json").read_text())
+    names = set(saved["methods"])
+    assert {"PDR", "MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (voted)", "PDR-VPR (GES)"} <= names
+    assert saved["seeds"] == [0, 1] and len(saved["per_seed"]) == 2
+    for r in saved["per_seed"]:
+        assert r["methods"]["MDR-PDR"]["steps_detected"] == r["steps"]
+        g = r["ges"]
+        assert g["accepted"] + g["rejected"] == r["recall"]["beacons"] > 0
+    assert "| PDR-VPR (GES) |" in (out / "localize.md").read_text()
+    for png in ("trajectories.png", "error_cdf.png"):
+        assert (out / png).stat().st_size > 5000
+    assert any((out / "tensorboard").iterdir())
+    imp = rep["p75_improvement_ges_over_mdr_pct"]
+    assert np.isfinite(imp["mean"]) and len(imp["per_seed"]) == 2
+
+
+def test_tiny_city_model_in_the_loop(tmp_path, tiny_city, tiny_ckpt):
+    from src.localize import localize
+
+    cfg = _cfg(tmp_path, tiny_city, ["walks=1", f"ckpt_path={tiny_ckpt}", "vpr.image_size=[48,64]"])
+    rep = localize(cfg)
+    r = rep["per_seed"][0]
+    assert r["recall"]["beacons"] >= 3 and 0.0 <= rep["beacon_recall_all"] <= 1.0
+    assert rep["timings_s"]["render_s"] > 0 and rep["vpr"] == "model"
+    assert list((tmp_path / "cache" / "localize_db").glob("*.npy"))   # database descriptors cached
+    # same inputs, cached database: identical report
+    rep2 = localize(cfg)
+    assert rep2["per_seed"][0]["methods"] == r["methods"]
+
+
+def test_model_needs_a_checkpoint(tmp_path, tiny_city):
+    from src.localize import localize
+    from src.utils.errors import DataError
+
+    with pytest.raises(DataError, match="ckpt_path"):
+        localize(_cfg(tmp_path, tiny_city, []))
+    with pytest.raises(DataError, match="photos"):
+        localize(_cfg(tmp_path, tiny_city, ["recording=x.txt", "photos=p"]))
+
+
+def test_streaming_push_image_equals_batch(tiny_city, tiny_ckpt):
+    from src.data.synthetic import load_city
+    from src.fusion.kalman import Observation, fuse, paper_config
+    from src.fusion.streaming import StreamingLocalizer
+    from src.localization.methods import _pdr_config
+    from src.localization.observer import ModelVPR, load_database
+    from src.localization.walk import WalkConfig, render_beacons, simulate_walk
+    from src.pdr.pipeline import run_pdr
+
+    city, db = load_city(tiny_city), load_database(tiny_city)
+    walk = simulate_walk(city, WalkConfig(seed=2, length_m=100.0, park=False, lakeside=False), db_xy=db.xy)
+    images = render_beacons(city, walk.beacons)
+    vpr = ModelVPR(tiny_ckpt, db, image_size=(48, 64))
+    pcfg = _pdr_config({}, walk, True)
+    fcfg = paper_config()
+    pdr = run_pdr(walk.recording, pcfg)
+    batch = fuse(pdr, [Observation(c, t=b.t) for b, c in zip(walk.beacons, vpr(walk.beacons, images))], fcfg,
+                 start_t=pdr.start_t)
+    rec = walk.recording
+    loc = StreamingLocalizer(pcfg, fcfg, rec.fs, start_xy=pdr.xy[0], start_t=pdr.start_t, observer=vpr,
+                             reference=pdr.mdr_reference)
+    k = 0
+    for i in range(rec.n):
+        while k < len(walk.beacons) and walk.beacons[k].t <= rec.t[i]:
+            loc.push_image(walk.beacons[k].t, images[k])
+            k += 1
+        loc.push_imu(rec.t[i], rec.acc[i], rec.gyr[i], rec.mag[i])
+    loc.finish()
+    stream = loc.result()
+    assert len(walk.beacons) >= 2 and (batch.obs_step >= 0).sum() >= 2
+    for f in ("xy", "cov", "t", "accepted", "used_rank", "obs_step"):
+        np.testing.assert_array_equal(getattr(stream, f), getattr(batch, f), err_msg=f)
+
+
+def test_cli_multirun_combined_table(tmp_path, tiny_city):
+    cmd = [sys.executable, "-m", "src.localize", "-m", "walk.condition=day,night", "vpr=oracle", *BASE, "walks=1",
+           f"data.root={tiny_city}", f"paths.root_dir={tmp_path}", "tensorboard=false", "plots=false"]
+    p = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    combined = list((tmp_path / "logs" / "localize" / "multiruns").glob("*/combined.md"))
+    assert len(combined) == 1
+    text = combined[0].read_text()
+    assert text.count("| oracle | day |") == 1 and text.count("| oracle | night |") == 1
