@@ -109,6 +109,17 @@ def test_untrained(cfg: DictConfig) -> dict[str, float]:
     return {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("test/") and v.numel() == 1}
 
 
+def _cpu_sync_batchnorm_off(cfg: DictConfig) -> None:
+    """SyncBatchNorm needs CUDA modules: on CPU (``trainer=ddp`` without GPUs) use plain BatchNorm."""
+    tr = cfg.trainer
+    accel = str(tr.get("accelerator", "auto"))
+    on_gpu = accel in ("gpu", "cuda") or (accel == "auto" and torch.cuda.is_available())
+    if tr.get("sync_batchnorm") and not on_gpu:
+        print("[note] trainer.sync_batchnorm=false: SyncBatchNorm works on GPUs only (running on the CPU)")
+        with open_dict(cfg):
+            cfg.trainer.sync_batchnorm = False
+
+
 def train(cfg: DictConfig) -> dict[str, Any]:
     """Fit (and test) the configured task; returns the final metrics."""
     require_values(cfg)
@@ -141,6 +152,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     else:
         raise ValueError(f"unknown task.name '{task}' (finetune | pretrain)")
 
+    _cpu_sync_batchnorm_off(cfg)
     loggers = [instantiate(lg) for lg in (cfg.get("logger") or {}).values() if lg is not None]
     callbacks = [instantiate(cb) for cb in (cfg.get("callbacks") or {}).values() if cb is not None]
     trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)

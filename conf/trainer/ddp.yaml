@@ -1,4 +1,5 @@
-# Real Lightning DDP. On GPUs: trainer=ddp trainer.devices=4.  On CPU (tests):
+# Real Lightning DDP. On GPUs: trainer=ddp trainer.devices=4.  On CPU (gloo; SyncBatchNorm is
+# switched off there by src.train), e.g. in tests:
 #   trainer=ddp trainer.accelerator=cpu trainer.devices=2 trainer.strategy=ddp_spawn
 defaults:
   - default
