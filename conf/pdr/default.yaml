@@ -14,13 +14,18 @@ beta: 0.05
 beta_init: 1.0
 init_s: 1.0
 forward_axis: [0.0, 1.0, 0.0]
-# magnetic disturbance rejection
+# magnetic disturbance rejection. The MDR defaults below are the choice of the leave-one-ROUTE-out
+# procedure (python -m src.pdr.crossval: grid GRIDS["mdr"], lowest mean p75 at the POSI points) run
+# on all fifteen IPIN 2023 logs of ../shared/data/imu/ipin2023/more/ (absolute heading, declination
+# +3.5 deg). Reported figures for those logs are the cross-validated ones; aymdi-loop, oxford, xio
+# and ILC were never used to choose. Presets: pdr=band (previous default), pdr=paper, pdr=no_mdr,
+# pdr=madgwick_no_mdr.
 use_mdr: true
-mdr_mode: band              # band | paper
+mdr_mode: kf                # kf | qsf | xio | magdip ('+'-joined, offset filter) | band | paper (Madgwick MARG)
 mdr_window_s: 1.0
 mdr_t_m: 5.0                # uT
 mdr_t_i_deg: 10.0
-mdr_hold_s: 2.0
+mdr_hold_s: 0.0
 mdr_paper_t_m: null
 mdr_paper_t_i_deg: null
 mdr_ref: static             # static | window | given
@@ -30,6 +35,23 @@ mdr_ref_window_s: 2.0
 mdr_ref_t0: null
 mdr_ref_search_s: 60.0
 mdr_static_gyr: 0.25
+mdr_qsf_deg: 5.0            # qsf: hard test on the field-direction change over mdr_qsf_window_s
+mdr_qsf_window_s: 0.5
+mdr_xio_deg: 10.0           # xio: |magnetometer yaw - filter yaw| threshold
+mdr_recover_s: 0.0          # recovery trigger / coasting bound, s (0 = off)
+mdr_ref_tau_s: 0.0          # adaptive magnitude/dip reference time constant, s (0 = fixed)
+mdr_offset_tau_s: 2.0       # offset-filter time constant without kf
+mdr_rate_tau_s: 0.0         # drift-rate loop without kf (0 = off)
+mdr_max_rate_dps: 1.0
+mdr_kf_drift_dps: 0.3       # kf: heading variance growth, deg/sqrt(s) (grows while coasting)
+mdr_kf_mag_std_deg: 5.0     # kf: base magnetometer heading std per sample
+mdr_kf_deg_per_ut: 10.0     # kf: + this many deg of std per uT of |m| - m_ref
+mdr_kf_deg_per_dip_deg: 0.0 # kf: + per deg of inclination change
+mdr_kf_qsf_gain: 1.0        # kf: + per deg of field-direction change over mdr_qsf_window_s
+mdr_kf_gate: 0.0            # kf: innovation gate in sigmas (0 = off)
+# gyro bias at standstill (0 = off)
+gyro_bias_tau_s: 0.0
+gyro_static_rad_s: 0.1
 # heading
 heading_mode: auto          # auto | absolute | initial | gt_segment
 declination_deg: 0.0

@@ -1,4 +1,6 @@
-# Ablation: PDR without magnetic disturbance rejection (alpha always 1)
+# Ablation: the default heading filter without magnetic disturbance rejection (kf: every magnetometer
+# sample gets the base variance, nothing is gated). For the Madgwick MARG filter without MDR use
+# pdr=madgwick_no_mdr.
 defaults:
   - default
 use_mdr: false

@@ -16,7 +16,7 @@ __all__ = ["PDRConfig", "DEFAULT_WEINBERG_K", "MDRReference"]
 DEFAULT_WEINBERG_K = 0.45
 
 #: Tests of the magnetic-offset heading filter, combinable in ``mdr_mode`` (e.g. ``"qsf+magdip"``).
-MDR_STRATEGIES = ("qsf", "xio", "magdip")
+MDR_STRATEGIES = ("qsf", "xio", "magdip", "kf")
 
 
 @dataclass(frozen=True)
@@ -72,8 +72,17 @@ class PDRConfig:
         forward_axis : device axis that points in the walking direction (Android y = top edge,
             phone held in front); its horizontal projection defines the heading.
     MDR (magnetic disturbance rejection)
-        use_mdr : False = ablation (alpha always 1).
-        mdr_mode : ``"band"`` (default) -- the field is trusted iff |mean|m| - m_ref| < mdr_t_m and
+        The defaults of this group are the choice of the leave-one-route-out procedure
+        (:mod:`src.pdr.crossval`, grid ``GRIDS["mdr"]``, lowest mean p75 at the POSI points) run on
+        all fifteen IPIN 2023 logs of ``ipin2023/more/`` (absolute heading, declination +3.5 deg):
+        ``kf`` with drift 0.3 deg/sqrt(s), 5 deg base, 10 deg/uT, 1 deg per deg of QSF change over
+        0.5 s. The figures reported for those logs are the cross-validated ones (each route scored
+        with the choice made on the other seven); aymdi-loop, oxford, xio, ILC and IPIN trial 01
+        repetition 01 (same route as a dev log: not independent) never took part in the choice.
+        use_mdr : False = ablation (alpha always 1; in ``kf`` mode the magnetometer variance stays
+            at its base value and nothing is gated).
+        mdr_mode : one of two architectures.
+            *Madgwick MARG with a weight* -- ``"band"``: the field is trusted iff |mean|m| - m_ref| < mdr_t_m and
             |mean I - I_ref| < mdr_t_i; ``"paper"`` -- the paper's one-sided form, trusted iff
             mean|m| < T_m and mean I < T_I with T_m = mdr_paper_t_m, T_I = mdr_paper_t_i_deg, or, when
             those are None, the upper edges of the band (m_ref + mdr_t_m, I_ref + mdr_t_i). The band is
@@ -82,11 +91,31 @@ class PDRConfig:
             one-sided test accepts any weakened field.
             ``I`` is the inclination (dip below the horizon) between the field and the filter's
             horizontal plane, i.e. 90 deg minus the angle between the field and "up".
+            *Magnetic offset filter* (default) -- orientation from gyro + accelerometer only
+            (Madgwick IMU), heading = gyro heading + an offset ``d`` that the magnetometer
+            corrects: ``z = -(direction of the horizontal field in the gyro frame)``. ``mdr_mode``
+            is a ``+``-joined set of tests: ``"kf"`` -- Kalman filter on ``d``: ``P`` grows by
+            ``mdr_kf_drift_dps^2`` per second (gyro drift; this is the growing heading variance
+            while coasting, reported as ``heading_var``), each sample's variance is
+            ``mdr_kf_mag_std_deg^2 + (mdr_kf_deg_per_ut * (|m| - m_ref))^2 +
+            (mdr_kf_deg_per_dip_deg * (I - I_ref))^2 + (mdr_kf_qsf_gain * dz)^2`` where ``dz`` is the
+            change of ``z`` over ``mdr_qsf_window_s`` (0 for a quasi-static field, Afzal et al. 2011),
+            optional innovation gate ``mdr_kf_gate`` (sigmas, 0 = off); ``"qsf"`` -- hard
+            quasi-static-field test ``|dz| < mdr_qsf_deg``; ``"xio"`` -- x-io Fusion's rejection
+            ``|z - d| < mdr_xio_deg`` with its recovery trigger ``mdr_recover_s`` (rejected that long:
+            ``d`` is reset to the magnetometer); ``"magdip"`` -- band on magnitude/dip against a
+            reference that adapts with time constant ``mdr_ref_tau_s`` while the field is trusted
+            (0 = fixed). Without ``kf`` the offset follows trusted samples with time constant
+            ``mdr_offset_tau_s`` and, when ``mdr_rate_tau_s`` > 0, also learns its drift rate
+            (bounded by ``mdr_max_rate_dps``) so gyro-only coasting continues the drift; coasting
+            is bounded by ``mdr_recover_s``.
+        gyro_bias_tau_s, gyro_static_rad_s : gyro bias learned while |w - b| < gyro_static_rad_s
+            with this time constant (0 = off; it did not help on the dev logs).
         mdr_window_s : trailing averaging window of |m| and I (1 s).
         mdr_t_m : band half-width, uT (5 uT ~ 10 % of the Earth field).
         mdr_t_i_deg : band half-width, degrees (10).
-        mdr_hold_s : alpha returns to 1 only after the field has stayed in the band this long (2 s,
-            ~3 steps): a field passing *through* the band while the walker crosses a disturbance is
+        mdr_hold_s : alpha returns to 1 only after the field has stayed in the band this long (0; 2 s
+            in ``pdr=band``/``pdr=paper``): a field passing *through* the band while the walker crosses a disturbance is
             not trusted. 0 = the paper's instantaneous switch. (T_m, T_I, hold and beta were chosen on
             a small grid where MDR was not worse than no MDR on IPIN (both heading modes) and aymdi
             (loop closure) -- see the report / bench --sweep; the choice is sensitive.)
@@ -136,11 +165,11 @@ class PDRConfig:
     forward_axis: tuple[float, float, float] = (0.0, 1.0, 0.0)
     # MDR
     use_mdr: bool = True
-    mdr_mode: str = "band"
+    mdr_mode: str = "kf"
     mdr_window_s: float = 1.0
     mdr_t_m: float = 5.0
     mdr_t_i_deg: float = 10.0
-    mdr_hold_s: float = 2.0
+    mdr_hold_s: float = 0.0
     mdr_paper_t_m: float | None = None
     mdr_paper_t_i_deg: float | None = None
     mdr_ref: str = "static"
@@ -158,6 +187,12 @@ class PDRConfig:
     mdr_offset_tau_s: float = 2.0
     mdr_rate_tau_s: float = 0.0
     mdr_max_rate_dps: float = 1.0
+    mdr_kf_drift_dps: float = 0.3
+    mdr_kf_mag_std_deg: float = 5.0
+    mdr_kf_deg_per_ut: float = 10.0
+    mdr_kf_deg_per_dip_deg: float = 0.0
+    mdr_kf_gate: float = 0.0
+    mdr_kf_qsf_gain: float = 1.0
     # gyro bias while (nearly) static
     gyro_bias_tau_s: float = 0.0
     gyro_static_rad_s: float = 0.1
@@ -195,7 +230,8 @@ class PDRConfig:
         for name in ("mdr_qsf_deg", "mdr_qsf_window_s", "mdr_xio_deg", "mdr_offset_tau_s"):
             pos(name)
         for name in ("mdr_recover_s", "mdr_ref_tau_s", "mdr_rate_tau_s", "mdr_max_rate_dps", "gyro_bias_tau_s",
-                     "gyro_static_rad_s"):
+                     "gyro_static_rad_s", "mdr_kf_drift_dps", "mdr_kf_mag_std_deg", "mdr_kf_deg_per_ut",
+                     "mdr_kf_deg_per_dip_deg", "mdr_kf_gate", "mdr_kf_qsf_gain"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
                 raise ValueError(f"PDRConfig.{name} must be >= 0 (0 = off), got {v!r}")

@@ -199,6 +199,14 @@ class PDRCore:
             # second-order loop: the offset's drift rate (gyro yaw bias) with time constant mdr_rate_tau_s
             prm[K.P_KRATE] = (dt / cfg.mdr_rate_tau_s ** 2) if cfg.mdr_rate_tau_s else 0.0
             prm[K.P_MAXRATE] = math.radians(cfg.mdr_max_rate_dps)
+            if "kf" in tokens:
+                prm[K.P_KF] = 1.0
+                prm[K.P_KF_Q] = math.radians(cfg.mdr_kf_drift_dps) ** 2      # rad^2/s
+                prm[K.P_KF_R0] = math.radians(cfg.mdr_kf_mag_std_deg) ** 2
+                prm[K.P_KF_CM] = math.radians(cfg.mdr_kf_deg_per_ut) ** 2
+                prm[K.P_KF_CI] = (cfg.mdr_kf_deg_per_dip_deg) ** 2
+                prm[K.P_KF_GATE] = cfg.mdr_kf_gate ** 2 if cfg.mdr_kf_gate else 1e300
+                prm[K.P_KF_CQ] = cfg.mdr_kf_qsf_gain ** 2
             prm[K.P_TM] = cfg.mdr_t_m
             prm[K.P_TI] = math.radians(cfg.mdr_t_i_deg)
         prm[K.P_KBIAS] = min(1.0, dt / cfg.gyro_bias_tau_s) if cfg.gyro_bias_tau_s else 0.0

@@ -71,20 +71,24 @@ def loro_splits(names: Sequence[str]) -> list[tuple[str, list[int], list[int]]]:
 
 
 def _grid_mdr() -> list[dict[str, Any]]:
-    g: list[dict[str, Any]] = [{"mdr_mode": "band"}, {"mdr_mode": "paper"}]
-    for tm in (5.0, 10.0):
-        for hold in (0.0, 2.0):
-            g.append({"mdr_mode": "band", "mdr_t_m": tm, "mdr_hold_s": hold})
-    for mode in ("qsf", "magdip", "qsf+magdip", "xio", "xio+magdip"):
-        for tau in (2.0, 5.0):
-            for rate in (0.0, 30.0):
-                for rec in (0.0, 10.0):
-                    g.append({"mdr_mode": mode, "mdr_offset_tau_s": tau, "mdr_rate_tau_s": rate,
-                              "mdr_recover_s": rec})
-    for ref_tau in (10.0, 60.0):
-        for tm in (5.0, 10.0):
-            g.append({"mdr_mode": "magdip", "mdr_t_m": tm, "mdr_ref_tau_s": ref_tau, "mdr_offset_tau_s": 5.0,
-                      "mdr_rate_tau_s": 30.0, "mdr_recover_s": 10.0})
+    """One candidate per strategy family (the older ones at their documented settings) plus the
+    Kalman offset filter on a small grid (36 points)."""
+    g: list[dict[str, Any]] = [
+        {"mdr_mode": "band", "mdr_t_m": 5.0, "mdr_t_i_deg": 10.0, "mdr_hold_s": 2.0},
+        {"mdr_mode": "paper", "mdr_t_m": 5.0, "mdr_t_i_deg": 10.0, "mdr_hold_s": 2.0},
+        {"mdr_mode": "qsf", "mdr_qsf_deg": 5.0, "mdr_qsf_window_s": 0.5, "mdr_hold_s": 2.0, "mdr_recover_s": 10.0},
+        {"mdr_mode": "xio", "mdr_xio_deg": 10.0, "mdr_hold_s": 2.0, "mdr_recover_s": 10.0},
+        {"mdr_mode": "magdip", "mdr_t_m": 10.0, "mdr_t_i_deg": 10.0, "mdr_ref_tau_s": 10.0, "mdr_offset_tau_s": 5.0,
+         "mdr_rate_tau_s": 30.0, "mdr_hold_s": 2.0, "mdr_recover_s": 10.0},
+    ]
+    for q in (0.1, 0.3):
+        for r0 in (5.0, 15.0):
+            for cm in (0.0, 3.0, 10.0):
+                for cq in (0.0, 1.0, 3.0):
+                    g.append({"mdr_mode": "kf", "mdr_kf_drift_dps": q, "mdr_kf_mag_std_deg": r0,
+                              "mdr_kf_deg_per_ut": cm, "mdr_kf_deg_per_dip_deg": 0.0, "mdr_kf_qsf_gain": cq,
+                              "mdr_qsf_window_s": 0.5, "mdr_ref_tau_s": 0.0, "mdr_hold_s": 0.0,
+                              "mdr_recover_s": 0.0, "mdr_kf_gate": 0.0})
     return g
 
 

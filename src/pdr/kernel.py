@@ -53,18 +53,28 @@ from src.pdr.madgwick import madgwick_update
 # ---- parameter vector layout (float64) -------------------------------------------------------
 P_DT, P_BETA, P_BETA_INIT, P_NINIT, P_N, P_TPEAK, P_TTIME, P_MAXSTRIDE, P_K, P_USEMDR, P_MODE, P_W, \
     P_MREF, P_IREF, P_TM, P_TI, P_FX, P_FY, P_FZ, P_HASGYR, P_HASMAG, P_VERT, P_HAVG, P_QG, P_QB, P_KMAG, \
-    P_RMAG, P_NOHEAD_VAR, P_HOLD, P_ARCH, P_QSF, P_XIO, P_MAGDIP, P_RECOVER, P_KREF, P_KOFF, P_W_QSF, P_KRATE, P_MAXRATE, P_KBIAS, P_GSTATIC = range(41)
-N_PARAMS = 41
+    P_RMAG, P_NOHEAD_VAR, P_HOLD, P_ARCH, P_QSF, P_XIO, P_MAGDIP, P_RECOVER, P_KREF, P_KOFF, P_W_QSF, P_KRATE, P_MAXRATE, P_KBIAS, P_GSTATIC, P_KF, P_KF_Q, P_KF_R0, P_KF_CM, P_KF_CI, P_KF_GATE, P_KF_CQ = range(48)
+N_PARAMS = 48
 
 # ---- float state layout -----------------------------------------------------------------------
 S_Q0, S_Q1, S_Q2, S_Q3, S_PEE, S_PEB, S_PBB, S_SUMA, S_SUMV, S_SUMM, S_SUMI, S_CANDVAL, S_DOFF, S_MREF, \
-    S_IREF, S_DRATE, S_BX, S_BY, S_BZ = range(19)
-N_FSTATE = 19
+    S_IREF, S_DRATE, S_BX, S_BY, S_BZ, S_POFF = range(20)
+N_FSTATE = 20
 # ---- int state layout -------------------------------------------------------------------------
 I_K, I_CAND, I_LAST, I_NSTEPS, I_OKRUN, I_BADRUN = range(6)
 N_ISTATE = 6
 
 RESUM_EVERY = 4096  # running window sums are recomputed from the ring buffers this often
+
+
+@nb.njit(cache=True, inline="always")
+def _wrap(a):  # pragma: no cover - numba
+    """Angle wrapped to (-pi, pi] (inputs within a few turns)."""
+    while a > math.pi:
+        a -= 2.0 * math.pi
+    while a <= -math.pi:
+        a += 2.0 * math.pi
+    return a
 
 
 @nb.njit(cache=True)
@@ -142,6 +152,13 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
     krate = prm[P_KRATE]
     maxrate = prm[P_MAXRATE]
     kbias = prm[P_KBIAS]
+    use_kf = prm[P_KF] > 0.0
+    kf_q = prm[P_KF_Q]
+    kf_r0 = prm[P_KF_R0]
+    kf_cm = prm[P_KF_CM]
+    kf_ci = prm[P_KF_CI]
+    kf_gate = prm[P_KF_GATE]
+    kf_cq = prm[P_KF_CQ]
     gstatic2 = prm[P_GSTATIC] * prm[P_GSTATIC]
     WQ = ring_z.shape[0]
     q = st[0:4]
@@ -220,11 +237,11 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
                         ok = abs(mm - st[S_MREF]) < prm[P_TM] and abs(mi - st[S_IREF]) < prm[P_TI]
                     if ok and thr_qsf > 0.0:
                         dz = zk - z_old
-                        dz = math.atan2(math.sin(dz), math.cos(dz))
+                        dz = _wrap(dz)
                         ok = abs(dz) < thr_qsf
                     if ok and thr_xio > 0.0:
                         e = zk - st[S_DOFF]
-                        e = math.atan2(math.sin(e), math.cos(e))
+                        e = _wrap(e)
                         ok = abs(e) < thr_xio
                 if ok:
                     si[I_OKRUN] += 1
@@ -240,9 +257,39 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
                     si[I_BADRUN] = 0
                     alpha = 1.0
                 d = st[S_DOFF] + st[S_DRATE] * dt  # the offset drifts with the estimated gyro yaw bias
-                if alpha > 0.0 and k >= prm[P_NINIT]:
+                if use_kf:
+                    # Kalman filter on the offset: P grows with the gyro drift while coasting; the
+                    # magnetometer's variance grows with the field's departure from the reference
+                    poff = st[S_POFF] + kf_q * dt
+                    dm = mm - st[S_MREF]
+                    di = mi - st[S_IREF]
+                    dq = zk - z_old  # field direction change in the gyro frame over the QSF window
+                    dq = _wrap(dq)
+                    if use_mdr:
+                        rk = kf_r0 + kf_cm * dm * dm + kf_ci * di * di + kf_cq * dq * dq
+                    else:
+                        rk = kf_r0
                     e = zk - d
-                    e = math.atan2(math.sin(e), math.cos(e))
+                    e = _wrap(e)
+                    # alpha = weight of this sample relative to an undisturbed one; "disturbed" when
+                    # its std is more than twice the base (weight < 1/4) or it fails the gate
+                    w = kf_r0 / rk
+                    disturbed = 1.0 if w < 0.25 else 0.0
+                    if k < prm[P_NINIT]:
+                        poff = kf_r0
+                        alpha = 1.0
+                    elif not use_mdr or (alpha > 0.0 and e * e < kf_gate * (poff + rk)):
+                        g = poff / (poff + rk)
+                        d = d + g * e
+                        poff = (1.0 - g) * poff
+                        alpha = w
+                    else:
+                        alpha = 0.0
+                        disturbed = 1.0
+                    st[S_POFF] = poff
+                elif alpha > 0.0 and k >= prm[P_NINIT]:
+                    e = zk - d
+                    e = _wrap(e)
                     d = d + koff * e
                     r = st[S_DRATE] + krate * e
                     if r > maxrate:
@@ -250,7 +297,7 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
                     elif r < -maxrate:
                         r = -maxrate
                     st[S_DRATE] = r
-                st[S_DOFF] = math.atan2(math.sin(d), math.cos(d))
+                st[S_DOFF] = _wrap(d)
                 if kref > 0.0 and ok:
                     # adaptive reference: follows the field slowly while it is trusted
                     st[S_MREF] += kref * (mm - st[S_MREF])
@@ -307,7 +354,7 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
             st[S_PEE] = pee
             st[S_PEB] = peb
             st[S_PBB] = pbb
-            var = pee
+            var = st[S_POFF] if use_kf else pee
         else:
             var = prm[P_NOHEAD_VAR]
         # ---------------- per-sample outputs and history ----------------
@@ -406,7 +453,7 @@ def integrate_steps(length, psi_raw, offset, x0, y0, psi_out, xy_out):  # pragma
     xy_out[0, 1] = y
     for i in range(length.shape[0]):
         p = psi_raw[i] + offset
-        p = math.atan2(math.sin(p), math.cos(p))
+        p = _wrap(p)
         psi_out[i] = p
         x = x + length[i] * math.cos(p)
         y = y + length[i] * math.sin(p)

@@ -26,7 +26,7 @@ def test_detector_and_imufusion_agree_on_a_heading_disturbance():
     # a disturbance that turns the horizontal field by ~50 deg: both must stop trusting the magnetometer
     rec = synthetic_walk(duration_s=40.0, psi0=0.5, disturbance=(15.0, 25.0, (5.0, 25.0, 10.0)),
                          noise={"acc": 0.05, "gyr": 0.002, "mag": 0.2})
-    res = run_pdr(rec, PDRConfig())
+    res = run_pdr(rec, PDRConfig(mdr_mode="band", mdr_hold_s=2.0))
     ifu = imufusion_run(rec, magnetic_rejection=10.0, rejection_timeout_s=30.0)
     during = (rec.t > 16.0) & (rec.t < 25.0)
     assert ifu.magnetometer_ignored[during].mean() > 0.9

@@ -18,8 +18,8 @@ def test_pdr_options_compose_and_instantiate(option, tmp_path):
     OmegaConf.to_container(OmegaConf.create(top), resolve=True, throw_on_missing=False)
     pc = instantiate(cfg.pdr, _convert_="all")
     assert isinstance(pc, PDRConfig)
-    assert pc.use_mdr == (option != "no_mdr")
-    assert pc.mdr_mode == ("paper" if option == "paper" else "band")
+    assert pc.use_mdr == (option not in ("no_mdr", "madgwick_no_mdr"))
+    assert pc.mdr_mode == {"paper": "paper", "band": "band", "madgwick_no_mdr": "band"}.get(option, "kf")
 
 
 def test_default_yaml_matches_dataclass_defaults(tmp_path):

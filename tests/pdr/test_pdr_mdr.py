@@ -1,4 +1,5 @@
-"""Magnetic disturbance rejection: alpha flips on field steps; band vs paper mode; error model."""
+"""Magnetic disturbance rejection: alpha flips on field steps; band vs paper mode; error model;
+the offset-filter strategies (kf, qsf, xio with recovery, adaptive magnitude/dip)."""
 from __future__ import annotations
 
 import numpy as np
@@ -10,6 +11,7 @@ from src.pdr.pipeline import run_pdr
 from src.pdr.synthetic import synthetic_walk
 
 T0, T1 = 10.0, 20.0
+BAND = {"mdr_mode": "band", "mdr_hold_s": 2.0}   # the Madgwick-MARG band detector (pdr=band)
 
 
 def _walk(d, duration=35.0, noise=True):
@@ -19,7 +21,7 @@ def _walk(d, duration=35.0, noise=True):
 
 def test_reference_learned_from_static_start():
     rec = _walk((0.0, 0.0, 12.0))
-    res = run_pdr(rec, PDRConfig())
+    res = run_pdr(rec, PDRConfig(**BAND))
     ref = res.mdr_reference
     assert ref.source == "static" and ref.t0 == 0.0
     assert ref.m_ref == pytest.approx(48.0, abs=0.3)
@@ -28,7 +30,7 @@ def test_reference_learned_from_static_start():
 
 def test_field_step_flips_alpha_band_mode():
     rec = _walk((0.0, 0.0, 12.0))   # weaker and flatter field: |m| 48 -> 37.5 uT, dip 65 -> 57 deg
-    cfg = PDRConfig(mdr_window_s=1.0, mdr_hold_s=2.0)
+    cfg = PDRConfig(mdr_mode="band", mdr_window_s=1.0, mdr_hold_s=2.0)
     res = run_pdr(rec, cfg)
     t = rec.t
     before = (t > 3.0) & (t < T0)
@@ -67,7 +69,7 @@ def test_inclination_change_alone_flips_alpha():
     b = 48.0 * np.array([np.cos(np.radians(65)), 0, -np.sin(np.radians(65))])
     b2 = 48.0 * np.array([np.cos(np.radians(50)), 0, -np.sin(np.radians(50))])
     rec = _walk(tuple(b2 - b))
-    res = run_pdr(rec, PDRConfig())
+    res = run_pdr(rec, PDRConfig(**BAND))
     during = (rec.t > T0 + 1.0) & (rec.t < T1)
     assert np.allclose(res.mdr_m[during], 48.0, atol=0.5)
     assert res.disturbed[during].all()
@@ -76,8 +78,8 @@ def test_inclination_change_alone_flips_alpha():
 def test_mdr_keeps_heading_through_a_heading_disturbance_and_ablation_does_not():
     rec = _walk((5.0, 25.0, 10.0))   # horizontal field rotated by ~50 deg
     truth = rec.meta["psi_true"]
-    mdr = run_pdr(rec, PDRConfig(use_mdr=True))
-    nomdr = run_pdr(rec, PDRConfig(use_mdr=False))
+    mdr = run_pdr(rec, PDRConfig(use_mdr=True, **BAND))
+    nomdr = run_pdr(rec, PDRConfig(use_mdr=False, **BAND))
     during = (rec.t > T0 + 3.0) & (rec.t < T1)
     e_mdr = np.abs(angle_diff_deg(mdr.heading_samples[during], truth[during]))
     e_no = np.abs(angle_diff_deg(nomdr.heading_samples[during], truth[during]))
@@ -95,7 +97,7 @@ def test_mdr_keeps_heading_through_a_heading_disturbance_and_ablation_does_not()
 
 def test_heading_variance_grows_while_rejected_and_is_bounded_otherwise():
     rec = _walk((0.0, 0.0, 12.0))
-    res = run_pdr(rec, PDRConfig())
+    res = run_pdr(rec, PDRConfig(**BAND))
     v = res.heading_var_samples
     rej = np.flatnonzero(res.alpha == 0)
     rej = rej[rec.t[rej] > 5.0]
@@ -118,10 +120,18 @@ def test_given_reference_and_config_validation():
     assert res.mdr_reference.source == "given"
     res2 = run_pdr(rec, PDRConfig(), reference=MDRReference(48.0, np.radians(65.0)))
     assert np.array_equal(res.alpha, res2.alpha)
+    cfg = PDRConfig(mdr_ref="given", mdr_m_ref=48.0, mdr_i_ref_deg=65.0, **BAND)
+    res = run_pdr(rec, cfg)
+    res2 = run_pdr(rec, PDRConfig(**BAND), reference=MDRReference(48.0, np.radians(65.0)))
+    assert np.array_equal(res.alpha, res2.alpha)
     with pytest.raises(ValueError, match="mdr_m_ref"):
         PDRConfig(mdr_ref="given")
     with pytest.raises(ValueError, match="mdr_mode"):
         PDRConfig(mdr_mode="weird")
+    with pytest.raises(ValueError, match="mdr_mode"):
+        PDRConfig(mdr_mode="kf+band")
+    with pytest.raises(ValueError, match="mdr_recover_s"):
+        PDRConfig(mdr_recover_s=-1.0)
     with pytest.raises(ValueError, match="unknown PDRConfig"):
         PDRConfig.from_dict({"_target_": "x", "nope": 1})
     assert PDRConfig.from_dict({"_target_": "src.pdr.config.PDRConfig", "beta": 0.2}).beta == 0.2

@@ -1,0 +1,6 @@
+# PDR without MDR on the Madgwick MARG filter (magnetometer always used, beta = 0.05): the
+# "PDR without MDR" of the issue-10 comparison (mean p75 3.94 m on ipin2023/more/).
+defaults:
+  - default
+mdr_mode: band
+use_mdr: false
