@@ -1,6 +1,12 @@
-"""Speed of the fusion core: batch fuse() and the streaming localizer, per step (prints figures).
+"""Speed of the fusion core: batch fuse() per filter and the streaming localizer (prints figures).
 
-    .venv/bin/python benchmarks/bench_fusion.py [--steps 5000]
+    .venv/bin/python benchmarks/bench_fusion.py                 # 30-minute walk, 100 fixes of 25 candidates
+    .venv/bin/python benchmarks/bench_fusion.py --minutes 5 --fixes 20 --repeat 1
+
+Targets (issue 11): the extended Kalman filter fuses a 30-minute walk with 100 fixes in < 50 ms,
+the particle filter (1,000 particles) in < 1 s. The walk: one step every 0.55 s (about 3,270
+steps), lengths 0.5-0.9 m, a slowly wandering heading; the fixes: 25 candidates each, rank 1
+near the truth, the rest scattered.
 """
 from __future__ import annotations
 
@@ -10,37 +16,72 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from src.fusion.kalman import FusionConfig, fuse
+from src.fusion.kalman import FusionConfig, fuse, paper_config
 from src.fusion.streaming import StreamingLocalizer
+
+TARGET_S = {"ekf": 0.050, "pf": 1.0}
+
+
+def make_walk(minutes: float, fixes: int, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    n = int(minutes * 60 / 0.55)
+    L = rng.uniform(0.5, 0.9, n)
+    h = np.cumsum(rng.normal(0, 0.05, n))
+    xy = np.vstack([[0, 0], np.cumsum(L[:, None] * np.c_[np.cos(h), np.sin(h)], axis=0)])
+    pdr = SimpleNamespace(step_t=0.55 * np.arange(1, n + 1), length=L, heading=h, heading_var=np.full(n, 0.01),
+                          xy=xy)
+    at = np.linspace(0, n - 1, fixes).astype(int)
+    obs = []
+    for i in at:
+        c = xy[i + 1] + rng.normal(0, 15.0, (25, 2))
+        c[0] = xy[i + 1] + rng.normal(0, 1.0, 2)
+        obs.append((int(i), c))
+    return pdr, obs
+
+
+def best_of(fn, repeat: int) -> float:
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--steps", type=int, default=5000)
-    ap.add_argument("--obs-every", type=int, default=10)
+    ap.add_argument("--minutes", type=float, default=30.0)
+    ap.add_argument("--fixes", type=int, default=100)
+    ap.add_argument("--particles", type=int, default=1000)
+    ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
-    rng = np.random.default_rng(0)
-    n = args.steps
-    L = rng.uniform(0.5, 0.9, n)
-    h = np.cumsum(rng.normal(0, 0.05, n))
-    xy = np.vstack([[0, 0], np.cumsum(L[:, None] * np.c_[np.cos(h), np.sin(h)], axis=0)])
-    pdr = SimpleNamespace(step_t=0.5 * np.arange(1, n + 1), length=L, heading=h, heading_var=np.full(n, 0.01), xy=xy)
-    obs = [(i, xy[i + 1] + rng.normal(0, 3.0, (25, 2))) for i in range(0, n, args.obs_every)]
-    for mode in ("none", "ges", "top1", "voted"):
+    pdr, obs = make_walk(args.minutes, args.fixes)
+    n = len(pdr.length)
+    print(f"walk: {args.minutes:g} min, {n} steps, {len(obs)} fixes of 25 candidates (best of {args.repeat})")
+    cases = [("ekf (default)", FusionConfig(), "ekf"),
+             ("ekf + rts (offline)", FusionConfig(smoother="rts"), None),
+             (f"pf ({args.particles} particles)", FusionConfig(filter="pf", particles=args.particles), "pf"),
+             ("kf + GES (fusion=paper)", paper_config(), None),
+             ("kf top1", paper_config(mode="top1"), None),
+             ("kf voted", paper_config(mode="voted"), None)]
+    for name, cfg, target in cases:
+        dt = best_of(lambda: fuse(pdr, obs, cfg), args.repeat)
+        verdict = ""
+        if target is not None and args.minutes == 30.0 and args.fixes == 100:
+            verdict = f"  target < {TARGET_S[target] * 1e3:.0f} ms: {'OK' if dt < TARGET_S[target] else 'MISSED'}"
+        print(f"fuse {name:26s}: {dt * 1e3:8.1f} ms ({1e6 * dt / n:5.1f} us/step){verdict}")
+    for name, cfg in (("ekf", FusionConfig()), ("kf + GES", paper_config())):
+        loc = StreamingLocalizer(None, cfg, fs=100.0, start_xy=(0, 0))
+        step = SimpleNamespace(t=0.0, length=0.0, heading=0.0, heading_var=0.0)
+        by_step = dict(obs)
         t0 = time.perf_counter()
-        fuse(pdr, obs, FusionConfig(mode=mode))
+        for i in range(n):
+            if i in by_step:
+                loc.push_candidates(float(pdr.step_t[i]), by_step[i])
+            step.t, step.length, step.heading, step.heading_var = pdr.step_t[i], pdr.length[i], pdr.heading[i], 0.01
+            loc.push_step(step)
         dt = time.perf_counter() - t0
-        print(f"fuse mode={mode:5s}: {n} steps, {len(obs)} observations: {dt:.3f} s ({1e6 * dt / n:.1f} us/step)")
-    loc = StreamingLocalizer(None, FusionConfig(), fs=100.0, start_xy=(0, 0))
-    step = SimpleNamespace(t=0.0, length=0.0, heading=0.0, heading_var=0.0)
-    t0 = time.perf_counter()
-    for i in range(n):
-        if i % args.obs_every == 0:
-            loc.push_candidates(float(pdr.step_t[i]), obs[i // args.obs_every][1])
-        step.t, step.length, step.heading, step.heading_var = pdr.step_t[i], L[i], h[i], 0.01
-        loc.push_step(step)
-    dt = time.perf_counter() - t0
-    print(f"streaming push_step (ges): {1e6 * dt / n:.1f} us/step")
+        print(f"streaming push_step ({name}): {1e6 * dt / n:.1f} us/step")
 
 
 if __name__ == "__main__":

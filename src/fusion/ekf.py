@@ -85,6 +85,7 @@ class ExtendedFusionFilter:
         self.num_steps = 0
         self.record = record
         self.history: dict[str, list[np.ndarray]] = {"x": [ekf.x.copy()], "P": [ekf.P.copy()], "F": [], "Q": []}
+        self._last_xy = start.copy()
 
     # -- state ---------------------------------------------------------------------------
     @property
@@ -109,14 +110,16 @@ class ExtendedFusionFilter:
         return self.ekf.x[:, 0].copy()
 
     # -- one step ------------------------------------------------------------------------
-    def _threshold(self, P_pos: np.ndarray) -> float:
-        """Gate radius (m): paper ``sqrt(trace P) + gamma``; chi2: ``sqrt(gate * lambda_max(P + R))``."""
+    def _thresholds(self, A: np.ndarray) -> np.ndarray:
+        """Gate radius (m) per predicted position covariance ``A`` (m, 2, 2): paper
+        ``sqrt(trace A) + gamma``; chi2 ``sqrt(gate * lambda_max(A + R))`` (the radius along the most
+        uncertain direction)."""
         if self._gate is None:
-            return math.sqrt(P_pos[0, 0] + P_pos[1, 1]) + self.cfg.gamma
-        S = P_pos + self.ekf.R
-        a, b, d = S[0, 0], S[0, 1], S[1, 1]
-        lam = 0.5 * (a + d) + math.sqrt(0.25 * (a - d) ** 2 + b * b)
-        return math.sqrt(self._gate * lam)
+            return np.sqrt(A[:, 0, 0] + A[:, 1, 1]) + self.cfg.gamma
+        r = self.cfg.obs_std ** 2
+        a, b, d = A[:, 0, 0] + r, A[:, 0, 1], A[:, 1, 1] + r
+        lam = 0.5 * (a + d) + np.sqrt(0.25 * (a - d) ** 2 + b * b)
+        return np.sqrt(self._gate * lam)
 
     def _select(self, cands: np.ndarray, threshold: float) -> tuple[Any, int]:
         cfg = self.cfg
@@ -135,59 +138,93 @@ class ExtendedFusionFilter:
         if cfg.gate == "paper":
             dist = np.linalg.norm(c - x, axis=1)
             ok = np.flatnonzero(dist < threshold)
-            c = c[ok] if len(ok) else c[:0]
-            if not len(c):
+            if not len(ok):
                 return None, -1
-            clusters = cluster_candidates(c, cfg.cluster_radius, cfg.obs_std)
-            best, _ = select_cluster(clusters, x, P_pos, None)
-            return (best.z, best.R), int(ok[best.best_rank])
-        clusters = cluster_candidates(c, cfg.cluster_radius, cfg.obs_std)
-        best, _ = select_cluster(clusters, x, P_pos, self._gate)
-        if best is None:
+            cl = cluster_candidates(c[ok], cfg.cluster_radius, cfg.obs_std)
+            j, _ = select_cluster(cl, x, P_pos, None)
+            return (cl.z[j], cl.R[j]), int(ok[cl.best_rank[j]])
+        cl = cluster_candidates(c, cfg.cluster_radius, cfg.obs_std)
+        j, _ = select_cluster(cl, x, P_pos, self._gate)
+        if j is None:
             return None, -1
-        return (best.z, best.R), best.best_rank
+        return (cl.z[j], cl.R[j]), int(cl.best_rank[j])
 
-    def step(self, length: float, heading: float, heading_var: float,
-             candidate_lists: Iterable[np.ndarray] = ()):
-        """Fuse one PDR step and the candidate lists observed on it (returns a ``StepOutcome``)."""
-        from src.fusion.kalman import StepOutcome, _check_candidates
+    def _predict(self, L: np.ndarray, psi: np.ndarray, hv: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Predict ``m`` steps without updates in closed form (vectorised over the steps).
 
-        where = f"ExtendedFusionFilter.step {self.num_steps}"
-        if not (math.isfinite(length) and math.isfinite(heading) and math.isfinite(heading_var)) \
-                or length < 0 or heading_var < 0:
-            raise ValueError(f"{where}: bad step (length={length!r}, heading={heading!r}, "
-                             f"heading_var={heading_var!r})")
+        With ``P = [[A, B], [B^T, D]]`` (position / parameter blocks) and ``F_i = [[I, G_i], [0, I]]``
+        the recursion ``P_i = F_i P_{i-1} F_i^T + Q_i`` is ``D_i = D_{i-1} + Qd_i``,
+        ``B_i = B_{i-1} + G_i D_{i-1}``, ``A_i = A_{i-1} + G_i B_{i-1}^T + B_{i-1} G_i^T +
+        G_i D_{i-1} G_i^T + Qp_i``: cumulative sums. (delta and s keep their means between updates.)
+
+        Returns positions (m, 2), position covariances (m, 2, 2) and gate radii (m,).
+        """
         cfg, ekf = self.cfg, self.ekf
+        m = len(L)
         if self._prev_hv is None:
             if not self._heading_var0_set:
-                ekf.P[2, 2] = heading_var
-                self.history["P"][0][2, 2] = heading_var
-            self._prev_hv = heading_var
-        x = ekf.x
-        d, s = float(x[2, 0]), float(x[3, 0])
-        psi = heading + d
-        c, sn = math.cos(psi), math.sin(psi)
-        sl = s * length
-        F = np.eye(4)
-        F[0, 2], F[1, 2] = -sl * sn, sl * c
-        F[0, 3], F[1, 3] = length * c, length * sn
-        along, cross = step_noise(sl, heading_var, cfg.sigma_l_frac)
-        Q = np.zeros((4, 4))
-        ca, cs = c * c, sn * sn
-        Q[0, 0] = along * ca + cross * cs
-        Q[1, 1] = along * cs + cross * ca
-        Q[0, 1] = Q[1, 0] = (along - cross) * c * sn
-        Q[2, 2] = cfg.heading_rw ** 2 * length + max(0.0, heading_var - self._prev_hv)
-        Q[3, 3] = cfg.scale_rw ** 2 * length
-        self._prev_hv = heading_var
-        prev = x[:2].copy()
-        x[0, 0] += sl * c
-        x[1, 0] += sl * sn
-        ekf.P = F @ ekf.P @ F.T + Q
-        threshold = self._threshold(ekf.P[:2, :2])
-        accepted = False
-        ranks: list[int] = []
-        for cands in candidate_lists:
+                ekf.P[2, 2] = hv[0]
+                self.history["P"][0][2, 2] = hv[0]
+            self._prev_hv = float(hv[0])
+        x = ekf.x[:, 0]
+        d, s = x[2], x[3]
+        ph = psi + d
+        c, sn = np.cos(ph), np.sin(ph)
+        sl = s * L
+        inc = np.empty((m, 2))
+        inc[:, 0], inc[:, 1] = sl * c, sl * sn
+        pos = x[:2] + np.cumsum(inc, axis=0)
+        G = np.empty((m, 2, 2))
+        G[:, 0, 0], G[:, 1, 0], G[:, 0, 1], G[:, 1, 1] = -sl * sn, sl * c, L * c, L * sn
+        along, cross = step_noise(sl, hv, cfg.sigma_l_frac)
+        Qp = np.empty((m, 2, 2))
+        Qp[:, 0, 0] = along * c * c + cross * sn * sn
+        Qp[:, 1, 1] = along * sn * sn + cross * c * c
+        Qp[:, 0, 1] = Qp[:, 1, 0] = (along - cross) * c * sn
+        hv_prev = np.empty(m)
+        hv_prev[0], hv_prev[1:] = self._prev_hv, hv[:-1]
+        Qd = np.zeros((m, 2, 2))
+        Qd[:, 0, 0] = cfg.heading_rw ** 2 * L + np.maximum(0.0, hv - hv_prev)
+        Qd[:, 1, 1] = cfg.scale_rw ** 2 * L
+        P = ekf.P
+        A0, B0, D0 = P[:2, :2], P[:2, 2:], P[2:, 2:]
+        D_incl = D0 + np.cumsum(Qd, axis=0)
+        D_prev = D_incl - Qd
+        GD = np.matmul(G, D_prev)
+        B_incl = B0 + np.cumsum(GD, axis=0)
+        B_prev = B_incl - GD
+        GBt = np.matmul(G, B_prev.transpose(0, 2, 1))
+        term = GBt + GBt.transpose(0, 2, 1) + np.matmul(GD, G.transpose(0, 2, 1)) + Qp
+        A = A0 + np.cumsum(term, axis=0)
+        A = 0.5 * (A + A.transpose(0, 2, 1))
+        ekf.x[:2, 0] = pos[-1]
+        P_new = np.empty((4, 4))
+        P_new[:2, :2], P_new[:2, 2:], P_new[2:, :2], P_new[2:, 2:] = A[-1], B_incl[-1], B_incl[-1].T, D_incl[-1]
+        ekf.P = P_new
+        self._prev_hv = float(hv[-1])
+        if self.record:
+            h = self.history
+            F = np.broadcast_to(np.eye(4), (m, 4, 4)).copy()
+            F[:, :2, 2:] = G
+            Q = np.zeros((m, 4, 4))
+            Q[:, :2, :2], Q[:, 2:, 2:] = Qp, Qd
+            Pm = np.empty((m, 4, 4))
+            Pm[:, :2, :2], Pm[:, :2, 2:], Pm[:, 2:, :2], Pm[:, 2:, 2:] = A, B_incl, B_incl.transpose(0, 2, 1), D_incl
+            Xm = np.empty((m, 4, 1))
+            Xm[:, :2, 0], Xm[:, 2, 0], Xm[:, 3, 0] = pos, d, s
+            h["F"].extend(F)
+            h["Q"].extend(Q)
+            h["x"].extend(Xm)
+            h["P"].extend(Pm)
+        return pos, A, self._thresholds(A)
+
+    def _update(self, lists: Iterable[np.ndarray], threshold: float, where: str) -> tuple[bool, list[int]]:
+        from src.fusion.kalman import _check_candidates
+
+        ekf = self.ekf
+        accepted, ranks = False, []
+        for cands in lists:
             sel, rank = self._select(_check_candidates(cands, where), threshold)
             ranks.append(rank)
             if sel is None:
@@ -195,17 +232,66 @@ class ExtendedFusionFilter:
             z, R = sel
             ekf.update(np.asarray(z, dtype=np.float64).reshape(2, 1), _hj, _hx, R=R)
             accepted = True
-        if (accepted or cfg.smooth_every_step) and cfg.smoothing < 1.0:
-            a = cfg.smoothing
-            ekf.x[:2] = a * ekf.x[:2] + (1.0 - a) * prev
-        if self.record:
-            h = self.history
-            h["x"].append(ekf.x.copy())
-            h["P"].append(ekf.P.copy())
-            h["F"].append(F)
-            h["Q"].append(Q)
-        self.num_steps += 1
-        return StepOutcome(ekf.x[:2, 0].copy(), ekf.P[:2, :2].copy(), threshold, accepted, ranks)
+        return accepted, ranks
+
+    def run(self, length: np.ndarray, heading: np.ndarray, heading_var: np.ndarray,
+            lists_by_step: dict[int, list[np.ndarray]]) -> dict[str, Any]:
+        """Fuse ``m`` steps; ``lists_by_step[i]`` are the candidate lists observed on step ``i``.
+
+        Segments between observation steps are predicted in closed form (:meth:`_predict`), so a
+        30-minute walk takes milliseconds. Returns ``xy`` (m, 2), ``cov`` (m, 2, 2), ``state``
+        (m, 4), ``accepted`` (m,), ``thresholds`` (m,) and ``ranks`` {step: [rank per list]}.
+        """
+        L = np.asarray(length, dtype=np.float64).ravel()
+        psi = np.asarray(heading, dtype=np.float64).ravel()
+        hv = np.asarray(heading_var, dtype=np.float64).ravel()
+        m = len(L)
+        bad = ~(np.isfinite(L) & np.isfinite(psi) & np.isfinite(hv)) | (L < 0) | (hv < 0)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise ValueError(f"ExtendedFusionFilter.step {self.num_steps + i}: bad step (length={L[i]!r}, "
+                             f"heading={psi[i]!r}, heading_var={hv[i]!r})")
+        out = {"xy": np.empty((m, 2)), "cov": np.empty((m, 2, 2)), "state": np.empty((m, 4)),
+               "accepted": np.zeros(m, dtype=bool), "thresholds": np.empty(m), "ranks": {}}
+        ends = sorted(k for k in lists_by_step if 0 <= k < m and len(lists_by_step[k]))
+        if not ends or ends[-1] != m - 1:
+            ends.append(m - 1)
+        a = self.cfg.smoothing
+        i0 = 0
+        for k in ends if m else []:
+            pos, A, thr = self._predict(L[i0:k + 1], psi[i0:k + 1], hv[i0:k + 1])
+            sl = slice(i0, k + 1)
+            out["xy"][sl], out["cov"][sl], out["thresholds"][sl] = pos, A, thr
+            out["state"][sl, :2] = pos
+            out["state"][sl, 2:] = self.ekf.x[2:, 0]
+            lists = lists_by_step.get(k, [])
+            if lists:
+                prev = pos[-2] if k > i0 else self._last_xy
+                acc, ranks = self._update(lists, float(thr[-1]), f"ExtendedFusionFilter.step {self.num_steps + k}")
+                out["ranks"][k] = ranks
+                if acc:
+                    out["accepted"][k] = True
+                    if a < 1.0:
+                        self.ekf.x[:2, 0] = a * self.ekf.x[:2, 0] + (1.0 - a) * prev
+                    out["xy"][k], out["cov"][k], out["state"][k] = self.position, self.covariance, self.state
+                    if self.record:
+                        self.history["x"][-1] = self.ekf.x.copy()
+                        self.history["P"][-1] = self.ekf.P.copy()
+            self._last_xy = out["xy"][k].copy()
+            i0 = k + 1
+        self.num_steps += m
+        return out
+
+    def step(self, length: float, heading: float, heading_var: float,
+             candidate_lists: Iterable[np.ndarray] = ()):
+        """Fuse one PDR step and the candidate lists observed on it (returns a ``StepOutcome``)."""
+        from src.fusion.kalman import StepOutcome
+
+        lists = list(candidate_lists)
+        r = self.run(np.array([length], dtype=np.float64), np.array([heading], dtype=np.float64),
+                     np.array([heading_var], dtype=np.float64), {0: lists} if lists else {})
+        return StepOutcome(r["xy"][0].copy(), r["cov"][0].copy(), float(r["thresholds"][0]), bool(r["accepted"][0]),
+                           r["ranks"].get(0, []))
 
 
 def rts_smooth(history: dict[str, list[np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:

@@ -31,13 +31,20 @@ __all__ = ["Cluster", "cluster_candidates", "chi2_gate", "rank_weights", "select
 
 @dataclass
 class Cluster:
-    """One group of agreeing candidates."""
+    """Groups of agreeing candidates (arrays over the ``C`` clusters, in order of their best rank)."""
 
-    z: np.ndarray        #: (2,) rank-weighted mean position
-    R: np.ndarray        #: (2, 2) measurement noise
-    weight: float        #: sum of the members' rank weights
-    best_rank: int       #: 0-based rank of the best-ranked member
-    size: int            #: number of members
+    z: np.ndarray          #: (C, 2) rank-weighted mean positions
+    R: np.ndarray          #: (C, 2, 2) measurement noise
+    weight: np.ndarray     #: (C,) sum of the members' rank weights
+    best_rank: np.ndarray  #: (C,) 0-based rank of each cluster's best-ranked member
+    size: np.ndarray       #: (C,) number of members
+
+    def __len__(self) -> int:
+        return len(self.weight)
+
+    def __getitem__(self, i: int) -> "Cluster":
+        sl = slice(i, i + 1)
+        return Cluster(self.z[sl], self.R[sl], self.weight[sl], self.best_rank[sl], self.size[sl])
 
 
 def rank_weights(k: int) -> np.ndarray:
@@ -53,7 +60,7 @@ def chi2_gate(prob: float, dof: int = 2) -> float:
     return float(chi2.ppf(prob, dof))
 
 
-def cluster_candidates(cands: np.ndarray, radius: float, obs_std: float) -> list[Cluster]:
+def cluster_candidates(cands: np.ndarray, radius: float, obs_std: float) -> Cluster:
     """Group a ranked (K, 2) candidate list (best first) into clusters (see the module docstring).
 
     ``radius <= 0`` gives one cluster per candidate (``R = obs_std^2 I``), i.e. rank order only.
@@ -63,51 +70,53 @@ def cluster_candidates(cands: np.ndarray, radius: float, obs_std: float) -> list
     w = rank_weights(k)
     base = obs_std ** 2
     if radius <= 0 or k == 1:
-        eye = np.eye(2) * base
-        return [Cluster(c[r].copy(), eye.copy(), float(w[r]), r, 1) for r in range(k)]
-    d2 = ((c[:, None, :] - c[None, :, :]) ** 2).sum(-1)
-    label = np.full(k, -1, dtype=np.int64)
+        return Cluster(c.copy(), np.broadcast_to(np.eye(2) * base, (k, 2, 2)).copy(), w, np.arange(k),
+                       np.ones(k, dtype=np.int64))
+    near = ((((c[:, None, :] - c[None, :, :]) ** 2).sum(-1)) <= radius * radius).tolist()
+    label = [0] * k
     seeds: list[int] = []
     for r in range(k):
-        for j, s in enumerate(seeds):
-            if d2[r, s] <= radius * radius:
+        row = near[r]
+        for j, sd in enumerate(seeds):
+            if row[sd]:
                 label[r] = j
                 break
         else:
             label[r] = len(seeds)
             seeds.append(r)
-    out = []
-    for j, s in enumerate(seeds):
-        idx = np.flatnonzero(label == j)
+    n = len(seeds)
+    lab = np.asarray(label)
+    sw = np.bincount(lab, w, n)
+    z = np.stack([np.bincount(lab, w * c[:, 0], n), np.bincount(lab, w * c[:, 1], n)], axis=1) / sw[:, None]
+    size = np.bincount(lab, minlength=n)
+    R = np.broadcast_to(np.eye(2) * base, (n, 2, 2)).copy()
+    for j in np.flatnonzero(size > 1):
+        idx = lab == j
         ww = w[idx]
-        sw = float(ww.sum())
-        z = (ww[:, None] * c[idx]).sum(0) / sw
-        R = np.eye(2) * base
-        if len(idx) > 1:
-            dev = c[idx] - z
-            cov = (ww[:, None, None] * dev[:, :, None] * dev[:, None, :]).sum(0) / sw
-            n_eff = sw * sw / float((ww * ww).sum())
-            R = R + cov / n_eff
-        out.append(Cluster(z, R, sw, int(s), len(idx)))
-    return out
+        dev = c[idx] - z[j]
+        cov = (ww[:, None] * dev).T @ dev / sw[j]
+        n_eff = sw[j] * sw[j] / float(ww @ ww)
+        R[j] += cov / n_eff
+    return Cluster(z, R, sw, np.asarray(seeds), size)
 
 
-def select_cluster(clusters: list[Cluster], pred: np.ndarray, P_pos: np.ndarray, gate: float | None
-                   ) -> tuple[Cluster | None, float]:
-    """Best cluster under the innovation gate (``gate``: chi-square threshold on d^2; None: no gate).
+def select_cluster(clusters: Cluster, pred: np.ndarray, P_pos: np.ndarray, gate: float | None
+                   ) -> tuple[int | None, float]:
+    """Index of the best cluster under the innovation gate and its squared Mahalanobis distance.
 
-    Returns the cluster (or None) and its squared Mahalanobis distance.
+    ``gate``: chi-square threshold on ``d^2 = nu^T (P_pos + R)^-1 nu``; None: no gate. The best
+    accepted cluster maximises ``log w - d^2 / 2 - log det(S) / 2`` (rank weight x Gaussian
+    likelihood of the innovation). None when no cluster passes.
     """
-    best, best_score, best_d2 = None, -math.inf, math.inf
-    for cl in clusters:
-        S = P_pos + cl.R
-        nu = cl.z - pred
-        a, b, d = S[0, 0], S[0, 1], S[1, 1]
-        det = a * d - b * b
-        d2 = (d * nu[0] * nu[0] - 2 * b * nu[0] * nu[1] + a * nu[1] * nu[1]) / det
-        if gate is not None and not d2 < gate:
-            continue
-        score = math.log(cl.weight) - 0.5 * d2 - 0.5 * math.log(det)
-        if score > best_score:
-            best, best_score, best_d2 = cl, score, d2
-    return best, best_d2
+    S = P_pos[None] + clusters.R
+    nu = clusters.z - np.asarray(pred, dtype=np.float64)[None]
+    a, b, d = S[:, 0, 0], S[:, 0, 1], S[:, 1, 1]
+    det = a * d - b * b
+    d2 = (d * nu[:, 0] ** 2 - 2 * b * nu[:, 0] * nu[:, 1] + a * nu[:, 1] ** 2) / det
+    score = np.log(clusters.weight) - 0.5 * d2 - 0.5 * np.log(det)
+    if gate is not None:
+        score = np.where(d2 < gate, score, -np.inf)
+    j = int(np.argmax(score))
+    if not np.isfinite(score[j]):
+        return None, math.inf
+    return j, float(d2[j])

@@ -128,6 +128,8 @@ class FusionConfig:
             raise ValueError(f"FusionConfig.gate must be one of {GATES}, got {self.gate!r}")
         if self.smoother not in SMOOTHERS:
             raise ValueError(f"FusionConfig.smoother must be one of {SMOOTHERS}, got {self.smoother!r}")
+        if self.smooth_every_step and self.filter != "kf":
+            raise ValueError(f"FusionConfig.smooth_every_step needs filter=kf, got filter={self.filter!r}")
         if self.smoother == "rts" and self.filter != "ekf":
             raise ValueError(f"FusionConfig.smoother=rts needs filter=ekf, got filter={self.filter!r}")
         if not 0.0 < self.gate_prob < 1.0:
@@ -433,7 +435,14 @@ def fuse(pdr: Any, observations: Iterable[Any], cfg: FusionConfig, start_xy: Seq
     accepted = np.zeros(n, dtype=bool)
     thresholds = np.empty(n)
     used_rank = np.full(len(obs), RANK_NONE, dtype=np.int64)
-    for i in range(n):
+    if hasattr(filt, "run"):  # extended filters: whole segments between observations at once
+        r = filt.run(length, heading, heading_var, {i: [obs[j].candidates for j in js] for i, js in by_step.items()})
+        out_xy[1:], out_cov[1:], accepted[:], thresholds[:] = r["xy"], r["cov"], r["accepted"], r["thresholds"]
+        out_state[1:] = r["state"]
+        for i, js in by_step.items():
+            for j, rk in zip(js, r["ranks"].get(i, [])):
+                used_rank[j] = rk
+    for i in range(n if not hasattr(filt, "run") else 0):
         js = by_step.get(i, [])
         res = filt.step(float(length[i]), float(heading[i]), float(heading_var[i]),
                         [obs[j].candidates for j in js])

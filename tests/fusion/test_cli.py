@@ -1,11 +1,16 @@
 """`python -m src.fusion` config composes and runs on the IPIN recording (skips when absent)."""
 from __future__ import annotations
 
+import dataclasses
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 from hydra import compose, initialize_config_dir
+
+from src.fusion.kalman import FusionConfig, paper_config
 
 REPO = Path(__file__).resolve().parents[2]
 IPIN = REPO / "../shared/data/imu/ipin2023/IPIN2023_T3_TrainingTrial01_repetition01.txt"
@@ -37,9 +42,46 @@ def test_cli_writes_json_and_png(tmp_path, capsys):
                 f"paths.output_dir={tmp_path}"])
     rep = localize(cfg)
     printed = capsys.readouterr().out
-    assert "| PDR-VPR (GES) |" in printed and "p = 0.7" in printed
+    assert "| PDR-VPR (GES) |" in printed and "| PDR-VPR (EKF) |" in printed and "p = 0.7" in printed
+    assert "| oracle |" in printed and "default fusion PDR-VPR (EKF)" in printed
     saved = json.loads((tmp_path / "ablation.json").read_text())
     assert saved["main"]["seeds"] == [0, 1, 2]
     assert saved["table"] == rep["table"]
     assert (tmp_path / "error_cdf.png").stat().st_size > 1000
     assert (tmp_path / "trajectories.png").stat().st_size > 1000
+
+
+@pytest.mark.parametrize("group, expected", [("default", lambda: FusionConfig()),
+                                             ("paper", lambda: paper_config()),
+                                             ("pf", lambda: FusionConfig(filter="pf"))])
+def test_yaml_defaults_equal_dataclass_defaults(group, expected):
+    """conf/fusion/<group>.yaml and the dataclass / paper_config() defaults are the same numbers."""
+    from hydra.utils import instantiate
+
+    cfg = _cfg(["recording=x", f"fusion={group}"])
+    assert dataclasses.asdict(instantiate(cfg.fusion, _convert_="all")) == dataclasses.asdict(expected())
+    from src.fusion.ablation import SimConfig
+
+    assert dataclasses.asdict(instantiate(cfg.sim)) == dataclasses.asdict(SimConfig(p=float(cfg.p)))
+    assert float(cfg.p) == SimConfig().p
+
+
+def _run(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "src.fusion", *args, f"paths.root_dir={cwd}",
+                           f"hydra.run.dir={cwd}/run"], cwd=REPO, capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.parametrize("args, words", [(["seeds=0"], ["seeds", ">= 1"]),
+                                         (["seeds=-3"], ["seeds"]),
+                                         (["ps=[0.5,1.7]"], ["ps", "[0, 1]"]),
+                                         (["fusion.filter=ukf"], ["fusion", "filter", "ukf"]),
+                                         (["fusion.gate_prob=2"], ["fusion", "gate_prob"])])
+def test_cli_bad_fusion_values_one_line_exit_2(tmp_path, args, words):
+    rec = tmp_path / "walk.txt"
+    rec.write_text("not used: the options are checked first\n")
+    p = _run(f"recording={rec}", *args, cwd=tmp_path)
+    assert p.returncode == 2, p.stderr
+    lines = [l for l in p.stderr.strip().splitlines() if l.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error:"), p.stderr
+    for w in words:
+        assert w in lines[0], lines[0]
