@@ -4,6 +4,10 @@ Generates the `small` synthetic city (cached after the first run), initialises M
 (k-means), reports test-split Recall@N of the untrained model, trains it with the NetVLAD triplet
 protocol, reports Recall@N of the trained model side by side, the time of each stage and where
 the TensorBoard logs are. Any ``python -m src.train`` override works here too.
+
+The last stage is the product's chain end to end (``python -m src.localize``): a ~1.5 km walk
+through the city's test district with the trained MSGC-NetVLAD in the loop (PDR, MDR-PDR,
+PDR-VPR without / with GES); ``+localize_stage=false`` skips it.
 """
 from __future__ import annotations
 
@@ -46,6 +50,27 @@ def main(cfg: DictConfig) -> None:
     t0 = time.perf_counter()
     result = train(cfg)
     print(report(result, time.perf_counter() - t0), flush=True)
+    if cfg.get("localize_stage", True) and result.get("best_checkpoint"):
+        localize_stage(cfg, result["best_checkpoint"])
+
+
+def localize_stage(cfg: DictConfig, ckpt: str, overrides: tuple[str, ...] = ()) -> dict:
+    """End-to-end localisation with the trained checkpoint on one default test-district walk."""
+    from pathlib import Path
+
+    from hydra import compose
+
+    from src.localization.cli import run_walks
+
+    t0 = time.perf_counter()
+    out = Path(str(cfg.paths.output_dir)) / "localize"
+    lcfg = compose(config_name="localize", overrides=[f"ckpt_path={ckpt}", f"data.root={cfg.data.root}", "walks=1",
+                                                      f"output={out}", f"paths.root_dir={cfg.paths.root_dir}",
+                                                      *overrides])
+    rep = run_walks(lcfg)
+    print(f"[stage] localize (end to end, {rep['per_seed'][0]['distance_m']:.0f} m walk) done in "
+          f"{time.perf_counter() - t0:.1f} s", flush=True)
+    return rep
 
 
 if __name__ == "__main__":

@@ -115,3 +115,17 @@ def test_cli_multirun_combined_table(tmp_path, tiny_city):
     assert len(combined) == 1
     text = combined[0].read_text()
     assert text.count("| oracle | day |") == 1 and text.count("| oracle | night |") == 1
+
+
+def test_demo_ends_with_the_localize_stage(tmp_path, tiny_city, tiny_ckpt, capsys):
+    from hydra import initialize_config_dir
+
+    from src.demo import localize_stage
+
+    cfg = compose_cfg("demo", [f"data.root={tiny_city}"], tmp_path)
+    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
+        rep = localize_stage(cfg, str(tiny_ckpt), ("walk=short", "vpr.image_size=[48,64]"))
+    printed = capsys.readouterr().out
+    assert "| PDR-VPR (GES) |" in printed and "[stage] localize (end to end" in printed
+    assert (tmp_path / "out" / "localize" / "localize.json").is_file()
+    assert rep["ckpt_path"] == str(tiny_ckpt)
