@@ -100,6 +100,8 @@ def detect_csv_preset(path: str | Path) -> str | None:
         low = [t.lower() for t in toks]
         if len(low) >= 10 and "gyroscope x (deg/s)" in low[1] and "accelerometer x (g)" in low[4]:
             return "xio"
+        if sum(1 for t in low if t.startswith(("gyroscope ", "accelerometer ", "magnetometer "))) >= 2:
+            return "xio"  # x-io style names but not the full layout: read_csv names what is missing
         return None
     if len(toks) == 7 and delim == ",":
         try:
@@ -120,6 +122,19 @@ def _not_another_format(path: Path) -> None:
         raise DataError(path, "this is an IPIN GetSensorData logfile, not a CSV; use format=ipin (or auto)")
     if is_ilc_file(path):
         raise DataError(path, "this is an ILC 2.0 path file, not a CSV; use format=ilc (or auto)")
+
+
+_XIO_COLUMNS = ["Time (s)"] + [f"{s} {a} ({u})" for s, u in (("Gyroscope", "deg/s"), ("Accelerometer", "g"),
+                                                                  ("Magnetometer", "uT")) for a in "XYZ"]
+
+
+def _check_xio_header(path: Path, toks: list[str]) -> None:
+    """x-io Fusion CSV: one line naming the missing columns when the header is not the full layout."""
+    low = [t.strip().lower() for t in toks]
+    missing = [c for c in _XIO_COLUMNS if not any(t.startswith(c.lower().split(" (")[0]) for t in low)]
+    if missing or len(toks) < len(_XIO_COLUMNS):
+        raise DataError(path, f"x-io CSV has {len(toks)} of its {len(_XIO_COLUMNS)} columns; missing "
+                              f"{', '.join(missing) or 'trailing columns'}", ", ".join(_XIO_COLUMNS))
 
 
 def _resolve(col: Col, names: list[str] | None, path: Path) -> int:
@@ -174,6 +189,8 @@ def read_csv(path: str | Path, layout: CsvLayout | str | None = None, *, fs: flo
         raise DataError(path, f"unknown time unit {layout.time_unit!r}", f"one of {sorted(TIME_UNITS)}")
     _not_another_format(path)
     delim, toks, is_header = _sniff(path)
+    if layout == PRESETS["xio"]:
+        _check_xio_header(path, toks)
     if layout.delimiter is not None:
         delim = layout.delimiter
     header = is_header if layout.header is None else layout.header

@@ -14,6 +14,7 @@ percentile; step-count, distance and loop-closure errors) and a trajectory plot
 """
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -59,13 +60,16 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     try:
         pdr_cfg = instantiate(cfg.pdr, _convert_="all")
     except Exception as e:  # ValueError from PDRConfig.validate, wrapped by hydra's instantiate
-        raise DataError(None, f"invalid pdr.* setting: {str(e).splitlines()[-1]}") from None
+        cause = e.__cause__ or e
+        raise DataError(None, f"invalid pdr.* setting: {str(cause).splitlines()[0]}") from None
     path = Path(str(cfg.recording))
     if path.is_dir() and not is_phyphox_dir(path):
         from src.pdr.folder import run_folder
 
         out_dir = Path(str(cfg.output)).parent if cfg.get("output") else Path(str(cfg.paths.output_dir))
         rep = run_folder(path, pdr_cfg, out_dir, plot=bool(cfg.plot), **kw)
+        for w in rep["warnings"]:
+            print(f"warning: {w}", file=sys.stderr)
         print(rep["table"], end="")
         print(f"table: {rep['markdown']}")
         if "plot" in rep:
@@ -75,6 +79,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     res = run_pdr(rec, pdr_cfg)
     out = Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir)) / "pdr.json"
     rep = write_outputs(rec, res, out, plot=bool(cfg.plot))
+    for w in rep.get("warnings", []):
+        print(f"warning: {w}", file=sys.stderr)
     print(summary_line(rep))
     print(f"json: {rep['json']}")
     if "plot" in rep:

@@ -71,7 +71,7 @@ def recordings_in(folder: str | Path, **load_kw: Any) -> Iterator[tuple[Path, Re
 
 def _row(rec: Recording, res, method: str, mode: str) -> dict[str, Any]:
     ev = evaluate_pdr(res, rec)
-    return {"file": rec.name, "method": method, "heading_mode": res.heading_mode, "steps": res.n_steps,
+    return {"warnings": list(res.meta.get("warnings", [])), "file": rec.name, "method": method, "heading_mode": res.heading_mode, "steps": res.n_steps,
             "distance_m": res.distance, "p50_m": float(np.median(ev["point_errors_m"])) if "point_errors_m" in ev else None,
             "p75_m": ev.get("p75_error_m"), "max_m": ev.get("max_error_m"), "errors_m": ev.get("point_errors_m", []),
             "magnetometer_used": float(np.mean(res.alpha)) if res.alpha.size else None}
@@ -98,7 +98,8 @@ def run_folder(folder: str | Path, cfg: PDRConfig, out_dir: str | Path, plot: bo
     atomic_write_text(out_dir / "pdr_folder.md", table)
     atomic_write_json(out_dir / "pdr_folder.json", {"folder": str(folder), "config": cfg.to_dict(), "rows": rows,
                                                     "mean": summary})
-    rep: dict[str, Any] = {"rows": rows, "mean": summary, "table": table, "markdown": str(out_dir / "pdr_folder.md"),
+    warnings = list(dict.fromkeys(w for r in rows for w in r["warnings"]))
+    rep: dict[str, Any] = {"warnings": warnings, "rows": rows, "mean": summary, "table": table, "markdown": str(out_dir / "pdr_folder.md"),
                            "json": str(out_dir / "pdr_folder.json")}
     if plot:
         rep["plot"] = str(_plot_cdf(rows, out_dir / "pdr_folder_cdf.png"))

@@ -209,8 +209,22 @@ def run_pdr(rec: Recording, cfg: PDRConfig | None = None, *, reference: MDRRefer
                    None if rec.mag is None else rec.mag[0], aligned=(mode != "absolute"))
     out, steps = core.process(rec.acc, rec.gyr, rec.mag)
     steps = StepArrays.concat([steps, core.flush()])
-    return assemble_result(rec.t, out, steps, core, cfg, mode, rec.gt_points, start_of(cfg, rec),
-                           source=rec.source or rec.name)
+    res = assemble_result(rec.t, out, steps, core, cfg, mode, rec.gt_points, start_of(cfg, rec),
+                          source=rec.source or rec.name)
+    res.meta["warnings"] = input_warnings(rec, cfg, res)
+    return res
+
+
+def input_warnings(rec: Recording, cfg: PDRConfig, res: "PDRResult") -> list[str]:
+    """Problems that do not stop the run but make its figures doubtful (short recordings, no steps)."""
+    w = []
+    src = rec.source or rec.name
+    if rec.mag is not None and cfg.mdr_ref != "given" and rec.duration < cfg.mdr_ref_window_s:
+        w.append(f"{src}: recording is {rec.duration:.1f} s long, shorter than the {cfg.mdr_ref_window_s:g} s "
+                 "needed for a magnetic reference (mdr_ref_window_s); the reference is taken from all samples")
+    if res.n_steps == 0:
+        w.append(f"{src}: no steps detected in {rec.duration:.1f} s (peak_threshold={cfg.peak_threshold:g} m/s^2)")
+    return w
 
 
 def assemble_result(t: np.ndarray, out: dict[str, np.ndarray], steps: StepArrays, core: PDRCore, cfg: PDRConfig,

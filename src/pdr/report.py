@@ -28,6 +28,7 @@ def pdr_report(rec: Recording, res: PDRResult) -> dict[str, Any]:
         "mdr_reference": None if ref is None else {"m_ref_uT": ref.m_ref, "i_ref_deg": float(np.degrees(ref.i_ref)),
                                                    "t0": ref.t0, "t1": ref.t1, "source": ref.source},
         "magnetometer_used_fraction": float(np.mean(res.alpha)) if res.alpha.size else None,
+        "warnings": list(res.meta.get("warnings", [])),
         "steps": res.n_steps,
         "distance_m": res.distance,
         "start_xy": res.xy[0].tolist(),

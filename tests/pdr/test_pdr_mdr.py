@@ -135,3 +135,110 @@ def test_given_reference_and_config_validation():
     with pytest.raises(ValueError, match="unknown PDRConfig"):
         PDRConfig.from_dict({"_target_": "x", "nope": 1})
     assert PDRConfig.from_dict({"_target_": "src.pdr.config.PDRConfig", "beta": 0.2}).beta == 0.2
+
+
+# ---------------------------------------------------------------- offset-filter strategies (default kf)
+def _stronger_turned(duration=35.0):
+    # +12 uT north and +12 uT west: |m| 48 -> 55.5 uT and the horizontal field turns by ~20 deg
+    return _walk((12.0, 12.0, 0.0), duration=duration)
+
+
+def test_kf_downweights_a_changed_field_and_no_mdr_follows_it():
+    rec = _stronger_turned()
+    truth = rec.meta["psi_true"]
+    kf = run_pdr(rec, PDRConfig())
+    plain = run_pdr(rec, PDRConfig(use_mdr=False))
+    during = (rec.t > T0 + 1.0) & (rec.t < T1)
+    e_kf = np.abs(angle_diff_deg(kf.heading_samples[during], truth[during]))
+    e_no = np.abs(angle_diff_deg(plain.heading_samples[during], truth[during]))
+    assert e_kf.max() < 3.0
+    assert e_no[rec.t[during] > T1 - 3.0].min() > 12.0
+    # alpha is the weight relative to an undisturbed sample: ~1 before, ~0 during
+    clean = (rec.t > 3.0) & (rec.t < T0)
+    assert kf.alpha[clean].mean() > 0.9 and kf.alpha[clean].min() > 0.5
+    assert kf.alpha[during].max() < 0.01 and kf.disturbed[during].all()
+    assert plain.alpha.min() == 1.0
+
+
+def test_kf_heading_variance_grows_while_coasting_and_relaxes_after():
+    rec = _stronger_turned()
+    res = run_pdr(rec, PDRConfig())
+    v = res.heading_var_samples
+    t = rec.t
+    v_clean = v[(t > T0 - 1.0) & (t < T0)].max()
+    dur = (t > T0 + 1.0) & (t < T1)
+    assert np.all(np.diff(v[dur]) > 0)                      # coasting on the gyro: grows
+    # the growth is the configured drift: 0.3 deg/sqrt(s) over ~9 s
+    grow = v[dur][-1] - v[dur][0]
+    expect = np.radians(PDRConfig().mdr_kf_drift_dps) ** 2 * (t[dur][-1] - t[dur][0])
+    assert grow == pytest.approx(expect, rel=0.15)          # (minus the tiny updates at weight < 1e-2)
+    assert v[dur][-1] > 5 * v_clean
+    assert v[t > T1 + 5.0].max() < 2 * v_clean               # magnetometer back: bounded again
+    assert np.allclose(res.heading_var, v[res.step_idx])     # per-step = per-sample at the peaks
+
+
+def test_kf_quaternions_carry_the_magnetic_offset():
+    from src.pdr.madgwick import forward_heading
+
+    rec = _stronger_turned()
+    res = run_pdr(rec, PDRConfig(heading_mode="absolute"))
+    psi_q = forward_heading(res.quaternions) + res.heading_offset
+    assert np.abs(angle_diff_deg(psi_q, res.heading_samples)).max() < 1e-6
+
+
+def test_qsf_flags_the_field_turning_and_trusts_a_static_field():
+    rec = _stronger_turned()
+    res = run_pdr(rec, PDRConfig(mdr_mode="qsf", mdr_qsf_deg=2.0, mdr_qsf_window_s=0.5))
+    t = rec.t
+    onset = (t > T0 - 0.1) & (t < T0 + 0.6)
+    assert res.disturbed[onset].any()                        # the field direction changes in the gyro frame
+    assert res.disturbed[(t > 3.0) & (t < T0 - 0.2)].mean() < 0.05
+    assert res.disturbed[(t > T0 + 1.0) & (t < T1 - 0.1)].mean() < 0.05   # quasi-static again (though disturbed)
+
+
+def test_xio_rejects_then_recovery_trigger_resets_to_the_magnetometer():
+    rec = _walk((12.0, 12.0, 0.0), duration=60.0)           # disturbance 10-20 s
+    cfg = PDRConfig(mdr_mode="xio", mdr_xio_deg=10.0, mdr_recover_s=5.0)
+    res = run_pdr(rec, cfg)
+    t = rec.t
+    truth = rec.meta["psi_true"]
+    rejected = res.alpha == 0
+    assert rejected[(t > T0 + 0.5) & (t < T0 + 4.5)].all()    # rejected while the error is large ...
+    # ... until the recovery trigger (5 s): then the offset is reset onto the (disturbed) field
+    e = np.abs(angle_diff_deg(res.heading_samples, truth))
+    assert e[(t > T0 + 1.0) & (t < T0 + 4.5)].max() < 3.0
+    assert e[(t > T0 + 6.0) & (t < T1)].min() > 12.0
+    norec = run_pdr(rec, PDRConfig(mdr_mode="xio", mdr_xio_deg=10.0, mdr_recover_s=0.0))
+    e2 = np.abs(angle_diff_deg(norec.heading_samples, truth))
+    assert e2[(t > T0 + 1.0) & (t < T1)].max() < 3.0          # without the trigger it keeps coasting
+
+
+def test_magdip_adaptive_reference_follows_a_slow_change():
+    from dataclasses import replace as dc_replace
+
+    base = _walk((0.0, 0.0, 0.0), duration=60.0)
+    # the field weakens slowly by 15 % (48 -> 40.8 uT) between 10 and 50 s, direction unchanged
+    scale = 1.0 - 0.15 * np.clip((base.t - 10.0) / 40.0, 0.0, 1.0)
+    rec = dc_replace(base, mag=base.mag * scale[:, None])
+    fixed = run_pdr(rec, PDRConfig(mdr_mode="magdip", mdr_t_m=3.0, mdr_ref_tau_s=0.0))
+    adapt = run_pdr(rec, PDRConfig(mdr_mode="magdip", mdr_t_m=3.0, mdr_ref_tau_s=5.0))
+    late = rec.t > 40.0
+    assert fixed.disturbed[late].all()                       # > 3 uT from the reference learned at the start
+    assert not adapt.disturbed[rec.t > 3.0].any()            # the reference follows the slow change
+
+
+def test_streaming_equals_batch_for_each_strategy():
+    from src.pdr.online import StreamingPDR
+
+    rec = _stronger_turned(duration=25.0)
+    for mode in ("kf", "qsf", "xio", "magdip", "kf+qsf"):
+        cfg = PDRConfig(mdr_mode=mode, mdr_recover_s=3.0, mdr_rate_tau_s=20.0, mdr_ref_tau_s=5.0)
+        b = run_pdr(rec, cfg)
+        s = StreamingPDR(cfg, rec.fs, start_t=b.start_t, heading_offset=b.heading_offset)
+        steps = []
+        for a in range(0, rec.n, 37):
+            steps += s.push(rec.t[a:a + 37], rec.acc[a:a + 37], rec.gyr[a:a + 37], rec.mag[a:a + 37])
+        steps += s.finish()
+        assert [x.idx for x in steps] == b.step_idx.tolist(), mode
+        assert np.array_equal([x.heading for x in steps], b.heading), mode
+        assert np.array_equal([x.heading_var for x in steps], b.heading_var), mode
