@@ -92,6 +92,8 @@ class ModelVPR:
             raise DataError(ckpt, "checkpoint not found (ckpt_path=)")
         self.device = torch.device(device)
         self.model = load_place_model(ckpt).to(self.device).eval()
+        if self.device.type == "cpu":  # channels_last: the faster CPU layout (python -m src.bench)
+            self.model = self.model.to(memory_format=torch.channels_last)
         self.db = database
         self.k = int(k)
         self.transform = make_transform(tuple(image_size) if image_size else None)
@@ -121,7 +123,8 @@ class ModelVPR:
         with torch.inference_mode():
             for i in range(0, len(images), self.batch_size):
                 x = torch.stack([self.transform(np.ascontiguousarray(im)) for im in images[i:i + self.batch_size]])
-                out.append(self.model(x.to(self.device)).float().cpu().numpy())
+                x = x.to(self.device).contiguous(memory_format=torch.channels_last)
+                out.append(self.model(x).float().cpu().numpy())
         return np.concatenate(out) if out else np.zeros((0, self.db_desc.shape[1]), np.float32)
 
     def search(self, desc: np.ndarray) -> np.ndarray:
