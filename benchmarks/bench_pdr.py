@@ -5,7 +5,7 @@
 Speed: a 30-minute, 100 Hz, 9-axis walk (180 000 samples; the aymdi-loop recording tiled, or a
 synthetic walk when ../shared is absent). numba functions are compiled (or loaded from the
 cache, ``cache=True``) by a warm-up call before timing; every figure is the best of 5 runs on
-one core. Compared with imufusion (x-io's C AHRS, driven sample by sample from Python, as its
+one core, in CPU time of the process (``time.process_time``). Compared with imufusion (x-io's C AHRS, driven sample by sample from Python, as its
 API requires) and ahrs' pure-Python Madgwick.
 
 Real recordings (../shared/data/imu): aymdi-loop (steps, distance, loop closure), oxford
@@ -46,11 +46,13 @@ IPIN = DATA / "ipin2023" / "IPIN2023_T3_TrainingTrial01_repetition01.txt"
 
 
 def best_of(fn, reps: int = 5) -> float:
+    """Best of ``reps`` runs, in CPU seconds of this process (``time.process_time``): on a shared,
+    oversubscribed machine wall time mostly measures the other processes."""
     times = []
     for _ in range(reps):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(time.process_time() - t0)
     return min(times)
 
 
@@ -161,8 +163,11 @@ def real() -> None:
           f"K fitted to aymdi would be {k_ay:.4f}")
     print("\n| IPIN 2023 T3 trial 01 | heading | p75 error (m) | mean (m) | max (m) | magnetometer used |\n|---|---|---:|---:|---:|---:|")
     for hm in ("absolute", "gt_segment"):
-        for name, c in (("PDR without MDR", replace(cfg, use_mdr=False)), ("MDR-PDR (band)", cfg),
-                        ("MDR-PDR (paper, one-sided)", replace(cfg, mdr_mode="paper"))):
+        for name, c in (("PDR without MDR (Madgwick)", replace(cfg, use_mdr=False, mdr_mode="band")),
+                        ("PDR without MDR (kf filter)", replace(cfg, use_mdr=False)),
+                        ("MDR-PDR (kf, default)", cfg),
+                        ("MDR-PDR (band, previous default)", replace(cfg, mdr_mode="band", mdr_hold_s=2.0)),
+                        ("MDR-PDR (paper, one-sided)", replace(cfg, mdr_mode="paper", mdr_hold_s=2.0))):
             r = run_pdr(ip, replace(c, heading_mode=hm, declination_deg=3.5))
             e = evaluate_pdr(r, ip)
             label = "absolute (mag + 3.5 deg)" if hm == "absolute" else "aligned on 1st segment"
@@ -176,7 +181,7 @@ def real() -> None:
         from src.pdr.compare import compare_disturbance_flags, flag_overlap, imufusion_run
 
         x = load_recording(xio_file)
-        res = run_pdr(x, cfg)
+        res = run_pdr(x, replace(cfg, mdr_mode="band", mdr_hold_s=2.0))  # the band detector (pdr=band)
         print("\n## xio-fusion: MDR detector vs imufusion's magnetometer_ignored\n")
         for to in (5.0, 30.0):
             ifu = imufusion_run(x, magnetic_rejection=10.0, rejection_timeout_s=to)
@@ -187,7 +192,7 @@ def real() -> None:
                   f"({iv(c['imufusion_intervals_s'])}); detector flags {100 * c['pred_fraction']:.1f} % "
                   f"({iv(c['mdr_intervals_s'])})")
             print(f"  detector vs imufusion: Jaccard {c['jaccard']:.3f}, precision {c['precision']:.3f}, recall "
-                  f"{c['recall']:.3f}, F1 {c['f1']:.3f}; alpha==0 (with the {cfg.mdr_hold_s:g} s hold) vs imufusion: "
+                  f"{c['recall']:.3f}, F1 {c['f1']:.3f}; alpha==0 (with the 2 s hold) vs imufusion: "
                   f"Jaccard {a['jaccard']:.3f}, precision {a['precision']:.3f}, recall {a['recall']:.3f}")
     print()
 

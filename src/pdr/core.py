@@ -248,7 +248,7 @@ class PDRCore:
         s = [np.empty(cap, dtype=np.int64)] + [np.empty(cap) for _ in range(4)]
         S = self.state
         ns = K.pdr_process(acc, g, m, self.prm, S["st"], S["si"], S["ring_a"], S["ring_v"], S["ring_m"],
-                           S["ring_i"], S["ring_z"], S["hist_f"], S["hist_v"], S["hist_psi"], S["hist_p"], out["q"],
+                           S["ring_i"], S["ring_z"], S["hist_f"], S["hist_v"], S["hist_c"], S["hist_s"], S["hist_p"], out["q"],
                            out["alpha"], out["disturbed"], out["psi_raw"], out["var"], out["mdr_m"], out["mdr_i"],
                            *s)
         return out, StepArrays(*(a[:ns].copy() for a in s))
@@ -257,5 +257,5 @@ class PDRCore:
         """Confirm the pending step candidate (end of data)."""
         s = [np.empty(2, dtype=np.int64)] + [np.empty(2) for _ in range(4)]
         S = self.state
-        ns = K.pdr_flush(self.prm, S["st"], S["si"], S["hist_f"], S["hist_v"], S["hist_psi"], S["hist_p"], *s)
+        ns = K.pdr_flush(self.prm, S["st"], S["si"], S["hist_f"], S["hist_v"], S["hist_c"], S["hist_s"], S["hist_p"], *s)
         return StepArrays(*(a[:ns].copy() for a in s))

@@ -61,8 +61,8 @@ S_Q0, S_Q1, S_Q2, S_Q3, S_PEE, S_PEB, S_PBB, S_SUMA, S_SUMV, S_SUMM, S_SUMI, S_C
     S_IREF, S_DRATE, S_BX, S_BY, S_BZ, S_POFF = range(20)
 N_FSTATE = 20
 # ---- int state layout -------------------------------------------------------------------------
-I_K, I_CAND, I_LAST, I_NSTEPS, I_OKRUN, I_BADRUN = range(6)
-N_ISTATE = 6
+I_K, I_CAND, I_LAST, I_NSTEPS, I_OKRUN, I_BADRUN, I_RS, I_MS, I_ZS = range(9)
+N_ISTATE = 9
 
 RESUM_EVERY = 4096  # running window sums are recomputed from the ring buffers this often
 
@@ -78,7 +78,7 @@ def _wrap(a):  # pragma: no cover - numba
 
 
 @nb.njit(cache=True)
-def _confirm(j, prm, si, hist_f, hist_v, hist_psi, hist_p, H, out_idx, out_d, out_len, out_psi,
+def _confirm(j, prm, si, hist_f, hist_v, hist_c, hist_s, hist_p, H, out_idx, out_d, out_len, out_psi,
              out_var, n_out):  # pragma: no cover - numba
     """Emit step ``j`` into the output arrays at position ``n_out``; return the new count."""
     max_stride = int(prm[P_MAXSTRIDE])
@@ -93,34 +93,35 @@ def _confirm(j, prm, si, hist_f, hist_v, hist_psi, hist_p, H, out_idx, out_d, ou
     vmin = 1e300
     c = 0.0
     s = 0.0
+    Hm = H - 1  # H is a power of two
     for i in range(s0 + 1, j + 1):
-        v = hist_v[i % H]
+        v = hist_v[i & Hm]
         if v > vmax:
             vmax = v
         if v < vmin:
             vmin = v
-        c += math.cos(hist_psi[i % H])
-        s += math.sin(hist_psi[i % H])
+        c += hist_c[i & Hm]
+        s += hist_s[i & Hm]
     d = vmax - vmin if vmax >= vmin else 0.0
     if d < 0.0:
         d = 0.0
     if prm[P_HAVG] > 0.0 and (c != 0.0 or s != 0.0):
         psi = math.atan2(s, c)
     else:
-        psi = hist_psi[j % H]
+        psi = math.atan2(hist_s[j & Hm], hist_c[j & Hm])
     out_idx[n_out] = j
     out_d[n_out] = d
     out_len[n_out] = prm[P_K] * math.sqrt(math.sqrt(d))
     out_psi[n_out] = psi
-    out_var[n_out] = hist_p[j % H]
+    out_var[n_out] = hist_p[j & Hm]
     si[I_LAST] = j
     si[I_NSTEPS] += 1
     return n_out + 1
 
 
 @nb.njit(cache=True)
-def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring_z, hist_f, hist_v, hist_psi,
-                hist_p, o_q, o_alpha, o_dist, o_psi, o_var, o_mm, o_mi, s_idx, s_d, s_len, s_psi,
+def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring_z, hist_f, hist_v, hist_c,
+                hist_s, hist_p, o_q, o_alpha, o_dist, o_psi, o_var, o_mm, o_mi, s_idx, s_d, s_len, s_psi,
                 s_var):  # pragma: no cover - numba
     """Process one chunk of samples; returns the number of steps confirmed in this chunk.
 
@@ -134,6 +135,8 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
     T = int(prm[P_TTIME])
     W = int(prm[P_W])
     H = hist_f.shape[0]
+    Hm = H - 1  # power of two: i % H == i & Hm
+    RM = RESUM_EVERY - 1
     has_gyr = prm[P_HASGYR] > 0.0
     has_mag = prm[P_HASMAG] > 0.0
     use_mdr = prm[P_USEMDR] > 0.0
@@ -200,7 +203,8 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
                 inc = math.asin(sdip)
             else:
                 inc = 0.0
-            slot = k % W
+            slot = si[I_MS]
+            si[I_MS] = 0 if slot + 1 == W else slot + 1
             if k >= W:
                 st[S_SUMM] -= ring_m[slot]
                 st[S_SUMI] -= ring_i[slot]
@@ -209,7 +213,7 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
             st[S_SUMM] += mn
             st[S_SUMI] += inc
             cnt = W if k + 1 >= W else k + 1
-            if (k + 1) % RESUM_EVERY == 0:
+            if ((k + 1) & RM) == 0:
                 sm = 0.0
                 sii = 0.0
                 for i in range(cnt):
@@ -224,7 +228,8 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
                 hn = (1.0 - 2.0 * (qy * qy + qz * qz)) * mx + 2.0 * (qx * qy - qw * qz) * my + 2.0 * (qx * qz + qw * qy) * mz
                 hw = 2.0 * (qx * qy + qw * qz) * mx + (1.0 - 2.0 * (qx * qx + qz * qz)) * my + 2.0 * (qy * qz - qw * qx) * mz
                 zk = -math.atan2(hw, hn)
-                zslot = k % WQ
+                zslot = si[I_ZS]
+                si[I_ZS] = 0 if zslot + 1 == WQ else zslot + 1
                 z_old = ring_z[zslot] if k >= WQ else zk
                 ring_z[zslot] = zk
                 if k < prm[P_NINIT]:
@@ -329,7 +334,20 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
         vn = (1.0 - 2.0 * (qy * qy + qz * qz)) * fx + 2.0 * (qx * qy - qw * qz) * fy + 2.0 * (qx * qz + qw * qy) * fz
         vw = 2.0 * (qx * qy + qw * qz) * fx + (1.0 - 2.0 * (qx * qx + qz * qz)) * fy + 2.0 * (qy * qz - qw * qx) * fz
         psi = math.atan2(vn, -vw)
+        hh = math.sqrt(vn * vn + vw * vw)
+        if hh > 0.0:
+            cpsi = -vw / hh
+            spsi = vn / hh
+        else:
+            cpsi = 1.0
+            spsi = 0.0
         if offset_arch:
+            # rotate by the magnetic offset d (half-angle terms also rotate the output quaternion)
+            hc = math.cos(0.5 * st[S_DOFF])
+            hs = math.sin(0.5 * st[S_DOFF])
+            cd = hc * hc - hs * hs
+            sd = 2.0 * hc * hs
+            cpsi, spsi = cpsi * cd - spsi * sd, spsi * cd + cpsi * sd
             psi = psi + st[S_DOFF]
             if psi > math.pi:
                 psi -= 2.0 * math.pi
@@ -360,8 +378,6 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
         # ---------------- per-sample outputs and history ----------------
         if offset_arch:
             # rotate the gyro/acc frame about "up" by the magnetic offset: q_out = q_z(d) (x) q
-            hc = math.cos(0.5 * st[S_DOFF])
-            hs = math.sin(0.5 * st[S_DOFF])
             o_q[c, 0] = hc * qw - hs * qz
             o_q[c, 1] = hc * qx - hs * qy
             o_q[c, 2] = hc * qy + hs * qx
@@ -375,11 +391,13 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
         o_dist[c] = disturbed
         o_psi[c] = psi
         o_var[c] = var
-        hslot = k % H
-        hist_psi[hslot] = psi
+        hslot = k & Hm
+        hist_c[hslot] = cpsi
+        hist_s[hslot] = spsi
         hist_p[hslot] = var
         # ---------------- 5. step detector ----------------
-        rs = k % N
+        rs = si[I_RS]
+        si[I_RS] = 0 if rs + 1 == N else rs + 1
         if k >= N:
             st[S_SUMA] -= ring_a[rs]
             st[S_SUMV] -= ring_v[rs]
@@ -387,7 +405,7 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
         ring_v[rs] = vz
         st[S_SUMA] += anorm
         st[S_SUMV] += vz
-        if (k + 1) % RESUM_EVERY == 0:
+        if ((k + 1) & RM) == 0:
             sa = 0.0
             sv = 0.0
             for i in range(N if k + 1 >= N else k + 1):
@@ -397,13 +415,13 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
             st[S_SUMV] = sv
         if k >= N - 1:
             j = k - h  # centre of the full window: its smoothed value is now known
-            hist_f[j % H] = st[S_SUMA] / N
-            hist_v[j % H] = st[S_SUMV] / N
+            hist_f[j & Hm] = st[S_SUMA] / N
+            hist_v[j & Hm] = st[S_SUMV] / N
             jm = j - 1  # can we decide whether j-1 is a local maximum?
             if jm - 1 >= h:
-                f0 = hist_f[(jm - 1) % H]
-                f1 = hist_f[jm % H]
-                f2 = hist_f[j % H]
+                f0 = hist_f[(jm - 1) & Hm]
+                f1 = hist_f[jm & Hm]
+                f2 = hist_f[j & Hm]
                 if f1 > f0 and f1 >= f2 and f1 > prm[P_TPEAK]:
                     cand = si[I_CAND]
                     last = si[I_LAST]
@@ -416,13 +434,13 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
                             si[I_CAND] = jm
                             st[S_CANDVAL] = f1
                     else:
-                        n_out = _confirm(cand, prm, si, hist_f, hist_v, hist_psi, hist_p, H, s_idx, s_d, s_len,
+                        n_out = _confirm(cand, prm, si, hist_f, hist_v, hist_c, hist_s, hist_p, H, s_idx, s_d, s_len,
                                          s_psi, s_var, n_out)
                         si[I_CAND] = jm
                         st[S_CANDVAL] = f1
             cand = si[I_CAND]
             if cand >= 0 and jm >= cand + T - 1:
-                n_out = _confirm(cand, prm, si, hist_f, hist_v, hist_psi, hist_p, H, s_idx, s_d, s_len, s_psi,
+                n_out = _confirm(cand, prm, si, hist_f, hist_v, hist_c, hist_s, hist_p, H, s_idx, s_d, s_len, s_psi,
                                  s_var, n_out)
                 si[I_CAND] = -1
         si[I_K] = k + 1
@@ -430,13 +448,13 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
 
 
 @nb.njit(cache=True)
-def pdr_flush(prm, st, si, hist_f, hist_v, hist_psi, hist_p, s_idx, s_d, s_len, s_psi, s_var):  # pragma: no cover
+def pdr_flush(prm, st, si, hist_f, hist_v, hist_c, hist_s, hist_p, s_idx, s_d, s_len, s_psi, s_var):  # pragma: no cover
     """Confirm a pending candidate at the end of the data; returns 0 or 1 steps."""
     cand = si[I_CAND]
     if cand < 0:
         return 0
     H = hist_f.shape[0]
-    n = _confirm(cand, prm, si, hist_f, hist_v, hist_psi, hist_p, H, s_idx, s_d, s_len, s_psi, s_var, 0)
+    n = _confirm(cand, prm, si, hist_f, hist_v, hist_c, hist_s, hist_p, H, s_idx, s_d, s_len, s_psi, s_var, 0)
     si[I_CAND] = -1
     return n
 
@@ -488,5 +506,6 @@ def new_state(prm: np.ndarray, q0: np.ndarray, p0: tuple[float, float, float],
         "st": st, "si": si,
         "ring_a": np.zeros(N), "ring_v": np.zeros(N), "ring_m": np.zeros(W), "ring_i": np.zeros(W),
         "ring_z": np.zeros(WQ),
-        "hist_f": np.zeros(H), "hist_v": np.zeros(H), "hist_psi": np.zeros(H), "hist_p": np.zeros(H),
+        "hist_f": np.zeros(H), "hist_v": np.zeros(H), "hist_c": np.zeros(H), "hist_s": np.zeros(H),
+        "hist_p": np.zeros(H),
     }
