@@ -129,3 +129,32 @@ def test_demo_ends_with_the_localize_stage(tmp_path, tiny_city, tiny_ckpt, capsy
     assert "| PDR-VPR (GES) |" in printed and "[stage] localize (end to end" in printed
     assert (tmp_path / "out" / "localize" / "localize.json").is_file()
     assert rep["ckpt_path"] == str(tiny_ckpt)
+
+
+def test_measured_retrievals_drive_the_semireal_ablation(tmp_path, tiny_city, tiny_ckpt):
+    from src.fusion.ablation import SimConfig, run_semireal
+    from src.fusion.kalman import FusionConfig
+    from src.localization.measured import MeasuredCandidates, MeasuredRetrievals, measure_retrievals
+    from tests.fusion._synth import make_pdr
+
+    import inspect
+
+    if "candidates" not in inspect.signature(run_semireal).parameters:
+        pytest.skip("src.fusion.ablation.run_semireal has no candidates= hook in this version")
+    m = measure_retrievals(tiny_ckpt, tiny_city, image_size=(48, 64))
+    assert m.offsets.shape[1:] == (25, 2) and m.offsets.shape[0] == 12   # the tiny city's 12 test queries
+    m.save(tmp_path / "m.npz")
+    m2 = MeasuredRetrievals.load(tmp_path / "m.npz")
+    np.testing.assert_array_equal(m.offsets, m2.offsets)
+    rng = np.random.default_rng(0)
+    n = 60
+    pdr = make_pdr(np.full(n, 0.7), np.cumsum(rng.normal(0, 0.05, n)), np.full(n, 1e-3), start=(0.0, 0.0),
+                   dt=0.5, t0=0.0)
+    gt = np.c_[np.r_[0.0, pdr.step_t[9::10]], pdr.xy[np.r_[0, np.arange(10, n + 1, 10)]]]
+    src = MeasuredCandidates(m)
+    obs, ranks = src(gt, SimConfig(), 0)
+    for o, (j, r) in zip(obs, zip(range(0, len(gt), 2), ranks)):
+        d = np.linalg.norm(o.candidates - gt[j, 1:3], axis=1)
+        assert r == (int(np.flatnonzero(d <= 25.0)[0]) if (d <= 25.0).any() else -1)
+    rep = run_semireal({"PDR": pdr, "MDR-PDR": pdr}, gt, SimConfig(), FusionConfig(), [0, 1], candidates=src)
+    assert "PDR-VPR (GES)" in rep["methods"]
