@@ -1,21 +1,24 @@
 # Default fusion: extended Kalman filter over [x, y, heading offset, step-length scale]
 # (src.fusion.ekf), candidate clusters gated by a chi-square innovation test -> src.fusion.kalman.FusionConfig
 # fusion=paper: the paper's position-only KF + GES; fusion=pf: particle filter over the same state.
+# Parameters: heading_rw, scale_rw, scale_std0, obs_std, gate_prob and cluster_radius chosen on the IPIN 2023
+# training routes Trial01-04 (both repetitions; semi-real ablation, p = 0.7, 20 seeds); reported on
+# Trials 22, 23, 26, 27 as well (README, fusion). sigma_l_frac and the per-step yaw variance are the PDR's own.
 _target_: src.fusion.kalman.FusionConfig
 filter: ekf            # ekf | pf | kf (kf = the paper's position-only filter, see fusion=paper)
 mode: ges              # ges (gated) | top1 | voted | none
 gate: chi2             # chi2: Mahalanobis distance of each candidate cluster vs chi-square(2) | paper: T = sqrt(trace P) + gamma
 gate_prob: 0.9999      # chi-square gate probability (d^2 < 18.4)
-cluster_radius: 5.0    # candidates within 5 m of a better-ranked one are scored together (0 = rank order only)
+cluster_radius: 8.0    # candidates within 8 m of a better-ranked one are scored together (0 = rank order only)
 heading_std0: 0.2      # start std of the heading offset (rad); null = the PDR's own yaw std at the first step
-heading_rw: 0.05       # heading-offset random walk (rad per sqrt(m) walked)
-scale_std0: 0.1        # start std of the step-length scale
+heading_rw: 0.03       # heading-offset random walk (rad per sqrt(m) walked)
+scale_std0: 0.05       # start std of the step-length scale
 scale_rw: 0.01         # step-length scale random walk (per sqrt(m))
 smoother: none         # none (causal) | rts (offline Rauch-Tung-Striebel, batch fuse() only)
 heading_error: bias    # (kf) bias | white, see fusion=paper
 gamma: 2.5             # half the spacing of adjacent beacons (gate=paper / kf); IPIN POSI points: 2.50 m
 sigma_l_frac: 0.15     # white step-length std = 15 % of the step length (the paper's)
-obs_std: 1.0           # std of one right visual fix (m); a cluster adds its spread
+obs_std: 1.5           # std of one right visual fix (m); a cluster adds its spread
 init_std: 0.5          # start position std (m)
 smoothing: 1.0         # low-pass a in x = a x + (1 - a) x_{i-1} at update steps (1 = off)
 smooth_every_step: false

@@ -5,7 +5,9 @@ GES (top1 / voted) and with GES, the default extended filter ``PDR-VPR (EKF)``, 
 filter and the offline RTS-smoothed EKF; mean ± std over seeds, one column per rank-1
 probability ``ps`` plus the oracle) and writes ``ablation.json``, ``error_cdf.png`` and ``trajectories.png`` to ``output``
 (default: the Hydra run directory). Any field of ``conf/fusion/default.yaml`` or ``sim`` can be
-overridden, e.g. ``fusion.gamma=3 sim.obs_every=3``.
+overridden, e.g. ``fusion.heading_rw=0.05 sim.obs_every=3`` (the extended filters' rows);
+``fusion=paper fusion.gamma=3`` sets the paper rows' parameters instead; ``ext_base=PDR`` fuses the
+extended filters with the PDR without MDR.
 """
 from __future__ import annotations
 
@@ -31,6 +33,9 @@ def _check_options(cfg: DictConfig) -> None:
         ps = [float(p) for p in ([cfg.p] + list(cfg.ps))]
     except (TypeError, ValueError):
         raise DataError(None, f"p and ps must be probabilities in [0, 1], got p={cfg.p!r} ps={cfg.ps!r}") from None
+    if str(cfg.get("ext_base", "MDR-PDR")) not in ("PDR", "MDR-PDR"):
+        raise DataError(None, f"ext_base must be PDR or MDR-PDR (the PDR the extended filters fuse), "
+                              f"got {cfg.ext_base!r}")
     if not all(0.0 <= p <= 1.0 for p in ps):
         raise DataError(None, f"p and ps must be probabilities in [0, 1], got p={cfg.p!r} ps={list(cfg.ps)!r}")
 
@@ -64,7 +69,7 @@ def localize(cfg: DictConfig) -> dict:
     pdr = {k: v for k, v in pdr.items() if k != "_target_"}  # conf/pdr group (PDRConfig fields)
     rep = run_recording(rec, out, fusion, sim, seeds=int(cfg.seeds), ps=[float(p) for p in cfg.ps],
                         pdr_overrides=pdr, plots=bool(cfg.plots), compare_white=bool(cfg.compare_white),
-                        oracle=bool(cfg.get("oracle", True)))
+                        oracle=bool(cfg.get("oracle", True)), ext_base=str(cfg.get("ext_base", "MDR-PDR")))
     main = rep["main"]
     print(f"# Semi-real fusion ablation: {rep['name']} ({rep['gt_points']} ground-truth points; observations at "
           f"{main['obs_points']}, scored at {main['held_out']})")

@@ -24,7 +24,7 @@ time, no GES) and ``PDR-VPR (GES)`` (Algorithm 1): the paper's position-only fil
 (``fusion=paper``) on the MDR-PDR. With its ``heading_error="bias"``, ``compare_white=True`` adds
 ``... (top1, white model)`` and ``... (GES, white model)``: the same two with the paper's per-step
 independent error accumulation. Then the extended filters (:mod:`src.fusion.ekf`,
-:mod:`src.fusion.particle`) on the PDR without MDR (``ext_base``): ``PDR-VPR (EKF)`` (the default
+:mod:`src.fusion.particle`) on the MDR-PDR (``ext_base``; chosen on the training routes): ``PDR-VPR (EKF)`` (the default
 fusion, causal), ``PDR-VPR (PF)`` (particle filter, causal) and ``PDR-VPR (EKF + RTS, offline)``
 (the EKF smoothed over the whole recorded walk). The competition metric is the 75th
 percentile of the errors; it is reported per seed and as mean / std over seeds, plus the
@@ -46,7 +46,7 @@ from src.localization.metrics import percentile, position_errors, summarize
 __all__ = ["DEFAULT_METHOD", "SimConfig", "simulate_candidates", "simulate_observations", "trim_pdr", "TrimmedPDR",
            "run_semireal", "sweep_p", "markdown_table", "run_recording", "METHODS"]
 
-DEFAULT_METHOD = "PDR-VPR (EKF)"   #: the default fusion (fusion=default): extended filter on the PDR without MDR
+DEFAULT_METHOD = "PDR-VPR (EKF)"   #: the default fusion (fusion=default): extended filter on the MDR-PDR
 METHODS = ("PDR", "MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (voted)", "PDR-VPR (GES)", DEFAULT_METHOD,
            "PDR-VPR (PF)", "PDR-VPR (EKF + RTS, offline)")
 CDF_METHODS = ("PDR", "MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (GES)", DEFAULT_METHOD, "PDR-VPR (PF)")
@@ -242,7 +242,7 @@ def _errors(res: FusionResult | TrimmedPDR, gt: np.ndarray, held: np.ndarray) ->
 
 def run_semireal(pdr_by_name: Mapping[str, Any], gt_points: np.ndarray, sim: SimConfig, fusion: FusionConfig,
                  seeds: Sequence[int], fused_base: str = "MDR-PDR", keep_trajectories: bool = False,
-                 compare_white: bool = True, ext_base: str = "PDR", extended: bool = True,
+                 compare_white: bool = True, ext_base: str = "MDR-PDR", extended: bool = True,
                  candidates: Any = None) -> dict[str, Any]:
     """Run the ablation over seeds.
 
@@ -368,7 +368,7 @@ def markdown_table(results_by_p: Mapping[float, Mapping[str, Any]], oracle: bool
 def run_recording(recording: str | Path, output: str | Path | None, fusion: FusionConfig, sim: SimConfig,
                   seeds: int | Sequence[int] = 20, ps: Sequence[float] = (0.3, 0.5, 0.7, 0.9),
                   pdr_overrides: Mapping[str, Any] | None = None, plots: bool = True,
-                  compare_white: bool = True, oracle: bool = True, ext_base: str = "PDR") -> dict[str, Any]:
+                  compare_white: bool = True, oracle: bool = True, ext_base: str = "MDR-PDR") -> dict[str, Any]:
     """End-to-end semi-real ablation on a recording with ground-truth points.
 
     Loads the recording (``src.imu.loader.load_recording``), runs PDR with and without MDR

@@ -103,7 +103,7 @@ class FusionConfig:
     heading_error: str = "bias"
     gamma: float = 2.5
     sigma_l_frac: float = 0.15
-    obs_std: float = 1.0
+    obs_std: float = 1.5
     init_std: float = 0.5
     smoothing: float = 1.0
     smooth_every_step: bool = False
@@ -111,10 +111,10 @@ class FusionConfig:
     voting: dict[str, Any] = field(default_factory=dict)
     gate: str = "chi2"
     gate_prob: float = 0.9999
-    cluster_radius: float = 5.0
+    cluster_radius: float = 8.0
     heading_std0: float | None = 0.2
-    heading_rw: float = 0.05
-    scale_std0: float = 0.1
+    heading_rw: float = 0.03
+    scale_std0: float = 0.05
     scale_rw: float = 0.01
     smoother: str = "none"
     particles: int = 1000

@@ -96,7 +96,9 @@ def test_ipin_semireal_end_to_end(tmp_path):
     m = rep["main"]["methods"]
     for name in ("PDR", "MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (GES)", "PDR-VPR (EKF)", "PDR-VPR (PF)"):
         assert np.isfinite(m[name]["p75_mean"])
-    assert m["PDR-VPR (GES)"]["p75_mean"] <= m["PDR-VPR (top1)"]["p75_mean"]
+    # the default fusion beats both pure PDRs on this walk (issue 11), and the paper's GES
+    assert m["PDR-VPR (EKF)"]["p75_mean"] < min(m["PDR"]["p75_mean"], m["MDR-PDR"]["p75_mean"])
+    assert m["PDR-VPR (EKF)"]["p75_mean"] < m["PDR-VPR (GES)"]["p75_mean"]
     assert "| oracle |" in rep["table"] and set(rep["sweep"]) == {"0.7", "1"}
     saved = json.loads((tmp_path / "ablation.json").read_text())
     assert saved["main"]["methods"]["PDR-VPR (GES)"]["p75_mean"] == pytest.approx(m["PDR-VPR (GES)"]["p75_mean"])
