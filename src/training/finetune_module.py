@@ -98,6 +98,10 @@ class FinetuneModule(L.LightningModule):
                                                threads=int(self.hparams.loader_threads))
         return self._loader
 
+    def setup(self, stage: str) -> None:
+        if self.hparams.channels_last:  # weights in the images' memory format (no per-call conversion)
+            self.model.to(memory_format=torch.channels_last)
+
     # ------------------------------------------------------------------ mining cache
     def _batchnorms(self) -> list[torch.nn.modules.batchnorm._BatchNorm]:
         return [m for m in self.model.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
@@ -121,6 +125,9 @@ class FinetuneModule(L.LightningModule):
         dm = self.dm
         src = dm.source("train")
         t0 = time.perf_counter()
+        # the weights this cache (and the BN statistics) come from: a checkpoint saves them, so that a
+        # run resumed mid-epoch rebuilds exactly this cache (src.training.checkpointing)
+        self._refresh_weights = {k: v.detach().to("cpu", copy=True) for k, v in self.model.state_dict().items()}
         if self.hparams.bn_mode == "recalibrate":
             self.recalibrate_batchnorm()
         self._n_refresh += 1
@@ -131,7 +138,31 @@ class FinetuneModule(L.LightningModule):
         self._refresh_seconds.append(time.perf_counter() - t0)
 
     def on_train_epoch_start(self) -> None:
+        pending, self._resume_refresh = getattr(self, "_resume_refresh", None), None
+        if pending is not None and int(pending["epoch"]) == self.current_epoch:
+            self._replay_refresh(pending)  # resumed mid-epoch: the cache of the interrupted run
+        else:
+            self.refresh_cache()
+
+    def _replay_refresh(self, state: dict) -> None:
+        current = {k: v.detach().clone() for k, v in self.model.state_dict().items()}
+        self.model.load_state_dict(state["weights"])
+        self._n_refresh = int(state["n_refresh"]) - 1
         self.refresh_cache()
+        self.model.load_state_dict(current)
+        self._since_refresh = int(state["since_refresh"])
+
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        trainer = self._trainer
+        if trainer is None or getattr(self, "_refresh_weights", None) is None or not trainer.training:
+            return
+        done = trainer.fit_loop.epoch_loop.batch_progress.current.processed
+        if done < trainer.num_training_batches:  # mid-epoch: the next epoch start would not refresh
+            checkpoint["mining_refresh"] = {"epoch": self.current_epoch, "n_refresh": self._n_refresh,
+                                            "since_refresh": self._since_refresh, "weights": self._refresh_weights}
+
+    def on_load_checkpoint(self, checkpoint: dict) -> None:
+        self._resume_refresh = checkpoint.get("mining_refresh")
 
     def mine(self, queries: Sequence[int]) -> list[Triplet]:
         dm = self.dm
