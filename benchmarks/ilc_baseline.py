@@ -1,6 +1,6 @@
 """The Indoor Location Competition 2.0 baseline PDR, side by side with ours, on the twelve ILC files.
 
-    .venv/bin/python benchmarks/ilc_baseline.py [--folder ../shared/data/imu/ilc2020]
+    .venv/bin/python benchmarks/ilc_baseline.py [--folder ../shared/data/imu/ilc2020] [--limit N]
 
 The baseline is the step / stride / heading PDR of the competition repository's ``compute_f.py``
 (location-competition/indoor-location-competition-20, MIT), re-implemented here from its
@@ -145,7 +145,7 @@ def baseline_track(raw: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     keep = t_steps >= way[0, 0]
     t_steps, L, az = t_steps[keep], L[keep], az[keep]
     # the baseline's heading h = -azimuth and step (-L sin h, L cos h) = (L sin az, L cos az)
-    xy = np.vstack([way[0, 1:3], way[0, 1:3] + np.cumsum(np.column_stack([L * np.sin(-(-az)), L * np.cos(az)]), axis=0)])
+    xy = np.vstack([way[0, 1:3], way[0, 1:3] + np.cumsum(np.column_stack([L * np.sin(az), L * np.cos(az)]), axis=0)])
     return (t_steps - way[0, 0]) / 1000.0, xy
 
 
@@ -159,9 +159,10 @@ def p75_at_waypoints(t_steps: np.ndarray, xy: np.ndarray, way_t: np.ndarray, way
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--folder", default=str(REPO / ".." / "shared" / "data" / "imu" / "ilc2020"))
+    ap.add_argument("--limit", type=int, default=0, help="only the first N files (quick runs)")
     a = ap.parse_args(argv)
     folder = Path(a.folder)
-    files = sorted(folder.glob("*.txt*"))
+    files = sorted(folder.glob("*.txt*"))[: a.limit or None]
     if not files:
         print(f"(no ILC files in {folder}: skipped)")
         return 0

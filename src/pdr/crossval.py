@@ -33,6 +33,7 @@ import numpy as np
 from src.imu.recording import Recording
 from src.pdr.config import PDRConfig
 from src.pdr.evaluate import evaluate_pdr
+from src.pdr.phone import run_phone_pdr
 from src.pdr.pipeline import run_pdr
 from src.utils.errors import DataError
 
@@ -161,26 +162,35 @@ def main(argv: Sequence[str] | None = None) -> int:
         base = PDRConfig(heading_mode="absolute", declination_deg=a.declination)
         cands = GRIDS[a.grid][: a.limit or None]
         m = score_matrix(recs, cands, base)
-        nomdr = score_matrix(recs, [{"use_mdr": False}], base)[0]
-        default = score_matrix(recs, [{}], base)[0]
         cv = crossvalidate(m, names, cands)
+        best = choose_on_all(m, cands)
+        ref = {"PDR without MDR (Madgwick, pdr=madgwick_no_mdr)": {"mdr_mode": "band", "use_mdr": False},
+               "PDR without MDR (same filter, pdr=no_mdr)": {**best, "use_mdr": False},
+               "previous default (pdr=band)": {"mdr_mode": "band", "mdr_hold_s": 2.0}}
+        cols = {k: score_matrix(recs, [v], base)[0] for k, v in ref.items()}
+        cols["phone's own orientation"] = np.array([evaluate_pdr(run_phone_pdr(r, base), r)["p75_error_m"]
+                                                    if r.phone_orientation is not None else np.nan for r in recs])
+        cols["MDR-PDR chosen on all logs (shipped defaults)"] = m[cands.index(best)]
+        cols["MDR-PDR, leave-one-route-out"] = cv.p75
     except DataError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    print(f"| log | route | no MDR p75 (m) | default p75 (m) | LORO MDR p75 (m) | chosen on the other routes |")
-    print("|---|---|---:|---:|---:|---|")
+    heads = list(cols)
+    print("| log | route | " + " | ".join(f"{h} p75 (m)" for h in heads) + " |")
+    print("|---|---|" + "---:|" * len(heads))
     for i, n in enumerate(names):
-        print(f"| {n} | {cv.routes[i]} | {nomdr[i]:.2f} | {default[i]:.2f} | {cv.p75[i]:.2f} | {cv.chosen[i]} |")
-    print(f"| **mean** | | {np.mean(nomdr):.2f} | {np.mean(default):.2f} | {cv.mean:.2f} | |")
-    best = choose_on_all(m, cands)
+        print(f"| {n} | {cv.routes[i]} | " + " | ".join(f"{cols[h][i]:.2f}" for h in heads) + " |")
+    print("| **mean** | | " + " | ".join(f"{np.nanmean(cols[h]):.2f}" for h in heads) + " |")
+    nomdr = cols[heads[0]]
     print(f"\nchosen on all {len(names)} logs (-> conf/pdr/default.yaml): {best}")
-    print(f"LORO MDR / no-MDR mean p75 = {cv.mean / np.mean(nomdr):.2f}; worst log vs no MDR "
-          f"{np.max(cv.p75 - nomdr):+.2f} m")
+    print(f"LORO MDR-PDR / PDR without MDR (Madgwick) mean p75 = {cv.mean / np.mean(nomdr):.2f}; worst log "
+          f"{np.max(cv.p75 - nomdr):+.2f} m; per-fold choices:")
+    for r, c in dict.fromkeys((cv.routes[i], str(cv.chosen[i])) for i in range(len(names))):
+        print(f"  {r}: {c}")
     if a.out:
         from src.utils.io import atomic_write_json
 
-        atomic_write_json(a.out, {"names": names, "routes": cv.routes, "loro_p75": cv.p75.tolist(),
-                                  "no_mdr_p75": nomdr.tolist(), "default_p75": default.tolist(),
+        atomic_write_json(a.out, {"names": names, "routes": cv.routes, "p75": {h: cols[h].tolist() for h in heads},
                                   "chosen": cv.chosen, "chosen_on_all": best, "candidates": cands})
     return 0
 
