@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/bench_fusion.py                 # 30-minute walk, 100 fixes of 25 candidates
     .venv/bin/python benchmarks/bench_fusion.py --minutes 5 --fixes 20 --repeat 1
+    .venv/bin/python benchmarks/bench_fusion.py --steps 200             # a smoke run
 
 Targets (issue 11): the extended Kalman filter fuses a 30-minute walk with 100 fixes in < 50 ms,
 the particle filter (1,000 particles) in < 1 s. The walk: one step every 0.55 s (about 3,270
@@ -54,9 +55,16 @@ def main() -> None:
     ap.add_argument("--fixes", type=int, default=100)
     ap.add_argument("--particles", type=int, default=1000)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--steps", type=int, default=None, help="walk length in steps instead of --minutes")
     args = ap.parse_args()
+    if args.steps is not None:
+        args.minutes = args.steps * 0.55 / 60.0
+        args.fixes = min(args.fixes, max(1, args.steps // 10))
     pdr, obs = make_walk(args.minutes, args.fixes)
     n = len(pdr.length)
+    warm, warm_obs = make_walk(0.5, 3, seed=1)   # imports and caches (scipy's chi-square quantile) outside the timing
+    for cfg in (FusionConfig(), FusionConfig(filter="pf", particles=10), paper_config()):
+        fuse(warm, warm_obs, cfg)
     print(f"walk: {args.minutes:g} min, {n} steps, {len(obs)} fixes of 25 candidates (best of {args.repeat})")
     cases = [("ekf (default)", FusionConfig(), "ekf"),
              ("ekf + rts (offline)", FusionConfig(smoother="rts"), None),

@@ -1,5 +1,11 @@
 """Kalman fusion of PDR steps with visual place-recognition candidates (paper 2.4, Algorithm 1).
 
+:func:`fuse` is the one entry point of every fusion method; ``FusionConfig.filter`` picks the
+filter (:func:`make_filter`): ``"ekf"`` (default, :mod:`src.fusion.ekf`: position + heading offset
++ step-length scale, chi-square gate over candidate clusters), ``"pf"`` (:mod:`src.fusion.particle`)
+or ``"kf"``, the paper's position-only filter described below (``fusion=paper``,
+:func:`paper_config`).
+
 State ``x = p`` is the 2-D position (metres, x = east, y = north), ``A = H = I``
 (filterpy ``KalmanFilter(dim_x=2, dim_z=2)``). For every PDR step ``i``:
 
