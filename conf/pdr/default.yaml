@@ -49,6 +49,7 @@ mdr_kf_deg_per_ut: 10.0     # kf: + this many deg of std per uT of |m| - m_ref
 mdr_kf_deg_per_dip_deg: 0.0 # kf: + per deg of inclination change
 mdr_kf_qsf_gain: 1.0        # kf: + per deg of field-direction change over mdr_qsf_window_s
 mdr_kf_gate: 0.0            # kf: innovation gate in sigmas (0 = off)
+mdr_kf_rate_rw_dps: 0.0     # kf: drift-rate (gyro bias) state, random walk deg/s/sqrt(s) (0 = off)
 # gyro bias at standstill (0 = off)
 gyro_bias_tau_s: 0.0
 gyro_static_rad_s: 0.1

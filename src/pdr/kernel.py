@@ -53,13 +53,13 @@ from src.pdr.madgwick import madgwick_update
 # ---- parameter vector layout (float64) -------------------------------------------------------
 P_DT, P_BETA, P_BETA_INIT, P_NINIT, P_N, P_TPEAK, P_TTIME, P_MAXSTRIDE, P_K, P_USEMDR, P_MODE, P_W, \
     P_MREF, P_IREF, P_TM, P_TI, P_FX, P_FY, P_FZ, P_HASGYR, P_HASMAG, P_VERT, P_HAVG, P_QG, P_QB, P_KMAG, \
-    P_RMAG, P_NOHEAD_VAR, P_HOLD, P_ARCH, P_QSF, P_XIO, P_MAGDIP, P_RECOVER, P_KREF, P_KOFF, P_W_QSF, P_KRATE, P_MAXRATE, P_KBIAS, P_GSTATIC, P_KF, P_KF_Q, P_KF_R0, P_KF_CM, P_KF_CI, P_KF_GATE, P_KF_CQ = range(48)
-N_PARAMS = 48
+    P_RMAG, P_NOHEAD_VAR, P_HOLD, P_ARCH, P_QSF, P_XIO, P_MAGDIP, P_RECOVER, P_KREF, P_KOFF, P_W_QSF, P_KRATE, P_MAXRATE, P_KBIAS, P_GSTATIC, P_KF, P_KF_Q, P_KF_R0, P_KF_CM, P_KF_CI, P_KF_GATE, P_KF_CQ, P_KF_QR = range(49)
+N_PARAMS = 49
 
 # ---- float state layout -----------------------------------------------------------------------
 S_Q0, S_Q1, S_Q2, S_Q3, S_PEE, S_PEB, S_PBB, S_SUMA, S_SUMV, S_SUMM, S_SUMI, S_CANDVAL, S_DOFF, S_MREF, \
-    S_IREF, S_DRATE, S_BX, S_BY, S_BZ, S_POFF = range(20)
-N_FSTATE = 20
+    S_IREF, S_DRATE, S_BX, S_BY, S_BZ, S_POFF, S_P12, S_P22 = range(22)
+N_FSTATE = 22
 # ---- int state layout -------------------------------------------------------------------------
 I_K, I_CAND, I_LAST, I_NSTEPS, I_OKRUN, I_BADRUN, I_RS, I_MS, I_ZS = range(9)
 N_ISTATE = 9
@@ -162,6 +162,7 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
     kf_ci = prm[P_KF_CI]
     kf_gate = prm[P_KF_GATE]
     kf_cq = prm[P_KF_CQ]
+    kf_qr = prm[P_KF_QR]
     gstatic2 = prm[P_GSTATIC] * prm[P_GSTATIC]
     WQ = ring_z.shape[0]
     q = st[0:4]
@@ -265,7 +266,13 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
                 if use_kf:
                     # Kalman filter on the offset: P grows with the gyro drift while coasting; the
                     # magnetometer's variance grows with the field's departure from the reference
+                    p12 = st[S_P12]
+                    p22 = st[S_P22]
                     poff = st[S_POFF] + kf_q * dt
+                    if kf_qr > 0.0:  # second state: the offset's drift rate (gyro yaw bias)
+                        poff += 2.0 * dt * p12 + dt * dt * p22
+                        p12 += dt * p22
+                        p22 += kf_qr * dt
                     dm = mm - st[S_MREF]
                     di = mi - st[S_IREF]
                     dq = zk - z_old  # field direction change in the gyro frame over the QSF window
@@ -282,16 +289,31 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
                     disturbed = 1.0 if w < 0.25 else 0.0
                     if k < prm[P_NINIT]:
                         poff = kf_r0
+                        p12 = 0.0
+                        p22 = (maxrate * maxrate) if kf_qr > 0.0 else 0.0
                         alpha = 1.0
                     elif not use_mdr or (alpha > 0.0 and e * e < kf_gate * (poff + rk)):
-                        g = poff / (poff + rk)
+                        sk = poff + rk
+                        g = poff / sk
                         d = d + g * e
+                        if kf_qr > 0.0:
+                            g2 = p12 / sk
+                            r = st[S_DRATE] + g2 * e
+                            if r > maxrate:
+                                r = maxrate
+                            elif r < -maxrate:
+                                r = -maxrate
+                            st[S_DRATE] = r
+                            p22 = p22 - g2 * p12
+                            p12 = (1.0 - g) * p12
                         poff = (1.0 - g) * poff
                         alpha = w
                     else:
                         alpha = 0.0
                         disturbed = 1.0
                     st[S_POFF] = poff
+                    st[S_P12] = p12
+                    st[S_P22] = p22
                 elif alpha > 0.0 and k >= prm[P_NINIT]:
                     e = zk - d
                     e = _wrap(e)

@@ -232,7 +232,8 @@ def test_streaming_equals_batch_for_each_strategy():
 
     rec = _stronger_turned(duration=25.0)
     for mode in ("kf", "qsf", "xio", "magdip", "kf+qsf"):
-        cfg = PDRConfig(mdr_mode=mode, mdr_recover_s=3.0, mdr_rate_tau_s=20.0, mdr_ref_tau_s=5.0)
+        cfg = PDRConfig(mdr_mode=mode, mdr_recover_s=3.0, mdr_rate_tau_s=20.0, mdr_ref_tau_s=5.0,
+                        mdr_kf_rate_rw_dps=0.01 if mode == "kf+qsf" else 0.0)
         b = run_pdr(rec, cfg)
         s = StreamingPDR(cfg, rec.fs, start_t=b.start_t, heading_offset=b.heading_offset)
         steps = []
