@@ -1,5 +1,8 @@
 """``python -m src.fusion recording=PATH [p=0.7 seeds=20 output=DIR]``: semi-real fusion ablation.
 
+``recording=FOLDER`` runs every IMU log under the folder (plain or .xz) and prints the table of
+means over the logs, a per-log table and the checks of issue 11 (``ablation_all.json``).
+
 Prints the markdown table of 75th-percentile errors (PDR, MDR-PDR, the paper's PDR-VPR without
 GES (top1 / voted) and with GES, the default extended filter ``PDR-VPR (EKF)``, the particle
 filter and the offline RTS-smoothed EKF; mean ± std over seeds, one column per rank-1
@@ -67,6 +70,8 @@ def localize(cfg: DictConfig) -> dict:
     out = Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir))
     pdr = OmegaConf.to_container(cfg.pdr, resolve=True) if cfg.get("pdr") else {}
     pdr = {k: v for k, v in pdr.items() if k != "_target_"}  # conf/pdr group (PDRConfig fields)
+    if rec.is_dir():
+        return _folder(cfg, rec, out, fusion, sim, pdr)
     rep = run_recording(rec, out, fusion, sim, seeds=int(cfg.seeds), ps=[float(p) for p in cfg.ps],
                         pdr_overrides=pdr, plots=bool(cfg.plots), compare_white=bool(cfg.compare_white),
                         oracle=bool(cfg.get("oracle", True)), ext_base=str(cfg.get("ext_base", "MDR-PDR")))
@@ -86,12 +91,32 @@ def localize(cfg: DictConfig) -> dict:
     return rep
 
 
+def _folder(cfg: DictConfig, rec: Path, out: Path, fusion, sim, pdr) -> dict:
+    from src.fusion.ablation import run_folder
+
+    rep = run_folder(rec, out, fusion, sim, seeds=int(cfg.seeds), ps=[float(p) for p in cfg.ps], pdr_overrides=pdr,
+                     compare_white=bool(cfg.compare_white), oracle=bool(cfg.get("oracle", True)),
+                     ext_base=str(cfg.get("ext_base", "MDR-PDR")))
+    print(f"# Semi-real fusion ablation over {len(rep['logs'])} logs of {rec}")
+    print(rep["table"])
+    print()
+    print(rep["per_log_table"])
+    print()
+    for line in rep["checks"]:
+        print(line)
+    if "json" in rep:
+        print(f"json: {rep['json']}")
+    return rep
+
+
 @hydra.main(version_base="1.3", config_path="../../conf", config_name="localize")
 @cli_errors
 def main(cfg: DictConfig) -> float:
     rep = localize(cfg)
     from src.fusion.ablation import DEFAULT_METHOD
 
+    if "mean" in rep:  # a folder of recordings
+        return float(rep["mean"][f"{float(cfg.p):g}"][DEFAULT_METHOD])
     return float(rep["main"]["methods"][DEFAULT_METHOD]["p75_mean"])
 
 

@@ -44,7 +44,7 @@ from src.fusion.kalman import FusionConfig, FusionResult, Observation, fuse, pap
 from src.localization.metrics import percentile, position_errors, summarize
 
 __all__ = ["DEFAULT_METHOD", "SimConfig", "simulate_candidates", "simulate_observations", "trim_pdr", "TrimmedPDR",
-           "run_semireal", "sweep_p", "markdown_table", "run_recording", "METHODS"]
+           "run_semireal", "sweep_p", "markdown_table", "run_recording", "run_folder", "find_recordings", "METHODS"]
 
 DEFAULT_METHOD = "PDR-VPR (EKF)"   #: the default fusion (fusion=default): extended filter on the MDR-PDR
 METHODS = ("PDR", "MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (voted)", "PDR-VPR (GES)", DEFAULT_METHOD,
@@ -426,3 +426,92 @@ def run_recording(recording: str | Path, output: str | Path | None, fusion: Fusi
         report["json"] = str(out / "ablation.json")
         atomic_write_json(out / "ablation.json", report)
     return report
+
+
+_LOG_SUFFIXES = (".txt", ".csv")
+SUMMARY_METHODS = ("PDR", "MDR-PDR", "PDR-VPR (GES)", DEFAULT_METHOD, "PDR-VPR (PF)", "PDR-VPR (EKF + RTS, offline)")
+
+
+def find_recordings(folder: str | Path) -> list[Path]:
+    """The IMU logs under ``folder`` (recursive): ``*.txt`` / ``*.csv``, plain or ``.xz`` / ``.gz`` / ``.bz2``.
+
+    A log present both plain and compressed is taken once (the plain file).
+    """
+    from src.imu.compressed import strip_compression_suffix
+
+    found: dict[str, Path] = {}
+    for f in sorted(Path(folder).rglob("*")):
+        if not f.is_file():
+            continue
+        plain = Path(strip_compression_suffix(str(f)))
+        if plain.suffix.lower() not in _LOG_SUFFIXES:
+            continue
+        key = plain.name
+        if key not in found or f == plain:
+            found[key] = f
+    return [found[k] for k in sorted(found)]
+
+
+def run_folder(folder: str | Path, output: str | Path | None, fusion: FusionConfig, sim: SimConfig,
+               seeds: int | Sequence[int] = 20, ps: Sequence[float] = (0.3, 0.5, 0.7, 0.9),
+               pdr_overrides: Mapping[str, Any] | None = None, compare_white: bool = True, oracle: bool = True,
+               ext_base: str = "MDR-PDR") -> dict[str, Any]:
+    """:func:`run_recording` on every log of a folder, and the table of means over the logs.
+
+    Returns ``{"logs": {name: {p: {method: p75 mean over seeds}}}, "mean": {p: {method: mean over
+    logs}}, "table", "per_log_table", "checks"}`` and writes ``ablation_all.json`` (plus each log's
+    ``<name>/ablation.json``) to ``output``.
+    """
+    from src.utils.errors import DataError
+
+    files = find_recordings(folder)
+    if not files:
+        raise DataError(folder, "no IMU logs (*.txt / *.csv, plain or compressed) in this folder")
+    logs: dict[str, dict[str, dict[str, float]]] = {}
+    for f in files:
+        rep = run_recording(f, None if output is None else Path(output) / Path(f).name.split(".")[0], fusion, sim,
+                            seeds=seeds, ps=ps, pdr_overrides=pdr_overrides, plots=False, compare_white=compare_white,
+                            oracle=oracle, ext_base=ext_base)
+        logs[rep["name"]] = {p: {m: v["p75_mean"] for m, v in r["methods"].items()} for p, r in rep["sweep"].items()}
+    cols = list(next(iter(logs.values())))
+    methods = list(next(iter(logs.values()))[cols[0]])
+    mean = {p: {m: float(np.mean([logs[n][p][m] for n in logs])) for m in methods} for p in cols}
+    head = "| method | " + " | ".join("oracle" if oracle and p == "1" else f"p = {p}" for p in cols) + " |"
+    rows = [head, "|---|" + "---|" * len(cols)]
+    rows += [f"| {m} | " + " | ".join(f"{mean[p][m]:.2f}" for p in cols) + " |" for m in methods]
+    nseeds = seeds if isinstance(seeds, int) else len(seeds)
+    rows += ["", f"75th-percentile error (m): mean over {nseeds} seeds, then over the {len(logs)} logs."]
+    main_p = f"{float(sim.p):g}"
+    shown = [m for m in SUMMARY_METHODS if m in methods]
+    per = [f"| log (p = {main_p}) | " + " | ".join(shown) + " |", "|---|" + "---:|" * len(shown)]
+    per += [f"| {n} | " + " | ".join(f"{logs[n][main_p][m]:.2f}" for m in shown) + " |" for n in logs]
+    checks = _checks(logs, mean, cols, main_p)
+    report = {"folder": str(folder), "files": [str(f) for f in files], "seeds": nseeds, "logs": logs, "mean": mean,
+              "table": "\n".join(rows), "per_log_table": "\n".join(per), "checks": checks,
+              "fusion": dataclasses.asdict(fusion), "sim": dataclasses.asdict(sim), "ext_base": ext_base}
+    if output is not None:
+        from src.utils.io import atomic_write_json
+
+        report["json"] = str(Path(output) / "ablation_all.json")
+        atomic_write_json(Path(output) / "ablation_all.json", report)
+    return report
+
+
+def _checks(logs: Mapping[str, Any], mean: Mapping[str, Any], cols: Sequence[str], main_p: str) -> list[str]:
+    """One line per property of issue 11 (the default fusion against the better pure PDR)."""
+    d = DEFAULT_METHOD
+    pure = min(("PDR", "MDR-PDR"), key=lambda m: mean[main_p][m])
+    best = mean[main_p][pure]
+    out = [f"{d} at p = {main_p}: {mean[main_p][d]:.2f} m = {mean[main_p][d] / best:.2f} x the better pure PDR "
+           f"({pure}, {best:.2f} m)"]
+    probs = [p for p in cols if p != "1"]
+    seq = [mean[p][d] for p in probs]
+    mono = all(b <= a + 1e-12 for a, b in zip(seq, seq[1:]))
+    out.append(f"{d} over p = {', '.join(probs)}: {', '.join(f'{v:.2f}' for v in seq)} "
+               f"({'monotone' if mono else 'NOT monotone'}); lowest p {'<=' if seq[0] <= best else '>'} {pure}")
+    for p in probs:
+        if float(p) >= 0.5:
+            worse = [f"{n} ({logs[n][p][d]:.2f} > {logs[n][p][pure]:.2f})" for n in logs if logs[n][p][d] > logs[n][p][pure]]
+            out.append(f"p = {p}: {d} worse than {pure} on {len(worse)} of {len(logs)} logs" +
+                       (": " + ", ".join(worse) if worse else ""))
+    return out

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 
@@ -85,3 +86,33 @@ def test_cli_bad_fusion_values_one_line_exit_2(tmp_path, args, words):
     assert len(lines) == 1 and lines[0].startswith("error:"), p.stderr
     for w in words:
         assert w in lines[0], lines[0]
+
+
+SHARED_IPIN = REPO / "../shared/data/imu/ipin2023"
+TWO = [SHARED_IPIN / "IPIN2023_T3_TrainingTrial01_repetition01.txt",
+       SHARED_IPIN / "more/IPIN2023_T3_TrainingTrial27_repetition01.txt.xz"]
+
+
+@pytest.mark.skipif(not all(f.exists() for f in TWO), reason="IPIN recordings (../shared) absent")
+def test_cli_folder_of_logs_mean_table(tmp_path, capsys):
+    """recording=FOLDER: every log (plain or .xz) once, means over the logs, the issue-11 checks."""
+    from src.fusion.__main__ import localize
+
+    logs = tmp_path / "logs"
+    (logs / "more").mkdir(parents=True)
+    (logs / TWO[0].name).symlink_to(TWO[0].resolve())
+    (logs / "more" / TWO[1].name).symlink_to(TWO[1].resolve())
+    (logs / "README.md").write_text("not a log\n")
+    out = tmp_path / "out"
+    cfg = _cfg([f"recording={logs}", f"output={out}", "seeds=2", "ps=[0.7]", "oracle=false", "compare_white=false",
+                f"paths.root_dir={tmp_path}", f"paths.output_dir={tmp_path}"])
+    rep = localize(cfg)
+    printed = capsys.readouterr().out
+    assert len(rep["logs"]) == 2 and "over 2 logs" in printed
+    for m in ("PDR", "MDR-PDR", "PDR-VPR (GES)", "PDR-VPR (EKF)", "PDR-VPR (PF)"):
+        vals = [rep["logs"][n]["0.7"][m] for n in rep["logs"]]
+        assert rep["mean"]["0.7"][m] == pytest.approx(np.mean(vals))
+    assert "| PDR-VPR (EKF) |" in rep["table"] and "the better pure PDR" in rep["checks"][0]
+    saved = json.loads((out / "ablation_all.json").read_text())
+    assert saved["mean"] == rep["mean"]
+    assert (out / "IPIN2023_T3_TrainingTrial27_repetition01" / "ablation.json").exists()
