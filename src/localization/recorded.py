@@ -1,0 +1,405 @@
+"""A real walk with your own photos: ``python -m src.localize recording=IMU photos=DIR database=DIR``.
+
+Chain (every part is the project's own code, as for the simulated walk)
+----------------------------------------------------------------------
+1. **IMU** -- any reader (:func:`src.imu.loader.load_recording`: IPIN, phyphox, CSV, ILC).
+2. **PDR** -- :func:`src.pdr.run_pdr` without (``PDR``) and with (``MDR-PDR``) magnetic disturbance
+   rejection; headings are absolute (magnetometer + ``pdr.declination_deg``), so the track lives
+   in the database's east/north frame once the start position is known.
+3. **Photo times** on the recording's clock: ``t = photo_time + clock_offset_s``, where
+   ``photo_time`` is ``t`` of a CSV ``name, t`` (``recorded.photo_times``) or, by default, the
+   EXIF ``DateTimeOriginal`` (Unix seconds, :func:`src.data.folders.exif_datetime`) minus
+   ``recorded.recording_start`` (the wall-clock time of the recording's ``t = 0``).
+4. **Retrieval** of every photo against the geotagged database folder
+   (:mod:`src.retrieval.folder_search`, cached index): the positions of the top-``k`` database
+   images that have a position, best first.
+5. **Start** -- ``recorded.start_xy`` (+ ``start_t``, default the recording's start) or the first
+   *confident fix*: the first photo whose voted reference position among its top ``fix_top`` (5)
+   candidates (:func:`src.retrieval.voting.vote_details`, ``support_radius`` 10 m) is supported by
+   at least ``min_support`` (3) of them; the walk starts there (earlier steps are dropped).
+6. **Fusion** -- :func:`src.fusion.kalman.fuse` on MDR-PDR with the photos' candidate lists, once
+   per fused method, as for the simulated walk (``methods``: ``PDR-VPR (top1)`` = without GES,
+   ``PDR-VPR (voted)``, ``PDR-VPR (GES)`` with the paper's KF, ``PDR-VPR (EKF)`` = the filter
+   chosen by ``fusion=``).
+
+Outputs (``output`` or the run directory): ``recorded.json`` (trajectories, photos with their
+times, top-5 and the candidate each fused method used), ``recorded.md`` (one row per method) and
+``trajectory.png`` (tracks over the database positions, photo fixes marked). With
+``recorded.truth`` (CSV ``t, east, north`` in the database frame) errors at those points are added
+to the table.
+"""
+from __future__ import annotations
+
+import dataclasses
+import datetime as _dt
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from src.utils.errors import DataError
+
+__all__ = ["RecordedConfig", "photo_times", "confident_fix", "localize_recorded", "run", "DEFAULT_METHODS"]
+
+#: the simulated walk's methods (name -> {"base": "paper" | "fusion", **FusionConfig overrides})
+DEFAULT_METHODS: dict[str, dict[str, Any]] = {"PDR-VPR (top1)": {"base": "paper", "mode": "top1"},
+                                              "PDR-VPR (voted)": {"base": "paper", "mode": "voted"},
+                                              "PDR-VPR (GES)": {"base": "paper", "mode": "ges"},
+                                              "PDR-VPR (EKF)": {"base": "fusion"}}
+TIMES_LAYOUT = "CSV header 'name,t' (seconds on the recording's clock, before clock_offset_s)"
+
+
+@dataclass
+class RecordedConfig:
+    """Settings of the recorded-walk mode (``recorded.*`` in ``conf/localize.yaml``).
+
+    Parameters
+    ----------
+    photo_times : CSV ``name, t``; None = EXIF ``DateTimeOriginal`` of each photo.
+    recording_start : wall-clock time (ISO 8601, e.g. ``2024-05-01T10:15:03``; no zone = UTC, as
+        EXIF times without an offset are read) of the recording's ``t = 0``; needed with EXIF times.
+    clock_offset_s : added to every photo time (camera clock minus IMU clock correction).
+    start_xy : (east, north) start in the database frame; None = first confident fix.
+    start_t : time of ``start_xy`` on the recording's clock (default: the recording's first sample).
+    min_support, fix_top, support_radius : confident fix = voted position of the top ``fix_top``
+        candidates supported by ``min_support`` of them within ``support_radius`` m.
+    k : candidates per photo (25).
+    image_size : (H, W) for database images and photos (None = native).
+    database_csv, cache_dir, index : as for ``python -m src.retrieve``.
+    truth : optional CSV ``t, east, north`` (database frame) to score the methods.
+    format : IMU reader (auto | ipin | phyphox | csv).
+    """
+
+    photo_times: str | None = None
+    recording_start: str | None = None
+    clock_offset_s: float = 0.0
+    start_xy: Sequence[float] | None = None
+    start_t: float | None = None
+    min_support: int = 3
+    fix_top: int = 5
+    support_radius: float = 10.0
+    k: int = 25
+    image_size: Sequence[int] | None = (120, 160)
+    batch_size: int = 32
+    database_csv: str | None = None
+    cache_dir: str | None = None
+    index: str = "exact"
+    truth: str | None = None
+    format: str = "auto"
+
+    @classmethod
+    def from_cfg(cls, node: Mapping[str, Any] | None) -> "RecordedConfig":
+        d = dict(node or {})
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise DataError(None, f"recorded.{unknown[0]} is not a setting of the recorded walk "
+                                  f"(known: {', '.join(sorted(names))})")
+        return cls(**d)
+
+
+def _parse_time(text: str, key: str) -> float:
+    try:
+        t = _dt.datetime.fromisoformat(str(text).replace("Z", "+00:00"))
+    except ValueError:
+        raise DataError(None, f"{key}={text!r} is not an ISO date-time (e.g. 2024-05-01T10:15:03)") from None
+    if t.tzinfo is None:
+        t = t.replace(tzinfo=_dt.timezone.utc)
+    return t.timestamp()
+
+
+def photo_times(names: Sequence[str], paths: Sequence[str], cfg: RecordedConfig) -> np.ndarray:
+    """Time of every photo on the recording's clock (s); see the module docstring."""
+    from src.data.folders import exif_datetime, read_name_table
+
+    if cfg.photo_times:
+        table = read_name_table(cfg.photo_times, {"t": ("t", "time", "timestamp")}, TIMES_LAYOUT)
+        by_name = dict(zip(table["name"], table["t"]))
+        by_base = {}
+        for n, t in by_name.items():
+            by_base.setdefault(n.rsplit("/", 1)[-1], []).append(t)
+        out = []
+        for n in names:
+            t = by_name.get(n)
+            if t is None and len(by_base.get(n.rsplit("/", 1)[-1], [])) == 1:
+                t = by_base[n.rsplit("/", 1)[-1]][0]
+            if t is None:
+                raise DataError(cfg.photo_times, f"photo {n!r} has no row", TIMES_LAYOUT)
+            out.append(t)
+        return np.asarray(out, dtype=np.float64) + float(cfg.clock_offset_s)
+    t0 = None if cfg.recording_start is None else _parse_time(cfg.recording_start, "recorded.recording_start")
+    out = []
+    for n, p in zip(names, paths):
+        t = exif_datetime(p)
+        if t is None:
+            raise DataError(p, "photo has no EXIF DateTimeOriginal; give recorded.photo_times=CSV (name,t)")
+        if t0 is None:
+            raise DataError(None, "photo times come from EXIF (wall clock) but the recording's clock is relative: "
+                                  "set recorded.recording_start=<ISO date-time of the recording's t=0> "
+                                  "or give recorded.photo_times=CSV (name,t)")
+        out.append(t - t0)
+    return np.asarray(out, dtype=np.float64) + float(cfg.clock_offset_s)
+
+
+def confident_fix(candidates: np.ndarray, min_support: int = 3, radius: float = 10.0, top: int = 5
+                  ) -> np.ndarray | None:
+    """Voted reference position of the top ``top`` of a ranked (K, 2) list if at least
+    ``min_support`` of them lie within ``radius`` of it, else None."""
+    from src.retrieval.voting import vote_details
+
+    if len(candidates) == 0:
+        return None
+    v = vote_details(candidates, radius=radius, top=int(top))
+    return v.position if v.support >= int(min_support) else None
+
+
+def _candidates(pred_row: np.ndarray, db_xy: np.ndarray, has_pos: np.ndarray, k: int) -> np.ndarray:
+    ids = [int(i) for i in pred_row if i >= 0 and has_pos[int(i)]][:k]
+    return db_xy[ids] if ids else np.zeros((0, 2))
+
+
+def _errors(t: np.ndarray, xy: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    from src.localization.metrics import position_errors
+
+    return position_errors(t, xy, truth[:, 0], truth[:, 1:3])
+
+
+def localize_recorded(recording: str | Path, photos: str | Path, database: str | Path, model: Any,
+                      cfg: RecordedConfig, fusion: Any, pdr: Any = None,
+                      methods: Mapping[str, Mapping[str, Any]] | None = None, output: str | Path | None = None,
+                      plots: bool = True, device: Any = "cpu", progress: bool = True) -> dict[str, Any]:
+    """Run the chain of the module docstring; returns the report (also written to ``output``)."""
+    from src.data.folders import load_folder, to_local
+    from src.fusion.ablation import trim_pdr
+    from src.fusion.kalman import Observation, fuse
+    from src.imu.loader import load_recording
+    from src.localization.metrics import percentile
+    from src.pdr import PDRConfig, run_pdr
+    from src.retrieval.folder_search import extract, open_database, search_topk
+
+    rec = load_recording(str(recording), format=cfg.format)
+    db = load_folder(database, cfg.database_csv, what="database")
+    to_local(db)
+    has_pos = db.has_position
+    if not has_pos.any():
+        raise DataError(db.root, "no database image has a position (CSV name,east,north | name,lat,lon, "
+                                 "@UTM names or EXIF GPS); a walk cannot be placed on it")
+    print(db.summary("database"))
+    ph = load_folder(photos, use_exif=False, what="photos")
+    t_photo = photo_times(ph.names, ph.paths, cfg)
+    inside = (t_photo >= rec.t[0]) & (t_photo <= rec.t[-1])
+    if not inside.any():
+        raise DataError(ph.root, f"no photo time falls inside the recording ({rec.t[0]:.1f}..{rec.t[-1]:.1f} s; "
+                                 f"photos {t_photo.min():.1f}..{t_photo.max():.1f} s); check clock_offset_s / "
+                                 "recording_start")
+    size = None if cfg.image_size is None else [int(v) for v in cfg.image_size]
+    dbi = open_database(model, db, cfg.cache_dir, size, cfg.batch_size, device, index=cfg.index,
+                        progress=progress)
+    q_desc, q_ok = extract(model, ph.paths, size, cfg.batch_size, device, progress=progress, desc="photos")
+    depth = int(min(len(db), cfg.k + int((~has_pos).sum())))
+    pred, _ = search_topk(dbi, q_desc, q_ok, depth, device)
+    cands = [_candidates(pred[j], db.xy, has_pos, cfg.k) for j in range(len(ph))]
+    order = np.argsort(t_photo, kind="stable")
+    usable = [int(j) for j in order if inside[j] and q_ok[j] and len(cands[j])]
+
+    try:
+        base = pdr if isinstance(pdr, PDRConfig) else PDRConfig.from_dict(dict(pdr or {}))
+    except (TypeError, ValueError) as exc:
+        raise DataError(None, f"pdr: {exc}") from None
+    pdrs = {"PDR": run_pdr(rec, dataclasses.replace(base, use_mdr=False)),
+            "MDR-PDR": run_pdr(rec, dataclasses.replace(base, use_mdr=True))}
+    start_photo = None
+    if cfg.start_xy is not None:
+        start_xy = np.asarray(cfg.start_xy, dtype=np.float64).reshape(2)
+        start_t = float(rec.t[0] if cfg.start_t is None else cfg.start_t)
+        how = "given"
+    else:
+        for j in usable:
+            fix = confident_fix(cands[j], cfg.min_support, cfg.support_radius, cfg.fix_top)
+            if fix is not None:
+                start_photo, start_xy, start_t = j, fix, float(t_photo[j])
+                break
+        if start_photo is None:
+            raise DataError(ph.root, f"no photo gives a confident fix (>= {cfg.min_support} of the top {cfg.fix_top} "
+                                     f"within {cfg.support_radius:g} m); give recorded.start_xy=[east,north]")
+        how = f"first confident fix (photo {ph.names[start_photo]})"
+        print(f"start: {how} at ({start_xy[0]:.1f}, {start_xy[1]:.1f}) m, t = {start_t:.1f} s")
+    trimmed = {n: trim_pdr(r, start_t, start_xy) for n, r in pdrs.items()}
+    obs_j = [j for j in usable if t_photo[j] > start_t and j != start_photo]
+    obs = [Observation(cands[j], t=float(t_photo[j])) for j in obs_j]
+    traj: dict[str, dict[str, Any]] = {}
+    for n, tr in trimmed.items():
+        traj[n] = {"t": np.concatenate([[start_t], tr.step_t]), "xy": tr.xy}
+    used: dict[str, list[int]] = {}
+    for name, spec in (methods if methods is not None else DEFAULT_METHODS).items():
+        fcfg = _method_config(fusion, spec)
+        if fcfg is None:
+            continue
+        fr = fuse(trimmed["MDR-PDR"], obs, fcfg, start_t=start_t)
+        traj[name] = {"t": fr.t, "xy": fr.xy}
+        used[name] = [int(r) for r in fr.used_rank]
+    truth = None
+    if cfg.truth:
+        truth = _read_truth(cfg.truth)
+        truth = truth[truth[:, 0] >= start_t]
+    rows, methods_out = [], {}
+    for name, tr in traj.items():
+        xy = tr["xy"]
+        m = {"steps": int(len(xy) - 1), "distance_m": float(np.sum(np.linalg.norm(np.diff(xy, axis=0), axis=1))),
+             "end_xy": [float(v) for v in xy[-1]]}
+        if name in used:
+            m["updates"] = int(sum(r != -1 for r in used[name]))
+        if truth is not None and len(truth):
+            e = _errors(tr["t"], xy, truth)
+            m.update(p50_m=percentile(e, 50.0), p75_m=percentile(e, 75.0), mean_m=float(np.mean(e)),
+                     max_m=float(np.max(e)))
+        methods_out[name] = m
+    photos_out = []
+    for j in range(len(ph)):
+        item = {"name": ph.names[j], "t": float(t_photo[j]), "in_recording": bool(inside[j]),
+                "top5": [{"name": db.names[int(i)], "position": [float(v) for v in db.xy[int(i)]]}
+                         for i in pred[j][:5] if i >= 0 and has_pos[int(i)]]}
+        if j in obs_j:
+            k = obs_j.index(j)
+            item["used_rank"] = {n: used[n][k] for n in used}
+        photos_out.append(item)
+    report: dict[str, Any] = {
+        "recording": str(recording), "photos": str(ph.root), "database": str(db.root),
+        "start": {"how": how, "xy": [float(v) for v in start_xy], "t": start_t},
+        "num_photos": len(ph), "num_observations": len(obs), "index": {**dbi.info, "kind": dbi.kind},
+        "fusion": dataclasses.asdict(fusion) if dataclasses.is_dataclass(fusion) else str(fusion),
+        "methods": methods_out, "photos_detail": photos_out,
+        "trajectories": {n: {"t": tr["t"].tolist(), "xy": tr["xy"].tolist()} for n, tr in traj.items()},
+    }
+    report["table"] = _table(report, truth is not None)
+    if output is not None:
+        from src.utils.io import atomic_write_json, atomic_write_text
+
+        out = Path(output)
+        if plots:
+            report["trajectory_png"] = str(_plot(out / "trajectory.png", traj, db.xy[has_pos],
+                                                 np.array([cands[j][0] for j in obs_j]).reshape(-1, 2),
+                                                 None if truth is None else truth[:, 1:3], start_xy,
+                                                 f"{Path(str(recording)).name}: {len(obs)} photo fixes"))
+        report["json"], report["md"] = str(out / "recorded.json"), str(out / "recorded.md")
+        atomic_write_json(out / "recorded.json", report)
+        atomic_write_text(out / "recorded.md", report["table"] + "\n")
+    report["_traj"] = traj
+    return report
+
+
+def _method_config(fusion: Any, spec: Mapping[str, Any] | None) -> Any:
+    """The FusionConfig of one method, as the simulated walk builds it: ``base: paper`` = the paper's
+    position-only KF + GES (the composed config when it is one), ``base: fusion`` = the composed
+    config (skipped, None, when that is the paper's KF already)."""
+    from src.fusion.kalman import paper_config
+
+    over = dict(spec or {})
+    kind = over.pop("base", "paper")
+    is_kf = getattr(fusion, "filter", "kf") == "kf"
+    if kind == "fusion":
+        return None if is_kf else dataclasses.replace(fusion, **over)
+    if kind != "paper":
+        raise DataError(None, f"methods: base must be 'paper' or 'fusion', got {kind!r}")
+    return dataclasses.replace(fusion if is_kf else paper_config(), **over)
+
+
+def _read_truth(path: str) -> np.ndarray:
+    import csv
+
+    from src.data.folders import _EAST_COLS, _NORTH_COLS
+
+    p = Path(path)
+    if not p.is_file():
+        raise DataError(p, "truth CSV not found", "CSV header 't,east,north'")
+    with open(p, newline="", encoding="utf-8-sig") as fh:
+        rows = [r for r in csv.reader(fh) if r]
+    head = [h.strip().lower() for h in rows[0]] if rows else []
+    try:
+        it, ie = head.index("t"), next(head.index(c) for c in _EAST_COLS if c in head)
+        inn = next(head.index(c) for c in _NORTH_COLS if c in head)
+    except (ValueError, StopIteration):
+        raise DataError(p, f"header {rows[0] if rows else []} lacks t / east / north", "CSV header 't,east,north'") \
+            from None
+    try:
+        out = np.array([[float(r[it]), float(r[ie]), float(r[inn])] for r in rows[1:]], dtype=np.float64)
+    except (ValueError, IndexError):
+        raise DataError(p, "a row is not three numbers t,east,north") from None
+    return out.reshape(-1, 3)
+
+
+def _table(report: Mapping[str, Any], scored: bool) -> str:
+    head = "| method | steps | distance (m) | updates |" + (" p50 (m) | p75 (m) | max (m) |" if scored else "")
+    sep = "|---|---:|---:|---:|" + ("---:|---:|---:|" if scored else "")
+    lines = [head, sep]
+    for name, m in report["methods"].items():
+        row = f"| {name} | {m['steps']} | {m['distance_m']:.1f} | {m.get('updates', '–')} |"
+        if scored:
+            row += f" {m['p50_m']:.2f} | {m['p75_m']:.2f} | {m['max_m']:.2f} |"
+        lines.append(row)
+    s = report["start"]
+    lines += ["", f"Start: {s['how']} at ({s['xy'][0]:.1f}, {s['xy'][1]:.1f}) m, t = {s['t']:.1f} s; "
+                  f"{report['num_observations']} of {report['num_photos']} photos fused."]
+    return "\n".join(lines)
+
+
+def _plot(path: Path, traj: Mapping[str, Mapping[str, np.ndarray]], db_xy: np.ndarray, fixes: np.ndarray,
+          truth_xy: np.ndarray | None, start_xy: np.ndarray, title: str) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    from src.utils.io import atomic_write_with
+
+    fig, ax = plt.subplots(figsize=(6.4, 6.4))
+    try:
+        ax.scatter(db_xy[:, 0], db_xy[:, 1], s=6, c="0.75", label="database images", zorder=1)
+        if truth_xy is not None and len(truth_xy):
+            ax.plot(truth_xy[:, 0], truth_xy[:, 1], "k--", lw=1.0, label="truth", zorder=2)
+        for name, tr in traj.items():
+            ax.plot(tr["xy"][:, 0], tr["xy"][:, 1], lw=1.3, label=name, zorder=3)
+        if len(fixes):
+            ax.scatter(fixes[:, 0], fixes[:, 1], marker="s", facecolors="none", edgecolors="r", s=40, zorder=4,
+                       label="photo top-1")
+        ax.scatter([start_xy[0]], [start_xy[1]], marker="*", s=120, c="k", zorder=5, label="start")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("east (m)")
+        ax.set_ylabel("north (m)")
+        ax.grid(alpha=0.3)
+        ax.set_title(title)
+        ax.legend(fontsize=7, loc="best")
+        fig.tight_layout()
+        atomic_write_with(path, lambda tmp: fig.savefig(tmp, dpi=120))
+    finally:
+        plt.close(fig)
+    return Path(path)
+
+
+def run(cfg: Any) -> dict[str, Any]:
+    """Entry of ``python -m src.localize recording=IMU photos=DIR database=DIR`` (composed config)."""
+    from hydra.utils import instantiate
+    from omegaconf import OmegaConf
+
+    from src.retrieval.folder_search import device_of, load_model
+
+    for key in ("recording", "photos", "database"):
+        if not cfg.get(key):
+            raise DataError(None, f"config value '{key}' is required for a recorded walk "
+                                  "(recording=IMU_FILE photos=FOLDER database=FOLDER)")
+    rcfg = RecordedConfig.from_cfg(OmegaConf.to_container(cfg.recorded, resolve=True) if cfg.get("recorded") else {})
+    device = device_of(str(cfg.get("device", "auto") or "auto"))
+    model = load_model(cfg.get("ckpt_path"), device)
+    fusion = instantiate(cfg.fusion, _convert_="all")
+    pdr = OmegaConf.to_container(cfg.pdr, resolve=True) if cfg.get("pdr") else {}
+    methods = OmegaConf.to_container(cfg.methods, resolve=True) if cfg.get("methods") else None
+    out = Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir))
+    rep = localize_recorded(cfg.recording, cfg.photos, cfg.database, model, rcfg, fusion, pdr, methods, out,
+                            plots=bool(cfg.get("plots", True)), device=device)
+    print(rep["table"])
+    for k in ("json", "md", "trajectory_png"):
+        if k in rep:
+            print(f"{k}: {rep[k]}")
+    return rep
+
