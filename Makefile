@@ -4,6 +4,9 @@ PYTHON_BASE ?= python3.11
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
+# pip repeats "WARNING: Location '...' is ignored: ..." for every package when the machine's pip
+# configuration lists local indexes it does not use; everything else pip says is kept
+PIP_NOISE := grep -v "Location .* is ignored"
 
 .PHONY: setup demo test test-slow test-all bench clean-venv tensorboard
 
@@ -12,9 +15,9 @@ setup: $(STAMP)
 # Idempotent: re-runs only when pyproject.toml or constraints.txt change.
 $(STAMP): pyproject.toml constraints.txt
 	@test -x $(PY) || $(PYTHON_BASE) -m venv $(VENV)
-	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q torch==2.14.1 torchvision==0.29.1
-	$(PY) -m pip install -q -c constraints.txt -e '.[dev]'
+	$(PY) -m pip install -q --upgrade pip 2> >($(PIP_NOISE) >&2)
+	$(PY) -m pip install -q torch==2.14.1 torchvision==0.29.1 2> >($(PIP_NOISE) >&2)
+	$(PY) -m pip install -q -c constraints.txt -e '.[dev]' 2> >($(PIP_NOISE) >&2)
 	@touch $(STAMP)
 
 demo: setup

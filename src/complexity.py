@@ -193,11 +193,23 @@ def main_cfg(cfg: Any) -> dict[str, dict[str, Any]]:
 
     from src.utils.io import atomic_write_json
 
+    from src.utils.errors import DataError
+    from src.utils.validate import check_int, check_size, check_writable
+
+    check_size(cfg, "input_size")
+    check_int(cfg, "num_threads", lo=1)
+    if cfg.get("output"):
+        check_writable(cfg.output, "output")
     torch.set_num_threads(int(cfg.get("num_threads", 2)))
     models = OmegaConf.to_container(cfg.models, resolve=True)
     selected = cfg.get("only")
-    if selected:
-        models = {k: v for k, v in models.items() if k in set(selected)}
+    if selected is not None:
+        names = [selected] if isinstance(selected, str) else list(selected)
+        unknown = [n for n in names if n not in models]
+        if unknown or not names:
+            raise DataError(None, f"only={names}: {'unknown model ' + repr(unknown[0]) if unknown else 'empty selection'}"
+                                  f" (choose from {sorted(models)})")
+        models = {k: v for k, v in models.items() if k in set(names)}
     results = complexity_table(models, OmegaConf.to_container(cfg.aggregator, resolve=True),
                                tuple(cfg.input_size))
     print(markdown_table(results), end="")
@@ -212,7 +224,10 @@ def main_cfg(cfg: Any) -> dict[str, dict[str, Any]]:
 def _hydra_main() -> None:
     import hydra
 
+    from src.utils.runtime import cli_errors
+
     @hydra.main(version_base="1.3", config_path="../conf", config_name="complexity")
+    @cli_errors
     def _run(cfg):  # noqa: ANN001
         main_cfg(cfg)
 

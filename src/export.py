@@ -118,10 +118,19 @@ def main_cfg(cfg: Any) -> dict[str, Any]:
     """Entry from a (Hydra) config: ckpt_path, format, output, image_size, opset, fuse_dilations, check."""
     from src.models.place_model import load_place_model
 
+    from src.utils.runtime import require_values
+    from src.utils.validate import check_checkpoint, check_choice, check_float, check_int, check_size, check_writable
+
+    require_values(cfg)
+    fmt = str(check_choice(cfg, "format", sorted(FORMATS)))
+    check_checkpoint(cfg.ckpt_path, "ckpt_path", kinds=("finetune",),
+                     hint=": export needs a place model (backbone + NetVLAD)")
+    check_size(cfg, "image_size")
+    check_int(cfg, "opset", lo=7)
+    check_float(cfg, "tolerance", lo=0.0)
+    check_int(cfg, "num_threads", lo=1)
+    check_writable(cfg.get("output") or Path(cfg.ckpt_path).with_suffix(FORMATS[fmt]), "output")
     torch.set_num_threads(int(cfg.get("num_threads", 2)))
-    fmt = str(cfg.format)
-    if fmt not in FORMATS:
-        raise ValueError(f"unknown export format {fmt!r}; choose one of {sorted(FORMATS)}")
     model = load_place_model(cfg.ckpt_path)
     if cfg.get("fuse_dilations") and hasattr(model.backbone, "fuse_dilations"):
         model.backbone.fuse_dilations()
@@ -138,14 +147,12 @@ def main_cfg(cfg: Any) -> dict[str, Any]:
 def _hydra_main() -> None:
     import hydra
 
-    @hydra.main(version_base="1.3", config_path="../conf", config_name="export")
-    def _run(cfg):  # noqa: ANN001
-        from src.utils.errors import DataError
+    from src.utils.runtime import cli_errors
 
-        try:
-            main_cfg(cfg)
-        except (DataError, ValueError, RuntimeError) as exc:
-            raise SystemExit(f"error: {exc}") from None
+    @hydra.main(version_base="1.3", config_path="../conf", config_name="export")
+    @cli_errors
+    def _run(cfg):  # noqa: ANN001
+        main_cfg(cfg)
 
     _run()
 

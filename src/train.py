@@ -10,6 +10,7 @@ python -m src.train ckpt_path=logs/train/runs/<run>/checkpoints/last.ckpt  # res
 from __future__ import annotations
 
 import json
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -20,8 +21,21 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf, open_dict
 
+from src.data.images import reset_skipped, skipped_report
+from src.training.validation import validate_train
+from src.utils.errors import DataError
 from src.utils.io import atomic_write_json
 from src.utils.runtime import cli_errors, flatten, require_values, stage, to_dict
+
+
+def _build_model(cfg: DictConfig, build):
+    """The network of the task; a bad architecture option (``backbone.trainable_from=conv9``) is one line."""
+    try:
+        return build()
+    except (ValueError, KeyError) as exc:
+        if isinstance(exc, DataError):
+            raise
+        raise DataError(None, f"backbone={cfg.backbone.name}: {str(exc).strip(chr(39))}") from None
 
 
 def build_sources(cfg: DictConfig, timings: dict[str, float] | None = None) -> dict[str, Any]:
@@ -36,8 +50,12 @@ def build_sources(cfg: DictConfig, timings: dict[str, float] | None = None) -> d
 def build_finetune(cfg: DictConfig, timings: dict[str, float]):
     sources = build_sources(cfg, timings)
     dm = instantiate(cfg.task.datamodule)(sources=sources)
+    if "train" in sources and len(dm.train_queries()) == 0:
+        where = OmegaConf.select(cfg, "data.splits.train.mat_path") or cfg.data.name
+        raise DataError(where, f"no training query has a database image within mining.pos_thr="
+                               f"{cfg.task.datamodule.mining.pos_thr} m: nothing to train on (wrong coordinates or threshold?)")
     model_cfg = {"backbone": to_dict(cfg.backbone), "aggregator": to_dict(cfg.aggregator)}
-    module = instantiate(cfg.task.module)(model_cfg=model_cfg)
+    module = _build_model(cfg, lambda: instantiate(cfg.task.module)(model_cfg=model_cfg))
     init_cfg = cfg.task.get("netvlad_init")
     if cfg.get("ckpt_path") is None and init_cfg is not None and init_cfg.enabled and "train" in sources:
         from src.training.descriptors import recalibrate_batchnorm
@@ -63,7 +81,8 @@ def build_pretrain(cfg: DictConfig, timings: dict[str, float]):
         with stage("prepare dataset", timings):
             instantiate(cfg.data.prepare)
     dm = instantiate(cfg.task.datamodule)(dataset_factory=instantiate(cfg.data.scenes))
-    module = instantiate(cfg.task.module)(backbone_cfg=to_dict(cfg.backbone), num_classes=dm.num_classes)
+    module = _build_model(cfg, lambda: instantiate(cfg.task.module)(backbone_cfg=to_dict(cfg.backbone),
+                                                                    num_classes=dm.num_classes))
     return dm, module
 
 
@@ -123,8 +142,10 @@ def _cpu_sync_batchnorm_off(cfg: DictConfig) -> None:
 def train(cfg: DictConfig) -> dict[str, Any]:
     """Fit (and test) the configured task; returns the final metrics."""
     require_values(cfg)
+    validate_train(cfg)
     timings: dict[str, float] = {}
     t_start = time.perf_counter()
+    reset_skipped()
     pretrain_result = None
     untrained_first: dict[str, float] = {}
     wants_pretrain = cfg.get("pretrain_stage") and cfg.task.name == "finetune" and cfg.get("ckpt_path") is None
@@ -180,11 +201,15 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         metrics.update({k: float(v) for k, v in trainer.callback_metrics.items()
                         if k.startswith("test/") and v.numel() == 1})
     timings["total"] = round(time.perf_counter() - t_start, 3)
+    skipped = skipped_report()
+    if skipped["count"]:
+        print(f"[warn] {skipped['count']} unreadable image(s) skipped (task.datamodule.on_error_train=skip), "
+              f"e.g. {skipped['files'][0]}; listed in {cfg.get('metrics_file') or 'the result'}", file=sys.stderr)
     result = {"task": task, "backbone": str(cfg.backbone.name), "data": str(cfg.data.name),
               "metrics": metrics, "untrained_metrics": untrained_first or untrained,
               "before_finetune_metrics": untrained if untrained_first else {}, "best_checkpoint": best, "global_step": int(trainer.global_step),
               "epoch": int(trainer.current_epoch), "timings_s": timings,
-              "output_dir": str(cfg.paths.output_dir)}
+              "output_dir": str(cfg.paths.output_dir), "skipped_images": skipped}
     if pretrain_result is not None:
         result["pretrain"] = {"metrics": pretrain_result["metrics"], "best_checkpoint": pretrain_result["best_checkpoint"],
                               "timings_s": pretrain_result["timings_s"]}

@@ -1,14 +1,20 @@
-# ModelCheckpoint on the task's monitored metric (finetune: val/R@1) plus last.ckpt,
-# early stopping (finetune: on val/R@5), learning-rate monitor and a Rich progress bar.
+# ModelCheckpoint on the task's monitored metric (finetune: val/R@1), last.ckpt (the last state:
+# every epoch end and every N steps, src.training.checkpointing), early stopping (finetune: on
+# val/R@5), learning-rate monitor and a Rich progress bar.
 model_checkpoint:
   _target_: lightning.pytorch.callbacks.ModelCheckpoint
   dirpath: ${paths.output_dir}/checkpoints
   filename: "epoch_{epoch:03d}"
   monitor: ${task.monitor}
   mode: max
-  save_last: true
+  save_last: false              # Lightning's last.ckpt follows the best one; see last_checkpoint
   save_top_k: 1
   auto_insert_metric_name: false
+last_checkpoint:
+  _target_: src.training.checkpointing.LastCheckpoint
+  dirpath: ${paths.output_dir}/checkpoints
+  filename: last
+  every_n_train_steps: 100      # also every N optimiser steps (0: epoch ends only)
 early_stopping:
   _target_: lightning.pytorch.callbacks.EarlyStopping
   monitor: ${oc.select:task.early_stopping_monitor,${task.monitor}}

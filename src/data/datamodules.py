@@ -13,9 +13,9 @@ from typing import Any, Callable, Mapping, Sequence
 import lightning as L
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import DataLoader, Dataset, Sampler
 
-from src.data.images import ImageListDataset, collate_skip_none, make_transform
+from src.data.images import ImageListDataset, check_on_error, collate_skip_none, make_transform
 from src.data.sources import PlaceSource
 from src.data.triplets import TripletMiner
 from src.retrieval.ground_truth import positives_within
@@ -34,6 +34,51 @@ class _IndexDataset(Dataset):
 
 def _collate_indices(batch: list) -> torch.Tensor:
     return torch.as_tensor(batch, dtype=torch.long)
+
+
+class ResumableBatchSampler(Sampler):
+    """Shuffled batches of ``range(n)``: the order depends on ``(seed, epoch)`` only, and the
+    position inside the epoch is part of the state, so a run resumed from a mid-epoch checkpoint
+    sees exactly the batches the interrupted run had not seen yet.
+
+    Lightning calls :meth:`set_epoch` before each epoch and saves/restores :meth:`state_dict`
+    through the loader (:class:`_ResumableLoader`).
+    """
+
+    def __init__(self, n: int, batch_size: int, seed: int = 0):
+        self.n, self.batch_size, self.seed = int(n), int(batch_size), int(seed)
+        self.epoch, self.done, self._start = 0, 0, 0
+
+    def set_epoch(self, epoch: int) -> None:
+        if int(epoch) != self.epoch:
+            self.epoch, self._start = int(epoch), 0
+
+    def __len__(self) -> int:
+        return (self.n + self.batch_size - 1) // self.batch_size
+
+    def __iter__(self):
+        order = np.random.default_rng([self.seed, self.epoch]).permutation(self.n)
+        start, self._start = self._start, 0
+        self.done = start
+        for b in range(start, len(self)):
+            self.done = b + 1
+            yield order[b * self.batch_size:(b + 1) * self.batch_size].tolist()
+
+    def state_dict(self) -> dict:
+        return {"epoch": self.epoch, "batches_done": self.done}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.epoch, self._start = int(state["epoch"]), int(state["batches_done"])
+
+
+class _ResumableLoader(DataLoader):
+    """A DataLoader whose ``state_dict`` is its batch sampler's (Lightning's resumable-loader protocol)."""
+
+    def state_dict(self) -> dict:
+        return self.batch_sampler.state_dict()
+
+    def load_state_dict(self, state: dict) -> None:
+        self.batch_sampler.load_state_dict(state)
 
 
 class VPRDataModule(L.LightningDataModule):
@@ -65,8 +110,8 @@ class VPRDataModule(L.LightningDataModule):
         self.eval_batch_size = int(eval_batch_size)
         self.num_workers = int(num_workers)
         self.mining_kwargs = dict(mining or {})
-        self.on_error_train = on_error_train
-        self.on_error_eval = on_error_eval
+        self.on_error_train = check_on_error(on_error_train, "task.datamodule.on_error_train")
+        self.on_error_eval = check_on_error(on_error_eval, "task.datamodule.on_error_eval")
         self.max_train_queries = max_train_queries
         self.seed = int(seed)
         self._eval_positives: dict[str, list[np.ndarray]] = {}
@@ -103,21 +148,32 @@ class VPRDataModule(L.LightningDataModule):
             self._eval_positives[split] = positives_within(src.utm_db, src.utm_q, src.pos_dist_thr)
         return self._eval_positives[split]
 
-    def image_dataset(self, paths: Sequence[str], train: bool = False) -> ImageListDataset:
+    def image_dataset(self, paths: Sequence[str], train: bool = False, split: str | None = None) -> ImageListDataset:
+        """Images of ``paths``: the training transform when ``train``; the corrupt-image policy of
+        training (``on_error_train``) for anything read from the training split -- triplets, the
+        mining cache, BatchNorm recalibration, the k-means init (``train`` or ``split="train"``) --
+        else ``on_error_eval`` (validation, test)."""
+        on_error = self.on_error_train if (train or split == "train") else self.on_error_eval
         return ImageListDataset(list(paths), self._train_transform if train else self._eval_transform,
-                                on_error=self.on_error_train if train else self.on_error_eval)
+                                on_error=on_error)
 
     def split_dataloader(self, split: str) -> DataLoader:
         """All database then query images of ``split``, yielding ``(images, index)``."""
         src = self.source(split)
-        ds = self.image_dataset(src.db_paths + src.q_paths, train=False)
+        ds = self.image_dataset(src.db_paths + src.q_paths, train=False, split=split)
         return DataLoader(ds, batch_size=self.eval_batch_size, shuffle=False, num_workers=self.num_workers,
                           collate_fn=collate_skip_none, persistent_workers=False)
 
     # ------------------------------------------------------------------ Lightning hooks
     def train_dataloader(self) -> DataLoader:
-        return DataLoader(_IndexDataset(self.train_queries()), batch_size=self.batch_size, shuffle=True,
-                          num_workers=0, collate_fn=_collate_indices)
+        queries = _IndexDataset(self.train_queries())
+        trainer = getattr(self, "trainer", None)
+        if trainer is not None and (trainer.world_size > 1 or trainer.overfit_batches):
+            # DDP: Lightning shards it with a DistributedSampler; overfit_batches: Lightning re-samples it
+            return DataLoader(queries, batch_size=self.batch_size, shuffle=True, num_workers=0,
+                              collate_fn=_collate_indices)
+        return _ResumableLoader(queries, batch_sampler=ResumableBatchSampler(len(queries), self.batch_size, self.seed),
+                                num_workers=0, collate_fn=_collate_indices)
 
     def val_dataloader(self) -> DataLoader:
         return self.split_dataloader("val")

@@ -86,7 +86,11 @@ def _names(cell: np.ndarray) -> list[str]:
 
 
 def _utm(arr: np.ndarray, n: int, path: Path, field: str) -> np.ndarray:
-    a = np.asarray(arr, dtype=np.float64)
+    try:
+        a = np.asarray(arr, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise DataError(path, f"field {field} must hold numbers (easting, northing), got "
+                              f"{np.asarray(arr).dtype} values") from None
     if a.size == 0 and n == 0:
         return np.zeros((0, 2))
     if a.shape == (2, n):
@@ -94,6 +98,43 @@ def _utm(arr: np.ndarray, n: int, path: Path, field: str) -> np.ndarray:
     if a.shape == (n, 2):  # tolerate files saved transposed
         return a.copy()
     raise DataError(path, f"field {field} has shape {a.shape}, expected (2, {n})")
+
+
+FIELDS_10 = ("whichSet", "dbImageFns", "utmDb", "qImageFns", "utmQ", "numImages", "numQueries", "posDistThr",
+             "posDistSqThr", "nonTrivPosDistSqThr")
+FIELDS_12 = ("whichSet", "dbImageFns", "utmDb", "dbTimeStamp", "qImageFns", "utmQ", "qTimeStamp", "numImages",
+             "numQueries", "posDistThr", "posDistSqThr", "nonTrivPosDistSqThr")
+
+
+def _field_names(cell, path: Path, field: str) -> list[str]:
+    """A cell array of strings (or a char array), checked item by item."""
+    arr = np.asarray(cell, dtype=object)
+    out = []
+    for item in arr.ravel():
+        while isinstance(item, np.ndarray) and item.dtype == object:
+            item = item.ravel()[0] if item.size else ""
+        if isinstance(item, np.ndarray):
+            if item.dtype.kind not in "US":
+                raise DataError(path, f"field {field} holds {item.dtype} values, expected image names (strings)")
+            item = item.ravel()[0] if item.size else ""
+        if not isinstance(item, str):
+            raise DataError(path, f"field {field} holds {type(item).__name__} values, expected image names (strings)")
+        out.append(item)
+    return out
+
+
+def _field_scalar(v, path: Path, field: str) -> float:
+    a = np.asarray(v)
+    if a.size != 1 or a.dtype.kind not in "iuf":
+        raise DataError(path, f"field {field} must be one number (got {a.dtype} of shape {a.shape})")
+    return float(a.ravel()[0])
+
+
+def _field_vector(v, path: Path, field: str, n: int) -> np.ndarray:
+    a = np.asarray(v)
+    if a.dtype.kind not in "iuf" or a.size != n:
+        raise DataError(path, f"field {field} must hold {n} numbers (got {a.dtype} of shape {a.shape})")
+    return a.astype(np.float64).ravel()
 
 
 def load_dbstruct(path: str | Path) -> DbStruct:
@@ -108,30 +149,34 @@ def load_dbstruct(path: str | Path) -> DbStruct:
     if "dbStruct" not in mat:
         keys = [k for k in mat if not k.startswith("__")]
         raise DataError(path, f"no variable 'dbStruct' (found {keys})", EXPECTED)
-    try:
-        f = mat["dbStruct"].item()
-    except Exception:
-        raise DataError(path, "'dbStruct' is not a 1x1 struct", EXPECTED) from None
-    if len(f) == 10:
-        which, dbf, utmdb, qf, utmq, _ni, _nq, thr, sqthr, ntthr = f
-        dbts = qts = None
-    elif len(f) == 12:
-        which, dbf, utmdb, dbts, qf, utmq, qts, _ni, _nq, thr, sqthr, ntthr = f
-        dbts = np.asarray(dbts, dtype=np.float64).ravel()
-        qts = np.asarray(qts, dtype=np.float64).ravel()
-    else:
-        raise DataError(path, f"dbStruct has {len(f)} fields", EXPECTED)
-    db_names, q_names = _names(dbf), _names(qf)
+    st = mat["dbStruct"]
+    names = st.dtype.names
+    if names is None or st.size != 1:
+        raise DataError(path, "'dbStruct' is not a 1x1 struct", EXPECTED)
+    fields = dict(zip(names, st.item()))
+    required = FIELDS_12 if ("dbTimeStamp" in fields or "qTimeStamp" in fields) else FIELDS_10
+    missing = [k for k in required if k not in fields]
+    if missing:
+        raise DataError(path, f"dbStruct lacks field {missing[0]!r}"
+                              f"{f' (and {len(missing) - 1} more)' if len(missing) > 1 else ''}; "
+                              f"it has {list(names)}", EXPECTED)
+    db_names = _field_names(fields["dbImageFns"], path, "dbImageFns")
+    q_names = _field_names(fields["qImageFns"], path, "qImageFns")
+    which = _field_names(fields["whichSet"], path, "whichSet") if np.size(fields["whichSet"]) else [""]
+    dbts = qts = None
+    if required is FIELDS_12:
+        dbts = _field_vector(fields["dbTimeStamp"], path, "dbTimeStamp", len(db_names))
+        qts = _field_vector(fields["qTimeStamp"], path, "qTimeStamp", len(q_names))
     try:
         db = DbStruct(
-            which_set=_names(which)[0] if np.size(which) else "",
+            which_set=which[0] if which else "",
             db_image_fns=db_names,
-            utm_db=_utm(utmdb, len(db_names), path, "utmDb"),
+            utm_db=_utm(fields["utmDb"], len(db_names), path, "utmDb"),
             q_image_fns=q_names,
-            utm_q=_utm(utmq, len(q_names), path, "utmQ"),
-            pos_dist_thr=float(np.asarray(thr).ravel()[0]),
-            pos_dist_sq_thr=float(np.asarray(sqthr).ravel()[0]),
-            non_triv_pos_dist_sq_thr=float(np.asarray(ntthr).ravel()[0]),
+            utm_q=_utm(fields["utmQ"], len(q_names), path, "utmQ"),
+            pos_dist_thr=_field_scalar(fields["posDistThr"], path, "posDistThr"),
+            pos_dist_sq_thr=_field_scalar(fields["posDistSqThr"], path, "posDistSqThr"),
+            non_triv_pos_dist_sq_thr=_field_scalar(fields["nonTrivPosDistSqThr"], path, "nonTrivPosDistSqThr"),
             db_time_stamp=dbts,
             q_time_stamp=qts,
         )
@@ -139,7 +184,9 @@ def load_dbstruct(path: str | Path) -> DbStruct:
         if isinstance(exc, DataError):
             raise
         raise DataError(path, f"malformed dbStruct: {exc}") from None
-    n_img, n_q = int(np.asarray(_ni).ravel()[0]), int(np.asarray(_nq).ravel()[0])
+    _ni = _field_scalar(fields["numImages"], path, "numImages")
+    _nq = _field_scalar(fields["numQueries"], path, "numQueries")
+    n_img, n_q = int(_ni), int(_nq)
     if n_img != db.num_images or n_q != db.num_queries:
         raise DataError(path, f"numImages/numQueries = {n_img}/{n_q} but the lists hold "
                               f"{db.num_images}/{db.num_queries} names")

@@ -112,6 +112,52 @@ def make_transform(image_size: Sequence[int] | int | None = None, train: bool = 
     return v2.Compose(ops)
 
 
+#: The two answers to an unreadable image, everywhere (training, BatchNorm recalibration, k-means
+#: init, mining cache, validation, evaluation): ``raise`` -> one DataError naming the file;
+#: ``skip`` -> the item is dropped, counted and reported (:func:`skipped_images`).
+ON_ERROR_CHOICES = ("raise", "skip")
+
+_SKIPPED: dict[str, str] = {}
+
+
+def check_on_error(value: str, key: str = "on_error") -> str:
+    """``value`` if it is a valid corrupt-image policy, else a DataError naming the config key."""
+    if value not in ON_ERROR_CHOICES:
+        raise DataError(None, f"{key}={value!r}: must be one of {', '.join(ON_ERROR_CHOICES)}")
+    return value
+
+
+def read_image(path: str | Path, on_error: str = "raise") -> Image.Image | None:
+    """The one place that decides what an unreadable image does: raise, or skip (``None``) and record it."""
+    try:
+        return load_image(path)
+    except DataError as err:
+        if on_error != "skip":
+            raise
+        if str(path) not in _SKIPPED:
+            log.warning("skipping %s", err)
+        _SKIPPED[str(path)] = err.problem
+        return None
+
+
+def skipped_images() -> dict[str, str]:
+    """Images skipped so far in this process (path -> problem), e.g. for a run's metrics.json.
+
+    With DataLoader worker processes (``num_workers > 0``) the workers' skips are not seen here.
+    """
+    return dict(_SKIPPED)
+
+
+def reset_skipped() -> None:
+    _SKIPPED.clear()
+
+
+def skipped_report() -> dict[str, Any]:
+    """``{"count": n, "files": [first 20 paths]}`` of the skipped images (for JSON outputs)."""
+    files = sorted(_SKIPPED)
+    return {"count": len(files), "files": files[:20]}
+
+
 class ImageListDataset(Dataset):
     """Images from a list of paths; item ``(tensor CxHxW float, index)``.
 
@@ -125,8 +171,7 @@ class ImageListDataset(Dataset):
 
     def __init__(self, paths: Sequence[str | Path], transform: Callable | None = None,
                  on_error: str = "raise"):
-        if on_error not in ("raise", "skip"):
-            raise ValueError(f"on_error must be 'raise' or 'skip', got {on_error!r}")
+        check_on_error(on_error)
         self.paths = [str(p) for p in paths]
         self.transform = transform if transform is not None else make_transform()
         self.on_error = on_error
@@ -137,12 +182,8 @@ class ImageListDataset(Dataset):
 
     def __getitem__(self, index: int) -> tuple[torch.Tensor, int] | None:
         path = self.paths[index]
-        try:
-            img = load_image(path)
-        except DataError as err:
-            if self.on_error == "raise":
-                raise
-            log.warning("skipping %s", err)
+        img = read_image(path, self.on_error)
+        if img is None:
             self.skipped.append(path)
             return None
         return self.transform(img), index

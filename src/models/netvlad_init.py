@@ -71,6 +71,8 @@ def sample_local_descriptors(backbone: nn.Module, dataloader: Iterable, num_desc
         out: list[np.ndarray] = []
         seen = 0
         for batch in _subset_loader(dataloader, num_images, seed):
+            if batch is None:  # every image of the batch was unreadable (on_error=skip)
+                continue
             images = batch[0] if isinstance(batch, (list, tuple)) else batch
             feats = F.normalize(backbone(images.to(device)), p=2, dim=1)  # (B, D, h, w)
             b, d = feats.shape[:2]

@@ -100,7 +100,7 @@ def recalibrate_batchnorm(model: torch.nn.Module, dm, num_images: int = 256, see
     paths = [src.db_paths[i] for i in rng.choice(len(src.db_paths), size=n_db, replace=False)]
     paths += [src.q_paths[i] for i in rng.choice(len(src.q_paths), size=n_q, replace=False)]
     paths = [paths[i] for i in rng.permutation(len(paths))]
-    ds = dm.image_dataset(paths, train=False)
+    ds = dm.image_dataset(paths, train=False, split="train")
     loader = torch.utils.data.DataLoader(ds, batch_size=dm.eval_batch_size, shuffle=False,
                                          num_workers=dm.num_workers, collate_fn=collate_skip_none)
     was_training = model.training

@@ -16,6 +16,8 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Subset
 
+from src.data.images import collate_skip_none
+
 from src.models import netvlad_init
 
 
@@ -35,8 +37,9 @@ def init_netvlad(model: torch.nn.Module, dm, num_descriptors: int = 50000, num_i
     n_img = min(int(num_images), len(src.db_paths))
     rng = np.random.default_rng(seed)
     chosen = np.sort(rng.choice(len(src.db_paths), size=n_img, replace=False))
-    ds = Subset(dm.image_dataset(src.db_paths, train=False), chosen.tolist())
-    loader = DataLoader(ds, batch_size=dm.eval_batch_size, shuffle=False, num_workers=dm.num_workers)
+    ds = Subset(dm.image_dataset(src.db_paths, train=False, split="train"), chosen.tolist())
+    loader = DataLoader(ds, batch_size=dm.eval_batch_size, shuffle=False, num_workers=dm.num_workers,
+                        collate_fn=collate_skip_none)
     # the sampled images themselves (paths, sizes, modification times): a regenerated or replaced
     # dataset with the same number of images gets a new cache entry
     files = hashlib.sha1()

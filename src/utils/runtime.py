@@ -22,14 +22,35 @@ def cli_errors(fn: Callable) -> Callable:
             return fn(*args, **kwargs)
         except DataError as exc:
             print(f"error: {exc}", file=sys.stderr)
+            _drop_empty_run_dir()
             sys.exit(2)
         except MissingMandatoryValue as exc:
             key = getattr(exc, "full_key", None) or str(exc)
             print(f"error: config value '{key}' is required but not set; pass it on the command line, "
                   f"e.g. {key}=/path/to/dataset", file=sys.stderr)
+            _drop_empty_run_dir()
             sys.exit(2)
 
     return wrapper
+
+
+def _drop_empty_run_dir() -> None:
+    """A run that failed before writing anything leaves no folder holding only ``.hydra`` (and its log)."""
+    import shutil
+    from pathlib import Path
+
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        hc = HydraConfig.get()
+        out = Path(hc.runtime.output_dir)
+        if Path(out).resolve() == Path.cwd().resolve():  # hydra.run.dir=. (complexity, export)
+            return
+        log_name = f"{hc.job.name}.log"
+    except Exception:  # not inside a Hydra run
+        return
+    if out.is_dir() and all(p.name in (".hydra", log_name) for p in out.iterdir()):
+        shutil.rmtree(out, ignore_errors=True)
 
 
 @contextmanager

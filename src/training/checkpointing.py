@@ -1,0 +1,95 @@
+"""``last.ckpt`` that really is the last state, so that a resumed run continues exactly.
+
+Lightning's ``ModelCheckpoint(save_last=True)`` refreshes ``last.ckpt`` only when it saves a
+checkpoint (with a monitored metric: when a new best arrives), so after an epoch that does not
+improve, resuming from it silently retrains epochs. :class:`LastCheckpoint` writes it at the end
+of every training epoch (after validation) and every ``every_n_train_steps`` optimiser steps,
+always to a temporary name first (a run killed mid-write keeps the previous ``last.ckpt``).
+
+Exact continuation also needs (i) the position inside the epoch -- the training loader of
+:class:`~src.data.datamodules.VPRDataModule` is resumable (Lightning saves and restores its
+``state_dict``), (ii) the mining cache of :class:`~src.training.finetune_module.FinetuneModule`
+(rebuilt from the weights of its last refresh, saved in the checkpoint), and (iii) the global
+random generators, saved here (Python, NumPy, torch CPU and CUDA).
+"""
+from __future__ import annotations
+
+import os
+import random
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import numpy as np
+import torch
+
+
+def rng_state() -> dict[str, Any]:
+    """Global generator states as plain data (loadable with ``torch.load(weights_only=True)``)."""
+    name, key, pos, has_gauss, gauss = np.random.get_state()
+    state = {"python": random.getstate(), "numpy": [name, torch.from_numpy(key.astype(np.int64)), int(pos),
+                                                    int(has_gauss), float(gauss)],
+             "torch": torch.get_rng_state()}
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def set_rng_state(state: dict[str, Any]) -> None:
+    if "python" in state:
+        py = state["python"]
+        random.setstate((py[0], tuple(py[1]), py[2]) if isinstance(py, (list, tuple)) else py)
+    if "numpy" in state:
+        name, key, pos, has_gauss, gauss = state["numpy"]
+        np.random.set_state((name, np.asarray(key, dtype=np.uint32), pos, has_gauss, gauss))
+    if "torch" in state:
+        torch.set_rng_state(torch.as_tensor(state["torch"], dtype=torch.uint8))
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+class LastCheckpoint(L.Callback):
+    """Write ``<dirpath>/<filename>.ckpt`` at each epoch end and every ``every_n_train_steps`` steps.
+
+    ``every_n_train_steps=0`` (or null): epoch ends only.
+    """
+
+    def __init__(self, dirpath: str | Path, filename: str = "last", every_n_train_steps: int | None = 0):
+        super().__init__()
+        self.dirpath = Path(dirpath)
+        self.filename = filename
+        self.every_n_train_steps = int(every_n_train_steps or 0)
+        if self.every_n_train_steps < 0:
+            raise ValueError(f"every_n_train_steps must be >= 0, got {every_n_train_steps}")
+        self._last_step_saved = -1
+
+    @property
+    def path(self) -> Path:
+        return self.dirpath / f"{self.filename}.ckpt"
+
+    def save(self, trainer: L.Trainer) -> None:
+        if trainer.sanity_checking or trainer.fast_dev_run:
+            return
+        tmp = self.dirpath / f".{self.filename}.ckpt.tmp"
+        if trainer.is_global_zero:
+            self.dirpath.mkdir(parents=True, exist_ok=True)
+        trainer.save_checkpoint(tmp)  # collective under DDP; rank 0 writes
+        if trainer.is_global_zero:
+            os.replace(tmp, self.path)
+        trainer.strategy.barrier("last_checkpoint")
+        self._last_step_saved = trainer.global_step
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+        n = self.every_n_train_steps
+        if n and trainer.global_step % n == 0 and trainer.global_step != self._last_step_saved:
+            self.save(trainer)
+
+    def on_train_epoch_end(self, trainer, pl_module) -> None:
+        self.save(trainer)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"rng": rng_state()}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        if state_dict.get("rng"):
+            set_rng_state(state_dict["rng"])

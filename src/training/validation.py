@@ -1,0 +1,74 @@
+"""Checks of a ``src.train`` config before any work (see :mod:`src.utils.validate`)."""
+from __future__ import annotations
+
+from omegaconf import DictConfig, OmegaConf
+
+from src.utils.errors import DataError
+from src.utils.validate import (check_checkpoint, check_choice, check_float, check_int, check_int_list, check_limit,
+                                check_size)
+
+
+def validate_train(cfg: DictConfig) -> None:
+    check_int(cfg, "seed")
+    t = "trainer"
+    check_int(cfg, f"{t}.max_epochs", lo=-1)
+    check_int(cfg, f"{t}.min_epochs", lo=0, allow_none=True)
+    if OmegaConf.select(cfg, f"{t}.max_steps") is not None:
+        check_int(cfg, f"{t}.max_steps", lo=-1)
+    check_int(cfg, f"{t}.log_every_n_steps", lo=1, allow_none=True)
+    check_int(cfg, f"{t}.check_val_every_n_epoch", lo=1, allow_none=True)
+    check_int(cfg, f"{t}.num_sanity_val_steps", lo=-1, allow_none=True)
+    devices = OmegaConf.select(cfg, f"{t}.devices")
+    if not (devices == "auto" or (isinstance(devices, int) and not isinstance(devices, bool) and devices >= 1)
+            or OmegaConf.is_list(devices)):
+        raise DataError(None, f"trainer.devices={devices!r}: expected an integer >= 1, a list of ids or auto")
+    for name in ("limit_train_batches", "limit_val_batches", "limit_test_batches", "overfit_batches"):
+        check_limit(cfg, f"{t}.{name}")
+    fdr = OmegaConf.select(cfg, f"{t}.fast_dev_run")
+    if not (isinstance(fdr, bool) or (isinstance(fdr, int) and fdr >= 0)):
+        raise DataError(None, f"trainer.fast_dev_run={fdr!r}: expected true, false or a number of batches")
+
+    task = cfg.task.name
+    check_size(cfg, "task.image_size", min_side=32)
+    dm, mod = "task.datamodule", "task.module"
+    check_int(cfg, f"{dm}.batch_size", lo=1)
+    check_int(cfg, f"{dm}.num_workers", lo=0)
+    if task == "finetune":
+        check_int(cfg, f"{dm}.eval_batch_size", lo=1)
+        check_int(cfg, f"{dm}.max_train_queries", lo=1, allow_none=True)
+        check_choice(cfg, f"{dm}.on_error_train", ("raise", "skip"))
+        check_choice(cfg, f"{dm}.on_error_eval", ("raise", "skip"))
+        pos = check_float(cfg, f"{dm}.mining.pos_thr", lo=0.0, lo_open=True)
+        neg = check_float(cfg, f"{dm}.mining.neg_thr", lo=0.0, lo_open=True)
+        if neg < pos:
+            raise DataError(None, f"task.datamodule.mining.neg_thr={neg} is below mining.pos_thr={pos}: a place "
+                                  "cannot be both a positive and a negative")
+        check_int(cfg, f"{dm}.mining.num_neg_samples", lo=1)
+        check_int(cfg, f"{dm}.mining.num_negs", lo=1)
+        check_int(cfg, f"{dm}.mining.neg_cache_size", lo=0)
+        check_float(cfg, f"{mod}.margin", lo=0.0, lo_open=True)
+        check_int(cfg, f"{mod}.refresh_every", lo=1)
+        check_int(cfg, f"{mod}.loader_threads", lo=1)
+        check_int(cfg, f"{mod}.bn_images", lo=1)
+        check_float(cfg, f"{mod}.bn_query_frac", lo=0.0, hi=1.0)
+        check_choice(cfg, f"{mod}.bn_mode", ("recalibrate", "train"))
+        check_int_list(cfg, f"{mod}.recall_ns", lo=1)
+        if cfg.task.get("netvlad_init") is not None:
+            check_int(cfg, "task.netvlad_init.num_descriptors", lo=1)
+            check_int(cfg, "task.netvlad_init.num_images", lo=1)
+    if OmegaConf.select(cfg, f"{mod}.optimizer.lr") is not None:
+        check_float(cfg, f"{mod}.optimizer.lr", lo=0.0, lo_open=True)
+    if OmegaConf.select(cfg, f"{mod}.optimizer.weight_decay") is not None:
+        check_float(cfg, f"{mod}.optimizer.weight_decay", lo=0.0)
+    if OmegaConf.select(cfg, f"{mod}.optimizer.momentum") is not None:
+        check_float(cfg, f"{mod}.optimizer.momentum", lo=0.0, hi=1.0)
+    if OmegaConf.select(cfg, "callbacks.last_checkpoint") is not None:
+        check_int(cfg, "callbacks.last_checkpoint.every_n_train_steps", lo=0, allow_none=True)
+
+    backbone = str(cfg.backbone.name)
+    if cfg.get("ckpt_path"):
+        check_checkpoint(cfg.ckpt_path, "ckpt_path", kinds=(task,), backbone=backbone,
+                         hint=f" to resume task={task}")
+    init_from = cfg.backbone.get("init_from")
+    if init_from:
+        check_checkpoint(init_from, "backbone.init_from", kinds=("pretrain", "finetune", "plain"), backbone=backbone)

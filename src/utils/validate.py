@@ -1,0 +1,175 @@
+"""Validate a run's inputs before any work: one :class:`DataError` line naming the key or file.
+
+* values: :func:`check_int`, :func:`check_float`, :func:`check_choice`, :func:`check_size`,
+  :func:`check_int_list` (type and range; ``trainer.max_epochs=abc`` or ``batch_size=0`` fail here,
+  not as a bare AssertionError deep inside Lightning);
+* outputs: :func:`check_writable` (the parent is a folder we may write to; checked before an
+  evaluation, not after it);
+* checkpoints: :func:`checkpoint_info` / :func:`check_checkpoint` read a checkpoint once with
+  ``weights_only=True`` and tell its kind -- ``finetune`` (a place model: ``model_cfg`` + ``model.*``
+  weights), ``pretrain`` (scene classifier: ``backbone_cfg`` + ``num_classes``) or ``plain`` (a bare
+  state dict) -- and its backbone, so the wrong kind or backbone is named before loading.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+from omegaconf import DictConfig, ListConfig, OmegaConf
+
+from src.utils.errors import DataError
+
+_MISSING = object()
+
+
+def _get(cfg: DictConfig, key: str, default: Any = _MISSING) -> Any:
+    value = OmegaConf.select(cfg, key, default=default, throw_on_missing=False)
+    if value is _MISSING:
+        raise DataError(None, f"config key '{key}' is missing")
+    return value
+
+
+def _bad(key: str, value: Any, expected: str) -> DataError:
+    return DataError(None, f"{key}={value!r}: expected {expected}")
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def check_int(cfg: DictConfig, key: str, lo: int | None = None, hi: int | None = None,
+              allow_none: bool = False) -> int | None:
+    v = _get(cfg, key, None if allow_none else _MISSING)
+    if v is None and allow_none:
+        return None
+    rng = ("" if lo is None and hi is None else
+           f" >= {lo}" if hi is None else f" <= {hi}" if lo is None else f" in [{lo}, {hi}]")
+    if not _is_int(v) or (lo is not None and v < lo) or (hi is not None and v > hi):
+        raise _bad(key, v, f"an integer{rng}" + (" or null" if allow_none else ""))
+    return v
+
+
+def check_float(cfg: DictConfig, key: str, lo: float | None = None, hi: float | None = None,
+                lo_open: bool = False, allow_none: bool = False) -> float | None:
+    v = _get(cfg, key, None if allow_none else _MISSING)
+    if v is None and allow_none:
+        return None
+    ok = isinstance(v, (int, float)) and not isinstance(v, bool)
+    if ok and lo is not None:
+        ok = v > lo if lo_open else v >= lo
+    if ok and hi is not None:
+        ok = v <= hi
+    if not ok:
+        lo_s = "" if lo is None else (f" > {lo}" if lo_open else f" >= {lo}")
+        hi_s = "" if hi is None else f" <= {hi}"
+        raise _bad(key, v, f"a number{lo_s}{' and' if lo_s and hi_s else ''}{hi_s}")
+    return float(v)
+
+
+def check_choice(cfg: DictConfig, key: str, choices: Iterable[Any]) -> Any:
+    v = _get(cfg, key)
+    choices = list(choices)
+    if v not in choices:
+        raise _bad(key, v, "one of " + ", ".join(str(c) for c in choices))
+    return v
+
+
+def check_size(cfg: DictConfig, key: str, min_side: int = 32, allow_none: bool = False,
+               allow_int: bool = False) -> tuple[int, int] | int | None:
+    """``[H, W]`` of positive integers, each at least ``min_side`` (the backbones downsample by 16-32)."""
+    v = _get(cfg, key, None if allow_none else _MISSING)
+    if v is None and allow_none:
+        return None
+    if allow_int and _is_int(v):
+        if v < min_side:
+            raise _bad(key, v, f"a side of at least {min_side} pixels")
+        return v
+    seq = list(v) if isinstance(v, (list, tuple, ListConfig)) else None
+    if seq is None or len(seq) != 2 or not all(_is_int(s) for s in seq):
+        raise _bad(key, OmegaConf.to_container(v) if isinstance(v, ListConfig) else v, "[H, W], two integers")
+    if min(seq) < min_side:
+        raise _bad(key, seq, f"[H, W] with both sides at least {min_side} pixels")
+    return int(seq[0]), int(seq[1])
+
+
+def check_int_list(cfg: DictConfig, key: str, lo: int = 1) -> list[int]:
+    v = _get(cfg, key)
+    seq = list(v) if isinstance(v, (list, tuple, ListConfig)) else None
+    if not seq or not all(_is_int(s) and s >= lo for s in seq):
+        raise _bad(key, OmegaConf.to_container(v) if isinstance(v, ListConfig) else v,
+                   f"a non-empty list of integers >= {lo}")
+    return [int(s) for s in seq]
+
+
+def check_limit(cfg: DictConfig, key: str) -> None:
+    """Lightning's ``limit_*_batches``: an int >= 0 (batches) or a float in [0, 1] (fraction)."""
+    v = _get(cfg, key, None)
+    if v is None:
+        return
+    if _is_int(v) and v >= 0:
+        return
+    if isinstance(v, float) and 0.0 <= v <= 1.0:
+        return
+    raise _bad(key, v, "an integer >= 0 (batches) or a fraction in [0, 1]")
+
+
+def check_writable(path: str | Path, key: str) -> Path:
+    """``path`` can be created: not a folder, and its first existing ancestor is a writable folder."""
+    p = Path(path)
+    if p.is_dir():
+        raise DataError(p, f"{key} is a folder, expected a file path")
+    anc = p.parent
+    while not anc.exists() and anc != anc.parent:
+        anc = anc.parent
+    if not anc.is_dir():
+        raise DataError(p, f"{key}: cannot create it, {anc} is a file, not a folder")
+    if not os.access(anc, os.W_OK | os.X_OK):
+        raise DataError(p, f"{key}: folder {anc} is not writable")
+    return p
+
+
+# ------------------------------------------------------------------------------- checkpoints ----
+
+def checkpoint_info(path: str | Path, key: str = "ckpt_path") -> dict[str, Any]:
+    """``{"kind": finetune|pretrain|plain, "backbone": name|None, "ckpt": the loaded dict}``."""
+    import torch
+
+    p = Path(path)
+    if not p.is_file():
+        raise DataError(p, f"{key}: checkpoint not found")
+    try:
+        ckpt = torch.load(p, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - garbage, truncated, or pickled objects we do not load
+        first = str(exc).strip().splitlines()[0][:120] if str(exc).strip() else ""
+        raise DataError(p, f"{key}: not a readable checkpoint ({type(exc).__name__}"
+                           f"{': ' + first if first and 'weights_only' not in first else ''})") from None
+    if not isinstance(ckpt, Mapping):
+        raise DataError(p, f"{key}: not a checkpoint (a {type(ckpt).__name__}, expected a dict)")
+    hp = ckpt.get("hyper_parameters") or {}
+    if "state_dict" in ckpt and isinstance(hp, Mapping) and hp.get("model_cfg"):
+        bb = (hp["model_cfg"].get("backbone") or {}).get("name")
+        return {"kind": "finetune", "backbone": bb, "ckpt": ckpt}
+    if "state_dict" in ckpt and isinstance(hp, Mapping) and hp.get("backbone_cfg") is not None:
+        return {"kind": "pretrain", "backbone": (hp.get("backbone_cfg") or {}).get("name"), "ckpt": ckpt}
+    sd = ckpt.get("state_dict", ckpt)
+    if isinstance(sd, Mapping) and sd and all(isinstance(v, torch.Tensor) for v in sd.values()):
+        return {"kind": "plain", "backbone": None, "ckpt": ckpt}
+    raise DataError(p, f"{key}: not a checkpoint of this project (keys {sorted(ckpt)[:6]})")
+
+
+_KIND_WORDS = {"finetune": "a fine-tuning checkpoint (python -m src.train)",
+               "pretrain": "a pretraining checkpoint (task=pretrain)",
+               "plain": "a plain state dict"}
+
+
+def check_checkpoint(path: str | Path, key: str, kinds: Sequence[str], backbone: str | None = None,
+                     hint: str = "") -> dict[str, Any]:
+    info = checkpoint_info(path, key)
+    if info["kind"] not in kinds:
+        want = " or ".join(_KIND_WORDS[k].split(" (")[0] for k in kinds)
+        raise DataError(path, f"{key}: {_KIND_WORDS[info['kind']]}, expected {want}{hint}")
+    if backbone is not None and info["backbone"] is not None and str(info["backbone"]) != str(backbone):
+        raise DataError(path, f"{key}: a checkpoint of backbone {info['backbone']!r}, but this run builds "
+                              f"backbone={backbone}")
+    return info

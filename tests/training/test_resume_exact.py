@@ -1,0 +1,71 @@
+"""Exact resume: SIGKILL mid-epoch, resume, SIGKILL again, resume == one uninterrupted seeded run.
+
+Tiny city: 20 training queries, 4 per step -> 5 steps per epoch; the mining cache is
+refreshed every 8 queries (also inside epochs), ``last.ckpt`` every 2 steps and at epoch ends,
+2 epochs. The first run is killed at the start of step 3 (epoch 0; last.ckpt from step 2), the
+resumed one at the start of step 7 (epoch 1; last.ckpt from step 6), the third runs to the end.
+"""
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import torch
+
+from tests.conftest import REPO
+
+ARGS = ["data.preset=tiny", "task.image_size=[48,64]", "task.netvlad_init.num_descriptors=2000",
+        "task.netvlad_init.num_images=40", "task.netvlad_init.cache=false", "task.module.bn_images=16",
+        "task.module.refresh_every=8", "task.datamodule.eval_batch_size=64", "trainer.max_epochs=2",
+        "callbacks.rich_progress_bar=null", "callbacks.model_summary=null", "callbacks.early_stopping=null",
+        "callbacks.last_checkpoint.every_n_train_steps=2", "logger=csv", "task.module.log_images=false"]
+
+
+def _train(root: Path, city: Path, *extra: str) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "src.train", *ARGS, f"paths.root_dir={root}", f"data.root={city}", *extra]
+    return subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=1200)
+
+
+def _killed_at(step: int) -> list[str]:
+    return [f"+callbacks.kill._target_=tests.training._kill.SigkillAt", f"+callbacks.kill.step={step}"]
+
+
+def _last(root: Path) -> Path:
+    return max(root.glob("logs/train/runs/*/checkpoints/last.ckpt"), key=lambda p: p.stat().st_mtime)
+
+
+def test_sigkill_resume_sigkill_resume_equals_uninterrupted(tmp_path, tiny_city):
+    ref = _train(tmp_path / "ref", tiny_city)
+    assert ref.returncode == 0, ref.stderr[-3000:]
+
+    runs = tmp_path / "killed"
+    first = _train(runs, tiny_city, *_killed_at(3))
+    assert first.returncode == -signal.SIGKILL, first.stderr[-3000:]
+    ckpt = _last(runs)
+    state = torch.load(ckpt, map_location="cpu", weights_only=True)
+    assert (state["global_step"], state["epoch"]) == (2, 0) and "mining_refresh" in state  # mid-epoch state
+
+    second = _train(runs, tiny_city, f"ckpt_path={ckpt}", *_killed_at(7))
+    assert second.returncode == -signal.SIGKILL, second.stderr[-3000:]
+    ckpt = _last(runs)
+    state = torch.load(ckpt, map_location="cpu", weights_only=True)
+    assert (state["global_step"], state["epoch"]) == (6, 1)
+
+    third = _train(runs, tiny_city, f"ckpt_path={ckpt}")
+    assert third.returncode == 0, third.stderr[-3000:]
+
+    a = torch.load(_last(tmp_path / "ref"), map_location="cpu", weights_only=True)
+    b = torch.load(_last(runs), map_location="cpu", weights_only=True)
+    assert a["global_step"] == b["global_step"] == 10
+    assert a["state_dict"].keys() == b["state_dict"].keys()
+    for k in a["state_dict"]:
+        assert torch.equal(a["state_dict"][k], b["state_dict"][k]), k
+    ma = json.loads(next((tmp_path / "ref").glob("logs/train/runs/*/metrics.json")).read_text())["metrics"]
+    mb = json.loads(max(runs.glob("logs/train/runs/*/metrics.json"), key=lambda p: p.stat().st_mtime)
+                    .read_text())["metrics"]
+    keys = [k for k in ma if k.startswith(("val/", "test/")) or k == "train/loss_epoch"]
+    assert any(k.startswith("test/R@") for k in keys) and "train/loss_epoch" in keys
+    assert {k: mb.get(k) for k in keys} == {k: ma[k] for k in keys}
