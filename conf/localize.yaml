@@ -34,6 +34,23 @@ tensorboard: true
 # ---- real walk with photos (Q's src.localization.recorded)
 photos: null
 database: null
+recorded:                 # -> src.localization.recorded.RecordedConfig
+  photo_times: null       # CSV name,t (s, recording clock); null: EXIF DateTimeOriginal - recording_start
+  recording_start: null   # ISO date-time of the recording's t=0 on the camera clock (no zone = as EXIF, UTC)
+  clock_offset_s: 0.0     # added to every photo time
+  start_xy: null          # [east, north] start in the database frame; null: the first confident fix
+  start_t: null           # time of start_xy (null: the recording's first sample)
+  min_support: 3          # confident fix: >= 3 of the top fix_top candidates within support_radius
+  fix_top: 5
+  support_radius: 10.0
+  k: 25                   # candidates per photo
+  image_size: [120, 160]  # (H, W) for database images and photos (as src.evaluate / src.retrieve)
+  batch_size: 32
+  database_csv: null      # positions CSV (null: the single *.csv beside the database images)
+  cache_dir: null         # descriptor/index cache (null: <database>/.pdr_vpr_index/)
+  index: exact            # exact | ivf | hnsw | auto
+  truth: null             # optional CSV t,east,north (database frame): errors per method in the table
+  format: auto            # IMU reader: auto | ipin | phyphox | csv
 # ---- semi-real ablation: real IMU walk + simulated VPR candidate lists at every other
 # ground-truth point, scored at the held-out points (75th-percentile error, mean ± std over seeds)
 recording: null           # IMU recording with ground-truth points, e.g. ../shared/data/imu/ipin2023

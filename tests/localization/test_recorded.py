@@ -21,7 +21,11 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import re
+import shlex
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +34,7 @@ from omegaconf import open_dict
 from PIL import ExifTags, Image
 
 from tests._own_data import write_tiny_checkpoint
-from tests.conftest import SHARED, compose_cfg
+from tests.conftest import REPO, SHARED, compose_cfg
 
 WALK = SHARED / "data" / "imu" / "aymdi-loop"
 CITY = dict(road_width=6.0, sidewalk_width=2.0, block_min=13.0, block_max=25.0, train_cols=1, val_cols=1,
@@ -122,7 +126,7 @@ def construct_example(tmp: Path, size=SIZE, city_over=None, look_deg: float = LO
     (db / "positions.csv").write_text("\n".join(lines) + "\n")
     truth_csv = tmp / "truth.csv"
     truth_csv.write_text("t,east,north\n" + "\n".join(f"{float(t)!r},{float(e)!r},{float(n)!r}" for t, e, n in truth) + "\n")
-    ckpt = write_tiny_checkpoint(tmp / "tiny.ckpt", src.db_paths[::3], size)
+    ckpt = write_tiny_checkpoint(tmp / "model.ckpt", src.db_paths[::3], size)
     return {"tmp": tmp, "photos": photos, "db": db, "ckpt": ckpt, "truth": truth, "truth_csv": truth_csv,
             "rotation_deg": float(np.degrees(rotation)), "start": corners[0], "perimeter": float(np.abs(d).sum())}
 
@@ -188,3 +192,32 @@ def test_start_from_the_first_confident_fix(example, tmp_path):
         assert tr["t"][0] == start["t"] and tr["xy"][0] == pytest.approx(start["xy"]), name
         assert tr["t"][1] > start["t"]
     assert rep["num_observations"] == sum(p["t"] > start["t"] for p in photos)
+
+
+def _readme_commands() -> list[str]:
+    text = (REPO / "README.md").read_text(encoding="utf-8")
+    section = text.split("## Your own data", 1)[1].split("\n## ", 1)[0]
+    block = re.search(r"```bash\n(.*?)```", section, flags=re.S).group(1)
+    return [ln.strip() for ln in block.splitlines() if ln.strip() and not ln.strip().startswith("#")]
+
+
+def test_readme_commands_run_as_written(example, tmp_path):
+    """The two commands of the README's "Your own data" section, on this example (``my_walk`` ->
+    the example folder, ``path/to/aymdi-loop`` -> the shared walk), with small overrides appended."""
+    cmds = _readme_commands()
+    assert [c.split()[2] for c in cmds] == ["src.retrieve", "src.localize"]
+    decl = float(re.search(r"pdr\.declination_deg=(\S+)", cmds[1]).group(1))
+    assert decl == pytest.approx(-example["rotation_deg"], abs=0.05)   # the README's value is this example's
+    (tmp_path / "my_walk").symlink_to(example["tmp"])
+    extra = {"src.retrieve": [f"image_size=[{SIZE[0]},{SIZE[1]}]", "max_grids=3"],
+             "src.localize": [f"recorded.image_size=[{SIZE[0]},{SIZE[1]}]", f"recorded.truth={example['truth_csv']}"]}
+    outs = []
+    for cmd in cmds:
+        words = shlex.split(cmd.replace("path/to/aymdi-loop", str(WALK)))
+        words = [sys.executable] + words[1:] + extra[words[2]]
+        r = subprocess.run(words, cwd=tmp_path, capture_output=True, text=True, timeout=600,
+                           env={**__import__("os").environ, "PYTHONPATH": str(REPO)})
+        assert r.returncode == 0, f"{cmd}\n{r.stdout[-2000:]}\n{r.stderr[-3000:]}"
+        outs.append(r.stdout)
+    assert "csv:" in outs[0] and "| PDR-VPR (GES) |" in outs[1] and "| MDR-PDR |" in outs[1]
+    assert "index: reused" in outs[1]                   # the localize run reuses the index src.retrieve built
