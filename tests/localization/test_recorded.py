@@ -221,3 +221,29 @@ def test_readme_commands_run_as_written(example, tmp_path):
         outs.append(r.stdout)
     assert "csv:" in outs[0] and "| PDR-VPR (GES) |" in outs[1] and "| MDR-PDR |" in outs[1]
     assert "index: reused" in outs[1]                   # the localize run reuses the index src.retrieve built
+
+
+def test_photo_times_from_csv_or_exif(tmp_path):
+    from src.data.folders import load_folder
+    from src.localization.recorded import RecordedConfig, photo_times
+    from src.utils.errors import DataError
+
+    d = tmp_path / "photos"
+    d.mkdir()
+    for i, when in enumerate(["2024:05:01 10:00:05", "2024:05:01 10:01:00"]):
+        exif = Image.Exif()
+        exif.get_ifd(ExifTags.IFD.Exif)[36867] = when
+        Image.fromarray(np.zeros((8, 8, 3), np.uint8)).save(d / f"{i}.jpg", exif=exif)
+    ph = load_folder(d, use_exif=False)
+    cfg = RecordedConfig(recording_start="2024-05-01T10:00:00", clock_offset_s=-0.5)
+    np.testing.assert_allclose(photo_times(ph.names, ph.paths, cfg), [4.5, 59.5])
+    with pytest.raises(DataError, match="recording_start"):
+        photo_times(ph.names, ph.paths, RecordedConfig())
+    (tmp_path / "t.csv").write_text("name,t\n0.jpg,12.25\n1.jpg,13\n")
+    np.testing.assert_allclose(photo_times(ph.names, ph.paths, RecordedConfig(photo_times=str(tmp_path / "t.csv"),
+                                                                               clock_offset_s=1.0)), [13.25, 14.0])
+    (tmp_path / "t.csv").write_text("name,t\n0.jpg,12.25\n")
+    with pytest.raises(DataError, match=r"t\.csv: photo '1\.jpg' has no row"):
+        photo_times(ph.names, ph.paths, RecordedConfig(photo_times=str(tmp_path / "t.csv")))
+    with pytest.raises(DataError, match="recorded.bogus is not a setting"):
+        RecordedConfig.from_cfg({"bogus": 1})
