@@ -158,3 +158,16 @@ def test_measured_retrievals_drive_the_semireal_ablation(tmp_path, tiny_city, ti
         assert r == (int(np.flatnonzero(d <= 25.0)[0]) if (d <= 25.0).any() else -1)
     rep = run_semireal({"PDR": pdr, "MDR-PDR": pdr}, gt, SimConfig(), FusionConfig(), [0, 1], candidates=src)
     assert "PDR-VPR (GES)" in rep["methods"]
+
+
+IPIN = REPO / "../shared/data/imu/ipin2023/IPIN2023_T3_TrainingTrial01_repetition01.txt"
+
+
+@pytest.mark.skipif(not IPIN.exists(), reason="IPIN recording (../shared) absent")
+def test_recording_alone_dispatches_to_the_semireal_ablation(tmp_path):
+    from src.localize import localize
+
+    cfg = compose_cfg("localize", [f"recording={IPIN}", "seeds=2", "ps=[0.7]", "plots=false"], tmp_path)
+    rep = localize(cfg)
+    assert rep["main"]["seeds"] == [0, 1] and "PDR-VPR (GES)" in rep["main"]["methods"]
+    assert (tmp_path / "out" / "ablation.json").is_file()
