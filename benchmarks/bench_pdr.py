@@ -150,10 +150,16 @@ def real() -> None:
         print(f"- aymdi-loop, {name}: {e['steps']} steps (GT 168, error {e['step_count_error']:+d}); distance "
               f"{e['distance_m']:.1f} m (GT 116, {e['distance_error_pct']:+.1f} %); loop closure {e['loop_closure_m']:.2f} m "
               f"= {e['loop_closure_pct']:.2f} % of the distance")
+    print("\n| step counting, same parameters for every carrying position | position | steps | GT | error |\n"
+          "|---|---|---:|---:|---:|")
+    e = evaluate_pdr(run_pdr(ay, cfg), ay)
+    print(f"| aymdi-loop (phyphox) | in hand | {e['steps']} | 168 | {e['step_count_error_pct']:+.2f} % |")
     for f in sorted((DATA / "oxford-stepcounter").glob("*.csv")):
         r = load_recording(f)
         e = evaluate_pdr(run_pdr(r, cfg), r)
-        print(f"- oxford {f.name.split('_')[1]}: {e['steps']} steps (GT {e['gt_steps']}, {e['step_count_error_pct']:+.2f} %)")
+        pos = {"hand": "in hand", "frontpocket": "front trouser pocket"}.get(f.name.split("_")[1], f.name.split("_")[1])
+        print(f"| oxford {f.name.split('_')[1]} | {pos} | {e['steps']} | {e['gt_steps']} | {e['step_count_error_pct']:+.2f} % |")
+    print("\n(no bag / back-pocket / armband / neck-pouch traces with ground-truth counts are available)\n")
     ip = load_recording(IPIN)
     k_seg = calibrate_weinberg_k_segments(run_pdr(ip, cfg), ip.gt_points)
     k_all = calibrate_weinberg_k(ip, ip.gt_distance, cfg)
