@@ -102,7 +102,7 @@ def speed(n: int) -> None:
             sp.push(rec.t[i:i + chunk], rec.acc[i:i + chunk], rec.gyr[i:i + chunk], rec.mag[i:i + chunk])
         sp.finish()
     rows.append(("StreamingPDR, 100-sample chunks", best_of(lambda: stream_chunks(100), reps=3)))
-    m = 20000
+    m = min(20000, n)
     sp = StreamingPDR(cfg, rec.fs, reference=ref)
     t0 = time.perf_counter()
     for k in range(m):
