@@ -1,5 +1,10 @@
 # MDR-PDR parameters -> src.pdr.config.PDRConfig (see its docstring for where each default comes from)
 _target_: src.pdr.config.PDRConfig
+# Which files chose what: step detection -- Oxford step counts + IPIN trial 01 step regularity;
+# weinberg_k and beta -- the IPIN trial-01 calibration, confirmed as the all-logs choice of
+# `python -m src.pdr.crossval --grid steps` on ipin2023/more/; MDR -- `--grid mdr` (below).
+# Reported, never used to choose anything: aymdi-loop, xio, ILC 2.0 (the oxford counts chose the step
+# threshold); ipin2023/more/ heading figures are leave-one-route-out.
 # step detection: sliding mean of |a| (window N), peaks > T_peak at least T_time apart
 step_window_s: 0.15
 peak_threshold: 10.4        # m/s^2
@@ -9,7 +14,7 @@ max_stride_s: 1.5
 weinberg_k: 0.45
 vertical: auto              # auto | attitude | magnitude
 step_length_rel_std: 0.15
-# Madgwick MARG
+# attitude filter (Madgwick; IMU-only in the kf/qsf/xio/magdip modes, MARG in band/paper)
 beta: 0.05
 beta_init: 1.0
 init_s: 1.0
@@ -18,7 +23,7 @@ forward_axis: [0.0, 1.0, 0.0]
 # procedure (python -m src.pdr.crossval: grid GRIDS["mdr"], lowest mean p75 at the POSI points) run
 # on all fifteen IPIN 2023 logs of ../shared/data/imu/ipin2023/more/ (absolute heading, declination
 # +3.5 deg). Reported figures for those logs are the cross-validated ones; aymdi-loop, oxford, xio
-# and ILC were never used to choose. Presets: pdr=band (previous default), pdr=paper, pdr=no_mdr,
+# and ILC were never used to choose the MDR. Presets: pdr=band (previous default), pdr=paper, pdr=no_mdr,
 # pdr=madgwick_no_mdr.
 use_mdr: true
 mdr_mode: kf                # kf | qsf | xio | magdip ('+'-joined, offset filter) | band | paper (Madgwick MARG)

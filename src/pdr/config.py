@@ -12,7 +12,9 @@ __all__ = ["PDRConfig", "DEFAULT_WEINBERG_K", "MDRReference"]
 #: in m/s^2 (0.15 s sliding mean). Calibrated with :func:`src.pdr.step_length.calibrate_weinberg_k`
 #: on the IPIN 2023 T3 training trial 01 (surveyed polyline between the first and the last POSI
 #: point, 101.6 m; see benchmarks/bench_pdr.py and the tests). It is NOT fitted to the aymdi-loop walk,
-#: which is used as the held-out check. Literature values for this form are 0.41-0.55.
+#: which is used as the held-out check. Literature values for this form are 0.41-0.55. It is also
+#: the choice of ``python -m src.pdr.crossval --grid steps`` on the fifteen logs of ipin2023/more/
+#: (K in 0.40-0.50; mean p75 3.49 m at 0.45, 3.54 m at 0.475, 3.91 m at 0.425).
 DEFAULT_WEINBERG_K = 0.45
 
 #: Tests of the magnetic-offset heading filter, combinable in ``mdr_mode`` (e.g. ``"qsf+magdip"``).
@@ -66,8 +68,8 @@ class PDRConfig:
         step_length_rel_std : sigma_L / L for ``PDRResult.step_length_var`` (0.15).
     Orientation (Madgwick MARG)
         beta : gain after start-up, rad/s. 0.05 = Madgwick's rule beta = sqrt(3/4) w_err with a
-            gyro error of ~3.3 deg/s (phone gyros); 0.1 is also fine (see the sensitivity table of
-            benchmarks/bench_pdr.py --sweep).
+            gyro error of ~3.3 deg/s (phone gyros); also the choice of ``python -m src.pdr.crossval
+            --grid steps`` on ipin2023/more/ among 0.02 / 0.05 / 0.1 (mean p75 5.25 / 3.49 / 3.67 m).
         beta_init, init_s : gain 1.0 for the first 1 s (fast convergence from the e-compass start).
         forward_axis : device axis that points in the walking direction (Android y = top edge,
             phone held in front); its horizontal projection defines the heading.

@@ -17,7 +17,11 @@ ground truth used after it.
 
 :func:`choose_on_all` runs the same selection on ALL the given logs: that is how the defaults in
 ``conf/pdr/default.yaml`` were chosen (on the fifteen logs of ``ipin2023/more/``; the reported
-figures for those logs are the cross-validated ones, the other recordings are held out entirely).
+figures for those logs are the cross-validated ones, the other recordings are held out entirely):
+``--grid mdr`` (the MDR strategy and its parameters; chose ``kf``, mean p75 3.49 m on all fifteen,
+4.33 m leave-one-route-out) and ``--grid steps`` (Weinberg K and beta, with the MDR defaults;
+chose the shipped K = 0.45 and beta = 0.05). The step *detector* thresholds are documented in
+:class:`src.pdr.config.PDRConfig` (chosen on the Oxford counts and the IPIN step regularity).
 """
 from __future__ import annotations
 
@@ -93,8 +97,14 @@ def _grid_mdr() -> list[dict[str, Any]]:
     return g
 
 
-#: Candidate override sets per grid name.
-GRIDS: dict[str, list[dict[str, Any]]] = {"mdr": _grid_mdr(), "none": [{}]}
+def _grid_steps() -> list[dict[str, Any]]:
+    """Weinberg K and the attitude gain beta, one at a time around the shipped values."""
+    return ([{"weinberg_k": k} for k in (0.40, 0.425, 0.45, 0.475, 0.50)]
+            + [{"beta": b} for b in (0.02, 0.05, 0.1)])
+
+
+#: Candidate override sets per grid name (``mdr``: the MDR strategies; ``steps``: K and beta).
+GRIDS: dict[str, list[dict[str, Any]]] = {"mdr": _grid_mdr(), "steps": _grid_steps(), "none": [{}]}
 
 
 def score_matrix(recs: Sequence[Recording], candidates: Sequence[dict[str, Any]], base: PDRConfig,
@@ -170,8 +180,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         cols = {k: score_matrix(recs, [v], base)[0] for k, v in ref.items()}
         cols["phone's own orientation"] = np.array([evaluate_pdr(run_phone_pdr(r, base), r)["p75_error_m"]
                                                     if r.phone_orientation is not None else np.nan for r in recs])
-        cols["MDR-PDR chosen on all logs (shipped defaults)"] = m[cands.index(best)]
-        cols["MDR-PDR, leave-one-route-out"] = cv.p75
+        cols[f"chosen on all logs (--grid {a.grid})"] = m[cands.index(best)]
+        cols[f"leave-one-route-out (--grid {a.grid})"] = cv.p75
     except DataError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -183,7 +193,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print("| **mean** | | " + " | ".join(f"{np.nanmean(cols[h]):.2f}" for h in heads) + " |")
     nomdr = cols[heads[0]]
     print(f"\nchosen on all {len(names)} logs (-> conf/pdr/default.yaml): {best}")
-    print(f"LORO MDR-PDR / PDR without MDR (Madgwick) mean p75 = {cv.mean / np.mean(nomdr):.2f}; worst log "
+    print(f"leave-one-route-out / PDR without MDR (Madgwick) mean p75 = {cv.mean / np.mean(nomdr):.2f}; worst log "
           f"{np.max(cv.p75 - nomdr):+.2f} m; per-fold choices:")
     for r, c in dict.fromkeys((cv.routes[i], str(cv.chosen[i])) for i in range(len(names))):
         print(f"  {r}: {c}")

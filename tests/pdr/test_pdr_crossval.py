@@ -69,11 +69,12 @@ def test_grid_is_well_formed():
 
     from src.pdr.config import PDRConfig
 
-    for ov in GRIDS["mdr"]:
-        replace(PDRConfig(), **ov)                           # every candidate is a valid config
     defaults = PDRConfig()
-    chosen = [ov for ov in GRIDS["mdr"] if all(getattr(defaults, k) == v for k, v in ov.items())]
-    assert chosen, "the shipped default must be one of the grid's candidates"
+    for name in ("mdr", "steps"):
+        for ov in GRIDS[name]:
+            replace(PDRConfig(), **ov)                       # every candidate is a valid config
+        chosen = [ov for ov in GRIDS[name] if all(getattr(defaults, k) == v for k, v in ov.items())]
+        assert chosen, f"the shipped default must be one of the {name!r} grid's candidates"
 
 
 @pytest.mark.slow
