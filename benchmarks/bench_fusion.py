@@ -40,13 +40,14 @@ def make_walk(minutes: float, fixes: int, seed: int = 0):
     return pdr, obs
 
 
-def best_of(fn, repeat: int) -> float:
-    best = float("inf")
+def best_of(fn, repeat: int) -> tuple[float, float]:
+    """Best wall-clock and best CPU (process) time over ``repeat`` runs, seconds."""
+    best, best_cpu = float("inf"), float("inf")
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+        best, best_cpu = min(best, time.perf_counter() - t0), min(best_cpu, time.process_time() - c0)
+    return best, best_cpu
 
 
 def main() -> None:
@@ -72,12 +73,17 @@ def main() -> None:
              ("kf + GES (fusion=paper)", paper_config(), None),
              ("kf top1", paper_config(mode="top1"), None),
              ("kf voted", paper_config(mode="voted"), None)]
+    import os
+
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"load average {load:.1f} on {os.cpu_count()} CPUs (wall time grows with the load, CPU time much less)")
     for name, cfg, target in cases:
-        dt = best_of(lambda: fuse(pdr, obs, cfg), args.repeat)
+        dt, cpu = best_of(lambda: fuse(pdr, obs, cfg), args.repeat)
         verdict = ""
         if target is not None and args.minutes == 30.0 and args.fixes == 100:
-            verdict = f"  target < {TARGET_S[target] * 1e3:.0f} ms: {'OK' if dt < TARGET_S[target] else 'MISSED'}"
-        print(f"fuse {name:26s}: {dt * 1e3:8.1f} ms ({1e6 * dt / n:5.1f} us/step){verdict}")
+            verdict = (f"  target < {TARGET_S[target] * 1e3:.0f} ms: wall {'OK' if dt < TARGET_S[target] else 'MISSED'}, "
+                       f"cpu {'OK' if cpu < TARGET_S[target] else 'MISSED'}")
+        print(f"fuse {name:26s}: {dt * 1e3:8.1f} ms wall, {cpu * 1e3:8.1f} ms cpu ({1e6 * dt / n:5.1f} us/step){verdict}")
     for name, cfg in (("ekf", FusionConfig()), ("kf + GES", paper_config())):
         loc = StreamingLocalizer(None, cfg, fs=100.0, start_xy=(0, 0))
         step = SimpleNamespace(t=0.0, length=0.0, heading=0.0, heading_var=0.0)

@@ -101,38 +101,47 @@ class ParticleFusionFilter:
         rank = int(np.argmax(self.w @ comp))
         return lik, rank, p_in
 
-    def step(self, length: float, heading: float, heading_var: float,
-             candidate_lists: Iterable[np.ndarray] = ()):
-        """Fuse one PDR step and the candidate lists observed on it (returns a ``StepOutcome``)."""
-        from src.fusion.kalman import RANK_NONE, StepOutcome, _check_candidates
+    def _propagate(self, L: np.ndarray, psi: np.ndarray, hv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Move the particles over ``m`` steps without observations (vectorised over the steps).
 
-        where = f"ParticleFusionFilter.step {self.num_steps}"
-        if not (math.isfinite(length) and math.isfinite(heading) and math.isfinite(heading_var)) \
-                or length < 0 or heading_var < 0:
-            raise ValueError(f"{where}: bad step (length={length!r}, heading={heading!r}, "
-                             f"heading_var={heading_var!r})")
-        cfg, X, rng = self.cfg, self.X, self.rng
-        n = X.shape[1]
+        The noise is drawn as one (m, 4, N) block, the same numbers as ``m`` draws of (4, N).
+        Returns the weighted mean states (m, 4) and position covariances (m, 2, 2) after each step.
+        """
+        cfg, X, w = self.cfg, self.X, self.w
+        m, n = len(L), X.shape[1]
         if self._prev_hv is None:
-            X[2] *= cfg.heading_std0 if cfg.heading_std0 is not None else math.sqrt(heading_var)
-            self._prev_hv = heading_var
-        e = rng.standard_normal((4, n))
-        q_d = cfg.heading_rw ** 2 * length + max(0.0, heading_var - self._prev_hv)
-        self._prev_hv = heading_var
-        X[2] += math.sqrt(q_d) * e[0]
-        X[3] += cfg.scale_rw * math.sqrt(length) * e[1]
-        sl = X[3] * length
-        along = sl * (1.0 + cfg.sigma_l_frac * e[2])
-        cross = sl * math.sqrt(heading_var) * e[3]
-        psi = heading + X[2]
-        c, s = np.cos(psi), np.sin(psi)
-        X[0] += along * c - cross * s
-        X[1] += along * s + cross * c
-        accepted = False
-        ranks: list[int] = []
-        for cands in candidate_lists:
+            X[2] *= cfg.heading_std0 if cfg.heading_std0 is not None else math.sqrt(hv[0])
+            self._prev_hv = float(hv[0])
+        e = self.rng.standard_normal((m, 4, n))
+        hv_prev = np.empty(m)
+        hv_prev[0], hv_prev[1:] = self._prev_hv, hv[:-1]
+        q_d = cfg.heading_rw ** 2 * L + np.maximum(0.0, hv - hv_prev)
+        self._prev_hv = float(hv[-1])
+        delta = X[2] + np.cumsum(np.sqrt(q_d)[:, None] * e[:, 0], axis=0)            # (m, N)
+        scale = X[3] + np.cumsum((cfg.scale_rw * np.sqrt(L))[:, None] * e[:, 1], axis=0)
+        sl = scale * L[:, None]
+        along = sl * (1.0 + cfg.sigma_l_frac * e[:, 2])
+        cross = sl * np.sqrt(hv)[:, None] * e[:, 3]
+        ang = psi[:, None] + delta
+        c, sn = np.cos(ang), np.sin(ang)
+        px = X[0] + np.cumsum(along * c - cross * sn, axis=0)
+        py = X[1] + np.cumsum(along * sn + cross * c, axis=0)
+        X[0], X[1], X[2], X[3] = px[-1], py[-1], delta[-1], scale[-1]
+        mx, my = px @ w, py @ w
+        dx, dy = px - mx[:, None], py - my[:, None]
+        cov = np.empty((m, 2, 2))
+        cov[:, 0, 0], cov[:, 1, 1] = (dx * dx) @ w, (dy * dy) @ w
+        cov[:, 0, 1] = cov[:, 1, 0] = (dx * dy) @ w
+        return np.stack([mx, my, delta @ w, scale @ w], axis=1), cov
+
+    def _observe(self, lists: Iterable[np.ndarray], where: str) -> tuple[bool, list[int]]:
+        from src.fusion.kalman import RANK_NONE, _check_candidates
+
+        n = self.X.shape[1]
+        accepted, ranks = False, []
+        for cands in lists:
             cands = _check_candidates(cands, where)
-            if cfg.mode == "none":
+            if self.cfg.mode == "none":
                 ranks.append(RANK_NONE)
                 continue
             lik, rank, p_in = self._likelihood(cands)
@@ -147,8 +156,54 @@ class ParticleFusionFilter:
             accepted = accepted or ok
             if self.effective_size < 0.5 * n:
                 self._resample()
-        self.num_steps += 1
-        return StepOutcome(self.position, self.covariance, float("nan"), accepted, ranks)
+        return accepted, ranks
+
+    def run(self, length: np.ndarray, heading: np.ndarray, heading_var: np.ndarray,
+            lists_by_step: dict[int, list[np.ndarray]], chunk: int = 8) -> dict[str, Any]:
+        """Fuse ``m`` steps; same layout as :meth:`src.fusion.ekf.ExtendedFusionFilter.run`.
+
+        Segments between observations are propagated as blocks of at most ``chunk`` steps.
+        """
+        L = np.asarray(length, dtype=np.float64).ravel()
+        psi = np.asarray(heading, dtype=np.float64).ravel()
+        hv = np.asarray(heading_var, dtype=np.float64).ravel()
+        m = len(L)
+        bad = ~(np.isfinite(L) & np.isfinite(psi) & np.isfinite(hv)) | (L < 0) | (hv < 0)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise ValueError(f"ParticleFusionFilter.step {self.num_steps + i}: bad step (length={L[i]!r}, "
+                             f"heading={psi[i]!r}, heading_var={hv[i]!r})")
+        out = {"xy": np.empty((m, 2)), "cov": np.empty((m, 2, 2)), "state": np.empty((m, 4)),
+               "accepted": np.zeros(m, dtype=bool), "thresholds": np.full(m, np.nan), "ranks": {}}
+        ends = sorted(k for k in lists_by_step if 0 <= k < m and len(lists_by_step[k]))
+        if m and (not ends or ends[-1] != m - 1):
+            ends.append(m - 1)
+        i0 = 0
+        for k in ends:
+            for a in range(i0, k + 1, chunk):
+                b = min(a + chunk, k + 1)
+                out["state"][a:b], out["cov"][a:b] = self._propagate(L[a:b], psi[a:b], hv[a:b])
+                out["xy"][a:b] = out["state"][a:b, :2]
+            lists = lists_by_step.get(k, [])
+            if lists:
+                acc, ranks = self._observe(lists, f"ParticleFusionFilter.step {self.num_steps + k}")
+                out["ranks"][k] = ranks
+                out["accepted"][k] = acc
+                out["xy"][k], out["cov"][k], out["state"][k] = self.position, self.covariance, self.state
+            i0 = k + 1
+        self.num_steps += m
+        return out
+
+    def step(self, length: float, heading: float, heading_var: float,
+             candidate_lists: Iterable[np.ndarray] = ()):
+        """Fuse one PDR step and the candidate lists observed on it (returns a ``StepOutcome``)."""
+        from src.fusion.kalman import StepOutcome
+
+        lists = list(candidate_lists)
+        r = self.run(np.array([length], dtype=np.float64), np.array([heading], dtype=np.float64),
+                     np.array([heading_var], dtype=np.float64), {0: lists} if lists else {})
+        return StepOutcome(r["xy"][0].copy(), r["cov"][0].copy(), float("nan"), bool(r["accepted"][0]),
+                           r["ranks"].get(0, []))
 
     def _resample(self) -> None:
         outer = np.random.get_state()
