@@ -97,6 +97,13 @@ EXEMPT: dict[str, str] = {
     "make test": "set-up command (runs this test suite); CI runs it via .ci/run",
     # a long-running server that never exits on its own; nothing to check by running it
     "tensorboard --logdir logs": "interactive server (never exits)",
+    # "Your own data": need the constructed my_walk/ example (photos with EXIF times, geotagged
+    # database, checkpoint); run as written by tests/localization/test_recorded.py::test_readme_commands_run_as_written
+    ".venv/bin/python -m src.retrieve database=my_walk/database queries=my_walk/photos ckpt_path=my_walk/model.ckpt "
+    "k=25": "run as written by tests/localization/test_recorded.py (constructed my_walk/ example)",
+    ".venv/bin/python -m src.localize recording=path/to/aymdi-loop photos=my_walk/photos database=my_walk/database "
+    "ckpt_path=my_walk/model.ckpt recorded.recording_start=2024-05-01T10:00:00 pdr.declination_deg=-32.6":
+        "run as written by tests/localization/test_recorded.py (constructed my_walk/ example)",
 }
 
 # Dataset roots and example paths of the README -> fixtures (see the `fixtures` fixture).
