@@ -76,7 +76,8 @@ def _streaming_pdr_available() -> bool:
 
 
 @pytest.mark.skipif(not _streaming_pdr_available(), reason="IPIN recording (../shared) or src.pdr.online absent")
-def test_streaming_imu_sample_by_sample_equals_batch_on_ipin():
+@pytest.mark.parametrize("filt", ["kf", "ekf"])
+def test_streaming_imu_sample_by_sample_equals_batch_on_ipin(filt):
     from src.fusion.ablation import SimConfig, simulate_observations
     from src.imu.loader import load_recording
     from src.pdr.config import PDRConfig
@@ -88,7 +89,7 @@ def test_streaming_imu_sample_by_sample_equals_batch_on_ipin():
     obs = (simulate_observations(rec.gt_points, SimConfig(p=0.6, obs_offset=0), seed=3)[0]
            + simulate_observations(rec.gt_points, SimConfig(p=0.6, obs_offset=1), seed=4)[0])
     obs.sort(key=lambda o: o.t)
-    fcfg = paper_config()
+    fcfg = paper_config() if filt == "kf" else FusionConfig()   # the paper's KF / the default EKF
     batch = fuse(pdr, obs, fcfg, start_t=pdr.start_t)
     assert 0 < batch.accepted.sum()
 
@@ -105,4 +106,7 @@ def test_streaming_imu_sample_by_sample_equals_batch_on_ipin():
     stream = loc.result()
     assert n_steps == len(pdr.length)
     for f in ("xy", "cov", "t", "accepted", "thresholds", "used_rank", "obs_step"):
-        np.testing.assert_array_equal(getattr(stream, f), getattr(batch, f), err_msg=f)
+        if filt == "kf" or f in ("t", "accepted", "used_rank", "obs_step"):
+            np.testing.assert_array_equal(getattr(stream, f), getattr(batch, f), err_msg=f)
+        else:  # the EKF's batch run predicts whole segments in closed form
+            np.testing.assert_allclose(getattr(stream, f), getattr(batch, f), rtol=1e-9, atol=1e-9, err_msg=f)
