@@ -106,6 +106,7 @@ def test_streaming_push_image_equals_batch(tiny_city, tiny_ckpt):
         np.testing.assert_array_equal(getattr(stream, f), getattr(batch, f), err_msg=f)
 
 
+@pytest.mark.slow   # a fresh interpreter (~10 s of imports); the README test runs the multirun command too
 def test_cli_multirun_combined_table(tmp_path, tiny_city):
     cmd = [sys.executable, "-m", "src.localize", "-m", "walk.condition=day,night", "vpr=oracle", *BASE, "walks=1",
            f"data.root={tiny_city}", f"paths.root_dir={tmp_path}", "tensorboard=false", "plots=false"]
