@@ -80,8 +80,8 @@ def main() -> None:
     dur = walk.recording.duration
     print(f"walk: {walk.distance:.0f} m, {dur / 60:.1f} min, {walk.recording.n} IMU samples, {len(walk.beacons)} "
           f"beacon frames, {len(walk.step_t)} steps; database {len(vpr.db_desc)} images")
-    print(f"not timed: walk simulation {t_sim:.1f} s, rendering {t_render:.1f} s, database descriptors {t_db:.1f} s "
-          f"(cached per checkpoint)")
+    what = "database descriptors (cached per checkpoint)" if a.ckpt else "model set-up (random database descriptors)"
+    print(f"not timed: walk simulation {t_sim:.1f} s, rendering {t_render:.1f} s, {what} {t_db:.1f} s")
     print(f"end to end (best of 3, {a.threads} threads): VPR {best['vpr_s']:.2f} s + PDR x2 and fusion "
           f"{best['pdr_and_fusion_s']:.2f} s = {total:.2f} s  ->  {dur / total:.0f}x real time "
           f"({'OK' if total <= 10.0 else 'SLOWER THAN'} the 10 s target)")
