@@ -6,3 +6,5 @@ defaults:
   - default
 mdr_mode: band
 mdr_hold_s: 2.0
+gyro_bias_tau_s: 0.0     # the previous default had no gyro-bias learning
+step_rel_threshold: 0.0  # nor the adaptive step threshold

@@ -10,6 +10,8 @@ step_window_s: 0.15
 peak_threshold: 10.4        # m/s^2
 min_step_interval_s: 0.35
 max_stride_s: 1.5
+step_rel_threshold: 0.5     # adaptive peak threshold rho (0 = off): the midpoint between gravity and the recent peaks
+step_peak_avg_steps: 4.0
 # Weinberg step length L = K (a_max - a_min)^(1/4); K calibrated on the IPIN 2023 walk
 weinberg_k: 0.45
 vertical: auto              # auto | attitude | magnitude
@@ -55,8 +57,8 @@ mdr_kf_deg_per_dip_deg: 0.0 # kf: + per deg of inclination change
 mdr_kf_qsf_gain: 1.0        # kf: + per deg of field-direction change over mdr_qsf_window_s
 mdr_kf_gate: 0.0            # kf: innovation gate in sigmas (0 = off)
 mdr_kf_rate_rw_dps: 0.0     # kf: drift-rate (gyro bias) state, random walk deg/s/sqrt(s) (0 = off)
-# gyro bias at standstill (0 = off)
-gyro_bias_tau_s: 0.0
+# gyro bias learned while the phone barely turns (time constant s, 0 = off): chosen by the crossval grid mdr
+gyro_bias_tau_s: 20.0
 gyro_static_rad_s: 0.1
 # heading
 heading_mode: auto          # auto | absolute | initial | gt_segment

@@ -56,6 +56,11 @@ class PDRConfig:
             10.3-10.8.
         min_step_interval_s : T_time; 0.35 s ~ 2.9 steps/s max (running cadence). At 0.30 s the
             front-pocket trace double-counts (heel strike + push-off).
+        step_rel_threshold, step_peak_avg_steps : adaptive peak threshold (0 = off): a peak must
+            also exceed ``g + rho (hbar - g)``, ``hbar`` = running mean of the last
+            ~``step_peak_avg_steps`` confirmed peak heights (forgotten after a pause of two
+            strides), so the secondary peaks of one step (heel strike / push-off) are not counted
+            when the walker's peaks are high; no per-position tuning.
         max_stride_s : longest step interval whose samples are used for the Weinberg range and
             the mean heading (the first step after a stop uses only this much history).
     Step length (Weinberg)
@@ -114,7 +119,12 @@ class PDRConfig:
             (bounded by ``mdr_max_rate_dps``) so gyro-only coasting continues the drift; coasting
             is bounded by ``mdr_recover_s``.
         gyro_bias_tau_s, gyro_static_rad_s : gyro bias learned while |w - b| < gyro_static_rad_s
-            with this time constant (0 = off; it did not help on the dev logs).
+            (0.1 rad/s: standing or holding the phone still) with this time constant (0 = off). On
+            by default (20 s): the IPIN phones' yaw rate is biased by up to ~0.5 deg/s (route 27:
+            gyro-only heading drifts ~60 deg in 2 min against the magnetometer), and the offset
+            filter can only absorb a bias through its random walk. Chosen by ``python -m
+            src.pdr.crossval`` (grid ``mdr``: 0 or 20 s, chosen in every fold; 5 s and 20 s were
+            both better than off for all three static thresholds 0.05/0.1/0.2 rad/s on all logs).
         mdr_window_s : trailing averaging window of |m| and I (1 s).
         mdr_t_m : band half-width, uT (5 uT ~ 10 % of the Earth field).
         mdr_t_i_deg : band half-width, degrees (10).
@@ -158,6 +168,8 @@ class PDRConfig:
     peak_threshold: float = 10.4
     min_step_interval_s: float = 0.35
     max_stride_s: float = 1.5
+    step_rel_threshold: float = 0.5
+    step_peak_avg_steps: float = 4.0
     # step length
     weinberg_k: float = DEFAULT_WEINBERG_K
     vertical: str = "auto"
@@ -199,7 +211,7 @@ class PDRConfig:
     mdr_kf_qsf_gain: float = 1.0
     mdr_kf_rate_rw_dps: float = 0.0
     # gyro bias while (nearly) static
-    gyro_bias_tau_s: float = 0.0
+    gyro_bias_tau_s: float = 20.0
     gyro_static_rad_s: float = 0.1
     # heading
     heading_mode: str = "auto"
@@ -228,7 +240,7 @@ class PDRConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise ValueError(f"PDRConfig.{name} must be > 0, got {v!r}")
-        for name in ("step_window_s", "peak_threshold", "min_step_interval_s", "max_stride_s", "weinberg_k",
+        for name in ("step_window_s", "peak_threshold", "step_peak_avg_steps", "min_step_interval_s", "max_stride_s", "weinberg_k",
                      "beta", "mdr_window_s", "mdr_t_m", "mdr_t_i_deg", "mdr_ref_window_s", "mag_tau_s"):
             pos(name)
         self.mdr_strategies()
@@ -236,7 +248,8 @@ class PDRConfig:
             pos(name)
         for name in ("mdr_recover_s", "mdr_ref_tau_s", "mdr_rate_tau_s", "mdr_max_rate_dps", "gyro_bias_tau_s",
                      "gyro_static_rad_s", "mdr_kf_drift_dps", "mdr_kf_mag_std_deg", "mdr_kf_deg_per_ut",
-                     "mdr_kf_deg_per_dip_deg", "mdr_kf_gate", "mdr_kf_qsf_gain", "mdr_kf_rate_rw_dps"):
+                     "mdr_kf_deg_per_dip_deg", "mdr_kf_gate", "mdr_kf_qsf_gain", "mdr_kf_rate_rw_dps",
+                     "step_rel_threshold"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
                 raise ValueError(f"PDRConfig.{name} must be >= 0 (0 = off), got {v!r}")

@@ -213,6 +213,8 @@ class PDRCore:
         prm[K.P_KBIAS] = min(1.0, dt / cfg.gyro_bias_tau_s) if cfg.gyro_bias_tau_s else 0.0
         prm[K.P_GSTATIC] = cfg.gyro_static_rad_s
         prm[K.P_W_QSF] = max(1, int(round(cfg.mdr_qsf_window_s * self.fs)))
+        prm[K.P_TREL] = cfg.step_rel_threshold
+        prm[K.P_KPK] = 1.0 / cfg.step_peak_avg_steps
         self.prm = prm
         self.vertical = vert
         q0 = ecompass_quaternion(np.asarray(acc0, float), None if (mag0 is None or not self.has_mag) else mag0)

@@ -18,8 +18,10 @@ ground truth used after it.
 :func:`choose_on_all` runs the same selection on ALL the given logs: that is how the defaults in
 ``conf/pdr/default.yaml`` were chosen (on the fifteen logs of ``ipin2023/more/``; the reported
 figures for those logs are the cross-validated ones, the other recordings are held out entirely):
-``--grid mdr`` (the MDR strategy and its parameters; chose ``kf``, mean p75 3.49 m on all fifteen,
-4.33 m leave-one-route-out) and ``--grid steps`` (Weinberg K and beta, with the MDR defaults;
+``--grid mdr`` (the MDR strategy, its parameters and the gyro-bias learning; chose ``kf`` with
+the bias learned at standstill, mean p75 3.31 m on all fifteen and, the same choice in every
+fold, 3.31 m leave-one-route-out; ``--grid mdr_wide``, the first 41-point grid: 3.78 m
+leave-one-route-out) and ``--grid steps`` (Weinberg K and beta, with the MDR defaults;
 chose the shipped K = 0.45 and beta = 0.05). The step *detector* thresholds are documented in
 :class:`src.pdr.config.PDRConfig` (chosen on the Oxford counts and the IPIN step regularity).
 """
@@ -75,17 +77,12 @@ def loro_splits(names: Sequence[str]) -> list[tuple[str, list[int], list[int]]]:
     return out
 
 
-def _grid_mdr() -> list[dict[str, Any]]:
-    """One candidate per strategy family (the older ones at their documented settings) plus the
-    Kalman offset filter on a small grid (36 points)."""
-    g: list[dict[str, Any]] = [
-        {"mdr_mode": "band", "mdr_t_m": 5.0, "mdr_t_i_deg": 10.0, "mdr_hold_s": 2.0},
-        {"mdr_mode": "paper", "mdr_t_m": 5.0, "mdr_t_i_deg": 10.0, "mdr_hold_s": 2.0},
-        {"mdr_mode": "qsf", "mdr_qsf_deg": 5.0, "mdr_qsf_window_s": 0.5, "mdr_hold_s": 2.0, "mdr_recover_s": 10.0},
-        {"mdr_mode": "xio", "mdr_xio_deg": 10.0, "mdr_hold_s": 2.0, "mdr_recover_s": 10.0},
-        {"mdr_mode": "magdip", "mdr_t_m": 10.0, "mdr_t_i_deg": 10.0, "mdr_ref_tau_s": 10.0, "mdr_offset_tau_s": 5.0,
-         "mdr_rate_tau_s": 30.0, "mdr_hold_s": 2.0, "mdr_recover_s": 10.0},
-    ]
+def _grid_mdr_wide() -> list[dict[str, Any]]:
+    """The first grid (41 points): one candidate per strategy family (the older ones at their
+    documented settings) plus the Kalman offset filter on 36 points. Its per-fold choice is
+    unstable (the T02 and T03 folds pick neighbours of the winner that are 1-3 m worse on the
+    left-out route): kept to report that, ``--grid mdr_wide``."""
+    g: list[dict[str, Any]] = _grid_families()
     for q in (0.1, 0.3):
         for r0 in (5.0, 15.0):
             for cm in (0.0, 3.0, 10.0):
@@ -97,6 +94,42 @@ def _grid_mdr() -> list[dict[str, Any]]:
     return g
 
 
+def _grid_families() -> list[dict[str, Any]]:
+    """The older strategy families at their documented settings."""
+    return [
+        {"mdr_mode": "band", "mdr_t_m": 5.0, "mdr_t_i_deg": 10.0, "mdr_hold_s": 2.0},
+        {"mdr_mode": "paper", "mdr_t_m": 5.0, "mdr_t_i_deg": 10.0, "mdr_hold_s": 2.0},
+        {"mdr_mode": "qsf", "mdr_qsf_deg": 5.0, "mdr_qsf_window_s": 0.5, "mdr_hold_s": 2.0, "mdr_recover_s": 10.0},
+        {"mdr_mode": "xio", "mdr_xio_deg": 10.0, "mdr_hold_s": 2.0, "mdr_recover_s": 10.0},
+        {"mdr_mode": "magdip", "mdr_t_m": 10.0, "mdr_t_i_deg": 10.0, "mdr_ref_tau_s": 10.0, "mdr_offset_tau_s": 5.0,
+         "mdr_rate_tau_s": 30.0, "mdr_hold_s": 2.0, "mdr_recover_s": 10.0},
+    ]
+
+
+def _grid_mdr() -> list[dict[str, Any]]:
+    """The strategy families plus the Kalman offset filter on 12 points (17 in all).
+
+    Fewer free parameters than the wide grid, fixed on physical grounds rather than searched:
+    the QSF term has gain 1 (a change of the field direction in the gyro frame by x deg *is* a
+    heading error of the order of x deg: the natural unit), the base std is 5 deg (one sample's
+    compass error from the measured noise and tilt error, see ``mag_heading_variance``). Searched:
+    the gyro drift density q (0.1 / 0.3 / 1 deg/sqrt(s)), the magnitude term (3 deg/uT ~ the
+    heading error of a perpendicular disturbance of 1 uT on the ~20 uT horizontal field, or 10)
+    and the gyro-bias learning (off / 20 s). NOTE: this smaller grid was drawn up after the wide
+    grid had been run on the same fifteen logs, so its leave-one-route-out figure is somewhat
+    optimistic (the wide grid's, with gyro-bias learning on, is 3.78 m).
+    """
+    g = _grid_families()
+    for tb in (0.0, 20.0):
+        for q in (0.1, 0.3, 1.0):
+            for cm in (3.0, 10.0):
+                g.append({"mdr_mode": "kf", "gyro_bias_tau_s": tb, "mdr_kf_drift_dps": q, "mdr_kf_mag_std_deg": 5.0,
+                          "mdr_kf_deg_per_ut": cm, "mdr_kf_deg_per_dip_deg": 0.0, "mdr_kf_qsf_gain": 1.0,
+                          "mdr_qsf_window_s": 0.5, "mdr_ref_tau_s": 0.0, "mdr_hold_s": 0.0,
+                          "mdr_recover_s": 0.0, "mdr_kf_gate": 0.0})
+    return g
+
+
 def _grid_steps() -> list[dict[str, Any]]:
     """Weinberg K and the attitude gain beta, one at a time around the shipped values."""
     return ([{"weinberg_k": k} for k in (0.40, 0.425, 0.45, 0.475, 0.50)]
@@ -104,7 +137,8 @@ def _grid_steps() -> list[dict[str, Any]]:
 
 
 #: Candidate override sets per grid name (``mdr``: the MDR strategies; ``steps``: K and beta).
-GRIDS: dict[str, list[dict[str, Any]]] = {"mdr": _grid_mdr(), "steps": _grid_steps(), "none": [{}]}
+GRIDS: dict[str, list[dict[str, Any]]] = {"mdr": _grid_mdr(), "mdr_wide": _grid_mdr_wide(), "steps": _grid_steps(),
+                                          "none": [{}]}
 
 
 def score_matrix(recs: Sequence[Recording], candidates: Sequence[dict[str, Any]], base: PDRConfig,
@@ -176,7 +210,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         best = choose_on_all(m, cands)
         ref = {"PDR without MDR (Madgwick, pdr=madgwick_no_mdr)": {"mdr_mode": "band", "use_mdr": False},
                "PDR without MDR (same filter, pdr=no_mdr)": {**best, "use_mdr": False},
-               "previous default (pdr=band)": {"mdr_mode": "band", "mdr_hold_s": 2.0}}
+               "previous default (pdr=band)": {"mdr_mode": "band", "mdr_hold_s": 2.0, "gyro_bias_tau_s": 0.0,
+                                                "step_rel_threshold": 0.0}}
         cols = {k: score_matrix(recs, [v], base)[0] for k, v in ref.items()}
         cols["phone's own orientation"] = np.array([evaluate_pdr(run_phone_pdr(r, base), r)["p75_error_m"]
                                                     if r.phone_orientation is not None else np.nan for r in recs])

@@ -34,7 +34,9 @@ Per sample ``k`` (rate ``fs``, ``dt = 1/fs``):
    maximum ``f[j-1] < f[j] >= f[j+1]`` above ``T_peak`` becomes the *candidate* step; a later
    maximum less than ``T_time`` samples after it replaces it only if higher; the candidate is
    confirmed once ``T_time`` samples have passed without a higher maximum (and a maximum closer
-   than ``T_time`` to the last confirmed step is ignored). Fixed latency: a step is emitted
+   than ``T_time`` to the last confirmed step is ignored). With ``step_rel_threshold`` = rho > 0
+   the threshold is ``max(T_peak, g + rho (hbar - g))`` where ``hbar`` is the running mean
+   (weight 1/``step_peak_avg_steps``) of the confirmed peaks, reset after a pause of two strides. Fixed latency: a step is emitted
    exactly ``h + T_time`` samples after its peak.
 6. On confirmation of step ``j``: over the samples ``(s0, j]`` with
    ``s0 = max(previous step, j - max_stride)``: Weinberg range ``d = max v~ - min v~`` of the
@@ -53,18 +55,19 @@ from src.pdr.madgwick import madgwick_update
 # ---- parameter vector layout (float64) -------------------------------------------------------
 P_DT, P_BETA, P_BETA_INIT, P_NINIT, P_N, P_TPEAK, P_TTIME, P_MAXSTRIDE, P_K, P_USEMDR, P_MODE, P_W, \
     P_MREF, P_IREF, P_TM, P_TI, P_FX, P_FY, P_FZ, P_HASGYR, P_HASMAG, P_VERT, P_HAVG, P_QG, P_QB, P_KMAG, \
-    P_RMAG, P_NOHEAD_VAR, P_HOLD, P_ARCH, P_QSF, P_XIO, P_MAGDIP, P_RECOVER, P_KREF, P_KOFF, P_W_QSF, P_KRATE, P_MAXRATE, P_KBIAS, P_GSTATIC, P_KF, P_KF_Q, P_KF_R0, P_KF_CM, P_KF_CI, P_KF_GATE, P_KF_CQ, P_KF_QR = range(49)
-N_PARAMS = 49
+    P_RMAG, P_NOHEAD_VAR, P_HOLD, P_ARCH, P_QSF, P_XIO, P_MAGDIP, P_RECOVER, P_KREF, P_KOFF, P_W_QSF, P_KRATE, P_MAXRATE, P_KBIAS, P_GSTATIC, P_KF, P_KF_Q, P_KF_R0, P_KF_CM, P_KF_CI, P_KF_GATE, P_KF_CQ, P_KF_QR, P_TREL, P_KPK = range(51)
+N_PARAMS = 51
 
 # ---- float state layout -----------------------------------------------------------------------
 S_Q0, S_Q1, S_Q2, S_Q3, S_PEE, S_PEB, S_PBB, S_SUMA, S_SUMV, S_SUMM, S_SUMI, S_CANDVAL, S_DOFF, S_MREF, \
-    S_IREF, S_DRATE, S_BX, S_BY, S_BZ, S_POFF, S_P12, S_P22 = range(22)
-N_FSTATE = 22
+    S_IREF, S_DRATE, S_BX, S_BY, S_BZ, S_POFF, S_P12, S_P22, S_PKAVG = range(23)
+N_FSTATE = 23
 # ---- int state layout -------------------------------------------------------------------------
 I_K, I_CAND, I_LAST, I_NSTEPS, I_OKRUN, I_BADRUN, I_RS, I_MS, I_ZS = range(9)
 N_ISTATE = 9
 
 RESUM_EVERY = 4096  # running window sums are recomputed from the ring buffers this often
+G_KERNEL = 9.80665  # standard gravity: the baseline of the smoothed |a| for the adaptive peak threshold
 
 
 @nb.njit(cache=True, inline="always")
@@ -164,6 +167,9 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
     kf_cq = prm[P_KF_CQ]
     kf_qr = prm[P_KF_QR]
     gstatic2 = prm[P_GSTATIC] * prm[P_GSTATIC]
+    trel = prm[P_TREL]
+    kpk = prm[P_KPK]
+    max_stride = int(prm[P_MAXSTRIDE])
     WQ = ring_z.shape[0]
     q = st[0:4]
     n_out = 0
@@ -440,11 +446,21 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
             hist_f[j & Hm] = st[S_SUMA] / N
             hist_v[j & Hm] = st[S_SUMV] / N
             jm = j - 1  # can we decide whether j-1 is a local maximum?
+            thr = prm[P_TPEAK]
+            if trel > 0.0:
+                # adaptive threshold: a peak must also rise trel of the way from gravity to the mean
+                # height of the recent steps (secondary heel-strike / push-off peaks do not); the
+                # mean forgets after a pause of two strides (a new, softer walk starts afresh)
+                if si[I_CAND] < 0 and si[I_LAST] >= 0 and jm - si[I_LAST] > 2 * max_stride:
+                    st[S_PKAVG] = prm[P_TPEAK]
+                t2 = G_KERNEL + trel * (st[S_PKAVG] - G_KERNEL)
+                if t2 > thr:
+                    thr = t2
             if jm - 1 >= h:
                 f0 = hist_f[(jm - 1) & Hm]
                 f1 = hist_f[jm & Hm]
                 f2 = hist_f[j & Hm]
-                if f1 > f0 and f1 >= f2 and f1 > prm[P_TPEAK]:
+                if f1 > f0 and f1 >= f2 and f1 > thr:
                     cand = si[I_CAND]
                     last = si[I_LAST]
                     if cand < 0:
@@ -456,12 +472,14 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
                             si[I_CAND] = jm
                             st[S_CANDVAL] = f1
                     else:
+                        st[S_PKAVG] += kpk * (st[S_CANDVAL] - st[S_PKAVG])
                         n_out = _confirm(cand, prm, si, hist_f, hist_v, hist_c, hist_s, hist_p, H, s_idx, s_d, s_len,
                                          s_psi, s_var, n_out)
                         si[I_CAND] = jm
                         st[S_CANDVAL] = f1
             cand = si[I_CAND]
             if cand >= 0 and jm >= cand + T - 1:
+                st[S_PKAVG] += kpk * (st[S_CANDVAL] - st[S_PKAVG])
                 n_out = _confirm(cand, prm, si, hist_f, hist_v, hist_c, hist_s, hist_p, H, s_idx, s_d, s_len, s_psi,
                                  s_var, n_out)
                 si[I_CAND] = -1
@@ -521,6 +539,7 @@ def new_state(prm: np.ndarray, q0: np.ndarray, p0: tuple[float, float, float],
     st[0:4] = q0
     st[S_PEE], st[S_PEB], st[S_PBB] = p0
     st[S_MREF], st[S_IREF] = ref
+    st[S_PKAVG] = prm[P_TPEAK]
     si = np.zeros(N_ISTATE, dtype=np.int64)
     si[I_CAND] = -1
     si[I_LAST] = -1

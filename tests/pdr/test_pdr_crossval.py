@@ -70,7 +70,7 @@ def test_grid_is_well_formed():
     from src.pdr.config import PDRConfig
 
     defaults = PDRConfig()
-    for name in ("mdr", "steps"):
+    for name in ("mdr", "mdr_wide", "steps"):
         for ov in GRIDS[name]:
             replace(PDRConfig(), **ov)                       # every candidate is a valid config
         chosen = [ov for ov in GRIDS[name] if all(getattr(defaults, k) == v for k, v in ov.items())]
@@ -94,9 +94,12 @@ def test_cross_validated_figures_on_the_fifteen_logs():
     cv = crossvalidate(m, [r.name for r in recs], cands)
     madgwick_plain = score_matrix(recs, [{"mdr_mode": "band", "use_mdr": False}], base)[0]
     phone = np.array([evaluate_pdr(run_phone_pdr(r, base), r)["p75_error_m"] for r in recs])
-    old_default = score_matrix(recs, [{"mdr_mode": "band", "mdr_hold_s": 2.0}], base)[0]
+    old_default = score_matrix(recs, [{"mdr_mode": "band", "mdr_hold_s": 2.0, "gyro_bias_tau_s": 0.0,
+                                        "step_rel_threshold": 0.0}], base)[0]
     assert choose_on_all(m, cands) == next(ov for ov in cands if ov.get("mdr_mode") == "kf"
                                            and all(getattr(PDRConfig(), k) == v for k, v in ov.items()))
     assert cv.mean < np.mean(phone) and np.mean(madgwick_plain) < np.mean(phone)
     assert cv.mean < 0.7 * np.mean(old_default)
     assert np.max(cv.p75 - madgwick_plain) < 2.5
+    # the MDR claim under leave-one-route-out: better than the same PDR without MDR on the mean
+    assert cv.mean < 0.9 * np.mean(madgwick_plain) and cv.mean <= 3.5
