@@ -17,7 +17,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from src.fusion.kalman import FusionConfig, fuse, paper_config
+from src.fusion.kalman import FusionConfig, fuse, paper_config, pf_config
 from src.fusion.streaming import StreamingLocalizer
 
 TARGET_S = {"ekf": 0.050, "pf": 1.0}
@@ -64,12 +64,12 @@ def main() -> None:
     pdr, obs = make_walk(args.minutes, args.fixes)
     n = len(pdr.length)
     warm, warm_obs = make_walk(0.5, 3, seed=1)   # imports and caches (scipy's chi-square quantile) outside the timing
-    for cfg in (FusionConfig(), FusionConfig(filter="pf", particles=10), paper_config()):
+    for cfg in (FusionConfig(), pf_config(particles=10), paper_config()):
         fuse(warm, warm_obs, cfg)
     print(f"walk: {args.minutes:g} min, {n} steps, {len(obs)} fixes of 25 candidates (best of {args.repeat})")
     cases = [("ekf (default)", FusionConfig(), "ekf"),
              ("ekf + rts (offline)", FusionConfig(smoother="rts"), None),
-             (f"pf ({args.particles} particles)", FusionConfig(filter="pf", particles=args.particles), "pf"),
+             (f"pf ({args.particles} particles)", pf_config(particles=args.particles), "pf"),
              ("kf + GES (fusion=paper)", paper_config(), None),
              ("kf top1", paper_config(mode="top1"), None),
              ("kf voted", paper_config(mode="voted"), None)]

@@ -25,5 +25,5 @@ smooth_every_step: false
 top_k: 25
 voting: {}             # kwargs of src.retrieval.voting.reference_position (radius, mode) for mode=voted
 particles: 1000        # (pf)
-outlier_prob: 0.2      # (pf) weight of the outlier component of the mixture likelihood
+outlier_prob: 0.1      # (pf) weight of the outlier component of the mixture likelihood
 seed: 0                # (pf)

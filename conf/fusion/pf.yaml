@@ -3,6 +3,8 @@
 defaults:
   - default
   - _self_
+# (src.fusion.kalman.pf_config; heading_rw and outlier_prob chosen on the training routes Trial01-04)
 filter: pf
+heading_rw: 0.05       # wider than the EKF's: keeps the particle cloud diverse
 particles: 1000
-outlier_prob: 0.2
+outlier_prob: 0.1

@@ -40,7 +40,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from src.fusion.kalman import FusionConfig, FusionResult, Observation, fuse, paper_config
+from src.fusion.kalman import PF_OVERRIDES, FusionConfig, FusionResult, Observation, fuse, paper_config
 from src.localization.metrics import percentile, position_errors, summarize
 
 __all__ = ["DEFAULT_METHOD", "SimConfig", "simulate_candidates", "simulate_observations", "trim_pdr", "TrimmedPDR",
@@ -55,9 +55,10 @@ _FUSED = (("PDR-VPR (top1)", {"mode": "top1"}), ("PDR-VPR (voted)", {"mode": "vo
           ("PDR-VPR (GES)", {"mode": "ges"}))
 _FUSED_WHITE = (("PDR-VPR (top1, white model)", {"mode": "top1", "heading_error": "white"}),
                 ("PDR-VPR (GES, white model)", {"mode": "ges", "heading_error": "white"}))
-#: the extended filters (fusion=default / pf) on ``ext_base``: (name, overrides of the extended config)
+#: the extended filters (fusion=default / pf) on ``ext_base``: (name, overrides of the extended config;
+#: the particle filter's row takes conf/fusion/pf.yaml's own heading random walk, PF_OVERRIDES)
 _EXTENDED = ((DEFAULT_METHOD, {"filter": "ekf", "smoother": "none"}),
-             ("PDR-VPR (PF)", {"filter": "pf", "smoother": "none"}),
+             ("PDR-VPR (PF)", {**PF_OVERRIDES, "smoother": "none"}),
              ("PDR-VPR (EKF + RTS, offline)", {"filter": "ekf", "smoother": "rts"}))
 
 

@@ -55,7 +55,7 @@ from filterpy.kalman import KalmanFilter
 from src.fusion.ges import HEADING_ERROR_MODELS, GESThreshold, step_noise
 
 __all__ = ["FusionConfig", "Observation", "FusionResult", "StepOutcome", "FusionFilter", "fuse", "make_filter",
-           "step_process_noise", "voted_position", "paper_config", "MODES", "FILTERS", "RANK_NONE", "RANK_VOTED"]
+           "step_process_noise", "voted_position", "paper_config", "pf_config", "PF_OVERRIDES", "MODES", "FILTERS", "RANK_NONE", "RANK_VOTED"]
 
 MODES = ("ges", "top1", "voted", "none")
 FILTERS = ("ekf", "pf", "kf")   #: extended (default), particle, the paper's position-only Kalman filter
@@ -124,7 +124,7 @@ class FusionConfig:
     scale_rw: float = 0.01
     smoother: str = "none"
     particles: int = 1000
-    outlier_prob: float = 0.2
+    outlier_prob: float = 0.1
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -479,6 +479,16 @@ def paper_config(**overrides: Any) -> FusionConfig:
                 init_std=0.5, smoothing=0.8, gate="paper")
     base.update(overrides)
     return FusionConfig(**base)
+
+
+#: what ``fusion=pf`` (conf/fusion/pf.yaml) changes from the defaults: the particle filter keeps its
+#: diversity through a wider heading random walk (chosen on the training routes Trial01-04 as the rest)
+PF_OVERRIDES: dict[str, Any] = {"filter": "pf", "heading_rw": 0.05}
+
+
+def pf_config(**overrides: Any) -> FusionConfig:
+    """The particle filter's configuration (``fusion=pf``): the defaults plus :data:`PF_OVERRIDES`."""
+    return FusionConfig(**{**PF_OVERRIDES, **overrides})
 
 
 def make_filter(cfg: FusionConfig, start_xy: Sequence[float] | np.ndarray, start_cov: np.ndarray | None = None,

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 
-from src.fusion.kalman import FusionConfig, paper_config
+from src.fusion.kalman import FusionConfig, paper_config, pf_config
 
 REPO = Path(__file__).resolve().parents[2]
 IPIN = REPO / "../shared/data/imu/ipin2023/IPIN2023_T3_TrainingTrial01_repetition01.txt"
@@ -54,7 +54,7 @@ def test_cli_writes_json_and_png(tmp_path, capsys):
 
 @pytest.mark.parametrize("group, expected", [("default", lambda: FusionConfig()),
                                              ("paper", lambda: paper_config()),
-                                             ("pf", lambda: FusionConfig(filter="pf"))])
+                                             ("pf", lambda: pf_config())])
 def test_yaml_defaults_equal_dataclass_defaults(group, expected):
     """conf/fusion/<group>.yaml and the dataclass / paper_config() defaults are the same numbers."""
     from hydra.utils import instantiate
