@@ -76,9 +76,9 @@ def _no_silent_results(cfg: DictConfig, model, source, pca_source) -> list[str]:
                         f"{source.pos_dist_thr:g} m (they count as misses)")
     if pca_source is not None:
         n_fit = min(10_000, pca_source.num_db)
-        used = min(int(cfg.pca_dim), int(model.descriptor_dim()), max(1, n_fit - 1))
+        used = min(int(cfg.pca_dim), int(model.descriptor_dim), max(1, n_fit - 1))
         if used < int(cfg.pca_dim):
-            warnings.append(f"pca_dim={cfg.pca_dim} clipped to {used} (descriptor dim {model.descriptor_dim()}, "
+            warnings.append(f"pca_dim={cfg.pca_dim} clipped to {used} (descriptor dim {model.descriptor_dim}, "
                             f"{n_fit} training database images fit the PCA)")
     for w in warnings:
         print(f"[warn] {w}", file=sys.stderr)

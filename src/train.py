@@ -75,8 +75,8 @@ def build_finetune(cfg: DictConfig, timings: dict[str, float]):
 
 def build_pretrain(cfg: DictConfig, timings: dict[str, float]):
     if cfg.data.get("scenes") is None:
-        raise ValueError(f"data={cfg.data.name} has no scene-classification set; use data=places365 or "
-                         "data=synthetic for task=pretrain")
+        raise DataError(None, f"task=pretrain: data={cfg.data.name} has no scene-classification set; use "
+                              "data=places365 or data=synthetic")
     if cfg.data.get("prepare") is not None:
         with stage("prepare dataset", timings):
             instantiate(cfg.data.prepare)

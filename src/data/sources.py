@@ -12,7 +12,7 @@ Pittsburgh 30k / 250k and the synthetic city (:func:`load_pitts`)::
 Tokyo 24/7 (:func:`load_tokyo247`)::
 
     root/
-      tokyo247.mat                               dbStruct (10 fields); database names end in .jpg
+      datasets/tokyo247.mat                      dbStruct (10 fields); database names end in .jpg
       03814/381418.231_3946450.428/<pano>_012_000.png   ... but the files are .png
       query/247query_v3/00010.jpg                queries (``queries_dir``)
 
@@ -44,7 +44,7 @@ IMAGE_EXTS = (".jpg", ".jpeg", ".png", ".JPG", ".JPEG", ".PNG")
 
 PITTS_LAYOUT = ("root/datasets/<name>.mat (NetVLAD dbStruct), database images root/<dbImageFns>, "
                 "queries root/<queries_dir>/<qImageFns>")
-TOKYO_LAYOUT = ("root/tokyo247.mat (dbStruct), database root/<dbImageFns> (.jpg listed, .png on disk), "
+TOKYO_LAYOUT = ("root/datasets/tokyo247.mat (dbStruct), database root/<dbImageFns> (.jpg listed, .png on disk), "
                 "queries root/<queries_dir>/<qImageFns>")
 TOKYOTM_LAYOUT = "root/tokyoTM_{train,val}.mat (12-field dbStruct), images root/<dbImageFns|qImageFns>"
 UTM_LAYOUT = ("root/images/<split>/database/**/@east@north@...@.jpg and "

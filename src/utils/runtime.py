@@ -30,8 +30,26 @@ def cli_errors(fn: Callable) -> Callable:
                   f"e.g. {key}=/path/to/dataset", file=sys.stderr)
             _drop_empty_run_dir()
             sys.exit(2)
+        except Exception as exc:  # noqa: BLE001 - e.g. Hydra's InstantiationException around a DataError
+            cause = _data_error_in(exc)
+            if cause is None:
+                raise
+            print(f"error: {cause}", file=sys.stderr)
+            _drop_empty_run_dir()
+            sys.exit(2)
 
     return wrapper
+
+
+def _data_error_in(exc: BaseException) -> DataError | None:
+    """The DataError an exception wraps (``raise ... from``), if any."""
+    seen = 0
+    while exc is not None and seen < 10:
+        if isinstance(exc, DataError):
+            return exc
+        exc = exc.__cause__ or exc.__context__
+        seen += 1
+    return None
 
 
 def _drop_empty_run_dir() -> None:
