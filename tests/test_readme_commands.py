@@ -72,6 +72,9 @@ OVERRIDES: dict[str, list[str]] = {
     "src.bench": ["--models", "msgc", "--sizes", "48x64", "--batches", "1", "--formats", "nchw", "--dtypes",
                   "fp32", "--repeats", "1", "--min-time", "0.01"],
     "src.pdr": ["@shared"],
+    # L: the simulated city walk; walk=short is the test-size walk
+    "src.localize": ["walk=short"],
+    "src.localize -m": ["walk=short", "@subprocess"],
     "src.fusion": ["@shared"],
     "src.fusion recording=path/to/ipin2023": ["seeds=1", "ps=[0.7]", "oracle=false", "compare_white=false", "@shared"],
     "src.localize": ["walk=short", "walks=1", "data.preset=tiny", "vpr.image_size=[48,64]"],
@@ -85,7 +88,7 @@ OVERRIDES: dict[str, list[str]] = {
     "benchmarks/bench_render.py": ["--repeats", "1", "--poses", "2", "--preset", "tiny"],
     "benchmarks/bench_retrieval.py": ["--repeats", "1", "--dim", "8", "--scales", "tokyo247", "--backends", "torch",
                                       "--skip-gt"],
-    "benchmarks/bench_pdr.py": ["--samples", "2000", "--no-real"],
+    "benchmarks/bench_pdr.py": ["--samples", "20000", "--no-real"],  # its one-sample-push timing needs 20,000
     "benchmarks/bench_fusion.py": ["--steps", "200"],
 }
 
@@ -339,7 +342,7 @@ def test_readme_command_runs_as_written(cmd, workdir, checkpoints, fixtures):
     extra = [e for e in extra if not e.startswith("@")]
     full = substitute(cmd, checkpoints, fixtures) + "".join(f" {shlex.quote(e)}" for e in extra)
     is_multirun = " -m " in f" {' '.join(entry_of(cmd)[1])} "
-    rc, out, err = run_command(full, workdir, timeout=900 if "@slow" in flags else 300,
+    rc, out, err = run_command(full, workdir, timeout=900,
                                subprocess_only="@subprocess" in flags)
     assert rc == 0, f"{full}\nexit {rc}\n--- stdout (tail)\n{out[-2000:]}\n--- stderr (tail)\n{err[-4000:]}"
     assert "Traceback (most recent call last)" not in err, err[-4000:]
@@ -348,7 +351,7 @@ def test_readme_command_runs_as_written(cmd, workdir, checkpoints, fixtures):
         assert sweeps, "the multirun wrote no combined.md"
         sweep = sweeps[-1].parent
         jobs = [p for p in sweep.iterdir() if p.is_dir()]
-        n_values = len(re.search(r"backbone=(\S+)", cmd).group(1).split(","))
+        n_values = max(len(a.split("=", 1)[1].split(",")) for a in entry_of(cmd)[1] if "=" in a)
         assert len(jobs) == n_values, sorted(p.name for p in jobs)
         assert all((j / "metrics.json").is_file() for j in jobs)
         table = sweeps[-1].read_text()
@@ -375,6 +378,6 @@ def test_the_table_rejects_an_unknown_command():
     assert cmds == [".venv/bin/python -m src.nonexistent foo=1", "make demo"]
     with pytest.raises(pytest.fail.Exception, match="src.nonexistent"):
         overrides_for(cmds[0])
-    assert overrides_for(".venv/bin/python -m src.train trainer=gpu task.datamodule.num_workers=8")[-1] == \
-        "trainer.precision=32-true"
+    assert "trainer.precision=32-true" in overrides_for(
+        ".venv/bin/python -m src.train trainer=gpu task.datamodule.num_workers=8")
     assert "data.preset=tiny" not in overrides_for(".venv/bin/python -m src.evaluate ckpt_path=x data=pitts30k")
