@@ -177,6 +177,11 @@ class FinetuneModule(L.LightningModule):
 
     # ------------------------------------------------------------------ training
     def training_step(self, batch: torch.Tensor, batch_idx: int):
+        pending, self._resume_refresh = getattr(self, "_resume_refresh", None), None
+        if pending is not None and int(pending["epoch"]) == self.current_epoch:
+            # resumed mid-epoch (Lightning does not call on_train_epoch_start then): the cache of the
+            # interrupted run, rebuilt from the weights of its last refresh
+            self._replay_refresh(pending)
         if self._cache is None or self._since_refresh >= self.refresh_every:
             self.refresh_cache()
         if self._refresh_seconds:
