@@ -44,12 +44,13 @@ def _recall_of(row: dict[str, Any]) -> dict[str, float]:
 
 def combined_table(rows: list[dict[str, Any]]) -> str:
     keys = [k for k in RECALL_KEYS if any(k in _recall_of(r) for r in rows)]
-    lines = ["| job | model | data | " + " | ".join(keys) + " |", "|---|---|---|" + "---|" * len(keys)]
+    lines = ["| " + " | ".join(["job", "model", "data", *keys]) + " |", "|" + "---|" * (3 + len(keys))]
     for r in rows:
         rec = _recall_of(r)
         model = r.get("model") or r.get("backbone", "?")
-        lines.append(f"| {r['job']} | {model} | {r.get('data', '?')} | "
-                     + " | ".join(f"{rec[k]:.1f}" if k in rec else "-" for k in keys) + " |")
+        cells = [str(r["job"]), str(model), str(r.get("data", "?")),
+                 *(f"{rec[k]:.1f}" if k in rec else "-" for k in keys)]
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
