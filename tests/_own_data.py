@@ -29,7 +29,7 @@ def write_tiny_checkpoint(path: Path, init_images: Sequence[str], image_size=(48
     model = build_place_model(BACKBONE, AGGREGATOR).eval()
     loader = DataLoader(ImageListDataset(list(init_images), make_transform(image_size)), batch_size=32)
     desc = netvlad_init.sample_local_descriptors(model.backbone, loader, 4000, len(init_images), seed)
-    model.aggregator.init_from_centroids(netvlad_init.kmeans_centroids(desc, 8, seed=seed), desc)
+    model.aggregator.init_from_centroids(netvlad_init.kmeans_centroids(desc, int(model.aggregator.num_clusters), seed=seed), desc)
     ckpt = {"state_dict": {f"model.{k}": v for k, v in model.state_dict().items()},
             "hyper_parameters": {"model_cfg": {"backbone": BACKBONE, "aggregator": AGGREGATOR}}}
     path.parent.mkdir(parents=True, exist_ok=True)
