@@ -261,7 +261,7 @@ def _find_csv(folder: Path) -> Path | None:
 
 
 def load_folder(path: str | Path, csv_path: str | Path | None = None, use_exif: bool = True,
-                what: str = "images") -> ImageFolder:
+                what: str = "images", positions: bool = True) -> ImageFolder:
     """List the images of a folder (or one image file) and read their raw positions.
 
     Parameters
@@ -270,6 +270,7 @@ def load_folder(path: str | Path, csv_path: str | Path | None = None, use_exif: 
     csv_path : positions CSV; default the single ``*.csv`` at the top of the folder (none: no CSV).
     use_exif : read EXIF GPS for images with neither a CSV row nor an ``@UTM`` name.
     what : name used in error messages ("database", "queries").
+    positions : False lists the images only (no CSV, ``@UTM`` or EXIF positions are read).
     """
     from src.data.sources import parse_utm_name
 
@@ -289,6 +290,8 @@ def load_folder(path: str | Path, csv_path: str | Path | None = None, use_exif: 
     n = len(files)
     raw = np.full((n, 2), np.nan)
     kind, source = [""] * n, [""] * n
+    if not positions:
+        return ImageFolder(root, [str(f) for f in files], names, raw, kind, source)
     csv_file = Path(csv_path).expanduser() if csv_path else (_find_csv(root) if p.is_dir() else None)
     unmatched = 0
     if csv_file is not None:

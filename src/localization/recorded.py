@@ -186,7 +186,7 @@ def localize_recorded(recording: str | Path, photos: str | Path, database: str |
         raise DataError(db.root, "no database image has a position (CSV name,east,north | name,lat,lon, "
                                  "@UTM names or EXIF GPS); a walk cannot be placed on it")
     print(db.summary("database"))
-    ph = load_folder(photos, use_exif=False, what="photos")
+    ph = load_folder(photos, what="photos", positions=False)   # a times CSV may sit beside them
     t_photo = photo_times(ph.names, ph.paths, cfg)
     inside = (t_photo >= rec.t[0]) & (t_photo <= rec.t[-1])
     if not inside.any():

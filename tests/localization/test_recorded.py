@@ -247,11 +247,12 @@ def test_photo_times_from_csv_or_exif(tmp_path):
     np.testing.assert_allclose(photo_times(ph.names, ph.paths, cfg), [4.5, 59.5])
     with pytest.raises(DataError, match="recording_start"):
         photo_times(ph.names, ph.paths, RecordedConfig())
-    (tmp_path / "t.csv").write_text("name,t\n0.jpg,12.25\n1.jpg,13\n")
-    np.testing.assert_allclose(photo_times(ph.names, ph.paths, RecordedConfig(photo_times=str(tmp_path / "t.csv"),
+    (d / "t.csv").write_text("name,t\n0.jpg,12.25\n1.jpg,13\n")         # beside the photos: not positions
+    ph = load_folder(d, what="photos", positions=False)
+    np.testing.assert_allclose(photo_times(ph.names, ph.paths, RecordedConfig(photo_times=str(d / "t.csv"),
                                                                                clock_offset_s=1.0)), [13.25, 14.0])
-    (tmp_path / "t.csv").write_text("name,t\n0.jpg,12.25\n")
+    (d / "t.csv").write_text("name,t\n0.jpg,12.25\n")
     with pytest.raises(DataError, match=r"t\.csv: photo '1\.jpg' has no row"):
-        photo_times(ph.names, ph.paths, RecordedConfig(photo_times=str(tmp_path / "t.csv")))
+        photo_times(ph.names, ph.paths, RecordedConfig(photo_times=str(d / "t.csv")))
     with pytest.raises(DataError, match="recorded.bogus is not a setting"):
         RecordedConfig.from_cfg({"bogus": 1})
