@@ -5,7 +5,9 @@ _target_: src.pdr.config.PDRConfig
 # `python -m src.pdr.crossval --grid steps` on ipin2023/more/; MDR -- `--grid mdr` (below).
 # Reported, never used to choose anything: aymdi-loop, xio, ILC 2.0 (the oxford counts chose the step
 # threshold); ipin2023/more/ heading figures are leave-one-route-out.
-# step detection: sliding mean of |a| (window N), peaks > T_peak at least T_time apart
+# step detection: sliding mean of |a| (window N), peaks > T_peak at least T_time apart and above
+# g + rho (mean recent peak - g), rho = step_rel_threshold = 0.5 (the midpoint; 0.3 / 0.7 checked on
+# aymdi + Oxford counts: 0.7 under-counts the Oxford front pocket by 2.8 %; ILC never used)
 step_window_s: 0.15
 peak_threshold: 10.4        # m/s^2
 min_step_interval_s: 0.35
@@ -24,7 +26,7 @@ forward_axis: [0.0, 1.0, 0.0]
 # magnetic disturbance rejection. The MDR defaults below are the choice of the leave-one-ROUTE-out
 # procedure (python -m src.pdr.crossval: grid GRIDS["mdr"], lowest mean p75 at the POSI points) run
 # on all fifteen IPIN 2023 logs of ../shared/data/imu/ipin2023/more/ (absolute heading, declination
-# +3.5 deg). Reported figures for those logs are the cross-validated ones; aymdi-loop, oxford, xio
+# +3.5 deg; every fold chose these: mean p75 3.33 m LORO). Reported figures for those logs are the cross-validated ones; aymdi-loop, oxford, xio
 # and ILC were never used to choose the MDR. Presets: pdr=band (previous default), pdr=paper, pdr=no_mdr,
 # pdr=madgwick_no_mdr.
 use_mdr: true

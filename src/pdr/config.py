@@ -14,7 +14,8 @@ __all__ = ["PDRConfig", "DEFAULT_WEINBERG_K", "MDRReference"]
 #: point, 101.6 m; see benchmarks/bench_pdr.py and the tests). It is NOT fitted to the aymdi-loop walk,
 #: which is used as the held-out check. Literature values for this form are 0.41-0.55. It is also
 #: the choice of ``python -m src.pdr.crossval --grid steps`` on the fifteen logs of ipin2023/more/
-#: (K in 0.40-0.50; mean p75 3.49 m at 0.45, 3.54 m at 0.475, 3.91 m at 0.425).
+#: (K in 0.40-0.50; mean p75 3.49 m at 0.45, 3.54 m at 0.475, 3.91 m at 0.425 -- figures of the
+#: run before gyro-bias learning and the adaptive step threshold were added).
 DEFAULT_WEINBERG_K = 0.45
 
 #: Tests of the magnetic-offset heading filter, combinable in ``mdr_mode`` (e.g. ``"qsf+magdip"``).
@@ -74,7 +75,8 @@ class PDRConfig:
     Orientation (Madgwick MARG)
         beta : gain after start-up, rad/s. 0.05 = Madgwick's rule beta = sqrt(3/4) w_err with a
             gyro error of ~3.3 deg/s (phone gyros); also the choice of ``python -m src.pdr.crossval
-            --grid steps`` on ipin2023/more/ among 0.02 / 0.05 / 0.1 (mean p75 5.25 / 3.49 / 3.67 m).
+            --grid steps`` on ipin2023/more/ among 0.02 / 0.05 / 0.1 (mean p75 5.25 / 3.49 / 3.67 m,
+            before gyro-bias learning).
         beta_init, init_s : gain 1.0 for the first 1 s (fast convergence from the e-compass start).
         forward_axis : device axis that points in the walking direction (Android y = top edge,
             phone held in front); its horizontal projection defines the heading.
@@ -83,7 +85,8 @@ class PDRConfig:
         (:mod:`src.pdr.crossval`, grid ``GRIDS["mdr"]``, lowest mean p75 at the POSI points) run on
         all fifteen IPIN 2023 logs of ``ipin2023/more/`` (absolute heading, declination +3.5 deg):
         ``kf`` with drift 0.3 deg/sqrt(s), 5 deg base, 10 deg/uT, 1 deg per deg of QSF change over
-        0.5 s. The figures reported for those logs are the cross-validated ones (each route scored
+        0.5 s, gyro bias learned (20 s); every leave-one-route-out fold chose the same (mean p75
+        3.33 m against 3.79 m for ``pdr=madgwick_no_mdr``). The figures reported for those logs are the cross-validated ones (each route scored
         with the choice made on the other seven); aymdi-loop, oxford, xio, ILC and IPIN trial 01
         repetition 01 (same route as a dev log: not independent) never took part in the choice.
         use_mdr : False = ablation (alpha always 1; in ``kf`` mode the magnetometer variance stays

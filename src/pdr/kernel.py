@@ -36,7 +36,8 @@ Per sample ``k`` (rate ``fs``, ``dt = 1/fs``):
    confirmed once ``T_time`` samples have passed without a higher maximum (and a maximum closer
    than ``T_time`` to the last confirmed step is ignored). With ``step_rel_threshold`` = rho > 0
    the threshold is ``max(T_peak, g + rho (hbar - g))`` where ``hbar`` is the running mean
-   (weight 1/``step_peak_avg_steps``) of the confirmed peaks, reset after a pause of two strides. Fixed latency: a step is emitted
+   (weight 1/``step_peak_avg_steps``) of the confirmed peaks, started by the first confirmed peak
+   (until then ``T_peak`` alone) and restarted after a pause of two strides. Fixed latency: a step is emitted
    exactly ``h + T_time`` samples after its peak.
 6. On confirmation of step ``j``: over the samples ``(s0, j]`` with
    ``s0 = max(previous step, j - max_stride)``: Weinberg range ``d = max v~ - min v~`` of the
@@ -78,6 +79,15 @@ def _wrap(a):  # pragma: no cover - numba
     while a <= -math.pi:
         a += 2.0 * math.pi
     return a
+
+
+@nb.njit(cache=True, inline="always")
+def _peak_mean(st, kpk):  # pragma: no cover - numba
+    """Running mean of the confirmed peak heights (a negative value = none yet: start with this one)."""
+    if st[S_PKAVG] < 0.0:
+        st[S_PKAVG] = st[S_CANDVAL]
+    else:
+        st[S_PKAVG] += kpk * (st[S_CANDVAL] - st[S_PKAVG])
 
 
 @nb.njit(cache=True)
@@ -452,10 +462,11 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
                 # height of the recent steps (secondary heel-strike / push-off peaks do not); the
                 # mean forgets after a pause of two strides (a new, softer walk starts afresh)
                 if si[I_CAND] < 0 and si[I_LAST] >= 0 and jm - si[I_LAST] > 2 * max_stride:
-                    st[S_PKAVG] = prm[P_TPEAK]
-                t2 = G_KERNEL + trel * (st[S_PKAVG] - G_KERNEL)
-                if t2 > thr:
-                    thr = t2
+                    st[S_PKAVG] = -1.0  # no recent steps: the next confirmed peak starts the mean
+                if st[S_PKAVG] > 0.0:
+                    t2 = G_KERNEL + trel * (st[S_PKAVG] - G_KERNEL)
+                    if t2 > thr:
+                        thr = t2
             if jm - 1 >= h:
                 f0 = hist_f[(jm - 1) & Hm]
                 f1 = hist_f[jm & Hm]
@@ -472,14 +483,14 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
                             si[I_CAND] = jm
                             st[S_CANDVAL] = f1
                     else:
-                        st[S_PKAVG] += kpk * (st[S_CANDVAL] - st[S_PKAVG])
+                        _peak_mean(st, kpk)
                         n_out = _confirm(cand, prm, si, hist_f, hist_v, hist_c, hist_s, hist_p, H, s_idx, s_d, s_len,
                                          s_psi, s_var, n_out)
                         si[I_CAND] = jm
                         st[S_CANDVAL] = f1
             cand = si[I_CAND]
             if cand >= 0 and jm >= cand + T - 1:
-                st[S_PKAVG] += kpk * (st[S_CANDVAL] - st[S_PKAVG])
+                _peak_mean(st, kpk)
                 n_out = _confirm(cand, prm, si, hist_f, hist_v, hist_c, hist_s, hist_p, H, s_idx, s_d, s_len, s_psi,
                                  s_var, n_out)
                 si[I_CAND] = -1
@@ -539,7 +550,7 @@ def new_state(prm: np.ndarray, q0: np.ndarray, p0: tuple[float, float, float],
     st[0:4] = q0
     st[S_PEE], st[S_PEB], st[S_PBB] = p0
     st[S_MREF], st[S_IREF] = ref
-    st[S_PKAVG] = prm[P_TPEAK]
+    st[S_PKAVG] = -1.0
     si = np.zeros(N_ISTATE, dtype=np.int64)
     si[I_CAND] = -1
     si[I_LAST] = -1

@@ -42,7 +42,7 @@ def test_aymdi_loop_steps_distance_closure():
     ev = evaluate_pdr(res, rec)
     assert abs(ev["step_count_error"]) <= 2, ev
     assert abs(ev["distance_error_pct"]) <= 8.0, ev
-    assert ev["loop_closure_pct"] <= 5.0, ev
+    assert ev["loop_closure_pct"] <= 3.0, ev
 
 
 def test_oxford_step_counts_same_parameters():
@@ -51,7 +51,7 @@ def test_oxford_step_counts_same_parameters():
     for pattern in ("user1_hand_*.csv", "user1_frontpocket_*.csv"):
         rec = load_recording(next(d.glob(pattern)))
         ev = evaluate_pdr(run_pdr(rec, cfg), rec)
-        assert abs(ev["step_count_error_pct"]) <= 3.0, (pattern, ev)
+        assert abs(ev["step_count_error_pct"]) <= 1.0, (pattern, ev)
 
 
 def test_default_weinberg_k_comes_from_the_ipin_walk(ipin):

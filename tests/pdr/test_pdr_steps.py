@@ -85,3 +85,35 @@ def test_accelerometer_only_recording_counts_steps():
     res = run_pdr(acc_only, PDRConfig())
     assert res.n_steps == 12 and res.meta["vertical"] == "magnitude"
     assert np.all(res.heading_var == pytest.approx(np.pi ** 2))
+
+
+def _bumps(t: np.ndarray, centres: np.ndarray, amp: float, width: float = 0.04) -> np.ndarray:
+    return amp * np.exp(-0.5 * ((t[:, None] - centres) / width) ** 2).sum(axis=1)
+
+
+def test_adaptive_threshold_drops_secondary_peaks_outside_t_time():
+    # a slow walk (one step per 0.8 s) whose push-off bump comes 0.4 s after the heel strike: farther
+    # apart than T_time, above the fixed threshold, but below the midpoint to the walker's peaks
+    fs = 100.0
+    t = np.arange(1201) / fs
+    centres = np.arange(0.5, 11.6, 0.8)
+    a_v = _bumps(t, centres, 3.0) + _bumps(t, centres + 0.4, 1.2)
+    rec = Recording(t=t, fs=fs, acc=np.column_stack([0 * t, 0 * t, 9.80665 + a_v]))
+    fixed = run_pdr(rec, PDRConfig(heading_mode="initial", step_rel_threshold=0.0))
+    adaptive = run_pdr(rec, PDRConfig(heading_mode="initial", step_rel_threshold=0.5))
+    assert fixed.n_steps == 2 * len(centres)
+    # the first step cannot be judged against earlier ones: its secondary peak may count
+    assert len(centres) <= adaptive.n_steps <= len(centres) + 1
+    assert np.allclose(adaptive.step_t[-10:], centres[-10:], atol=0.011)
+
+
+def test_adaptive_threshold_forgets_after_a_pause():
+    # hard steps, a 5-s stop, then soft steps (peaks 1.0 above g): the soft walk is counted in full
+    fs = 100.0
+    t = np.arange(2001) / fs
+    hard = np.arange(0.5, 6.0, 0.6)
+    soft = np.arange(11.0, 19.6, 0.6)
+    a_v = _bumps(t, hard, 3.5) + _bumps(t, soft, 1.3)
+    rec = Recording(t=t, fs=fs, acc=np.column_stack([0 * t, 0 * t, 9.80665 + a_v]))
+    res = run_pdr(rec, PDRConfig(heading_mode="initial", step_rel_threshold=0.5))
+    assert res.n_steps == len(hard) + len(soft)
