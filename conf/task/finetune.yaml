@@ -35,7 +35,7 @@ module:
   loader_threads: 2
   recall_ns: [1, 5, 10, 20, 25]
   log_images: true
-  channels_last: false
+  channels_last: true           # images and weights in channels_last (benchmarks/bench_train.py: 1.1-2.3x per step on CPU)
   bn_mode: recalibrate         # BatchNorm on running statistics, re-estimated at each cache refresh (or: train)
   bn_images: 256
   bn_query_frac: 0.5            # share of training queries among the recalibration images (rest: database)
