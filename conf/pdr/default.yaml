@@ -6,13 +6,14 @@ _target_: src.pdr.config.PDRConfig
 # Reported, never used to choose anything: aymdi-loop, xio, ILC 2.0 (the oxford counts chose the step
 # threshold); ipin2023/more/ heading figures are leave-one-route-out.
 # step detection: sliding mean of |a| (window N), peaks > T_peak at least T_time apart and above
-# g + rho (mean recent peak - g), rho = step_rel_threshold = 0.5 (the midpoint; 0.3 / 0.7 checked on
-# aymdi + Oxford counts: 0.7 under-counts the Oxford front pocket by 2.8 %; ILC never used)
+# g + rho (mean recent peak - g), rho = step_rel_threshold = 0.4: the largest of 0.3/0.4/0.5/0.7 that
+# keeps the simulated city walks' step counts (gait amplitude varies step to step; 0.5 drops 4 % on
+# seed 3) and the aymdi/Oxford counts (0.7: Oxford front pocket -3 %); the ILC files never chose it
 step_window_s: 0.15
 peak_threshold: 10.4        # m/s^2
 min_step_interval_s: 0.35
 max_stride_s: 1.5
-step_rel_threshold: 0.5     # adaptive peak threshold rho (0 = off): the midpoint between gravity and the recent peaks
+step_rel_threshold: 0.4     # adaptive peak threshold rho (0 = off)
 step_peak_avg_steps: 4.0
 # Weinberg step length L = K (a_max - a_min)^(1/4); K calibrated on the IPIN 2023 walk
 weinberg_k: 0.45

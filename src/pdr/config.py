@@ -171,7 +171,7 @@ class PDRConfig:
     peak_threshold: float = 10.4
     min_step_interval_s: float = 0.35
     max_stride_s: float = 1.5
-    step_rel_threshold: float = 0.5
+    step_rel_threshold: float = 0.4
     step_peak_avg_steps: float = 4.0
     # step length
     weinberg_k: float = DEFAULT_WEINBERG_K

@@ -530,6 +530,13 @@ def integrate_steps(length, psi_raw, offset, x0, y0, psi_out, xy_out):  # pragma
         xy_out[i + 1, 1] = y
 
 
+@nb.njit(cache=True)
+def offset_wrapped(psi_raw, offset, out):  # pragma: no cover - numba
+    """``out = wrap(psi_raw + offset)`` to (-pi, pi] (per-sample headings; no trig)."""
+    for i in range(psi_raw.shape[0]):
+        out[i] = _wrap(psi_raw[i] + offset)
+
+
 def history_size(n_window: int, t_time: int, max_stride: int) -> int:
     """Ring-buffer length able to hold a whole step segment plus the detector latency."""
     need = max_stride + t_time + n_window + 8

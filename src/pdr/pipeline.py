@@ -16,7 +16,7 @@ import numpy as np
 from src.imu.recording import Recording
 from src.pdr.config import MDRReference, PDRConfig
 from src.pdr.core import PDRCore, StepArrays, learn_mdr_reference
-from src.pdr.kernel import integrate_steps
+from src.pdr.kernel import integrate_steps, offset_wrapped
 from src.utils.errors import DataError
 
 __all__ = ["PDRResult", "PDRConfig", "MDRReference", "run_pdr", "assemble_result", "resolve_heading_mode", "heading_offset", "start_of"]
@@ -242,8 +242,8 @@ def assemble_result(t: np.ndarray, out: dict[str, np.ndarray], steps: StepArrays
     psi = np.empty_like(psi_raw)
     xy = np.empty((length.shape[0] + 1, 2))
     integrate_steps(length, psi_raw, offset, float(xy0[0]), float(xy0[1]), psi, xy)
-    hs = out["psi_raw"] + offset
-    hs = np.arctan2(np.sin(hs), np.cos(hs))
+    hs = np.empty_like(out["psi_raw"])
+    offset_wrapped(out["psi_raw"], float(offset), hs)
     return PDRResult(
         step_t=step_t, step_idx=idx, length=length, heading=psi, xy=xy, heading_var=steps.var[keep],
         alpha=out["alpha"], t_samples=np.asarray(t, dtype=np.float64), heading_samples=hs,
