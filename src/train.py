@@ -128,6 +128,25 @@ def test_untrained(cfg: DictConfig) -> dict[str, float]:
     return {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("test/") and v.numel() == 1}
 
 
+def _resume_into_checkpoint_folder(cfg: DictConfig) -> None:
+    """Resuming from ``<run>/checkpoints/last.ckpt`` keeps writing checkpoints there.
+
+    Lightning's ModelCheckpoint restores its best-so-far only when its folder is unchanged; in a
+    new folder the resumed run would forget the best epoch of the interrupted one (and test
+    another checkpoint than an uninterrupted run would).
+    """
+    ckpt = cfg.get("ckpt_path")
+    cbs = cfg.get("callbacks") or {}
+    if not ckpt or Path(str(ckpt)).parent.name != "checkpoints":
+        return
+    folder = str(Path(str(ckpt)).resolve().parent)
+    with open_dict(cfg):
+        for name in ("model_checkpoint", "last_checkpoint"):
+            if cbs.get(name) is not None and "dirpath" in cbs[name]:
+                cfg.callbacks[name].dirpath = folder
+    print(f"[resume] from {ckpt}; checkpoints continue in {folder}")
+
+
 def _cpu_sync_batchnorm_off(cfg: DictConfig) -> None:
     """SyncBatchNorm needs CUDA modules: on CPU (``trainer=ddp`` without GPUs) use plain BatchNorm."""
     tr = cfg.trainer
@@ -174,6 +193,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         raise ValueError(f"unknown task.name '{task}' (finetune | pretrain)")
 
     _cpu_sync_batchnorm_off(cfg)
+    _resume_into_checkpoint_folder(cfg)
     loggers = [instantiate(lg) for lg in (cfg.get("logger") or {}).values() if lg is not None]
     callbacks = [instantiate(cb) for cb in (cfg.get("callbacks") or {}).values() if cb is not None]
     trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
