@@ -29,7 +29,7 @@ def rows(sweep_dir: Path) -> list[dict[str, Any]]:
             d = json.loads(f.read_text())
         except json.JSONDecodeError:
             continue
-        d["job"] = f.relative_to(sweep_dir).parts[0].split("_")[0]
+        d["job"] = f.relative_to(sweep_dir).parts[0]
         out.append(d)
     return out
 
