@@ -73,12 +73,10 @@ OVERRIDES: dict[str, list[str]] = {
                   "fp32", "--repeats", "1", "--min-time", "0.01"],
     "src.pdr": ["@shared"],
     # L: the simulated city walk; walk=short is the test-size walk
-    "src.localize": ["walk=short"],
-    "src.localize -m": ["walk=short", "@subprocess"],
     "src.fusion": ["@shared"],
     "src.fusion recording=path/to/ipin2023": ["seeds=1", "ps=[0.7]", "oracle=false", "compare_white=false", "@shared"],
-    "src.localize": ["walk=short", "walks=1", "data.preset=tiny", "vpr.image_size=[48,64]"],
-    "src.localize -m": ["walk=short", "walks=1", "data.preset=tiny", "vpr.image_size=[48,64]", "@subprocess"],
+    "src.localize": ["walk=short", "walks=1", "data.preset=tiny"],
+    "src.localize -m": ["walk=short", "walks=1", "data.preset=tiny", "@subprocess"],
     # all knobs of the tiny preset: the small preset's code path on a city the size of `tiny`
     "src.data.synthetic": ["grid_rows=1", "train_cols=2", "val_cols=1", "test_cols=1", "block_min=40.0",
                            "block_max=50.0", "image_width=64", "image_height=48", "db_spacing=20.0",
@@ -353,7 +351,7 @@ def test_readme_command_runs_as_written(cmd, workdir, checkpoints, fixtures):
         jobs = [p for p in sweep.iterdir() if p.is_dir()]
         n_values = max(len(a.split("=", 1)[1].split(",")) for a in entry_of(cmd)[1] if "=" in a)
         assert len(jobs) == n_values, sorted(p.name for p in jobs)
-        assert all((j / "metrics.json").is_file() for j in jobs)
+        assert all((j / "metrics.json").is_file() or (j / "localize.json").is_file() for j in jobs)
         table = sweeps[-1].read_text()
         assert all(j.name in table for j in jobs)
 
