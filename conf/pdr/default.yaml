@@ -27,7 +27,7 @@ forward_axis: [0.0, 1.0, 0.0]
 # magnetic disturbance rejection. The MDR defaults below are the choice of the leave-one-ROUTE-out
 # procedure (python -m src.pdr.crossval: grid GRIDS["mdr"], lowest mean p75 at the POSI points) run
 # on all fifteen IPIN 2023 logs of ../shared/data/imu/ipin2023/more/ (absolute heading, declination
-# +3.5 deg; every fold chose these: mean p75 3.33 m LORO). Reported figures for those logs are the cross-validated ones; aymdi-loop, oxford, xio
+# +3.5 deg; every fold chose these: mean p75 3.32 m LORO). Reported figures for those logs are the cross-validated ones; aymdi-loop, oxford, xio
 # and ILC were never used to choose the MDR. Presets: pdr=band (previous default), pdr=paper, pdr=no_mdr,
 # pdr=madgwick_no_mdr.
 use_mdr: true

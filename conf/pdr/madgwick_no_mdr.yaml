@@ -1,5 +1,5 @@
 # PDR without MDR on the Madgwick MARG filter (magnetometer always used, beta = 0.05): the
-# "PDR without MDR" of the issue-10 comparison (mean p75 3.77 m on ipin2023/more/, gyro bias learned
+# "PDR without MDR" of the issue-10 comparison (mean p75 3.83 m on ipin2023/more/, gyro bias learned
 # as in the default).
 defaults:
   - default

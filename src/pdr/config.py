@@ -86,7 +86,7 @@ class PDRConfig:
         all fifteen IPIN 2023 logs of ``ipin2023/more/`` (absolute heading, declination +3.5 deg):
         ``kf`` with drift 0.3 deg/sqrt(s), 5 deg base, 10 deg/uT, 1 deg per deg of QSF change over
         0.5 s, gyro bias learned (20 s); every leave-one-route-out fold chose the same (mean p75
-        3.33 m against 3.77 m for ``pdr=madgwick_no_mdr``). The figures reported for those logs are the cross-validated ones (each route scored
+        3.32 m against 3.83 m for ``pdr=madgwick_no_mdr``). The figures reported for those logs are the cross-validated ones (each route scored
         with the choice made on the other seven); aymdi-loop, oxford, xio, ILC and IPIN trial 01
         repetition 01 (same route as a dev log: not independent) never took part in the choice.
         use_mdr : False = ablation (alpha always 1; in ``kf`` mode the magnetometer variance stays

@@ -19,8 +19,8 @@ ground truth used after it.
 ``conf/pdr/default.yaml`` were chosen (on the fifteen logs of ``ipin2023/more/``; the reported
 figures for those logs are the cross-validated ones, the other recordings are held out entirely):
 ``--grid mdr`` (the MDR strategy, its parameters and the gyro-bias learning; chose ``kf`` with
-the bias learned at standstill, mean p75 3.33 m on all fifteen and, the same choice in every
-fold, 3.33 m leave-one-route-out; ``--grid mdr_wide``, the first 41-point grid: 3.78 m
+the bias learned at standstill, mean p75 3.32 m on all fifteen and, the same choice in every
+fold, 3.32 m leave-one-route-out; ``--grid mdr_wide``, the first 41-point grid: 3.79 m
 leave-one-route-out) and ``--grid steps`` (Weinberg K and beta, with the MDR defaults;
 chose the shipped K = 0.45 and beta = 0.05). The step *detector* thresholds are documented in
 :class:`src.pdr.config.PDRConfig` (chosen on the Oxford counts and the IPIN step regularity).
@@ -117,7 +117,7 @@ def _grid_mdr() -> list[dict[str, Any]]:
     heading error of a perpendicular disturbance of 1 uT on the ~20 uT horizontal field, or 10)
     and the gyro-bias learning (off / 20 s). NOTE: this smaller grid was drawn up after the wide
     grid had been run on the same fifteen logs, so its leave-one-route-out figure is somewhat
-    optimistic (the wide grid's, with gyro-bias learning on, is 3.78 m).
+    optimistic (the wide grid's, with gyro-bias learning on, is 3.79 m).
     """
     g = _grid_families()
     for tb in (0.0, 20.0):
