@@ -13,6 +13,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 import torch
 
 from tests.conftest import REPO
@@ -21,7 +22,8 @@ ARGS = ["data.preset=tiny", "task.image_size=[48,64]", "task.netvlad_init.num_de
         "task.netvlad_init.num_images=40", "task.netvlad_init.cache=false", "task.module.bn_images=16",
         "task.module.refresh_every=8", "task.datamodule.eval_batch_size=64", "trainer.max_epochs=2",
         "callbacks.rich_progress_bar=null", "callbacks.model_summary=null", "callbacks.early_stopping=null",
-        "callbacks.last_checkpoint.every_n_train_steps=2", "logger=csv", "task.module.log_images=false"]
+        "callbacks.last_checkpoint.every_n_train_steps=2", "logger=csv", "task.module.log_images=false",
+        "trainer.log_every_n_steps=1", "+logger.csv.flush_logs_every_n_steps=1"]
 
 
 def _train(root: Path, city: Path, *extra: str) -> subprocess.CompletedProcess:
@@ -37,6 +39,7 @@ def _last(root: Path) -> Path:
     return max(root.glob("logs/train/runs/*/checkpoints/last.ckpt"), key=lambda p: p.stat().st_mtime)
 
 
+@pytest.mark.slow  # four training processes: 7 min 52 s on the shared 2-core machine (> 60 s)
 def test_sigkill_resume_sigkill_resume_equals_uninterrupted(tmp_path, tiny_city):
     ref = _train(tmp_path / "ref", tiny_city)
     assert ref.returncode == 0, ref.stderr[-3000:]
@@ -57,6 +60,7 @@ def test_sigkill_resume_sigkill_resume_equals_uninterrupted(tmp_path, tiny_city)
     third = _train(runs, tiny_city, f"ckpt_path={ckpt}")
     assert third.returncode == 0, third.stderr[-3000:]
 
+    assert _last(runs).parent == ckpt.parent  # the resumed runs keep writing into the first run's folder
     a = torch.load(_last(tmp_path / "ref"), map_location="cpu", weights_only=True)
     b = torch.load(_last(runs), map_location="cpu", weights_only=True)
     assert a["global_step"] == b["global_step"] == 10
@@ -66,6 +70,23 @@ def test_sigkill_resume_sigkill_resume_equals_uninterrupted(tmp_path, tiny_city)
     ma = json.loads(next((tmp_path / "ref").glob("logs/train/runs/*/metrics.json")).read_text())["metrics"]
     mb = json.loads(max(runs.glob("logs/train/runs/*/metrics.json"), key=lambda p: p.stat().st_mtime)
                     .read_text())["metrics"]
-    keys = [k for k in ma if k.startswith(("val/", "test/")) or k == "train/loss_epoch"]
-    assert any(k.startswith("test/R@") for k in keys) and "train/loss_epoch" in keys
+    keys = [k for k in ma if k.startswith(("val/", "test/"))]
+    assert any(k.startswith("test/R@") for k in keys) and any(k.startswith("val/R@") for k in keys)
     assert {k: mb.get(k) for k in keys} == {k: ma[k] for k in keys}
+    # every training step's loss, across the three interrupted processes (a re-run step counts once,
+    # from its last run); Lightning's epoch means are not checkpointed, so train/loss_epoch of an
+    # epoch that was resumed covers only its steps after the resume and is not compared
+    assert _step_losses(tmp_path / "ref") == _step_losses(runs)
+    assert len(_step_losses(runs)) == 10
+
+
+def _step_losses(root: Path) -> dict[int, float]:
+    out: dict[int, float] = {}
+    for f in sorted(root.glob("logs/train/runs/*/csv/metrics.csv"), key=lambda p: p.stat().st_mtime):
+        rows = f.read_text().splitlines()
+        head = rows[0].split(",")
+        for r in rows[1:]:
+            v = dict(zip(head, r.split(",")))
+            if v.get("train/loss_step"):
+                out[int(v["step"])] = float(v["train/loss_step"])
+    return out
