@@ -137,7 +137,7 @@ def checkpoint_info(path: str | Path, key: str = "ckpt_path") -> dict[str, Any]:
 
     p = Path(path)
     if not p.is_file():
-        raise DataError(p, f"{key}: checkpoint not found")
+        raise DataError(p, f"checkpoint not found ({key})")
     try:
         ckpt = torch.load(p, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - garbage, truncated, or pickled objects we do not load
