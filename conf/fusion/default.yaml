@@ -14,6 +14,18 @@ heading_std0: 0.2      # start std of the heading offset (rad); null = the PDR's
 heading_rw: 0.03       # heading-offset random walk (rad per sqrt(m) walked)
 scale_std0: 0.05       # start std of the step-length scale
 scale_rw: 0.01         # step-length scale random walk (per sqrt(m))
+# Robust acceptance against real retrievals (wrong candidates that agree on a confusable place). Chosen on
+# simulated city walks seeds 10-12 with the MSGC checkpoint /tmp/L_msgc_ep1.ckpt (R@1 ~27 %) and the oracle /
+# simulated lists (reported on seeds 0-2, README end-to-end); see src.fusion.ekf.
+select: likelihood     # among the gated clusters: rank weight x innovation likelihood | rank (the paper's: best-ranked in the gate)
+max_gate_m: 15.0       # an accepted cluster lies within 15 m + gate_growth x (m walked since the last fix) of the prediction
+gate_growth: 0.05      # ... the PDR's error growth (5 % of the distance walked; MDR-PDR p75 ~ 2 % of 1.5 km)
+min_support: 0.35      # a cluster needs >= 35 % of the list's rank weight (rank 1 alone is 26 %: rank 1 + 2 agreeing)
+heading_max: 0.35      # |heading offset| <= 0.35 rad (20 deg) after any update
+scale_max: 0.15        # |step scale - 1| <= 0.15 after any update
+confirm_above_m: 0.0   # two-fix consistency always on: unconfirmed fixes update the position only
+confirm_support: 0.2   # a confirmed cluster needs only 20 % of the list's rank weight (two beacons agreeing is the evidence)
+confirm_tol_m: 5.0     # a fix is confirmed when its offset from a gated cluster of the previous beacon matches the PDR displacement within 5 m
 smoother: none         # none (causal) | rts (offline Rauch-Tung-Striebel, batch fuse() only)
 heading_error: bias    # (kf) bias | white, see fusion=paper
 gamma: 2.5             # half the spacing of adjacent beacons (gate=paper / kf); IPIN POSI points: 2.50 m

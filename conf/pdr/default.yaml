@@ -77,4 +77,9 @@ acc_noise: 0.3
 mag_heading_floor_deg: 5.0
 mag_tau_s: 1.0
 align_heading_std_deg: 3.0
+# added in quadrature to every step's yaw std (the heading_var that GES and the EKF read): the filter's own
+# variance claims ~0.6 deg (median) while the MDR-PDR step heading is off by 4.7-5.2 deg rms (5.2 / 4.8 / 5.2)
+# against the truth on simulated city walks seeds 10-12 (python -m src.localize walk.seed=10; seeds 0-2 are
+# the reported ones): sqrt(5.0^2 + 0.6^2) ~ 5 deg
+heading_std_floor_deg: 5.0
 start: auto                 # auto | recording | gt

@@ -36,7 +36,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
 
-from src.fusion.gating import chi2_gate, cluster_candidates, select_cluster
+from src.fusion.gating import Cluster, chi2_gate, cluster_candidates, select_cluster
 from src.fusion.ges import step_noise
 
 __all__ = ["ExtendedFusionFilter", "rts_smooth", "H_POS"]
@@ -82,6 +82,8 @@ class ExtendedFusionFilter:
         self.ekf = ekf
         self._gate = chi2_gate(cfg.gate_prob) if cfg.gate == "chi2" else None
         self._prev_hv: float | None = None
+        self._pending: tuple[np.ndarray, np.ndarray] | None = None  # fixes held back for two-fix confirmation
+        self._walked = 0.0  # metres walked since the last accepted fix (for max_gate_m + gate_growth)
         self.num_steps = 0
         self.record = record
         self.history: dict[str, list[np.ndarray]] = {"x": [ekf.x.copy()], "P": [ekf.P.copy()], "F": [], "Q": []}
@@ -144,10 +146,61 @@ class ExtendedFusionFilter:
             j, _ = select_cluster(cl, x, P_pos, None)
             return (cl.z[j], cl.R[j]), int(ok[cl.best_rank[j]])
         cl = cluster_candidates(c, cfg.cluster_radius, cfg.obs_std)
-        j, _ = select_cluster(cl, x, P_pos, self._gate)
+        ok = np.ones(len(cl), dtype=bool)
+        if cfg.max_gate_m is not None:
+            ok &= np.linalg.norm(cl.z - x, axis=1) < cfg.max_gate_m + cfg.gate_growth * self._walked
+        support = cl.weight >= cfg.min_support * cl.weight.sum()
+        if cfg.confirm_above_m is not None and threshold > cfg.confirm_above_m:
+            idx = np.flatnonzero(ok & (cl.weight >= cfg.confirm_support * cl.weight.sum()))
+            sub = Cluster(cl.z[idx], cl.R[idx], cl.weight[idx], cl.best_rank[idx], cl.size[idx])
+            return self._confirm(sub, x, P_pos, support[idx])
+        ok &= support
+        idx = np.flatnonzero(ok)
+        if not len(idx):
+            return None, -1
+        if getattr(cfg, "select", "likelihood") == "rank":  # the paper's rule: the best-ranked cluster in the gate
+            S = P_pos[None] + cl.R[idx]
+            nu = cl.z[idx] - x
+            d2 = np.einsum("ki,kij,kj->k", nu, np.linalg.inv(S), nu)
+            idx = idx[d2 < self._gate][:1] if self._gate is not None else idx[:1]
+            if not len(idx):
+                return None, -1
+        sub = Cluster(cl.z[idx], cl.R[idx], cl.weight[idx], cl.best_rank[idx], cl.size[idx])
+        self._pending = (sub.z.copy(), x.copy())
+        j, _ = select_cluster(sub, x, P_pos, self._gate)
         if j is None:
             return None, -1
-        return (cl.z[j], cl.R[j]), int(cl.best_rank[j])
+        return (sub.z[j], sub.R[j]), int(sub.best_rank[j])
+
+    def _confirm(self, cl: Cluster, x: np.ndarray, P_pos: np.ndarray, support: np.ndarray) -> tuple[Any, int]:
+        """Two-fix consistency: the best gated cluster is *confirmed* when its offset from one of the
+        gated clusters of the previous beacon matches the PDR displacement since then (within
+        ``confirm_tol_m``). Confirmed fixes update the whole state; unconfirmed ones only the position
+        (the heading offset and scale are held, Schmidt "consider" update), so a lone wrong fix can
+        shift the track but cannot turn it. ``support``: which clusters carry ``min_support`` of the
+        list's rank weight; a confirmed cluster needs none (two beacons agreeing is the evidence), an
+        unconfirmed one does."""
+        cfg = self.cfg
+        if not len(cl):  # nothing in the gate: the list carries no information, the held fixes stay
+            return None, -1
+        pend, self._pending = self._pending, (cl.z.copy(), x.copy())
+        if pend is not None:
+            z1, x1 = pend
+            mis = np.linalg.norm((cl.z[:, None, :] - z1[None]) - (x - x1), axis=2).min(axis=1)
+            good = np.flatnonzero(mis < cfg.confirm_tol_m)
+            if len(good):
+                sub = Cluster(cl.z[good], cl.R[good], cl.weight[good], cl.best_rank[good], cl.size[good])
+                k, _ = select_cluster(sub, x, P_pos, self._gate)
+                if k is not None:
+                    return (sub.z[k], sub.R[k], True), int(sub.best_rank[k])
+        idx = np.flatnonzero(support)
+        if not len(idx):
+            return None, -1
+        sub = Cluster(cl.z[idx], cl.R[idx], cl.weight[idx], cl.best_rank[idx], cl.size[idx])
+        j, _ = select_cluster(sub, x, P_pos, self._gate)
+        if j is None:
+            return None, -1
+        return (sub.z[j], sub.R[j], False), int(sub.best_rank[j])
 
     def _predict(self, L: np.ndarray, psi: np.ndarray, hv: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -199,6 +252,7 @@ class ExtendedFusionFilter:
         A = A0 + np.cumsum(term, axis=0)
         A = 0.5 * (A + A.transpose(0, 2, 1))
         ekf.x[:2, 0] = pos[-1]
+        self._walked += float(sl.sum())
         P_new = np.empty((4, 4))
         P_new[:2, :2], P_new[:2, 2:], P_new[2:, :2], P_new[2:, 2:] = A[-1], B_incl[-1], B_incl[-1].T, D_incl[-1]
         ekf.P = P_new
@@ -219,6 +273,27 @@ class ExtendedFusionFilter:
             h["P"].extend(Pm)
         return pos, A, self._thresholds(A)
 
+    def _position_update(self, z: np.ndarray, R: np.ndarray) -> None:
+        """Update the position only (Kalman gain rows of heading offset and scale set to zero; Joseph
+        form keeps the covariance consistent with that sub-optimal gain)."""
+        ekf = self.ekf
+        P = ekf.P
+        S = P[:2, :2] + R
+        K = np.zeros((4, 2))
+        K[:2] = P[:2, :2] @ np.linalg.inv(S)
+        ekf.x = ekf.x + K @ (z - ekf.x[:2])
+        IKH = np.eye(4) - K @ H_POS
+        P = IKH @ P @ IKH.T + K @ R @ K.T
+        ekf.P = 0.5 * (P + P.T)
+
+    def _bound_parameters(self) -> None:
+        """Clip the heading offset and step scale to ``heading_max`` / ``scale_max`` after an update."""
+        cfg, x = self.cfg, self.ekf.x
+        if cfg.heading_max is not None:
+            x[2, 0] = float(np.clip(x[2, 0], -cfg.heading_max, cfg.heading_max))
+        if cfg.scale_max is not None:
+            x[3, 0] = float(np.clip(x[3, 0], 1.0 - cfg.scale_max, 1.0 + cfg.scale_max))
+
     def _update(self, lists: Iterable[np.ndarray], threshold: float, where: str) -> tuple[bool, list[int]]:
         from src.fusion.kalman import _check_candidates
 
@@ -229,8 +304,14 @@ class ExtendedFusionFilter:
             ranks.append(rank)
             if sel is None:
                 continue
-            z, R = sel
-            ekf.update(np.asarray(z, dtype=np.float64).reshape(2, 1), _hj, _hx, R=R)
+            z, R = sel[0], sel[1]
+            z = np.asarray(z, dtype=np.float64).reshape(2, 1)
+            if len(sel) > 2 and not sel[2]:
+                self._position_update(z, np.asarray(R, dtype=np.float64))
+            else:
+                ekf.update(z, _hj, _hx, R=R)
+            self._bound_parameters()
+            self._walked = 0.0
             accepted = True
         return accepted, ranks
 

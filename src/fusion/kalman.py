@@ -97,6 +97,21 @@ class FusionConfig:
     heading_rw : (ekf / pf) heading-offset random walk (rad per sqrt(metre walked)).
     scale_std0, scale_rw : (ekf / pf) start std of the step-length scale and its random walk (per
         sqrt(metre)).
+    max_gate_m : (ekf) upper bound (m) on the innovation of an accepted cluster, whatever the
+        covariance says (the paper's GES idea on top of the chi-square test), plus ``gate_growth``
+        times the distance walked since the last accepted fix (the PDR's error growth); None = no bound.
+    select : (ekf, gate chi2) "likelihood": among the gated clusters the one with the largest rank
+        weight x innovation likelihood; "rank": the best-ranked gated cluster (the paper's GES rule).
+    min_support : (ekf) a cluster is accepted only if its rank weight is at least this share of the
+        whole list's weight (a lone low-ranked candidate near the prediction is no evidence).
+    heading_max, scale_max : (ekf) bounds on ``|delta|`` (rad) and ``|s - 1|`` after an update (what
+        the PDR error model allows; one wrong fix cannot swing them further); None = unbounded.
+    confirm_above_m : (ekf) when the gate radius exceeds this (m), a fix is held back until the next
+        beacon confirms it: a cluster whose offset from the held fix agrees with the PDR displacement
+        in between within ``confirm_tol_m``; only then the filter updates (with the new fix). None = off.
+    confirm_tol_m : (ekf) tolerance of that two-fix consistency test (m).
+    confirm_support : (ekf) the rank-weight share a *confirmed* cluster needs (``min_support`` is
+        for unconfirmed ones).
     smoother : (ekf) "none" (causal) or "rts" (offline Rauch-Tung-Striebel over the whole walk; batch
         :func:`fuse` only, the streaming localiser stays causal).
     particles : (pf) number of particles.
@@ -122,6 +137,15 @@ class FusionConfig:
     heading_rw: float = 0.03
     scale_std0: float = 0.05
     scale_rw: float = 0.01
+    max_gate_m: float | None = 15.0
+    select: str = "likelihood"
+    gate_growth: float = 0.05
+    min_support: float = 0.35
+    heading_max: float | None = 0.35
+    scale_max: float | None = 0.15
+    confirm_above_m: float | None = 0.0
+    confirm_tol_m: float = 5.0
+    confirm_support: float = 0.2
     smoother: str = "none"
     particles: int = 1000
     outlier_prob: float = 0.1
@@ -147,7 +171,16 @@ class FusionConfig:
         self.particles = int(self.particles)
         if self.heading_std0 is not None and not (self.heading_std0 >= 0 and math.isfinite(self.heading_std0)):
             raise ValueError(f"FusionConfig.heading_std0 must be finite and >= 0 (or null), got {self.heading_std0!r}")
-        for name in ("cluster_radius", "heading_rw", "scale_std0", "scale_rw"):
+        for name in ("max_gate_m", "heading_max", "scale_max", "confirm_above_m"):
+            v = getattr(self, name)
+            if v is not None and not (v >= 0 and math.isfinite(v)):
+                raise ValueError(f"FusionConfig.{name} must be finite and >= 0 (or null), got {v!r}")
+        if self.select not in ("likelihood", "rank"):
+            raise ValueError(f"FusionConfig.select must be 'likelihood' or 'rank', got {self.select!r}")
+        for name in ("min_support", "confirm_support"):
+            if not 0.0 <= getattr(self, name) < 1.0:
+                raise ValueError(f"FusionConfig.{name} must be in [0, 1), got {getattr(self, name)!r}")
+        for name in ("cluster_radius", "heading_rw", "scale_std0", "scale_rw", "confirm_tol_m", "gate_growth"):
             if not (getattr(self, name) >= 0 and math.isfinite(getattr(self, name))):
                 raise ValueError(f"FusionConfig.{name} must be finite and >= 0, got {getattr(self, name)!r}")
         if self.mode not in MODES:

@@ -160,6 +160,10 @@ class PDRConfig:
             R_mag = (mag_noise / B_h)^2 + (tan(I) acc_noise / g)^2 + floor^2.
         mag_tau_s : time constant with which the filter pulls yaw to the magnetometer.
         align_heading_std_deg : initial yaw std in the aligned heading modes.
+        heading_std_floor_deg : added in quadrature to every step's reported yaw std
+            (``heading_var += radians(floor)^2``): the error the filter model does not see (gait
+            sway in the step heading, residual field disturbances); 0 = off. conf/pdr/default.yaml
+            sets it from the heading error measured on data not used for reporting.
     Start
         start : ``"auto"`` -- at the first ground-truth point (time and position) when the
             recording has ``gt_points``, else at the first sample at (0, 0); ``"recording"``;
@@ -230,6 +234,7 @@ class PDRConfig:
     mag_heading_floor_deg: float = 5.0
     mag_tau_s: float = 1.0
     align_heading_std_deg: float = 3.0
+    heading_std_floor_deg: float = 0.0
     # start
     start: str = "auto"
 
@@ -252,7 +257,7 @@ class PDRConfig:
         for name in ("mdr_recover_s", "mdr_ref_tau_s", "mdr_rate_tau_s", "mdr_max_rate_dps", "gyro_bias_tau_s",
                      "gyro_static_rad_s", "mdr_kf_drift_dps", "mdr_kf_mag_std_deg", "mdr_kf_deg_per_ut",
                      "mdr_kf_deg_per_dip_deg", "mdr_kf_gate", "mdr_kf_qsf_gain", "mdr_kf_rate_rw_dps",
-                     "step_rel_threshold"):
+                     "step_rel_threshold", "heading_std_floor_deg"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
                 raise ValueError(f"PDRConfig.{name} must be >= 0 (0 = off), got {v!r}")
