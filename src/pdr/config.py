@@ -161,7 +161,7 @@ class PDRConfig:
         mag_tau_s : time constant with which the filter pulls yaw to the magnetometer.
         align_heading_std_deg : initial yaw std in the aligned heading modes.
         heading_std_floor_deg : added in quadrature to every step's reported yaw std
-            (``heading_var += radians(floor)^2``): the error the filter model does not see (gait
+            (``heading_var = min(var + radians(floor)^2, pi^2)``): the error the filter model does not see (gait
             sway in the step heading, residual field disturbances); 0 = off. conf/pdr/default.yaml
             sets it from the heading error measured on data not used for reporting.
     Start
@@ -234,7 +234,7 @@ class PDRConfig:
     mag_heading_floor_deg: float = 5.0
     mag_tau_s: float = 1.0
     align_heading_std_deg: float = 3.0
-    heading_std_floor_deg: float = 0.0
+    heading_std_floor_deg: float = 5.0  # conf/pdr/default.yaml: calibrated on simulated walk seeds 10-12
     # start
     start: str = "auto"
 

@@ -202,7 +202,7 @@ class StreamingPDR:
             return []
         idx, st = s.idx[keep], st[keep]
         length, psi_raw = s.length[keep], s.psi_raw[keep]
-        var = s.var[keep] + math.radians(self.cfg.heading_std_floor_deg) ** 2  # as run_pdr
+        var = np.minimum(s.var[keep] + math.radians(self.cfg.heading_std_floor_deg) ** 2, math.pi ** 2)  # as run_pdr
         if self._offset is None:  # initial mode: fix the rotation at the first step
             target = 0.0 if self.cfg.initial_heading is None else float(self.cfg.initial_heading)
             self._offset = target - float(psi_raw[0])

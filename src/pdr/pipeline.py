@@ -245,7 +245,7 @@ def assemble_result(t: np.ndarray, out: dict[str, np.ndarray], steps: StepArrays
     hs = np.empty_like(out["psi_raw"])
     offset_wrapped(out["psi_raw"], float(offset), hs)
     return PDRResult(
-        step_t=step_t, step_idx=idx, length=length, heading=psi, xy=xy, heading_var=steps.var[keep] + math.radians(cfg.heading_std_floor_deg) ** 2,
+        step_t=step_t, step_idx=idx, length=length, heading=psi, xy=xy, heading_var=np.minimum(steps.var[keep] + math.radians(cfg.heading_std_floor_deg) ** 2, math.pi ** 2),
         alpha=out["alpha"], t_samples=np.asarray(t, dtype=np.float64), heading_samples=hs,
         step_length_var=(cfg.step_length_rel_std * length) ** 2, disturbed=out["disturbed"] > 0.5,
         heading_var_samples=out["var"], quaternions=out["q"], mdr_m=out["mdr_m"], mdr_i=out["mdr_i"],

@@ -109,8 +109,8 @@ def test_heading_variance_grows_while_rejected_and_is_bounded_otherwise():
     assert np.all(v[clean] < 1.05 * r_mag) and np.all(v[clean] > 0.95 * r_mag)
     # after the magnetometer is back, the variance relaxes towards R_mag again
     assert v[-1] < v[rej[-1]] and v[-1] == pytest.approx(r_mag, rel=0.05)
-    # per-step variances are the per-sample model at the step peaks
-    assert np.allclose(res.heading_var, v[res.step_idx])
+    # per-step variances are the per-sample model at the step peaks (+ the calibrated floor, in quadrature)
+    assert np.allclose(res.heading_var, v[res.step_idx] + np.radians(res.config.heading_std_floor_deg) ** 2)
 
 
 def test_given_reference_and_config_validation():
@@ -174,7 +174,7 @@ def test_kf_heading_variance_grows_while_coasting_and_relaxes_after():
     assert grow == pytest.approx(expect, rel=0.15)          # (minus the tiny updates at weight < 1e-2)
     assert v[dur][-1] > 5 * v_clean
     assert v[t > T1 + 5.0].max() < 2 * v_clean               # magnetometer back: bounded again
-    assert np.allclose(res.heading_var, v[res.step_idx])     # per-step = per-sample at the peaks
+    assert np.allclose(res.heading_var, v[res.step_idx] + np.radians(res.config.heading_std_floor_deg) ** 2)  # + floor
 
 
 def test_kf_quaternions_carry_the_magnetic_offset():
