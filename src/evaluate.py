@@ -18,7 +18,7 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from src.data.images import skipped_report
+from src.data.images import reset_skipped, skipped_report
 from src.utils.errors import DataError
 from src.utils.io import atomic_write_text
 from src.utils.runtime import cli_errors, require_values, stage
@@ -91,6 +91,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
 
     require_values(cfg)
     out_path = validate_eval(cfg)
+    reset_skipped()  # the report covers this evaluation only (not earlier work in the process)
     timings: dict[str, float] = {}
     ckpt = Path(str(cfg.ckpt_path))
     with stage("load model", timings):
