@@ -36,6 +36,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
 
+from src.fusion.block import BlockRunFilter
 from src.fusion.gating import Cluster, chi2_gate, cluster_candidates, select_cluster
 from src.fusion.ges import step_noise
 
@@ -52,7 +53,7 @@ def _hx(x: np.ndarray) -> np.ndarray:
     return x[:2]
 
 
-class ExtendedFusionFilter:
+class ExtendedFusionFilter(BlockRunFilter):
     """Step-by-step extended filter; same interface as :class:`src.fusion.kalman.FusionFilter`.
 
     Parameters
@@ -362,17 +363,6 @@ class ExtendedFusionFilter:
             i0 = k + 1
         self.num_steps += m
         return out
-
-    def step(self, length: float, heading: float, heading_var: float,
-             candidate_lists: Iterable[np.ndarray] = ()):
-        """Fuse one PDR step and the candidate lists observed on it (returns a ``StepOutcome``)."""
-        from src.fusion.kalman import StepOutcome
-
-        lists = list(candidate_lists)
-        r = self.run(np.array([length], dtype=np.float64), np.array([heading], dtype=np.float64),
-                     np.array([heading_var], dtype=np.float64), {0: lists} if lists else {})
-        return StepOutcome(r["xy"][0].copy(), r["cov"][0].copy(), float(r["thresholds"][0]), bool(r["accepted"][0]),
-                           r["ranks"].get(0, []))
 
 
 def rts_smooth(history: dict[str, list[np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:

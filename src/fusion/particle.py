@@ -27,12 +27,13 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 from filterpy.monte_carlo import systematic_resample
 
+from src.fusion.block import BlockRunFilter
 from src.fusion.gating import rank_weights
 
 __all__ = ["ParticleFusionFilter"]
 
 
-class ParticleFusionFilter:
+class ParticleFusionFilter(BlockRunFilter):
     """Step-by-step particle filter; same interface as :class:`src.fusion.kalman.FusionFilter`.
 
     Parameters
@@ -193,17 +194,6 @@ class ParticleFusionFilter:
             i0 = k + 1
         self.num_steps += m
         return out
-
-    def step(self, length: float, heading: float, heading_var: float,
-             candidate_lists: Iterable[np.ndarray] = ()):
-        """Fuse one PDR step and the candidate lists observed on it (returns a ``StepOutcome``)."""
-        from src.fusion.kalman import StepOutcome
-
-        lists = list(candidate_lists)
-        r = self.run(np.array([length], dtype=np.float64), np.array([heading], dtype=np.float64),
-                     np.array([heading_var], dtype=np.float64), {0: lists} if lists else {})
-        return StepOutcome(r["xy"][0].copy(), r["cov"][0].copy(), float("nan"), bool(r["accepted"][0]),
-                           r["ranks"].get(0, []))
 
     def _resample(self) -> None:
         outer = np.random.get_state()

@@ -24,6 +24,19 @@ def _figure():
     return plt
 
 
+def finish_plan_view(fig, ax, path: str | Path, title: str, legend_fontsize: int = 7, grid: bool = True) -> Path:
+    """Label a plan view (east/north in metres), add title and legend, and write it atomically."""
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    if grid:
+        ax.grid(alpha=0.3)
+    ax.set_title(title)
+    ax.legend(fontsize=legend_fontsize, loc="best")
+    fig.tight_layout()
+    atomic_write_with(path, lambda tmp: fig.savefig(tmp, dpi=120))
+    return Path(path)
+
+
 def plot_error_cdf(errors_by_method: Mapping[str, np.ndarray], path: str | Path, title: str = "Error CDF",
                    mark_percentile: float | None = 75.0) -> Path:
     """Write a step plot of the empirical error CDF of each method (PNG or any matplotlib format).
@@ -88,13 +101,7 @@ def plot_trajectories(trajectories: Mapping[str, np.ndarray], path: str | Path, 
             ax.scatter(o[:, 0], o[:, 1], marker="s", facecolors="none", edgecolors="r", s=60, zorder=6,
                        label="visual observation")
         ax.set_aspect("equal", adjustable="datalim")
-        ax.set_xlabel("east (m)")
-        ax.set_ylabel("north (m)")
-        ax.grid(alpha=0.3)
-        ax.set_title(title)
-        ax.legend(fontsize=8)
-        fig.tight_layout()
-        atomic_write_with(path, lambda tmp: fig.savefig(tmp, dpi=120))
+        finish_plan_view(fig, ax, path, title, legend_fontsize=8)
     finally:
         plt.close(fig)
     return Path(path)
@@ -133,12 +140,7 @@ def plot_city_walk(city, walk, trajectories: Mapping[str, np.ndarray], recognise
         ax.set_xlim(lo[0], hi[0])
         ax.set_ylim(lo[1], hi[1])
         ax.set_aspect("equal")
-        ax.set_xlabel("east (m)")
-        ax.set_ylabel("north (m)")
-        ax.set_title(title)
-        ax.legend(fontsize=7, loc="best")
-        fig.tight_layout()
-        atomic_write_with(path, lambda tmp: fig.savefig(tmp, dpi=120))
+        finish_plan_view(fig, ax, path, title, grid=False)
     finally:
         plt.close(fig)
     return Path(path)

@@ -346,13 +346,9 @@ def _table(report: Mapping[str, Any], scored: bool) -> str:
 
 def _plot(path: Path, traj: Mapping[str, Mapping[str, np.ndarray]], db_xy: np.ndarray, fixes: np.ndarray,
           truth_xy: np.ndarray | None, start_xy: np.ndarray, title: str) -> Path:
-    import matplotlib
+    from src.localization.plots import _figure, finish_plan_view
 
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    from src.utils.io import atomic_write_with
-
+    plt = _figure()
     fig, ax = plt.subplots(figsize=(6.4, 6.4))
     try:
         ax.scatter(db_xy[:, 0], db_xy[:, 1], s=6, c="0.75", label="database images", zorder=1)
@@ -365,13 +361,7 @@ def _plot(path: Path, traj: Mapping[str, Mapping[str, np.ndarray]], db_xy: np.nd
                        label="photo top-1")
         ax.scatter([start_xy[0]], [start_xy[1]], marker="*", s=120, c="k", zorder=5, label="start")
         ax.set_aspect("equal", adjustable="datalim")
-        ax.set_xlabel("east (m)")
-        ax.set_ylabel("north (m)")
-        ax.grid(alpha=0.3)
-        ax.set_title(title)
-        ax.legend(fontsize=7, loc="best")
-        fig.tight_layout()
-        atomic_write_with(path, lambda tmp: fig.savefig(tmp, dpi=120))
+        finish_plan_view(fig, ax, path, title)
     finally:
         plt.close(fig)
     return Path(path)
