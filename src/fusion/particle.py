@@ -165,17 +165,9 @@ class ParticleFusionFilter(BlockRunFilter):
 
         Segments between observations are propagated as blocks of at most ``chunk`` steps.
         """
-        L = np.asarray(length, dtype=np.float64).ravel()
-        psi = np.asarray(heading, dtype=np.float64).ravel()
-        hv = np.asarray(heading_var, dtype=np.float64).ravel()
+        L, psi, hv = self._block_inputs(length, heading, heading_var)
         m = len(L)
-        bad = ~(np.isfinite(L) & np.isfinite(psi) & np.isfinite(hv)) | (L < 0) | (hv < 0)
-        if bad.any():
-            i = int(np.argmax(bad))
-            raise ValueError(f"ParticleFusionFilter.step {self.num_steps + i}: bad step (length={L[i]!r}, "
-                             f"heading={psi[i]!r}, heading_var={hv[i]!r})")
-        out = {"xy": np.empty((m, 2)), "cov": np.empty((m, 2, 2)), "state": np.empty((m, 4)),
-               "accepted": np.zeros(m, dtype=bool), "thresholds": np.full(m, np.nan), "ranks": {}}
+        out = self._block_output(m)
         ends = sorted(k for k in lists_by_step if 0 <= k < m and len(lists_by_step[k]))
         if m and (not ends or ends[-1] != m - 1):
             ends.append(m - 1)
