@@ -5,9 +5,10 @@ Generates the `small` synthetic city (cached after the first run), initialises M
 protocol, reports Recall@N of the trained model side by side, the time of each stage and where
 the TensorBoard logs are. Any ``python -m src.train`` override works here too.
 
-The last stage is the product's chain end to end (``python -m src.localize``): a ~1.5 km walk
+The last stage is the product's chain end to end (``python -m src.localize``): three ~1.5 km walks
 through the city's test district with the trained MSGC-NetVLAD in the loop (PDR, MDR-PDR,
-PDR-VPR without / with GES); ``+localize_stage=false`` skips it.
+PDR-VPR without / with GES; mean ± std over walk seeds 0-2, ``+localize_walks=N`` for another
+count); ``+localize_stage=false`` skips it.
 """
 from __future__ import annotations
 
@@ -55,7 +56,7 @@ def main(cfg: DictConfig) -> None:
 
 
 def localize_stage(cfg: DictConfig, ckpt: str, overrides: tuple[str, ...] = ()) -> dict:
-    """End-to-end localisation with the trained checkpoint on one default test-district walk."""
+    """End-to-end localisation with the trained checkpoint on ``localize_walks`` (3) default test-district walks."""
     from pathlib import Path
 
     from hydra import compose
@@ -64,11 +65,13 @@ def localize_stage(cfg: DictConfig, ckpt: str, overrides: tuple[str, ...] = ()) 
 
     t0 = time.perf_counter()
     out = Path(str(cfg.paths.output_dir)) / "localize"
-    lcfg = compose(config_name="localize", overrides=[f"ckpt_path={ckpt}", f"data.root={cfg.data.root}", "walks=1",
+    lcfg = compose(config_name="localize", overrides=[f"ckpt_path={ckpt}", f"data.root={cfg.data.root}",
+                                                      f"walks={int(cfg.get('localize_walks', 3))}",
                                                       f"output={out}", f"paths.root_dir={cfg.paths.root_dir}",
                                                       *overrides])
     rep = run_walks(lcfg)
-    print(f"[stage] localize (end to end, {rep['per_seed'][0]['distance_m']:.0f} m walk) done in "
+    metres = "/".join(f"{s['distance_m']:.0f}" for s in rep["per_seed"])
+    print(f"[stage] localize (end to end, {len(rep['per_seed'])} walk(s) of {metres} m) done in "
           f"{time.perf_counter() - t0:.1f} s", flush=True)
     return rep
 

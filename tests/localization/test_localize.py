@@ -123,11 +123,12 @@ def test_demo_ends_with_the_localize_stage(tmp_path, tiny_city, tiny_ckpt, capsy
 
     from src.demo import localize_stage
 
-    cfg = compose_cfg("demo", [f"data.root={tiny_city}"], tmp_path)
+    cfg = compose_cfg("demo", [f"data.root={tiny_city}", "+localize_walks=2"], tmp_path)
     with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
-        rep = localize_stage(cfg, str(tiny_ckpt), ("walk=short", "vpr.image_size=[48,64]"))
+        rep = localize_stage(cfg, str(tiny_ckpt), ("walk=short", "walk.length_m=120", "vpr.image_size=[48,64]"))
     printed = capsys.readouterr().out
-    assert "| PDR-VPR (GES) |" in printed and "[stage] localize (end to end" in printed
+    assert "| PDR-VPR (GES) |" in printed and "[stage] localize (end to end, 2 walk(s)" in printed
+    assert len(rep["per_seed"]) == 2
     assert (tmp_path / "out" / "localize" / "localize.json").is_file()
     assert rep["ckpt_path"] == str(tiny_ckpt)
 
