@@ -70,7 +70,7 @@ class PeakRSS:
 
 
 def bench_ground_truth() -> None:
-    from src.retrieval.ground_truth import positives_within
+    from src.data.ground_truth import positives_within
 
     print("== ground truth (scipy cKDTree) on the real geometry ==")
     for name in ("pitts30k_test", "tokyo247"):

@@ -142,7 +142,7 @@ def _log_tensorboard(logdir: Path, source, out: dict, predictions) -> None:
         import numpy as np
         from torch.utils.tensorboard import SummaryWriter
 
-        from src.retrieval.ground_truth import positives_within
+        from src.data.ground_truth import positives_within
         from src.retrieval.visualize import recall_curve_figure, topk_grid
 
         writer = SummaryWriter(str(logdir))

@@ -18,7 +18,7 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 from src.data.images import ImageListDataset, check_on_error, collate_skip_none, make_transform
 from src.data.sources import PlaceSource
 from src.data.triplets import TripletMiner
-from src.retrieval.ground_truth import positives_within
+from src.data.ground_truth import positives_within
 
 
 class _IndexDataset(Dataset):

@@ -12,7 +12,7 @@ Positions of an image, in this order of preference:
 
 Images without any position are kept (retrievable, never scored). Inside, positions are metres
 in a local east/north frame: metric positions are used as given; latitude/longitude are mapped
-with :func:`src.imu.geo.wgs84_to_en` around one origin shared by the database and the queries
+with :func:`src.utils.geo.wgs84_to_en` around one origin shared by the database and the queries
 (the database's first geotagged image unless given). A folder that mixes metric and
 latitude/longitude positions, or a query folder in another kind of frame than its database, is an
 error (one line naming the folder).
@@ -339,10 +339,10 @@ def to_local(database: ImageFolder, queries: ImageFolder | None = None,
     """Fill ``xy`` (local east/north metres) of the database and the queries in one frame.
 
     Metric positions are kept as they are; latitude/longitude go through
-    :func:`src.imu.geo.wgs84_to_en` around ``origin_wgs84`` (default: the database's first
+    :func:`src.utils.geo.wgs84_to_en` around ``origin_wgs84`` (default: the database's first
     geotagged image, else the queries' first). Returns the origin used (None for metric frames).
     """
-    from src.imu.geo import wgs84_to_en
+    from src.utils.geo import wgs84_to_en
 
     folders = [f for f in (database, queries) if f is not None]
     kinds = [next((k for k in f.kind if k), "") for f in folders]

@@ -37,7 +37,7 @@ from typing import Sequence
 import numpy as np
 
 from src.data.dbstruct import DbStruct, load_dbstruct
-from src.retrieval import tokyo as _tokyo
+from src.data import tokyo as _tokyo
 from src.utils.errors import DataError
 
 IMAGE_EXTS = (".jpg", ".jpeg", ".png", ".JPG", ".JPEG", ".PNG")
@@ -260,7 +260,7 @@ def load_tokyo247(mat_path: str | Path, root: str | Path, queries_dir: str = "qu
     Database files are listed as ``.jpg`` but stored as ``.png``; whichever exists is used.
     Queries are looked up under ``root/<queries_dir>`` and, failing that, directly under ``root``.
     ``q_conditions`` follows the original protocol on the query *file number* n:
-    ``n % 3 == 1`` day, ``2`` sunset, ``0`` night (see :mod:`src.retrieval.tokyo`).
+    ``n % 3 == 1`` day, ``2`` sunset, ``0`` night (see :mod:`src.data.tokyo`).
     ``db_panorama`` is parsed from the ``<panoid>_<pitch>_<yaw>`` database names (12 cutouts each).
     """
     root = _check_root(root, TOKYO_LAYOUT)

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from src.retrieval.ground_truth import positives_within
+from src.data.ground_truth import positives_within
 
 
 @dataclass

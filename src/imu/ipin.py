@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from src.imu.compressed import open_text, strip_compression_suffix
-from src.imu.geo import polyline_length, wgs84_to_en
+from src.utils.geo import polyline_length, wgs84_to_en
 from src.imu.recording import Recording
 from src.imu.streams import Stream, build_recording
 from src.utils.errors import DataError

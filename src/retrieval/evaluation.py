@@ -23,7 +23,7 @@ from torch.utils.data import DataLoader, Dataset
 
 from src.data.images import ImageListDataset, collate_skip_none, make_transform
 from src.retrieval import tokyo as _tokyo
-from src.retrieval.ground_truth import correct_by_distance
+from src.data.ground_truth import correct_by_distance
 from src.retrieval.recall import DEFAULT_NS, recall_by_group, recall_from_correct
 from src.retrieval.search import build_index, exact_topk
 from src.utils.io import atomic_write_json

@@ -156,7 +156,7 @@ def retrieve_folders(model: torch.nn.Module, database: str | Path, queries: str 
     Returns the report (``results`` per query, ``recall`` or None, ``index`` info, ``timings_s``
     and the output paths); ``predictions`` / ``distances`` hold the (M, k) arrays.
     """
-    from src.retrieval.ground_truth import correct_by_distance
+    from src.data.ground_truth import correct_by_distance
     from src.retrieval.recall import recall_from_correct
 
     timings: dict[str, float] = {}

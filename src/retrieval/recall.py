@@ -13,7 +13,7 @@ import numpy as np
 import torch
 from torchmetrics import Metric
 
-from src.retrieval.ground_truth import correct_matrix
+from src.data.ground_truth import correct_matrix
 
 DEFAULT_NS = (1, 5, 10, 20, 25)
 

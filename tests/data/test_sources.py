@@ -10,7 +10,7 @@ import scipy.io
 
 from src.data.dbstruct import DbStruct, save_dbstruct
 from src.data.sources import PlaceSource, load_pitts, load_tokyo247, load_tokyotm, load_utm_folders, parse_utm_name
-from src.retrieval import tokyo
+from src.data import tokyo
 from src.utils.errors import DataError
 
 from ._vpr_files import write_image

@@ -10,7 +10,7 @@ from PIL import ExifTags, Image
 from PIL.TiffImagePlugin import IFDRational
 
 from src.data.folders import exif_datetime, exif_gps, load_folder, to_local
-from src.imu.geo import wgs84_to_en
+from src.utils.geo import wgs84_to_en
 from src.utils.errors import DataError
 
 

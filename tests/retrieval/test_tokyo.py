@@ -1,4 +1,4 @@
-"""Tokyo 24/7: panorama NMS on a hand-built case, conditions, query resizing."""
+"""Tokyo 24/7 retrieval protocol: panorama NMS on a hand-built case, query resizing."""
 from __future__ import annotations
 
 import numpy as np
@@ -18,22 +18,6 @@ def test_panorama_nms_keeps_best_cutout_and_refills():
     assert d[1, 0] == 8 and np.isinf(d[1, 1:]).all()
     np.testing.assert_array_equal(tokyo.panorama_nms(pred, pano, 4)[0], [4, 0, 7, 11])
     assert tokyo.search_depth(25, pano) == 300 and tokyo.search_depth(25, None) == 25
-
-
-def test_conditions_and_panorama_parsing():
-    names = ["247query_v3/00010.jpg", "247query_v3/00011.jpg", "247query_v3/00012.jpg", "x/00730.jpg"]
-    assert tokyo.query_conditions(names) == ["day", "sunset", "night", "day"]
-    assert tokyo.query_conditions(["a.jpg", "b.jpg", "c.jpg"]) == ["day", "sunset", "night"]  # position
-    db = ["03814/381418.231_3946450.428/JHVdmPpMNQcjBfR7qsWEtA_012_000.jpg",
-          "03814/381418.231_3946450.428/JHVdmPpMNQcjBfR7qsWEtA_012_330.png",
-          "03814/381418.302_3946224.781/2XZoVaRk01qixrztwJWsEA_012_000.jpg"]
-    assert tokyo.panorama_key(db[0]) == "JHVdmPpMNQcjBfR7qsWEtA"
-    assert tokyo.panorama_ids(db).tolist() == [0, 0, 1]
-    # names without a panorama id: grouped by identical position
-    pos = np.array([[5.0, 5.0], [1.0, 1.0], [5.0, 5.0]])
-    assert tokyo.panorama_ids(["a.jpg", "b.jpg", "c.jpg"], pos).tolist() == [0, 1, 0]
-    with pytest.raises(ValueError):
-        tokyo.panorama_ids(["a.jpg"])
 
 
 def test_query_transform_policies():

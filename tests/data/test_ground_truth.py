@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from src.retrieval.ground_truth import (correct_by_distance, correct_matrix, negatives_mask, positives_within,
+from src.data.ground_truth import (correct_by_distance, correct_matrix, negatives_mask, positives_within,
                                         potential_positives, sample_negatives, train_positives)
 
 SHARED = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "vpr"
