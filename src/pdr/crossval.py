@@ -1,6 +1,7 @@
 """Leave-one-ROUTE-out cross-validation of the PDR parameters.
 
     python -m src.pdr.crossval [--folder ../shared/data/imu/ipin2023/more] [--grid mdr] [--out cv.json]
+    python -m src.pdr.crossval --nested      # nested: MDR-PDR vs PDR without MDR, selected the same way
 
 Several IPIN 2023 logs walk the same route twice (``..._TrainingTrial27_repetition01`` and
 ``..._repetition02``): two repetitions of one route are nearly the same walk, so tuning on one and
@@ -43,8 +44,8 @@ from src.pdr.phone import run_phone_pdr
 from src.pdr.pipeline import run_pdr
 from src.utils.errors import DataError
 
-__all__ = ["route_of", "loro_splits", "GRIDS", "score_matrix", "crossvalidate", "choose_on_all", "CVResult",
-           "IPIN_DECLINATION_DEG"]
+__all__ = ["route_of", "loro_splits", "nested_splits", "GRIDS", "families_of", "score_matrix", "crossvalidate",
+           "nested_crossvalidate", "choose_on_all", "CVResult", "NestedResult", "IPIN_DECLINATION_DEG"]
 
 #: Magnetic declination at the IPIN 2023 venue (Nuremberg, 2023), degrees east (NOAA WMM: +3.5).
 IPIN_DECLINATION_DEG = 3.5
@@ -74,6 +75,18 @@ def loro_splits(names: Sequence[str]) -> list[tuple[str, list[int], list[int]]]:
         test = [i for i, x in enumerate(routes) if x == r]
         train = [i for i, x in enumerate(routes) if x != r]
         out.append((r, train, test))
+    return out
+
+
+def nested_splits(names: Sequence[str]) -> list[tuple[str, list[int], list[int], list[tuple[str, list[int], list[int]]]]]:
+    """``[(outer route, outer train, outer test, inner folds)]``: the outer level leaves one route
+    out; the inner folds (``(route, train, test)`` as in :func:`loro_splits`, indices into the full
+    list) leave one of the *remaining* routes out and never touch the outer test route."""
+    out = []
+    for r, train, test in loro_splits(names):
+        inner = [(ri, [train[i] for i in tr], [train[i] for i in te])
+                 for ri, tr, te in loro_splits([names[i] for i in train])]
+        out.append((r, train, test, inner))
     return out
 
 
@@ -136,9 +149,55 @@ def _grid_steps() -> list[dict[str, Any]]:
             + [{"beta": b} for b in (0.02, 0.05, 0.1)])
 
 
-#: Candidate override sets per grid name (``mdr``: the MDR strategies; ``steps``: K and beta).
+def _grid_nomdr() -> list[dict[str, Any]]:
+    """PDR without MDR, for the nested comparison: the Madgwick MARG filter (magnetometer always
+    used) with beta 0.02 / 0.05 / 0.1, and the offset Kalman filter with every magnetometer sample
+    at the base variance, drift density 0.1 / 0.3 / 1 deg/sqrt(s); each with and without gyro-bias
+    learning (12 points)."""
+    g: list[dict[str, Any]] = []
+    for tb in (0.0, 20.0):
+        for b in (0.02, 0.05, 0.1):
+            g.append({"mdr_mode": "band", "use_mdr": False, "beta": b, "gyro_bias_tau_s": tb})
+        for q in (0.1, 0.3, 1.0):
+            g.append({"mdr_mode": "kf", "use_mdr": False, "mdr_kf_drift_dps": q, "mdr_kf_mag_std_deg": 5.0,
+                      "gyro_bias_tau_s": tb})
+    return g
+
+
+def _grid_nested_mdr() -> list[dict[str, Any]]:
+    """Every MDR candidate ever run on these logs, fixed before the nested run: the wide grid (41)
+    and the compact grid's Kalman points (12), duplicates removed."""
+    g: list[dict[str, Any]] = []
+    for ov in _grid_mdr_wide() + _grid_mdr():
+        if ov not in g:
+            g.append(ov)
+    return g
+
+
+def _family(ov: dict[str, Any]) -> str:
+    """Strategy family of a candidate (the unit the nested inner level selects)."""
+    if not ov.get("use_mdr", True):
+        return "madgwick_no_mdr" if ov.get("mdr_mode") in ("band", "paper") else "kf_no_mdr"
+    mode = ov.get("mdr_mode", "kf")
+    if mode == "kf":
+        return "kf+bias" if ov.get("gyro_bias_tau_s", PDRConfig.gyro_bias_tau_s) > 0 else "kf"
+    return str(mode)
+
+
+#: Candidate override sets per grid name (``mdr``: the MDR strategies; ``steps``: K and beta;
+#: ``nested_mdr`` / ``nested_nomdr``: the fixed grids of the nested cross-validation).
 GRIDS: dict[str, list[dict[str, Any]]] = {"mdr": _grid_mdr(), "mdr_wide": _grid_mdr_wide(), "steps": _grid_steps(),
-                                          "none": [{}]}
+                                          "none": [{}], "nested_mdr": _grid_nested_mdr(),
+                                          "nested_nomdr": _grid_nomdr()}
+
+
+def families_of(candidates: Sequence[dict[str, Any]]) -> dict[str, list[int]]:
+    """``{family: candidate indices}`` in grid order."""
+    out: dict[str, list[int]] = {}
+    for c, ov in enumerate(candidates):
+        out.setdefault(_family(ov), []).append(c)
+    return out
+
 
 
 def score_matrix(recs: Sequence[Recording], candidates: Sequence[dict[str, Any]], base: PDRConfig,
@@ -181,6 +240,63 @@ def crossvalidate(matrix: np.ndarray, names: Sequence[str], candidates: Sequence
     return CVResult(list(names), [route_of(n) for n in names], p75, chosen, matrix)
 
 
+@dataclass
+class NestedResult:
+    """Nested leave-one-route-out: per log the outer score and what its fold chose."""
+
+    names: list[str]
+    routes: list[str]
+    p75: np.ndarray                  # (n,) outer score per log
+    family: list[str]                # (n,) family chosen by the inner level for the log's fold
+    chosen: list[dict[str, Any]]     # (n,) candidate chosen in that family on the outer training routes
+    inner: dict[str, dict[str, float]]  # outer route -> {family: inner-LORO mean p75}
+
+    @property
+    def mean(self) -> float:
+        return float(np.mean(self.p75))
+
+
+def _argmin_within(matrix: np.ndarray, idx: Sequence[int], cols: Sequence[int]) -> int:
+    """Candidate of ``idx`` with the lowest mean over ``cols`` (ties: grid order)."""
+    means = np.mean(matrix[np.asarray(idx)][:, np.asarray(cols)], axis=1)
+    return int(idx[int(np.argmin(means))])
+
+
+def nested_crossvalidate(matrix: np.ndarray, names: Sequence[str], candidates: Sequence[dict[str, Any]],
+                         families: dict[str, list[int]] | None = None) -> NestedResult:
+    """Nested leave-one-route-out on a precomputed :func:`score_matrix` over a FIXED grid.
+
+    Outer level: each route in turn is the test route. Inner level, on the other routes only:
+    every strategy family (``families``, default :func:`families_of`) is scored by its own
+    leave-one-route-out (within the family, the candidate with the lowest mean p75 on the inner
+    training routes is scored on the inner left-out route); the family with the lowest inner mean
+    wins, its best candidate on all the outer training routes is scored on the outer test route.
+    So neither the strategy nor its parameters ever see the route they are scored on.
+    """
+    families = families or families_of(candidates)
+    n = len(names)
+    p75 = np.full(n, np.nan)
+    fam_out: list[str] = [""] * n
+    chosen: list[dict[str, Any]] = [{} for _ in range(n)]
+    inner_scores: dict[str, dict[str, float]] = {}
+    for route, train, test, inner in nested_splits(names):
+        scores: dict[str, float] = {}
+        for fam, idx in families.items():
+            s = np.full(n, np.nan)
+            for _, itrain, itest in inner:
+                c = _argmin_within(matrix, idx, itrain)
+                s[itest] = matrix[c, itest]
+            scores[fam] = float(np.mean(s[train]))
+        inner_scores[route] = scores
+        best = min(scores, key=lambda f: (scores[f], list(families).index(f)))
+        c = _argmin_within(matrix, families[best], train)
+        for i in test:
+            p75[i] = matrix[c, i]
+            fam_out[i] = best
+            chosen[i] = dict(candidates[c])
+    return NestedResult(list(names), [route_of(x) for x in names], p75, fam_out, chosen, inner_scores)
+
+
 def choose_on_all(matrix: np.ndarray, candidates: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """The candidate the same rule picks on all logs (how the shipped defaults were chosen)."""
     return dict(candidates[int(np.argmin(np.mean(matrix, axis=1)))])
@@ -199,7 +315,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--declination", type=float, default=IPIN_DECLINATION_DEG)
     ap.add_argument("--limit", type=int, default=0, help="use only the first N candidates (quick runs)")
     ap.add_argument("--out", default=None, help="JSON with the per-log table")
+    ap.add_argument("--nested", action="store_true",
+                    help="nested leave-one-route-out: MDR-PDR on --grid (default nested_mdr) against PDR "
+                         "without MDR on nested_nomdr, both selected the same way")
     a = ap.parse_args(argv)
+    if a.nested:
+        return _main_nested(a)
     try:
         recs = _load_folder(Path(a.folder))
         names = [r.name for r in recs]
@@ -237,6 +358,48 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         atomic_write_json(a.out, {"names": names, "routes": cv.routes, "p75": {h: cols[h].tolist() for h in heads},
                                   "chosen": cv.chosen, "chosen_on_all": best, "candidates": cands})
+    return 0
+
+
+def _main_nested(a: argparse.Namespace) -> int:
+    grid = "nested_mdr" if a.grid == "mdr" else a.grid
+    try:
+        recs = _load_folder(Path(a.folder))
+        names = [r.name for r in recs]
+        base = PDRConfig(heading_mode="absolute", declination_deg=a.declination)
+        res: dict[str, NestedResult] = {}
+        for label, g in (("MDR-PDR", grid), ("PDR without MDR", "nested_nomdr")):
+            cands = GRIDS[g][: a.limit or None]
+            res[label] = nested_crossvalidate(score_matrix(recs, cands, base), names, cands)
+        phone = np.array([evaluate_pdr(run_phone_pdr(r, base), r)["p75_error_m"]
+                          if r.phone_orientation is not None else np.nan for r in recs])
+    except DataError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    mdr, nom = res["MDR-PDR"], res["PDR without MDR"]
+    print(f"nested leave-one-route-out, MDR grid {grid!r} ({len(GRIDS[grid])} candidates), "
+          f"no-MDR grid 'nested_nomdr' ({len(GRIDS['nested_nomdr'])})")
+    print("| log | route | MDR-PDR p75 (m) | family chosen | PDR without MDR p75 (m) | family chosen | "
+          "MDR - no MDR (m) | phone p75 (m) |")
+    print("|---|---|---:|---|---:|---|---:|---:|")
+    for i, n in enumerate(names):
+        print(f"| {n} | {mdr.routes[i]} | {mdr.p75[i]:.2f} | {mdr.family[i]} | {nom.p75[i]:.2f} | {nom.family[i]} | "
+              f"{mdr.p75[i] - nom.p75[i]:+.2f} | {phone[i]:.2f} |")
+    print(f"| **mean** | | {mdr.mean:.2f} | | {nom.mean:.2f} | | {mdr.mean - nom.mean:+.2f} | {np.nanmean(phone):.2f} |")
+    print(f"\nnested MDR-PDR / nested PDR without MDR mean p75 = {mdr.mean / nom.mean:.2f}; worst log "
+          f"{np.max(mdr.p75 - nom.p75):+.2f} m")
+    for label, r in res.items():
+        print(f"{label}: per-fold choices")
+        for route in dict.fromkeys(r.routes):
+            i = r.routes.index(route)
+            inner = ", ".join(f"{f} {v:.2f}" for f, v in sorted(r.inner[route].items(), key=lambda kv: kv[1]))
+            print(f"  {route}: {r.family[i]} {r.chosen[i]}  (inner: {inner})")
+    if a.out:
+        from src.utils.io import atomic_write_json
+
+        atomic_write_json(a.out, {"names": names, "routes": mdr.routes, "phone": phone.tolist(),
+                                  **{k: {"p75": v.p75.tolist(), "family": v.family, "chosen": v.chosen,
+                                         "inner": v.inner} for k, v in res.items()}})
     return 0
 
 
