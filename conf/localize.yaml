@@ -54,6 +54,9 @@ recorded:                 # -> src.localization.recorded.RecordedConfig
 # ---- semi-real ablation: real IMU walk + simulated VPR candidate lists at every other
 # ground-truth point, scored at the held-out points (75th-percentile error, mean ± std over seeds)
 recording: null           # IMU recording with ground-truth points, e.g. ../shared/data/imu/ipin2023
+candidates: simulated     # simulated (rank-1 probability p, the sweep ps) | measured (ckpt_path's top-25 on the
+                          # city's test queries, offsets re-applied at the recording's points; no p sweep)
+measured_retrievals: null # candidates=measured: a measured.npz of an earlier run instead of ckpt_path
 p: 0.7                    # probability that the rank-1 candidate is the right place
 seeds: 20                 # seeds 0..seeds-1 of the candidate simulation
 ps: [0.3, 0.5, 0.7, 0.9]  # rank-1 probabilities of the sweep table

@@ -4,7 +4,9 @@
   backbone; or ``vpr=oracle|simulated``) in the loop, the paper's ablation
   (:func:`src.localization.cli.run_walks`);
 * ``recording=IMU photos=DIR database=DIR``: a real walk with photos (``src.localization.recorded``);
-* ``recording=IMU``: the semi-real ablation (real IMU, simulated candidates; ``src.fusion``).
+* ``recording=IMU``: the semi-real ablation (real IMU, simulated candidates; ``src.fusion``);
+  with ``candidates=measured ckpt_path=CKPT`` the lists are the checkpoint's measured retrievals
+  (``src.localization.measured``).
 
 A multirun (``-m ckpt_path=A,B`` or ``walk.condition=day,sunset,night``) writes one combined table.
 """
@@ -27,7 +29,13 @@ def localize(cfg: DictConfig) -> dict:
             raise DataError(None, "real walks with photos (src.localization.recorded) are not available in "
                                   "this version") from None
         return run(cfg)
+    if cfg.get("recording") and cfg.get("candidates", "simulated") == "measured":
+        from src.localization.measured import run_measured
+
+        return run_measured(cfg)
     if cfg.get("recording"):
+        if cfg.get("candidates", "simulated") != "simulated":
+            raise DataError(None, f"candidates must be simulated or measured, got {cfg.candidates!r}")
         from src.fusion.__main__ import localize as semireal
 
         return semireal(cfg)

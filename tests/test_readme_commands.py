@@ -77,6 +77,7 @@ OVERRIDES: dict[str, list[str]] = {
     "src.fusion recording=path/to/ipin2023": ["seeds=1", "ps=[0.7]", "oracle=false", "compare_white=false", "@shared"],
     "src.localize": ["walk=short", "walks=1", "data.preset=tiny"],
     "src.localize -m": ["walk=short", "walks=1", "data.preset=tiny", "@subprocess"],
+    "src.localize candidates=measured": ["seeds=2", "data.preset=tiny", "vpr.image_size=[48,64]", "@shared"],
     # all knobs of the tiny preset: the small preset's code path on a city the size of `tiny`
     "src.data.synthetic": ["grid_rows=1", "train_cols=2", "val_cols=1", "test_cols=1", "block_min=40.0",
                            "block_max=50.0", "image_width=64", "image_height=48", "db_spacing=20.0",

@@ -11,6 +11,7 @@ source of :func:`src.fusion.ablation.run_semireal` (``callable(gt_points, sim, s
 """
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -19,7 +20,7 @@ import numpy as np
 
 from src.fusion.kalman import Observation
 
-__all__ = ["MeasuredRetrievals", "measure_retrievals", "MeasuredCandidates"]
+__all__ = ["MeasuredRetrievals", "measure_retrievals", "MeasuredCandidates", "run_measured"]
 
 
 @dataclass
@@ -88,3 +89,84 @@ class MeasuredCandidates:
             ok = np.flatnonzero(np.linalg.norm(off, axis=1) <= self.radius)
             ranks.append(int(ok[0]) if len(ok) else -1)
         return out, np.asarray(ranks, dtype=np.int64)
+
+
+def run_measured(cfg: Any) -> dict[str, Any]:
+    """``python -m src.localize recording=IMU candidates=measured ckpt_path=CKPT``: the semi-real ablation
+    with the candidate lists drawn from ``ckpt_path``'s measured retrievals on the city's test queries.
+
+    ``recording`` is one log or a folder of logs with ground-truth points (each run through PDR with
+    and without MDR, then :func:`src.fusion.ablation.run_semireal` over ``seeds``). The retrievals are
+    measured once (``measured.npz`` in the output folder; ``measured_retrievals=PATH`` reuses a saved
+    one). Prints one table (methods x logs, p75 mean over seeds, and the mean over the logs) and writes
+    ``measured.json``.
+    """
+    import dataclasses
+
+    from hydra.utils import instantiate
+    from omegaconf import OmegaConf
+
+    from src.fusion.ablation import find_recordings, run_semireal
+    from src.imu.loader import load_recording
+    from src.localization.cli import load_city_and_database
+    from src.pdr.pipeline import PDRConfig, run_pdr
+    from src.utils.errors import DataError
+    from src.utils.io import atomic_write_json
+
+    rec_path = Path(str(cfg.recording))
+    if not rec_path.exists():
+        raise DataError(rec_path, "recording not found")
+    out = Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir))
+    saved = cfg.get("measured_retrievals")
+    vpr = OmegaConf.to_container(cfg.vpr, resolve=True)
+    if saved:
+        if not Path(str(saved)).is_file():
+            raise DataError(saved, "measured_retrievals: file not found (a measured.npz of an earlier run)")
+        measured = MeasuredRetrievals.load(str(saved))
+    else:
+        if not cfg.get("ckpt_path"):
+            raise DataError(None, "candidates=measured needs ckpt_path=<checkpoint> (or measured_retrievals=PATH)")
+        load_city_and_database(cfg.data, need_db=False)          # generates the city if it is absent
+        measured = measure_retrievals(str(cfg.ckpt_path), str(cfg.data.root), k=int(cfg.sim.k),
+                                      image_size=tuple(vpr.get("image_size", (120, 160))),
+                                      cache_dir=Path(str(cfg.paths.cache_dir)) / "localize_db")
+        measured.save(out / "measured.npz")
+    sim = instantiate(cfg.sim, _convert_="all")
+    fusion = instantiate(cfg.fusion, _convert_="all")
+    pdr = {k: v for k, v in (OmegaConf.to_container(cfg.pdr, resolve=True) or {}).items() if k != "_target_"}
+    base = PDRConfig(**pdr)
+    files = find_recordings(rec_path) if rec_path.is_dir() else [rec_path]
+    if not files:
+        raise DataError(rec_path, "no IMU logs (*.txt / *.csv, plain or compressed) in this folder")
+    source, seeds = MeasuredCandidates(measured), list(range(int(cfg.seeds)))
+    logs: dict[str, dict[str, float]] = {}
+    rank1 = []
+    for f in files:
+        rec = load_recording(f)
+        if rec.gt_points is None or len(rec.gt_points) < 3:
+            raise DataError(f, "no ground-truth points (need >= 3 for the semi-real ablation)")
+        pdrs = {"PDR": run_pdr(rec, dataclasses.replace(base, use_mdr=False)),
+                "MDR-PDR": run_pdr(rec, dataclasses.replace(base, use_mdr=True))}
+        res = run_semireal(pdrs, np.asarray(rec.gt_points, dtype=np.float64), sim, fusion, seeds,
+                           compare_white=False, candidates=source)
+        logs[rec.name] = {m: v["p75_mean"] for m, v in res["methods"].items()}
+        rank1.append(res["rank1_correct_rate"])
+    names = list(next(iter(logs.values())))
+    mean = {m: float(np.mean([v[m] for v in logs.values()])) for m in names}
+    cut = len(os.path.commonprefix(list(logs))) if len(logs) > 1 else 0
+    rows = ["| log | " + " | ".join(names) + " |", "|---|" + "---:|" * len(names)]
+    rows += [f"| {n[cut:] or n} | " + " | ".join(f"{v[m]:.2f}" for m in names) + " |" for n, v in logs.items()]
+    if len(logs) > 1:
+        rows.append(f"| **mean of {len(logs)}** | " + " | ".join(f"**{mean[m]:.2f}**" for m in names) + " |")
+    table = "\n".join(rows)
+    rep = {"recording": str(rec_path), "model": measured.model, "recall_at_1_25m": measured.recall_at_1,
+           "rank1_right_rate": float(np.mean(rank1)), "seeds": seeds, "logs": logs, "mean": mean, "table": table,
+           "methods": {m: {"p75_mean": v} for m, v in mean.items()}}
+    atomic_write_json(out / "measured.json", rep)
+    print(f"# Semi-real ablation with measured retrievals of {measured.model or 'a saved list'} "
+          f"(R@1 within 25 m on the city's test queries {100 * measured.recall_at_1:.1f} %; rank 1 right in "
+          f"{100 * rep['rank1_right_rate']:.0f} % of the lists drawn); p75 (m) at held-out points, mean over "
+          f"{len(seeds)} seeds")
+    print(table)
+    print(f"json: {out / 'measured.json'}")
+    return rep
