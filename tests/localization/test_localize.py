@@ -173,3 +173,26 @@ def test_recording_alone_dispatches_to_the_semireal_ablation(tmp_path):
     rep = localize(cfg)
     assert rep["main"]["seeds"] == [0, 1] and "PDR-VPR (GES)" in rep["main"]["methods"]
     assert (tmp_path / "out" / "ablation.json").is_file()
+
+
+@pytest.mark.skipif(not IPIN.exists(), reason="IPIN recording (../shared) absent")
+def test_measured_candidates_from_the_command_line(tmp_path, tiny_city, tiny_ckpt):
+    import json
+
+    from src.localize import localize
+    from src.utils.errors import DataError
+
+    base = [f"recording={IPIN}", f"data.root={tiny_city}", "seeds=2", "vpr.image_size=[48,64]"]
+    with pytest.raises(DataError, match="ckpt_path"):
+        localize(compose_cfg("localize", [*base, "candidates=measured"], tmp_path))
+    with pytest.raises(DataError, match="candidates must be"):
+        localize(compose_cfg("localize", [*base, "candidates=oracle"], tmp_path))
+    rep = localize(compose_cfg("localize", [*base, "candidates=measured", f"ckpt_path={tiny_ckpt}"], tmp_path))
+    saved = json.loads((tmp_path / "out" / "measured.json").read_text())
+    assert set(saved["logs"]) == {IPIN.stem} and saved["seeds"] == [0, 1]
+    m = saved["logs"][IPIN.stem]
+    assert {"PDR", "MDR-PDR", "PDR-VPR (GES)"} <= set(m) and all(np.isfinite(v) and v > 0 for v in m.values())
+    # a saved list is reused without the checkpoint and gives the same numbers
+    again = localize(compose_cfg("localize", [*base, "candidates=measured",
+                                              f"measured_retrievals={tmp_path / 'out' / 'measured.npz'}"], tmp_path))
+    assert again["logs"] == rep["logs"]
