@@ -35,18 +35,18 @@ def _resolve_ckpt(ckpt: str) -> Path:
 def _load(name: str, ckpt: str | None, pretrained: bool, map_location):
     from omegaconf import OmegaConf
 
-    from src.models.backbones import canonical_name
     from src.models.place_model import build_place_model, load_place_model
     from src.utils.errors import DataError
 
+    bcfg = OmegaConf.to_container(OmegaConf.load(_ROOT / "conf" / "backbone" / f"{name}.yaml"), resolve=True)
     if ckpt is not None:
         path = _resolve_ckpt(ckpt)
         model = load_place_model(path, map_location=map_location)
-        got = canonical_name(_ckpt_backbone(path))
-        if got != name:
+        cls = type(model.backbone)
+        if f"{cls.__module__}.{cls.__qualname__}" != bcfg["_target_"]:
+            got = _ckpt_backbone(path)
             raise DataError(path, f"holds a {got} model, not {name} (use the {got}_netvlad entry point)")
         return model.eval()
-    bcfg = OmegaConf.to_container(OmegaConf.load(_ROOT / "conf" / "backbone" / f"{name}.yaml"), resolve=True)
     acfg = OmegaConf.to_container(OmegaConf.load(_ROOT / "conf" / "aggregator" / "netvlad.yaml"), resolve=True)
     bcfg.update(pretrained=bool(pretrained), weights=None, init_from=None)
     return build_place_model(bcfg, acfg).eval()

@@ -1,7 +1,7 @@
 # MSGC-Net backbone (this paper). 1.11 M params / ~180 M MACs with NetVLAD(K=64) at 3x224x224
 # under the paper's thop convention (python -m src.complexity).
-_target_: src.models.backbones.build_backbone
-name: msgc
+_target_: src.models.backbones.msgc.MSGCBackbone
+name: msgc                 # a label (logs, checkpoint checks); the _target_ builds the backbone
 pretrained: false          # no ImageNet weights exist for MSGC; use init_from (Places365 pretraining)
 weights: null              # local state dict of the backbone
 init_from: null            # this project's pretraining/fine-tuning checkpoint

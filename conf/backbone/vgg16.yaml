@@ -1,6 +1,6 @@
 # VGG16 (torchvision) cropped at conv5_3 before its ReLU, D=512.
-_target_: src.models.backbones.build_backbone
-name: vgg16
+_target_: src.models.backbones.vgg16.VGG16Backbone
+name: vgg16                # a label (logs, checkpoint checks); the _target_ builds the backbone
 pretrained: false          # true: torchvision ImageNet weights (needs internet); offline use weights=PATH
 weights: null              # local state dict (full torchvision vgg16 or the cropped backbone)
 init_from: null            # this project's checkpoint

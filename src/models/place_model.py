@@ -17,6 +17,17 @@ import torch.nn as nn
 
 from src.utils.errors import DataError
 
+# Checkpoints written before the one-module-per-backbone layout name a single factory and a backbone
+# name in model_cfg; they load through this mapping (name -> the backbone's own class).
+LEGACY_BACKBONE_FACTORY = "src.models.backbones.build_backbone"
+LEGACY_BACKBONE_TARGETS = {
+    "vgg16": "src.models.backbones.vgg16.VGG16Backbone",
+    "alexnet": "src.models.backbones.alexnet.AlexNetBackbone",
+    "mobilenetv3": "src.models.backbones.mobilenetv3.MobileNetV3Backbone",
+    "ghostnet": "src.models.backbones.ghostnet.GhostNetBackbone",
+    "msgc": "src.models.backbones.msgc.MSGCBackbone",
+}
+
 
 class PlaceModel(nn.Module):
     """Image -> global descriptor.
@@ -78,13 +89,19 @@ def _instantiate(cfg: dict) -> Any:
     try:
         return instantiate(cfg, _convert_="all")
     except InstantiationException as exc:
-        if exc.__cause__ is not None:
-            raise exc.__cause__ from None
+        cause = exc.__cause__
+        if isinstance(cause, TypeError) and "unexpected keyword" in str(cause):  # e.g. widths= for vgg16
+            raise ValueError(f"{cfg['_target_']}: {cause}") from None
+        if cause is not None:
+            raise cause from None
         raise
 
 
 def build_place_model(backbone_cfg: Mapping, aggregator_cfg: Mapping, pca_dim: int | None = None) -> PlaceModel:
     """Instantiate backbone and aggregator from ``_target_`` configs.
+
+    A backbone config of the old single factory (``_target_: src.models.backbones.build_backbone``,
+    ``name: msgc``; checkpoints written before) is mapped to that backbone's own class.
 
     The aggregator's ``dim`` is filled from ``backbone.out_channels`` when null/absent (an
     explicit, different value is an error). With ``pca_dim`` an (unfitted)
@@ -96,6 +113,11 @@ def build_place_model(backbone_cfg: Mapping, aggregator_cfg: Mapping, pca_dim: i
     for what, c in (("backbone", bcfg), ("aggregator", acfg)):
         if "_target_" not in c:
             raise ValueError(f"{what} config has no _target_: {sorted(c)}")
+    if bcfg["_target_"] == LEGACY_BACKBONE_FACTORY:
+        if bcfg.get("name") not in LEGACY_BACKBONE_TARGETS:
+            raise ValueError(f"backbone name={bcfg.get('name')!r} of a {LEGACY_BACKBONE_FACTORY} config is none of "
+                             f"{', '.join(LEGACY_BACKBONE_TARGETS)}")
+        bcfg["_target_"] = LEGACY_BACKBONE_TARGETS[bcfg["name"]]
     backbone = _instantiate(bcfg)
     dim = int(backbone.out_channels)
     if acfg.get("dim") is None:

@@ -1,19 +1,57 @@
-"""Backbone crops, weight loading (weights=PATH, init_from), freezing, pretrained failure."""
+"""Backbone crops, weight loading (weights=PATH, init_from), freezing, pretrained failure; one module
+and one YAML per backbone; checkpoints of the old single factory still load."""
 from __future__ import annotations
 
 import socket
+import sys
 import time
+from pathlib import Path
 
 import pytest
 import torch
 import torch.nn as nn
+from hydra.utils import get_class
+from omegaconf import OmegaConf
 
-from src.models.backbones import PretrainedWeightsError, build_backbone, count_parameters
+from src.models.backbones.base import Backbone, PretrainedWeightsError, count_parameters
 from src.models.netvlad import NetVLAD
-from src.models.place_model import PlaceModel
+from src.models.place_model import PlaceModel, build_place_model, load_place_model
 from src.utils.errors import DataError
 
 SMALL_MSGC = dict(stem_channels=[8, 16], widths=[16, 16, 32, 32], strides=[1, 2, 1, 2], expansions=2, groups=4)
+CONF = Path(__file__).resolve().parents[2] / "conf" / "backbone"
+NAMES = ("vgg16", "alexnet", "mobilenetv3", "ghostnet", "msgc")
+AGG = {"_target_": "src.models.netvlad.NetVLAD", "num_clusters": 4, "dim": None}
+
+
+def build_backbone(name: str, **kwargs) -> Backbone:
+    """The class named by ``conf/backbone/<name>.yaml``'s ``_target_``, with these arguments only."""
+    return get_class(OmegaConf.load(CONF / f"{name}.yaml")["_target_"])(**kwargs)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_each_yaml_names_the_class_of_its_own_module(name):
+    target = OmegaConf.load(CONF / f"{name}.yaml")["_target_"]
+    assert target.startswith(f"src.models.backbones.{name}.")
+    assert issubclass(get_class(target), Backbone)
+
+
+def test_a_new_backbone_is_one_module_and_one_config(tmp_path, monkeypatch):
+    (tmp_path / "my_backbone.py").write_text(
+        "import torch.nn as nn\n"
+        "from src.models.backbones.base import Backbone\n"
+        "class Tiny(Backbone):\n"
+        "    def __init__(self, name='tiny', width=8, trainable_from=None):\n"
+        "        super().__init__()\n"
+        "        self.conv = nn.Conv2d(3, width, 3, stride=4)\n"
+        "        self.out_channels = width\n"
+        "        self.finish(None, None, trainable_from)\n"
+        "    def layers(self):\n"
+        "        return [('conv', self.conv)]\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    model = build_place_model({"_target_": "my_backbone.Tiny", "name": "tiny", "width": 6}, AGG).eval()
+    assert model(torch.randn(2, 3, 32, 32)).shape == (2, 4 * 6)
+    sys.modules.pop("my_backbone", None)
 
 
 @pytest.mark.parametrize("name,dim,stride", [("vgg16", 512, 16), ("alexnet", 256, None), ("mobilenetv3", 960, 32),
@@ -41,11 +79,35 @@ def test_crops_end_before_relu():
         assert (vgg.eval()(torch.randn(1, 3, 64, 64)) < 0).any()
 
 
-def test_unknown_backbone_fails_clearly():
-    with pytest.raises(ValueError, match="unknown backbone 'resnet'.*vgg16"):
-        build_backbone("resnet")
-    with pytest.raises(ValueError, match="no architecture arguments"):
-        build_backbone("vgg16", widths=[1])
+def test_an_argument_the_backbone_does_not_take_fails_clearly():
+    cfg = {**OmegaConf.to_container(OmegaConf.load(CONF / "vgg16.yaml")), "widths": [1]}
+    with pytest.raises(ValueError, match=r"VGG16Backbone: .*unexpected keyword argument 'widths'"):
+        build_place_model(cfg, AGG)
+    with pytest.raises(ValueError, match="msgc has no ImageNet weights"):
+        build_backbone("msgc", pretrained=True)
+
+
+@pytest.mark.parametrize("name", ["msgc", "alexnet"])
+def test_checkpoint_of_the_old_single_factory_still_loads(tmp_path, name):
+    """model_cfg written before the one-module-per-backbone layout: ``src.models.backbones.build_backbone``."""
+    old = {"_target_": "src.models.backbones.build_backbone", "name": name, "pretrained": False, "weights": None,
+           "init_from": None, "trainable_from": None, **(SMALL_MSGC if name == "msgc" else {})}
+    torch.manual_seed(5)
+    bb = build_backbone(name, **{k: v for k, v in old.items() if k not in ("_target_", "name", "pretrained")})
+    ref = PlaceModel(bb, NetVLAD(4, bb.out_channels)).eval()
+    with torch.no_grad():
+        for prm in ref.parameters():
+            prm.add_(0.01 * torch.randn_like(prm))
+    torch.save({"state_dict": {f"model.{k}": v for k, v in ref.state_dict().items()},
+                "hyper_parameters": {"model_cfg": {"backbone": old, "aggregator": AGG}}}, tmp_path / "old.ckpt")
+    model = load_place_model(tmp_path / "old.ckpt")
+    assert type(model.backbone) is type(bb)
+    x = torch.randn(1, 3, 64, 64)
+    with torch.no_grad():
+        torch.testing.assert_close(model(x), ref(x))
+    bad = {**old, "name": "resnet"}
+    with pytest.raises(ValueError, match="name='resnet'.*none of vgg16, alexnet"):
+        build_place_model(bad, AGG)
 
 
 def test_weights_path_full_torchvision_state_dict(tmp_path):

@@ -15,7 +15,7 @@ from src.models.place_model import build_place_model, load_place_model
 from src.utils.errors import DataError
 
 REPO = Path(__file__).resolve().parents[2]
-BACKBONE = {"_target_": "src.models.backbones.build_backbone", "name": "msgc", "pretrained": False,
+BACKBONE = {"_target_": "src.models.backbones.msgc.MSGCBackbone", "name": "msgc", "pretrained": False,
             "weights": None, "init_from": None, "trainable_from": None,
             "stem_channels": [8, 16, 16], "widths": [16, 16, 32, 32], "strides": [1, 2, 1, 2],
             "expansions": 2, "groups": 4, "dilations": [1, 2, 3]}
@@ -50,8 +50,8 @@ def test_build_fills_aggregator_dim_and_rejects_mismatch():
     assert m.descriptor_dim == 8 * 32
     with pytest.raises(ValueError, match="does not match"):
         build_place_model(BACKBONE, {**AGGREGATOR, "dim": 64})
-    with pytest.raises(ValueError, match="unknown backbone"):
-        build_place_model({**BACKBONE, "name": "resnet"}, AGGREGATOR)
+    with pytest.raises(ValueError, match="name='resnet'.* is none of"):  # a checkpoint of the old factory
+        build_place_model({**BACKBONE, "_target_": "src.models.backbones.build_backbone", "name": "resnet"}, AGGREGATOR)
 
 
 def test_repository_yamls_build(tmp_path):

@@ -10,7 +10,7 @@ from src.models.place_model import build_place_model
 from src.utils.errors import DataError
 
 REPO = Path(__file__).resolve().parents[2]
-TINY_MSGC = {"_target_": "src.models.backbones.build_backbone", "name": "msgc", "stem_channels": [8, 8, 16],
+TINY_MSGC = {"_target_": "src.models.backbones.msgc.MSGCBackbone", "name": "msgc", "stem_channels": [8, 8, 16],
              "widths": [16, 16, 32, 32], "strides": [1, 2, 1, 2], "expansions": [1, 1, 1, 1], "groups": 4}
 AGG = {"_target_": "src.models.netvlad.NetVLAD", "num_clusters": 4, "dim": None}
 
@@ -62,3 +62,14 @@ def test_all_five_entry_points_exist_and_build_without_a_checkpoint():
     assert not model.training
     with torch.no_grad():
         assert model(torch.randn(1, 3, 96, 96)).shape == (1, 64 * 256)
+
+
+def test_entry_point_takes_a_checkpoint_of_the_old_single_factory(tmp_path):
+    old = {**TINY_MSGC, "_target_": "src.models.backbones.build_backbone"}  # model_cfg written before the split
+    ref = _write_ckpt(tmp_path / "old.ckpt", old)
+    model = torch.hub.load(str(REPO), "msgc_netvlad", source="local", ckpt=str(tmp_path / "old.ckpt"))
+    x = torch.randn(1, 3, 64, 64)
+    with torch.no_grad():
+        torch.testing.assert_close(model(x), ref(x))
+    with pytest.raises(DataError, match="holds a msgc model, not vgg16"):
+        torch.hub.load(str(REPO), "vgg16_netvlad", source="local", ckpt=str(tmp_path / "old.ckpt"))

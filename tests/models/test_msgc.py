@@ -7,7 +7,7 @@ import pytest
 import torch
 import torch.nn as nn
 
-from src.models.msgc import ECA, MSGCBlock, MSGCModule, MSGCNet, eca_kernel_size
+from src.models.backbones.msgc import ECA, MSGCBlock, MSGCModule, MSGCNet, eca_kernel_size
 
 
 def test_msgc_module_channels_are_pointwise_plus_grouped():

@@ -1,26 +1,19 @@
-"""Backbones (local feature extractors) for NetVLAD place recognition.
+"""The shared part of every backbone: the :class:`Backbone` base class (ordered layers, freezing,
+``out_channels``), weight loading and the ImageNet-weights download guard.
 
-Every backbone is an ``nn.Module`` mapping ``(B, 3, H, W)`` ImageNet-normalised images to a
-``(B, D, h, w)`` feature map and exposes ``out_channels = D``:
-
-============  ==========================================================  =====
-name          crop                                                        D
-============  ==========================================================  =====
-vgg16         torchvision VGG16 ``features`` up to conv5_3, before ReLU    512
-alexnet       torchvision AlexNet ``features`` up to conv5, before ReLU    256
-mobilenetv3   torchvision MobileNetV3-Large ``features`` (last stage 960)  960
-ghostnet      timm ``ghostnet_100`` stem + blocks (last 1x1 conv to 960)   960
-msgc          :class:`src.models.msgc.MSGCNet`                             cfg
-============  ==========================================================  =====
+A backbone maps ``(B, 3, H, W)`` ImageNet-normalised images to a ``(B, D, h, w)`` feature map and
+exposes ``out_channels = D``. Each one lives in its own module of this package and is built from
+its own YAML in ``conf/backbone/`` (``_target_: src.models.backbones.<file>.<Class>``); adding a
+backbone is one module and one YAML. ``name`` in the YAML is a label (logs, checkpoint checks).
 
 Sub-module names follow the source model (``features.N`` for torchvision, ``conv_stem``/
 ``bn1``/``blocks.N`` for timm), so a state dict of the full, uncropped torchvision/timm model
 loads directly into the cropped part.
 
-Weights, applied in this order by :func:`build_backbone`:
+Weights, applied in this order by :meth:`Backbone.finish`, which every constructor ends with:
 
 * ``pretrained=True``: torchvision / timm ImageNet weights (needs internet; a clear
-  :class:`PretrainedWeightsError` otherwise);
+  :class:`PretrainedWeightsError` otherwise), loaded by the backbone's constructor;
 * ``weights=PATH``: a local state dict (of the full source model or of the cropped backbone);
 * ``init_from=CKPT``: this project's own checkpoint (Places365 pretraining: keys
   ``backbone.*`` plus an ignored ``head.*``; fine-tuning: ``model.backbone.*``; or a plain
@@ -34,7 +27,7 @@ from __future__ import annotations
 
 import os
 import socket
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -42,10 +35,6 @@ import torch
 import torch.nn as nn
 
 from src.utils.errors import DataError
-
-BACKBONE_NAMES = ("vgg16", "alexnet", "mobilenetv3", "ghostnet", "msgc")
-_ALIASES = {"vgg": "vgg16", "mobilenet_v3_large": "mobilenetv3", "mobilenetv3_large": "mobilenetv3",
-            "ghostnet_100": "ghostnet", "msgcnet": "msgc", "msgc_net": "msgc"}
 
 
 class PretrainedWeightsError(RuntimeError):
@@ -66,6 +55,14 @@ class Backbone(nn.Module):
     def __init__(self) -> None:
         super().__init__()
         self._frozen_upto = 0  # layers [0, _frozen_upto) are frozen
+
+    def finish(self, weights: str | None, init_from: str | None, trainable_from: int | str | None) -> None:
+        """Load ``weights=PATH``, then ``init_from=CKPT``, then freeze (the end of every constructor)."""
+        if weights:
+            load_weights(self, weights)
+        if init_from:
+            load_init_checkpoint(self, init_from)
+        self.freeze(trainable_from)
 
     def layers(self) -> list[tuple[str, nn.Module]]:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -143,131 +140,18 @@ class TorchvisionFeatures(Backbone):
         return [(f"features.{n}", m) for n, m in self.features.named_children()]
 
 
-class GhostNetFeatures(Backbone):
-    """timm GhostNet without pooling/head: ``conv_stem, bn1, act1, blocks`` (D = 960)."""
-
-    def __init__(self, model: nn.Module) -> None:
-        super().__init__()
-        self.conv_stem, self.bn1, self.act1, self.blocks = model.conv_stem, model.bn1, model.act1, model.blocks
-        convs = [m for m in self.blocks[-1].modules() if isinstance(m, nn.Conv2d)]
-        self.out_channels = int(convs[-1].out_channels)
-        n_blocks = len(self.blocks)
-        self.stages = {f"stage{i}": 3 + i for i in range(n_blocks)}
-
-    def layers(self) -> list[tuple[str, nn.Module]]:
-        head = [("conv_stem", self.conv_stem), ("bn1", self.bn1), ("act1", self.act1)]
-        return head + [(f"blocks.{n}", m) for n, m in self.blocks.named_children()]
-
-
-class MSGCBackbone(Backbone):
-    """:class:`~src.models.msgc.MSGCNet` as a backbone (layers ``net.stem``, ``net.blocks.N``)."""
-
-    def __init__(self, **kwargs: Any) -> None:
-        super().__init__()
-        from src.models.msgc import MSGCNet
-
-        self.net = MSGCNet(**kwargs)
-        self.out_channels = self.net.out_channels
-        self.stages = {"stem": 0, **{f"block{i + 1}": i + 1 for i in range(len(self.net.blocks))}}
-
-    def layers(self) -> list[tuple[str, nn.Module]]:
-        return [("net.stem", self.net.stem)] + [(f"net.blocks.{n}", m) for n, m in self.net.blocks.named_children()]
-
-    def fuse_dilations(self) -> "MSGCBackbone":
-        """Inference speed-up, see :meth:`MSGCNet.fuse_dilations`."""
-        self.net.fuse_dilations()
-        return self
-
-
-# --------------------------------------------------------------------------------------------
-# construction
-
-def canonical_name(name: str) -> str:
-    """Normalise a backbone name (aliases accepted); raise ``ValueError`` for unknown names."""
-    key = str(name).strip().lower()
-    key = _ALIASES.get(key, key)
-    if key not in BACKBONE_NAMES:
-        raise ValueError(f"unknown backbone {name!r}; choose one of {', '.join(BACKBONE_NAMES)}")
-    return key
-
-
-def build_backbone(name: str, pretrained: bool = False, weights: str | None = None,
-                   init_from: str | None = None, trainable_from: int | str | None = None,
-                   **kwargs: Any) -> Backbone:
-    """Build a cropped backbone, load weights and apply freezing.
-
-    Parameters
-    ----------
-    name : str
-        One of ``vgg16, alexnet, mobilenetv3, ghostnet, msgc``.
-    pretrained : bool
-        Load the torchvision / timm ImageNet weights (internet or a warm cache needed).
-    weights : str, optional
-        Path of a local state dict: of the full torchvision/timm model (the cropped part is
-        loaded) or of the cropped backbone itself.
-    init_from : str, optional
-        This project's checkpoint (Lightning ``.ckpt`` of the pretraining or fine-tuning module,
-        or a plain state dict) whose backbone weights are loaded.
-    trainable_from : int or str, optional
-        First trainable layer (see :meth:`Backbone.freeze`); None trains everything.
-    **kwargs
-        Architecture hyper-parameters (MSGC only: see :class:`~src.models.msgc.MSGCNet`).
-    """
-    key = canonical_name(name)
-    if kwargs and key != "msgc":
-        raise ValueError(f"backbone {key!r} takes no architecture arguments, got {sorted(kwargs)}")
-    if key == "msgc":
-        if pretrained:
-            raise ValueError("backbone msgc has no ImageNet weights; use backbone.init_from=CKPT "
-                             "(Places365 pretraining) or backbone.weights=PATH")
-        bb: Backbone = MSGCBackbone(**kwargs)
-    else:
-        bb = _build_reference(key, pretrained)
-    if weights:
-        load_weights(bb, weights)
-    if init_from:
-        load_init_checkpoint(bb, init_from)
-    bb.freeze(trainable_from)
-    return bb
-
-
-def _build_reference(key: str, pretrained: bool) -> Backbone:
-    if key == "ghostnet":
-        import timm
-
-        if pretrained:
-            _check_online("huggingface.co", key)
-            try:
-                model = timm.create_model("ghostnet_100", pretrained=True)
-            except Exception as exc:  # noqa: BLE001 - re-raised as one clear line
-                raise _pretrained_error(key, exc) from exc
-        else:
-            model = timm.create_model("ghostnet_100", pretrained=False)
-        return GhostNetFeatures(model)
-
-    import torchvision.models as tvm
-
-    if key == "vgg16":
-        ctor, enum, crop, dim = tvm.vgg16, tvm.VGG16_Weights.IMAGENET1K_V1, 29, 512
-        stages = {"conv1": 0, "conv2": 5, "conv3": 10, "conv4": 17, "conv5": 24}
-    elif key == "alexnet":
-        ctor, enum, crop, dim = tvm.alexnet, tvm.AlexNet_Weights.IMAGENET1K_V1, 11, 256
-        stages = {"conv1": 0, "conv2": 3, "conv3": 6, "conv4": 8, "conv5": 10}
-    else:  # mobilenetv3
-        ctor, enum, crop, dim = tvm.mobilenet_v3_large, tvm.MobileNet_V3_Large_Weights.IMAGENET1K_V1, None, 960
-        stages = {f"stage{i}": i for i in range(17)}
-    if pretrained:
+    @staticmethod
+    def source_model(ctor: Callable[..., nn.Module], weights_enum: Any, pretrained: bool, key: str) -> nn.Module:
+        """The full torchvision model, with its ImageNet weights when ``pretrained``."""
+        if not pretrained:
+            return ctor(weights=None)
         try:
-            model = ctor(weights=enum)
-        except Exception as exc:  # noqa: BLE001
-            raise _pretrained_error(key, exc) from exc
-    else:
-        model = ctor(weights=None)
-    feats = model.features if crop is None else model.features[:crop]
-    return TorchvisionFeatures(feats, dim, stages)
+            return ctor(weights=weights_enum)
+        except Exception as exc:  # noqa: BLE001 - re-raised as one clear line
+            raise pretrained_error(key, exc) from exc
 
 
-def _check_online(host: str, key: str, timeout: float = 3.0) -> None:
+def check_online(host: str, key: str, timeout: float = 3.0) -> None:
     """Fail fast (instead of the hub's ~45 s of retries) when ``host`` is unreachable.
 
     With a warm local cache and no network, set ``HF_HUB_OFFLINE=1``: the check is skipped and
@@ -281,10 +165,10 @@ def _check_online(host: str, key: str, timeout: float = 3.0) -> None:
         with socket.create_connection((host, 443), timeout=timeout):
             pass
     except OSError as exc:
-        raise _pretrained_error(key, exc) from exc
+        raise pretrained_error(key, exc) from exc
 
 
-def _pretrained_error(key: str, exc: BaseException) -> PretrainedWeightsError:
+def pretrained_error(key: str, exc: BaseException) -> PretrainedWeightsError:
     msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
     return PretrainedWeightsError(
         f"could not download the ImageNet weights of backbone {key!r} ({type(exc).__name__}: {msg}); "

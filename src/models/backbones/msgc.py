@@ -33,7 +33,9 @@ Building blocks
 
 The default hyper-parameters (see ``conf/backbone/msgc.yaml``) were chosen so that
 MSGC-NetVLAD (K=64) counts 1.11 M parameters and ~181 M MACs at 3x224x224 under the paper's
-thop convention (see :mod:`src.complexity`).
+thop convention (see :mod:`src.models.complexity`). :class:`MSGCBackbone` is ``MSGCNet`` as a
+:class:`~src.models.backbones.base.Backbone` (weights, freezing), the ``_target_`` of
+``conf/backbone/msgc.yaml``.
 
 Deployment
 ----------
@@ -50,6 +52,8 @@ from typing import Sequence
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+
+from src.models.backbones.base import Backbone
 
 
 def eca_kernel_size(channels: int, gamma: float = 2.0, b: float = 1.0) -> int:
@@ -295,6 +299,35 @@ class MSGCNet(nn.Module):
         for m in self.modules():
             if isinstance(m, MSGCModule):
                 m.fuse_dilations()
+        return self
+
+
+
+class MSGCBackbone(Backbone):
+    """:class:`MSGCNet` as a backbone (layers ``net.stem``, ``net.blocks.N``; stages ``stem``, ``block1..``).
+
+    ``name`` is the config's label and builds nothing; ``pretrained``, ``weights``, ``init_from``,
+    ``trainable_from``: see :mod:`src.models.backbones.base` (there are no ImageNet weights for
+    MSGC); the rest are :class:`MSGCNet`'s architecture arguments.
+    """
+
+    def __init__(self, name: str = "msgc", pretrained: bool = False, weights: str | None = None,
+                 init_from: str | None = None, trainable_from: int | str | None = None, **arch) -> None:
+        if pretrained:
+            raise ValueError("backbone msgc has no ImageNet weights; use backbone.init_from=CKPT "
+                             "(Places365 pretraining) or backbone.weights=PATH")
+        super().__init__()
+        self.net = MSGCNet(**arch)
+        self.out_channels = self.net.out_channels
+        self.stages = {"stem": 0, **{f"block{i + 1}": i + 1 for i in range(len(self.net.blocks))}}
+        self.finish(weights, init_from, trainable_from)
+
+    def layers(self) -> list[tuple[str, nn.Module]]:
+        return [("net.stem", self.net.stem)] + [(f"net.blocks.{n}", m) for n, m in self.net.blocks.named_children()]
+
+    def fuse_dilations(self) -> "MSGCBackbone":
+        """Inference speed-up, see :meth:`MSGCNet.fuse_dilations`."""
+        self.net.fuse_dilations()
         return self
 
 

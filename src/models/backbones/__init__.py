@@ -1,0 +1,1 @@
+"""Backbones (local feature extractors), one module each; the shared base class is :mod:`.base`."""
