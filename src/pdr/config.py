@@ -252,10 +252,10 @@ class PDRConfig:
                      "beta", "mdr_window_s", "mdr_t_m", "mdr_t_i_deg", "mdr_ref_window_s", "mag_tau_s"):
             pos(name)
         self.mdr_strategies()
-        for name in ("mdr_qsf_deg", "mdr_qsf_window_s", "mdr_xio_deg", "mdr_offset_tau_s"):
+        for name in ("mdr_qsf_deg", "mdr_qsf_window_s", "mdr_xio_deg", "mdr_offset_tau_s", "mdr_kf_mag_std_deg"):
             pos(name)
         for name in ("mdr_recover_s", "mdr_ref_tau_s", "mdr_rate_tau_s", "mdr_max_rate_dps", "gyro_bias_tau_s",
-                     "gyro_static_rad_s", "mdr_kf_drift_dps", "mdr_kf_mag_std_deg", "mdr_kf_deg_per_ut",
+                     "gyro_static_rad_s", "mdr_kf_drift_dps", "mdr_kf_deg_per_ut",
                      "mdr_kf_deg_per_dip_deg", "mdr_kf_gate", "mdr_kf_qsf_gain", "mdr_kf_rate_rw_dps",
                      "step_rel_threshold", "heading_std_floor_deg"):
             v = getattr(self, name)

@@ -51,7 +51,7 @@ import math
 import numba as nb
 import numpy as np
 
-from src.pdr.madgwick import madgwick_update
+from src.pdr.madgwick import madgwick_step
 
 # ---- parameter vector layout (float64) -------------------------------------------------------
 P_DT, P_BETA, P_BETA_INIT, P_NINIT, P_N, P_TPEAK, P_TTIME, P_MAXSTRIDE, P_K, P_USEMDR, P_MODE, P_W, \
@@ -81,22 +81,13 @@ def _wrap(a):  # pragma: no cover - numba
     return a
 
 
-@nb.njit(cache=True, inline="always")
-def _peak_mean(st, kpk):  # pragma: no cover - numba
-    """Running mean of the confirmed peak heights (a negative value = none yet: start with this one)."""
-    if st[S_PKAVG] < 0.0:
-        st[S_PKAVG] = st[S_CANDVAL]
-    else:
-        st[S_PKAVG] += kpk * (st[S_CANDVAL] - st[S_PKAVG])
-
-
-@nb.njit(cache=True)
-def _confirm(j, prm, si, hist_f, hist_v, hist_c, hist_s, hist_p, H, out_idx, out_d, out_len, out_psi,
+@nb.njit(cache=True, error_model="numpy")
+def _confirm(j, last, prm, hist_f, hist_v, hist_c, hist_s, hist_p, H, out_idx, out_d, out_len, out_psi,
              out_var, n_out):  # pragma: no cover - numba
-    """Emit step ``j`` into the output arrays at position ``n_out``; return the new count."""
+    """Emit step ``j`` (previous confirmed step ``last``, -1 = none) into the output arrays at
+    position ``n_out``; return the new count."""
     max_stride = int(prm[P_MAXSTRIDE])
     h = (int(prm[P_N]) - 1) // 2
-    last = si[I_LAST]
     s0 = j - max_stride
     if last >= 0 and last > s0:
         s0 = last
@@ -127,12 +118,10 @@ def _confirm(j, prm, si, hist_f, hist_v, hist_c, hist_s, hist_p, H, out_idx, out
     out_len[n_out] = prm[P_K] * math.sqrt(math.sqrt(d))
     out_psi[n_out] = psi
     out_var[n_out] = hist_p[j & Hm]
-    si[I_LAST] = j
-    si[I_NSTEPS] += 1
     return n_out + 1
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring_z, hist_f, hist_v, hist_c,
                 hist_s, hist_p, o_q, o_alpha, o_dist, o_psi, o_var, o_mm, o_mi, s_idx, s_d, s_len, s_psi,
                 s_var):  # pragma: no cover - numba
@@ -181,23 +170,27 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
     kpk = prm[P_KPK]
     max_stride = int(prm[P_MAXSTRIDE])
     WQ = ring_z.shape[0]
-    q = st[0:4]
+    # the state lives in locals inside the loop (registers), written back at the end
+    x_q0, x_q1, x_q2, x_q3, x_pee, x_peb, x_pbb, x_suma, x_sumv, x_summ, x_sumi, x_candval, x_doff, x_mref, x_iref, x_drate, x_bx, x_by, x_bz, x_poff, x_p12, x_p22, x_pkavg = (
+        st[S_Q0], st[S_Q1], st[S_Q2], st[S_Q3], st[S_PEE], st[S_PEB], st[S_PBB], st[S_SUMA], st[S_SUMV], st[S_SUMM], st[S_SUMI], st[S_CANDVAL], st[S_DOFF], st[S_MREF], st[S_IREF], st[S_DRATE], st[S_BX], st[S_BY], st[S_BZ], st[S_POFF], st[S_P12], st[S_P22], st[S_PKAVG])
+    n_k, n_cand, n_last, n_nsteps, n_okrun, n_badrun, n_rs, n_ms, n_zs = (
+        si[I_K], si[I_CAND], si[I_LAST], si[I_NSTEPS], si[I_OKRUN], si[I_BADRUN], si[I_RS], si[I_MS], si[I_ZS])
     n_out = 0
     for c in range(n):
-        k = si[I_K]
+        k = n_k
         ax, ay, az = acc[c, 0], acc[c, 1], acc[c, 2]
         if has_gyr:
             gx, gy, gz = gyr[c, 0], gyr[c, 1], gyr[c, 2]
             if kbias > 0.0:
                 # gyro bias: slow mean of the rate while the phone barely turns (standing still)
-                ex, ey, ez = gx - st[S_BX], gy - st[S_BY], gz - st[S_BZ]
+                ex, ey, ez = gx - x_bx, gy - x_by, gz - x_bz
                 if ex * ex + ey * ey + ez * ez < gstatic2:
-                    st[S_BX] += kbias * ex
-                    st[S_BY] += kbias * ey
-                    st[S_BZ] += kbias * ez
-                gx -= st[S_BX]
-                gy -= st[S_BY]
-                gz -= st[S_BZ]
+                    x_bx += kbias * ex
+                    x_by += kbias * ey
+                    x_bz += kbias * ez
+                gx -= x_bx
+                gy -= x_by
+                gz -= x_bz
         else:
             gx, gy, gz = 0.0, 0.0, 0.0
         # ---------------- 1. MDR detector (before the update) ----------------
@@ -206,7 +199,7 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
         mx, my, mz = 0.0, 0.0, 0.0
         if has_mag:
             mx, my, mz = mag[c, 0], mag[c, 1], mag[c, 2]
-            qw, qx, qy, qz = q[0], q[1], q[2], q[3]
+            qw, qx, qy, qz = x_q0, x_q1, x_q2, x_q3
             ux = 2.0 * (qx * qz - qw * qy)
             uy = 2.0 * (qw * qx + qy * qz)
             uz = 1.0 - 2.0 * (qx * qx + qy * qy)
@@ -220,15 +213,15 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
                 inc = math.asin(sdip)
             else:
                 inc = 0.0
-            slot = si[I_MS]
-            si[I_MS] = 0 if slot + 1 == W else slot + 1
+            slot = n_ms
+            n_ms = 0 if slot + 1 == W else slot + 1
             if k >= W:
-                st[S_SUMM] -= ring_m[slot]
-                st[S_SUMI] -= ring_i[slot]
+                x_summ -= ring_m[slot]
+                x_sumi -= ring_i[slot]
             ring_m[slot] = mn
             ring_i[slot] = inc
-            st[S_SUMM] += mn
-            st[S_SUMI] += inc
+            x_summ += mn
+            x_sumi += inc
             cnt = W if k + 1 >= W else k + 1
             if ((k + 1) & RM) == 0:
                 sm = 0.0
@@ -236,61 +229,61 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
                 for i in range(cnt):
                     sm += ring_m[i]
                     sii += ring_i[i]
-                st[S_SUMM] = sm
-                st[S_SUMI] = sii
-            mm = st[S_SUMM] / cnt
-            mi = st[S_SUMI] / cnt
+                x_summ = sm
+                x_sumi = sii
+            mm = x_summ / cnt
+            mi = x_sumi / cnt
             if offset_arch:
                 # magnetic yaw offset z = -(direction of the horizontal field in the gyro/acc frame)
                 hn = (1.0 - 2.0 * (qy * qy + qz * qz)) * mx + 2.0 * (qx * qy - qw * qz) * my + 2.0 * (qx * qz + qw * qy) * mz
                 hw = 2.0 * (qx * qy + qw * qz) * mx + (1.0 - 2.0 * (qx * qx + qz * qz)) * my + 2.0 * (qy * qz - qw * qx) * mz
                 zk = -math.atan2(hw, hn)
-                zslot = si[I_ZS]
-                si[I_ZS] = 0 if zslot + 1 == WQ else zslot + 1
+                zslot = n_zs
+                n_zs = 0 if zslot + 1 == WQ else zslot + 1
                 z_old = ring_z[zslot] if k >= WQ else zk
                 ring_z[zslot] = zk
                 if k < prm[P_NINIT]:
                     # start-up: follow the magnetometer (e-compass), reference = current field
-                    st[S_DOFF] = zk
+                    x_doff = zk
                     ok = True
                 else:
                     ok = True
                     if magdip:
-                        ok = abs(mm - st[S_MREF]) < prm[P_TM] and abs(mi - st[S_IREF]) < prm[P_TI]
+                        ok = abs(mm - x_mref) < prm[P_TM] and abs(mi - x_iref) < prm[P_TI]
                     if ok and thr_qsf > 0.0:
                         dz = zk - z_old
                         dz = _wrap(dz)
                         ok = abs(dz) < thr_qsf
                     if ok and thr_xio > 0.0:
-                        e = zk - st[S_DOFF]
+                        e = zk - x_doff
                         e = _wrap(e)
                         ok = abs(e) < thr_xio
                 if ok:
-                    si[I_OKRUN] += 1
-                    si[I_BADRUN] = 0
+                    n_okrun += 1
+                    n_badrun = 0
                 else:
-                    si[I_OKRUN] = 0
-                    si[I_BADRUN] += 1
+                    n_okrun = 0
+                    n_badrun += 1
                 disturbed = 0.0 if ok else 1.0
-                alpha = 1.0 if ((ok and si[I_OKRUN] > prm[P_HOLD]) or not use_mdr) else 0.0
-                if use_mdr and n_recover > 0.0 and si[I_BADRUN] > n_recover:
+                alpha = 1.0 if ((ok and n_okrun > prm[P_HOLD]) or not use_mdr) else 0.0
+                if use_mdr and n_recover > 0.0 and n_badrun > n_recover:
                     # recovery trigger (x-io Fusion): rejected for too long -> trust the field again
-                    st[S_DOFF] = zk
-                    si[I_BADRUN] = 0
+                    x_doff = zk
+                    n_badrun = 0
                     alpha = 1.0
-                d = st[S_DOFF] + st[S_DRATE] * dt  # the offset drifts with the estimated gyro yaw bias
+                d = x_doff + x_drate * dt  # the offset drifts with the estimated gyro yaw bias
                 if use_kf:
                     # Kalman filter on the offset: P grows with the gyro drift while coasting; the
                     # magnetometer's variance grows with the field's departure from the reference
-                    p12 = st[S_P12]
-                    p22 = st[S_P22]
-                    poff = st[S_POFF] + kf_q * dt
+                    p12 = x_p12
+                    p22 = x_p22
+                    poff = x_poff + kf_q * dt
                     if kf_qr > 0.0:  # second state: the offset's drift rate (gyro yaw bias)
                         poff += 2.0 * dt * p12 + dt * dt * p22
                         p12 += dt * p22
                         p22 += kf_qr * dt
-                    dm = mm - st[S_MREF]
-                    di = mi - st[S_IREF]
+                    dm = mm - x_mref
+                    di = mi - x_iref
                     dq = zk - z_old  # field direction change in the gyro frame over the QSF window
                     dq = _wrap(dq)
                     if use_mdr:
@@ -314,12 +307,12 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
                         d = d + g * e
                         if kf_qr > 0.0:
                             g2 = p12 / sk
-                            r = st[S_DRATE] + g2 * e
+                            r = x_drate + g2 * e
                             if r > maxrate:
                                 r = maxrate
                             elif r < -maxrate:
                                 r = -maxrate
-                            st[S_DRATE] = r
+                            x_drate = r
                             p22 = p22 - g2 * p12
                             p12 = (1.0 - g) * p12
                         poff = (1.0 - g) * poff
@@ -327,35 +320,35 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
                     else:
                         alpha = 0.0
                         disturbed = 1.0
-                    st[S_POFF] = poff
-                    st[S_P12] = p12
-                    st[S_P22] = p22
+                    x_poff = poff
+                    x_p12 = p12
+                    x_p22 = p22
                 elif alpha > 0.0 and k >= prm[P_NINIT]:
                     e = zk - d
                     e = _wrap(e)
                     d = d + koff * e
-                    r = st[S_DRATE] + krate * e
+                    r = x_drate + krate * e
                     if r > maxrate:
                         r = maxrate
                     elif r < -maxrate:
                         r = -maxrate
-                    st[S_DRATE] = r
-                st[S_DOFF] = _wrap(d)
+                    x_drate = r
+                x_doff = _wrap(d)
                 if kref > 0.0 and ok:
                     # adaptive reference: follows the field slowly while it is trusted
-                    st[S_MREF] += kref * (mm - st[S_MREF])
-                    st[S_IREF] += kref * (mi - st[S_IREF])
+                    x_mref += kref * (mm - x_mref)
+                    x_iref += kref * (mi - x_iref)
             else:
                 if paper:
                     ok = mm < prm[P_TM] and mi < prm[P_TI]
                 else:
                     ok = abs(mm - prm[P_MREF]) < prm[P_TM] and abs(mi - prm[P_IREF]) < prm[P_TI]
                 if ok:
-                    si[I_OKRUN] += 1
+                    n_okrun += 1
                 else:
-                    si[I_OKRUN] = 0
+                    n_okrun = 0
                 disturbed = 0.0 if ok else 1.0
-                alpha = 1.0 if ((ok and si[I_OKRUN] > prm[P_HOLD]) or not use_mdr) else 0.0
+                alpha = 1.0 if ((ok and n_okrun > prm[P_HOLD]) or not use_mdr) else 0.0
             o_mm[c] = mm
             o_mi[c] = mi
         else:
@@ -364,10 +357,10 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
         # ---------------- 2. orientation ----------------
         beta = prm[P_BETA_INIT] if k < prm[P_NINIT] else prm[P_BETA]
         if offset_arch:
-            madgwick_update(q, gx, gy, gz, ax, ay, az, 0.0, 0.0, 0.0, 0.0, beta, dt)
+            x_q0, x_q1, x_q2, x_q3 = madgwick_step(x_q0, x_q1, x_q2, x_q3, gx, gy, gz, ax, ay, az, 0.0, 0.0, 0.0, 0.0, beta, dt)
         else:
-            madgwick_update(q, gx, gy, gz, ax, ay, az, mx, my, mz, alpha, beta, dt)
-        qw, qx, qy, qz = q[0], q[1], q[2], q[3]
+            x_q0, x_q1, x_q2, x_q3 = madgwick_step(x_q0, x_q1, x_q2, x_q3, gx, gy, gz, ax, ay, az, mx, my, mz, alpha, beta, dt)
+        qw, qx, qy, qz = x_q0, x_q1, x_q2, x_q3
         # ---------------- 3. heading and vertical force ----------------
         vn = (1.0 - 2.0 * (qy * qy + qz * qz)) * fx + 2.0 * (qx * qy - qw * qz) * fy + 2.0 * (qx * qz + qw * qy) * fz
         vw = 2.0 * (qx * qy + qw * qz) * fx + (1.0 - 2.0 * (qx * qx + qz * qz)) * fy + 2.0 * (qy * qz - qw * qx) * fz
@@ -381,12 +374,12 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
             spsi = 0.0
         if offset_arch:
             # rotate by the magnetic offset d (half-angle terms also rotate the output quaternion)
-            hc = math.cos(0.5 * st[S_DOFF])
-            hs = math.sin(0.5 * st[S_DOFF])
+            hc = math.cos(0.5 * x_doff)
+            hs = math.sin(0.5 * x_doff)
             cd = hc * hc - hs * hs
             sd = 2.0 * hc * hs
             cpsi, spsi = cpsi * cd - spsi * sd, spsi * cd + cpsi * sd
-            psi = psi + st[S_DOFF]
+            psi = psi + x_doff
             if psi > math.pi:
                 psi -= 2.0 * math.pi
             elif psi <= -math.pi:
@@ -398,19 +391,19 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
             vz = 2.0 * (qx * qz - qw * qy) * ax + 2.0 * (qy * qz + qw * qx) * ay + (1.0 - 2.0 * (qx * qx + qy * qy)) * az
         # ---------------- 4. yaw variance ----------------
         if has_gyr:
-            pee = st[S_PEE]
-            peb = st[S_PEB]
-            pbb = st[S_PBB]
+            pee = x_pee
+            peb = x_peb
+            pbb = x_pbb
             pee = pee - 2.0 * dt * peb + dt * dt * pbb + prm[P_QG] * dt
             peb = peb - dt * pbb
             pbb = pbb + prm[P_QB] * dt
             if has_mag and alpha > 0.0:
                 pee = one_k2 * pee + (1.0 - one_k2) * prm[P_RMAG]
                 peb = (1.0 - kmag) * peb
-            st[S_PEE] = pee
-            st[S_PEB] = peb
-            st[S_PBB] = pbb
-            var = st[S_POFF] if use_kf else pee
+            x_pee = pee
+            x_peb = peb
+            x_pbb = pbb
+            var = x_poff if use_kf else pee
         else:
             var = prm[P_NOHEAD_VAR]
         # ---------------- per-sample outputs and history ----------------
@@ -434,37 +427,37 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
         hist_s[hslot] = spsi
         hist_p[hslot] = var
         # ---------------- 5. step detector ----------------
-        rs = si[I_RS]
-        si[I_RS] = 0 if rs + 1 == N else rs + 1
+        rs = n_rs
+        n_rs = 0 if rs + 1 == N else rs + 1
         if k >= N:
-            st[S_SUMA] -= ring_a[rs]
-            st[S_SUMV] -= ring_v[rs]
+            x_suma -= ring_a[rs]
+            x_sumv -= ring_v[rs]
         ring_a[rs] = anorm
         ring_v[rs] = vz
-        st[S_SUMA] += anorm
-        st[S_SUMV] += vz
+        x_suma += anorm
+        x_sumv += vz
         if ((k + 1) & RM) == 0:
             sa = 0.0
             sv = 0.0
             for i in range(N if k + 1 >= N else k + 1):
                 sa += ring_a[i]
                 sv += ring_v[i]
-            st[S_SUMA] = sa
-            st[S_SUMV] = sv
+            x_suma = sa
+            x_sumv = sv
         if k >= N - 1:
             j = k - h  # centre of the full window: its smoothed value is now known
-            hist_f[j & Hm] = st[S_SUMA] / N
-            hist_v[j & Hm] = st[S_SUMV] / N
+            hist_f[j & Hm] = x_suma / N
+            hist_v[j & Hm] = x_sumv / N
             jm = j - 1  # can we decide whether j-1 is a local maximum?
             thr = prm[P_TPEAK]
             if trel > 0.0:
                 # adaptive threshold: a peak must also rise trel of the way from gravity to the mean
                 # height of the recent steps (secondary heel-strike / push-off peaks do not); the
                 # mean forgets after a pause of two strides (a new, softer walk starts afresh)
-                if si[I_CAND] < 0 and si[I_LAST] >= 0 and jm - si[I_LAST] > 2 * max_stride:
-                    st[S_PKAVG] = -1.0  # no recent steps: the next confirmed peak starts the mean
-                if st[S_PKAVG] > 0.0:
-                    t2 = G_KERNEL + trel * (st[S_PKAVG] - G_KERNEL)
+                if n_cand < 0 and n_last >= 0 and jm - n_last > 2 * max_stride:
+                    x_pkavg = -1.0  # no recent steps: the next confirmed peak starts the mean
+                if x_pkavg > 0.0:
+                    t2 = G_KERNEL + trel * (x_pkavg - G_KERNEL)
                     if t2 > thr:
                         thr = t2
             if jm - 1 >= h:
@@ -472,45 +465,89 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
                 f1 = hist_f[jm & Hm]
                 f2 = hist_f[j & Hm]
                 if f1 > f0 and f1 >= f2 and f1 > thr:
-                    cand = si[I_CAND]
-                    last = si[I_LAST]
+                    cand = n_cand
+                    last = n_last
                     if cand < 0:
                         if last < 0 or jm - last >= T:
-                            si[I_CAND] = jm
-                            st[S_CANDVAL] = f1
+                            n_cand = jm
+                            x_candval = f1
                     elif jm - cand < T:
-                        if f1 > st[S_CANDVAL]:
-                            si[I_CAND] = jm
-                            st[S_CANDVAL] = f1
+                        if f1 > x_candval:
+                            n_cand = jm
+                            x_candval = f1
                     else:
-                        _peak_mean(st, kpk)
-                        n_out = _confirm(cand, prm, si, hist_f, hist_v, hist_c, hist_s, hist_p, H, s_idx, s_d, s_len,
+                        if x_pkavg < 0.0:
+                            x_pkavg = x_candval
+                        else:
+                            x_pkavg += kpk * (x_candval - x_pkavg)
+                        n_out = _confirm(cand, n_last, prm, hist_f, hist_v, hist_c, hist_s, hist_p, H, s_idx, s_d, s_len,
                                          s_psi, s_var, n_out)
-                        si[I_CAND] = jm
-                        st[S_CANDVAL] = f1
-            cand = si[I_CAND]
+                        n_last = cand
+                        n_nsteps += 1
+                        n_cand = jm
+                        x_candval = f1
+            cand = n_cand
             if cand >= 0 and jm >= cand + T - 1:
-                _peak_mean(st, kpk)
-                n_out = _confirm(cand, prm, si, hist_f, hist_v, hist_c, hist_s, hist_p, H, s_idx, s_d, s_len, s_psi,
+                if x_pkavg < 0.0:
+                    x_pkavg = x_candval
+                else:
+                    x_pkavg += kpk * (x_candval - x_pkavg)
+                n_out = _confirm(cand, n_last, prm, hist_f, hist_v, hist_c, hist_s, hist_p, H, s_idx, s_d, s_len, s_psi,
                                  s_var, n_out)
-                si[I_CAND] = -1
-        si[I_K] = k + 1
+                n_last = cand
+                n_nsteps += 1
+                n_cand = -1
+        n_k = k + 1
+    st[S_Q0] = x_q0
+    st[S_Q1] = x_q1
+    st[S_Q2] = x_q2
+    st[S_Q3] = x_q3
+    st[S_PEE] = x_pee
+    st[S_PEB] = x_peb
+    st[S_PBB] = x_pbb
+    st[S_SUMA] = x_suma
+    st[S_SUMV] = x_sumv
+    st[S_SUMM] = x_summ
+    st[S_SUMI] = x_sumi
+    st[S_CANDVAL] = x_candval
+    st[S_DOFF] = x_doff
+    st[S_MREF] = x_mref
+    st[S_IREF] = x_iref
+    st[S_DRATE] = x_drate
+    st[S_BX] = x_bx
+    st[S_BY] = x_by
+    st[S_BZ] = x_bz
+    st[S_POFF] = x_poff
+    st[S_P12] = x_p12
+    st[S_P22] = x_p22
+    st[S_PKAVG] = x_pkavg
+    si[I_K] = n_k
+    si[I_CAND] = n_cand
+    si[I_LAST] = n_last
+    si[I_NSTEPS] = n_nsteps
+    si[I_OKRUN] = n_okrun
+    si[I_BADRUN] = n_badrun
+    si[I_RS] = n_rs
+    si[I_MS] = n_ms
+    si[I_ZS] = n_zs
     return n_out
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def pdr_flush(prm, st, si, hist_f, hist_v, hist_c, hist_s, hist_p, s_idx, s_d, s_len, s_psi, s_var):  # pragma: no cover
     """Confirm a pending candidate at the end of the data; returns 0 or 1 steps."""
     cand = si[I_CAND]
     if cand < 0:
         return 0
     H = hist_f.shape[0]
-    n = _confirm(cand, prm, si, hist_f, hist_v, hist_c, hist_s, hist_p, H, s_idx, s_d, s_len, s_psi, s_var, 0)
+    n = _confirm(cand, si[I_LAST], prm, hist_f, hist_v, hist_c, hist_s, hist_p, H, s_idx, s_d, s_len, s_psi, s_var, 0)
+    si[I_LAST] = cand
+    si[I_NSTEPS] += 1
     si[I_CAND] = -1
     return n
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def integrate_steps(length, psi_raw, offset, x0, y0, psi_out, xy_out):  # pragma: no cover - numba
     """``psi = wrap(psi_raw + offset)``; ``xy[i+1] = xy[i] + L_i [cos psi_i, sin psi_i]`` from (x0, y0).
 
@@ -530,7 +567,7 @@ def integrate_steps(length, psi_raw, offset, x0, y0, psi_out, xy_out):  # pragma
         xy_out[i + 1, 1] = y
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def offset_wrapped(psi_raw, offset, out):  # pragma: no cover - numba
     """``out = wrap(psi_raw + offset)`` to (-pi, pi] (per-sample headings; no trig)."""
     for i in range(psi_raw.shape[0]):

@@ -31,7 +31,7 @@ import math
 import numba as nb
 import numpy as np
 
-__all__ = ["madgwick_update", "madgwick_filter", "ecompass_quaternion", "quat_to_matrix",
+__all__ = ["madgwick_update", "madgwick_step", "madgwick_filter", "ecompass_quaternion", "quat_to_matrix",
            "forward_heading", "yaw_of_quaternions"]
 
 
@@ -42,7 +42,13 @@ def madgwick_update(q, gx, gy, gz, ax, ay, az, mx, my, mz, alpha, beta, dt):  # 
     ``alpha <= 0`` or a zero field vector gives the IMU update; a zero acceleration vector gives
     pure gyro integration.
     """
-    qw, qx, qy, qz = q[0], q[1], q[2], q[3]
+    q[0], q[1], q[2], q[3] = madgwick_step(q[0], q[1], q[2], q[3], gx, gy, gz, ax, ay, az, mx, my, mz, alpha, beta, dt)
+
+
+@nb.njit(cache=True, inline="always")
+def madgwick_step(qw, qx, qy, qz, gx, gy, gz, ax, ay, az, mx, my, mz, alpha, beta, dt):  # pragma: no cover - numba
+    """:func:`madgwick_update` on scalars: returns the updated ``(w, x, y, z)`` (the same operations
+    in the same order; lets a caller keep the quaternion in registers)."""
     # rate of change from the gyroscope
     dw = 0.5 * (-qx * gx - qy * gy - qz * gz)
     dx = 0.5 * (qw * gx + qy * gz - qz * gy)
@@ -95,13 +101,10 @@ def madgwick_update(q, gx, gy, gz, ax, ay, az, mx, my, mz, alpha, beta, dt):  # 
     qy += dy * dt
     qz += dz * dt
     qn = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-    q[0] = qw / qn
-    q[1] = qx / qn
-    q[2] = qy / qn
-    q[3] = qz / qn
+    return qw / qn, qx / qn, qy / qn, qz / qn
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _madgwick_run(gyr, acc, mag, alpha, beta, dt, q0, out):  # pragma: no cover - numba
     q = q0.copy()
     n = acc.shape[0]
