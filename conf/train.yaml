@@ -10,6 +10,7 @@ defaults:
   - backbone: msgc
   - aggregator: netvlad
   - task: finetune
+  - pretrain_stage: none      # optional scene-classification stage first: scenes | places365
   - trainer: cpu
   - logger: tensorboard
   - callbacks: default
@@ -25,9 +26,8 @@ ckpt_path: null
 test: true
 # also evaluate the test split before training (the demo reports untrained vs trained)
 test_before_fit: false
-# optional scene-classification pretraining run first (the paper's Places365 stage); its best
-# checkpoint becomes backbone.init_from. Keys: data_config (a conf/data option, null = this
-# data's own scene set), data / task / trainer (overrides of that stage). See experiment/.
-pretrain_stage: null
+# pretrain_stage (a config group, conf/pretrain_stage/): the paper's scene-classification stage
+# before fine-tuning; its best checkpoint becomes backbone.init_from. A stage runs when an option
+# is selected (pretrain_stage=none drops it, leftover pretrain_stage.* settings included).
 # write metrics.json (final val/test figures and timings) into the run directory
 metrics_file: metrics.json

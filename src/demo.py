@@ -28,8 +28,8 @@ def report(result: dict, elapsed: float) -> str:
     sep = "|---|" + "---|" * len(ns)
     rows = []
     table = [("untrained (random init, k-means NetVLAD)", result.get("untrained_metrics", {}))]
-    if result.get("before_finetune_metrics"):
-        table.append(("after pretraining, before fine-tuning", result["before_finetune_metrics"]))
+    if result.get("pretrained_metrics"):
+        table.append(("after pretraining, before fine-tuning", result["pretrained_metrics"]))
     table.append(("trained" + (" (pretraining + fine-tuning)" if result.get("pretrain") else ""), result["metrics"]))
     for label, m in table:
         rows.append(f"| {label} | " + " | ".join(f"{m.get('test/' + n, float('nan')):.1f}" for n in ns) + " |")

@@ -5,13 +5,13 @@ defaults:
   - override /data: synthetic
   - override /backbone: msgc
   - override /trainer: cpu
+  - override /pretrain_stage: scenes
 task_name: demo
 tags: [demo, synthetic, msgc]
 test_before_fit: true
 # the paper's two stages: scene-classification pretraining on the city's Places365-layout scene
 # set, then triplet fine-tuning (the "untrained" row is the randomly initialised network)
 pretrain_stage:
-  data_config: null
   task:
     image_size: [64, 64]
     datamodule: {batch_size: 64}

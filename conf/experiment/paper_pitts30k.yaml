@@ -10,11 +10,11 @@
 defaults:
   - override /data: pitts30k
   - override /trainer: gpu
+  - override /pretrain_stage: places365
 task_name: paper_pitts30k
 tags: [paper, pitts30k]
 places365_root: ???
 pretrain_stage:
-  data_config: places365
   data:
     root: ${places365_root}
     scenes:

@@ -15,6 +15,7 @@
 # replace the demo's city.
 defaults:
   - override /data: synthetic
+  - override /pretrain_stage: scenes
 task_name: paper_synthetic
 tags: [paper, synthetic]
 data:
@@ -22,7 +23,6 @@ data:
 backbone:
   trainable_from: null        # equal terms: no ImageNet weights, so no layer is frozen (VGG16: conv5 otherwise)
 pretrain_stage:
-  data_config: null
   task:
     image_size: [64, 64]
     datamodule:

@@ -25,12 +25,15 @@ datamodule:
     num_neg_samples: 1000
     num_negs: 10
     neg_cache_size: 10
-    margin: ${...module.margin}
+    margin: ${...module.loss.margin}
 module:
   _target_: src.training.finetune_module.FinetuneModule
   _partial_: true
   _convert_: all
-  margin: 0.1
+  loss:                         # eq. 7 of the paper: triplet ranking loss on squared distances
+    _target_: src.training.losses.triplet_margin_sq
+    _partial_: true
+    margin: 0.1
   refresh_every: 1000           # queries between mining-cache refreshes
   loader_threads: 2
   recall_ns: [1, 5, 10, 20, 25]

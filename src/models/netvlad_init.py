@@ -21,6 +21,13 @@ from src.utils.errors import DataError
 from src.utils.io import atomic_path
 
 
+def sample_image_indices(n: int, num_images: int, seed: int) -> np.ndarray:
+    """The sorted dataset items the init runs on: ``num_images`` of ``n`` at random (seeded), or all."""
+    if n <= num_images:
+        return np.arange(n)
+    return np.sort(np.random.default_rng(seed).choice(n, size=num_images, replace=False))
+
+
 def _subset_loader(dataloader: Iterable, num_images: int, seed: int) -> Iterable:
     """A loader over ``num_images`` random dataset items (same batch size/collate/workers)."""
     ds = getattr(dataloader, "dataset", None)
@@ -28,7 +35,7 @@ def _subset_loader(dataloader: Iterable, num_images: int, seed: int) -> Iterable
         return dataloader
     from torch.utils.data import DataLoader, Subset
 
-    idx = np.sort(np.random.default_rng(seed).choice(len(ds), size=num_images, replace=False))
+    idx = sample_image_indices(len(ds), num_images, seed)
     return DataLoader(Subset(ds, idx.tolist()), batch_size=getattr(dataloader, "batch_size", None) or 1,
                       shuffle=False, num_workers=getattr(dataloader, "num_workers", 0),
                       collate_fn=getattr(dataloader, "collate_fn", None))
@@ -126,17 +133,17 @@ def kmeans_centroids(descriptors: np.ndarray, num_clusters: int, seed: int = 0, 
     return np.ascontiguousarray(km.centroids, dtype=np.float32).reshape(num_clusters, x.shape[1])
 
 
-def cached_init(aggregator: nn.Module, backbone: nn.Module, dataloader: Iterable, cache_path: str | Path,
+def cached_init(aggregator: nn.Module, backbone: nn.Module, dataloader: Iterable, cache_path: str | Path | None,
                 num_descriptors: int = 50000, num_images: int = 500, seed: int = 0, niter: int = 100) -> float:
     """vladv1-initialise ``aggregator`` from a centroid cache, computing it when absent.
 
     The cache is an ``.npz`` with ``centroids (K, D)``, ``alpha`` and the sampling settings,
-    written atomically. A cache whose shape does not fit the layer raises :class:`DataError`
-    (delete it to recompute). Returns the ``alpha`` used.
+    written atomically (``cache_path=None``: computed, not cached). A cache whose shape does not fit
+    the layer raises :class:`DataError` (delete it to recompute). Returns the ``alpha`` used.
     """
-    path = Path(cache_path)
+    path = None if cache_path is None else Path(cache_path)
     k, d = int(aggregator.num_clusters), int(aggregator.dim)
-    if path.is_file():
+    if path is not None and path.is_file():
         try:
             with np.load(path) as z:
                 centroids, alpha = np.asarray(z["centroids"], dtype=np.float32), float(z["alpha"])
@@ -150,6 +157,8 @@ def cached_init(aggregator: nn.Module, backbone: nn.Module, dataloader: Iterable
     desc = sample_local_descriptors(backbone, dataloader, num_descriptors, num_images, seed)
     centroids = kmeans_centroids(desc, k, seed=seed, niter=niter)
     alpha = aggregator.init_from_centroids(centroids, desc)
+    if path is None:
+        return alpha
     with atomic_path(path, suffix=".npz") as tmp:
         np.savez(tmp, centroids=centroids, alpha=np.float64(alpha), num_descriptors=len(desc),
                  num_images=num_images, seed=seed, niter=niter)

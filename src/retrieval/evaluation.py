@@ -1,7 +1,8 @@
 """Descriptor extraction and place-recognition evaluation (Recall@N), one code path for all callers.
 
 * :func:`extract_descriptors` — batched, no-grad, tqdm progress; unreadable images either raise
-  or (``on_error="skip"``) leave a NaN row.
+  or (``on_error="skip"``) leave a NaN row. The one extraction path of evaluation and of the
+  training mining cache (validation extracts inside Lightning's loop, sharded under DDP).
 * :func:`evaluate_descriptors` — search + (Tokyo) panorama NMS + Recall@N overall and per
   condition, from precomputed descriptors (training validation uses the same function).
 * :func:`evaluate_source` — extract database/query descriptors of a :class:`PlaceSource` with a
@@ -32,17 +33,21 @@ ARRAY_KEYS = ("predictions", "distances", "correct")
 
 
 # ------------------------------------------------------------------------------ extraction
-def _forward(model: Callable, images: torch.Tensor | list[torch.Tensor], device: torch.device) -> torch.Tensor:
+def _forward(model: Callable, images: torch.Tensor | list[torch.Tensor], device: torch.device,
+             channels_last: bool = False) -> torch.Tensor:
     if isinstance(images, list):  # differently sized images (no resize): one at a time
-        return torch.cat([model(im.unsqueeze(0).to(device, non_blocking=True)).float() for im in images])
-    return model(images.to(device, non_blocking=True)).float()
+        return torch.cat([_forward(model, im.unsqueeze(0), device, channels_last) for im in images])
+    images = images.to(device, non_blocking=True)
+    if channels_last:
+        images = images.contiguous(memory_format=torch.channels_last)
+    return model(images).float()
 
 
 def extract_descriptors(model: Callable, paths_or_dataset: Sequence[str] | Dataset,
                         transform: Callable | None = None, batch_size: int = 32,
                         device: str | torch.device = "cpu", num_workers: int = 0, on_error: str = "raise",
-                        progress: bool = True, desc: str = "descriptors", return_valid: bool = False
-                        ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+                        progress: bool = True, desc: str = "descriptors", return_valid: bool = False,
+                        channels_last: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Global descriptors of a list of images.
 
     Parameters
@@ -52,6 +57,7 @@ def extract_descriptors(model: Callable, paths_or_dataset: Sequence[str] | Datas
     transform : per-image transform for paths (default :func:`make_transform`).
     on_error : ``"raise"`` or ``"skip"`` (skipped rows are NaN).
     return_valid : also return the (n,) bool mask of images that produced a descriptor.
+    channels_last : feed the images in channels_last memory format (a model whose weights are).
 
     Returns
     -------
@@ -77,7 +83,7 @@ def extract_descriptors(model: Callable, paths_or_dataset: Sequence[str] | Datas
                 if batch is None:
                     continue
                 images, index = batch
-                d = _forward(model, images, device).cpu().numpy().astype(np.float32, copy=False)
+                d = _forward(model, images, device, channels_last).cpu().numpy().astype(np.float32, copy=False)
                 if out is None:
                     out = np.full((n, d.shape[1]), np.nan, dtype=np.float32)
                 idx = np.asarray(index, dtype=np.int64)
@@ -120,7 +126,7 @@ def fit_pca_whitening(desc: np.ndarray, dim: int | None = None, eps: float = 1e-
     return PCAWhitening(x.shape[1], dim, eps=eps).fit(x).eval()
 
 
-def _count_with_positives(source: Any) -> int:
+def count_with_positives(source: Any) -> int:
     from scipy.spatial import cKDTree
 
     if source.num_db == 0 or source.num_queries == 0:
@@ -204,7 +210,7 @@ def evaluate_descriptors(q_desc: np.ndarray, db_desc: np.ndarray, source: Any, n
         "recall_by_condition": by_cond,
         "num_queries": int(len(qi)),
         "num_db": int(len(db_ids)),
-        "num_queries_with_positives": _count_with_positives(source),
+        "num_queries_with_positives": count_with_positives(source),
         "skipped": {"db": int(n_db - len(db_ids)), "queries": int(m - len(qi))},
         "nms": pano is not None,
         "timing": {"search_s": search_s},

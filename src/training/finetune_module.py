@@ -17,24 +17,42 @@ share ``bn_query_frac`` of them queries, the rest database images) at every cach
 same moments as the descriptors used for mining.
 ``bn_mode="train"`` keeps standard batch-statistics BatchNorm.
 
-Validation and test compute Recall@N with :class:`~src.retrieval.recall.RecallAtN` (a torchmetrics
-Metric, synced under DDP) over exact top-K search of the split's queries against its database.
+Validation and test extract the split's descriptors in the loop (all-gathered under DDP) and score
+them with :func:`src.retrieval.evaluation.evaluate_descriptors` -- the function ``python -m
+src.evaluate`` uses: exact search, Tokyo 12-cutout NMS where the split has panoramas, Recall@N
+overall and per query condition (``val/night/R@1``).
+
+Composition: the network (a :class:`~src.models.place_model.PlaceModel`), the loss and the miner
+come in as objects (built from config by :mod:`src.training.stages`); ``model_cfg`` is saved as a
+hyperparameter so that checkpoints stay self-describing
+(:func:`~src.models.place_model.load_place_model`). The images come from ``data``, an object with
+the :class:`PlaceData` interface (a :class:`~src.data.datamodules.VPRDataModule` has it); the module
+never reads ``trainer.datamodule``.
 """
 from __future__ import annotations
 
 import time
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Mapping, Protocol, Sequence
 
 import lightning as L
 import numpy as np
 import torch
 
 from src.data.triplets import Triplet
-from src.models.place_model import build_place_model
-from src.retrieval.recall import RecallAtN
-from src.retrieval.search import exact_topk
-from src.training.descriptors import ThreadedImageLoader, extract, recalibrate_batchnorm
-from src.training.losses import triplet_margin_sq
+from src.retrieval.evaluation import evaluate_descriptors, extract_descriptors
+from src.training.batchnorm import recalibrate_batchnorm
+from src.training.image_loader import ThreadedImageLoader
+
+
+class PlaceData(Protocol):
+    """What :class:`FinetuneModule` reads its images from (:class:`~src.data.datamodules.VPRDataModule`)."""
+
+    eval_batch_size: int
+    num_workers: int
+
+    def source(self, split: str) -> Any: ...  # the PlaceSource of a split
+
+    def image_dataset(self, paths: Sequence[str], train: bool = False, split: str | None = None) -> Any: ...
 
 
 class FinetuneModule(L.LightningModule):
@@ -42,10 +60,13 @@ class FinetuneModule(L.LightningModule):
 
     Parameters
     ----------
-    model_cfg : {"backbone": cfg, "aggregator": cfg} -- saved in the checkpoint so that
+    model : the network (PlaceModel: backbone + aggregator).
+    model_cfg : {"backbone": cfg, "aggregator": cfg} of ``model`` -- saved in the checkpoint so that
         :func:`src.models.place_model.load_place_model` can rebuild the network.
     optimizer, scheduler : partials (Hydra ``_partial_: true``) taking params / optimizer.
-    margin : m of eq. 7, on squared distances.
+    loss : ``loss(q, p, negatives, neg_counts) -> scalar`` (eq. 7: margin on squared distances).
+    miner : the training split's :class:`~src.data.triplets.TripletMiner` (``mine(q, q_desc, db_desc, epoch)``).
+    data : the splits' images (:class:`PlaceData`).
     refresh_every : queries between descriptor-cache refreshes (NetVLAD: 1000).
     loader_threads : threads decoding the images of a training step.
     recall_ns : N of the logged Recall@N.
@@ -54,23 +75,22 @@ class FinetuneModule(L.LightningModule):
         the backbone's (two optimiser parameter groups; 1 = one learning rate).
     """
 
-    def __init__(self, model_cfg: Mapping[str, Any], optimizer: Callable, scheduler: Callable | None = None,
-                 margin: float = 0.1, refresh_every: int = 1000, loader_threads: int = 2,
+    def __init__(self, model: torch.nn.Module, model_cfg: Mapping[str, Any], optimizer: Callable, loss: Callable,
+                 miner: Any = None, data: PlaceData | None = None, scheduler: Callable | None = None,
+                 refresh_every: int = 1000, loader_threads: int = 2,
                  recall_ns: Sequence[int] = (1, 5, 10, 20, 25), log_images: bool = True,
                  channels_last: bool = False, scheduler_interval: str = "epoch", bn_mode: str = "recalibrate",
                  bn_images: int = 256, bn_query_frac: float = 0.5, aggregator_lr_mult: float = 1.0):
         super().__init__()
         if bn_mode not in ("recalibrate", "train"):
             raise ValueError(f"bn_mode must be 'recalibrate' or 'train', got {bn_mode!r}")
-        # optimiser/scheduler factories are not saved: checkpoints stay loadable with weights_only=True
-        self.save_hyperparameters(logger=False, ignore=["optimizer", "scheduler"])
+        # objects are not saved (model_cfg describes the network): checkpoints stay loadable with weights_only=True
+        self.save_hyperparameters(logger=False, ignore=["model", "optimizer", "loss", "miner", "data", "scheduler"])
         self.optimizer_factory, self.scheduler_factory = optimizer, scheduler
-        self.model = build_place_model(dict(model_cfg["backbone"]), dict(model_cfg["aggregator"]))
-        self.margin = float(margin)
+        self.model = model
+        self.criterion, self.miner, self.place_data = loss, miner, data
         self.refresh_every = int(refresh_every)
         self.recall_ns = tuple(int(n) for n in recall_ns)
-        self.val_recall = RecallAtN(ns=self.recall_ns)
-        self.test_recall = RecallAtN(ns=self.recall_ns)
         self._cache: torch.Tensor | None = None
         self._since_refresh = 0
         self._refresh_seconds: list[float] = []
@@ -78,18 +98,16 @@ class FinetuneModule(L.LightningModule):
         self._n_refresh = 0
         self._loader: ThreadedImageLoader | None = None
         self._eval_buffers: dict[str, dict[str, torch.Tensor]] = {}
-        self.test_results: dict[str, Any] = {}
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.model(x)
 
     # ------------------------------------------------------------------ setup
     @property
-    def dm(self):
-        dm = self.trainer.datamodule
-        if dm is None:
-            raise RuntimeError("FinetuneModule needs a VPRDataModule (trainer.fit(module, datamodule=...))")
-        return dm
+    def dm(self) -> PlaceData:
+        if self.place_data is None:
+            raise ValueError("FinetuneModule(data=...) is needed: the splits' images (e.g. a VPRDataModule)")
+        return self.place_data
 
     def _image_loader(self) -> ThreadedImageLoader:
         if self._loader is None:
@@ -131,9 +149,12 @@ class FinetuneModule(L.LightningModule):
         if self.hparams.bn_mode == "recalibrate":
             self.recalibrate_batchnorm()
         self._n_refresh += 1
-        self._cache = extract(self.model, dm.split_dataloader("train"), len(src.db_paths) + len(src.q_paths),
-                              self.device, channels_last=bool(self.hparams.channels_last),
-                              progress="mining cache").numpy()
+        cache, ok = extract_descriptors(self.model, dm.image_dataset(src.db_paths + src.q_paths, split="train"),
+                                        batch_size=dm.eval_batch_size, device=self.device,
+                                        num_workers=dm.num_workers, desc="mining cache", return_valid=True,
+                                        channels_last=bool(self.hparams.channels_last))
+        cache[~ok] = 0.0  # an unreadable image (skip mode) has a zero descriptor
+        self._cache = cache
         self._since_refresh = 0
         self._refresh_seconds.append(time.perf_counter() - t0)
 
@@ -165,12 +186,13 @@ class FinetuneModule(L.LightningModule):
         self._resume_refresh = checkpoint.get("mining_refresh")
 
     def mine(self, queries: Sequence[int]) -> list[Triplet]:
-        dm = self.dm
-        n_db = len(dm.source("train").db_paths)
+        if self.miner is None:
+            raise ValueError("FinetuneModule(miner=...) is needed for training (the training split's TripletMiner)")
+        n_db = len(self.dm.source("train").db_paths)
         db_desc, q_desc = self._cache[:n_db], self._cache[n_db:]
         out = []
         for q in queries:
-            t = dm.miner.mine(int(q), q_desc[int(q)], db_desc, epoch=self.current_epoch)
+            t = self.miner.mine(int(q), q_desc[int(q)], db_desc, epoch=self.current_epoch)
             if t is not None:
                 out.append(t)
         return out
@@ -228,7 +250,7 @@ class FinetuneModule(L.LightningModule):
         neg_mask[starts] = False
         neg_mask[starts + 1] = False
         n = desc[neg_mask.to(desc.device)]
-        loss = triplet_margin_sq(q, p, n, counts, margin=self.margin)
+        loss = self.criterion(q, p, n, counts)
         self.log("train/loss", loss, on_step=True, on_epoch=True, prog_bar=True, batch_size=len(counts))
         self.log("train/negatives_per_query", float(np.mean(counts)), on_step=False, on_epoch=True,
                  batch_size=len(counts))
@@ -275,60 +297,37 @@ class FinetuneModule(L.LightningModule):
         seen = count > 0
         return desc / count.clamp(min=1)[:, None], seen
 
-    def _eval_end(self, split: str, metric: RecallAtN) -> dict[str, float]:
+    def _eval_end(self, split: str) -> dict[str, float]:
+        """Recall@N of the split through :func:`evaluate_descriptors` (as ``src.evaluate``): every
+        process scores all queries of the all-gathered descriptors, so no further sync is needed."""
         if split not in self._eval_buffers:
             return {}
         src = self.dm.source(split)
         desc, seen = self._gather_descriptors(split)
-        desc, seen = desc.cpu(), seen.cpu().numpy()
+        desc, seen = desc.cpu().numpy(), seen.cpu().numpy()
         n_db = len(src.db_paths)
-        db_ids = np.flatnonzero(seen[:n_db])
-        q_ids = np.flatnonzero(seen[n_db:])
-        if len(db_ids) == 0 or len(q_ids) == 0:
+        if not seen[:n_db].any() or not seen[n_db:].any():
             return {}
-        db, q = desc[:n_db][db_ids], desc[n_db:][q_ids]
-        positives = self.dm.eval_positives(split)
-        k = min(max(self.recall_ns), len(db_ids))
-        rank, world = self.trainer.global_rank, self.trainer.world_size
-        mine = np.arange(rank, len(q_ids), world)  # each rank scores its share of the queries
-        _, idx = exact_topk(q[mine].numpy(), db.numpy(), k)
-        idx = db_ids[idx]  # back to database indices of the split
-        correct = torch.zeros(len(mine), k, dtype=torch.bool)
-        for row, qi in enumerate(q_ids[mine]):
-            correct[row] = torch.from_numpy(np.isin(idx[row], positives[qi]))
-        metric.update(correct.to(self.device))
-        recall = {name: float(v) for name, v in metric.compute().items()}
-        metric.reset()
+        res = evaluate_descriptors(desc[n_db:], desc[:n_db], src, ns=self.recall_ns, q_valid=seen[n_db:],
+                                   db_valid=seen[:n_db])
+        recall = res["recall"]
         for name, v in recall.items():
             self.log(f"{split}/{name}", v, prog_bar=(name in ("R@1", "R@5")), sync_dist=False, rank_zero_only=False)
-        by_cond = self._recall_by_condition(src, correct, q_ids[mine]) if world == 1 else {}
-        for cond, rec in by_cond.items():  # e.g. val/night/R@1 (single process: every query is here)
+        for cond, rec in (res["recall_by_condition"] or {}).items():  # e.g. val/night/R@1
             for name, v in rec.items():
                 self.log(f"{split}/{cond}/{name}", v, sync_dist=False, rank_zero_only=False)
-        if split == "test":
-            self.test_results = {"recall": recall, "num_queries": int(len(q_ids)), "num_db": int(len(db_ids))}
-            if self.hparams.log_images and rank == 0:
-                self._log_test_figures(src, idx, correct, recall, q_ids[mine])
+        if split == "test" and self.hparams.log_images and self.trainer.global_rank == 0:
+            qi = np.flatnonzero(seen[n_db:])
+            self._log_test_figures(src, res["predictions"][qi], res["correct"][qi], recall, qi)
         return recall
 
-    def _recall_by_condition(self, src, correct: torch.Tensor, q_ids: np.ndarray) -> dict[str, dict[str, float]]:
-        """Recall@N (%) per query condition (day / sunset / night) where the source labels them."""
-        conds = getattr(src, "q_conditions", None)
-        if conds is None:
-            return {}
-        from src.retrieval.recall import recall_from_correct
-
-        labels = np.asarray([conds[i] for i in q_ids])
-        hit = correct.cpu().numpy()
-        return {str(c): recall_from_correct(hit[labels == c], self.recall_ns) for c in sorted(set(labels.tolist()))}
-
     def on_validation_epoch_end(self) -> None:
-        self._eval_end("val", self.val_recall)
+        self._eval_end("val")
 
     def on_test_epoch_end(self) -> None:
-        self._eval_end("test", self.test_recall)
+        self._eval_end("test")
 
-    def _log_test_figures(self, src, idx: np.ndarray, correct: torch.Tensor, recall: dict, mine: np.ndarray) -> None:
+    def _log_test_figures(self, src, idx: np.ndarray, correct: np.ndarray, recall: dict, mine: np.ndarray) -> None:
         exp = getattr(self.logger, "experiment", None)
         if exp is None or not hasattr(exp, "add_image"):
             return
@@ -337,7 +336,7 @@ class FinetuneModule(L.LightningModule):
 
             n_show = min(8, len(mine))
             grid = topk_grid([src.q_paths[i] for i in mine[:n_show]], src.db_paths, idx[:n_show],
-                             correct[:n_show].cpu().numpy(), k=min(5, idx.shape[1]))
+                             correct[:n_show], k=min(5, idx.shape[1]))
             grid = torch.as_tensor(np.asarray(grid))
             if grid.ndim == 3 and grid.shape[-1] == 3:
                 grid = grid.permute(2, 0, 1)

@@ -1,9 +1,10 @@
 """NetVLAD vladv1 initialisation before fine-tuning, cached per backbone weights and dataset.
 
 k-means (faiss) on L2-normalised local descriptors sampled from the training database sets the
-cluster centres and alpha (see :mod:`src.models.netvlad_init`). The result depends on the
-backbone's weights, so the cache key hashes the backbone state dict together with the dataset,
-the image size and the sampling settings; a second run with the same inputs loads the cache.
+cluster centres and alpha (:func:`src.models.netvlad_init.cached_init` does the work). The result
+depends on the backbone's weights, so the cache key hashes the backbone state dict together with
+the dataset, the sampled images, the image size and the sampling settings; a second run with the
+same inputs loads the cache.
 """
 from __future__ import annotations
 
@@ -12,12 +13,10 @@ import json
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
-from torch.utils.data import DataLoader, Subset
+from torch.utils.data import DataLoader
 
 from src.data.images import collate_skip_none
-
 from src.models import netvlad_init
 
 
@@ -35,20 +34,17 @@ def init_netvlad(model: torch.nn.Module, dm, num_descriptors: int = 50000, num_i
     """Initialise ``model.aggregator`` from the training database of ``dm``; returns a small report."""
     src = dm.source("train")
     n_img = min(int(num_images), len(src.db_paths))
-    rng = np.random.default_rng(seed)
-    chosen = np.sort(rng.choice(len(src.db_paths), size=n_img, replace=False))
-    ds = Subset(dm.image_dataset(src.db_paths, train=False, split="train"), chosen.tolist())
-    loader = DataLoader(ds, batch_size=dm.eval_batch_size, shuffle=False, num_workers=dm.num_workers,
-                        collate_fn=collate_skip_none)
+    loader = DataLoader(dm.image_dataset(src.db_paths, train=False, split="train"), batch_size=dm.eval_batch_size,
+                        shuffle=False, num_workers=dm.num_workers, collate_fn=collate_skip_none)
     # the sampled images themselves (paths, sizes, modification times): a regenerated or replaced
     # dataset with the same number of images gets a new cache entry
     files = hashlib.sha1()
-    for i in chosen:
+    for i in netvlad_init.sample_image_indices(len(src.db_paths), n_img, int(seed)):
         p = Path(src.db_paths[i])
         st = p.stat() if p.exists() else None
         files.update(f"{p}|{st.st_size if st else -1}|{st.st_mtime_ns if st else -1}".encode())
-    key = {"backbone": backbone_name, "images": files.hexdigest()[:16], "weights": weights_fingerprint(model.backbone), "dataset": dataset_name,
-           "num_db": len(src.db_paths), "image_size": list(dm.image_size or []),
+    key = {"backbone": backbone_name, "images": files.hexdigest()[:16], "weights": weights_fingerprint(model.backbone),
+           "dataset": dataset_name, "num_db": len(src.db_paths), "image_size": list(dm.image_size or []),
            "num_clusters": int(model.aggregator.num_clusters), "num_descriptors": int(num_descriptors),
            "num_images": n_img, "seed": int(seed)}
     digest = hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()[:12]
@@ -58,15 +54,8 @@ def init_netvlad(model: torch.nn.Module, dm, num_descriptors: int = 50000, num_i
     was_training = model.training
     model.eval()
     try:
-        if cache_path is not None:
-            report = netvlad_init.cached_init(model.aggregator, model.backbone, loader, cache_path=cache_path,
-                                              num_descriptors=int(num_descriptors), num_images=n_img,
-                                              seed=int(seed))
-        else:
-            desc = netvlad_init.sample_local_descriptors(model.backbone, loader, int(num_descriptors), n_img,
-                                                         int(seed))
-            centroids = netvlad_init.kmeans_centroids(desc, int(model.aggregator.num_clusters), seed=int(seed))
-            report = model.aggregator.init_from_centroids(centroids, desc)
+        alpha = netvlad_init.cached_init(model.aggregator, model.backbone, loader, cache_path=cache_path,
+                                         num_descriptors=int(num_descriptors), num_images=n_img, seed=int(seed))
     finally:
         model.train(was_training)
-    return {"cache_path": str(cache_path) if cache_path else None, "key": key, "alpha": float(report)}
+    return {"cache_path": str(cache_path) if cache_path else None, "key": key, "alpha": float(alpha)}

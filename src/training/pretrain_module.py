@@ -10,7 +10,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
-import hydra
 import lightning as L
 import torch
 from torch import nn
@@ -18,13 +17,17 @@ from torchmetrics.classification import MulticlassAccuracy
 
 
 class PretrainModule(L.LightningModule):
-    def __init__(self, backbone_cfg: Mapping[str, Any], num_classes: int, optimizer: Callable,
+    """Scene classification: ``backbone`` (an object, built from config by :mod:`src.training.stages`)
+    + pooling/dropout/linear head. ``backbone_cfg`` (the backbone's config) is saved as a
+    hyperparameter so that the checkpoint says which backbone it holds."""
+
+    def __init__(self, backbone: nn.Module, backbone_cfg: Mapping[str, Any], num_classes: int, optimizer: Callable,
                  scheduler: Callable | None = None, label_smoothing: float = 0.0, dropout: float = 0.2):
         super().__init__()
-        # optimiser/scheduler factories are not saved: checkpoints stay loadable with weights_only=True
-        self.save_hyperparameters(logger=False, ignore=["optimizer", "scheduler"])
+        # objects are not saved: checkpoints stay loadable with weights_only=True
+        self.save_hyperparameters(logger=False, ignore=["backbone", "optimizer", "scheduler"])
         self.optimizer_factory, self.scheduler_factory = optimizer, scheduler
-        self.backbone = hydra.utils.instantiate(dict(backbone_cfg))
+        self.backbone = backbone
         self.head = nn.Sequential(nn.AdaptiveAvgPool2d(1), nn.Flatten(), nn.Dropout(dropout),
                                   nn.Linear(int(self.backbone.out_channels), int(num_classes)))
         self.criterion = nn.CrossEntropyLoss(label_smoothing=label_smoothing)

@@ -1,11 +1,13 @@
-"""Checks of a ``src.train`` config before any work (see :mod:`src.utils.validate`)."""
+"""Checks of a ``src.train`` / ``src.evaluate`` config before any work (see :mod:`src.utils.validate`)."""
 from __future__ import annotations
+
+from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
 from src.utils.errors import DataError
 from src.utils.validate import (check_checkpoint, check_choice, check_float, check_int, check_int_list, check_limit,
-                                check_size)
+                                check_size, check_writable)
 
 
 def validate_train(cfg: DictConfig) -> None:
@@ -46,7 +48,7 @@ def validate_train(cfg: DictConfig) -> None:
         check_int(cfg, f"{dm}.mining.num_neg_samples", lo=1)
         check_int(cfg, f"{dm}.mining.num_negs", lo=1)
         check_int(cfg, f"{dm}.mining.neg_cache_size", lo=0)
-        check_float(cfg, f"{mod}.margin", lo=0.0, lo_open=True)
+        check_float(cfg, f"{mod}.loss.margin", lo=0.0, lo_open=True)
         check_int(cfg, f"{mod}.refresh_every", lo=1)
         check_int(cfg, f"{mod}.loader_threads", lo=1)
         check_int(cfg, f"{mod}.bn_images", lo=1)
@@ -72,3 +74,34 @@ def validate_train(cfg: DictConfig) -> None:
     init_from = cfg.backbone.get("init_from")
     if init_from:
         check_checkpoint(init_from, "backbone.init_from", kinds=("pretrain", "finetune", "plain"), backbone=backbone)
+
+
+def validate_eval(cfg: DictConfig) -> tuple[Path, dict]:
+    """Every option of ``src.evaluate`` and the checkpoint's kind, before any work.
+
+    Returns the JSON output path and the checkpoint's :func:`~src.utils.validate.checkpoint_info`.
+    """
+    import torch
+
+    info = check_checkpoint(cfg.ckpt_path, "ckpt_path", kinds=("finetune",),
+                            hint=": evaluation needs a place model (fine-tune a pretraining checkpoint first with "
+                                 "python -m src.train backbone.init_from=CKPT)")
+    check_size(cfg, "image_size", allow_none=True)
+    check_size(cfg, "query_resize", allow_none=True, allow_int=True)
+    check_int(cfg, "batch_size", lo=1)
+    check_int(cfg, "num_workers", lo=0)
+    check_int(cfg, "pca_dim", lo=1, allow_none=True)
+    check_int_list(cfg, "recall_ns", lo=1)
+    check_choice(cfg, "device", ("auto", "cpu", "cuda"))
+    if cfg.device == "cuda" and not torch.cuda.is_available():
+        raise DataError(None, "device=cuda: no CUDA device is available (use device=auto or cpu)")
+    check_choice(cfg, "search", ("auto", "torch", "numpy", "faiss"))
+    check_choice(cfg, "on_error", ("raise", "skip"))
+    splits = cfg.data.get("splits") or {}
+    if cfg.split not in splits:
+        raise DataError(None, f"split={cfg.split}: data={cfg.data.name} has no such split (available: {sorted(splits)})")
+    out = Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir)) / "results.json"
+    if out.suffix.lower() != ".json":
+        raise DataError(out, "output: expected a .json path (a markdown table is written next to it)")
+    check_writable(out, "output")
+    return out, info

@@ -8,7 +8,7 @@ from PIL import Image
 
 from src.data.datamodules import VPRDataModule
 from src.data.sources import PlaceSource
-from src.training.descriptors import recalibrate_batchnorm
+from src.training.batchnorm import recalibrate_batchnorm
 
 
 class _Model(torch.nn.Module):

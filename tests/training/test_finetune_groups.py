@@ -1,13 +1,13 @@
-"""FinetuneModule: NetVLAD learning-rate group and per-condition recall (no Trainer needed)."""
+"""FinetuneModule: NetVLAD learning-rate group; model, loss and miner handed in (no Trainer needed)."""
 from __future__ import annotations
 
-from types import SimpleNamespace
+from functools import partial
 
-import numpy as np
 import pytest
-import torch
 
+from src.models.place_model import build_place_model
 from src.training.finetune_module import FinetuneModule
+from src.training.losses import triplet_margin_sq
 from src.training.optim import make_optimizer
 
 MODEL_CFG = {"backbone": {"_target_": "src.models.backbones.build_backbone", "name": "msgc",
@@ -18,7 +18,9 @@ MODEL_CFG = {"backbone": {"_target_": "src.models.backbones.build_backbone", "na
 
 def _module(**kw) -> FinetuneModule:
     opt = lambda params: make_optimizer(params, name="adam", lr=1e-4)  # noqa: E731
-    return FinetuneModule(MODEL_CFG, optimizer=opt, scheduler=None, **kw)
+    model = build_place_model(MODEL_CFG["backbone"], MODEL_CFG["aggregator"])
+    return FinetuneModule(model, MODEL_CFG, optimizer=opt, loss=partial(triplet_margin_sq, margin=0.1),
+                          scheduler=None, **kw)
 
 
 def test_aggregator_gets_its_own_learning_rate():
@@ -34,15 +36,16 @@ def test_aggregator_gets_its_own_learning_rate():
     assert len(_module().configure_optimizers().param_groups) == 1
 
 
-def test_recall_by_condition_splits_the_queries():
+def test_objects_are_not_hyperparameters_but_model_cfg_is():
     m = _module()
-    src = SimpleNamespace(q_conditions=["day", "night", "day", "night", "sunset"])
-    correct = torch.zeros(5, 25, dtype=torch.bool)
-    correct[0, 0] = True   # day: hit at rank 1
-    correct[2, 7] = True   # day: hit at rank 8
-    correct[3, 3] = True   # night: hit at rank 4
-    rec = m._recall_by_condition(src, correct, np.arange(5))
-    assert rec["day"]["R@1"] == 50.0 and rec["day"]["R@10"] == 100.0
-    assert rec["night"]["R@1"] == 0.0 and rec["night"]["R@5"] == 50.0
-    assert rec["sunset"]["R@25"] == 0.0
-    assert m._recall_by_condition(SimpleNamespace(q_conditions=None), correct, np.arange(5)) == {}
+    assert dict(m.hparams["model_cfg"]) == MODEL_CFG          # checkpoints stay self-describing
+    for name in ("model", "loss", "miner", "data", "optimizer", "scheduler"):
+        assert name not in m.hparams
+
+
+def test_without_data_or_miner_it_says_what_is_missing():
+    m = _module()
+    with pytest.raises(ValueError, match="FinetuneModule\\(data=...\\)"):
+        m.dm
+    with pytest.raises(ValueError, match="FinetuneModule\\(miner=...\\)"):
+        m.mine([0])

@@ -1,0 +1,119 @@
+"""The evaluation job of ``python -m src.evaluate``: load the model, prepare the split, Recall@N, reports.
+
+Batched no-grad extraction, exact top-25 search, Recall@1/5/10/20/25 (per condition where the
+dataset has conditions, e.g. Tokyo 24/7 day/sunset/night; 12-cutout NMS where it has panoramas)
+through :func:`src.retrieval.evaluation.evaluate_source` -- the scoring that training validation
+uses too -- optional PCA-whitening fitted on the training database. Writes ``results.json`` (or
+``output=PATH``) and a markdown table in the layout of the paper's Tables 2/3 next to it.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from src.data.images import reset_skipped, skipped_report
+from src.training.stages import place_sources, prepare_dataset
+from src.training.validation import validate_eval
+from src.utils.errors import DataError
+from src.utils.io import atomic_write_text
+from src.utils.runtime import require_values, stage
+
+
+def _device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def _no_silent_results(cfg: DictConfig, model, source, pca_source) -> list[str]:
+    """Ground truth and PCA size checked before the evaluation: an error when no query can be
+    right (recall would be a meaningless 0), warnings (printed, and kept in the JSON) otherwise."""
+    from src.retrieval.evaluation import count_with_positives
+
+    warnings: list[str] = []
+    n_pos = count_with_positives(source)
+    where = OmegaConf.select(cfg, f"data.splits.{cfg.split}.mat_path") or source.name
+    if source.num_queries and n_pos == 0:
+        raise DataError(where, f"no query of split '{cfg.split}' has a database image within posDistThr="
+                               f"{source.pos_dist_thr:g} m: Recall@N would be 0 for any model (wrong split, "
+                               "coordinates or threshold?)")
+    if n_pos < source.num_queries:
+        warnings.append(f"{source.num_queries - n_pos} of {source.num_queries} queries have no database image within "
+                        f"{source.pos_dist_thr:g} m (they count as misses)")
+    if pca_source is not None:
+        n_fit = min(10_000, pca_source.num_db)
+        used = min(int(cfg.pca_dim), int(model.descriptor_dim), max(1, n_fit - 1))
+        if used < int(cfg.pca_dim):
+            warnings.append(f"pca_dim={cfg.pca_dim} clipped to {used} (descriptor dim {model.descriptor_dim}, "
+                            f"{n_fit} training database images fit the PCA)")
+    for w in warnings:
+        print(f"[warn] {w}", file=sys.stderr)
+    return warnings
+
+
+def evaluate(cfg: DictConfig) -> dict[str, Any]:
+    """Evaluate ``cfg.ckpt_path`` on ``cfg.data``'s split ``cfg.split``; returns the written result."""
+    from src.models.place_model import load_place_model
+    from src.retrieval.evaluation import evaluate_source, recall_table_markdown, save_results_json
+
+    require_values(cfg)
+    out_path, info = validate_eval(cfg)
+    reset_skipped()  # the report covers this evaluation only (not earlier work in the process)
+    timings: dict[str, float] = {}
+    ckpt = Path(str(cfg.ckpt_path))
+    with stage("load model", timings):
+        model = load_place_model(ckpt).to(_device(cfg.device)).eval()
+    prepare_dataset(cfg.data, timings)
+    sources = place_sources(cfg.data, [cfg.split, "train"] if cfg.get("pca_dim") else [cfg.split])
+    source = sources[cfg.split]
+    if cfg.get("pca_dim") and "train" not in sources:
+        raise DataError(None, f"pca_dim needs a training database; data={cfg.data.name} has no train split")
+    pca_source = sources.get("train") if cfg.get("pca_dim") else None
+    warnings = _no_silent_results(cfg, model, source, pca_source)
+    image_size = tuple(cfg.image_size) if cfg.get("image_size") else None
+    with stage(f"evaluate {cfg.data.name}/{cfg.split}", timings):
+        result = evaluate_source(model, source, image_size=image_size, batch_size=int(cfg.batch_size),
+                                 ns=tuple(cfg.recall_ns), pca_fit_source=pca_source,
+                                 pca_dim=cfg.get("pca_dim"), query_resize=cfg.get("query_resize"),
+                                 on_error=str(cfg.on_error), device=_device(cfg.device),
+                                 num_workers=int(cfg.num_workers), backend=str(cfg.search))
+    name = str(info.get("backbone") or "model")
+    predictions, correct = result.pop("predictions", None), result.pop("correct", None)
+    out = {"model": name, "checkpoint": str(ckpt), "data": str(cfg.data.name), "split": str(cfg.split),
+           **result, "timings_s": {**timings, **result.get("timing", {})}, "skipped_images": skipped_report(),
+           "warnings": warnings}
+    if out["skipped_images"]["count"]:
+        print(f"[warn] {out['skipped_images']['count']} unreadable image(s) skipped (on_error=skip), e.g. "
+              f"{out['skipped_images']['files'][0]}", file=sys.stderr)
+    save_results_json(out_path, out)
+    table = recall_table_markdown({name: out})
+    atomic_write_text(out_path.with_suffix(".md"), table + "\n")
+    if cfg.get("log_tensorboard"):
+        _log_tensorboard(Path(cfg.paths.output_dir) / "tensorboard", source, out, predictions, correct)
+    print(table)
+    print(f"results: {out_path}")
+    return out
+
+
+def _log_tensorboard(logdir: Path, source, out: dict, predictions, correct) -> None:
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+
+        from src.retrieval.visualize import recall_curve_figure, topk_grid
+
+        writer = SummaryWriter(str(logdir))
+        for k, v in out["recall"].items():
+            writer.add_scalar(f"eval/{k}", v, 0)
+        writer.add_figure("eval/recall_curve", recall_curve_figure(out["recall"]), 0)
+        if predictions is not None and correct is not None:
+            pred, hit = np.asarray(predictions)[:8, :5], np.asarray(correct)[:8, :5]
+            grid = np.asarray(topk_grid(source.q_paths[: len(pred)], source.db_paths, pred, hit, k=5))
+            writer.add_image("eval/top5", grid, 0, dataformats="HWC" if grid.shape[-1] == 3 else "CHW")
+        writer.close()
+    except Exception as exc:  # a convenience; never fail an evaluation for it
+        print(f"[warn] TensorBoard logging skipped: {exc}")

@@ -1,0 +1,36 @@
+"""Thread-pool image loading for the triplets of a training step."""
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from typing import Callable, Sequence
+
+import torch
+
+
+class ThreadedImageLoader:
+    """Loads and transforms a list of image paths with a thread pool (decoders release the GIL).
+
+    Used for the triplets of a training step: mining decides *which* images are needed inside the
+    step, so they cannot come from a DataLoader worker that ran ahead.
+    """
+
+    def __init__(self, dataset_factory: Callable[[Sequence[str]], torch.utils.data.Dataset], threads: int = 2):
+        self.dataset_factory = dataset_factory
+        self.threads = max(1, int(threads))
+        self._pool: ThreadPoolExecutor | None = None
+
+    def load(self, paths: Sequence[str]) -> list[torch.Tensor | None]:
+        """Images of ``paths`` in order; ``None`` for an image a skipping dataset could not read."""
+        ds = self.dataset_factory(list(paths))
+        if self.threads == 1:
+            items = [ds[i] for i in range(len(ds))]
+        else:
+            if self._pool is None:
+                self._pool = ThreadPoolExecutor(self.threads)
+            items = list(self._pool.map(ds.__getitem__, range(len(ds))))
+        return [None if it is None else (it[0] if isinstance(it, (tuple, list)) else it) for it in items]
+
+    def __getstate__(self):  # the pool cannot be pickled (ddp_spawn); it is recreated lazily
+        state = self.__dict__.copy()
+        state["_pool"] = None
+        return state
