@@ -45,7 +45,7 @@ def _pretrain_first(cfg: DictConfig, sources: dict, timings: dict, before: dict)
         with stage("test untrained network", timings):
             dm, module = stages.build_finetune(cfg, sources)
             stages.init_finetune(cfg, dm, module, {})
-            before["untrained_metrics"] = stages.test_metrics(stages.quiet_trainer(cfg), module, dm)
+            before["untrained_metrics"] = stages.run_test(stages.quiet_trainer(cfg), module, dm)
     with stage("pretrain (scene classification)", timings):
         result = run(stages.pretrain_stage_cfg(cfg))
     if not result.get("best_checkpoint"):
@@ -77,7 +77,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     trainer, loggers = stages.make_trainer(cfg)
     if finetune and cfg.get("test_before_fit") and "test" in dm.sources:
         with stage("test before fine-tuning", timings):
-            before[_before_fit(cfg)] = stages.test_metrics(trainer, module, dm)
+            before[_before_fit(cfg)] = stages.run_test(trainer, module, dm)
 
     with stage("fit", timings):
         trainer.fit(module, datamodule=dm, ckpt_path=cfg.get("ckpt_path"))
@@ -87,7 +87,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         best = trainer.checkpoint_callback.best_model_path
     if finetune and cfg.get("test") and "test" in dm.sources:
         with stage("test", timings):
-            metrics.update(stages.test_metrics(trainer, module, dm,
+            metrics.update(stages.run_test(trainer, module, dm,
                                                ckpt_path=None if trainer.fast_dev_run else (best or None)))
     timings["total"] = round(time.perf_counter() - t_start, 3)
     result = _result(cfg, trainer, metrics, before, best, timings, pretrain_result)

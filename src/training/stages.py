@@ -6,7 +6,7 @@
   the network (:func:`~src.models.place_model.build_place_model` / the backbone), the loss and the
   miner instantiated from config and handed in as objects.
 * :func:`init_finetune` -- BatchNorm recalibration and the k-means NetVLAD initialisation.
-* :func:`make_trainer`, :func:`test_metrics` -- the Lightning trainer of the run and a test pass.
+* :func:`make_trainer`, :func:`run_test` -- the Lightning trainer of the run and a test pass.
 * :func:`pretrain_stage_cfg` -- the config of the optional scene-classification stage, from the
   composed ``pretrain_stage`` node (``conf/pretrain_stage/``).
 """
@@ -145,13 +145,10 @@ def quiet_trainer(cfg: DictConfig) -> L.Trainer:
                      enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False)
 
 
-def test_metrics(trainer: L.Trainer, module, dm, ckpt_path: str | None = None) -> dict[str, float]:
+def run_test(trainer: L.Trainer, module, dm, ckpt_path: str | None = None) -> dict[str, float]:
     """Run the test split; its scalar ``test/...`` metrics."""
     trainer.test(module, datamodule=dm, ckpt_path=ckpt_path, verbose=False)
     return {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("test/") and v.numel() == 1}
-
-
-test_metrics.__test__ = False  # not a pytest test
 
 
 def has_pretrain_stage(cfg: DictConfig) -> bool:
