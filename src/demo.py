@@ -17,7 +17,7 @@ import time
 import hydra
 from omegaconf import DictConfig
 
-from src.train import train
+from src.training.pipeline import run as train
 from src.utils.runtime import cli_errors
 
 
