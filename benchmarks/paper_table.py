@@ -109,7 +109,7 @@ def build_table(sweep: Path, pitts_root: str | None = None, tokyo_root: str | No
                 speed: bool = True) -> list[dict[str, Any]]:
     from omegaconf import OmegaConf
 
-    from src.complexity import model_complexity
+    from src.models.complexity import model_complexity
     from src.models.place_model import load_place_model
 
     torch.set_num_threads(2)

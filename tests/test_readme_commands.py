@@ -69,8 +69,8 @@ OVERRIDES: dict[str, list[str]] = {
     "src.evaluate data=tokyo247": ["image_size=[48,64]"],
     "src.complexity": ["input_size=[64,64]"],
     "src.export": ["image_size=[48,64]"],
-    "src.bench": ["--models", "msgc", "--sizes", "48x64", "--batches", "1", "--formats", "nchw", "--dtypes",
-                  "fp32", "--repeats", "1", "--min-time", "0.01"],
+    "src.bench": ["speed.models=[msgc]", "speed.sizes=[[48,64]]", "speed.batches=[1]", "speed.formats=[nchw]",
+                  "speed.dtypes=[fp32]", "speed.repeats=1", "speed.min_time=0.01"],
     "src.pdr": ["@shared"],
     # L: the simulated city walk; walk=short is the test-size walk
     "src.fusion": ["@shared"],

@@ -1,4 +1,4 @@
-"""Model complexity (paper Table 1): ``python -m src.complexity [output=PATH]``.
+"""Model complexity (paper Table 1), the job of ``python -m src.complexity [output=PATH]``.
 
 Prints, for VGG16/AlexNet/MobileNetV3/GhostNet/MSGC-Net each topped with NetVLAD (K=64), the
 FLOPS (M) and parameters (M) as the paper reports them, next to the real totals; with
@@ -187,7 +187,7 @@ def markdown_table(results: Mapping[str, Mapping[str, Any]]) -> str:
     return head + "\n".join(rows) + "\n"
 
 
-def main_cfg(cfg: Any) -> dict[str, dict[str, Any]]:
+def run_complexity(cfg: Any) -> dict[str, dict[str, Any]]:
     """Run from a (Hydra) config with ``models``, ``aggregator``, ``input_size``, ``output``."""
     from omegaconf import OmegaConf
 
@@ -219,20 +219,3 @@ def main_cfg(cfg: Any) -> dict[str, dict[str, Any]]:
         atomic_write_json(Path(cfg.output), results)
         print(f"wrote {cfg.output}")
     return results
-
-
-def _hydra_main() -> None:
-    import hydra
-
-    from src.utils.runtime import cli_errors
-
-    @hydra.main(version_base="1.3", config_path="../conf", config_name="complexity")
-    @cli_errors
-    def _run(cfg):  # noqa: ANN001
-        main_cfg(cfg)
-
-    _run()
-
-
-if __name__ == "__main__":
-    _hydra_main()

@@ -1,4 +1,4 @@
-"""Deployment export: ``python -m src.export ckpt_path=CKPT format=onnx [output=PATH]``.
+"""Deployment export, the job of ``python -m src.export ckpt_path=CKPT format=onnx [output=PATH]``.
 
 Loads the fine-tuned model with :func:`src.models.place_model.load_place_model` and writes a
 descriptor model: input ``images`` ``(B, 3, H, W)`` float32, ImageNet-normalised (mean
@@ -8,7 +8,7 @@ ONNX exporter with dynamic axes; onnxruntime parity is checked after writing) an
 ``torchscript`` (``torch.jit.trace``).
 
 With ``fuse_dilations=true`` the parallel dilated branches of MSGC-Net are folded into one
-identical convolution before export (see :meth:`src.models.msgc.MSGCModule.fuse_dilations`).
+identical convolution before export (see :meth:`src.models.backbones.msgc.MSGCModule.fuse_dilations`).
 """
 from __future__ import annotations
 
@@ -114,7 +114,7 @@ def export_model(model: nn.Module, output: str | Path, fmt: str = "onnx",
     return info
 
 
-def main_cfg(cfg: Any) -> dict[str, Any]:
+def run_export(cfg: Any) -> dict[str, Any]:
     """Entry from a (Hydra) config: ckpt_path, format, output, image_size, opset, fuse_dilations, check."""
     from src.models.place_model import load_place_model
 
@@ -142,20 +142,3 @@ def main_cfg(cfg: Any) -> dict[str, Any]:
         msg += f"; runtime vs torch max cosine distance {info['max_cosine_distance']:.2e}"
     print(msg)
     return info
-
-
-def _hydra_main() -> None:
-    import hydra
-
-    from src.utils.runtime import cli_errors
-
-    @hydra.main(version_base="1.3", config_path="../conf", config_name="export")
-    @cli_errors
-    def _run(cfg):  # noqa: ANN001
-        main_cfg(cfg)
-
-    _run()
-
-
-if __name__ == "__main__":
-    _hydra_main()

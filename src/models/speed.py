@@ -1,22 +1,22 @@
-"""CPU inference speed of the five NetVLAD models: ``python -m src.bench [--quick]``.
+"""CPU inference speed of the five NetVLAD models, the job of ``python -m src.bench [speed=quick]``.
 
 Prints images/s for every model at 224x224 and 480x640, batch 1 and 8, NCHW and
-channels_last, fp32 and bf16 autocast, with ``--threads`` (default 2) intra-op threads.
+channels_last, fp32 and bf16 autocast, with ``speed.threads`` (default 2) intra-op threads
+(``conf/speed/full.yaml``; ``speed=quick``: 224x224, batch 1, fp32, 5 rounds of 0.25 s).
 
 Fair measurement on a shared machine: models and settings are timed *interleaved*
-(``--repeats`` rounds; each round visits every setting and every model for about
-``--min-time`` seconds) after a warm-up; the reported figure uses the best (minimum) single-forward time over all rounds — the least
+(``speed.repeats`` rounds; each round visits every setting and every model for about
+``speed.min_time`` seconds) after a warm-up; the reported figure uses the best (minimum) single-forward time over all rounds — the least
 disturbed one — and the median is printed next to it. The load average before and after is
 printed so that a disturbed run can be recognised.
 Random weights (speed does not depend on them); ``torch.inference_mode``.
 
 ``msgc-fused`` is MSGC-Net with the parallel dilated branches folded into one identical
-convolution (:meth:`src.models.msgc.MSGCModule.fuse_dilations`); same outputs, different
+convolution (:meth:`src.models.backbones.msgc.MSGCModule.fuse_dilations`); same outputs, different
 kernel shapes.
 """
 from __future__ import annotations
 
-import argparse
 import contextlib
 import itertools
 import os
@@ -38,7 +38,7 @@ def build_models(names: Sequence[str]) -> dict[str, nn.Module]:
 
     from src.models.place_model import build_place_model
 
-    conf = Path(__file__).resolve().parents[1] / "conf"
+    conf = Path(__file__).resolve().parents[2] / "conf"
     agg = OmegaConf.to_container(OmegaConf.load(conf / "aggregator" / "netvlad.yaml"))
     models: dict[str, nn.Module] = {}
     for name in names:
@@ -126,28 +126,33 @@ def markdown(results: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--quick", action="store_true",
-                   help="short run: 224x224, batch 1, fp32, NCHW+channels_last, 5 rounds of 0.25 s")
-    p.add_argument("--models", nargs="+", default=list(MODEL_NAMES), choices=MODEL_NAMES)
-    p.add_argument("--sizes", nargs="+", default=["224x224", "480x640"], help="HxW")
-    p.add_argument("--batches", nargs="+", type=int, default=[1, 8])
-    p.add_argument("--formats", nargs="+", default=["nchw", "channels_last"], choices=["nchw", "channels_last"])
-    p.add_argument("--dtypes", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"])
-    p.add_argument("--threads", type=int, default=2, help="intra-op threads (torch.set_num_threads)")
-    p.add_argument("--repeats", type=int, default=5, help="interleaved rounds")
-    p.add_argument("--min-time", type=float, default=0.4, help="seconds per model and setting per round")
-    p.add_argument("--output", default=None, help="write the records as JSON")
-    a = p.parse_args(argv)
-    if a.quick:
-        a.sizes, a.batches, a.dtypes, a.repeats, a.min_time = ["224x224"], [1], ["fp32"], 5, 0.25
-    sizes = [tuple(int(v) for v in s.lower().split("x")) for s in a.sizes]
+def run_speed(cfg: Any) -> list[dict[str, Any]]:
+    """Run from a (Hydra) config: ``speed`` (models, sizes, batches, formats, dtypes, threads, repeats,
+    min_time) and ``output`` (JSON of the records, or null); prints the table and MSGC vs MobileNetV3."""
+    from src.utils.errors import DataError
+    from src.utils.validate import check_float, check_int, check_int_list, check_writable
+
+    s = cfg.speed
+    for key, allowed in (("models", MODEL_NAMES), ("formats", ("nchw", "channels_last")), ("dtypes", ("fp32", "bf16"))):
+        bad = [v for v in s[key] if v not in allowed] or ([] if len(s[key]) else ["(empty)"])
+        if bad:
+            raise DataError(None, f"speed.{key}: {bad[0]!r} is not one of {', '.join(allowed)}")
+    try:
+        sizes = [(int(h), int(w)) for h, w in s.sizes]
+    except (TypeError, ValueError):
+        raise DataError(None, f"speed.sizes: expected a list of [H, W], got {list(s.sizes)}") from None
+    batches = check_int_list(cfg, "speed.batches", lo=1)
+    for key in ("threads", "repeats"):
+        check_int(cfg, f"speed.{key}", lo=1)
+    check_float(cfg, "speed.min_time", lo=0.0)
+    if cfg.get("output"):
+        check_writable(cfg.output, "output")
     load0 = os.getloadavg()
-    res = run_benchmark(a.models, sizes, a.batches, a.formats, a.dtypes, a.threads, a.repeats, a.min_time)
+    res = run_benchmark(list(s.models), sizes, batches, list(s.formats), list(s.dtypes),
+                        int(s.threads), int(s.repeats), float(s.min_time))
     load1 = os.getloadavg()
     print(f"\nload average (1 min) before/after: {load0[0]:.2f} / {load1[0]:.2f} on {os.cpu_count()} CPUs; "
-          f"torch {torch.__version__}, {a.threads} threads")
+          f"torch {torch.__version__}, {int(s.threads)} threads")
     print(markdown(res), end="")
     ref = {(r["model"], r["format"]): r["images_per_s"] for r in res
            if r["batch"] == 1 and (r["height"], r["width"]) == (224, 224) and r["dtype"] == "fp32"}
@@ -157,12 +162,8 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
             if mb and (m, fmt) in ref:
                 print(f"{m} vs mobilenetv3 at 224, batch 1, {fmt}, fp32: {ref[(m, fmt)]:.1f} vs {mb:.1f} img/s "
                       f"(x{ref[(m, fmt)] / mb:.2f})")
-    if a.output:
+    if cfg.get("output"):
         from src.utils.io import atomic_write_json
 
-        atomic_write_json(a.output, {"load_average": [load0[0], load1[0]], "results": res})
+        atomic_write_json(cfg.output, {"load_average": [load0[0], load1[0]], "results": res})
     return res
-
-
-if __name__ == "__main__":
-    main()

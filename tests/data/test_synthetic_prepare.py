@@ -108,11 +108,25 @@ def test_config_validation_and_hash():
 
 
 def test_cli_generates_and_prints_summary(tmp_path, capsys):
-    from src.data.synthetic.__main__ import main
+    from tests.reliability._cli import run_cli
 
     args = [f"root={tmp_path / 'cli'}", "preset=tiny", "progress=false"] + [f"{k}={v}" for k, v in SMALLER.items()]
-    assert main(args) == 0
-    out = capsys.readouterr().out
-    assert "train:" in out and "places365:" in out
-    assert main([f"root={tmp_path / 'cli'}", "preset=tiny", "bogus_knob=3"]) == 2
+    code, _ = run_cli("src.data.synthetic", args, tmp_path, capsys)
+    assert code == 0
+    assert read_manifest(tmp_path / "cli")["config"]["db_yaws"] == SMALLER["db_yaws"]
+    code, err = run_cli("src.data.synthetic", [f"root={tmp_path / 'cli'}", "preset=tiny", "+bogus_knob=3"], tmp_path,
+                        capsys)
+    assert code == 2 and "error: unknown synthetic-city option 'bogus_knob'" in err
     assert np.isfinite(read_manifest(tmp_path / "cli")["generation_seconds"])
+
+
+def test_cli_config_lists_exactly_the_presets_knobs():
+    from omegaconf import OmegaConf
+
+    from src.data.synthetic.job import RUNNER_KEYS
+
+    conf = OmegaConf.load(Path(__file__).resolve().parents[2] / "conf" / "synthetic.yaml")
+    knobs = {k: v for k, v in conf.items() if k not in (*RUNNER_KEYS, "defaults", "hydra")}
+    for preset in ("tiny", "small"):
+        assert set(knobs) == set(preset_config(preset))
+    assert all(v is None for v in knobs.values())  # null: the preset's value, never a second default

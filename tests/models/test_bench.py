@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import torch
 
-from src.bench import markdown, run_benchmark
+from src.models.speed import markdown, run_benchmark
 
 
 def test_run_benchmark_records_every_setting():

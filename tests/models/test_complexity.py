@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from src.complexity import PAPER_TABLE1, complexity_table
+from src.models.complexity import PAPER_TABLE1, complexity_table
 
 REPO = Path(__file__).resolve().parents[2]
 

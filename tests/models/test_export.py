@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from src.export import export_model
+from src.models.export import export_model
 from src.models.pca import PCAWhitening
 from src.models.place_model import build_place_model, load_place_model
 from src.utils.errors import DataError

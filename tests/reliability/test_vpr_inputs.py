@@ -109,7 +109,7 @@ COMPLEXITY_CASES = [
 
 SYNTHETIC_CASES = [
     P(["root={tmp}/city", "preset=huge"], "huge", id="preset-unknown"),
-    P(["root={tmp}/city", "preset=tiny", "no_such_knob=1"], "no_such_knob", id="knob-unknown"),
+    P(["root={tmp}/city", "preset=tiny", "+no_such_knob=1"], "no_such_knob", id="knob-unknown"),
 ]
 
 

@@ -1,0 +1,22 @@
+"""CPU inference speed of the five NetVLAD models: ``python -m src.bench [speed=quick] [output=PATH]``.
+
+images/s per model and setting (``conf/speed/``), timed interleaved on a shared machine; the
+method is :mod:`src.models.speed`.
+"""
+from __future__ import annotations
+
+import hydra
+from omegaconf import DictConfig
+
+from src.models.speed import run_speed
+from src.utils.runtime import cli_errors
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="bench")
+@cli_errors
+def main(cfg: DictConfig) -> None:
+    run_speed(cfg)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,22 @@
+"""Model complexity (paper Table 1): ``python -m src.complexity [output=PATH] [only=[msgc]]``.
+
+FLOPS (MACs) and parameters of the five backbones topped with NetVLAD, in the paper's thop
+convention next to the real totals; the counting rules are :mod:`src.models.complexity`.
+"""
+from __future__ import annotations
+
+import hydra
+from omegaconf import DictConfig
+
+from src.models.complexity import run_complexity
+from src.utils.runtime import cli_errors
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="complexity")
+@cli_errors
+def main(cfg: DictConfig) -> None:
+    run_complexity(cfg)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,53 @@
+"""The job of ``python -m src.data.synthetic``: prepare the city from a (Hydra) config, print a summary."""
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from omegaconf import OmegaConf
+
+from src.utils.errors import DataError
+
+RUNNER_KEYS = ("root", "preset", "seed", "workers", "force", "progress")
+
+
+def generate_city(cfg: Any) -> dict[str, Any]:
+    """Generate (or reuse) the city under ``cfg.root``; every key but :data:`RUNNER_KEYS` is a knob of
+    :func:`~src.data.synthetic.config.preset_config` (null: the preset's value). Returns the manifest."""
+    from src.utils.validate import check_int
+
+    from .config import preset_config
+    from .dataset import prepare, read_manifest
+
+    plain = OmegaConf.to_container(cfg, resolve=True)
+    knobs = {k: v for k, v in plain.items() if k not in RUNNER_KEYS and v is not None}
+    check_int(cfg, "seed")
+    check_int(cfg, "workers", lo=1)
+    try:
+        preset_config(str(cfg.preset))
+        t0 = time.perf_counter()
+        path = prepare(str(cfg.root), preset=str(cfg.preset), seed=int(cfg.seed), overrides=knobs,
+                       workers=int(cfg.workers), progress=bool(cfg.progress), force=bool(cfg.force))
+    except DataError:
+        raise
+    except ValueError as exc:  # an unknown preset or knob, a knob out of range: one line naming it
+        raise DataError(None, str(exc)) from None
+    m = read_manifest(path) or {}
+    print_summary(m, path, str(cfg.preset), int(cfg.seed), time.perf_counter() - t0)
+    return m
+
+
+def print_summary(m: dict[str, Any], path: Any, preset: str, seed: int, seconds: float) -> None:
+    c = m.get("config", {})
+    print(f"synthetic city '{preset}' seed {seed} at {path} ({seconds:.1f} s this call; "
+          f"generated in {m.get('generation_seconds', '?')} s; hash {m.get('hash', '?')[:12]})")
+    print(f"  images {c.get('image_width')}x{c.get('image_height')}, fov {c.get('fov_deg')} deg, "
+          f"db every {c.get('db_spacing')} m x {c.get('db_yaws')} yaws")
+    for split, s in m.get("splits", {}).items():
+        conds = ", ".join(f"{k} {v}" for k, v in s["query_conditions"].items())
+        print(f"  {split:5s}: {s['db_places']:4d} places, {s['db_images']:5d} db images, {s['queries']:4d} queries "
+              f"({conds})  -> {s['mat']}")
+    p = m.get("places365", {})
+    if p:
+        print(f"  places365: {len(p['classes'])} classes, {p['train_images']} train / {p['val_images']} val "
+              f"images ({p['image_size']} px) -> {p['root']}/")
