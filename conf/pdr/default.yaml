@@ -60,6 +60,7 @@ mdr_kf_deg_per_dip_deg: 0.0 # kf: + per deg of inclination change
 mdr_kf_qsf_gain: 1.0        # kf: + per deg of field-direction change over mdr_qsf_window_s
 mdr_kf_gate: 0.0            # kf: innovation gate in sigmas (0 = off)
 mdr_kf_rate_rw_dps: 0.0     # kf: drift-rate (gyro bias) state, random walk deg/s/sqrt(s) (0 = off)
+mdr_kf_adapt_tau_s: 60.0    # kf: per-walk adaptive base variance from the innovations, time constant s (0 = off)
 # gyro bias learned while the phone barely turns (time constant s, 0 = off): chosen by the crossval grid mdr
 gyro_bias_tau_s: 20.0
 gyro_static_rad_s: 0.1

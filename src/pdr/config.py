@@ -112,7 +112,11 @@ class PDRConfig:
             change of ``z`` over ``mdr_qsf_window_s`` (0 for a quasi-static field, Afzal et al. 2011),
             optional innovation gate ``mdr_kf_gate`` (sigmas, 0 = off), optional second state
             (the offset's drift rate = gyro yaw bias, random walk ``mdr_kf_rate_rw_dps`` deg/s per
-            sqrt(s), bounded by ``mdr_max_rate_dps``; 0 = off: it did not help on the dev logs); ``"qsf"`` -- hard
+            sqrt(s), bounded by ``mdr_max_rate_dps``; 0 = off: it did not help on the dev logs),
+            optional per-walk adaptive base variance ``mdr_kf_adapt_tau_s`` (s, 0 = off: the base
+            variance becomes the running mean, with this time constant, of the squared innovation
+            ``(z - d)^2`` less ``P``, never below ``mdr_kf_mag_std_deg^2``: a walk whose compass
+            keeps disagreeing with the gyro-propagated offset trusts it less); ``"qsf"`` -- hard
             quasi-static-field test ``|dz| < mdr_qsf_deg``; ``"xio"`` -- x-io Fusion's rejection
             ``|z - d| < mdr_xio_deg`` with its recovery trigger ``mdr_recover_s`` (rejected that long:
             ``d`` is reset to the magnetometer); ``"magdip"`` -- band on magnitude/dip against a
@@ -217,6 +221,7 @@ class PDRConfig:
     mdr_kf_gate: float = 0.0
     mdr_kf_qsf_gain: float = 1.0
     mdr_kf_rate_rw_dps: float = 0.0
+    mdr_kf_adapt_tau_s: float = 60.0
     # gyro bias while (nearly) static
     gyro_bias_tau_s: float = 20.0
     gyro_static_rad_s: float = 0.1
@@ -256,7 +261,7 @@ class PDRConfig:
             pos(name)
         for name in ("mdr_recover_s", "mdr_ref_tau_s", "mdr_rate_tau_s", "mdr_max_rate_dps", "gyro_bias_tau_s",
                      "gyro_static_rad_s", "mdr_kf_drift_dps", "mdr_kf_deg_per_ut",
-                     "mdr_kf_deg_per_dip_deg", "mdr_kf_gate", "mdr_kf_qsf_gain", "mdr_kf_rate_rw_dps",
+                     "mdr_kf_deg_per_dip_deg", "mdr_kf_gate", "mdr_kf_qsf_gain", "mdr_kf_rate_rw_dps", "mdr_kf_adapt_tau_s",
                      "step_rel_threshold", "heading_std_floor_deg"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):

@@ -208,6 +208,7 @@ class PDRCore:
                 prm[K.P_KF_GATE] = cfg.mdr_kf_gate ** 2 if cfg.mdr_kf_gate else 1e300
                 prm[K.P_KF_CQ] = cfg.mdr_kf_qsf_gain ** 2
                 prm[K.P_KF_QR] = math.radians(cfg.mdr_kf_rate_rw_dps) ** 2   # (rad/s)^2 per s
+                prm[K.P_KF_KA] = min(1.0, dt / cfg.mdr_kf_adapt_tau_s) if cfg.mdr_kf_adapt_tau_s else 0.0
             prm[K.P_TM] = cfg.mdr_t_m
             prm[K.P_TI] = math.radians(cfg.mdr_t_i_deg)
         prm[K.P_KBIAS] = min(1.0, dt / cfg.gyro_bias_tau_s) if cfg.gyro_bias_tau_s else 0.0

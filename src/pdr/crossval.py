@@ -45,7 +45,7 @@ from src.pdr.pipeline import run_pdr
 from src.utils.errors import DataError
 
 __all__ = ["route_of", "loro_splits", "nested_splits", "GRIDS", "families_of", "score_matrix", "crossvalidate",
-           "nested_crossvalidate", "choose_on_all", "CVResult", "NestedResult", "IPIN_DECLINATION_DEG"]
+           "nested_crossvalidate", "choose_nested_on_all", "choose_on_all", "CVResult", "NestedResult", "IPIN_DECLINATION_DEG"]
 
 #: Magnetic declination at the IPIN 2023 venue (Nuremberg, 2023), degrees east (NOAA WMM: +3.5).
 IPIN_DECLINATION_DEG = 3.5
@@ -103,7 +103,7 @@ def _grid_mdr_wide() -> list[dict[str, Any]]:
                     g.append({"mdr_mode": "kf", "mdr_kf_drift_dps": q, "mdr_kf_mag_std_deg": r0,
                               "mdr_kf_deg_per_ut": cm, "mdr_kf_deg_per_dip_deg": 0.0, "mdr_kf_qsf_gain": cq,
                               "mdr_qsf_window_s": 0.5, "mdr_ref_tau_s": 0.0, "mdr_hold_s": 0.0,
-                              "mdr_recover_s": 0.0, "mdr_kf_gate": 0.0})
+                              "mdr_recover_s": 0.0, "mdr_kf_gate": 0.0, "mdr_kf_adapt_tau_s": 0.0})
     return g
 
 
@@ -139,7 +139,7 @@ def _grid_mdr() -> list[dict[str, Any]]:
                 g.append({"mdr_mode": "kf", "gyro_bias_tau_s": tb, "mdr_kf_drift_dps": q, "mdr_kf_mag_std_deg": 5.0,
                           "mdr_kf_deg_per_ut": cm, "mdr_kf_deg_per_dip_deg": 0.0, "mdr_kf_qsf_gain": 1.0,
                           "mdr_qsf_window_s": 0.5, "mdr_ref_tau_s": 0.0, "mdr_hold_s": 0.0,
-                          "mdr_recover_s": 0.0, "mdr_kf_gate": 0.0})
+                          "mdr_recover_s": 0.0, "mdr_kf_gate": 0.0, "mdr_kf_adapt_tau_s": 0.0})
     return g
 
 
@@ -164,11 +164,21 @@ def _grid_nomdr() -> list[dict[str, Any]]:
     return g
 
 
+def _grid_adapt() -> list[dict[str, Any]]:
+    """The Kalman offset filter with the per-walk adaptive base variance (``mdr_kf_adapt_tau_s``
+    10 / 60 s) and the magnitude term 0 / 3 / 10 deg per uT (6 points; drawn up before any run
+    of the adaptive filter on the IPIN logs)."""
+    return [{"mdr_mode": "kf", "mdr_kf_adapt_tau_s": ta, "mdr_kf_drift_dps": 0.3, "mdr_kf_mag_std_deg": 5.0,
+             "mdr_kf_deg_per_ut": cm, "mdr_kf_deg_per_dip_deg": 0.0, "mdr_kf_qsf_gain": 1.0, "mdr_qsf_window_s": 0.5,
+             "mdr_ref_tau_s": 0.0, "mdr_hold_s": 0.0, "mdr_recover_s": 0.0, "mdr_kf_gate": 0.0}
+            for ta in (10.0, 60.0) for cm in (0.0, 3.0, 10.0)]
+
+
 def _grid_nested_mdr() -> list[dict[str, Any]]:
-    """Every MDR candidate ever run on these logs, fixed before the nested run: the wide grid (41)
-    and the compact grid's Kalman points (12), duplicates removed."""
+    """Every MDR candidate ever run on these logs, fixed before the nested run: the wide grid (41),
+    the compact grid's Kalman points (12) and the adaptive-variance family (6), duplicates removed."""
     g: list[dict[str, Any]] = []
-    for ov in _grid_mdr_wide() + _grid_mdr():
+    for ov in _grid_mdr_wide() + _grid_mdr() + _grid_adapt():
         if ov not in g:
             g.append(ov)
     return g
@@ -179,6 +189,8 @@ def _family(ov: dict[str, Any]) -> str:
     if not ov.get("use_mdr", True):
         return "madgwick_no_mdr" if ov.get("mdr_mode") in ("band", "paper") else "kf_no_mdr"
     mode = ov.get("mdr_mode", "kf")
+    if mode == "kf" and ov.get("mdr_kf_adapt_tau_s", 0.0) > 0:
+        return "kf+adapt"
     if mode == "kf":
         return "kf+bias" if ov.get("gyro_bias_tau_s", PDRConfig.gyro_bias_tau_s) > 0 else "kf"
     return str(mode)
@@ -297,6 +309,23 @@ def nested_crossvalidate(matrix: np.ndarray, names: Sequence[str], candidates: S
     return NestedResult(list(names), [route_of(x) for x in names], p75, fam_out, chosen, inner_scores)
 
 
+def choose_nested_on_all(matrix: np.ndarray, names: Sequence[str], candidates: Sequence[dict[str, Any]],
+                         families: dict[str, list[int]] | None = None) -> tuple[str, dict[str, Any]]:
+    """``(family, candidate)`` that the nested procedure's inner level picks when ALL the logs are
+    its training routes (the family with the lowest leave-one-route-out mean, then its best
+    candidate on all logs): how the shipped default is chosen."""
+    families = families or families_of(candidates)
+    n = len(names)
+    scores = {}
+    for fam, idx in families.items():
+        s = np.full(n, np.nan)
+        for _, train, test in loro_splits(names):
+            s[test] = matrix[_argmin_within(matrix, idx, train), test]
+        scores[fam] = float(np.mean(s))
+    best = min(scores, key=lambda f: (scores[f], list(families).index(f)))
+    return best, dict(candidates[_argmin_within(matrix, families[best], list(range(n)))])
+
+
 def choose_on_all(matrix: np.ndarray, candidates: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """The candidate the same rule picks on all logs (how the shipped defaults were chosen)."""
     return dict(candidates[int(np.argmin(np.mean(matrix, axis=1)))])
@@ -368,9 +397,12 @@ def _main_nested(a: argparse.Namespace) -> int:
         names = [r.name for r in recs]
         base = PDRConfig(heading_mode="absolute", declination_deg=a.declination)
         res: dict[str, NestedResult] = {}
+        on_all: dict[str, tuple[str, dict[str, Any]]] = {}
         for label, g in (("MDR-PDR", grid), ("PDR without MDR", "nested_nomdr")):
             cands = GRIDS[g][: a.limit or None]
-            res[label] = nested_crossvalidate(score_matrix(recs, cands, base), names, cands)
+            m = score_matrix(recs, cands, base)
+            res[label] = nested_crossvalidate(m, names, cands)
+            on_all[label] = choose_nested_on_all(m, names, cands)
         phone = np.array([evaluate_pdr(run_phone_pdr(r, base), r)["p75_error_m"]
                           if r.phone_orientation is not None else np.nan for r in recs])
     except DataError as e:
@@ -388,6 +420,8 @@ def _main_nested(a: argparse.Namespace) -> int:
     print(f"| **mean** | | {mdr.mean:.2f} | | {nom.mean:.2f} | | {mdr.mean - nom.mean:+.2f} | {np.nanmean(phone):.2f} |")
     print(f"\nnested MDR-PDR / nested PDR without MDR mean p75 = {mdr.mean / nom.mean:.2f}; worst log "
           f"{np.max(mdr.p75 - nom.p75):+.2f} m")
+    for label, (fam, ov) in on_all.items():
+        print(f"{label}, the same procedure on all {len(names)} logs (-> its preset): {fam} {ov}")
     for label, r in res.items():
         print(f"{label}: per-fold choices")
         for route in dict.fromkeys(r.routes):
@@ -399,7 +433,7 @@ def _main_nested(a: argparse.Namespace) -> int:
 
         atomic_write_json(a.out, {"names": names, "routes": mdr.routes, "phone": phone.tolist(),
                                   **{k: {"p75": v.p75.tolist(), "family": v.family, "chosen": v.chosen,
-                                         "inner": v.inner} for k, v in res.items()}})
+                                         "inner": v.inner, "chosen_on_all": on_all[k]} for k, v in res.items()}})
     return 0
 
 

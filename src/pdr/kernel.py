@@ -56,13 +56,13 @@ from src.pdr.madgwick import madgwick_step
 # ---- parameter vector layout (float64) -------------------------------------------------------
 P_DT, P_BETA, P_BETA_INIT, P_NINIT, P_N, P_TPEAK, P_TTIME, P_MAXSTRIDE, P_K, P_USEMDR, P_MODE, P_W, \
     P_MREF, P_IREF, P_TM, P_TI, P_FX, P_FY, P_FZ, P_HASGYR, P_HASMAG, P_VERT, P_HAVG, P_QG, P_QB, P_KMAG, \
-    P_RMAG, P_NOHEAD_VAR, P_HOLD, P_ARCH, P_QSF, P_XIO, P_MAGDIP, P_RECOVER, P_KREF, P_KOFF, P_W_QSF, P_KRATE, P_MAXRATE, P_KBIAS, P_GSTATIC, P_KF, P_KF_Q, P_KF_R0, P_KF_CM, P_KF_CI, P_KF_GATE, P_KF_CQ, P_KF_QR, P_TREL, P_KPK = range(51)
-N_PARAMS = 51
+    P_RMAG, P_NOHEAD_VAR, P_HOLD, P_ARCH, P_QSF, P_XIO, P_MAGDIP, P_RECOVER, P_KREF, P_KOFF, P_W_QSF, P_KRATE, P_MAXRATE, P_KBIAS, P_GSTATIC, P_KF, P_KF_Q, P_KF_R0, P_KF_CM, P_KF_CI, P_KF_GATE, P_KF_CQ, P_KF_QR, P_TREL, P_KPK, P_KF_KA = range(52)
+N_PARAMS = 52
 
 # ---- float state layout -----------------------------------------------------------------------
 S_Q0, S_Q1, S_Q2, S_Q3, S_PEE, S_PEB, S_PBB, S_SUMA, S_SUMV, S_SUMM, S_SUMI, S_CANDVAL, S_DOFF, S_MREF, \
-    S_IREF, S_DRATE, S_BX, S_BY, S_BZ, S_POFF, S_P12, S_P22, S_PKAVG = range(23)
-N_FSTATE = 23
+    S_IREF, S_DRATE, S_BX, S_BY, S_BZ, S_POFF, S_P12, S_P22, S_PKAVG, S_RINN = range(24)
+N_FSTATE = 24
 # ---- int state layout -------------------------------------------------------------------------
 I_K, I_CAND, I_LAST, I_NSTEPS, I_OKRUN, I_BADRUN, I_RS, I_MS, I_ZS = range(9)
 N_ISTATE = 9
@@ -168,11 +168,12 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
     gstatic2 = prm[P_GSTATIC] * prm[P_GSTATIC]
     trel = prm[P_TREL]
     kpk = prm[P_KPK]
+    kf_ka = prm[P_KF_KA]
     max_stride = int(prm[P_MAXSTRIDE])
     WQ = ring_z.shape[0]
     # the state lives in locals inside the loop (registers), written back at the end
-    x_q0, x_q1, x_q2, x_q3, x_pee, x_peb, x_pbb, x_suma, x_sumv, x_summ, x_sumi, x_candval, x_doff, x_mref, x_iref, x_drate, x_bx, x_by, x_bz, x_poff, x_p12, x_p22, x_pkavg = (
-        st[S_Q0], st[S_Q1], st[S_Q2], st[S_Q3], st[S_PEE], st[S_PEB], st[S_PBB], st[S_SUMA], st[S_SUMV], st[S_SUMM], st[S_SUMI], st[S_CANDVAL], st[S_DOFF], st[S_MREF], st[S_IREF], st[S_DRATE], st[S_BX], st[S_BY], st[S_BZ], st[S_POFF], st[S_P12], st[S_P22], st[S_PKAVG])
+    x_q0, x_q1, x_q2, x_q3, x_pee, x_peb, x_pbb, x_suma, x_sumv, x_summ, x_sumi, x_candval, x_doff, x_mref, x_iref, x_drate, x_bx, x_by, x_bz, x_poff, x_p12, x_p22, x_pkavg, x_rinn = (
+        st[S_Q0], st[S_Q1], st[S_Q2], st[S_Q3], st[S_PEE], st[S_PEB], st[S_PBB], st[S_SUMA], st[S_SUMV], st[S_SUMM], st[S_SUMI], st[S_CANDVAL], st[S_DOFF], st[S_MREF], st[S_IREF], st[S_DRATE], st[S_BX], st[S_BY], st[S_BZ], st[S_POFF], st[S_P12], st[S_P22], st[S_PKAVG], st[S_RINN])
     n_k, n_cand, n_last, n_nsteps, n_okrun, n_badrun, n_rs, n_ms, n_zs = (
         si[I_K], si[I_CAND], si[I_LAST], si[I_NSTEPS], si[I_OKRUN], si[I_BADRUN], si[I_RS], si[I_MS], si[I_ZS])
     n_out = 0
@@ -292,6 +293,14 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
                         rk = kf_r0
                     e = zk - d
                     e = _wrap(e)
+                    if kf_ka > 0.0 and use_mdr:
+                        # adaptive base variance (per walk): the running mean of the squared
+                        # innovation less the predicted offset variance, never below kf_r0
+                        ra = x_rinn - poff
+                        if ra > kf_r0:
+                            rk += ra - kf_r0
+                        if k >= prm[P_NINIT]:
+                            x_rinn += kf_ka * (e * e - x_rinn)
                     # alpha = weight of this sample relative to an undisturbed one; "disturbed" when
                     # its std is more than twice the base (weight < 1/4) or it fails the gate
                     w = kf_r0 / rk
@@ -521,6 +530,7 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
     st[S_P12] = x_p12
     st[S_P22] = x_p22
     st[S_PKAVG] = x_pkavg
+    st[S_RINN] = x_rinn
     si[I_K] = n_k
     si[I_CAND] = n_cand
     si[I_LAST] = n_last
@@ -595,6 +605,7 @@ def new_state(prm: np.ndarray, q0: np.ndarray, p0: tuple[float, float, float],
     st[S_PEE], st[S_PEB], st[S_PBB] = p0
     st[S_MREF], st[S_IREF] = ref
     st[S_PKAVG] = -1.0
+    st[S_RINN] = prm[P_KF_R0]
     si = np.zeros(N_ISTATE, dtype=np.int64)
     si[I_CAND] = -1
     si[I_LAST] = -1

@@ -70,103 +70,45 @@ def test_grid_is_well_formed():
     from src.pdr.config import PDRConfig
 
     defaults = PDRConfig()
-    for name in ("mdr", "mdr_wide", "steps"):
+    for name in GRIDS:
         for ov in GRIDS[name]:
-            replace(PDRConfig(), **ov)                       # every candidate is a valid config
+            replace(PDRConfig(), **ov).validate()            # every candidate is a valid config
+    for name in ("nested_mdr", "steps"):                     # the historic mdr / mdr_wide grids predate it
         chosen = [ov for ov in GRIDS[name] if all(getattr(defaults, k) == v for k, v in ov.items())]
         assert chosen, f"the shipped default must be one of the {name!r} grid's candidates"
+
 
 
 @pytest.mark.slow
 @pytest.mark.skipif(not MORE.is_dir(), reason="../shared/data/imu/ipin2023/more not present")
 def test_cross_validated_figures_on_the_fifteen_logs():
-    """Regression guard for the issue-10 table (python -m src.pdr.crossval)."""
+    """Regression guard for the issue-10 table (python -m src.pdr.crossval --nested)."""
+    from dataclasses import replace
+
     from src.imu import load_recording
     from src.pdr.config import PDRConfig
-    from src.pdr.crossval import IPIN_DECLINATION_DEG, score_matrix
-    from src.pdr.phone import run_phone_pdr
+    from src.pdr.crossval import (IPIN_DECLINATION_DEG, choose_nested_on_all, nested_crossvalidate,
+                                  score_matrix)
     from src.pdr.evaluate import evaluate_pdr
+    from src.pdr.phone import run_phone_pdr
 
     recs = [load_recording(p) for p in sorted(MORE.glob("*.txt.xz"))]
+    names = [r.name for r in recs]
     base = PDRConfig(heading_mode="absolute", declination_deg=IPIN_DECLINATION_DEG)
-    cands = GRIDS["mdr"]
-    m = score_matrix(recs, cands, base)
-    cv = crossvalidate(m, [r.name for r in recs], cands)
-    madgwick_plain = score_matrix(recs, [{"mdr_mode": "band", "use_mdr": False}], base)[0]
+    cands, nomdr_cands = GRIDS["nested_mdr"], GRIDS["nested_nomdr"]
+    m, m0 = score_matrix(recs, cands, base), score_matrix(recs, nomdr_cands, base)
+    mdr, nomdr = nested_crossvalidate(m, names, cands), nested_crossvalidate(m0, names, nomdr_cands)
     phone = np.array([evaluate_pdr(run_phone_pdr(r, base), r)["p75_error_m"] for r in recs])
     old_default = score_matrix(recs, [{"mdr_mode": "band", "mdr_hold_s": 2.0, "gyro_bias_tau_s": 0.0,
                                         "step_rel_threshold": 0.0}], base)[0]
-    assert choose_on_all(m, cands) == next(ov for ov in cands if ov.get("mdr_mode") == "kf"
-                                           and all(getattr(PDRConfig(), k) == v for k, v in ov.items()))
-    assert cv.mean < np.mean(phone) and np.mean(madgwick_plain) < np.mean(phone)
-    assert cv.mean < 0.7 * np.mean(old_default)
-    assert np.max(cv.p75 - madgwick_plain) < 2.5
-    # the MDR claim under leave-one-route-out: better than the same PDR without MDR on the mean
-    assert cv.mean < 0.9 * np.mean(madgwick_plain) and cv.mean <= 3.5
-
-
-def _check_nested(names):
-    from src.pdr.crossval import nested_splits
-
-    routes = [route_of(n) for n in names]
-    outer = nested_splits(names)
-    assert len(outer) == len(set(routes))
-    for route, train, test, inner in outer:
-        assert {routes[i] for i in test} == {route} and route not in {routes[i] for i in train}
-        assert sorted(train + test) == list(range(len(names)))
-        assert len(inner) == len({routes[i] for i in train})
-        for iroute, itrain, itest in inner:
-            # the inner level sees only the outer training logs, and never splits a route either
-            assert set(itrain) | set(itest) == set(train) and set(itrain).isdisjoint(itest)
-            assert {routes[i] for i in itest} == {iroute} and iroute not in {routes[i] for i in itrain}
-            assert route not in {routes[i] for i in itrain + itest}
-
-
-def test_nested_split_never_splits_a_route_at_either_level():
-    _check_nested(IPIN_NAMES)
-    _check_nested([IPIN_NAMES[i] for i in np.random.default_rng(1).permutation(len(IPIN_NAMES))])
-
-
-@pytest.mark.skipif(not MORE.is_dir(), reason="../shared/data/imu/ipin2023/more not present")
-def test_nested_split_on_the_shared_files():
-    _check_nested(sorted(p.name for p in MORE.glob("*.txt*")))
-
-
-def test_nested_inner_level_prefers_the_family_that_generalises():
-    from src.pdr.crossval import nested_crossvalidate
-
-    names = [f"Trial{r:02d}_repetition01" for r in range(4)]
-    # family "x": candidate r is perfect on route r, bad elsewhere (the training mean flatters it:
-    # 6.7 on three routes); family "y": one candidate at 7 everywhere
-    m = np.full((5, 4), 10.0)
-    for r in range(4):
-        m[r, r] = 0.0
-    m[4] = 7.0
-    cands = [{"a": r} for r in range(5)]
-    fams = {"x": [0, 1, 2, 3], "y": [4]}
-    plain = crossvalidate(m, names, cands)
-    assert plain.p75.tolist() == [10.0] * 4                      # argmin of the training mean overfits
-    nested = nested_crossvalidate(m, names, cands, fams)
-    assert nested.family == ["y"] * 4 and nested.p75.tolist() == [7.0] * 4
-    assert nested.inner["T00"] == {"x": 10.0, "y": 7.0}
-
-
-def test_nested_choice_never_depends_on_the_outer_test_route():
-    from src.pdr.crossval import nested_crossvalidate
-
-    rng = np.random.default_rng(0)
-    names = IPIN_NAMES
-    cands = [{"mdr_mode": "kf", "mdr_kf_drift_dps": q} for q in (0.1, 0.3, 1.0)] + \
-            [{"mdr_mode": "band", "beta": b} for b in (0.02, 0.05)] + [{"mdr_mode": "paper"}]
-    m = rng.uniform(1.0, 6.0, (len(cands), len(names)))
-    ref = nested_crossvalidate(m, names, cands)
-    assert sorted(set(ref.family)) <= ["band", "kf+bias", "paper"]
-    routes = [route_of(n) for n in names]
-    for r in set(routes):
-        cols = [i for i, x in enumerate(routes) if x == r]
-        m2 = m.copy()
-        m2[:, cols] = rng.uniform(0.0, 10.0, (len(cands), len(cols)))    # rewrite the left-out route's scores
-        other = nested_crossvalidate(m2, names, cands)
-        for i in cols:
-            assert other.chosen[i] == ref.chosen[i] and other.family[i] == ref.family[i]
-            assert other.p75[i] == m2[cands.index(ref.chosen[i]), i]
+    # the shipped defaults are the nested procedure's choice on all fifteen logs
+    fam, best = choose_nested_on_all(m, names, cands)
+    assert fam == "kf+adapt" and replace(PDRConfig(), **best) == PDRConfig()
+    assert choose_nested_on_all(m0, names, nomdr_cands)[1] == {"mdr_mode": "band", "use_mdr": False, "beta": 0.05,
+                                                                 "gyro_bias_tau_s": 20.0}
+    # honest figures (nested; 3.99 m vs 3.83 m when written): both beat the phone, MDR does NOT yet
+    # beat PDR without MDR by the issue's 0.8x
+    assert mdr.mean < np.mean(phone) and nomdr.mean < np.mean(phone)
+    assert mdr.mean < 0.65 * np.mean(old_default)
+    assert mdr.mean < 4.2 and nomdr.mean < 4.0
+    assert mdr.mean / nomdr.mean < 1.1

@@ -243,3 +243,26 @@ def test_streaming_equals_batch_for_each_strategy():
         assert [x.idx for x in steps] == b.step_idx.tolist(), mode
         assert np.array_equal([x.heading for x in steps], b.heading), mode
         assert np.array_equal([x.heading_var for x in steps], b.heading_var), mode
+
+
+def test_adaptive_base_variance_trusts_a_noisy_compass_less_and_leaves_a_clean_one_alone():
+    """mdr_kf_adapt_tau_s: the base variance follows the walk's own innovations (never below the floor)."""
+    def run(mag_noise, tau):
+        rec = synthetic_walk(duration_s=90.0, psi0=0.7, yaw_rate=0.0, seed=1,
+                             noise={"acc": 0.05, "gyr": 0.002, "mag": mag_noise})
+        res = run_pdr(rec, PDRConfig(mdr_kf_adapt_tau_s=tau, heading_mode="absolute"))
+        late = rec.t > 30.0
+        err = angle_diff_deg(res.heading_samples[late], rec.meta["psi_true"][late])
+        return res, late, float(np.sqrt(np.mean(err ** 2)))
+
+    clean_fixed, late, _ = run(0.2, 0.0)
+    clean_adapt, _, _ = run(0.2, 60.0)
+    # a clean compass agrees with the gyro: the running innovation stays under the floor, nothing changes
+    np.testing.assert_array_equal(clean_adapt.heading_samples, clean_fixed.heading_samples)
+    noisy_fixed, late, rms_fixed = run(6.0, 0.0)
+    noisy_adapt, _, rms_adapt = run(6.0, 60.0)
+    # a noisy one (6 uT per sample ~ 17 deg of heading) gets less weight, and the heading is steadier
+    assert noisy_adapt.alpha[late].mean() < 0.6 * noisy_fixed.alpha[late].mean()
+    assert rms_adapt < 0.75 * rms_fixed
+    with pytest.raises(ValueError, match="mdr_kf_adapt_tau_s"):
+        PDRConfig(mdr_kf_adapt_tau_s=-1.0).validate()

@@ -42,7 +42,8 @@ def reference():
 @pytest.mark.parametrize("cfg_name", sorted(CFGS))
 def test_results_match_the_pinned_reference(reference, rec_name, cfg_name):
     rec = RECS[rec_name]()
-    res = run_pdr(rec, replace(PDRConfig(), **CFGS[cfg_name]))
+    # the reference predates the adaptive base variance: 0 = the behaviour it pinned
+    res = run_pdr(rec, replace(PDRConfig(mdr_kf_adapt_tau_s=0.0), **CFGS[cfg_name]))
     key = f"{rec_name}/{cfg_name}"
     np.testing.assert_array_equal(res.step_idx, reference[f"{key}/step_idx"])
     assert res.n_steps == len(reference[f"{key}/length"])
