@@ -5,7 +5,7 @@ NetVLAD protocol (Pittsburgh, Tokyo):
 * evaluation positives: database images within ``posDistThr`` = 25 m of the query;
 * training positives: within ``sqrt(nonTrivPosDistSqThr)`` = 10 m;
 * training negatives: farther than 25 m, i.e. the complement of the *potential positives*
-  ``positives_within(..., 25)`` (:func:`negatives_mask`, :func:`sample_negatives`).
+  ``positives_within(..., 25)`` (:func:`negatives_mask`; the miner is :mod:`src.data.triplets`).
 
 Distances are Euclidean in the UTM plane; a database image at exactly ``radius`` counts as
 positive (``<=``, as ``cKDTree.query_ball_point``).
@@ -60,42 +60,11 @@ def positives_within(utm_db: np.ndarray, utm_q: np.ndarray, radius: float, sort:
     return idx, np.split(d[order], splits)
 
 
-def train_positives(utm_db: np.ndarray, utm_q: np.ndarray, radius: float = 10.0) -> list[np.ndarray]:
-    """Training positives: database images within ``radius`` (10 m), nearest first."""
-    return positives_within(utm_db, utm_q, radius)
-
-
-def potential_positives(utm_db: np.ndarray, utm_q: np.ndarray, radius: float = 25.0) -> list[np.ndarray]:
-    """Potential positives within ``radius`` (25 m); negatives are their complement."""
-    return positives_within(utm_db, utm_q, radius, sort=False)
-
-
 def negatives_mask(potential_pos: np.ndarray, num_db: int) -> np.ndarray:
     """(N,) bool, True for database images that may serve as negatives of one query."""
     mask = np.ones(num_db, dtype=bool)
     mask[np.asarray(potential_pos, dtype=np.int64)] = False
     return mask
-
-
-def sample_negatives(potential_pos: np.ndarray, num_db: int, n: int,
-                     rng: np.random.Generator) -> np.ndarray:
-    """``n`` distinct random negatives (database indices outside ``potential_pos``), no N-sized matrix.
-
-    Rejection sampling; falls back to the explicit complement when positives are dense.
-    """
-    pos = np.unique(np.asarray(potential_pos, dtype=np.int64))
-    avail = num_db - pos.size
-    if avail <= 0 or n <= 0:
-        return np.zeros(0, dtype=np.int64)
-    n = min(n, avail)
-    if pos.size < num_db // 2:
-        got = np.zeros(0, dtype=np.int64)
-        while got.size < n:
-            cand = rng.integers(0, num_db, size=2 * (n - got.size) + 8)
-            cand = cand[~np.isin(cand, pos)]
-            got = np.unique(np.concatenate([got, cand]))
-        return rng.permutation(got)[:n]
-    return rng.choice(np.flatnonzero(negatives_mask(pos, num_db)), size=n, replace=False)
 
 
 def correct_matrix(pred_idx: np.ndarray, positives: list[np.ndarray]) -> np.ndarray:

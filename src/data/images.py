@@ -202,11 +202,3 @@ def collate_skip_none(batch: list) -> Any:
     if len(shapes) > 1:
         return [b[0] for b in batch], torch.as_tensor([b[1] for b in batch], dtype=torch.long)
     return default_collate(batch)
-
-
-def to_uint8_rgb(img: Image.Image | np.ndarray) -> np.ndarray:
-    """HxWx3 uint8 RGB array of a PIL image or array (helper for visualisation)."""
-    arr = np.asarray(img)
-    if arr.ndim == 2:
-        arr = np.repeat(arr[..., None], 3, axis=2)
-    return arr[..., :3].astype(np.uint8, copy=False)

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from src.data.ground_truth import positives_within
+from src.data.ground_truth import negatives_mask, positives_within
 
 
 @dataclass
@@ -69,9 +69,7 @@ class TripletMiner:
         return np.random.default_rng([self.seed, int(epoch), int(query)])
 
     def sample_negatives(self, query: int, rng: np.random.Generator) -> np.ndarray:
-        mask = np.ones(self.num_db, dtype=bool)
-        mask[self.potential_positives[query]] = False
-        pool = np.flatnonzero(mask)
+        pool = np.flatnonzero(negatives_mask(self.potential_positives[query], self.num_db))
         if len(pool) == 0:
             return pool
         n = min(self.num_neg_samples, len(pool))

@@ -71,13 +71,3 @@ def reference_position(candidate_positions: np.ndarray, radius: float = DEFAULT_
                        ranks: np.ndarray | None = None, mode: str = "best") -> np.ndarray:
     """(2,) reference position among the top-``top`` candidates (K, 2), ranked best first."""
     return vote_details(candidate_positions, ranks, radius=radius, top=top, mode=mode).position
-
-
-def reference_positions(candidates: np.ndarray, radius: float = DEFAULT_RADIUS, top: int = DEFAULT_TOP,
-                        mode: str = "best") -> np.ndarray:
-    """Batch form: (M, K, 2) ranked candidate positions -> (M, 2)."""
-    c = np.asarray(candidates, dtype=np.float64)
-    if c.ndim != 3 or c.shape[-1] != 2:
-        raise ValueError(f"candidates must be (M, K, 2), got {c.shape}")
-    return np.stack([reference_position(ci, radius=radius, top=top, mode=mode) for ci in c]) \
-        if len(c) else np.zeros((0, 2))

@@ -6,8 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from src.data.ground_truth import (correct_by_distance, correct_matrix, negatives_mask, positives_within,
-                                        potential_positives, sample_negatives, train_positives)
+from src.data.ground_truth import correct_by_distance, correct_matrix, negatives_mask, positives_within
 
 SHARED = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "vpr"
 
@@ -43,15 +42,11 @@ def test_positives_match_brute_force_sorted_by_distance():
 def test_train_potential_and_negatives():
     db = np.stack([np.arange(0, 100, 5.0), np.zeros(20)], axis=1)
     q = np.array([[1.0, 0.0]])
-    assert train_positives(db, q)[0].tolist() == [0, 1, 2]  # within 10 m, nearest first
-    pot = potential_positives(db, q)[0]
+    assert positives_within(db, q, 10.0)[0].tolist() == [0, 1, 2]  # within 10 m, nearest first
+    pot = positives_within(db, q, 25.0, sort=False)[0]
     assert sorted(pot.tolist()) == [0, 1, 2, 3, 4, 5]
     mask = negatives_mask(pot, 20)
     assert mask.sum() == 14 and not mask[:6].any()
-    neg = sample_negatives(pot, 20, 10, np.random.default_rng(0))
-    assert len(neg) == 10 == len(set(neg.tolist())) and (neg >= 6).all()
-    assert len(sample_negatives(pot, 20, 100, np.random.default_rng(0))) == 14  # capped by availability
-    assert len(sample_negatives(np.arange(20), 20, 5, np.random.default_rng(0))) == 0
 
 
 def test_correct_matrix_and_by_distance_agree():

@@ -13,7 +13,7 @@ import torch.nn as nn
 from hydra.utils import get_class
 from omegaconf import OmegaConf
 
-from src.models.backbones.base import Backbone, PretrainedWeightsError, count_parameters
+from src.models.backbones.base import Backbone, PretrainedWeightsError
 from src.models.netvlad import NetVLAD
 from src.models.place_model import PlaceModel, build_place_model, load_place_model
 from src.utils.errors import DataError
@@ -22,6 +22,10 @@ SMALL_MSGC = dict(stem_channels=[8, 16], widths=[16, 16, 32, 32], strides=[1, 2,
 CONF = Path(__file__).resolve().parents[2] / "conf" / "backbone"
 NAMES = ("vgg16", "alexnet", "mobilenetv3", "ghostnet", "msgc")
 AGG = {"_target_": "src.models.netvlad.NetVLAD", "num_clusters": 4, "dim": None}
+
+
+def count_parameters(module: nn.Module, trainable_only: bool = False) -> int:
+    return sum(p.numel() for p in module.parameters() if p.requires_grad or not trainable_only)
 
 
 def build_backbone(name: str, **kwargs) -> Backbone:

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from src.retrieval.voting import reference_position, reference_positions, vote, vote_details
+from src.retrieval.voting import reference_position, vote, vote_details
 
 A, B, C = np.array([0.0, 0.0]), np.array([100.0, 0.0]), np.array([0.0, 300.0])
 
@@ -42,5 +42,5 @@ def test_nan_candidates_ignored_and_errors():
     assert vote(cands) == 1
     with pytest.raises(ValueError):
         vote(np.full((3, 2), np.nan))
-    out = reference_positions(np.stack([np.array([A, B, B]), np.array([C, C, A])]))
+    out = [reference_position(c) for c in (np.array([A, B, B]), np.array([C, C, A]))]
     np.testing.assert_array_equal(out, [B, C])

@@ -254,9 +254,3 @@ def load_init_checkpoint(backbone: Backbone, path: str | Path) -> None:
             sd = {k[len(prefix):]: v for k, v in sd.items() if k.startswith(prefix)}
             break
     _load_matching(backbone, sd, path, "init_from backbone")
-
-
-def count_parameters(module: nn.Module, trainable_only: bool = False) -> int:
-    """Number of (trainable) parameters."""
-    return sum(p.numel() for p in module.parameters() if p.requires_grad or not trainable_only)
-
