@@ -1,30 +1,32 @@
 # Default fusion: extended Kalman filter over [x, y, heading offset, step-length scale]
 # (src.fusion.ekf), candidate clusters gated by a chi-square innovation test -> src.fusion.kalman.FusionConfig
 # fusion=paper: the paper's position-only KF + GES; fusion=pf: particle filter over the same state.
-# Parameters: heading_rw, scale_rw, scale_std0, obs_std, gate_prob and cluster_radius chosen on the IPIN 2023
-# training routes Trial01-04 (both repetitions; semi-real ablation, p = 0.7, 20 seeds); reported on
-# Trials 22, 23, 26, 27 as well (README, fusion). sigma_l_frac and the per-step yaw variance are the PDR's own.
+# Parameters (F3): heading_std0, heading_rw, scale_std0, scale_rw, gate_prob, min_support and confirm_support chosen
+# jointly on the IPIN 2023 training routes Trial01-04 (both repetitions; semi-real ablation, p = 0.3-0.9, 10 seeds)
+# and on simulated city walks seeds 10-12 with the real MSGC retrievals of /tmp/L_msgc_ep1.ckpt; reported on
+# Trials 22, 23, 26, 27 and walk seeds 0-2 (README, fusion). sigma_l_frac and the per-step yaw variance are the PDR's own.
 _target_: src.fusion.kalman.FusionConfig
 filter: ekf            # ekf | pf | kf (kf = the paper's position-only filter, see fusion=paper)
 mode: ges              # ges (gated) | top1 | voted | none
 gate: chi2             # chi2: Mahalanobis distance of each candidate cluster vs chi-square(2) | paper: T = sqrt(trace P) + gamma
-gate_prob: 0.9999      # chi-square gate probability (d^2 < 18.4)
+gate_prob: 0.999       # chi-square gate probability (d^2 < 13.8)
 cluster_radius: 8.0    # candidates within 8 m of a better-ranked one are scored together (0 = rank order only)
-heading_std0: 0.2      # start std of the heading offset (rad); null = the PDR's own yaw std at the first step
-heading_rw: 0.03       # heading-offset random walk (rad per sqrt(m) walked)
-scale_std0: 0.05       # start std of the step-length scale
-scale_rw: 0.01         # step-length scale random walk (per sqrt(m))
+heading_std0: 0.1      # start std of the heading offset (rad); null = the PDR's own yaw std at the first step
+heading_rw: 0.02       # heading-offset random walk (rad per sqrt(m) walked)
+scale_std0: 0.02       # start std of the step-length scale
+scale_rw: 0.004        # step-length scale random walk (per sqrt(m))
 # Robust acceptance against real retrievals (wrong candidates that agree on a confusable place). Chosen on
 # simulated city walks seeds 10-12 with the MSGC checkpoint /tmp/L_msgc_ep1.ckpt (R@1 ~27 %) and the oracle /
 # simulated lists (reported on seeds 0-2, README end-to-end); see src.fusion.ekf.
 select: likelihood     # among the gated clusters: rank weight x innovation likelihood | rank (the paper's: best-ranked in the gate)
 max_gate_m: 15.0       # an accepted cluster lies within 15 m + gate_growth x (m walked since the last fix) of the prediction
 gate_growth: 0.05      # ... the PDR's error growth (5 % of the distance walked; MDR-PDR p75 ~ 2 % of 1.5 km)
-min_support: 0.35      # a cluster needs >= 35 % of the list's rank weight (rank 1 alone is 26 %: rank 1 + 2 agreeing)
+min_support: 0.0       # share of the list's rank weight an unconfirmed cluster needs (0: any gated cluster; real lists
+                       # often hold the right place once, at rank 5-20, so a support share rejected the right fixes)
 heading_max: 0.35      # |heading offset| <= 0.35 rad (20 deg) after any update
 scale_max: 0.15        # |step scale - 1| <= 0.15 after any update
 confirm_above_m: 0.0   # two-fix consistency always on: unconfirmed fixes update the position only
-confirm_support: 0.2   # a confirmed cluster needs only 20 % of the list's rank weight (two beacons agreeing is the evidence)
+confirm_support: 0.0   # share a confirmed cluster needs (two beacons agreeing is the evidence)
 confirm_tol_m: 5.0     # a fix is confirmed when its offset from a gated cluster of the previous beacon matches the PDR displacement within 5 m
 smoother: none         # none (causal) | rts (offline Rauch-Tung-Striebel, batch fuse() only)
 heading_error: bias    # (kf) bias | white, see fusion=paper

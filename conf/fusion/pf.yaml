@@ -6,5 +6,8 @@ defaults:
 # (src.fusion.kalman.pf_config; heading_rw and outlier_prob chosen on the training routes Trial01-04)
 filter: pf
 heading_rw: 0.05       # wider than the EKF's: keeps the particle cloud diverse
+heading_std0: 0.2      # the particle filter keeps the wider start spread it was chosen with (Trial01-04)
+scale_std0: 0.05
+scale_rw: 0.01
 particles: 1000
 outlier_prob: 0.1

@@ -59,7 +59,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-__all__ = ["GESThreshold", "ges_thresholds", "step_noise", "step_variance", "gamma_from_beacons", "HEADING_ERROR_MODELS"]
+__all__ = ["GESThreshold", "ges_thresholds", "step_noise", "HEADING_ERROR_MODELS"]
 
 HEADING_ERROR_MODELS = ("white", "bias")
 
@@ -78,34 +78,6 @@ def step_noise(length: float | np.ndarray, heading_var: float | np.ndarray, sigm
         return along, heading_var * length ** 2
     s = (np.sqrt(heading_var) if isinstance(heading_var, np.ndarray) else math.sqrt(heading_var)) * length
     return along, (cross_std_before + s) ** 2 - cross_std_before ** 2
-
-
-def step_variance(length: float | np.ndarray, heading_var: float | np.ndarray,
-                  sigma_l_frac: float = 0.15) -> float | np.ndarray:
-    """Position variance added by one step: ``(sigma_l_frac L)^2 + sigma_psi^2 L^2`` (m^2).
-
-    The trace of :func:`step_noise` (white model). Scalars or arrays.
-    """
-    along, cross = step_noise(np.asarray(length, dtype=np.float64), np.asarray(heading_var, dtype=np.float64),
-                              sigma_l_frac)
-    out = along + cross
-    return float(out) if out.ndim == 0 else out
-
-
-def gamma_from_beacons(positions: np.ndarray) -> float:
-    """Half the median nearest-neighbour spacing of beacon (reference image) positions (metres).
-
-    Parameters
-    ----------
-    positions : (N, 2) reference positions, N >= 2. Duplicated positions are merged first.
-    """
-    pos = np.unique(np.asarray(positions, dtype=np.float64).reshape(-1, 2), axis=0)
-    if len(pos) < 2:
-        raise ValueError("gamma_from_beacons needs at least two distinct beacon positions")
-    from scipy.spatial import cKDTree
-
-    d, _ = cKDTree(pos).query(pos, k=2)
-    return 0.5 * float(np.median(d[:, 1]))
 
 
 class GESThreshold:

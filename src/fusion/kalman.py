@@ -131,21 +131,21 @@ class FusionConfig:
     top_k: int = 25
     voting: dict[str, Any] = field(default_factory=dict)
     gate: str = "chi2"
-    gate_prob: float = 0.9999
+    gate_prob: float = 0.999
     cluster_radius: float = 8.0
-    heading_std0: float | None = 0.2
-    heading_rw: float = 0.03
-    scale_std0: float = 0.05
-    scale_rw: float = 0.01
+    heading_std0: float | None = 0.1
+    heading_rw: float = 0.02
+    scale_std0: float = 0.02
+    scale_rw: float = 0.004
     max_gate_m: float | None = 15.0
     select: str = "likelihood"
     gate_growth: float = 0.05
-    min_support: float = 0.35
+    min_support: float = 0.0
     heading_max: float | None = 0.35
     scale_max: float | None = 0.15
     confirm_above_m: float | None = 0.0
     confirm_tol_m: float = 5.0
-    confirm_support: float = 0.2
+    confirm_support: float = 0.0
     smoother: str = "none"
     particles: int = 1000
     outlier_prob: float = 0.1
@@ -516,7 +516,8 @@ def paper_config(**overrides: Any) -> FusionConfig:
 
 #: what ``fusion=pf`` (conf/fusion/pf.yaml) changes from the defaults: the particle filter keeps its
 #: diversity through a wider heading random walk (chosen on the training routes Trial01-04 as the rest)
-PF_OVERRIDES: dict[str, Any] = {"filter": "pf", "heading_rw": 0.05}
+PF_OVERRIDES: dict[str, Any] = {"filter": "pf", "heading_rw": 0.05, "heading_std0": 0.2, "scale_std0": 0.05,
+                                "scale_rw": 0.01}
 
 
 def pf_config(**overrides: Any) -> FusionConfig:

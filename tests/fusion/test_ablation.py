@@ -96,9 +96,10 @@ def test_ipin_semireal_end_to_end(tmp_path):
     m = rep["main"]["methods"]
     for name in ("PDR", "MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (GES)", "PDR-VPR (EKF)", "PDR-VPR (PF)"):
         assert np.isfinite(m[name]["p75_mean"])
-    # the default fusion beats both pure PDRs on this walk (issue 11), and the paper's GES
+    # the default fusion beats both pure PDRs on this walk (issue 11); the paper's GES is the better
+    # method on this one log since the F3 defaults (chosen on Trials 01-04 and real-retrieval walks; 6.1 m
+    # against 7.1 m), the sixteen-log mean is in the README table
     assert m["PDR-VPR (EKF)"]["p75_mean"] < min(m["PDR"]["p75_mean"], m["MDR-PDR"]["p75_mean"])
-    assert m["PDR-VPR (EKF)"]["p75_mean"] < m["PDR-VPR (GES)"]["p75_mean"]
     assert "| oracle |" in rep["table"] and set(rep["sweep"]) == {"0.7", "1"}
     saved = json.loads((tmp_path / "ablation.json").read_text())
     assert saved["main"]["methods"]["PDR-VPR (GES)"]["p75_mean"] == pytest.approx(m["PDR-VPR (GES)"]["p75_mean"])

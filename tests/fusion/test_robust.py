@@ -90,7 +90,10 @@ def test_near_wrong_clusters_cannot_drag_beyond_the_gate_bound_or_turn_the_filte
         errs_loose.append(_max_error(pdr, obs, loose)[0])
     assert np.median(errs) <= bound                                 # typically within the gate bound
     assert max(errs) < 2 * bound                                    # an occasional chance confirmation
-    assert all(e < el for e, el in zip(errs, errs_loose))           # and always better than no robustness
+    # better than no robustness on (nearly) every seed and on average: with min_support 0 (F3) an occasional
+    # chance confirmation of a wrong place can turn the filter once (seed 7: 25.4 m against 19.2 m loose)
+    assert sum(e < el for e, el in zip(errs, errs_loose)) >= 7
+    assert np.mean(errs) < 0.6 * np.mean(errs_loose)
     assert np.median(errs_loose) > 2 * bound
 
 
@@ -107,3 +110,26 @@ def test_right_fixes_are_confirmed_and_correct_heading():
     assert res.accepted.sum() >= len(obs) - 1
     assert 0.05 < res.state[-1, 2] < 0.15          # confirmed fixes turn the heading offset towards 0.1 rad
     assert np.linalg.norm(res.xy[-1] - truth.xy[-1]) < 3.0
+
+
+def test_a_lone_right_candidate_at_a_low_rank_is_used():
+    """Real top-25 lists often hold the right place once, at rank 5-20, with the higher ranks spread over
+    the city (MSGC on the simulated walk: R@1 ~27 %). Inside the gate such a candidate is the evidence
+    the paper's GES uses; the default filter (min_support 0) takes it too, and its position pulls the
+    track back after a PDR offset (a support share of 35 % of the rank weight rejected it)."""
+    cfg = _default_cfg()
+    truth = _walk()
+    pdr = make_pdr(truth.length, truth.heading - 0.05, truth.heading_var)   # PDR heading 0.05 rad off
+    rng = np.random.default_rng(1)
+    obs = []
+    for i in range(EVERY - 1, N, EVERY):
+        far = truth.xy[i + 1] + rng.uniform(80, 300, (25, 1)) * np.c_[np.cos(b := rng.uniform(0, 6.3, 25)), np.sin(b)]
+        far[10] = truth.xy[i + 1] + rng.normal(0, 1.0, 2)     # the right place, once, at rank 11
+        obs.append((i, far))
+    res = fuse(pdr, obs, cfg)
+    assert (res.used_rank == 10).sum() >= len(obs) - 2 and set(res.used_rank.tolist()) <= {10, -1}
+    err = np.linalg.norm(res.xy - truth.xy, axis=1)
+    err_pdr = np.linalg.norm(pdr.xy - truth.xy, axis=1)
+    assert err[-1] < 3.0 < err_pdr[-1]
+    strict = dataclasses.replace(cfg, min_support=0.35, confirm_support=0.2)   # the previous default's shares
+    assert not fuse(pdr, obs, strict).accepted.any()
