@@ -196,15 +196,20 @@ def _ratio(v) -> float:
         return float(num) / float(den)
 
 
-def exif_gps(path: str | Path) -> tuple[float, float] | None:
-    """(lat, lon) in degrees from the EXIF GPS block of an image, or None."""
+def _exif_ifd(path: str | Path, tag: int):
+    """``(exif, its sub-IFD tag or {})`` of an image; ``(None, {})`` when it has no readable EXIF."""
     exif = _exif(path)
     if exif is None:
-        return None
+        return None, {}
     try:
-        gps = exif.get_ifd(0x8825)
+        return exif, exif.get_ifd(tag) or {}
     except Exception:  # noqa: BLE001
-        return None
+        return exif, {}
+
+
+def exif_gps(path: str | Path) -> tuple[float, float] | None:
+    """(lat, lon) in degrees from the EXIF GPS block of an image, or None."""
+    _, gps = _exif_ifd(path, 0x8825)
     if not gps or 2 not in gps or 4 not in gps:
         return None
     try:
@@ -223,13 +228,9 @@ def exif_gps(path: str | Path) -> tuple[float, float] | None:
 
 def exif_datetime(path: str | Path) -> float | None:
     """EXIF ``DateTimeOriginal`` (+ sub-seconds, + UTC offset if present) as Unix seconds, or None."""
-    exif = _exif(path)
+    exif, sub = _exif_ifd(path, 0x8769)
     if exif is None:
         return None
-    try:
-        sub = exif.get_ifd(0x8769)
-    except Exception:  # noqa: BLE001
-        sub = {}
     text = sub.get(36867) or sub.get(36868) or exif.get(306)
     if not text:
         return None

@@ -11,10 +11,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from hydra.experimental.callback import Callback
-from omegaconf import DictConfig
-
-from src.utils.io import atomic_write_json, atomic_write_text
+from src.utils.hydra_callbacks import CombineJobs
 
 COLUMNS = ("MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (voted)", "PDR-VPR (GES)", "PDR-VPR (EKF)")
 
@@ -48,15 +45,11 @@ def combined_table(rs: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-class CombineLocalize(Callback):
-    def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
-        sweep = Path(config.hydra.sweep.dir)
-        if not sweep.is_dir():
-            return
-        rs = rows(sweep)
-        if not rs:
-            return
-        atomic_write_json(sweep / "combined.json", rs)
-        table = combined_table(rs)
-        atomic_write_text(sweep / "combined.md", table + "\n")
-        print(f"\nCombined localisation results of {len(rs)} jobs ({sweep / 'combined.md'}):\n{table}")
+class CombineLocalize(CombineJobs):
+    what = "localisation results"
+
+    def rows(self, sweep_dir: Path) -> list[dict[str, Any]]:
+        return rows(sweep_dir)
+
+    def table(self, rs: list[dict[str, Any]]) -> str:
+        return combined_table(rs)

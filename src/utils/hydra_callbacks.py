@@ -54,15 +54,36 @@ def combined_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-class CombineResults(Callback):
+class CombineJobs(Callback):
+    """End of a multirun: the jobs' records (:meth:`rows`) -> ``combined.json`` and the markdown table
+    (:meth:`table`) ``combined.md`` in the sweep directory, printed too. Subclasses say which records."""
+
+    what = "results"
+
+    def rows(self, sweep_dir: Path) -> list[dict[str, Any]]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def table(self, rows: list[dict[str, Any]]) -> str:  # pragma: no cover - abstract
+        raise NotImplementedError
+
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
         sweep_dir = Path(config.hydra.sweep.dir)
         if not sweep_dir.is_dir():
             return
-        rows = _rows(sweep_dir)
+        rows = self.rows(sweep_dir)
         if not rows:
             return
         atomic_write_json(sweep_dir / "combined.json", rows)
-        table = combined_table(rows)
+        table = self.table(rows)
         atomic_write_text(sweep_dir / "combined.md", table + "\n")
-        print(f"\nCombined results of {len(rows)} jobs ({sweep_dir / 'combined.md'}):\n{table}")
+        print(f"\nCombined {self.what} of {len(rows)} jobs ({sweep_dir / 'combined.md'}):\n{table}")
+
+
+class CombineResults(CombineJobs):
+    """Each job's ``results.json`` (``src.evaluate``) or ``metrics.json`` (``src.train``)."""
+
+    def rows(self, sweep_dir: Path) -> list[dict[str, Any]]:
+        return _rows(sweep_dir)
+
+    def table(self, rows: list[dict[str, Any]]) -> str:
+        return combined_table(rows)

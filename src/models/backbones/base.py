@@ -128,25 +128,41 @@ class Backbone(nn.Module):
 
 
 class TorchvisionFeatures(Backbone):
-    """A prefix of a torchvision ``features`` Sequential (keys ``features.N.*``)."""
+    """A prefix of a torchvision model's ``features`` Sequential (keys ``features.N.*``).
 
-    def __init__(self, features: nn.Sequential, out_channels: int, stages: dict[str, int]) -> None:
+    A subclass names its source: ``source`` (the torchvision constructor), ``weights_name`` (its
+    ImageNet weights enum member, e.g. ``"VGG16_Weights.IMAGENET1K_V1"``), ``crop`` (the number of
+    ``features`` layers kept; None keeps all), ``dim`` (their output channels) and ``stages``.
+    ``name`` is the config's label and builds nothing; the other arguments: see the module docstring.
+    """
+
+    source: Callable[..., nn.Module]
+    weights_name: str
+    crop: int | None = None
+    dim: int
+
+    def __init__(self, name: str | None = None, pretrained: bool = False, weights: str | None = None,
+                 init_from: str | None = None, trainable_from: int | str | None = None) -> None:
         super().__init__()
-        self.features = features
-        self.out_channels = int(out_channels)
-        self.stages = dict(stages)
+        model = self._source_model(pretrained, name or type(self).__name__)
+        self.features = model.features if self.crop is None else model.features[: self.crop]
+        self.out_channels = int(self.dim)
+        self.stages = dict(type(self).stages)
+        self.finish(weights, init_from, trainable_from)
 
     def layers(self) -> list[tuple[str, nn.Module]]:
         return [(f"features.{n}", m) for n, m in self.features.named_children()]
 
-
-    @staticmethod
-    def source_model(ctor: Callable[..., nn.Module], weights_enum: Any, pretrained: bool, key: str) -> nn.Module:
+    def _source_model(self, pretrained: bool, key: str) -> nn.Module:
         """The full torchvision model, with its ImageNet weights when ``pretrained``."""
+        ctor = type(self).source
         if not pretrained:
             return ctor(weights=None)
+        import torchvision.models as tvm
+
+        enum, member = self.weights_name.split(".")
         try:
-            return ctor(weights=weights_enum)
+            return ctor(weights=getattr(getattr(tvm, enum), member))
         except Exception as exc:  # noqa: BLE001 - re-raised as one clear line
             raise pretrained_error(key, exc) from exc
 

@@ -7,13 +7,9 @@ from src.models.backbones.base import TorchvisionFeatures
 
 
 class VGG16Backbone(TorchvisionFeatures):
-    """``features[:29]`` of torchvision's VGG16; stages ``conv1`` .. ``conv5`` for ``trainable_from``.
+    """``features[:29]`` of torchvision's VGG16; stages ``conv1`` .. ``conv5`` for ``trainable_from``."""
 
-    ``name`` is the config's label and builds nothing; the other arguments: see :mod:`.base`.
-    """
-
-    def __init__(self, name: str = "vgg16", pretrained: bool = False, weights: str | None = None,
-                 init_from: str | None = None, trainable_from: int | str | None = None) -> None:
-        model = self.source_model(tvm.vgg16, tvm.VGG16_Weights.IMAGENET1K_V1, pretrained, "vgg16")
-        super().__init__(model.features[:29], 512, {"conv1": 0, "conv2": 5, "conv3": 10, "conv4": 17, "conv5": 24})
-        self.finish(weights, init_from, trainable_from)
+    source = staticmethod(tvm.vgg16)
+    weights_name = "VGG16_Weights.IMAGENET1K_V1"
+    crop, dim = 29, 512
+    stages = {"conv1": 0, "conv2": 5, "conv3": 10, "conv4": 17, "conv5": 24}
