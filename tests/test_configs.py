@@ -39,11 +39,31 @@ def test_other_root_configs_compose(name, tmp_path):
     OmegaConf.to_container(cfg, resolve=True, throw_on_missing=False)
 
 
+@pytest.mark.parametrize("name", ["complexity", "export", "bench", "synthetic"])
+def test_tool_configs_compose(name):
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose(config_name=name, overrides=["ckpt_path=x.ckpt"] if name == "export" else [])
+    GlobalHydra.instance().clear()
+    assert OmegaConf.to_container(cfg, resolve=True)
+
+
+def test_bench_speed_presets():
+    from src.models.speed import MODEL_NAMES
+
+    full, quick = (OmegaConf.to_container(OmegaConf.load(CONF / "speed" / f"{n}.yaml")) for n in ("full", "quick"))
+    assert set(full["models"]) == set(MODEL_NAMES)
+    assert quick["sizes"] == [[224, 224]] and quick["batches"] == [1] and quick["dtypes"] == ["fp32"]
+
+
 def test_groups_mirror_code_modules():
     # each backbone option names a buildable backbone; each data option has loaders with _target_
     for opt in _options("backbone"):
         cfg = OmegaConf.load(CONF / "backbone" / f"{opt}.yaml")
-        assert cfg.name == opt
+        assert cfg.name == opt and cfg._target_.startswith(f"src.models.backbones.{opt}.")
     for opt in _options("data"):
         cfg = OmegaConf.load(CONF / "data" / f"{opt}.yaml")
         for split in (cfg.get("splits") or {}).values():
