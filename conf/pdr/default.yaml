@@ -24,11 +24,12 @@ beta: 0.05
 beta_init: 1.0
 init_s: 1.0
 forward_axis: [0.0, 1.0, 0.0]
-# magnetic disturbance rejection. The MDR defaults below are the choice of the leave-one-ROUTE-out
-# procedure (python -m src.pdr.crossval: grid GRIDS["mdr"], lowest mean p75 at the POSI points) run
-# on all fifteen IPIN 2023 logs of ../shared/data/imu/ipin2023/more/ (absolute heading, declination
-# +3.5 deg; every fold chose these: mean p75 3.32 m LORO). Reported figures for those logs are the cross-validated ones; aymdi-loop, oxford, xio
-# and ILC were never used to choose the MDR. Presets: pdr=band (previous default), pdr=paper, pdr=no_mdr,
+# magnetic disturbance rejection. The MDR defaults below are the choice of the nested procedure of
+# python -m src.pdr.crossval --nested (strategy by leave-one-route-out, then its parameters; fixed
+# grid GRIDS["nested_mdr"]) run on all fifteen IPIN 2023 logs of ../shared/data/imu/ipin2023/more/
+# (absolute heading, declination +3.5 deg). Reported figures for those logs are the nested
+# cross-validated ones (mean p75 6.31 m, PDR without MDR 3.83 m: on unseen routes the MDR does not
+# pay); aymdi-loop, oxford, xio and ILC were never used to choose the MDR. Presets: pdr=band (previous default), pdr=paper, pdr=no_mdr,
 # pdr=madgwick_no_mdr.
 use_mdr: true
 mdr_mode: kf                # kf | qsf | xio | magdip ('+'-joined, offset filter) | band | paper (Madgwick MARG)
@@ -60,7 +61,7 @@ mdr_kf_deg_per_dip_deg: 0.0 # kf: + per deg of inclination change
 mdr_kf_qsf_gain: 1.0        # kf: + per deg of field-direction change over mdr_qsf_window_s
 mdr_kf_gate: 0.0            # kf: innovation gate in sigmas (0 = off)
 mdr_kf_rate_rw_dps: 0.0     # kf: drift-rate (gyro bias) state, random walk deg/s/sqrt(s) (0 = off)
-mdr_kf_adapt_tau_s: 60.0    # kf: per-walk adaptive base variance from the innovations, time constant s (0 = off)
+mdr_kf_adapt_tau_s: 0.0     # kf: per-walk adaptive base variance from the innovations, time constant s (0 = off; not chosen by the nested CV)
 # gyro bias learned while the phone barely turns (time constant s, 0 = off): chosen by the crossval grid mdr
 gyro_bias_tau_s: 20.0
 gyro_static_rad_s: 0.1

@@ -221,7 +221,7 @@ class PDRConfig:
     mdr_kf_gate: float = 0.0
     mdr_kf_qsf_gain: float = 1.0
     mdr_kf_rate_rw_dps: float = 0.0
-    mdr_kf_adapt_tau_s: float = 60.0
+    mdr_kf_adapt_tau_s: float = 0.0
     # gyro bias while (nearly) static
     gyro_bias_tau_s: float = 20.0
     gyro_static_rad_s: float = 0.1

@@ -16,14 +16,21 @@ by the order of the grid. The score is the competition metric: p75 of the horizo
 POSI points, absolute heading (magnetometer + declination), start at the first POSI point, no
 ground truth used after it.
 
-:func:`choose_on_all` runs the same selection on ALL the given logs: that is how the defaults in
-``conf/pdr/default.yaml`` were chosen (on the fifteen logs of ``ipin2023/more/``; the reported
-figures for those logs are the cross-validated ones, the other recordings are held out entirely):
-``--grid mdr`` (the MDR strategy, its parameters and the gyro-bias learning; chose ``kf`` with
-the bias learned at standstill, mean p75 3.32 m on all fifteen and, the same choice in every
-fold, 3.32 m leave-one-route-out; ``--grid mdr_wide``, the first 41-point grid: 3.79 m
-leave-one-route-out) and ``--grid steps`` (Weinberg K and beta, with the MDR defaults;
-chose the shipped K = 0.45 and beta = 0.05). The step *detector* thresholds are documented in
+``--nested`` (:func:`nested_crossvalidate`) is the honest figure: for each left-out route the
+strategy (``mdr_mode``: kf, band, paper, qsf, xio, magdip; for the no-MDR baseline the Madgwick
+MARG or the offset filter) is chosen by an inner leave-one-route-out on the other routes only,
+then its parameters on those routes, from grids fixed before the run (``nested_mdr``: every MDR
+candidate ever run on these logs, 59; ``nested_nomdr``: 12). On the fifteen logs of
+``ipin2023/more/``: MDR-PDR 6.31 m, PDR without MDR 3.83 m (every fold: Madgwick MARG, beta 0.05,
+gyro bias learned), phone 4.58 m. The single-level figures below are optimistic (their grids were
+drawn up after looking at the same logs): ``--grid mdr`` 3.32 m, ``--grid mdr_wide`` 3.79 m; the
+fixed 59-point grid, single-level: 3.79 m.
+
+:func:`choose_nested_on_all` runs the nested procedure's choice on ALL the given logs: that is how
+the MDR defaults in ``conf/pdr/default.yaml`` are chosen (``kf``, 10 deg/uT, q 0.3, gyro bias
+learned; the adaptive variance ``mdr_kf_adapt_tau_s`` is not chosen); the other recordings are
+held out entirely. :func:`choose_on_all` is the single-level rule (``--grid steps``: Weinberg K and
+beta with the MDR defaults; chose the shipped K = 0.45 and beta = 0.05). The step *detector* thresholds are documented in
 :class:`src.pdr.config.PDRConfig` (chosen on the Oxford counts and the IPIN step regularity).
 """
 from __future__ import annotations
@@ -167,7 +174,8 @@ def _grid_nomdr() -> list[dict[str, Any]]:
 def _grid_adapt() -> list[dict[str, Any]]:
     """The Kalman offset filter with the per-walk adaptive base variance (``mdr_kf_adapt_tau_s``
     10 / 60 s) and the magnitude term 0 / 3 / 10 deg per uT (6 points; drawn up before any run
-    of the adaptive filter on the IPIN logs)."""
+    of the adaptive filter on the IPIN logs; on all fifteen, 60 s / 10 deg per uT gives 3.44 m
+    against 3.32 m without it, so it is not chosen)."""
     return [{"mdr_mode": "kf", "mdr_kf_adapt_tau_s": ta, "mdr_kf_drift_dps": 0.3, "mdr_kf_mag_std_deg": 5.0,
              "mdr_kf_deg_per_ut": cm, "mdr_kf_deg_per_dip_deg": 0.0, "mdr_kf_qsf_gain": 1.0, "mdr_qsf_window_s": 0.5,
              "mdr_ref_tau_s": 0.0, "mdr_hold_s": 0.0, "mdr_recover_s": 0.0, "mdr_kf_gate": 0.0}
@@ -176,7 +184,7 @@ def _grid_adapt() -> list[dict[str, Any]]:
 
 def _grid_nested_mdr() -> list[dict[str, Any]]:
     """Every MDR candidate ever run on these logs, fixed before the nested run: the wide grid (41),
-    the compact grid's Kalman points (12) and the adaptive-variance family (6), duplicates removed."""
+    the compact grid's Kalman points (12) and the adaptive-variance points (6), duplicates removed."""
     g: list[dict[str, Any]] = []
     for ov in _grid_mdr_wide() + _grid_mdr() + _grid_adapt():
         if ov not in g:
@@ -185,15 +193,13 @@ def _grid_nested_mdr() -> list[dict[str, Any]]:
 
 
 def _family(ov: dict[str, Any]) -> str:
-    """Strategy family of a candidate (the unit the nested inner level selects)."""
+    """Strategy family of a candidate (the unit the nested inner level selects): the heading filter
+    itself -- ``mdr_mode`` (kf, band, paper, qsf, xio, magdip) with MDR; the Madgwick MARG filter or
+    the offset filter without it. Never a subset of one filter's parameters: a partition drawn
+    around parameter values would let whoever draws it choose the answer."""
     if not ov.get("use_mdr", True):
         return "madgwick_no_mdr" if ov.get("mdr_mode") in ("band", "paper") else "kf_no_mdr"
-    mode = ov.get("mdr_mode", "kf")
-    if mode == "kf" and ov.get("mdr_kf_adapt_tau_s", 0.0) > 0:
-        return "kf+adapt"
-    if mode == "kf":
-        return "kf+bias" if ov.get("gyro_bias_tau_s", PDRConfig.gyro_bias_tau_s) > 0 else "kf"
-    return str(mode)
+    return str(ov.get("mdr_mode", "kf"))
 
 
 #: Candidate override sets per grid name (``mdr``: the MDR strategies; ``steps``: K and beta;

@@ -103,12 +103,85 @@ def test_cross_validated_figures_on_the_fifteen_logs():
                                         "step_rel_threshold": 0.0}], base)[0]
     # the shipped defaults are the nested procedure's choice on all fifteen logs
     fam, best = choose_nested_on_all(m, names, cands)
-    assert fam == "kf+adapt" and replace(PDRConfig(), **best) == PDRConfig()
+    assert fam == "kf" and replace(PDRConfig(), **best) == PDRConfig()
     assert choose_nested_on_all(m0, names, nomdr_cands)[1] == {"mdr_mode": "band", "use_mdr": False, "beta": 0.05,
                                                                  "gyro_bias_tau_s": 20.0}
-    # honest figures (nested; 3.99 m vs 3.83 m when written): both beat the phone, MDR does NOT yet
-    # beat PDR without MDR by the 0.8x
-    assert mdr.mean < np.mean(phone) and nomdr.mean < np.mean(phone)
-    assert mdr.mean < 0.65 * np.mean(old_default)
-    assert mdr.mean < 4.2 and nomdr.mean < 4.0
-    assert mdr.mean / nomdr.mean < 1.1
+    # honest figures when written (nested): MDR-PDR 6.31 m, PDR without MDR 3.83 m, phone 4.58 m,
+    # previous default 6.83 m. The MDR claim does NOT hold on unseen routes: the inner level picks
+    # a one-candidate strategy (paper, magdip, band) for three of the eight routes, and band
+    # collapses on T27 (17-18 m). PDR without MDR beats the phone.
+    assert nomdr.mean < np.mean(phone) < mdr.mean
+    assert mdr.mean < np.mean(old_default)
+    assert 3.5 < nomdr.mean < 4.0 and 5.5 < mdr.mean < 7.0
+    assert sorted(set(mdr.family)) == ["band", "kf", "magdip", "paper"]
+    assert set(nomdr.family) == {"madgwick_no_mdr"}
+    # single-level leave-one-route-out on the same fixed grid (the strategy never chosen on the
+    # inner level): 3.79 m, no better than without MDR
+    assert abs(crossvalidate(m, names, cands).mean - nomdr.mean) < 0.2
+
+
+def _check_nested(names):
+    from src.pdr.crossval import nested_splits
+
+    routes = [route_of(n) for n in names]
+    outer = nested_splits(names)
+    assert len(outer) == len(set(routes))
+    for route, train, test, inner in outer:
+        assert {routes[i] for i in test} == {route} and route not in {routes[i] for i in train}
+        assert sorted(train + test) == list(range(len(names)))
+        assert len(inner) == len({routes[i] for i in train})
+        for iroute, itrain, itest in inner:
+            # the inner level sees only the outer training logs, and never splits a route either
+            assert set(itrain) | set(itest) == set(train) and set(itrain).isdisjoint(itest)
+            assert {routes[i] for i in itest} == {iroute} and iroute not in {routes[i] for i in itrain}
+            assert route not in {routes[i] for i in itrain + itest}
+
+
+def test_nested_split_never_splits_a_route_at_either_level():
+    _check_nested(IPIN_NAMES)
+    _check_nested([IPIN_NAMES[i] for i in np.random.default_rng(1).permutation(len(IPIN_NAMES))])
+
+
+@pytest.mark.skipif(not MORE.is_dir(), reason="../shared/data/imu/ipin2023/more not present")
+def test_nested_split_on_the_shared_files():
+    _check_nested(sorted(p.name for p in MORE.glob("*.txt*")))
+
+
+def test_nested_inner_level_prefers_the_family_that_generalises():
+    from src.pdr.crossval import nested_crossvalidate
+
+    names = [f"Trial{r:02d}_repetition01" for r in range(4)]
+    # family "x": candidate r is perfect on route r, bad elsewhere (the training mean flatters it:
+    # 6.7 on three routes); family "y": one candidate at 7 everywhere
+    m = np.full((5, 4), 10.0)
+    for r in range(4):
+        m[r, r] = 0.0
+    m[4] = 7.0
+    cands = [{"a": r} for r in range(5)]
+    fams = {"x": [0, 1, 2, 3], "y": [4]}
+    plain = crossvalidate(m, names, cands)
+    assert plain.p75.tolist() == [10.0] * 4                      # argmin of the training mean overfits
+    nested = nested_crossvalidate(m, names, cands, fams)
+    assert nested.family == ["y"] * 4 and nested.p75.tolist() == [7.0] * 4
+    assert nested.inner["T00"] == {"x": 10.0, "y": 7.0}
+
+
+def test_nested_choice_never_depends_on_the_outer_test_route():
+    from src.pdr.crossval import nested_crossvalidate
+
+    rng = np.random.default_rng(0)
+    names = IPIN_NAMES
+    cands = [{"mdr_mode": "kf", "mdr_kf_drift_dps": q} for q in (0.1, 0.3, 1.0)] + \
+            [{"mdr_mode": "band", "beta": b} for b in (0.02, 0.05)] + [{"mdr_mode": "paper"}]
+    m = rng.uniform(1.0, 6.0, (len(cands), len(names)))
+    ref = nested_crossvalidate(m, names, cands)
+    assert set(ref.family) <= {"band", "kf", "paper"}
+    routes = [route_of(n) for n in names]
+    for r in set(routes):
+        cols = [i for i, x in enumerate(routes) if x == r]
+        m2 = m.copy()
+        m2[:, cols] = rng.uniform(0.0, 10.0, (len(cands), len(cols)))    # rewrite the left-out route's scores
+        other = nested_crossvalidate(m2, names, cands)
+        for i in cols:
+            assert other.chosen[i] == ref.chosen[i] and other.family[i] == ref.family[i]
+            assert other.p75[i] == m2[cands.index(ref.chosen[i]), i]
