@@ -91,7 +91,7 @@ class FinetuneModule(L.LightningModule):
         self.criterion, self.miner, self.place_data = loss, miner, data
         self.refresh_every = int(refresh_every)
         self.recall_ns = tuple(int(n) for n in recall_ns)
-        self._cache: torch.Tensor | None = None
+        self._cache: np.ndarray | None = None  # descriptors of the training database, then queries
         self._since_refresh = 0
         self._refresh_seconds: list[float] = []
         self.skipped_train_images = 0
