@@ -39,7 +39,7 @@ from src.pdr.madgwick import ecompass_quaternion, madgwick_filter  # noqa: E402
 from src.pdr.online import StreamingPDR  # noqa: E402
 from src.pdr.pipeline import assemble_result, run_pdr, start_of  # noqa: E402
 from src.pdr.step_length import calibrate_weinberg_k, calibrate_weinberg_k_segments  # noqa: E402
-from src.pdr.synthetic import synthetic_walk  # noqa: E402
+from tests.pdr.synthetic_walk import synthetic_walk  # noqa: E402
 
 DATA = (REPO / ".." / "shared" / "data" / "imu").resolve()
 IPIN = DATA / "ipin2023" / "IPIN2023_T3_TrainingTrial01_repetition01.txt"
@@ -117,7 +117,7 @@ def speed(n: int) -> None:
     print("## Reference AHRS implementations (same data)\n")
     try:
         import imufusion  # noqa: F401
-        from src.pdr.compare import imufusion_run
+        from benchmarks.pdr_compare import imufusion_run
 
         k = 30000
         part = rec.slice_time(0, (k - 1) / 100.0)
@@ -127,7 +127,7 @@ def speed(n: int) -> None:
     except ImportError:
         print("- imufusion not installed")
     try:
-        from src.pdr.compare import ahrs_madgwick
+        from benchmarks.pdr_compare import ahrs_madgwick
 
         k = 3000
         part = rec.slice_time(0, (k - 1) / 100.0)
@@ -184,7 +184,7 @@ def real() -> None:
           f"{ip.gt_distance:.1f} m polyline)")
     xio_file = DATA / "xio-fusion" / "sensor_data.csv"
     if xio_file.is_file():
-        from src.pdr.compare import compare_disturbance_flags, flag_overlap, imufusion_run
+        from benchmarks.pdr_compare import compare_disturbance_flags, flag_overlap, imufusion_run
 
         x = load_recording(xio_file)
         res = run_pdr(x, replace(cfg, mdr_mode="band", mdr_hold_s=2.0))  # the band detector (pdr=band)

@@ -32,7 +32,7 @@ import numba as nb
 import numpy as np
 
 __all__ = ["madgwick_update", "madgwick_step", "madgwick_filter", "ecompass_quaternion", "quat_to_matrix",
-           "forward_heading", "yaw_of_quaternions"]
+           "forward_heading"]
 
 
 @nb.njit(cache=True, inline="always")
@@ -219,10 +219,3 @@ def forward_heading(q: np.ndarray, forward=(0.0, 1.0, 0.0)) -> np.ndarray:
     """
     v = quat_to_matrix(q) @ np.asarray(forward, dtype=np.float64)
     return np.arctan2(v[..., 0], -v[..., 1])
-
-
-def yaw_of_quaternions(q: np.ndarray) -> np.ndarray:
-    """Z-Y-X Euler yaw (rad) of quaternions (..., 4) -- for comparisons with other filters."""
-    q = np.asarray(q, dtype=np.float64)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))

@@ -14,7 +14,7 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 def _phyphox_walk(folder: Path) -> Path:
-    from src.pdr.synthetic import synthetic_walk
+    from tests.pdr.synthetic_walk import synthetic_walk
 
     rec = synthetic_walk(duration_s=12.0, psi0=1.0, fs=100.0)
     folder.mkdir(parents=True)

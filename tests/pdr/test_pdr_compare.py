@@ -4,10 +4,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from src.pdr.compare import compare_disturbance_flags, flag_overlap, imufusion_run
+from benchmarks.pdr_compare import compare_disturbance_flags, flag_overlap, imufusion_run
 from src.pdr.config import PDRConfig
 from src.pdr.pipeline import run_pdr
-from src.pdr.synthetic import synthetic_walk
+from tests.pdr.synthetic_walk import synthetic_walk
 
 
 def test_flag_overlap_scores():

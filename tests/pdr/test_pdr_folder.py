@@ -14,7 +14,7 @@ import pytest
 from src.pdr.config import PDRConfig
 from src.pdr.phone import phone_heading_samples, run_phone_pdr
 from src.pdr.pipeline import run_pdr
-from src.pdr.synthetic import synthetic_walk
+from tests.pdr.synthetic_walk import synthetic_walk
 from src.utils.errors import DataError
 
 REPO = Path(__file__).resolve().parents[2]

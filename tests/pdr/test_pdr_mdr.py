@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from src.pdr.compare import angle_diff_deg
+from benchmarks.pdr_compare import angle_diff_deg
 from src.pdr.config import MDRReference, PDRConfig
 from src.pdr.pipeline import run_pdr
-from src.pdr.synthetic import synthetic_walk
+from tests.pdr.synthetic_walk import synthetic_walk
 
 T0, T1 = 10.0, 20.0
 BAND = {"mdr_mode": "band", "mdr_hold_s": 2.0}   # the Madgwick-MARG band detector (pdr=band)

@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 
 from src.imu.recording import Recording
-from src.pdr.compare import ahrs_madgwick, angle_diff_deg
+from benchmarks.pdr_compare import ahrs_madgwick, angle_diff_deg
 from src.pdr.config import PDRConfig
 from src.pdr.madgwick import ecompass_quaternion, forward_heading, madgwick_filter, quat_to_matrix
 from src.pdr.pipeline import run_pdr
-from src.pdr.synthetic import device_rotation, synthetic_walk
+from tests.pdr.synthetic_walk import device_rotation, synthetic_walk
 
 
 def _tumbling(n=1500, fs=100.0, seed=3):

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from src.imu import load_recording
-from src.pdr.compare import ahrs_madgwick, compare_disturbance_flags, flag_overlap, imufusion_run
+from benchmarks.pdr_compare import ahrs_madgwick, compare_disturbance_flags, flag_overlap, imufusion_run
 from src.pdr.config import DEFAULT_WEINBERG_K, PDRConfig
 from src.pdr.evaluate import evaluate_pdr
 from src.pdr.madgwick import ecompass_quaternion, madgwick_filter

@@ -17,7 +17,7 @@ import pytest
 from src.imu import load_recording
 from src.pdr.config import PDRConfig
 from src.pdr.pipeline import run_pdr
-from src.pdr.synthetic import synthetic_walk
+from tests.pdr.synthetic_walk import synthetic_walk
 
 FIX = Path(__file__).resolve().parents[1] / "fixtures" / "imu"
 CFGS = {"default": {}, "madgwick_no_mdr": {"mdr_mode": "band", "use_mdr": False},

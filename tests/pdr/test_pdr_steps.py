@@ -8,7 +8,7 @@ from src.imu.recording import Recording
 from src.pdr.config import PDRConfig
 from src.pdr.pipeline import run_pdr
 from src.pdr.step_length import calibrate_weinberg_k, weinberg_length
-from src.pdr.synthetic import synthetic_walk
+from tests.pdr.synthetic_walk import synthetic_walk
 
 
 def _expected_range(amp: float, f: float, fs: float, n_window: int) -> float:

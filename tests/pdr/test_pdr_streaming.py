@@ -8,7 +8,7 @@ from src.imu.recording import Recording
 from src.pdr.config import PDRConfig
 from src.pdr.online import StreamingPDR
 from src.pdr.pipeline import run_pdr
-from src.pdr.synthetic import synthetic_walk
+from tests.pdr.synthetic_walk import synthetic_walk
 
 
 def _batch_table(res):
