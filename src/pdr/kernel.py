@@ -81,6 +81,22 @@ def _wrap(a):  # pragma: no cover - numba
     return a
 
 
+@nb.njit(cache=True, inline="always")
+def _unbias(gx, gy, gz, bx, by, bz, kbias, gstatic2):  # pragma: no cover - numba
+    """Gyro-bias learning and correction of one sample: ``(gx, gy, gz, bx, by, bz)`` after it."""
+    if kbias > 0.0:
+        # gyro bias: slow mean of the rate while the phone barely turns (standing still)
+        ex, ey, ez = gx - bx, gy - by, gz - bz
+        if ex * ex + ey * ey + ez * ez < gstatic2:
+            bx += kbias * ex
+            by += kbias * ey
+            bz += kbias * ez
+        gx -= bx
+        gy -= by
+        gz -= bz
+    return gx, gy, gz, bx, by, bz
+
+
 @nb.njit(cache=True, error_model="numpy")
 def _confirm(j, last, prm, hist_f, hist_v, hist_c, hist_s, hist_p, H, out_idx, out_d, out_len, out_psi,
              out_var, n_out):  # pragma: no cover - numba
@@ -177,23 +193,24 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
     n_k, n_cand, n_last, n_nsteps, n_okrun, n_badrun, n_rs, n_ms, n_zs = (
         si[I_K], si[I_CAND], si[I_LAST], si[I_NSTEPS], si[I_OKRUN], si[I_BADRUN], si[I_RS], si[I_MS], si[I_ZS])
     n_out = 0
+    # Offset filters: the attitude (gyro + accelerometer only) never depends on the magnetometer,
+    # so the update of sample c + 1 is started while sample c's detector, heading and steps run
+    # (y_q = the quaternion after sample c): the two dependency chains overlap in the CPU, the
+    # floating-point operations and their order within each chain are unchanged.
+    y_q0, y_q1, y_q2, y_q3 = x_q0, x_q1, x_q2, x_q3
+    if offset_arch and n > 0:
+        gx, gy, gz = 0.0, 0.0, 0.0
+        if has_gyr:
+            gx, gy, gz, x_bx, x_by, x_bz = _unbias(gyr[0, 0], gyr[0, 1], gyr[0, 2], x_bx, x_by, x_bz, kbias, gstatic2)
+        beta = prm[P_BETA_INIT] if n_k < prm[P_NINIT] else prm[P_BETA]
+        y_q0, y_q1, y_q2, y_q3 = madgwick_step(x_q0, x_q1, x_q2, x_q3, gx, gy, gz, acc[0, 0], acc[0, 1], acc[0, 2],
+                                               0.0, 0.0, 0.0, 0.0, beta, dt)
     for c in range(n):
         k = n_k
         ax, ay, az = acc[c, 0], acc[c, 1], acc[c, 2]
-        if has_gyr:
-            gx, gy, gz = gyr[c, 0], gyr[c, 1], gyr[c, 2]
-            if kbias > 0.0:
-                # gyro bias: slow mean of the rate while the phone barely turns (standing still)
-                ex, ey, ez = gx - x_bx, gy - x_by, gz - x_bz
-                if ex * ex + ey * ey + ez * ez < gstatic2:
-                    x_bx += kbias * ex
-                    x_by += kbias * ey
-                    x_bz += kbias * ez
-                gx -= x_bx
-                gy -= x_by
-                gz -= x_bz
-        else:
-            gx, gy, gz = 0.0, 0.0, 0.0
+        gx, gy, gz = 0.0, 0.0, 0.0
+        if has_gyr and not offset_arch:
+            gx, gy, gz, x_bx, x_by, x_bz = _unbias(gyr[c, 0], gyr[c, 1], gyr[c, 2], x_bx, x_by, x_bz, kbias, gstatic2)
         # ---------------- 1. MDR detector (before the update) ----------------
         alpha = 0.0
         disturbed = 1.0
@@ -364,10 +381,18 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
             o_mm[c] = 0.0
             o_mi[c] = 0.0
         # ---------------- 2. orientation ----------------
-        beta = prm[P_BETA_INIT] if k < prm[P_NINIT] else prm[P_BETA]
         if offset_arch:
-            x_q0, x_q1, x_q2, x_q3 = madgwick_step(x_q0, x_q1, x_q2, x_q3, gx, gy, gz, ax, ay, az, 0.0, 0.0, 0.0, 0.0, beta, dt)
+            x_q0, x_q1, x_q2, x_q3 = y_q0, y_q1, y_q2, y_q3
+            if c + 1 < n:
+                gx, gy, gz = 0.0, 0.0, 0.0
+                if has_gyr:
+                    gx, gy, gz, x_bx, x_by, x_bz = _unbias(gyr[c + 1, 0], gyr[c + 1, 1], gyr[c + 1, 2], x_bx, x_by,
+                                                           x_bz, kbias, gstatic2)
+                beta = prm[P_BETA_INIT] if k + 1 < prm[P_NINIT] else prm[P_BETA]
+                y_q0, y_q1, y_q2, y_q3 = madgwick_step(x_q0, x_q1, x_q2, x_q3, gx, gy, gz, acc[c + 1, 0], acc[c + 1, 1],
+                                                       acc[c + 1, 2], 0.0, 0.0, 0.0, 0.0, beta, dt)
         else:
+            beta = prm[P_BETA_INIT] if k < prm[P_NINIT] else prm[P_BETA]
             x_q0, x_q1, x_q2, x_q3 = madgwick_step(x_q0, x_q1, x_q2, x_q3, gx, gy, gz, ax, ay, az, mx, my, mz, alpha, beta, dt)
         qw, qx, qy, qz = x_q0, x_q1, x_q2, x_q3
         # ---------------- 3. heading and vertical force ----------------
