@@ -2,9 +2,9 @@
 _target_: src.pdr.config.PDRConfig
 # Which files chose what: step detection -- Oxford step counts + IPIN trial 01 step regularity;
 # weinberg_k and beta -- the IPIN trial-01 calibration, confirmed as the all-logs choice of
-# `python -m src.pdr.crossval --grid steps` on ipin2023/more/; MDR -- `--grid mdr` (below).
+# `python -m src.pdr.crossval --grid steps` on ipin2023/more/; MDR -- `--nested` (below).
 # Reported, never used to choose anything: aymdi-loop, xio, ILC 2.0 (the oxford counts chose the step
-# threshold); ipin2023/more/ heading figures are leave-one-route-out.
+# threshold); ipin2023/more/ heading figures are nested leave-one-route-out.
 # step detection: sliding mean of |a| (window N), peaks > T_peak at least T_time apart and above
 # g + rho (mean recent peak - g), rho = step_rel_threshold = 0.4: the largest of 0.3/0.4/0.5/0.7 that
 # keeps the simulated city walks' step counts (gait amplitude varies step to step; 0.5 drops 4 % on
@@ -62,7 +62,7 @@ mdr_kf_qsf_gain: 1.0        # kf: + per deg of field-direction change over mdr_q
 mdr_kf_gate: 0.0            # kf: innovation gate in sigmas (0 = off)
 mdr_kf_rate_rw_dps: 0.0     # kf: drift-rate (gyro bias) state, random walk deg/s/sqrt(s) (0 = off)
 mdr_kf_adapt_tau_s: 0.0     # kf: per-walk adaptive base variance from the innovations, time constant s (0 = off; not chosen by the nested CV)
-# gyro bias learned while the phone barely turns (time constant s, 0 = off): chosen by the crossval grid mdr
+# gyro bias learned while the phone barely turns (time constant s, 0 = off): chosen by crossval --nested
 gyro_bias_tau_s: 20.0
 gyro_static_rad_s: 0.1
 # heading

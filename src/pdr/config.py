@@ -81,13 +81,15 @@ class PDRConfig:
         forward_axis : device axis that points in the walking direction (Android y = top edge,
             phone held in front); its horizontal projection defines the heading.
     MDR (magnetic disturbance rejection)
-        The defaults of this group are the choice of the leave-one-route-out procedure
-        (:mod:`src.pdr.crossval`, grid ``GRIDS["mdr"]``, lowest mean p75 at the POSI points) run on
-        all fifteen IPIN 2023 logs of ``ipin2023/more/`` (absolute heading, declination +3.5 deg):
-        ``kf`` with drift 0.3 deg/sqrt(s), 5 deg base, 10 deg/uT, 1 deg per deg of QSF change over
-        0.5 s, gyro bias learned (20 s); every leave-one-route-out fold chose the same (mean p75
-        3.32 m against 3.83 m for ``pdr=madgwick_no_mdr``). The figures reported for those logs are the cross-validated ones (each route scored
-        with the choice made on the other seven); aymdi-loop, oxford, xio, ILC and IPIN trial 01
+        The defaults of this group are the choice of the nested procedure of ``python -m
+        src.pdr.crossval --nested`` (:func:`src.pdr.crossval.choose_nested_on_all`: the heading
+        filter by leave-one-route-out, then its parameters, lowest mean p75 at the POSI points, fixed
+        grid ``GRIDS["nested_mdr"]``) run on all fifteen IPIN 2023 logs of ``ipin2023/more/``
+        (absolute heading, declination +3.5 deg): ``kf`` with drift 0.3 deg/sqrt(s), 5 deg base,
+        10 deg/uT, 1 deg per deg of QSF change over 0.5 s, gyro bias learned (20 s), no adaptive
+        variance. The figures reported for those logs are the nested cross-validated ones (mean p75
+        6.31 m against 3.83 m for ``pdr=madgwick_no_mdr`` chosen the same way: on unseen routes the
+        MDR does not pay); aymdi-loop, oxford, xio, ILC and IPIN trial 01
         repetition 01 (same route as a dev log: not independent) never took part in the choice.
         use_mdr : False = ablation (alpha always 1; in ``kf`` mode the magnetometer variance stays
             at its base value and nothing is gated).
@@ -130,7 +132,7 @@ class PDRConfig:
             by default (20 s): the IPIN phones' yaw rate is biased by up to ~0.5 deg/s (route 27:
             gyro-only heading drifts ~60 deg in 2 min against the magnetometer), and the offset
             filter can only absorb a bias through its random walk. Chosen by ``python -m
-            src.pdr.crossval`` (grid ``mdr``: 0 or 20 s, chosen in every fold; 5 s and 20 s were
+            src.pdr.crossval --nested`` (0 or 20 s in its grid; 5 s and 20 s were
             both better than off for all three static thresholds 0.05/0.1/0.2 rad/s on all logs).
         mdr_window_s : trailing averaging window of |m| and I (1 s).
         mdr_t_m : band half-width, uT (5 uT ~ 10 % of the Earth field).
