@@ -185,3 +185,31 @@ def test_nested_choice_never_depends_on_the_outer_test_route():
         for i in cols:
             assert other.chosen[i] == ref.chosen[i] and other.family[i] == ref.family[i]
             assert other.p75[i] == m2[cands.index(ref.chosen[i]), i]
+
+
+def test_nested_cli_bad_folder_is_one_line(capsys, tmp_path):
+    from src.pdr.crossval import main
+
+    assert main(["--nested", "--folder", str(tmp_path / "nope")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "nope" in err[0]
+
+
+@pytest.mark.skipif(not MORE.is_dir(), reason="../shared/data/imu/ipin2023/more not present")
+def test_nested_cli_table_and_json(capsys, tmp_path):
+    import json
+
+    from src.pdr.crossval import main
+
+    out = tmp_path / "nested.json"
+    assert main(["--nested", "--limit", "2", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert text.count("| IPIN2023_T3_TrainingTrial") == 15 and "| **mean** |" in text
+    d = json.loads(out.read_text())
+    for label in ("MDR-PDR", "PDR without MDR"):
+        assert len(d[label]["p75"]) == 15 and all(np.isfinite(d[label]["p75"]))
+        # every log of a route is scored with the same choice, made without that route
+        for r in set(d["routes"]):
+            idx = [i for i, x in enumerate(d["routes"]) if x == r]
+            assert len({json.dumps(d[label]["chosen"][i], sort_keys=True) for i in idx}) == 1
+            assert r in d[label]["inner"]
