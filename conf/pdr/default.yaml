@@ -2,7 +2,7 @@
 _target_: src.pdr.config.PDRConfig
 # Which files chose what: step detection -- Oxford step counts + IPIN trial 01 step regularity;
 # weinberg_k and beta -- the IPIN trial-01 calibration, confirmed as the all-logs choice of
-# `python -m src.pdr.crossval --grid steps` on ipin2023/more/; MDR -- `--nested` (below).
+# `python -m src.pdr.crossval grid=steps` on ipin2023/more/; MDR -- `nested=true` (below).
 # Reported, never used to choose anything: aymdi-loop, xio, ILC 2.0 (the oxford counts chose the step
 # threshold); ipin2023/more/ heading figures are nested leave-one-route-out.
 # step detection: sliding mean of |a| (window N), peaks > T_peak at least T_time apart and above
@@ -25,7 +25,7 @@ beta_init: 1.0
 init_s: 1.0
 forward_axis: [0.0, 1.0, 0.0]
 # magnetic disturbance rejection. The MDR defaults below are the choice of the nested procedure of
-# python -m src.pdr.crossval --nested (strategy by leave-one-route-out, then its parameters; fixed
+# python -m src.pdr.crossval nested=true (strategy by leave-one-route-out, then its parameters; fixed
 # grid GRIDS["nested_mdr"]) run on all fifteen IPIN 2023 logs of ../shared/data/imu/ipin2023/more/
 # (absolute heading, declination +3.5 deg). Reported figures for those logs are the nested
 # cross-validated ones (mean p75 6.31 m, PDR without MDR 3.83 m: on unseen routes the MDR does not
@@ -62,7 +62,7 @@ mdr_kf_qsf_gain: 1.0        # kf: + per deg of field-direction change over mdr_q
 mdr_kf_gate: 0.0            # kf: innovation gate in sigmas (0 = off)
 mdr_kf_rate_rw_dps: 0.0     # kf: drift-rate (gyro bias) state, random walk deg/s/sqrt(s) (0 = off)
 mdr_kf_adapt_tau_s: 0.0     # kf: per-walk adaptive base variance from the innovations, time constant s (0 = off; not chosen by the nested CV)
-# gyro bias learned while the phone barely turns (time constant s, 0 = off): chosen by crossval --nested
+# gyro bias learned while the phone barely turns (time constant s, 0 = off): chosen by crossval nested=true
 gyro_bias_tau_s: 20.0
 gyro_static_rad_s: 0.1
 # heading

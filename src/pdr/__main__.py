@@ -14,83 +14,17 @@ percentile; step-count, distance and loop-closure errors) and a trajectory plot
 """
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-from typing import Any
-
 import hydra
-from hydra.utils import instantiate
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
-from src.imu.phyphox import is_phyphox_dir
-from src.utils.errors import DataError
-from src.utils.runtime import cli_errors, require_values
-
-
-def _number(key: str, value: Any, kind: type) -> Any:
-    """``int``/``float`` of a command-line value, or a one-line DataError naming the key."""
-    try:
-        return kind(value)
-    except (TypeError, ValueError):
-        raise DataError(None, f"{key}={value!r} is not a{'n integer' if kind is int else ' number'}") from None
-
-
-def run(cfg: DictConfig) -> dict[str, Any]:
-    """Load, run PDR, write outputs; returns the report."""
-    from src.imu.loader import load_recording
-    from src.pdr.pipeline import run_pdr
-    from src.pdr.report import summary_line, write_outputs
-
-    require_values(cfg)
-    kw: dict[str, Any] = {"fs": float(cfg.fs), "allow_gaps": bool(cfg.allow_gaps), "max_gap_s": float(cfg.max_gap_s)}
-    units = OmegaConf.to_container(cfg.units, resolve=True) if cfg.get("units") else {}
-    for sensor in ("acc", "gyr", "mag"):
-        if cfg.get(f"{sensor}_unit"):
-            units[sensor] = cfg.get(f"{sensor}_unit")
-    if units:
-        kw["units"] = {str(k): str(v) for k, v in units.items()}
-    if cfg.get("gt_steps") is not None:
-        kw["gt_steps"] = _number("gt_steps", cfg.gt_steps, int)
-    if cfg.get("gt_distance") is not None:
-        kw["gt_distance"] = _number("gt_distance", cfg.gt_distance, float)
-    if cfg.get("closed_loop"):
-        kw["gt_closed_loop"] = True
-    if cfg.get("csv_layout"):
-        kw["layout"] = str(cfg.csv_layout)
-    try:
-        pdr_cfg = instantiate(cfg.pdr, _convert_="all")
-    except Exception as e:  # ValueError from PDRConfig.validate, wrapped by hydra's instantiate
-        cause = e.__cause__ or e
-        raise DataError(None, f"invalid pdr.* setting: {str(cause).splitlines()[0]}") from None
-    path = Path(str(cfg.recording))
-    if path.is_dir() and not is_phyphox_dir(path):
-        from src.pdr.folder import run_folder
-
-        out_dir = Path(str(cfg.output)).parent if cfg.get("output") else Path(str(cfg.paths.output_dir))
-        rep = run_folder(path, pdr_cfg, out_dir, plot=bool(cfg.plot), **kw)
-        for w in rep["warnings"]:
-            print(f"warning: {w}", file=sys.stderr)
-        print(rep["table"], end="")
-        print(f"table: {rep['markdown']}")
-        if "plot" in rep:
-            print(f"plot: {rep['plot']}")
-        return rep
-    rec = load_recording(str(cfg.recording), format=str(cfg.format), **kw)
-    res = run_pdr(rec, pdr_cfg)
-    out = Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir)) / "pdr.json"
-    rep = write_outputs(rec, res, out, plot=bool(cfg.plot))
-    for w in rep.get("warnings", []):
-        print(f"warning: {w}", file=sys.stderr)
-    print(summary_line(rep))
-    print(f"json: {rep['json']}")
-    if "plot" in rep:
-        print(f"plot: {rep['plot']}")
-    return rep
+from src.utils.runtime import cli_errors
 
 
 @hydra.main(version_base="1.3", config_path="../../conf", config_name="pdr")
 @cli_errors
 def main(cfg: DictConfig) -> float:
+    from src.pdr.job import run
+
     rep = run(cfg)
     return float(rep.get("distance_m", 0.0))
 

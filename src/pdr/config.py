@@ -13,7 +13,7 @@ __all__ = ["PDRConfig", "DEFAULT_WEINBERG_K", "MDRReference"]
 #: on the IPIN 2023 T3 training trial 01 (surveyed polyline between the first and the last POSI
 #: point, 101.6 m; see benchmarks/bench_pdr.py and the tests). It is NOT fitted to the aymdi-loop walk,
 #: which is used as the held-out check. Literature values for this form are 0.41-0.55. It is also
-#: the choice of ``python -m src.pdr.crossval --grid steps`` on the fifteen logs of ipin2023/more/
+#: the choice of ``python -m src.pdr.crossval grid=steps`` on the fifteen logs of ipin2023/more/
 #: (K in 0.40-0.50; mean p75 3.49 m at 0.45, 3.54 m at 0.475, 3.91 m at 0.425 -- figures of the
 #: run before gyro-bias learning and the adaptive step threshold were added).
 DEFAULT_WEINBERG_K = 0.45
@@ -75,14 +75,14 @@ class PDRConfig:
     Orientation (Madgwick MARG)
         beta : gain after start-up, rad/s. 0.05 = Madgwick's rule beta = sqrt(3/4) w_err with a
             gyro error of ~3.3 deg/s (phone gyros); also the choice of ``python -m src.pdr.crossval
-            --grid steps`` on ipin2023/more/ among 0.02 / 0.05 / 0.1 (mean p75 5.25 / 3.49 / 3.67 m,
+            grid=steps`` on ipin2023/more/ among 0.02 / 0.05 / 0.1 (mean p75 5.25 / 3.49 / 3.67 m,
             before gyro-bias learning).
         beta_init, init_s : gain 1.0 for the first 1 s (fast convergence from the e-compass start).
         forward_axis : device axis that points in the walking direction (Android y = top edge,
             phone held in front); its horizontal projection defines the heading.
     MDR (magnetic disturbance rejection)
         The defaults of this group are the choice of the nested procedure of ``python -m
-        src.pdr.crossval --nested`` (:func:`src.pdr.crossval.choose_nested_on_all`: the heading
+        src.pdr.crossval nested=true`` (:func:`src.pdr.crossval.choose_nested_on_all`: the heading
         filter by leave-one-route-out, then its parameters, lowest mean p75 at the POSI points, fixed
         grid ``GRIDS["nested_mdr"]``) run on all fifteen IPIN 2023 logs of ``ipin2023/more/``
         (absolute heading, declination +3.5 deg): ``kf`` with drift 0.3 deg/sqrt(s), 5 deg base,
@@ -132,7 +132,7 @@ class PDRConfig:
             by default (20 s): the IPIN phones' yaw rate is biased by up to ~0.5 deg/s (route 27:
             gyro-only heading drifts ~60 deg in 2 min against the magnetometer), and the offset
             filter can only absorb a bias through its random walk. Chosen by ``python -m
-            src.pdr.crossval --nested`` (0 or 20 s in its grid; 5 s and 20 s were
+            src.pdr.crossval nested=true`` (0 or 20 s in its grid; 5 s and 20 s were
             both better than off for all three static thresholds 0.05/0.1/0.2 rad/s on all logs).
         mdr_window_s : trailing averaging window of |m| and I (1 s).
         mdr_t_m : band half-width, uT (5 uT ~ 10 % of the Earth field).

@@ -82,7 +82,7 @@ def test_grid_is_well_formed():
 @pytest.mark.slow
 @pytest.mark.skipif(not MORE.is_dir(), reason="../shared/data/imu/ipin2023/more not present")
 def test_cross_validated_figures_on_the_fifteen_logs():
-    """Regression guard for the issue-10 table (python -m src.pdr.crossval --nested)."""
+    """Regression guard for the issue-10 table (python -m src.pdr.crossval nested=true)."""
     from dataclasses import replace
 
     from src.imu import load_recording
@@ -187,24 +187,31 @@ def test_nested_choice_never_depends_on_the_outer_test_route():
             assert other.p75[i] == m2[cands.index(ref.chosen[i]), i]
 
 
-def test_nested_cli_bad_folder_is_one_line(capsys, tmp_path):
-    from src.pdr.crossval import main
+def test_nested_cli_bad_folder_is_one_line(tmp_path):
+    import subprocess
+    import sys
 
-    assert main(["--nested", "--folder", str(tmp_path / "nope")]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "nope" in err[0]
+    from tests.conftest import REPO
+
+    r = subprocess.run([sys.executable, "-m", "src.pdr.crossval", "nested=true", f"folder={tmp_path / 'nope'}",
+                        f"hydra.run.dir={tmp_path / 'run'}"], cwd=REPO, capture_output=True, text=True, timeout=300)
+    err = [line for line in r.stderr.strip().splitlines() if line.strip()]
+    assert r.returncode == 2 and len(err) == 1 and "nope" in err[0]
 
 
 @pytest.mark.skipif(not MORE.is_dir(), reason="../shared/data/imu/ipin2023/more not present")
 def test_nested_cli_table_and_json(capsys, tmp_path):
     import json
 
-    from src.pdr.crossval import main
+    from src.pdr.crossval.report import nested
+    from tests.conftest import compose_cfg
 
     out = tmp_path / "nested.json"
-    assert main(["--nested", "--limit", "2", "--out", str(out)]) == 0
+    cfg = compose_cfg("crossval", [f"folder={MORE}", "nested=true", "limit=2", f"out={out}"], tmp_path)
+    rep = nested(cfg)
     text = capsys.readouterr().out
     assert text.count("| IPIN2023_T3_TrainingTrial") == 15 and "| **mean** |" in text
+    assert np.isfinite(rep["mdr_mean"]) and np.isfinite(rep["nomdr_mean"])
     d = json.loads(out.read_text())
     for label in ("MDR-PDR", "PDR without MDR"):
         assert len(d[label]["p75"]) == 15 and all(np.isfinite(d[label]["p75"]))

@@ -1,7 +1,9 @@
 """Leave-one-ROUTE-out cross-validation of the PDR parameters.
 
-    python -m src.pdr.crossval [--folder ../shared/data/imu/ipin2023/more] [--grid mdr] [--out cv.json]
-    python -m src.pdr.crossval --nested      # nested: MDR-PDR vs PDR without MDR, selected the same way
+    python -m src.pdr.crossval [folder=../shared/data/imu/ipin2023/more] [grid=mdr] [out=cv.json]
+    python -m src.pdr.crossval nested=true   # nested: MDR-PDR vs PDR without MDR, selected the same way
+
+(the tables: :mod:`src.pdr.crossval.report`; the entry point: ``__main__``, conf/crossval.yaml)
 
 Several IPIN 2023 logs walk the same route twice (``..._TrainingTrial27_repetition01`` and
 ``..._repetition02``): two repetitions of one route are nearly the same walk, so tuning on one and
@@ -16,26 +18,25 @@ by the order of the grid. The score is the competition metric: p75 of the horizo
 POSI points, absolute heading (magnetometer + declination), start at the first POSI point, no
 ground truth used after it.
 
-``--nested`` (:func:`nested_crossvalidate`) is the honest figure: for each left-out route the
+``nested=true`` (:func:`nested_crossvalidate`) is the honest figure: for each left-out route the
 strategy (``mdr_mode``: kf, band, paper, qsf, xio, magdip; for the no-MDR baseline the Madgwick
 MARG or the offset filter) is chosen by an inner leave-one-route-out on the other routes only,
 then its parameters on those routes, from grids fixed before the run (``nested_mdr``: every MDR
 candidate ever run on these logs, 59; ``nested_nomdr``: 12). On the fifteen logs of
 ``ipin2023/more/``: MDR-PDR 6.31 m, PDR without MDR 3.83 m (every fold: Madgwick MARG, beta 0.05,
 gyro bias learned), phone 4.58 m. The single-level figures below are optimistic (their grids were
-drawn up after looking at the same logs): ``--grid mdr`` 3.32 m, ``--grid mdr_wide`` 3.79 m; the
+drawn up after looking at the same logs): ``grid=mdr`` 3.32 m, ``grid=mdr_wide`` 3.79 m; the
 fixed 59-point grid, single-level: 3.79 m.
 
 :func:`choose_nested_on_all` runs the nested procedure's choice on ALL the given logs: that is how
 the MDR defaults in ``conf/pdr/default.yaml`` are chosen (``kf``, 10 deg/uT, q 0.3, gyro bias
 learned; the adaptive variance ``mdr_kf_adapt_tau_s`` is not chosen); the other recordings are
-held out entirely. :func:`choose_on_all` is the single-level rule (``--grid steps``: Weinberg K and
+held out entirely. :func:`choose_on_all` is the single-level rule (``grid=steps``: Weinberg K and
 beta with the MDR defaults; chose the shipped K = 0.45 and beta = 0.05). The step *detector* thresholds are documented in
 :class:`src.pdr.config.PDRConfig` (chosen on the Oxford counts and the IPIN step regularity).
 """
 from __future__ import annotations
 
-import argparse
 import re
 import sys
 from dataclasses import dataclass, replace
@@ -101,7 +102,7 @@ def _grid_mdr_wide() -> list[dict[str, Any]]:
     """The first grid (41 points): one candidate per strategy family (the older ones at their
     documented settings) plus the Kalman offset filter on 36 points. Its per-fold choice is
     unstable (the T02 and T03 folds pick neighbours of the winner that are 1-3 m worse on the
-    left-out route): kept to report that, ``--grid mdr_wide``."""
+    left-out route): kept to report that, ``grid=mdr_wide``."""
     g: list[dict[str, Any]] = _grid_families()
     for q in (0.1, 0.3):
         for r0 in (5.0, 15.0):
@@ -341,107 +342,3 @@ def _load_folder(folder: Path) -> list[Recording]:
     from src.pdr.folder import recordings_in
 
     return [rec for _, rec in recordings_in(folder)]
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m src.pdr.crossval", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--folder", default="../shared/data/imu/ipin2023/more")
-    ap.add_argument("--grid", default="mdr", choices=sorted(GRIDS))
-    ap.add_argument("--declination", type=float, default=IPIN_DECLINATION_DEG)
-    ap.add_argument("--limit", type=int, default=0, help="use only the first N candidates (quick runs)")
-    ap.add_argument("--out", default=None, help="JSON with the per-log table")
-    ap.add_argument("--nested", action="store_true",
-                    help="nested leave-one-route-out: MDR-PDR on --grid (default nested_mdr) against PDR "
-                         "without MDR on nested_nomdr, both selected the same way")
-    a = ap.parse_args(argv)
-    if a.nested:
-        return _main_nested(a)
-    try:
-        recs = _load_folder(Path(a.folder))
-        names = [r.name for r in recs]
-        base = PDRConfig(heading_mode="absolute", declination_deg=a.declination)
-        cands = GRIDS[a.grid][: a.limit or None]
-        m = score_matrix(recs, cands, base)
-        cv = crossvalidate(m, names, cands)
-        best = choose_on_all(m, cands)
-        ref = {"PDR without MDR (Madgwick, pdr=madgwick_no_mdr)": {"mdr_mode": "band", "use_mdr": False},
-               "PDR without MDR (same filter, pdr=no_mdr)": {**best, "use_mdr": False},
-               "previous default (pdr=band)": {"mdr_mode": "band", "mdr_hold_s": 2.0, "gyro_bias_tau_s": 0.0,
-                                                "step_rel_threshold": 0.0}}
-        cols = {k: score_matrix(recs, [v], base)[0] for k, v in ref.items()}
-        cols["phone's own orientation"] = np.array([evaluate_pdr(run_phone_pdr(r, base), r)["p75_error_m"]
-                                                    if r.phone_orientation is not None else np.nan for r in recs])
-        cols[f"chosen on all logs (--grid {a.grid})"] = m[cands.index(best)]
-        cols[f"leave-one-route-out (--grid {a.grid})"] = cv.p75
-    except DataError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    heads = list(cols)
-    print("| log | route | " + " | ".join(f"{h} p75 (m)" for h in heads) + " |")
-    print("|---|---|" + "---:|" * len(heads))
-    for i, n in enumerate(names):
-        print(f"| {n} | {cv.routes[i]} | " + " | ".join(f"{cols[h][i]:.2f}" for h in heads) + " |")
-    print("| **mean** | | " + " | ".join(f"{np.nanmean(cols[h]):.2f}" for h in heads) + " |")
-    nomdr = cols[heads[0]]
-    print(f"\nchosen on all {len(names)} logs (-> conf/pdr/default.yaml): {best}")
-    print(f"leave-one-route-out / PDR without MDR (Madgwick) mean p75 = {cv.mean / np.mean(nomdr):.2f}; worst log "
-          f"{np.max(cv.p75 - nomdr):+.2f} m; per-fold choices:")
-    for r, c in dict.fromkeys((cv.routes[i], str(cv.chosen[i])) for i in range(len(names))):
-        print(f"  {r}: {c}")
-    if a.out:
-        from src.utils.io import atomic_write_json
-
-        atomic_write_json(a.out, {"names": names, "routes": cv.routes, "p75": {h: cols[h].tolist() for h in heads},
-                                  "chosen": cv.chosen, "chosen_on_all": best, "candidates": cands})
-    return 0
-
-
-def _main_nested(a: argparse.Namespace) -> int:
-    grid = "nested_mdr" if a.grid == "mdr" else a.grid
-    try:
-        recs = _load_folder(Path(a.folder))
-        names = [r.name for r in recs]
-        base = PDRConfig(heading_mode="absolute", declination_deg=a.declination)
-        res: dict[str, NestedResult] = {}
-        on_all: dict[str, tuple[str, dict[str, Any]]] = {}
-        for label, g in (("MDR-PDR", grid), ("PDR without MDR", "nested_nomdr")):
-            cands = GRIDS[g][: a.limit or None]
-            m = score_matrix(recs, cands, base)
-            res[label] = nested_crossvalidate(m, names, cands)
-            on_all[label] = choose_nested_on_all(m, names, cands)
-        phone = np.array([evaluate_pdr(run_phone_pdr(r, base), r)["p75_error_m"]
-                          if r.phone_orientation is not None else np.nan for r in recs])
-    except DataError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    mdr, nom = res["MDR-PDR"], res["PDR without MDR"]
-    print(f"nested leave-one-route-out, MDR grid {grid!r} ({len(GRIDS[grid])} candidates), "
-          f"no-MDR grid 'nested_nomdr' ({len(GRIDS['nested_nomdr'])})")
-    print("| log | route | MDR-PDR p75 (m) | family chosen | PDR without MDR p75 (m) | family chosen | "
-          "MDR - no MDR (m) | phone p75 (m) |")
-    print("|---|---|---:|---|---:|---|---:|---:|")
-    for i, n in enumerate(names):
-        print(f"| {n} | {mdr.routes[i]} | {mdr.p75[i]:.2f} | {mdr.family[i]} | {nom.p75[i]:.2f} | {nom.family[i]} | "
-              f"{mdr.p75[i] - nom.p75[i]:+.2f} | {phone[i]:.2f} |")
-    print(f"| **mean** | | {mdr.mean:.2f} | | {nom.mean:.2f} | | {mdr.mean - nom.mean:+.2f} | {np.nanmean(phone):.2f} |")
-    print(f"\nnested MDR-PDR / nested PDR without MDR mean p75 = {mdr.mean / nom.mean:.2f}; worst log "
-          f"{np.max(mdr.p75 - nom.p75):+.2f} m")
-    for label, (fam, ov) in on_all.items():
-        print(f"{label}, the same procedure on all {len(names)} logs (-> its preset): {fam} {ov}")
-    for label, r in res.items():
-        print(f"{label}: per-fold choices")
-        for route in dict.fromkeys(r.routes):
-            i = r.routes.index(route)
-            inner = ", ".join(f"{f} {v:.2f}" for f, v in sorted(r.inner[route].items(), key=lambda kv: kv[1]))
-            print(f"  {route}: {r.family[i]} {r.chosen[i]}  (inner: {inner})")
-    if a.out:
-        from src.utils.io import atomic_write_json
-
-        atomic_write_json(a.out, {"names": names, "routes": mdr.routes, "phone": phone.tolist(),
-                                  **{k: {"p75": v.p75.tolist(), "family": v.family, "chosen": v.chosen,
-                                         "inner": v.inner, "chosen_on_all": on_all[k]} for k, v in res.items()}})
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,0 +1,17 @@
+# @package _global_
+# Leave-one-route-out cross-validation of the PDR parameters on IMU logs with ground-truth points:
+#   python -m src.pdr.crossval [folder=DIR] [grid=mdr] [out=cv.json]     # single level
+#   python -m src.pdr.crossval nested=true                              # nested: the honest figure
+# (src.pdr.crossval; a route's repetitions never sit on both sides of a split)
+defaults:
+  - _self_
+  - paths: default
+  - hydra: default
+
+task_name: crossval
+folder: ../shared/data/imu/ipin2023/more   # the IPIN 2023 logs (plain or .xz); routes from the file names
+grid: mdr                 # a key of src.pdr.crossval.GRIDS (nested: mdr means nested_mdr)
+declination: 3.5          # degrees east; IPIN 2023 venue (NOAA WMM)
+limit: 0                  # only the first N candidates of the grid (quick runs); 0 = all
+out: null                 # JSON with the per-log table
+nested: false             # nested leave-one-route-out: MDR-PDR on `grid` against PDR without MDR (nested_nomdr)

@@ -1,0 +1,25 @@
+"""``python -m src.pdr.crossval [nested=true] [folder=DIR] [grid=mdr] [out=cv.json]`` (conf/crossval.yaml)."""
+from __future__ import annotations
+
+import hydra
+from omegaconf import DictConfig
+
+from src.utils.errors import DataError
+from src.utils.runtime import cli_errors
+
+
+@hydra.main(version_base="1.3", config_path="../../../conf", config_name="crossval")
+@cli_errors
+def main(cfg: DictConfig) -> float:
+    from src.pdr.crossval import GRIDS
+    from src.pdr.crossval.report import nested, single_level
+
+    if str(cfg.grid) not in GRIDS:
+        raise DataError(None, f"grid={cfg.grid!r} is not one of {sorted(GRIDS)}")
+    if bool(cfg.nested):
+        return float(nested(cfg)["mdr_mean"])
+    return float(single_level(cfg)["mean"])
+
+
+if __name__ == "__main__":
+    main()

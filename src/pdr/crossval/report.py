@@ -1,0 +1,97 @@
+"""The tables of ``python -m src.pdr.crossval`` (single-level and nested leave-one-route-out)."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from src.pdr.config import PDRConfig
+from src.pdr.crossval import (GRIDS, NestedResult, _load_folder, choose_nested_on_all, choose_on_all, crossvalidate,
+                              nested_crossvalidate, score_matrix)
+from src.pdr.evaluate import evaluate_pdr
+from src.pdr.phone import run_phone_pdr
+
+__all__ = ["single_level", "nested"]
+
+
+def single_level(a: Any) -> dict[str, Any]:
+    """Single-level leave-one-route-out of ``a.grid`` (``a``: folder, grid, declination, limit, out); prints the table."""
+    recs = _load_folder(Path(a.folder))
+    names = [r.name for r in recs]
+    base = PDRConfig(heading_mode="absolute", declination_deg=a.declination)
+    cands = GRIDS[a.grid][: a.limit or None]
+    m = score_matrix(recs, cands, base)
+    cv = crossvalidate(m, names, cands)
+    best = choose_on_all(m, cands)
+    ref = {"PDR without MDR (Madgwick, pdr=madgwick_no_mdr)": {"mdr_mode": "band", "use_mdr": False},
+           "PDR without MDR (same filter, pdr=no_mdr)": {**best, "use_mdr": False},
+           "previous default (pdr=band)": {"mdr_mode": "band", "mdr_hold_s": 2.0, "gyro_bias_tau_s": 0.0,
+                                            "step_rel_threshold": 0.0}}
+    cols = {k: score_matrix(recs, [v], base)[0] for k, v in ref.items()}
+    cols["phone's own orientation"] = np.array([evaluate_pdr(run_phone_pdr(r, base), r)["p75_error_m"]
+                                                if r.phone_orientation is not None else np.nan for r in recs])
+    cols[f"chosen on all logs (grid={a.grid})"] = m[cands.index(best)]
+    cols[f"leave-one-route-out (grid={a.grid})"] = cv.p75
+    heads = list(cols)
+    print("| log | route | " + " | ".join(f"{h} p75 (m)" for h in heads) + " |")
+    print("|---|---|" + "---:|" * len(heads))
+    for i, n in enumerate(names):
+        print(f"| {n} | {cv.routes[i]} | " + " | ".join(f"{cols[h][i]:.2f}" for h in heads) + " |")
+    print("| **mean** | | " + " | ".join(f"{np.nanmean(cols[h]):.2f}" for h in heads) + " |")
+    nomdr = cols[heads[0]]
+    print(f"\nchosen on all {len(names)} logs (-> conf/pdr/default.yaml): {best}")
+    print(f"leave-one-route-out / PDR without MDR (Madgwick) mean p75 = {cv.mean / np.mean(nomdr):.2f}; worst log "
+          f"{np.max(cv.p75 - nomdr):+.2f} m; per-fold choices:")
+    for r, c in dict.fromkeys((cv.routes[i], str(cv.chosen[i])) for i in range(len(names))):
+        print(f"  {r}: {c}")
+    if a.out:
+        from src.utils.io import atomic_write_json
+
+        atomic_write_json(a.out, {"names": names, "routes": cv.routes, "p75": {h: cols[h].tolist() for h in heads},
+                                  "chosen": cv.chosen, "chosen_on_all": best, "candidates": cands})
+    return {"mean": cv.mean, "chosen_on_all": best}
+
+
+def nested(a: Any) -> dict[str, Any]:
+    """Nested leave-one-route-out (MDR grid ``a.grid``, ``mdr`` meaning ``nested_mdr``) against PDR without MDR."""
+    grid = "nested_mdr" if a.grid == "mdr" else a.grid
+    recs = _load_folder(Path(a.folder))
+    names = [r.name for r in recs]
+    base = PDRConfig(heading_mode="absolute", declination_deg=a.declination)
+    res: dict[str, NestedResult] = {}
+    on_all: dict[str, tuple[str, dict[str, Any]]] = {}
+    for label, g in (("MDR-PDR", grid), ("PDR without MDR", "nested_nomdr")):
+        cands = GRIDS[g][: a.limit or None]
+        m = score_matrix(recs, cands, base)
+        res[label] = nested_crossvalidate(m, names, cands)
+        on_all[label] = choose_nested_on_all(m, names, cands)
+    phone = np.array([evaluate_pdr(run_phone_pdr(r, base), r)["p75_error_m"]
+                      if r.phone_orientation is not None else np.nan for r in recs])
+    mdr, nom = res["MDR-PDR"], res["PDR without MDR"]
+    print(f"nested leave-one-route-out, MDR grid {grid!r} ({len(GRIDS[grid])} candidates), "
+          f"no-MDR grid 'nested_nomdr' ({len(GRIDS['nested_nomdr'])})")
+    print("| log | route | MDR-PDR p75 (m) | family chosen | PDR without MDR p75 (m) | family chosen | "
+          "MDR - no MDR (m) | phone p75 (m) |")
+    print("|---|---|---:|---|---:|---|---:|---:|")
+    for i, n in enumerate(names):
+        print(f"| {n} | {mdr.routes[i]} | {mdr.p75[i]:.2f} | {mdr.family[i]} | {nom.p75[i]:.2f} | {nom.family[i]} | "
+              f"{mdr.p75[i] - nom.p75[i]:+.2f} | {phone[i]:.2f} |")
+    print(f"| **mean** | | {mdr.mean:.2f} | | {nom.mean:.2f} | | {mdr.mean - nom.mean:+.2f} | {np.nanmean(phone):.2f} |")
+    print(f"\nnested MDR-PDR / nested PDR without MDR mean p75 = {mdr.mean / nom.mean:.2f}; worst log "
+          f"{np.max(mdr.p75 - nom.p75):+.2f} m")
+    for label, (fam, ov) in on_all.items():
+        print(f"{label}, the same procedure on all {len(names)} logs (-> its preset): {fam} {ov}")
+    for label, r in res.items():
+        print(f"{label}: per-fold choices")
+        for route in dict.fromkeys(r.routes):
+            i = r.routes.index(route)
+            inner = ", ".join(f"{f} {v:.2f}" for f, v in sorted(r.inner[route].items(), key=lambda kv: kv[1]))
+            print(f"  {route}: {r.family[i]} {r.chosen[i]}  (inner: {inner})")
+    if a.out:
+        from src.utils.io import atomic_write_json
+
+        atomic_write_json(a.out, {"names": names, "routes": mdr.routes, "phone": phone.tolist(),
+                                  **{k: {"p75": v.p75.tolist(), "family": v.family, "chosen": v.chosen,
+                                         "inner": v.inner, "chosen_on_all": on_all[k]} for k, v in res.items()}})
+    return {"mdr_mean": mdr.mean, "nomdr_mean": nom.mean}
