@@ -11,7 +11,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from src.utils.errors import DataError
 
-__all__ = ["load_city_and_database", "run_walks"]
+__all__ = ["load_city_and_database", "run_walks", "demo_stage"]
 
 
 def load_city_and_database(data: Any, need_db: bool = True):
@@ -65,4 +65,21 @@ def run_walks(cfg: DictConfig) -> dict[str, Any]:
     print(markdown_table(rep))
     for k, v in files.items():
         print(f"{k}: {v}")
+    return rep
+
+
+def demo_stage(cfg: DictConfig, ckpt: str, overrides: tuple[str, ...] = ()) -> dict:
+    """End-to-end localisation with the trained checkpoint on ``localize_walks`` (3) default test-district walks."""
+    from hydra import compose
+
+    t0 = time.perf_counter()
+    out = Path(str(cfg.paths.output_dir)) / "localize"
+    lcfg = compose(config_name="localize", overrides=[f"ckpt_path={ckpt}", f"data.root={cfg.data.root}",
+                                                      f"walks={int(cfg.get('localize_walks', 3))}",
+                                                      f"output={out}", f"paths.root_dir={cfg.paths.root_dir}",
+                                                      *overrides])
+    rep = run_walks(lcfg)
+    metres = "/".join(f"{s['distance_m']:.0f}" for s in rep["per_seed"])
+    print(f"[stage] localize (end to end, {len(rep['per_seed'])} walk(s) of {metres} m) done in "
+          f"{time.perf_counter() - t0:.1f} s", flush=True)
     return rep

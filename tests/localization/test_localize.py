@@ -121,7 +121,7 @@ def test_cli_multirun_combined_table(tmp_path, tiny_city):
 def test_demo_ends_with_the_localize_stage(tmp_path, tiny_city, tiny_ckpt, capsys):
     from hydra import initialize_config_dir
 
-    from src.demo import localize_stage
+    from src.localization.cli import demo_stage as localize_stage
 
     cfg = compose_cfg("demo", [f"data.root={tiny_city}", "+localize_walks=2"], tmp_path)
     with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):

@@ -1,7 +1,7 @@
 """The demo's R@N table reads the training result's stages by their names."""
 from __future__ import annotations
 
-from src.demo import report
+from src.training.report import report
 
 
 def _result(**extra):

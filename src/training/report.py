@@ -1,0 +1,28 @@
+"""The demo's report: Recall@N after each training stage side by side, stage timings, where the outputs are."""
+from __future__ import annotations
+
+__all__ = ["report"]
+
+
+def report(result: dict, elapsed: float) -> str:
+    ns = [k.split("/", 1)[1] for k in result["metrics"] if k.startswith("test/R@")]
+    ns = sorted(set(ns), key=lambda s: int(s[2:]))
+    head = "| MSGC-NetVLAD | " + " | ".join(ns) + " |"
+    sep = "|---|" + "---|" * len(ns)
+    rows = []
+    table = [("untrained (random init, k-means NetVLAD)", result.get("untrained_metrics", {}))]
+    if result.get("pretrained_metrics"):
+        table.append(("after pretraining, before fine-tuning", result["pretrained_metrics"]))
+    table.append(("trained" + (" (pretraining + fine-tuning)" if result.get("pretrain") else ""), result["metrics"]))
+    for label, m in table:
+        rows.append(f"| {label} | " + " | ".join(f"{m.get('test/' + n, float('nan')):.1f}" for n in ns) + " |")
+    u1 = result.get("untrained_metrics", {}).get("test/R@1", float("nan"))
+    t1 = result["metrics"].get("test/R@1", float("nan"))
+    lines = ["", f"Test split of the synthetic city ({result['data']}), Recall@N in %:", head, sep, *rows, "",
+             f"R@1 gain from training: {t1 - u1:+.1f} points", "", "Stage timings:"]
+    lines += [f"  {k:<28s}{v:8.1f} s" for k, v in result["timings_s"].items()]
+    lines += [f"  {'wall clock':<28s}{elapsed:8.1f} s", "",
+              f"Run directory: {result['output_dir']}",
+              f"TensorBoard:   tensorboard --logdir {result['output_dir']}/tensorboard",
+              f"Best checkpoint: {result['best_checkpoint']}"]
+    return "\n".join(lines)
