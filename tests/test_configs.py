@@ -15,7 +15,8 @@ def _options(group: str) -> list[str]:
     return sorted(p.stem for p in (CONF / group).glob("*.yaml"))
 
 
-GROUPS = ["backbone", "aggregator", "data", "task", "trainer", "logger", "callbacks", "debug", "experiment"]
+GROUPS = ["backbone", "aggregator", "data", "task", "pretrain_stage", "trainer", "logger", "callbacks", "debug",
+          "experiment"]
 
 
 @pytest.mark.parametrize("group,option", [(g, o) for g in GROUPS for o in _options(g)])
@@ -39,7 +40,7 @@ def test_other_root_configs_compose(name, tmp_path):
     OmegaConf.to_container(cfg, resolve=True, throw_on_missing=False)
 
 
-@pytest.mark.parametrize("name", ["complexity", "export", "bench", "synthetic"])
+@pytest.mark.parametrize("name", ["complexity", "export", "bench", "synthetic", "crossval"])
 def test_tool_configs_compose(name):
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
