@@ -18,6 +18,7 @@ datamodule:
   on_error_eval: raise          # corrupt evaluation image: fatal
   max_train_queries: null
   augment: null                 # triplet-image augmentation (src.data.augment.make_train_transform options; null = none)
+  augment_target: all           # augmented triplet images: all | queries (database kept as captured)
   seed: ${seed}
   mining:
     pos_thr: 10.0               # training positives within 10 m

@@ -30,7 +30,7 @@ import torch
 import torch.nn.functional as F
 from torchvision.transforms import v2
 
-from src.data.images import IMAGENET_MEAN, IMAGENET_STD
+from src.data.images import IMAGENET_MEAN, IMAGENET_STD, ImageListDataset, read_image
 
 #: linear-light approximation of the sRGB tone curve used by the condition shifts
 _GAMMA = 2.2
@@ -178,3 +178,31 @@ def make_train_transform(image_size: Sequence[int] | int, augment: Mapping[str, 
     ops += [v2.ToDtype(torch.float32, scale=True), ConditionAugment(generator=generator, **cfg),
             v2.Normalize(mean=list(mean), std=list(std))]
     return v2.Compose(ops)
+
+
+#: which triplet images :func:`make_train_transform` augments (``task.datamodule.augment_target``)
+AUGMENT_TARGETS = ("all", "queries")
+
+
+class QueryAugmentDataset(ImageListDataset):
+    """Triplet images where only the *queries* are augmented (``augment_target: queries``).
+
+    The database stays as it was captured (by day), so that positives and negatives look like the
+    mining cache that chose them, while the query side sees the condition shifts it meets at test
+    time. ``query_paths`` are the training queries; every other path gets ``other_transform``.
+    """
+
+    def __init__(self, paths: Sequence[str], query_paths: set[str], query_transform: Any,
+                 other_transform: Any, on_error: str = "raise"):
+        super().__init__(paths, other_transform, on_error=on_error)
+        self.query_paths = query_paths
+        self.query_transform = query_transform
+
+    def __getitem__(self, index: int):
+        path = self.paths[index]
+        img = read_image(path, self.on_error)
+        if img is None:
+            self.skipped.append(path)
+            return None
+        tf = self.query_transform if path in self.query_paths else self.transform
+        return tf(img), index

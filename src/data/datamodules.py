@@ -96,13 +96,14 @@ class VPRDataModule(L.LightningDataModule):
     max_train_queries : optional cap on the training queries (debugging).
     augment : options of :func:`src.data.augment.make_train_transform` for the triplet images
         (None = no augmentation).
+    augment_target : ``"all"`` triplet images or only the ``"queries"`` (database kept as captured).
     """
 
     def __init__(self, sources: Mapping[str, PlaceSource], image_size: Sequence[int] | None = (120, 160),
                  batch_size: int = 4, eval_batch_size: int = 32, num_workers: int = 0,
                  mining: Mapping[str, Any] | None = None, on_error_train: str = "skip",
                  on_error_eval: str = "raise", max_train_queries: int | None = None, seed: int = 0,
-                 augment: Mapping[str, Any] | None = None):
+                 augment: Mapping[str, Any] | None = None, augment_target: str = "all"):
         super().__init__()
         self.sources = dict(sources)
         self.image_size = tuple(image_size) if image_size is not None else None
@@ -120,7 +121,13 @@ class VPRDataModule(L.LightningDataModule):
         if augment is not None:  # condition + framing augmentation of the triplet images (src.data.augment)
             from src.data.augment import make_train_transform
 
+            from src.data.augment import AUGMENT_TARGETS
+
+            if augment_target not in AUGMENT_TARGETS:
+                raise ValueError(f"task.datamodule.augment_target must be one of {AUGMENT_TARGETS}, got {augment_target!r}")
+            self._plain_train_transform = self._train_transform
             self._train_transform = make_train_transform(self.image_size, augment)
+        self.augment_target = augment_target if augment is not None else "all"
 
     # ------------------------------------------------------------------ helpers
     def source(self, split: str) -> PlaceSource:
@@ -154,6 +161,11 @@ class VPRDataModule(L.LightningDataModule):
         mining cache, BatchNorm recalibration, the k-means init (``train`` or ``split="train"``) --
         else ``on_error_eval`` (validation, test)."""
         on_error = self.on_error_train if (train or split == "train") else self.on_error_eval
+        if train and self.augment_target == "queries":
+            from src.data.augment import QueryAugmentDataset
+
+            return QueryAugmentDataset(list(paths), set(self.source("train").q_paths), self._train_transform,
+                                       self._plain_train_transform, on_error=on_error)
         return ImageListDataset(list(paths), self._train_transform if train else self._eval_transform,
                                 on_error=on_error)
 
