@@ -5,7 +5,7 @@
 #                                   paper's ablation over `walks` seeds (src.localization.ablation)
 #   recording=IMU photos=DIR database=DIR   a real walk with photos (src.localization.recorded)
 #   recording=IMU                   the semi-real ablation on a recording with ground-truth points:
-#                                   real IMU + simulated candidate lists (src.fusion.ablation; also
+#                                   real IMU + simulated candidate lists (src.localization.semireal; also
 #                                   `python -m src.fusion recording=...`)
 defaults:
   - _self_
@@ -65,7 +65,7 @@ output: null              # output folder (null: run dir)
 plots: true
 compare_white: true       # also run top1 / GES with the paper's white-noise error accumulation
 sim:
-  _target_: src.fusion.ablation.SimConfig
+  _target_: src.localization.semireal.SimConfig
   p: ${p}
   k: 25
   obs_every: 2            # every other ground-truth point gets an observation, the rest are scored

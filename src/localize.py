@@ -4,7 +4,7 @@
   backbone; or ``vpr=oracle|simulated``) in the loop, the paper's ablation
   (:func:`src.localization.cli.run_walks`);
 * ``recording=IMU photos=DIR database=DIR``: a real walk with photos (``src.localization.recorded``);
-* ``recording=IMU``: the semi-real ablation (real IMU, simulated candidates; ``src.fusion``);
+* ``recording=IMU``: the semi-real ablation (real IMU, simulated candidates; ``src.localization.semireal``);
   with ``candidates=measured ckpt_path=CKPT`` the lists are the checkpoint's measured retrievals
   (``src.localization.measured``).
 
@@ -36,7 +36,7 @@ def localize(cfg: DictConfig) -> dict:
     if cfg.get("recording"):
         if cfg.get("candidates", "simulated") != "simulated":
             raise DataError(None, f"candidates must be simulated or measured, got {cfg.candidates!r}")
-        from src.fusion.__main__ import localize as semireal
+        from src.localization.cli import semireal
 
         return semireal(cfg)
     from src.localization.cli import run_walks

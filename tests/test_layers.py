@@ -2,8 +2,8 @@
 
 Each package of ``src`` sits on the packages listed for it in :data:`LAYERS` (and, through them,
 on everything below those). A module may import its own package and anything below it, never a
-package above it or beside it; the entry points (``src/*.py``, e.g. ``python -m src.train``) sit on
-top and no package imports them. Every import counts, lazy ones inside functions included.
+package above it or beside it; the entry points (``src/*.py``, e.g. ``python -m src.train``, and the
+``__main__`` modules, e.g. ``python -m src.pdr``) sit on top and no package imports them. Every import counts, lazy ones inside functions included.
 """
 from __future__ import annotations
 
@@ -30,11 +30,7 @@ ENTRY = "<entry points>"
 
 # Known breaches of the picture, each with its owner and way out; the tests fail on any other one
 # and on an entry here that no longer happens (remove it then).
-KNOWN: dict[tuple[str, str], str] = {
-    ("fusion", "localization"): "src/fusion/ablation.py (issue 11) scores and plots with localization.metrics "
-                                "/ .plots: the semi-real ablation runner is an end-to-end run and belongs in "
-                                "src/localization (or metrics and plots move below fusion)",
-}
+KNOWN: dict[tuple[str, str], str] = {}
 
 
 def below(layers: dict[str, tuple[str, ...]]) -> dict[str, set[str]]:
@@ -54,10 +50,13 @@ def below(layers: dict[str, tuple[str, ...]]) -> dict[str, set[str]]:
 
 
 def package_of(module: str, packages: set[str]) -> str | None:
-    """``src.data.tokyo`` -> ``data``; ``src.train`` -> the entry points; other modules -> None."""
+    """``src.data.tokyo`` -> ``data``; ``src.train`` and ``src.<pkg>.__main__`` (``python -m src.pdr``) -> the
+    entry points; other modules -> None."""
     parts = module.split(".")
     if parts[0] != "src" or len(parts) < 2:
         return None
+    if parts[-1] == "__main__":
+        return ENTRY
     return parts[1] if parts[1] in packages else ENTRY
 
 
@@ -173,6 +172,7 @@ def test_the_checker_finds_upward_imports_cycles_and_entry_points(tmp_path):
         "__init__.py": "", "train.py": "import src.b\n",
         "a/__init__.py": "", "a/x.py": "def f():\n    from src.b.y import g\n",   # lazy, upward
         "b/__init__.py": "", "b/y.py": "from src.a import x\nfrom ..train import main\n",  # relative
+        "a/__main__.py": "import src.b.y\n",   # python -m src.a: an entry point, may import anything
     })
     layers = {"a": (), "b": ("a",)}
     found = violations(src, layers)

@@ -73,8 +73,8 @@ OVERRIDES: dict[str, list[str]] = {
                   "speed.dtypes=[fp32]", "speed.repeats=1", "speed.min_time=0.01"],
     "src.pdr": ["@shared"],
     # L: the simulated city walk; walk=short is the test-size walk
-    "src.fusion": ["@shared"],
-    "src.fusion recording=path/to/ipin2023": ["seeds=1", "ps=[0.7]", "oracle=false", "compare_white=false", "@shared"],
+    "src.localize p=0.7": ["@shared"],
+    "src.localize recording=path/to/ipin2023": ["seeds=1", "ps=[0.7]", "oracle=false", "compare_white=false", "@shared"],
     "src.localize": ["walk=short", "walks=1", "data.preset=tiny"],
     "src.localize -m": ["walk=short", "walks=1", "data.preset=tiny", "@subprocess"],
     "src.localize candidates=measured": ["seeds=2", "data.preset=tiny", "vpr.image_size=[48,64]", "@shared"],

@@ -1,4 +1,4 @@
-# The semi-real ablation's candidate simulator (src.fusion.ablation.SimConfig) at the beacons;
+# The semi-real ablation's candidate simulator (src.localization.semireal.SimConfig) at the beacons;
 # beacons without database coverage never get the right place -> SimulatedVPR
 kind: simulated
 sim:

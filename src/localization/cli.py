@@ -1,4 +1,6 @@
-"""The simulated-walk mode of ``python -m src.localize`` (config -> objects -> ablation -> outputs)."""
+"""The modes of ``python -m src.localize`` (config -> objects -> ablation -> outputs): the simulated walk
+(:func:`run_walks`, also the demo's last stage :func:`demo_stage`) and the semi-real ablation on a recording
+(:func:`semireal`, also ``python -m src.fusion``)."""
 from __future__ import annotations
 
 import time
@@ -10,8 +12,9 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from src.utils.errors import DataError
+from src.utils.runtime import require_values
 
-__all__ = ["load_city_and_database", "run_walks", "demo_stage"]
+__all__ = ["load_city_and_database", "run_walks", "demo_stage", "semireal"]
 
 
 def load_city_and_database(data: Any, need_db: bool = True):
@@ -82,4 +85,90 @@ def demo_stage(cfg: DictConfig, ckpt: str, overrides: tuple[str, ...] = ()) -> d
     metres = "/".join(f"{s['distance_m']:.0f}" for s in rep["per_seed"])
     print(f"[stage] localize (end to end, {len(rep['per_seed'])} walk(s) of {metres} m) done in "
           f"{time.perf_counter() - t0:.1f} s", flush=True)
+    return rep
+
+
+def _check_options(cfg: DictConfig) -> None:
+    """One clear line for a bad ablation option (seeds, p, ps)."""
+    try:
+        seeds = int(cfg.seeds)
+    except (TypeError, ValueError):
+        raise DataError(None, f"seeds must be a whole number >= 1, got {cfg.seeds!r}") from None
+    if seeds < 1 or float(cfg.seeds) != seeds:
+        raise DataError(None, f"seeds must be a whole number >= 1, got {cfg.seeds!r}")
+    try:
+        ps = [float(p) for p in ([cfg.p] + list(cfg.ps))]
+    except (TypeError, ValueError):
+        raise DataError(None, f"p and ps must be probabilities in [0, 1], got p={cfg.p!r} ps={cfg.ps!r}") from None
+    if str(cfg.get("ext_base", "MDR-PDR")) not in ("PDR", "MDR-PDR"):
+        raise DataError(None, f"ext_base must be PDR or MDR-PDR (the PDR the extended filters fuse), "
+                              f"got {cfg.ext_base!r}")
+    if not all(0.0 <= p <= 1.0 for p in ps):
+        raise DataError(None, f"p and ps must be probabilities in [0, 1], got p={cfg.p!r} ps={list(cfg.ps)!r}")
+
+
+def _build(cfg: DictConfig, key: str):
+    """Instantiate ``cfg.<key>`` (a dataclass); a bad value -> DataError naming the key."""
+    try:
+        return instantiate(cfg[key], _convert_="all")
+    except Exception as e:  # hydra wraps the dataclass' ValueError in InstantiationException
+        cause = e
+        while cause.__cause__ is not None:
+            cause = cause.__cause__
+        raise DataError(None, f"{key}: {cause}".splitlines()[0]) from None
+
+
+def semireal(cfg: DictConfig) -> dict:
+    """The semi-real ablation mode of ``python -m src.localize recording=IMU`` (also ``python -m src.fusion``)."""
+    from src.localization.semireal import DEFAULT_METHOD, run_recording
+
+    require_values(cfg)
+    if cfg.get("recording") in (None, ""):
+        raise DataError(None, "recording is required: python -m src.localize recording=PATH (an IMU recording "
+                              "with ground-truth points)")
+    _check_options(cfg)
+    rec = Path(str(cfg.recording))
+    if not rec.exists():
+        raise DataError(rec, "recording not found")
+    fusion = _build(cfg, "fusion")
+    sim = _build(cfg, "sim")
+    out = Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir))
+    pdr = OmegaConf.to_container(cfg.pdr, resolve=True) if cfg.get("pdr") else {}
+    pdr = {k: v for k, v in pdr.items() if k != "_target_"}  # conf/pdr group (PDRConfig fields)
+    if rec.is_dir():
+        return _folder(cfg, rec, out, fusion, sim, pdr)
+    rep = run_recording(rec, out, fusion, sim, seeds=int(cfg.seeds), ps=[float(p) for p in cfg.ps],
+                        pdr_overrides=pdr, plots=bool(cfg.plots), compare_white=bool(cfg.compare_white),
+                        oracle=bool(cfg.get("oracle", True)), ext_base=str(cfg.get("ext_base", "MDR-PDR")))
+    main = rep["main"]
+    print(f"# Semi-real fusion ablation: {rep['name']} ({rep['gt_points']} ground-truth points; observations at "
+          f"{main['obs_points']}, scored at {main['held_out']})")
+    print(rep["table"])
+    print(f"p = {sim.p:g}: rank-1 right in {100 * main['rank1_correct_rate']:.0f} % of the lists; GES accepted "
+          f"{100 * main['ges_accept_rate']:.0f} % of them, the right place in "
+          f"{100 * main['ges_used_right_place_rate']:.0f} % of its updates")
+    m = main["methods"]
+    print(f"default fusion {DEFAULT_METHOD}: {m[DEFAULT_METHOD]['p75_mean']:.2f} m vs the better pure PDR "
+          f"{min(m['PDR']['p75_mean'], m['MDR-PDR']['p75_mean']):.2f} m (p75 mean over seeds, p = {sim.p:g})")
+    for k in ("json", "cdf_png", "trajectory_png"):
+        if k in rep:
+            print(f"{k}: {rep[k]}")
+    return rep
+
+
+def _folder(cfg: DictConfig, rec: Path, out: Path, fusion, sim, pdr) -> dict:
+    from src.localization.semireal import run_folder
+
+    rep = run_folder(rec, out, fusion, sim, seeds=int(cfg.seeds), ps=[float(p) for p in cfg.ps], pdr_overrides=pdr,
+                     compare_white=bool(cfg.compare_white), oracle=bool(cfg.get("oracle", True)),
+                     ext_base=str(cfg.get("ext_base", "MDR-PDR")))
+    print(f"# Semi-real fusion ablation over {len(rep['logs'])} logs of {rec}")
+    print(rep["table"])
+    print()
+    print(rep["per_log_table"])
+    print()
+    for line in rep["checks"]:
+        print(line)
+    if "json" in rep:
+        print(f"json: {rep['json']}")
     return rep

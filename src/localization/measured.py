@@ -6,7 +6,7 @@ positions from the query's true position. :class:`MeasuredCandidates` re-applies
 the observation points of a real recording (e.g. the IPIN surveyed points): real inertial errors
 meet the network's real error distribution -- right places at their measured offsets, wrong places
 where the network put them -- instead of hand-set probabilities. It is a drop-in ``candidates``
-source of :func:`src.fusion.ablation.run_semireal` (``callable(gt_points, sim, seed) ->
+source of :func:`src.localization.semireal.run_semireal` (``callable(gt_points, sim, seed) ->
 (observations, true_rank)``, observation points chosen exactly as the simulator chooses them).
 """
 from __future__ import annotations
@@ -65,7 +65,7 @@ def measure_retrievals(ckpt_path: str | Path, data_root: str | Path, k: int = 25
 
 
 class MeasuredCandidates:
-    """``candidates`` source of :func:`src.fusion.ablation.run_semireal` from measured retrievals.
+    """``candidates`` source of :func:`src.localization.semireal.run_semireal` from measured retrievals.
 
     At each observation point ``g`` a test query is drawn at random (seeded) and its top-K list is
     ``g + offsets``; the true rank is the first candidate within ``radius`` (25 m) of ``g``.
@@ -76,7 +76,7 @@ class MeasuredCandidates:
         self.radius = float(radius)
 
     def __call__(self, gt_points: np.ndarray, sim: Any, seed: int) -> tuple[list[Observation], np.ndarray]:
-        from src.fusion.ablation import _split
+        from src.localization.semireal import _split
 
         gt = np.asarray(gt_points, dtype=np.float64)
         obs_idx, _ = _split(len(gt), sim)
@@ -96,7 +96,7 @@ def run_measured(cfg: Any) -> dict[str, Any]:
     with the candidate lists drawn from ``ckpt_path``'s measured retrievals on the city's test queries.
 
     ``recording`` is one log or a folder of logs with ground-truth points (each run through PDR with
-    and without MDR, then :func:`src.fusion.ablation.run_semireal` over ``seeds``). The retrievals are
+    and without MDR, then :func:`src.localization.semireal.run_semireal` over ``seeds``). The retrievals are
     measured once (``measured.npz`` in the output folder; ``measured_retrievals=PATH`` reuses a saved
     one). Prints one table (methods x logs, p75 mean over seeds, and the mean over the logs) and writes
     ``measured.json``.
@@ -106,7 +106,7 @@ def run_measured(cfg: Any) -> dict[str, Any]:
     from hydra.utils import instantiate
     from omegaconf import OmegaConf
 
-    from src.fusion.ablation import find_recordings, run_semireal
+    from src.localization.semireal import find_recordings, run_semireal
     from src.imu.loader import load_recording
     from src.localization.cli import load_city_and_database
     from src.pdr.pipeline import PDRConfig, run_pdr

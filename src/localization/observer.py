@@ -11,7 +11,7 @@ first, local metres), so everything after the candidate list is the same code:
 * :class:`OracleVPR` (``vpr=oracle``): the true position plus ``N(0, noise^2)`` at rank 1, the
   rest near misses around it -- the upper bound.
 * :class:`SimulatedVPR` (``vpr=simulated``): the semi-real ablation's candidate simulator
-  (:func:`src.fusion.ablation.simulate_candidates`) with the database places as the confusable
+  (:func:`src.localization.semireal.simulate_candidates`) with the database places as the confusable
   places; beacons without database coverage never get the right place.
 """
 from __future__ import annotations
@@ -162,7 +162,7 @@ class OracleVPR:
 
 
 class SimulatedVPR:
-    """Lists from :func:`src.fusion.ablation.simulate_candidates`; uncovered beacons: never the right place."""
+    """Lists from :func:`src.localization.semireal.simulate_candidates`; uncovered beacons: never the right place."""
 
     name = "simulated"
 
@@ -174,7 +174,7 @@ class SimulatedVPR:
         self.bounds = (self.places.min(0) - m, self.places.max(0) + m)
 
     def __call__(self, beacons: Sequence[Beacon], images: Sequence[np.ndarray] | None = None) -> list[np.ndarray]:
-        from src.fusion.ablation import simulate_candidates
+        from src.localization.semireal import simulate_candidates
 
         out = []
         for b in beacons:
@@ -199,7 +199,7 @@ def build_observer(vpr: Any, database: Database | None, seed: int = 0, cache_dir
     if kind == "oracle":
         return OracleVPR(float(vpr.get("noise", 1.0)), float(vpr.get("spread", 3.0)), int(vpr.get("k", 25)), seed)
     if kind == "simulated":
-        from src.fusion.ablation import SimConfig
+        from src.localization.semireal import SimConfig
 
         if database is None:
             raise DataError(None, "vpr=simulated needs the database positions (data root)")

@@ -171,7 +171,7 @@ def localize_recorded(recording: str | Path, photos: str | Path, database: str |
                       plots: bool = True, device: Any = "cpu", progress: bool = True) -> dict[str, Any]:
     """Run the chain of the module docstring; returns the report (also written to ``output``)."""
     from src.data.folders import load_folder, to_local
-    from src.fusion.ablation import trim_pdr
+    from src.localization.semireal import trim_pdr
     from src.fusion.kalman import Observation, fuse
     from src.imu.loader import load_recording
     from src.localization.metrics import percentile

@@ -78,7 +78,7 @@ def _streaming_pdr_available() -> bool:
 @pytest.mark.skipif(not _streaming_pdr_available(), reason="IPIN recording (../shared) or src.pdr.online absent")
 @pytest.mark.parametrize("filt", ["kf", "ekf"])
 def test_streaming_imu_sample_by_sample_equals_batch_on_ipin(filt):
-    from src.fusion.ablation import SimConfig, simulate_observations
+    from src.localization.semireal import SimConfig, simulate_observations
     from src.imu.loader import load_recording
     from src.pdr.config import PDRConfig
     from src.pdr.pipeline import run_pdr

@@ -134,7 +134,7 @@ def test_demo_ends_with_the_localize_stage(tmp_path, tiny_city, tiny_ckpt, capsy
 
 
 def test_measured_retrievals_drive_the_semireal_ablation(tmp_path, tiny_city, tiny_ckpt):
-    from src.fusion.ablation import SimConfig, run_semireal
+    from src.localization.semireal import SimConfig, run_semireal
     from src.fusion.kalman import FusionConfig
     from src.localization.measured import MeasuredCandidates, MeasuredRetrievals, measure_retrievals
     from tests.fusion._synth import make_pdr
@@ -142,7 +142,7 @@ def test_measured_retrievals_drive_the_semireal_ablation(tmp_path, tiny_city, ti
     import inspect
 
     if "candidates" not in inspect.signature(run_semireal).parameters:
-        pytest.skip("src.fusion.ablation.run_semireal has no candidates= hook in this version")
+        pytest.skip("src.localization.semireal.run_semireal has no candidates= hook in this version")
     m = measure_retrievals(tiny_ckpt, tiny_city, image_size=(48, 64))
     assert m.offsets.shape[1:] == (25, 2) and m.offsets.shape[0] == 12   # the tiny city's 12 test queries
     m.save(tmp_path / "m.npz")

@@ -24,11 +24,5 @@ __all__ = [
     "CONDITIONS", "CONDITION_PATTERN", "Effects", "GENERATOR_VERSION", "LIGHTING", "Pose", "QUERIES_DIR",
     "Region", "SPLITS", "Sprite", "SpriteTexture", "SyntheticCity", "UTM_OFFSET", "camera_geometry",
     "config_hash", "generate", "load_city", "make_config", "pedestrian_texture", "prepare", "preset_config",
-    "preset_names", "read_manifest", "sample_effects", "sample_pedestrians", "main",
+    "preset_names", "read_manifest", "sample_effects", "sample_pedestrians",
 ]
-
-
-def main(argv: list[str] | None = None) -> int:
-    from .__main__ import main as _main
-
-    return _main(argv)

@@ -25,7 +25,7 @@ def _cfg(overrides):
 def test_config_instantiates():
     from hydra.utils import instantiate
 
-    from src.fusion.ablation import SimConfig
+    from src.localization.semireal import SimConfig
     from src.fusion.kalman import FusionConfig
 
     cfg = _cfg(["recording=x", "p=0.9", "fusion.gamma=3.0"])
@@ -37,7 +37,7 @@ def test_config_instantiates():
 
 @pytest.mark.skipif(not IPIN.exists(), reason="IPIN recording (../shared) absent")
 def test_cli_writes_json_and_png(tmp_path, capsys):
-    from src.fusion.__main__ import localize
+    from src.localization.cli import semireal as localize
 
     cfg = _cfg([f"recording={IPIN}", f"output={tmp_path}", "seeds=3", "ps=[0.7]", f"paths.root_dir={tmp_path}",
                 f"paths.output_dir={tmp_path}"])
@@ -61,7 +61,7 @@ def test_yaml_defaults_equal_dataclass_defaults(group, expected):
 
     cfg = _cfg(["recording=x", f"fusion={group}"])
     assert dataclasses.asdict(instantiate(cfg.fusion, _convert_="all")) == dataclasses.asdict(expected())
-    from src.fusion.ablation import SimConfig
+    from src.localization.semireal import SimConfig
 
     assert dataclasses.asdict(instantiate(cfg.sim)) == dataclasses.asdict(SimConfig(p=float(cfg.p)))
     assert float(cfg.p) == SimConfig().p
@@ -96,7 +96,7 @@ TWO = [SHARED_IPIN / "IPIN2023_T3_TrainingTrial01_repetition01.txt",
 @pytest.mark.skipif(not all(f.exists() for f in TWO), reason="IPIN recordings (../shared) absent")
 def test_cli_folder_of_logs_mean_table(tmp_path, capsys):
     """recording=FOLDER: every log (plain or .xz) once, means over the logs, the issue-11 checks."""
-    from src.fusion.__main__ import localize
+    from src.localization.cli import semireal as localize
 
     logs = tmp_path / "logs"
     (logs / "more").mkdir(parents=True)

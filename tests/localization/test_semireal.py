@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from src.fusion.ablation import SimConfig, run_semireal, simulate_candidates, trim_pdr
+from src.localization.semireal import SimConfig, run_semireal, simulate_candidates, trim_pdr
 from src.fusion.kalman import FusionConfig, paper_config
 
-from ._synth import make_pdr
+from tests.fusion._synth import make_pdr
 
 REPO = Path(__file__).resolve().parents[2]
 IPIN = REPO / "../shared/data/imu/ipin2023/IPIN2023_T3_TrainingTrial01_repetition01.txt"
@@ -90,7 +90,7 @@ def _ipin_available() -> bool:
 
 @pytest.mark.skipif(not _ipin_available(), reason="IPIN recording (../shared) or src.pdr not available")
 def test_ipin_semireal_end_to_end(tmp_path):
-    from src.fusion.ablation import run_recording
+    from src.localization.semireal import run_recording
 
     rep = run_recording(IPIN, tmp_path, FusionConfig(gamma=2.5), SimConfig(p=0.7), seeds=20, ps=(0.7,))
     m = rep["main"]["methods"]
