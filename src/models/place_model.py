@@ -130,24 +130,29 @@ def build_place_model(backbone_cfg: Mapping, aggregator_cfg: Mapping, pca_dim: i
     return PlaceModel(backbone, aggregator, pca)
 
 
-def load_place_model(ckpt_path: str | Path, map_location: str | torch.device = "cpu") -> PlaceModel:
+def load_place_model(ckpt_path: str | Path, map_location: str | torch.device = "cpu",
+                     loaded: Mapping | None = None) -> PlaceModel:
     """Rebuild the fine-tuned model of a Lightning checkpoint and load its weights (eval mode).
 
     The backbone is rebuilt with ``pretrained=False, weights=None, init_from=None`` (the
     checkpoint holds all weights). A ``model.pca.*`` block in the state dict attaches a
-    PCA-whitening layer of the stored size.
+    PCA-whitening layer of the stored size. ``loaded``: the checkpoint's dict when the caller has
+    already read ``ckpt_path`` (e.g. to validate it), so the file is read once.
     """
     path = Path(ckpt_path)
-    if not path.is_file():
+    if loaded is not None:
+        ckpt = loaded
+    elif not path.is_file():
         raise DataError(path, "checkpoint not found")
-    try:
-        ckpt = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception:  # noqa: BLE001
+    else:
         try:
-            # this project's own (trusted) checkpoint pickling e.g. omegaconf containers
-            ckpt = torch.load(path, map_location=map_location, weights_only=False)
-        except Exception as exc:  # noqa: BLE001
-            raise DataError(path, f"cannot be read as a torch checkpoint ({type(exc).__name__})") from exc
+            ckpt = torch.load(path, map_location=map_location, weights_only=True)
+        except Exception:  # noqa: BLE001
+            try:
+                # this project's own (trusted) checkpoint pickling e.g. omegaconf containers
+                ckpt = torch.load(path, map_location=map_location, weights_only=False)
+            except Exception as exc:  # noqa: BLE001
+                raise DataError(path, f"cannot be read as a torch checkpoint ({type(exc).__name__})") from exc
     if not isinstance(ckpt, Mapping) or "state_dict" not in ckpt:
         raise DataError(path, "not a Lightning checkpoint", "dict with 'state_dict' and 'hyper_parameters'")
     hp = ckpt.get("hyper_parameters") or {}

@@ -67,7 +67,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     timings: dict[str, float] = {}
     ckpt = Path(str(cfg.ckpt_path))
     with stage("load model", timings):
-        model = load_place_model(ckpt).to(_device(cfg.device)).eval()
+        model = load_place_model(ckpt, loaded=info["ckpt"]).to(_device(cfg.device)).eval()  # read once, by validate_eval
     prepare_dataset(cfg.data, timings)
     sources = place_sources(cfg.data, [cfg.split, "train"] if cfg.get("pca_dim") else [cfg.split])
     source = sources[cfg.split]

@@ -120,14 +120,20 @@ def test_same_top25_as_evaluate_then_reuse_then_rebuild(tmp_path, tiny_city, cit
     assert third["index"]["cache"] == first["index"]["cache"]
 
 
-def test_recall_equals_evaluate_when_queries_have_positions(tmp_path, tiny_city, tiny_ckpt, folders):
+def test_recall_equals_evaluate_when_queries_have_positions(tmp_path, tiny_city, tiny_ckpt, folders, monkeypatch):
+    import torch
+
     db, q, qcsv = folders
     cfg = compose_cfg("eval", [f"ckpt_path={tiny_ckpt}", "data.preset=tiny", f"image_size=[{SIZE[0]},{SIZE[1]}]",
                                "log_tensorboard=false"], tmp_path)
     with open_dict(cfg):
         cfg.data.root = str(tiny_city)
         cfg.output = str(tmp_path / "eval.json")
+    reads, real_load = [], torch.load
+    monkeypatch.setattr(torch, "load", lambda f, *a, **k: (reads.append(str(f)), real_load(f, *a, **k))[1])
     ev = evaluate(cfg)
+    monkeypatch.setattr(torch, "load", real_load)
+    assert reads.count(str(tiny_ckpt)) == 1          # src.evaluate reads the checkpoint file once
     rep = retrieve(_cfg(tmp_path, db, q, tiny_ckpt, [f"queries_csv={qcsv}"]))
     assert rep["recall"] == pytest.approx(ev["recall"])
     assert rep["num_queries_with_position"] == ev["num_queries"]
