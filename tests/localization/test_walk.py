@@ -104,3 +104,27 @@ def test_bad_walk_config():
         WalkConfig(condition="dusk")
     with pytest.raises(ValueError, match="cadence"):
         WalkConfig(cadence=(1.0, 1.2))
+
+
+def test_walk_and_recorded_yaml_defaults_equal_the_dataclass_defaults():
+    """One source of truth: conf/walk/default.yaml and conf/localize.yaml's ``recorded`` block restate the
+    dataclass defaults (a change to one without the other fails here)."""
+    import dataclasses
+
+    from hydra.utils import instantiate
+    from omegaconf import OmegaConf
+
+    from src.localization.recorded import RecordedConfig
+    from src.localization.walk import WalkConfig
+    from tests.conftest import REPO
+
+    import json
+
+    def plain(obj):  # tuples and lists alike
+        return json.loads(json.dumps(dataclasses.asdict(obj)))
+
+    walk = instantiate(OmegaConf.load(REPO / "conf" / "walk" / "default.yaml"), _convert_="all")
+    assert plain(walk) == plain(WalkConfig())
+    node = OmegaConf.to_container(OmegaConf.load(REPO / "conf" / "localize.yaml").recorded, resolve=True)
+    assert plain(RecordedConfig.from_cfg(node)) == plain(RecordedConfig())
+    assert set(node) == {f.name for f in dataclasses.fields(RecordedConfig)}
