@@ -16,7 +16,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from src.fusion.kalman import FusionConfig, Observation, fuse
-from src.localization.metrics import position_errors
+from src.utils.trajectory import position_errors
 from src.localization.walk import Beacon, Walk
 
 __all__ = ["DEFAULT_FUSED", "run_methods", "error_stats", "ges_outcomes"]

@@ -160,7 +160,7 @@ def _candidates(pred_row: np.ndarray, db_xy: np.ndarray, has_pos: np.ndarray, k:
 
 
 def _errors(t: np.ndarray, xy: np.ndarray, truth: np.ndarray) -> np.ndarray:
-    from src.localization.metrics import position_errors
+    from src.utils.trajectory import position_errors
 
     return position_errors(t, xy, truth[:, 0], truth[:, 1:3])
 

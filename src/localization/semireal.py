@@ -41,7 +41,8 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from src.fusion.kalman import PF_OVERRIDES, FusionConfig, FusionResult, Observation, fuse, paper_config
-from src.localization.metrics import percentile, position_errors, summarize
+from src.localization.metrics import percentile, summarize
+from src.utils.trajectory import position_errors
 
 __all__ = ["DEFAULT_METHOD", "SimConfig", "simulate_candidates", "simulate_observations", "trim_pdr", "TrimmedPDR",
            "run_semireal", "sweep_p", "markdown_table", "run_recording", "run_folder", "find_recordings", "METHODS"]

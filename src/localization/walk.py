@@ -188,7 +188,7 @@ class Walk:
                 "heading_mode": "absolute"}
 
     def position_at(self, t: np.ndarray | float) -> np.ndarray:
-        from src.localization.metrics import interpolate_trajectory
+        from src.utils.trajectory import interpolate_trajectory
 
         return interpolate_trajectory(self.t, self.xy, t)
 

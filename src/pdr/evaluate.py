@@ -7,6 +7,7 @@ import numpy as np
 
 from src.imu.recording import Recording
 from src.pdr.pipeline import PDRResult
+from src.utils.trajectory import position_errors
 
 __all__ = ["point_errors", "evaluate_pdr"]
 
@@ -15,11 +16,10 @@ def point_errors(res: PDRResult, gt_points: np.ndarray) -> np.ndarray:
     """Horizontal error (m) at each ground-truth point ``[t, east, north]``.
 
     The PDR position at the point's time is interpolated linearly between step positions
-    (:meth:`PDRResult.position_at`).
+    (:meth:`PDRResult.position_at`, :func:`src.utils.trajectory.position_errors`).
     """
     gt = np.asarray(gt_points, dtype=np.float64).reshape(-1, 3)
-    p = res.position_at(gt[:, 0])
-    return np.hypot(p[:, 0] - gt[:, 1], p[:, 1] - gt[:, 2])
+    return position_errors(np.concatenate([[res.start_t], res.step_t]), res.xy, gt[:, 0], gt[:, 1:3])
 
 
 def evaluate_pdr(res: PDRResult, rec: Recording) -> dict[str, Any]:

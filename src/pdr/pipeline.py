@@ -113,12 +113,9 @@ class PDRResult:
         Before the first step the start position; after the last step the final position. The
         position ``xy[i+1]`` is reached at ``step_t[i]``; ``xy[0]`` holds at ``start_t``.
         """
-        t_arr = np.atleast_1d(np.asarray(t, dtype=np.float64))
-        tk = np.concatenate([[self.start_t], self.step_t])
-        x = np.interp(t_arr, tk, self.xy[:, 0])
-        y = np.interp(t_arr, tk, self.xy[:, 1])
-        out = np.column_stack([x, y])
-        return out[0] if np.ndim(t) == 0 else out
+        from src.utils.trajectory import interpolate_trajectory
+
+        return interpolate_trajectory(np.concatenate([[self.start_t], self.step_t]), self.xy, t)
 
 
 def resolve_heading_mode(cfg: PDRConfig, rec: Recording) -> str:

@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from src.localization.metrics import (cdf_at, empirical_cdf, interpolate_trajectory, percentile,
-                                      position_errors, summarize)
+from src.localization.metrics import cdf_at, empirical_cdf, percentile, summarize
+from src.utils.trajectory import interpolate_trajectory, position_errors
 
 
 def test_interpolation_and_errors_by_hand():
