@@ -206,3 +206,34 @@ class QueryAugmentDataset(ImageListDataset):
             return None
         tf = self.query_transform if path in self.query_paths else self.transform
         return tf(img), index
+
+
+class InstanceColourNorm(torch.nn.Module):
+    """Per-image, per-channel standardisation to fixed target statistics (a grey-world colour constancy).
+
+    Sunset and night mostly scale the channels (white balance, exposure): each channel of the image
+    is shifted and scaled to the ``mean`` / ``std`` of a typical daytime view (in [0, 1] units;
+    defaults: the synthetic city's day database at 160x120), so that a tinted or dark query reaches
+    the network with the statistics of the daytime database. Works on ImageNet-normalised tensors
+    ``(..., 3, H, W)`` (``norm_mean`` / ``norm_std``: that normalisation), i.e. after
+    :func:`src.data.images.make_transform` or :func:`make_train_transform`; ``eps`` (in [0, 1] units)
+    keeps a flat image from being amplified into noise.
+    """
+
+    def __init__(self, mean: Sequence[float] = (0.35, 0.37, 0.37), std: Sequence[float] = (0.16, 0.16, 0.18),
+                 eps: float = 0.02, norm_mean: Sequence[float] = IMAGENET_MEAN,
+                 norm_std: Sequence[float] = IMAGENET_STD):
+        super().__init__()
+        if len(mean) != 3 or len(std) != 3 or min(float(s) for s in std) <= 0 or float(eps) <= 0:
+            raise ValueError(f"colour_norm: mean and std need 3 values (std > 0) and eps > 0, got "
+                             f"mean={list(mean)}, std={list(std)}, eps={eps}")
+        ns = torch.tensor([float(v) for v in norm_std]).view(3, 1, 1)
+        nm = torch.tensor([float(v) for v in norm_mean]).view(3, 1, 1)
+        self.register_buffer("target_mean", (torch.tensor([float(v) for v in mean]).view(3, 1, 1) - nm) / ns)
+        self.register_buffer("target_std", torch.tensor([float(v) for v in std]).view(3, 1, 1) / ns)
+        self.register_buffer("eps", float(eps) / ns)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        mu = x.mean(dim=(-2, -1), keepdim=True)
+        sd = x.std(dim=(-2, -1), keepdim=True)
+        return (x - mu) / (sd + self.eps) * self.target_std + self.target_mean

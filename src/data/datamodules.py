@@ -97,13 +97,16 @@ class VPRDataModule(L.LightningDataModule):
     augment : options of :func:`src.data.augment.make_train_transform` for the triplet images
         (None = no augmentation).
     augment_target : ``"all"`` triplet images or only the ``"queries"`` (database kept as captured).
+    colour_norm : options of :class:`src.data.augment.InstanceColourNorm` (per-image channel
+        standardisation applied to every image: training, mining, evaluation); None = off.
     """
 
     def __init__(self, sources: Mapping[str, PlaceSource], image_size: Sequence[int] | None = (120, 160),
                  batch_size: int = 4, eval_batch_size: int = 32, num_workers: int = 0,
                  mining: Mapping[str, Any] | None = None, on_error_train: str = "skip",
                  on_error_eval: str = "raise", max_train_queries: int | None = None, seed: int = 0,
-                 augment: Mapping[str, Any] | None = None, augment_target: str = "all"):
+                 augment: Mapping[str, Any] | None = None, augment_target: str = "all",
+                 colour_norm: Mapping[str, Any] | None = None):
         super().__init__()
         self.sources = dict(sources)
         self.image_size = tuple(image_size) if image_size is not None else None
@@ -128,6 +131,20 @@ class VPRDataModule(L.LightningDataModule):
             self._plain_train_transform = self._train_transform
             self._train_transform = make_train_transform(self.image_size, augment)
         self.augment_target = augment_target if augment is not None else "all"
+        self.colour_norm = None if colour_norm is None else dict(colour_norm)
+        if colour_norm is not None:  # per-image colour constancy after every pipeline (src.data.augment)
+            from torchvision.transforms import v2
+
+            from src.data.augment import InstanceColourNorm
+
+            try:
+                norm = InstanceColourNorm(**dict(colour_norm))
+            except TypeError as exc:  # an unknown key
+                raise ValueError(f"task.datamodule.colour_norm: {exc}") from None
+            self._eval_transform = v2.Compose([self._eval_transform, norm])
+            self._train_transform = v2.Compose([self._train_transform, norm])
+            if hasattr(self, "_plain_train_transform"):
+                self._plain_train_transform = v2.Compose([self._plain_train_transform, norm])
 
     # ------------------------------------------------------------------ helpers
     def source(self, split: str) -> PlaceSource:

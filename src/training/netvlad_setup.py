@@ -47,6 +47,8 @@ def init_netvlad(model: torch.nn.Module, dm, num_descriptors: int = 50000, num_i
            "dataset": dataset_name, "num_db": len(src.db_paths), "image_size": list(dm.image_size or []),
            "num_clusters": int(model.aggregator.num_clusters), "num_descriptors": int(num_descriptors),
            "num_images": n_img, "seed": int(seed)}
+    if getattr(dm, "colour_norm", None) is not None:  # the images the descriptors come from differ
+        key["colour_norm"] = dm.colour_norm
     digest = hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()[:12]
     cache_path = None
     if cache_dir is not None:
