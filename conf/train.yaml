@@ -26,6 +26,10 @@ ckpt_path: null
 test: true
 # also evaluate the test split before training (the demo reports untrained vs trained)
 test_before_fit: false
+# per-image colour normalisation carried by the fine-tuned model and saved in its checkpoint, so that
+# src.evaluate / src.retrieve / src.localize apply it too (src.data.augment.InstanceColourNorm options;
+# {} = its defaults: each channel to a daytime view's mean/std; null = none)
+input_norm: null
 # pretrain_stage (a config group, conf/pretrain_stage/): the paper's scene-classification stage
 # before fine-tuning; its best checkpoint becomes backbone.init_from. A stage runs when an option
 # is selected (pretrain_stage=none drops it, leftover pretrain_stage.* settings included).

@@ -9,6 +9,9 @@ defaults:
 task_name: demo
 tags: [demo, synthetic, msgc]
 test_before_fit: true
+# per-image colour normalisation in the model (night/sunset queries reach the network with daytime
+# channel statistics): test R@1 32.0 -> 44.8, sunset 3.3 -> 15.3, night 4.0 -> 12.0 (issue 14 probes)
+input_norm: {}
 # the paper's two stages: scene-classification pretraining on the city's Places365-layout scene
 # set, then triplet fine-tuning (the "untrained" row is the randomly initialised network)
 pretrain_stage:

@@ -41,10 +41,16 @@ class PlaceModel(nn.Module):
         ``(B, D)`` L2-normalised descriptor.
     pca : nn.Module, optional
         Applied after the aggregator (e.g. :class:`~src.models.pca.PCAWhitening`).
+    input_norm : nn.Module, optional
+        Applied to the input images first (e.g. :class:`~src.data.augment.InstanceColourNorm`, per-image
+        colour constancy): part of the model, so every reader of a checkpoint (src.evaluate, src.retrieve,
+        the localisation observer, export) applies it.
     """
 
-    def __init__(self, backbone: nn.Module, aggregator: nn.Module, pca: nn.Module | None = None) -> None:
+    def __init__(self, backbone: nn.Module, aggregator: nn.Module, pca: nn.Module | None = None,
+                 input_norm: nn.Module | None = None) -> None:
         super().__init__()
+        self.input_norm = input_norm
         self.backbone = backbone
         self.aggregator = aggregator
         self.pca = pca
@@ -57,12 +63,16 @@ class PlaceModel(nn.Module):
         return int(getattr(self.aggregator, "output_dim"))
 
     def features(self, x: torch.Tensor) -> torch.Tensor:
-        """Local feature map ``(B, C, h, w)``."""
-        return self.backbone(x)
+        """Local feature map ``(B, C, h, w)`` (after ``input_norm`` when present)."""
+        return self.backbone(self.input_norm(x) if self.input_norm is not None else x)
+
+    def feature_extractor(self) -> nn.Module:
+        """The module images -> local features (``input_norm`` then the backbone), e.g. for k-means init."""
+        return self.backbone if self.input_norm is None else nn.Sequential(self.input_norm, self.backbone)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``(B, 3, H, W)`` ImageNet-normalised images -> ``(B, D)`` unit-norm descriptors."""
-        d = self.aggregator(self.backbone(x))
+        d = self.aggregator(self.features(x))
         if self.pca is not None:
             d = self.pca(d)
         return d
@@ -97,8 +107,12 @@ def _instantiate(cfg: dict) -> Any:
         raise
 
 
-def build_place_model(backbone_cfg: Mapping, aggregator_cfg: Mapping, pca_dim: int | None = None) -> PlaceModel:
+def build_place_model(backbone_cfg: Mapping, aggregator_cfg: Mapping, pca_dim: int | None = None,
+                      input_norm: Mapping | None = None) -> PlaceModel:
     """Instantiate backbone and aggregator from ``_target_`` configs.
+
+    ``input_norm``: options of :class:`~src.data.augment.InstanceColourNorm` (``{}`` = its defaults) for a
+    per-image colour normalisation carried by the model; None = none.
 
     A backbone config of the old single factory (``_target_: src.models.backbones.build_backbone``,
     ``name: msgc``; checkpoints written before) is mapped to that backbone's own class.
@@ -127,7 +141,15 @@ def build_place_model(backbone_cfg: Mapping, aggregator_cfg: Mapping, pca_dim: i
                          f"leave aggregator.dim null")
     aggregator = _instantiate(acfg)
     pca = PCAWhitening(int(aggregator.output_dim), int(pca_dim)) if pca_dim else None
-    return PlaceModel(backbone, aggregator, pca)
+    norm = None
+    if input_norm is not None:
+        from src.data.augment import InstanceColourNorm
+
+        try:
+            norm = InstanceColourNorm(**_to_plain(input_norm))
+        except TypeError as exc:  # an unknown key
+            raise ValueError(f"input_norm: {exc}") from None
+    return PlaceModel(backbone, aggregator, pca, input_norm=norm)
 
 
 def load_place_model(ckpt_path: str | Path, map_location: str | torch.device = "cpu",
@@ -167,7 +189,7 @@ def load_place_model(ckpt_path: str | Path, map_location: str | torch.device = "
     bcfg.update(pretrained=False, weights=None, init_from=None)
     pca_dim = int(sd["pca.proj"].shape[0]) if "pca.proj" in sd else None
     try:
-        model = build_place_model(bcfg, model_cfg["aggregator"], pca_dim=pca_dim)
+        model = build_place_model(bcfg, model_cfg["aggregator"], pca_dim=pca_dim, input_norm=model_cfg.get("input_norm"))
         # fused MSGC kernels (inference-only) are derived, not stored
         sd = {k: v for k, v in sd.items() if ".fused." not in k}
         model.load_state_dict(sd, strict=True)

@@ -49,7 +49,7 @@ def recalibrate_batchnorm(model: torch.nn.Module, dm, num_images: int = 256, see
             images = batch[0].to(device)
             if channels_last:
                 images = images.contiguous(memory_format=torch.channels_last)
-            model.backbone(images)
+            (model.features if hasattr(model, "features") else model.backbone)(images)  # input_norm first
     finally:
         for b, m in zip(bns, momenta):
             b.momentum = m

@@ -49,6 +49,8 @@ def init_netvlad(model: torch.nn.Module, dm, num_descriptors: int = 50000, num_i
            "num_images": n_img, "seed": int(seed)}
     if getattr(dm, "colour_norm", None) is not None:  # the images the descriptors come from differ
         key["colour_norm"] = dm.colour_norm
+    if getattr(model, "input_norm", None) is not None:  # so do the model's own normalised inputs
+        key["input_norm"] = {k: v.tolist() for k, v in model.input_norm.state_dict().items()}
     digest = hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()[:12]
     cache_path = None
     if cache_dir is not None:
@@ -56,7 +58,7 @@ def init_netvlad(model: torch.nn.Module, dm, num_descriptors: int = 50000, num_i
     was_training = model.training
     model.eval()
     try:
-        alpha = netvlad_init.cached_init(model.aggregator, model.backbone, loader, cache_path=cache_path,
+        alpha = netvlad_init.cached_init(model.aggregator, model.feature_extractor(), loader, cache_path=cache_path,
                                          num_descriptors=int(num_descriptors), num_images=n_img, seed=int(seed))
     finally:
         model.train(was_training)

@@ -58,7 +58,10 @@ def build_finetune(cfg: DictConfig, sources: dict[str, Any]):
         raise DataError(where, f"no training query has a database image within mining.pos_thr="
                                f"{cfg.task.datamodule.mining.pos_thr} m: nothing to train on (wrong coordinates or threshold?)")
     model_cfg = {"backbone": to_dict(cfg.backbone), "aggregator": to_dict(cfg.aggregator)}
-    model = _network(cfg, lambda: build_place_model(model_cfg["backbone"], model_cfg["aggregator"]))
+    if cfg.get("input_norm") is not None:  # per-image colour normalisation carried by the model (and checkpoint)
+        model_cfg["input_norm"] = to_dict(cfg.input_norm)
+    model = _network(cfg, lambda: build_place_model(model_cfg["backbone"], model_cfg["aggregator"],
+                                                    input_norm=model_cfg.get("input_norm")))
     module = instantiate(cfg.task.module)(model=model, model_cfg=model_cfg, data=dm,
                                           miner=dm.miner if "train" in sources else None)
     return dm, module
