@@ -101,15 +101,13 @@ def run_measured(cfg: Any) -> dict[str, Any]:
     one). Prints one table (methods x logs, p75 mean over seeds, and the mean over the logs) and writes
     ``measured.json``.
     """
-    import dataclasses
-
     from hydra.utils import instantiate
     from omegaconf import OmegaConf
 
     from src.localization.semireal import find_recordings, run_semireal
     from src.imu.loader import load_recording
     from src.localization.cli import load_city_and_database
-    from src.pdr.pipeline import PDRConfig, run_pdr
+    from src.pdr.pipeline import PDRConfig, run_pdr_pair
     from src.utils.errors import DataError
     from src.utils.io import atomic_write_json
 
@@ -145,8 +143,7 @@ def run_measured(cfg: Any) -> dict[str, Any]:
         rec = load_recording(f)
         if rec.gt_points is None or len(rec.gt_points) < 3:
             raise DataError(f, "no ground-truth points (need >= 3 for the semi-real ablation)")
-        pdrs = {"PDR": run_pdr(rec, dataclasses.replace(base, use_mdr=False)),
-                "MDR-PDR": run_pdr(rec, dataclasses.replace(base, use_mdr=True))}
+        pdrs = run_pdr_pair(rec, base)
         res = run_semireal(pdrs, np.asarray(rec.gt_points, dtype=np.float64), sim, fusion, seeds,
                            compare_white=False, candidates=source)
         logs[rec.name] = {m: v["p75_mean"] for m, v in res["methods"].items()}

@@ -175,7 +175,8 @@ def localize_recorded(recording: str | Path, photos: str | Path, database: str |
     from src.fusion.kalman import Observation, fuse
     from src.imu.loader import load_recording
     from src.localization.metrics import percentile
-    from src.pdr import PDRConfig, run_pdr
+    from src.pdr import PDRConfig
+    from src.pdr.pipeline import run_pdr_pair
     from src.retrieval.folder_search import extract, open_database, search_topk
 
     rec = load_recording(str(recording), format=cfg.format)
@@ -207,8 +208,7 @@ def localize_recorded(recording: str | Path, photos: str | Path, database: str |
         base = pdr if isinstance(pdr, PDRConfig) else PDRConfig.from_dict(dict(pdr or {}))
     except (TypeError, ValueError) as exc:
         raise DataError(None, f"pdr: {exc}") from None
-    pdrs = {"PDR": run_pdr(rec, dataclasses.replace(base, use_mdr=False)),
-            "MDR-PDR": run_pdr(rec, dataclasses.replace(base, use_mdr=True))}
+    pdrs = run_pdr_pair(rec, base)
     start_photo = None
     if cfg.start_xy is not None:
         start_xy = np.asarray(cfg.start_xy, dtype=np.float64).reshape(2)

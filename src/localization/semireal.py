@@ -381,15 +381,14 @@ def run_recording(recording: str | Path, output: str | Path | None, fusion: Fusi
     Returns the JSON-able report (also containing the markdown table under ``"table"``).
     """
     from src.imu.loader import load_recording
-    from src.pdr.pipeline import PDRConfig, run_pdr
+    from src.pdr.pipeline import PDRConfig, run_pdr_pair
     from src.utils.errors import DataError
 
     rec = load_recording(recording)
     if rec.gt_points is None or len(rec.gt_points) < 3:
         raise DataError(recording, "no ground-truth points (need >= 3 for the semi-real ablation)")
     base = PDRConfig(**dict(pdr_overrides or {}))
-    pdrs = {"PDR": run_pdr(rec, dataclasses.replace(base, use_mdr=False)),
-            "MDR-PDR": run_pdr(rec, dataclasses.replace(base, use_mdr=True))}
+    pdrs = run_pdr_pair(rec, base)
     seed_list = list(range(seeds)) if isinstance(seeds, int) else [int(s) for s in seeds]
     gt = np.asarray(rec.gt_points, dtype=np.float64)
     kw = dict(compare_white=compare_white, ext_base=ext_base)

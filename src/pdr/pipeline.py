@@ -8,7 +8,7 @@ declination ``D`` (east positive) gives ``psi_true = psi_magnetic - D``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -19,7 +19,7 @@ from src.pdr.core import PDRCore, StepArrays, learn_mdr_reference
 from src.pdr.kernel import integrate_steps, offset_wrapped
 from src.utils.errors import DataError
 
-__all__ = ["PDRResult", "PDRConfig", "MDRReference", "run_pdr", "assemble_result", "resolve_heading_mode", "heading_offset", "start_of"]
+__all__ = ["PDRResult", "PDRConfig", "MDRReference", "run_pdr", "run_pdr_pair", "assemble_result", "resolve_heading_mode", "heading_offset", "start_of"]
 
 
 @dataclass
@@ -116,6 +116,12 @@ class PDRResult:
         from src.utils.trajectory import interpolate_trajectory
 
         return interpolate_trajectory(np.concatenate([[self.start_t], self.step_t]), self.xy, t)
+
+
+def run_pdr_pair(rec: Recording, cfg: PDRConfig) -> dict[str, "PDRResult"]:
+    """``{"PDR": without MDR, "MDR-PDR": with MDR}`` of ``cfg`` on ``rec``: the two no-vision baselines
+    every ablation scores (and fuses)."""
+    return {"PDR": run_pdr(rec, replace(cfg, use_mdr=False)), "MDR-PDR": run_pdr(rec, replace(cfg, use_mdr=True))}
 
 
 def resolve_heading_mode(cfg: PDRConfig, rec: Recording) -> str:
