@@ -14,21 +14,28 @@ from omegaconf import DictConfig, OmegaConf
 from src.utils.errors import DataError
 from src.utils.runtime import require_values
 
-__all__ = ["load_city_and_database", "run_walks", "demo_stage", "semireal"]
+__all__ = ["ensure_city", "load_city_and_database", "run_walks", "demo_stage", "semireal"]
 
 
-def load_city_and_database(data: Any, need_db: bool = True):
-    """The city of ``data.root`` (generated with ``data.preset/seed/overrides`` if absent) and its test database."""
-    from src.data.synthetic import load_city, prepare, read_manifest
-    from src.localization.observer import load_database
+def ensure_city(data: Any) -> Path:
+    """``data.root``, with the synthetic city generated there first (``data.preset/seed/overrides``) if absent."""
+    from src.data.synthetic import prepare, read_manifest
 
     root = Path(str(data.root))
     if read_manifest(root) is None:
         overrides = OmegaConf.to_container(data.overrides, resolve=True) if data.get("overrides") else {}
         prepare(root, preset=str(data.preset), seed=int(data.seed), overrides=overrides)
+    return root
+
+
+def load_city_and_database(data: Any):
+    """The city of ``data.root`` (generated with ``data.preset/seed/overrides`` if absent) and its test database."""
+    from src.data.synthetic import load_city
+    from src.localization.observer import load_database
+
+    root = ensure_city(data)
     city = load_city(root)
-    db = load_database(root) if need_db else None
-    return city, db
+    return city, load_database(root)
 
 
 def run_walks(cfg: DictConfig) -> dict[str, Any]:
@@ -52,14 +59,14 @@ def run_walks(cfg: DictConfig) -> dict[str, Any]:
     if not seeds:
         raise DataError(None, "walks must be >= 1")
     fused = OmegaConf.to_container(cfg.methods, resolve=True) if cfg.get("methods") is not None else None
-    rep = run_ablation(city, observer, walk_cfg, seeds, pdr, fusion, fused, db_xy=db.xy if db is not None else None,
+    rep = run_ablation(city, observer, walk_cfg, seeds, pdr, fusion, fused, db_xy=db.xy,
                        needs_images=vpr.get("kind") == "model")
     rep["timings_s"]["setup_s"] = t_setup
     rep["ckpt_path"] = vpr.get("ckpt_path")
     rep["vpr"] = vpr.get("kind")
     rep["data_root"] = str(cfg.data.root)
     out = Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir))
-    files = write_outputs(rep, out, city, db_xy=db.xy if db is not None else None, plots=bool(cfg.plots),
+    files = write_outputs(rep, out, city, db_xy=db.xy, plots=bool(cfg.plots),
                           tensorboard=bool(cfg.get("tensorboard", True)))
     rep["files"] = files
     rep["timings_s"]["total_s"] = time.perf_counter() - t0

@@ -106,7 +106,7 @@ def run_measured(cfg: Any) -> dict[str, Any]:
 
     from src.localization.semireal import find_recordings, run_semireal
     from src.imu.loader import load_recording
-    from src.localization.cli import load_city_and_database
+    from src.localization.cli import ensure_city
     from src.pdr.pipeline import PDRConfig, run_pdr_pair
     from src.utils.errors import DataError
     from src.utils.io import atomic_write_json
@@ -124,7 +124,7 @@ def run_measured(cfg: Any) -> dict[str, Any]:
     else:
         if not cfg.get("ckpt_path"):
             raise DataError(None, "candidates=measured needs ckpt_path=<checkpoint> (or measured_retrievals=PATH)")
-        load_city_and_database(cfg.data, need_db=False)          # generates the city if it is absent
+        ensure_city(cfg.data)
         measured = measure_retrievals(str(cfg.ckpt_path), str(cfg.data.root), k=int(cfg.sim.k),
                                       image_size=tuple(vpr.get("image_size", (120, 160))),
                                       cache_dir=Path(str(cfg.paths.cache_dir)) / "localize_db")
