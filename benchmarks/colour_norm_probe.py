@@ -5,7 +5,8 @@
 
 Database and queries of the split go through :func:`src.data.images.make_transform` at 120x160
 (the demo's fine-tuning size), then optionally :class:`src.data.augment.InstanceColourNorm`
-(``task.datamodule.colour_norm``) or a log tone curve before it; no weights change. Prints
+(what the model's ``input_norm`` does; the removed ``task.datamodule.colour_norm`` did it in the data module)
+or a log tone curve before it; no weights change. Prints
 overall and per-condition Recall@1/5 per variant (the diagnosis behind ``colour_norm``).
 """
 from __future__ import annotations

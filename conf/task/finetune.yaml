@@ -19,7 +19,7 @@ datamodule:
   max_train_queries: null
   augment: null                 # triplet-image augmentation (src.data.augment.make_train_transform options; null = none)
   augment_target: all           # augmented triplet images: all | queries (database kept as captured)
-  colour_norm: null             # per-image channel standardisation (src.data.augment.InstanceColourNorm options; {} = defaults; null = off)
+  colour_norm: null             # removed (setting it is an error): use the model's input_norm (conf/train.yaml), which every reader applies
   seed: ${seed}
   mining:
     pos_thr: 10.0               # training positives within 10 m

@@ -19,6 +19,11 @@ from src.data.images import ImageListDataset, check_on_error, collate_skip_none,
 from src.data.sources import PlaceSource
 from src.data.triplets import TripletMiner
 from src.data.ground_truth import positives_within
+from src.utils.errors import DataError
+
+COLOUR_NORM_REMOVED = ("task.datamodule.colour_norm was removed (it normalised the data module's images only, "
+                       "not those of src.evaluate / src.retrieve / src.localize): use input_norm={} instead, the "
+                       "model's own per-image colour normalisation, saved in its checkpoint")
 
 
 class _IndexDataset(Dataset):
@@ -97,8 +102,9 @@ class VPRDataModule(L.LightningDataModule):
     augment : options of :func:`src.data.augment.make_train_transform` for the triplet images
         (None = no augmentation).
     augment_target : ``"all"`` triplet images or only the ``"queries"`` (database kept as captured).
-    colour_norm : options of :class:`src.data.augment.InstanceColourNorm` (per-image channel
-        standardisation applied to every image: training, mining, evaluation); None = off.
+    colour_norm : removed (anything but None is an error): a per-image colour normalisation of the
+        data module's images only was not applied by ``src.evaluate`` / ``src.retrieve`` /
+        ``src.localize``; the model carries it instead (``input_norm``, :class:`~src.models.place_model.PlaceModel`).
     """
 
     def __init__(self, sources: Mapping[str, PlaceSource], image_size: Sequence[int] | None = (120, 160),
@@ -108,6 +114,8 @@ class VPRDataModule(L.LightningDataModule):
                  augment: Mapping[str, Any] | None = None, augment_target: str = "all",
                  colour_norm: Mapping[str, Any] | None = None):
         super().__init__()
+        if colour_norm is not None:
+            raise DataError(None, COLOUR_NORM_REMOVED)
         self.sources = dict(sources)
         self.image_size = tuple(image_size) if image_size is not None else None
         self.batch_size = int(batch_size)
@@ -131,20 +139,6 @@ class VPRDataModule(L.LightningDataModule):
             self._plain_train_transform = self._train_transform
             self._train_transform = make_train_transform(self.image_size, augment)
         self.augment_target = augment_target if augment is not None else "all"
-        self.colour_norm = None if colour_norm is None else dict(colour_norm)
-        if colour_norm is not None:  # per-image colour constancy after every pipeline (src.data.augment)
-            from torchvision.transforms import v2
-
-            from src.data.augment import InstanceColourNorm
-
-            try:
-                norm = InstanceColourNorm(**dict(colour_norm))
-            except TypeError as exc:  # an unknown key
-                raise ValueError(f"task.datamodule.colour_norm: {exc}") from None
-            self._eval_transform = v2.Compose([self._eval_transform, norm])
-            self._train_transform = v2.Compose([self._train_transform, norm])
-            if hasattr(self, "_plain_train_transform"):
-                self._plain_train_transform = v2.Compose([self._plain_train_transform, norm])
 
     # ------------------------------------------------------------------ helpers
     def source(self, split: str) -> PlaceSource:

@@ -47,8 +47,6 @@ def init_netvlad(model: torch.nn.Module, dm, num_descriptors: int = 50000, num_i
            "dataset": dataset_name, "num_db": len(src.db_paths), "image_size": list(dm.image_size or []),
            "num_clusters": int(model.aggregator.num_clusters), "num_descriptors": int(num_descriptors),
            "num_images": n_img, "seed": int(seed)}
-    if getattr(dm, "colour_norm", None) is not None:  # the images the descriptors come from differ
-        key["colour_norm"] = dm.colour_norm
     if getattr(model, "input_norm", None) is not None:  # so do the model's own normalised inputs
         key["input_norm"] = {k: v.tolist() for k, v in model.input_norm.state_dict().items()}
     digest = hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()[:12]

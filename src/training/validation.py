@@ -36,6 +36,10 @@ def validate_train(cfg: DictConfig) -> None:
     check_int(cfg, f"{dm}.batch_size", lo=1)
     check_int(cfg, f"{dm}.num_workers", lo=0)
     if task == "finetune":
+        if OmegaConf.select(cfg, f"{dm}.colour_norm") is not None:
+            from src.data.datamodules import COLOUR_NORM_REMOVED
+
+            raise DataError(None, COLOUR_NORM_REMOVED)
         check_int(cfg, f"{dm}.eval_batch_size", lo=1)
         check_int(cfg, f"{dm}.max_train_queries", lo=1, allow_none=True)
         check_choice(cfg, f"{dm}.on_error_train", ("raise", "skip"))

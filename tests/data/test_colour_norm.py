@@ -1,15 +1,16 @@
-"""InstanceColourNorm / task.datamodule.colour_norm: per-image channel standardisation."""
+"""InstanceColourNorm (the model's input_norm): per-image channel standardisation; the removed
+task.datamodule.colour_norm switch fails with a pointer to input_norm."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import torch
-from PIL import Image
 
 from src.data.augment import InstanceColourNorm
 from src.data.datamodules import VPRDataModule
 from src.data.images import IMAGENET_MEAN, IMAGENET_STD
 from src.data.sources import PlaceSource
+from src.utils.errors import DataError
 
 
 def _pattern(seed: int = 0) -> np.ndarray:
@@ -52,28 +53,11 @@ def test_bad_options_fail(kw):
         InstanceColourNorm(**kw)
 
 
-def _dm(tmp_path, **kw) -> tuple[VPRDataModule, list[str]]:
-    base = _pattern(2)
-    paths = []
-    for name, img in (("day", base), ("dusk", base * np.array([0.8, 0.45, 0.3], np.float32))):
-        p = tmp_path / f"{name}.png"
-        Image.fromarray((img * 255).round().astype(np.uint8)).save(p)
-        paths.append(str(p))
-    src = PlaceSource("toy_train", paths[:1], paths[1:], np.zeros((1, 2)), np.zeros((1, 2)))
-    return VPRDataModule({"train": src}, image_size=(16, 16), **kw), paths
-
-
-def test_datamodule_applies_it_to_evaluation_and_training_images(tmp_path):
-    dm, paths = _dm(tmp_path, colour_norm={"eps": 1e-4})
-    for train in (False, True):
-        ds = dm.image_dataset(paths, train=train)
-        day, dusk = ds[0][0], ds[1][0]
-        assert (day - dusk).abs().mean() < 0.05, train
-    plain, _ = _dm(tmp_path)
-    ds = plain.image_dataset(paths)
-    assert (ds[0][0] - ds[1][0]).abs().mean() > 0.5
-
-
-def test_datamodule_names_the_key_of_an_unknown_option(tmp_path):
-    with pytest.raises(ValueError, match="task.datamodule.colour_norm"):
-        _dm(tmp_path, colour_norm={"gain": 2})
+def test_datamodule_colour_norm_is_removed_with_a_pointer_to_input_norm():
+    """The data-module switch normalised training/validation images only, so src.evaluate / src.retrieve /
+    src.localize read the model's images differently; setting it is now one clear error."""
+    src = PlaceSource("toy_train", ["a.png"], ["b.png"], np.zeros((1, 2)), np.zeros((1, 2)))
+    with pytest.raises(DataError, match=r"task.datamodule.colour_norm was removed.*input_norm") as err:
+        VPRDataModule({"train": src}, image_size=(16, 16), colour_norm={})
+    assert "\n" not in str(err.value)
+    assert not hasattr(VPRDataModule({"train": src}, image_size=(16, 16)), "colour_norm")
