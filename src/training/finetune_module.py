@@ -31,6 +31,7 @@ never reads ``trainer.datamodule``.
 """
 from __future__ import annotations
 
+import inspect
 import time
 from typing import Any, Callable, Mapping, Protocol, Sequence
 
@@ -363,5 +364,9 @@ class FinetuneModule(L.LightningModule):
             opt = self.optimizer_factory(params=params)
         if self.scheduler_factory is None:
             return opt
-        sched = self.scheduler_factory(optimizer=opt)
-        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": self.hparams.scheduler_interval}}
+        kw = {}
+        if "total_steps" in inspect.signature(self.scheduler_factory).parameters:  # per-step schedules
+            kw["total_steps"] = max(1, int(self.trainer.estimated_stepping_batches))
+        sched = self.scheduler_factory(optimizer=opt, **kw)
+        interval = getattr(sched, "interval", self.hparams.scheduler_interval)  # make_scheduler says which
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": interval}}

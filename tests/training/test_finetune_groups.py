@@ -49,3 +49,19 @@ def test_without_data_or_miner_it_says_what_is_missing():
         m.dm
     with pytest.raises(ValueError, match="FinetuneModule\\(miner=...\\)"):
         m.mine([0])
+
+
+def test_a_per_step_schedule_gets_the_trainers_step_count_and_interval():
+    from types import SimpleNamespace
+
+    from src.training.optim import make_scheduler
+
+    m = _module(aggregator_lr_mult=10.0)
+    m.scheduler_factory = partial(make_scheduler, name="cosine", warmup_frac=0.25)
+    m._trainer = SimpleNamespace(estimated_stepping_batches=8)
+    conf = m.configure_optimizers()
+    assert conf["lr_scheduler"]["interval"] == "step"
+    sched, opt = conf["lr_scheduler"]["scheduler"], conf["optimizer"]
+    assert [g["lr"] for g in opt.param_groups] == pytest.approx([5e-5, 5e-4])   # step 1 of a 2-step warm-up
+    m.scheduler_factory = partial(make_scheduler, name="step", step_size=3)
+    assert m.configure_optimizers()["lr_scheduler"]["interval"] == "epoch"
