@@ -42,7 +42,7 @@ def has_amx() -> bool:
         return False
 
 
-def build(name: str) -> torch.nn.Module:
+def build(name: str, trainable_all: bool = False) -> torch.nn.Module:
     import sys
 
     sys.path.insert(0, str(ROOT))
@@ -53,6 +53,8 @@ def build(name: str) -> torch.nn.Module:
     bcfg = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "backbone" / f"{name}.yaml"))
     acfg = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "aggregator" / "netvlad.yaml"))
     bcfg["pretrained"] = False
+    if trainable_all:  # experiment=paper_synthetic: random init, every layer trained (VGG16 too)
+        bcfg["trainable_from"] = None
     return build_place_model(bcfg, acfg)
 
 
@@ -75,7 +77,7 @@ def train_step(model, opt, x, n_q: int, per_q: int, bf16: bool) -> float:
 
 
 def run(names: Sequence[str], size: tuple[int, int], queries: int, negs: int, repeats: int, min_time: float,
-        settings: Sequence[str]) -> list[dict[str, Any]]:
+        settings: Sequence[str], trainable_all: bool = False) -> list[dict[str, Any]]:
     torch.manual_seed(0)
     per_q = 2 + negs
     n_img = queries * per_q
@@ -83,7 +85,7 @@ def run(names: Sequence[str], size: tuple[int, int], queries: int, negs: int, re
     x_eval = torch.randn(32, 3, *size)
     models = {}
     for n in names:
-        m = build(n).train()
+        m = build(n, trainable_all).train()
         for b in m.modules():  # bn_mode=recalibrate: BatchNorm on running statistics during the steps
             if isinstance(b, torch.nn.modules.batchnorm._BatchNorm):
                 b.eval()
@@ -163,15 +165,19 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--min-time", type=float, default=3.0)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--trainable-all", action="store_true",
+                    help="train every layer (experiment=paper_synthetic) instead of the backbone config's trainable_from")
     ap.add_argument("--output", default=None)
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     amx = has_amx()
     settings = ["fp32", "cl"] + (["bf16", "cl+bf16"] if amx else [])
     load0 = os.getloadavg()[0]
-    rows = run(args.models, tuple(args.size), args.queries, args.negs, args.repeats, args.min_time, settings)
+    rows = run(args.models, tuple(args.size), args.queries, args.negs, args.repeats, args.min_time, settings,
+               trainable_all=args.trainable_all)
     print(f"training step: {args.queries} queries x (1 + 1 + {args.negs}) images at {args.size[0]}x{args.size[1]}, "
-          f"{args.threads} threads, AMX bf16: {amx}, load average {load0:.1f} -> {os.getloadavg()[0]:.1f}")
+          f"{args.threads} threads, {'all layers' if args.trainable_all else 'trainable_from of the configs'} trained, "
+          f"AMX bf16: {amx}, load average {load0:.1f} -> {os.getloadavg()[0]:.1f}")
     print(markdown(rows, settings))
     if args.output:
         from src.utils.io import atomic_write_json
