@@ -4,7 +4,8 @@
     .venv/bin/python benchmarks/bench_fusion.py --minutes 5 --fixes 20 --repeat 1
     .venv/bin/python benchmarks/bench_fusion.py --steps 200             # a smoke run
 
-Targets (issue 11): the extended Kalman filter fuses a 30-minute walk with 100 fixes in < 50 ms,
+Targets (issue 11): the extended Kalman filter (fusion=default: the two-track bank of two EKFs, filter=imm;
+and the one-track EKF) fuses a 30-minute walk with 100 fixes in < 50 ms,
 the particle filter (1,000 particles) in < 1 s. The walk: one step every 0.55 s (about 3,270
 steps), lengths 0.5-0.9 m, a slowly wandering heading; the fixes: 25 candidates each, rank 1
 near the truth, the rest scattered.
@@ -31,6 +32,10 @@ def make_walk(minutes: float, fixes: int, seed: int = 0):
     xy = np.vstack([[0, 0], np.cumsum(L[:, None] * np.c_[np.cos(h), np.sin(h)], axis=0)])
     pdr = SimpleNamespace(step_t=0.55 * np.arange(1, n + 1), length=L, heading=h, heading_var=np.full(n, 0.01),
                           xy=xy)
+    h2 = h + np.cumsum(rng.normal(0, 0.01, n))   # the other PDR track (fusion=default's two-track bank): same steps
+    alt = SimpleNamespace(step_t=pdr.step_t, length=L, heading=h2, heading_var=np.full(n, 0.01),
+                          xy=np.vstack([[0, 0], np.cumsum(L[:, None] * np.c_[np.cos(h2), np.sin(h2)], axis=0)]))
+    make_walk.alt = alt
     at = np.linspace(0, n - 1, fixes).astype(int)
     obs = []
     for i in at:
@@ -50,6 +55,17 @@ def best_of(fn, repeat: int) -> tuple[float, float]:
     return best, best_cpu
 
 
+def default_config() -> FusionConfig:
+    """``fusion=default`` as composed from conf/fusion/default.yaml (the two-track EKF bank)."""
+    from pathlib import Path
+
+    from hydra.utils import instantiate
+    from omegaconf import OmegaConf
+
+    return instantiate(OmegaConf.load(Path(__file__).resolve().parents[1] / "conf" / "fusion" / "default.yaml"),
+                       _convert_="all")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--minutes", type=float, default=30.0)
@@ -62,12 +78,15 @@ def main() -> None:
         args.minutes = args.steps * 0.55 / 60.0
         args.fixes = min(args.fixes, max(1, args.steps // 10))
     pdr, obs = make_walk(args.minutes, args.fixes)
+    alt = make_walk.alt
     n = len(pdr.length)
     warm, warm_obs = make_walk(0.5, 3, seed=1)   # imports and caches (scipy's chi-square quantile) outside the timing
-    for cfg in (FusionConfig(), pf_config(particles=10), paper_config()):
-        fuse(warm, warm_obs, cfg)
+    default = default_config()
+    for cfg in (FusionConfig(), pf_config(particles=10), paper_config(), default):
+        fuse(warm, warm_obs, cfg, alt=make_walk.alt)
     print(f"walk: {args.minutes:g} min, {n} steps, {len(obs)} fixes of 25 candidates (best of {args.repeat})")
-    cases = [("ekf (default)", FusionConfig(), "ekf"),
+    cases = [(f"{default.filter} (fusion=default)", default, "ekf"),
+             ("ekf (one track)", FusionConfig(), "ekf"),
              ("ekf + rts (offline)", FusionConfig(smoother="rts"), None),
              (f"pf ({args.particles} particles)", pf_config(particles=args.particles), "pf"),
              ("kf + GES (fusion=paper)", paper_config(), None),
@@ -78,7 +97,7 @@ def main() -> None:
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"load average {load:.1f} on {os.cpu_count()} CPUs (wall time grows with the load, CPU time much less)")
     for name, cfg, target in cases:
-        dt, cpu = best_of(lambda: fuse(pdr, obs, cfg), args.repeat)
+        dt, cpu = best_of(lambda: fuse(pdr, obs, cfg, alt=alt), args.repeat)
         verdict = ""
         if target is not None and args.minutes == 30.0 and args.fixes == 100:
             verdict = (f"  target < {TARGET_S[target] * 1e3:.0f} ms: wall {'OK' if dt < TARGET_S[target] else 'MISSED'}, "

@@ -1,12 +1,17 @@
-# Default fusion: extended Kalman filter over [x, y, heading offset, step-length scale]
-# (src.fusion.ekf), candidate clusters gated by a chi-square innovation test -> src.fusion.kalman.FusionConfig
+# Default fusion (issue 11, F4): a bank of two extended Kalman filters over [x, y, heading offset, step-length
+# scale] (src.fusion.ekf), one on the MDR-PDR and one on the PDR without MDR (both come from the same steps,
+# src.pdr.pipeline.run_pdr_pair), reporting the one the fixes make more probable (src.fusion.imm, filter: imm);
+# candidate clusters gated by a chi-square innovation test -> src.fusion.kalman.FusionConfig
 # fusion=paper: the paper's position-only KF + GES; fusion=pf: particle filter over the same state.
 # Parameters (F3): heading_std0, heading_rw, scale_std0, scale_rw, gate_prob, min_support and confirm_support chosen
 # jointly on the IPIN 2023 training routes Trial01-04 (both repetitions; semi-real ablation, p = 0.3-0.9, 10 seeds)
 # and on simulated city walks seeds 10-12 with the real MSGC retrievals of /tmp/L_msgc_ep1.ckpt; reported on
 # Trials 22, 23, 26, 27 and walk seeds 0-2 (README, fusion). sigma_l_frac and the per-step yaw variance are the PDR's own.
+# F4: filter imm, imm_output map and obs_std 2.5 chosen on the same training side (Trials 01-04, 10 seeds; walk seeds
+# 10-12 with the demo checkpoint's real retrievals): the largest obs_std that keeps the training logs' p = 0.7 ratio
+# <= 0.6 (1.5: 2.91 m / walks 14.4 m; 2.5: 2.96 / 8.0; 3.0: 3.07 / 7.6).
 _target_: src.fusion.kalman.FusionConfig
-filter: ekf            # ekf | pf | kf (kf = the paper's position-only filter, see fusion=paper)
+filter: imm            # imm (two-track EKF bank, needs both PDR tracks) | ekf (one track) | pf | kf (the paper's filter, fusion=paper)
 mode: ges              # ges (gated) | top1 | voted | none
 gate: chi2             # chi2: Mahalanobis distance of each candidate cluster vs chi-square(2) | paper: T = sqrt(trace P) + gamma
 gate_prob: 0.999       # chi-square gate probability (d^2 < 13.8)
@@ -32,7 +37,14 @@ smoother: none         # none (causal) | rts (offline Rauch-Tung-Striebel, batch
 heading_error: bias    # (kf) bias | white, see fusion=paper
 gamma: 2.5             # half the spacing of adjacent beacons (gate=paper / kf); IPIN POSI points: 2.50 m
 sigma_l_frac: 0.15     # white step-length std = 15 % of the step length (the paper's)
-obs_std: 1.5           # std of one right visual fix (m); a cluster adds its spread
+obs_std: 2.5           # std of one right visual fix (m); a cluster adds its spread (F3: 1.5; real fixes lie 3-8 m off)
+obs_adapt: 0.0         # (ekf / imm) EMA weight of the innovation-adapted fix variance per accepted fix (0 = fixed obs_std)
+obs_adapt_max: 10.0    # ... never above this std (m)
+imm_output: map        # (imm) map: the more probable filter's estimate | mean: the probability-weighted mixture
+imm_switch: 0.05       # (imm) Markov switching probability before each list (keeps either track recoverable)
+imm_outlier: 0.1       # (imm) outlier weight of a list's likelihood (a list far from both tracks tells nothing)
+imm_clutter_area: 2500.0  # (imm) the outlier component's uniform density is 1 / this (m^2)
+imm_prior: 0.5         # (imm) start probability of the first track (the fused base, MDR-PDR)
 init_std: 0.5          # start position std (m)
 smoothing: 1.0         # low-pass a in x = a x + (1 - a) x_{i-1} at update steps (1 = off)
 smooth_every_step: false

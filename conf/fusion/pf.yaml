@@ -11,3 +11,4 @@ scale_std0: 0.05
 scale_rw: 0.01
 particles: 1000
 outlier_prob: 0.1
+obs_std: 1.5           # the particle filter keeps the fix std it was chosen with (the default's is 2.5)

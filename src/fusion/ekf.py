@@ -89,6 +89,7 @@ class ExtendedFusionFilter(BlockRunFilter):
         self.record = record
         self.history: dict[str, list[np.ndarray]] = {"x": [ekf.x.copy()], "P": [ekf.P.copy()], "F": [], "Q": []}
         self._last_xy = start.copy()
+        self._obs_var = float(cfg.obs_std) ** 2  # per-axis fix variance, adapted to the innovations (obs_adapt)
 
     # -- state ---------------------------------------------------------------------------
     @property
@@ -98,6 +99,23 @@ class ExtendedFusionFilter(BlockRunFilter):
     @property
     def covariance(self) -> np.ndarray:
         return self.ekf.P[:2, :2].copy()
+
+    @property
+    def obs_std(self) -> float:
+        """The fix std (m) in use: ``cfg.obs_std``, or its innovation-adapted value with ``cfg.obs_adapt > 0``."""
+        return math.sqrt(self._obs_var)
+
+    def _adapt_obs(self, z: np.ndarray, x_pred: np.ndarray, P_pred: np.ndarray) -> None:
+        """Innovation-based fix noise (``cfg.obs_adapt`` = EMA weight per accepted fix): the squared
+        innovation minus what the prediction explains, ``(|nu|^2 - trace P^-) / 2`` per axis, never
+        below ``obs_std^2`` nor above ``obs_adapt_max^2``, averaged over the accepted fixes."""
+        a = self.cfg.obs_adapt
+        if a <= 0:
+            return
+        nu = z.reshape(2) - x_pred
+        r2 = min(max(0.5 * (float(nu @ nu) - float(np.trace(P_pred))), self.cfg.obs_std ** 2),
+                 self.cfg.obs_adapt_max ** 2)
+        self._obs_var = (1.0 - a) * self._obs_var + a * r2
 
     @property
     def heading_offset(self) -> float:
@@ -119,7 +137,7 @@ class ExtendedFusionFilter(BlockRunFilter):
         uncertain direction)."""
         if self._gate is None:
             return np.sqrt(A[:, 0, 0] + A[:, 1, 1]) + self.cfg.gamma
-        r = self.cfg.obs_std ** 2
+        r = self._obs_var
         a, b, d = A[:, 0, 0] + r, A[:, 0, 1], A[:, 1, 1] + r
         lam = 0.5 * (a + d) + np.sqrt(0.25 * (a - d) ** 2 + b * b)
         return np.sqrt(self._gate * lam)
@@ -143,10 +161,10 @@ class ExtendedFusionFilter(BlockRunFilter):
             ok = np.flatnonzero(dist < threshold)
             if not len(ok):
                 return None, -1
-            cl = cluster_candidates(c[ok], cfg.cluster_radius, cfg.obs_std)
+            cl = cluster_candidates(c[ok], cfg.cluster_radius, self.obs_std)
             j, _ = select_cluster(cl, x, P_pos, None)
             return (cl.z[j], cl.R[j]), int(ok[cl.best_rank[j]])
-        cl = cluster_candidates(c, cfg.cluster_radius, cfg.obs_std)
+        cl = cluster_candidates(c, cfg.cluster_radius, self.obs_std)
         ok = np.ones(len(cl), dtype=bool)
         if cfg.max_gate_m is not None:
             ok &= np.linalg.norm(cl.z - x, axis=1) < cfg.max_gate_m + cfg.gate_growth * self._walked
@@ -307,11 +325,13 @@ class ExtendedFusionFilter(BlockRunFilter):
                 continue
             z, R = sel[0], sel[1]
             z = np.asarray(z, dtype=np.float64).reshape(2, 1)
+            x_pred, P_pred = ekf.x[:2, 0].copy(), ekf.P[:2, :2].copy()
             if len(sel) > 2 and not sel[2]:
                 self._position_update(z, np.asarray(R, dtype=np.float64))
             else:
                 ekf.update(z, _hj, _hx, R=R)
             self._bound_parameters()
+            self._adapt_obs(z, x_pred, P_pred)
             self._walked = 0.0
             accepted = True
         return accepted, ranks

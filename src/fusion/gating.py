@@ -60,12 +60,29 @@ def chi2_gate(prob: float, dof: int = 2) -> float:
     return float(chi2.ppf(prob, dof))
 
 
+_CACHE: dict[tuple, Cluster] = {}
+_CACHE_SIZE = 16
+
+
 def cluster_candidates(cands: np.ndarray, radius: float, obs_std: float) -> Cluster:
     """Group a ranked (K, 2) candidate list (best first) into clusters (see the module docstring).
 
     ``radius <= 0`` gives one cluster per candidate (``R = obs_std^2 I``), i.e. rank order only.
+    The last few lists' clusters are memoised (the two-track bank scores and gates one list four
+    times); callers get fresh copies.
     """
-    c = np.asarray(cands, dtype=np.float64)
+    c = np.ascontiguousarray(cands, dtype=np.float64)
+    key = (c.shape, c.tobytes(), float(radius), float(obs_std))
+    hit = _CACHE.get(key)
+    if hit is None:
+        hit = _cluster(c, radius, obs_std)
+        if len(_CACHE) >= _CACHE_SIZE:
+            _CACHE.pop(next(iter(_CACHE)))
+        _CACHE[key] = hit
+    return Cluster(hit.z.copy(), hit.R.copy(), hit.weight.copy(), hit.best_rank.copy(), hit.size.copy())
+
+
+def _cluster(c: np.ndarray, radius: float, obs_std: float) -> Cluster:
     k = len(c)
     w = rank_weights(k)
     base = obs_std ** 2
@@ -90,13 +107,17 @@ def cluster_candidates(cands: np.ndarray, radius: float, obs_std: float) -> Clus
     z = np.stack([np.bincount(lab, w * c[:, 0], n), np.bincount(lab, w * c[:, 1], n)], axis=1) / sw[:, None]
     size = np.bincount(lab, minlength=n)
     R = np.broadcast_to(np.eye(2) * base, (n, 2, 2)).copy()
-    for j in np.flatnonzero(size > 1):
-        idx = lab == j
-        ww = w[idx]
-        dev = c[idx] - z[j]
-        cov = (ww[:, None] * dev).T @ dev / sw[j]
-        n_eff = sw[j] * sw[j] / float(ww @ ww)
-        R[j] += cov / n_eff
+    if np.any(size > 1):  # weighted spread of each cluster / n_eff, all clusters at once
+        dev = c - z[lab]
+        f = sw ** 3 / np.bincount(lab, w * w, n)       # sum w * n_eff  (n_eff = (sum w)^2 / sum w^2)
+        f[size < 2] = np.inf                            # a single image: obs_std^2 I exactly
+        sxx = np.bincount(lab, w * dev[:, 0] * dev[:, 0], n)
+        sxy = np.bincount(lab, w * dev[:, 0] * dev[:, 1], n)
+        syy = np.bincount(lab, w * dev[:, 1] * dev[:, 1], n)
+        R[:, 0, 0] += sxx / f
+        R[:, 0, 1] += sxy / f
+        R[:, 1, 0] += sxy / f
+        R[:, 1, 1] += syy / f
     return Cluster(z, R, sw, np.asarray(seeds), size)
 
 

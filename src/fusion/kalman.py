@@ -55,10 +55,12 @@ from filterpy.kalman import KalmanFilter
 from src.fusion.ges import HEADING_ERROR_MODELS, GESThreshold, step_noise
 
 __all__ = ["FusionConfig", "Observation", "FusionResult", "StepOutcome", "FusionFilter", "fuse", "make_filter",
-           "step_process_noise", "voted_position", "paper_config", "pf_config", "PF_OVERRIDES", "MODES", "FILTERS", "RANK_NONE", "RANK_VOTED"]
+           "step_process_noise", "voted_position", "paper_config", "pf_config", "PF_OVERRIDES",
+           "default_config", "DEFAULT_OVERRIDES", "MODES", "FILTERS", "RANK_NONE", "RANK_VOTED"]
 
 MODES = ("ges", "top1", "voted", "none")
-FILTERS = ("ekf", "pf", "kf")   #: extended (default), particle, the paper's position-only Kalman filter
+FILTERS = ("ekf", "pf", "kf", "imm")   #: extended (default), particle, the paper's position-only Kalman filter,
+#: two-track multiple-model bank of extended filters (src.fusion.imm; needs both PDR tracks: fuse(..., alt=))
 GATES = ("chi2", "paper")
 SMOOTHERS = ("none", "rts")
 RANK_NONE = -1    #: no update from this observation (rejected by GES, mode "none", or never reached)
@@ -150,6 +152,13 @@ class FusionConfig:
     particles: int = 1000
     outlier_prob: float = 0.1
     seed: int = 0
+    imm_switch: float = 0.05
+    imm_outlier: float = 0.1
+    imm_clutter_area: float = 2500.0
+    imm_prior: float = 0.5
+    imm_output: str = "map"
+    obs_adapt: float = 0.0
+    obs_adapt_max: float = 10.0
 
     def __post_init__(self) -> None:
         if self.filter not in FILTERS:
@@ -164,6 +173,17 @@ class FusionConfig:
             raise ValueError(f"FusionConfig.smoother=rts needs filter=ekf, got filter={self.filter!r}")
         if not 0.0 < self.gate_prob < 1.0:
             raise ValueError(f"FusionConfig.gate_prob must be in (0, 1), got {self.gate_prob!r}")
+        for name in ("imm_switch", "imm_outlier", "imm_prior"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"FusionConfig.{name} must be in [0, 1], got {getattr(self, name)!r}")
+        if not 0.0 <= self.obs_adapt <= 1.0:
+            raise ValueError(f"FusionConfig.obs_adapt must be in [0, 1], got {self.obs_adapt!r}")
+        if not (self.obs_adapt_max > 0 and math.isfinite(self.obs_adapt_max)):
+            raise ValueError(f"FusionConfig.obs_adapt_max must be > 0, got {self.obs_adapt_max!r}")
+        if self.imm_output not in ("mean", "map"):
+            raise ValueError(f"FusionConfig.imm_output must be 'mean' or 'map', got {self.imm_output!r}")
+        if not (self.imm_clutter_area > 0 and math.isfinite(self.imm_clutter_area)):
+            raise ValueError(f"FusionConfig.imm_clutter_area must be > 0, got {self.imm_clutter_area!r}")
         if not 0.0 <= self.outlier_prob < 1.0:
             raise ValueError(f"FusionConfig.outlier_prob must be in [0, 1), got {self.outlier_prob!r}")
         if int(self.particles) < 1:
@@ -427,7 +447,7 @@ def _as_observation(o: Any) -> Observation:
 
 
 def fuse(pdr: Any, observations: Iterable[Any], cfg: FusionConfig, start_xy: Sequence[float] | None = None,
-         start_cov: np.ndarray | None = None, start_t: float | None = None) -> FusionResult:
+         start_cov: np.ndarray | None = None, start_t: float | None = None, alt: Any = None) -> FusionResult:
     """Fuse a PDR trajectory with visual observations (batch Algorithm 1).
 
     Parameters
@@ -442,6 +462,8 @@ def fuse(pdr: Any, observations: Iterable[Any], cfg: FusionConfig, start_xy: Seq
     start_cov : start covariance, default ``cfg.init_std^2 I``.
     start_t : time of the start position, default ``pdr.t_samples[0]`` if present, else the
         first step time.
+    alt : the other PDR track (same steps, other headings: ``run_pdr_pair``'s ``"PDR"`` when ``pdr``
+        is the MDR-PDR); required by ``filter="imm"`` (:mod:`src.fusion.imm`), ignored otherwise.
 
     Returns
     -------
@@ -464,6 +486,14 @@ def fuse(pdr: Any, observations: Iterable[Any], cfg: FusionConfig, start_xy: Seq
         if k >= 0:
             by_step.setdefault(int(k), []).append(j)
 
+    tracks = None
+    if cfg.filter == "imm":
+        if alt is None:
+            raise ValueError("fuse: filter='imm' needs the other PDR track (alt=, e.g. run_pdr_pair(...)['PDR'])")
+        a_len, a_head, a_hv, a_t, _ = _steps_of(alt)
+        if len(a_len) != n or not (np.allclose(a_t, step_t) and np.allclose(a_len, length)):
+            raise ValueError("fuse: filter='imm': the alt PDR track must have the same steps (times and lengths)")
+        tracks = [(length, heading, heading_var), (a_len, a_head, a_hv)]
     filt = make_filter(cfg, xy[0] if start_xy is None else start_xy, start_cov, record=cfg.smoother == "rts")
     out_state = np.empty((n + 1, 4)) if cfg.filter != "kf" else None
     if out_state is not None:
@@ -475,7 +505,8 @@ def fuse(pdr: Any, observations: Iterable[Any], cfg: FusionConfig, start_xy: Seq
     thresholds = np.empty(n)
     used_rank = np.full(len(obs), RANK_NONE, dtype=np.int64)
     if hasattr(filt, "run"):  # extended filters: whole segments between observations at once
-        r = filt.run(length, heading, heading_var, {i: [obs[j].candidates for j in js] for i, js in by_step.items()})
+        lists = {i: [obs[j].candidates for j in js] for i, js in by_step.items()}
+        r = filt.run(tracks, lists) if tracks is not None else filt.run(length, heading, heading_var, lists)
         out_xy[1:], out_cov[1:], accepted[:], thresholds[:] = r["xy"], r["cov"], r["accepted"], r["thresholds"]
         out_state[1:] = r["state"]
         for i, js in by_step.items():
@@ -517,7 +548,17 @@ def paper_config(**overrides: Any) -> FusionConfig:
 #: what ``fusion=pf`` (conf/fusion/pf.yaml) changes from the defaults: the particle filter keeps its
 #: diversity through a wider heading random walk (chosen on the training routes Trial01-04 as the rest)
 PF_OVERRIDES: dict[str, Any] = {"filter": "pf", "heading_rw": 0.05, "heading_std0": 0.2, "scale_std0": 0.05,
-                                "scale_rw": 0.01}
+                                "scale_rw": 0.01, "obs_std": 1.5}
+
+
+#: what ``fusion=default`` (conf/fusion/default.yaml) changes from the dataclass defaults (which are the
+#: one-track EKF's, usable with a single PDR): the two-track bank and its fix std (F4, issue 11)
+DEFAULT_OVERRIDES: dict[str, Any] = {"filter": "imm", "obs_std": 2.5}
+
+
+def default_config(**overrides: Any) -> FusionConfig:
+    """``fusion=default``: the two-track EKF bank (:mod:`src.fusion.imm`; ``fuse(..., alt=the other PDR)``)."""
+    return FusionConfig(**{**DEFAULT_OVERRIDES, **overrides})
 
 
 def pf_config(**overrides: Any) -> FusionConfig:
@@ -530,6 +571,10 @@ def make_filter(cfg: FusionConfig, start_xy: Sequence[float] | np.ndarray, start
     """The step-by-step filter ``cfg.filter`` selects (all share ``step(...) -> StepOutcome``)."""
     if cfg.filter == "kf":
         return FusionFilter(cfg, start_xy, start_cov)
+    if cfg.filter == "imm":
+        from src.fusion.imm import MultiModelFusionFilter
+
+        return MultiModelFusionFilter(cfg, start_xy, start_cov)
     if cfg.filter == "ekf":
         from src.fusion.ekf import ExtendedFusionFilter
 

@@ -61,12 +61,18 @@ class StreamingLocalizer:
         self.fs = float(fs)
         self._filter = make_filter(fusion_cfg, start_xy, start_cov)  # causal: no RTS smoothing online
         self._pdr = None
+        self._pdr_alt = None
         if pdr_cfg is not None:
             from src.pdr.online import StreamingPDR
 
             xy0 = np.asarray(start_xy, dtype=np.float64).reshape(2)
             self._pdr = StreamingPDR(pdr_cfg, fs, start_t=start_t, start_xy=(float(xy0[0]), float(xy0[1])),
                                      **pdr_kwargs)
+            if fusion_cfg.filter == "imm":  # the two-track bank: the other PDR (MDR switched) in lockstep
+                from dataclasses import replace
+
+                self._pdr_alt = StreamingPDR(replace(pdr_cfg, use_mdr=not pdr_cfg.use_mdr), fs, start_t=start_t,
+                                             start_xy=(float(xy0[0]), float(xy0[1])), **pdr_kwargs)
         self._pending: list[tuple[int, float, np.ndarray]] = []  # (push number, t, candidates)
         self._num_obs = 0
         self._used_rank: list[int] = []
@@ -106,23 +112,42 @@ class StreamingLocalizer:
         """Feed one IMU sample; returns the fused steps it completed (often none)."""
         if self._pdr is None:
             raise RuntimeError("StreamingLocalizer was built without pdr_cfg; use push_step()")
-        return [self.push_step(s) for s in self._pdr.push(t, acc, gyr, mag)]
+        steps = self._pdr.push(t, acc, gyr, mag)
+        if self._pdr_alt is None:
+            return [self.push_step(s) for s in steps]
+        return [self.push_step(s, a) for s, a in self._zip_alt(steps, self._pdr_alt.push(t, acc, gyr, mag))]
+
+    @staticmethod
+    def _zip_alt(steps: list, alt: list) -> list:
+        if len(steps) != len(alt):
+            raise RuntimeError(f"StreamingLocalizer: the two PDR tracks detected {len(steps)} and {len(alt)} steps "
+                               "on one sample (they share the step detector)")
+        return list(zip(steps, alt))
 
     def finish(self) -> list[LocalizedStep]:
         """End of the IMU data: flush the PDR's pending step (as batch ``run_pdr`` does) and fuse it."""
         if self._pdr is None:
             return []
-        return [self.push_step(s) for s in self._pdr.finish()]
+        if self._pdr_alt is None:
+            return [self.push_step(s) for s in self._pdr.finish()]
+        return [self.push_step(s, a) for s, a in self._zip_alt(self._pdr.finish(), self._pdr_alt.finish())]
 
-    def push_step(self, step: Any) -> LocalizedStep:
-        """Fuse one PDR step (an object with ``t, length, heading, heading_var``)."""
+    def push_step(self, step: Any, alt_step: Any = None) -> LocalizedStep:
+        """Fuse one PDR step (an object with ``t, length, heading, heading_var``); ``fusion.filter=imm`` also
+        needs ``alt_step``, the same step of the other PDR track (its ``heading, heading_var``)."""
         t = float(step.t)
+        alt = ()
+        if self.fusion_cfg.filter == "imm":
+            if alt_step is None:
+                raise ValueError("StreamingLocalizer.push_step: fusion.filter=imm needs alt_step (the same step of "
+                                 "the other PDR track)")
+            alt = [(float(alt_step.heading), float(alt_step.heading_var))]
         due = [p for p in self._pending if p[1] <= t]
         if due:
             self._pending = [p for p in self._pending if p[1] > t]
         idx = self._filter.num_steps
-        res = self._filter.step(float(step.length), float(step.heading), float(step.heading_var),
-                                [p[2] for p in due])
+        args = (float(step.length), float(step.heading), float(step.heading_var), [p[2] for p in due])
+        res = self._filter.step(*args, alt=alt) if alt else self._filter.step(*args)
         for (j, _, _), r in zip(due, res.ranks):
             self._used_rank[j] = r
             self._obs_step[j] = idx

@@ -71,7 +71,7 @@ def run_methods(walk: Walk, candidates: Sequence[np.ndarray], pdr: Any, fusion: 
         if base_kind == "fusion" and getattr(fusion, "filter", "kf") == "kf":
             continue  # the composed config is the paper's KF: already covered by the paper methods
         cfg = dataclasses.replace(_paper(fusion) if base_kind == "paper" else fusion, **over)
-        fr = fuse(base, obs, cfg, start_t=float(base.start_t))
+        fr = fuse(base, obs, cfg, start_t=float(base.start_t), alt=res["PDR"])
         out[name] = {"t": fr.t, "xy": fr.xy, "fusion": fr, "pdr": None}
     return out
 

@@ -236,7 +236,7 @@ def localize_recorded(recording: str | Path, photos: str | Path, database: str |
         fcfg = _method_config(fusion, spec)
         if fcfg is None:
             continue
-        fr = fuse(trimmed["MDR-PDR"], obs, fcfg, start_t=start_t)
+        fr = fuse(trimmed["MDR-PDR"], obs, fcfg, start_t=start_t, alt=trimmed.get("PDR"))
         traj[name] = {"t": fr.t, "xy": fr.xy}
         used[name] = [int(r) for r in fr.used_rank]
     truth = None

@@ -24,9 +24,11 @@ time, no GES) and ``PDR-VPR (GES)`` (Algorithm 1): the paper's position-only fil
 (``fusion=paper``) on the MDR-PDR. With its ``heading_error="bias"``, ``compare_white=True`` adds
 ``... (top1, white model)`` and ``... (GES, white model)``: the same two with the paper's per-step
 independent error accumulation. Then the extended filters (:mod:`src.fusion.ekf`,
-:mod:`src.fusion.particle`) on the MDR-PDR (``ext_base``; chosen on the training routes): ``PDR-VPR (EKF)`` (the default
-fusion, causal), ``PDR-VPR (PF)`` (particle filter, causal) and ``PDR-VPR (EKF + RTS, offline)``
-(the EKF smoothed over the whole recorded walk). The competition metric is the 75th
+:mod:`src.fusion.particle`, :mod:`src.fusion.imm`) on the MDR-PDR (``ext_base``; chosen on the training routes):
+``PDR-VPR (EKF)`` (the default fusion, causal: with ``filter="imm"`` one EKF on ``ext_base`` and one on the other PDR
+track, the more probable by its fix likelihoods reported), ``PDR-VPR (EKF, one track)`` (the EKF on ``ext_base``
+alone), ``PDR-VPR (PF)`` (particle filter, causal) and ``PDR-VPR (EKF + RTS, offline)`` (the one-track EKF
+smoothed over the whole recorded walk). The competition metric is the 75th
 percentile of the errors; it is reported per seed and as mean / std over seeds, plus the
 pooled errors over all seeds (used for the CDF plot).
 """
@@ -47,8 +49,9 @@ from src.utils.trajectory import position_errors
 __all__ = ["DEFAULT_METHOD", "SimConfig", "simulate_candidates", "simulate_observations", "trim_pdr", "TrimmedPDR",
            "run_semireal", "sweep_p", "markdown_table", "run_recording", "run_folder", "find_recordings", "METHODS"]
 
-DEFAULT_METHOD = "PDR-VPR (EKF)"   #: the default fusion (fusion=default): extended filter on the MDR-PDR
-METHODS = ("PDR", "MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (voted)", "PDR-VPR (GES)", DEFAULT_METHOD,
+DEFAULT_METHOD = "PDR-VPR (EKF)"   #: the default fusion (fusion=default): two-track EKF bank (filter=imm) on both PDRs
+ONE_TRACK_METHOD = "PDR-VPR (EKF, one track)"  #: the single extended filter on ext_base (filter=ekf)
+METHODS = ("PDR", "MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (voted)", "PDR-VPR (GES)", DEFAULT_METHOD, ONE_TRACK_METHOD,
            "PDR-VPR (PF)", "PDR-VPR (EKF + RTS, offline)")
 CDF_METHODS = ("PDR", "MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (GES)", DEFAULT_METHOD, "PDR-VPR (PF)")
 #: the paper's position-only filter (fusion=paper) on the MDR-PDR: (name, overrides of the paper config)
@@ -58,7 +61,9 @@ _FUSED_WHITE = (("PDR-VPR (top1, white model)", {"mode": "top1", "heading_error"
                 ("PDR-VPR (GES, white model)", {"mode": "ges", "heading_error": "white"}))
 #: the extended filters (fusion=default / pf) on ``ext_base``: (name, overrides of the extended config;
 #: the particle filter's row takes conf/fusion/pf.yaml's own heading random walk, PF_OVERRIDES)
-_EXTENDED = ((DEFAULT_METHOD, {"filter": "ekf", "smoother": "none"}),
+#: (the default row takes the composed filter when it is "imm" or "ekf", else "imm": see run_semireal)
+_EXTENDED = ((DEFAULT_METHOD, {"smoother": "none"}),
+             (ONE_TRACK_METHOD, {"filter": "ekf", "smoother": "none"}),
              ("PDR-VPR (PF)", {**PF_OVERRIDES, "smoother": "none"}),
              ("PDR-VPR (EKF + RTS, offline)", {"filter": "ekf", "smoother": "rts"}))
 
@@ -292,7 +297,11 @@ def run_semireal(pdr_by_name: Mapping[str, Any], gt_points: np.ndarray, sim: Sim
     if compare_white and paper.heading_error != "white":
         fused += [(m, paper, over, fused_base) for m, over in _FUSED_WHITE]
     if extended:
-        fused += [(m, ext, over, ext_base) for m, over in _EXTENDED]
+        default_filter = ext.filter if ext.filter in ("imm", "ekf") else "imm"
+        fused += [(m, ext, {"filter": default_filter, **over} if m == DEFAULT_METHOD else over, ext_base)
+                  for m, over in _EXTENDED]
+    # the two-track bank (filter=imm) runs on its base and the other PDR track
+    other = {b: next((n for n in trimmed if n != b), None) for b in trimmed}
     errs.update({m: [] for m, *_ in fused})
     simulate = candidates or simulate_observations
     trajectories: dict[str, np.ndarray] = {}
@@ -306,7 +315,8 @@ def run_semireal(pdr_by_name: Mapping[str, Any], gt_points: np.ndarray, sim: Sim
         obs, true_rank = simulate(gt, sim, int(seed))
         rank1.append(np.mean(true_rank == 0))
         for m, _, _, base in fused:
-            res = fuse(trimmed[base], obs, cfgs[m], start_t=t0)
+            alt = trimmed[other[base]] if cfgs[m].filter == "imm" and other[base] is not None else None
+            res = fuse(trimmed[base], obs, cfgs[m], start_t=t0, alt=alt)
             errs[m].append(_errors(res, gt, held))
             if m == "PDR-VPR (GES)":
                 applied = res.obs_step >= 0
@@ -430,7 +440,8 @@ def run_recording(recording: str | Path, output: str | Path | None, fusion: Fusi
 
 
 _LOG_SUFFIXES = (".txt", ".csv")
-SUMMARY_METHODS = ("PDR", "MDR-PDR", "PDR-VPR (GES)", DEFAULT_METHOD, "PDR-VPR (PF)", "PDR-VPR (EKF + RTS, offline)")
+SUMMARY_METHODS = ("PDR", "MDR-PDR", "PDR-VPR (GES)", DEFAULT_METHOD, ONE_TRACK_METHOD, "PDR-VPR (PF)",
+                   "PDR-VPR (EKF + RTS, offline)")
 
 
 def find_recordings(folder: str | Path) -> list[Path]:

@@ -51,8 +51,14 @@ def _wrong_lists(pdr, dist, seed=0):
     return obs
 
 
+def _fuse(pdr, obs, cfg):
+    """The default is the two-track bank (filter=imm): here both tracks are the same PDR, so it is exactly
+    the one-track EKF under the default parameters (tests/fusion/test_imm.py)."""
+    return fuse(pdr, obs, cfg, alt=pdr)
+
+
 def _max_error(pdr, obs, cfg):
-    res = fuse(pdr, obs, cfg)
+    res = _fuse(pdr, obs, cfg)
     return float(np.linalg.norm(res.xy - pdr.xy, axis=1).max()), res
 
 
@@ -94,7 +100,8 @@ def test_near_wrong_clusters_cannot_drag_beyond_the_gate_bound_or_turn_the_filte
     # chance confirmation of a wrong place can turn the filter once (seed 7: 25.4 m against 19.2 m loose)
     assert sum(e < el for e, el in zip(errs, errs_loose)) >= 7
     assert np.mean(errs) < 0.6 * np.mean(errs_loose)
-    assert np.median(errs_loose) > 2 * bound
+    # (F4's fix std 2.5 m: the loose filter drags a median 28.7 m, 1.75 x the bound; 2 x with 1.5 m)
+    assert np.median(errs_loose) > 1.5 * bound
 
 
 def test_right_fixes_are_confirmed_and_correct_heading():
@@ -106,7 +113,7 @@ def test_right_fixes_are_confirmed_and_correct_heading():
     obs = [(i, np.vstack([truth.xy[i + 1] + rng.normal(0, 1.0, (4, 2)),
                           truth.xy[i + 1] + rng.uniform(80, 300, (21, 1))]))
            for i in range(EVERY - 1, N, EVERY)]
-    res = fuse(pdr, obs, cfg)
+    res = _fuse(pdr, obs, cfg)
     assert res.accepted.sum() >= len(obs) - 1
     assert 0.05 < res.state[-1, 2] < 0.15          # confirmed fixes turn the heading offset towards 0.1 rad
     assert np.linalg.norm(res.xy[-1] - truth.xy[-1]) < 3.0
@@ -126,10 +133,10 @@ def test_a_lone_right_candidate_at_a_low_rank_is_used():
         far = truth.xy[i + 1] + rng.uniform(80, 300, (25, 1)) * np.c_[np.cos(b := rng.uniform(0, 6.3, 25)), np.sin(b)]
         far[10] = truth.xy[i + 1] + rng.normal(0, 1.0, 2)     # the right place, once, at rank 11
         obs.append((i, far))
-    res = fuse(pdr, obs, cfg)
+    res = _fuse(pdr, obs, cfg)
     assert (res.used_rank == 10).sum() >= len(obs) - 2 and set(res.used_rank.tolist()) <= {10, -1}
     err = np.linalg.norm(res.xy - truth.xy, axis=1)
     err_pdr = np.linalg.norm(pdr.xy - truth.xy, axis=1)
     assert err[-1] < 3.0 < err_pdr[-1]
     strict = dataclasses.replace(cfg, min_support=0.35, confirm_support=0.2)   # the previous default's shares
-    assert not fuse(pdr, obs, strict).accepted.any()
+    assert not _fuse(pdr, obs, strict).accepted.any()

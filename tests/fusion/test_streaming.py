@@ -76,7 +76,7 @@ def _streaming_pdr_available() -> bool:
 
 
 @pytest.mark.skipif(not _streaming_pdr_available(), reason="IPIN recording (../shared) or src.pdr.online absent")
-@pytest.mark.parametrize("filt", ["kf", "ekf"])
+@pytest.mark.parametrize("filt", ["kf", "ekf", "imm"])
 def test_streaming_imu_sample_by_sample_equals_batch_on_ipin(filt):
     from src.localization.semireal import SimConfig, simulate_observations
     from src.imu.loader import load_recording
@@ -89,8 +89,14 @@ def test_streaming_imu_sample_by_sample_equals_batch_on_ipin(filt):
     obs = (simulate_observations(rec.gt_points, SimConfig(p=0.6, obs_offset=0), seed=3)[0]
            + simulate_observations(rec.gt_points, SimConfig(p=0.6, obs_offset=1), seed=4)[0])
     obs.sort(key=lambda o: o.t)
-    fcfg = paper_config() if filt == "kf" else FusionConfig()   # the paper's KF / the default EKF
-    batch = fuse(pdr, obs, fcfg, start_t=pdr.start_t)
+    # the paper's KF / the one-track EKF / the default two-track bank (two StreamingPDRs in lockstep)
+    fcfg = paper_config() if filt == "kf" else FusionConfig(filter=filt)
+    alt = None
+    if filt == "imm":
+        from dataclasses import replace
+
+        alt = run_pdr(rec, replace(pcfg, use_mdr=not pcfg.use_mdr))
+    batch = fuse(pdr, obs, fcfg, start_t=pdr.start_t, alt=alt)
     assert 0 < batch.accepted.sum()
 
     loc = StreamingLocalizer(pcfg, fcfg, rec.fs, start_xy=pdr.xy[0], start_t=pdr.start_t)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from src.localization.semireal import SimConfig, run_semireal, simulate_candidates, trim_pdr
-from src.fusion.kalman import FusionConfig, paper_config
+from src.fusion.kalman import FusionConfig, default_config, paper_config
 
 from tests.fusion._synth import make_pdr
 
@@ -60,7 +60,7 @@ def test_semireal_synthetic_ges_beats_top1_and_pdr():
     m = res["methods"]
     assert set(m) == {"MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (voted)", "PDR-VPR (GES)",
                       "PDR-VPR (top1, white model)", "PDR-VPR (GES, white model)",
-                      "PDR-VPR (EKF)", "PDR-VPR (PF)", "PDR-VPR (EKF + RTS, offline)"}
+                      "PDR-VPR (EKF)", "PDR-VPR (EKF, one track)", "PDR-VPR (PF)", "PDR-VPR (EKF + RTS, offline)"}
     # the heading drift and length error are what the extended state corrects
     assert m["PDR-VPR (EKF)"]["p75_mean"] < m["PDR-VPR (GES)"]["p75_mean"]
     assert m["PDR-VPR (PF)"]["p75_mean"] < m["MDR-PDR"]["p75_mean"]
@@ -92,9 +92,10 @@ def _ipin_available() -> bool:
 def test_ipin_semireal_end_to_end(tmp_path):
     from src.localization.semireal import run_recording
 
-    rep = run_recording(IPIN, tmp_path, FusionConfig(gamma=2.5), SimConfig(p=0.7), seeds=20, ps=(0.7,))
+    rep = run_recording(IPIN, tmp_path, default_config(gamma=2.5), SimConfig(p=0.7), seeds=20, ps=(0.7,))
     m = rep["main"]["methods"]
-    for name in ("PDR", "MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (GES)", "PDR-VPR (EKF)", "PDR-VPR (PF)"):
+    for name in ("PDR", "MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (GES)", "PDR-VPR (EKF)", "PDR-VPR (EKF, one track)",
+                 "PDR-VPR (PF)"):
         assert np.isfinite(m[name]["p75_mean"])
     # the default fusion beats both pure PDRs on this walk (issue 11); the paper's GES is the better
     # method on this one log since the F3 defaults (chosen on Trials 01-04 and real-retrieval walks; 6.1 m

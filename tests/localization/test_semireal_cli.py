@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 
-from src.fusion.kalman import FusionConfig, paper_config, pf_config
+from src.fusion.kalman import FusionConfig, default_config, paper_config, pf_config
 
 REPO = Path(__file__).resolve().parents[2]
 IPIN = REPO / "../shared/data/imu/ipin2023/IPIN2023_T3_TrainingTrial01_repetition01.txt"
@@ -52,7 +52,7 @@ def test_cli_writes_json_and_png(tmp_path, capsys):
     assert (tmp_path / "trajectories.png").stat().st_size > 1000
 
 
-@pytest.mark.parametrize("group, expected", [("default", lambda: FusionConfig()),
+@pytest.mark.parametrize("group, expected", [("default", lambda: default_config()),
                                              ("paper", lambda: paper_config()),
                                              ("pf", lambda: pf_config())])
 def test_yaml_defaults_equal_dataclass_defaults(group, expected):
