@@ -15,7 +15,7 @@ from src.pdr import kernel as K
 from src.pdr.config import MDRReference, PDRConfig
 from src.pdr.madgwick import ecompass_quaternion
 
-__all__ = ["PDRCore", "StepArrays", "learn_mdr_reference", "reference_ready", "odd_window", "G_STD"]
+__all__ = ["PDRCore", "StepArrays", "sample_outputs", "learn_mdr_reference", "reference_ready", "odd_window", "G_STD"]
 
 G_STD = 9.80665
 
@@ -118,6 +118,23 @@ def learn_mdr_reference(t: np.ndarray, acc: np.ndarray, gyr: np.ndarray | None, 
                         t0=float(t[i0]), t1=float(t[i1 - 1]), source=source)
 
 
+def sample_outputs(n: int) -> dict[str, np.ndarray]:
+    """The kernel's per-sample outputs for ``n`` samples, as views of ONE buffer (49 bytes a sample).
+
+    ``heading`` is not written by the kernel: :func:`src.pdr.pipeline.assemble_result` puts the
+    aligned per-sample heading there. Headings stay float64; the diagnostics (quaternions, MDR weight, variance, field magnitude and
+    inclination) are float32 (7 significant digits) and ``disturbed`` is bool: half the memory of
+    all-float64 outputs. One allocation instead of seven: a 30-minute walk's outputs (7 MB) are
+    then reused by the allocator from one call to the next instead of being faulted in again
+    (``benchmarks/bench_pdr.py``: ~2 ms of a ~18 ms run). A view keeps the whole buffer alive.
+    """
+    buf = np.empty(49 * n, dtype=np.uint8)
+    d = buf[: 16 * n].view(np.float64)
+    f = buf[16 * n: 48 * n].view(np.float32)
+    return {"psi_raw": d[:n], "heading": d[n:], "q": f[: 4 * n].reshape(n, 4), "alpha": f[4 * n: 5 * n],
+            "var": f[5 * n: 6 * n], "mdr_m": f[6 * n: 7 * n], "mdr_i": f[7 * n:], "disturbed": buf[48 * n:].view(np.bool_)}
+
+
 class PDRCore:
     """Kernel parameters + state; ``process`` chunks, ``flush`` at the end.
 
@@ -216,6 +233,8 @@ class PDRCore:
         prm[K.P_W_QSF] = max(1, int(round(cfg.mdr_qsf_window_s * self.fs)))
         prm[K.P_TREL] = cfg.step_rel_threshold
         prm[K.P_KPK] = 1.0 / cfg.step_peak_avg_steps
+        # the inclination (one asin per sample) only where the heading filter reads it
+        prm[K.P_NEEDDIP] = 1.0 if (not tokens or "magdip" in tokens or prm[K.P_KF_CI] > 0.0 or prm[K.P_KREF] > 0.0) else 0.0
         self.prm = prm
         self.vertical = vert
         q0 = ecompass_quaternion(np.asarray(acc0, float), None if (mag0 is None or not self.has_mag) else mag0)
@@ -246,8 +265,7 @@ class PDRCore:
         n = acc.shape[0]
         g = np.ascontiguousarray(gyr, dtype=np.float64) if self.has_gyr else self._empty3
         m = np.ascontiguousarray(mag, dtype=np.float64) if self.has_mag else self._empty3
-        out = {"q": np.empty((n, 4)), "alpha": np.empty(n), "disturbed": np.empty(n), "psi_raw": np.empty(n),
-               "var": np.empty(n), "mdr_m": np.empty(n), "mdr_i": np.empty(n)}
+        out = sample_outputs(n)
         cap = n // max(1, self.t_time) + 3
         s = [np.empty(cap, dtype=np.int64)] + [np.empty(cap) for _ in range(4)]
         S = self.state

@@ -5,14 +5,20 @@ advances a persistent state (orientation filter, MDR detector, yaw-variance mode
 detector, ring buffers). Batch processing (:func:`src.pdr.pipeline.run_pdr`) calls it once on
 the whole recording; streaming (:class:`src.pdr.online.StreamingPDR`) calls it on each pushed
 chunk. Both execute the same floating-point operations in the same order, so they produce
-bit-identical steps.
+bit-identical steps. Speed (issue 10; ``benchmarks/bench_pdr.py``): ``atan2`` and the offset's
+half-angle ``sin``/``cos`` are the polynomial versions of :mod:`src.pdr.fastmath` (a few ulp from
+libm), divisions by a norm are one reciprocal and products, ``|a|`` is computed once per sample
+(for the attitude update and the detector), FMA contraction is allowed, and the per-sample
+outputs are float32 views of one buffer (:func:`src.pdr.core.sample_outputs`).
 
 Per sample ``k`` (rate ``fs``, ``dt = 1/fs``):
 
 1. **MDR detector** on the field *before* the update: ``|m_k|`` and the inclination
    ``I_k = asin(-m_k . u_k / |m_k|)`` (dip below the horizon, radians) where ``u_k`` is the
    filter's current "up" direction in the sensor frame. Both are averaged over the last ``W``
-   samples (trailing window). ``band`` mode: ``alpha = 1`` iff ``|mean|m| - m_ref| < T_m`` and
+   samples (trailing window; the inclination -- one ``asin`` a sample -- only where the heading
+   filter reads it: band/paper, ``magdip``, the Kalman filter's dip term or the adaptive
+   reference; elsewhere ``mdr_i`` is NaN). ``band`` mode: ``alpha = 1`` iff ``|mean|m| - m_ref| < T_m`` and
    ``|mean I - I_ref| < T_I``; ``paper`` mode: ``alpha = 1`` iff ``mean|m| < T_m`` and
    ``mean I < T_I``. ``use_mdr = 0`` forces ``alpha = 1`` (the detector still runs; its raw
    verdict is reported as ``disturbed``).
@@ -51,13 +57,14 @@ import math
 import numba as nb
 import numpy as np
 
-from src.pdr.madgwick import madgwick_step
+from src.pdr.fastmath import atan2 as fast_atan2, sincos_half_turn
+from src.pdr.madgwick import madgwick_step_n
 
 # ---- parameter vector layout (float64) -------------------------------------------------------
 P_DT, P_BETA, P_BETA_INIT, P_NINIT, P_N, P_TPEAK, P_TTIME, P_MAXSTRIDE, P_K, P_USEMDR, P_MODE, P_W, \
     P_MREF, P_IREF, P_TM, P_TI, P_FX, P_FY, P_FZ, P_HASGYR, P_HASMAG, P_VERT, P_HAVG, P_QG, P_QB, P_KMAG, \
-    P_RMAG, P_NOHEAD_VAR, P_HOLD, P_ARCH, P_QSF, P_XIO, P_MAGDIP, P_RECOVER, P_KREF, P_KOFF, P_W_QSF, P_KRATE, P_MAXRATE, P_KBIAS, P_GSTATIC, P_KF, P_KF_Q, P_KF_R0, P_KF_CM, P_KF_CI, P_KF_GATE, P_KF_CQ, P_KF_QR, P_TREL, P_KPK, P_KF_KA = range(52)
-N_PARAMS = 52
+    P_RMAG, P_NOHEAD_VAR, P_HOLD, P_ARCH, P_QSF, P_XIO, P_MAGDIP, P_RECOVER, P_KREF, P_KOFF, P_W_QSF, P_KRATE, P_MAXRATE, P_KBIAS, P_GSTATIC, P_KF, P_KF_Q, P_KF_R0, P_KF_CM, P_KF_CI, P_KF_GATE, P_KF_CQ, P_KF_QR, P_TREL, P_KPK, P_KF_KA, P_NEEDDIP = range(53)
+N_PARAMS = 53
 
 # ---- float state layout -----------------------------------------------------------------------
 S_Q0, S_Q1, S_Q2, S_Q3, S_PEE, S_PEB, S_PBB, S_SUMA, S_SUMV, S_SUMM, S_SUMI, S_CANDVAL, S_DOFF, S_MREF, \
@@ -137,7 +144,7 @@ def _confirm(j, last, prm, hist_f, hist_v, hist_c, hist_s, hist_p, H, out_idx, o
     return n_out + 1
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", fastmath={"contract"})
 def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring_z, hist_f, hist_v, hist_c,
                 hist_s, hist_p, o_q, o_alpha, o_dist, o_psi, o_var, o_mm, o_mi, s_idx, s_d, s_len, s_psi,
                 s_var):  # pragma: no cover - numba
@@ -185,6 +192,9 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
     trel = prm[P_TREL]
     kpk = prm[P_KPK]
     kf_ka = prm[P_KF_KA]
+    need_dip = prm[P_NEEDDIP] > 0.0
+    inv_n = 1.0 / N
+    inv_w = 1.0 / W
     max_stride = int(prm[P_MAXSTRIDE])
     WQ = ring_z.shape[0]
     # the state lives in locals inside the loop (registers), written back at the end
@@ -198,13 +208,15 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
     # (y_q = the quaternion after sample c): the two dependency chains overlap in the CPU, the
     # floating-point operations and their order within each chain are unchanged.
     y_q0, y_q1, y_q2, y_q3 = x_q0, x_q1, x_q2, x_q3
+    y_an = 0.0  # |a| of the next sample (computed with its attitude update)
     if offset_arch and n > 0:
         gx, gy, gz = 0.0, 0.0, 0.0
         if has_gyr:
             gx, gy, gz, x_bx, x_by, x_bz = _unbias(gyr[0, 0], gyr[0, 1], gyr[0, 2], x_bx, x_by, x_bz, kbias, gstatic2)
         beta = prm[P_BETA_INIT] if n_k < prm[P_NINIT] else prm[P_BETA]
-        y_q0, y_q1, y_q2, y_q3 = madgwick_step(x_q0, x_q1, x_q2, x_q3, gx, gy, gz, acc[0, 0], acc[0, 1], acc[0, 2],
-                                               0.0, 0.0, 0.0, 0.0, beta, dt)
+        y_an = math.sqrt(acc[0, 0] * acc[0, 0] + acc[0, 1] * acc[0, 1] + acc[0, 2] * acc[0, 2])
+        y_q0, y_q1, y_q2, y_q3 = madgwick_step_n(x_q0, x_q1, x_q2, x_q3, gx, gy, gz, acc[0, 0], acc[0, 1], acc[0, 2],
+                                                 y_an, 0.0, 0.0, 0.0, 0.0, beta, dt)
     for c in range(n):
         k = n_k
         ax, ay, az = acc[c, 0], acc[c, 1], acc[c, 2]
@@ -222,7 +234,7 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
             uy = 2.0 * (qw * qx + qy * qz)
             uz = 1.0 - 2.0 * (qx * qx + qy * qy)
             mn = math.sqrt(mx * mx + my * my + mz * mz)
-            if mn > 0.0:
+            if need_dip and mn > 0.0:
                 sdip = -(mx * ux + my * uy + mz * uz) / mn
                 if sdip > 1.0:
                     sdip = 1.0
@@ -249,13 +261,14 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
                     sii += ring_i[i]
                 x_summ = sm
                 x_sumi = sii
-            mm = x_summ / cnt
-            mi = x_sumi / cnt
+            icnt = inv_w if cnt == W else 1.0 / cnt
+            mm = x_summ * icnt
+            mi = x_sumi * icnt
             if offset_arch:
                 # magnetic yaw offset z = -(direction of the horizontal field in the gyro/acc frame)
                 hn = (1.0 - 2.0 * (qy * qy + qz * qz)) * mx + 2.0 * (qx * qy - qw * qz) * my + 2.0 * (qx * qz + qw * qy) * mz
                 hw = 2.0 * (qx * qy + qw * qz) * mx + (1.0 - 2.0 * (qx * qx + qz * qz)) * my + 2.0 * (qy * qz - qw * qx) * mz
-                zk = -math.atan2(hw, hn)
+                zk = -fast_atan2(hw, hn)
                 zslot = n_zs
                 n_zs = 0 if zslot + 1 == WQ else zslot + 1
                 z_old = ring_z[zslot] if k >= WQ else zk
@@ -376,40 +389,46 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
                 disturbed = 0.0 if ok else 1.0
                 alpha = 1.0 if ((ok and n_okrun > prm[P_HOLD]) or not use_mdr) else 0.0
             o_mm[c] = mm
-            o_mi[c] = mi
+            o_mi[c] = mi if need_dip else math.nan
         else:
             o_mm[c] = 0.0
             o_mi[c] = 0.0
         # ---------------- 2. orientation ----------------
         if offset_arch:
             x_q0, x_q1, x_q2, x_q3 = y_q0, y_q1, y_q2, y_q3
+            anorm = y_an
             if c + 1 < n:
                 gx, gy, gz = 0.0, 0.0, 0.0
                 if has_gyr:
                     gx, gy, gz, x_bx, x_by, x_bz = _unbias(gyr[c + 1, 0], gyr[c + 1, 1], gyr[c + 1, 2], x_bx, x_by,
                                                            x_bz, kbias, gstatic2)
                 beta = prm[P_BETA_INIT] if k + 1 < prm[P_NINIT] else prm[P_BETA]
-                y_q0, y_q1, y_q2, y_q3 = madgwick_step(x_q0, x_q1, x_q2, x_q3, gx, gy, gz, acc[c + 1, 0], acc[c + 1, 1],
-                                                       acc[c + 1, 2], 0.0, 0.0, 0.0, 0.0, beta, dt)
+                a0, a1, a2 = acc[c + 1, 0], acc[c + 1, 1], acc[c + 1, 2]
+                an1 = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+                y_q0, y_q1, y_q2, y_q3 = madgwick_step_n(x_q0, x_q1, x_q2, x_q3, gx, gy, gz, a0, a1, a2, an1,
+                                                         0.0, 0.0, 0.0, 0.0, beta, dt)
+                y_an = an1
         else:
             beta = prm[P_BETA_INIT] if k < prm[P_NINIT] else prm[P_BETA]
-            x_q0, x_q1, x_q2, x_q3 = madgwick_step(x_q0, x_q1, x_q2, x_q3, gx, gy, gz, ax, ay, az, mx, my, mz, alpha, beta, dt)
+            anorm = math.sqrt(ax * ax + ay * ay + az * az)
+            x_q0, x_q1, x_q2, x_q3 = madgwick_step_n(x_q0, x_q1, x_q2, x_q3, gx, gy, gz, ax, ay, az, anorm, mx, my, mz,
+                                                     alpha, beta, dt)
         qw, qx, qy, qz = x_q0, x_q1, x_q2, x_q3
         # ---------------- 3. heading and vertical force ----------------
         vn = (1.0 - 2.0 * (qy * qy + qz * qz)) * fx + 2.0 * (qx * qy - qw * qz) * fy + 2.0 * (qx * qz + qw * qy) * fz
         vw = 2.0 * (qx * qy + qw * qz) * fx + (1.0 - 2.0 * (qx * qx + qz * qz)) * fy + 2.0 * (qy * qz - qw * qx) * fz
-        psi = math.atan2(vn, -vw)
+        psi = fast_atan2(vn, -vw)
         hh = math.sqrt(vn * vn + vw * vw)
         if hh > 0.0:
-            cpsi = -vw / hh
-            spsi = vn / hh
+            ih = 1.0 / hh
+            cpsi = -vw * ih
+            spsi = vn * ih
         else:
             cpsi = 1.0
             spsi = 0.0
         if offset_arch:
             # rotate by the magnetic offset d (half-angle terms also rotate the output quaternion)
-            hc = math.cos(0.5 * x_doff)
-            hs = math.sin(0.5 * x_doff)
+            hs, hc = sincos_half_turn(0.5 * x_doff)
             cd = hc * hc - hs * hs
             sd = 2.0 * hc * hs
             cpsi, spsi = cpsi * cd - spsi * sd, spsi * cd + cpsi * sd
@@ -418,7 +437,6 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
                 psi -= 2.0 * math.pi
             elif psi <= -math.pi:
                 psi += 2.0 * math.pi
-        anorm = math.sqrt(ax * ax + ay * ay + az * az)
         if vert_mag:
             vz = anorm
         else:
@@ -453,7 +471,7 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
             o_q[c, 2] = qy
             o_q[c, 3] = qz
         o_alpha[c] = alpha
-        o_dist[c] = disturbed
+        o_dist[c] = disturbed > 0.5
         o_psi[c] = psi
         o_var[c] = var
         hslot = k & Hm
@@ -480,8 +498,8 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
             x_sumv = sv
         if k >= N - 1:
             j = k - h  # centre of the full window: its smoothed value is now known
-            hist_f[j & Hm] = x_suma / N
-            hist_v[j & Hm] = x_sumv / N
+            hist_f[j & Hm] = x_suma * inv_n
+            hist_v[j & Hm] = x_sumv * inv_n
             jm = j - 1  # can we decide whether j-1 is a local maximum?
             thr = prm[P_TPEAK]
             if trel > 0.0:

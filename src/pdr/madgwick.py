@@ -31,7 +31,7 @@ import math
 import numba as nb
 import numpy as np
 
-__all__ = ["madgwick_update", "madgwick_step", "madgwick_filter", "ecompass_quaternion", "quat_to_matrix",
+__all__ = ["madgwick_update", "madgwick_step", "madgwick_step_n", "madgwick_filter", "ecompass_quaternion", "quat_to_matrix",
            "forward_heading"]
 
 
@@ -49,16 +49,23 @@ def madgwick_update(q, gx, gy, gz, ax, ay, az, mx, my, mz, alpha, beta, dt):  # 
 def madgwick_step(qw, qx, qy, qz, gx, gy, gz, ax, ay, az, mx, my, mz, alpha, beta, dt):  # pragma: no cover - numba
     """:func:`madgwick_update` on scalars: returns the updated ``(w, x, y, z)`` (the same operations
     in the same order; lets a caller keep the quaternion in registers)."""
+    return madgwick_step_n(qw, qx, qy, qz, gx, gy, gz, ax, ay, az, math.sqrt(ax * ax + ay * ay + az * az),
+                           mx, my, mz, alpha, beta, dt)
+
+
+@nb.njit(cache=True, inline="always")
+def madgwick_step_n(qw, qx, qy, qz, gx, gy, gz, ax, ay, az, an, mx, my, mz, alpha, beta, dt):  # pragma: no cover
+    """:func:`madgwick_step` given ``an = |a|`` (the PDR kernel needs |a| for its step detector too)."""
     # rate of change from the gyroscope
     dw = 0.5 * (-qx * gx - qy * gy - qz * gz)
     dx = 0.5 * (qw * gx + qy * gz - qz * gy)
     dy = 0.5 * (qw * gy - qx * gz + qz * gx)
     dz = 0.5 * (qw * gz + qx * gy - qy * gx)
-    an = math.sqrt(ax * ax + ay * ay + az * az)
     if an > 0.0:
-        ax /= an
-        ay /= an
-        az /= an
+        ia = 1.0 / an  # one division and three products (the divisions are the costly part)
+        ax *= ia
+        ay *= ia
+        az *= ia
         # gravity objective f_g = R(q)^T [0,0,1] - a and gradient J_g^T f_g
         f1 = 2.0 * (qx * qz - qw * qy) - ax
         f2 = 2.0 * (qw * qx + qy * qz) - ay
@@ -69,9 +76,10 @@ def madgwick_step(qw, qx, qy, qz, gx, gy, gz, ax, ay, az, mx, my, mz, alpha, bet
         s3 = 2.0 * qx * f1 + 2.0 * qy * f2
         mn = math.sqrt(mx * mx + my * my + mz * mz)
         if alpha > 0.0 and mn > 0.0:
-            mx /= mn
-            my /= mn
-            mz /= mn
+            im = 1.0 / mn
+            mx *= im
+            my *= im
+            mz *= im
             # field in the earth frame h = R(q) m, reference b = [|h_xy|, 0, h_z]
             hx = (1.0 - 2.0 * (qy * qy + qz * qz)) * mx + 2.0 * (qx * qy - qw * qz) * my + 2.0 * (qx * qz + qw * qy) * mz
             hy = 2.0 * (qx * qy + qw * qz) * mx + (1.0 - 2.0 * (qx * qx + qz * qz)) * my + 2.0 * (qy * qz - qw * qx) * mz
@@ -92,16 +100,25 @@ def madgwick_step(qw, qx, qy, qz, gx, gy, gz, ax, ay, az, mx, my, mz, alpha, bet
             s3 += alpha * t3
         sn = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2 + s3 * s3)
         if sn > 0.0:
-            dw -= beta * s0 / sn
-            dx -= beta * s1 / sn
-            dy -= beta * s2 / sn
-            dz -= beta * s3 / sn
+            bs = beta / sn
+            dw -= bs * s0
+            dx -= bs * s1
+            dy -= bs * s2
+            dz -= bs * s3
     qw += dw * dt
     qx += dx * dt
     qy += dy * dt
     qz += dz * dt
-    qn = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-    return qw / qn, qx / qn, qy / qn, qz / qn
+    # 1/|q|: |q|^2 = 1 + e with |e| ~ (|w| dt / 2)^2 + (beta dt)^2, tiny at phone rates, so the series
+    # (1 + e)^(-1/2) to e^4 (truncation < 63/256 |e|^5 < 3e-16 for |e| < 1e-3) replaces sqrt + division
+    # on the filter's latency chain; otherwise the exact form
+    nq = qw * qw + qx * qx + qy * qy + qz * qz
+    e = nq - 1.0
+    if abs(e) < 1e-3:
+        iq = 1.0 + e * (-0.5 + e * (0.375 + e * (-0.3125 + e * 0.2734375)))
+    else:
+        iq = 1.0 / math.sqrt(nq)
+    return qw * iq, qx * iq, qy * iq, qz * iq
 
 
 @nb.njit(cache=True, error_model="numpy")

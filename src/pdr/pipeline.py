@@ -44,7 +44,8 @@ class PDRResult:
     step_length_var : (S,) m^2
         ``(step_length_rel_std * length)^2``.
 
-    Per sample (N = recording length):
+    Per sample (N = recording length; ``heading_samples`` and ``t_samples`` float64, the other
+    diagnostics float32 views of one buffer, see :func:`src.pdr.core.sample_outputs`):
 
     alpha : (N,) float
         MDR weight of the magnetometer term actually used (1 = used, 0 = rejected).
@@ -57,7 +58,9 @@ class PDRResult:
     quaternions : (N, 4)
         Orientation (sensor -> NWU earth, [w, x, y, z]) after each sample.
     mdr_m, mdr_i : (N,)
-        Windowed mean field magnitude (uT) and inclination (rad) seen by the detector.
+        Windowed mean field magnitude (uT) and inclination (rad) seen by the detector; ``mdr_i``
+        is NaN where the heading filter does not read the inclination (e.g. the default ``kf``
+        without its dip term), which saves one ``asin`` per sample.
 
     Other:
 
@@ -245,12 +248,14 @@ def assemble_result(t: np.ndarray, out: dict[str, np.ndarray], steps: StepArrays
     psi = np.empty_like(psi_raw)
     xy = np.empty((length.shape[0] + 1, 2))
     integrate_steps(length, psi_raw, offset, float(xy0[0]), float(xy0[1]), psi, xy)
-    hs = np.empty_like(out["psi_raw"])
+    hs = out.get("heading")  # the slot of core.sample_outputs (a concatenated streaming output has none)
+    if hs is None or hs.shape != out["psi_raw"].shape:
+        hs = np.empty_like(out["psi_raw"])
     offset_wrapped(out["psi_raw"], float(offset), hs)
     return PDRResult(
         step_t=step_t, step_idx=idx, length=length, heading=psi, xy=xy, heading_var=np.minimum(steps.var[keep] + math.radians(cfg.heading_std_floor_deg) ** 2, math.pi ** 2),
         alpha=out["alpha"], t_samples=np.asarray(t, dtype=np.float64), heading_samples=hs,
-        step_length_var=(cfg.step_length_rel_std * length) ** 2, disturbed=out["disturbed"] > 0.5,
+        step_length_var=(cfg.step_length_rel_std * length) ** 2, disturbed=np.asarray(out["disturbed"], dtype=bool),
         heading_var_samples=out["var"], quaternions=out["q"], mdr_m=out["mdr_m"], mdr_i=out["mdr_i"],
         start_t=float(t0), heading_offset=float(offset), heading_mode=mode, weinberg_range=steps.weinberg_range[keep],
         mdr_reference=core.ref, config=cfg,

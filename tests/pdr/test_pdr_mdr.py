@@ -182,8 +182,9 @@ def test_kf_quaternions_carry_the_magnetic_offset():
 
     rec = _stronger_turned()
     res = run_pdr(rec, PDRConfig(heading_mode="absolute"))
-    psi_q = forward_heading(res.quaternions) + res.heading_offset
-    assert np.abs(angle_diff_deg(psi_q, res.heading_samples)).max() < 1e-6
+    psi_q = forward_heading(res.quaternions.astype(float)) + res.heading_offset
+    # quaternions are stored as float32 (7 digits): 1e-4 deg (measured 4e-6); a missing offset would be degrees
+    assert np.abs(angle_diff_deg(psi_q, res.heading_samples)).max() < 1e-4
 
 
 def test_qsf_flags_the_field_turning_and_trusts_a_static_field():
