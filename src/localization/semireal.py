@@ -526,4 +526,15 @@ def _checks(logs: Mapping[str, Any], mean: Mapping[str, Any], cols: Sequence[str
             worse = [f"{n} ({logs[n][p][d]:.2f} > {logs[n][p][pure]:.2f})" for n in logs if logs[n][p][d] > logs[n][p][pure]]
             out.append(f"p = {p}: {d} worse than {pure} on {len(worse)} of {len(logs)} logs" +
                        (": " + ", ".join(worse) if worse else ""))
+            # the strict reading: against the better of the two pure PDRs on each log
+            strict = [f"{n} ({logs[n][p][d]:.2f} > {min(logs[n][p]['PDR'], logs[n][p]['MDR-PDR']):.2f})" for n in logs
+                      if "PDR" in logs[n][p] and logs[n][p][d] > min(logs[n][p]["PDR"], logs[n][p]["MDR-PDR"])]
+            if all("PDR" in logs[n][p] for n in logs):
+                out.append(f"p = {p}: {d} worse than the better pure PDR of each log on {len(strict)} of {len(logs)} logs"
+                           + (": " + ", ".join(strict) if strict else ""))
+    for n in logs:  # issue 11: Trial27 within 2 x its PDR-without-MDR error at the main p
+        if "Trial27" in n and "PDR" in logs[n][main_p]:
+            r = logs[n][main_p][d] / logs[n][main_p]["PDR"]
+            out.append(f"{n} at p = {main_p}: {d} {logs[n][main_p][d]:.2f} m = {r:.2f} x PDR without MDR "
+                       f"({logs[n][main_p]['PDR']:.2f} m)")
     return out
