@@ -8,15 +8,16 @@ runs one :class:`~src.fusion.ekf.ExtendedFusionFilter` per track (each with its 
 and updates) and keeps the model probabilities ``mu_j`` of a multiple-model estimator (Bar-Shalom,
 Li & Kirubarajan, *Estimation with Applications to Tracking and Navigation*, 11.6)::
 
-    mu_j  <-  (1 - pi) mu_j + pi / M                      Markov switching before each list
+    mu_j  <-  (1 - pi) mu_j + pi / M                      Markov switching before each informative list
     mu_j  <-  mu_j l_j / sum_i mu_i l_i                   Bayes with the list's likelihood
     l_j    =  eps u + (1 - eps) sum_c w_c / W N(z_c; x_j^-, P_j^- + R_c)
 
 (``pi = imm_switch``, ``eps = imm_outlier``, ``u = 1 / imm_clutter_area``; ``z_c, R_c, w_c`` the
 candidate clusters of :func:`src.fusion.gating.cluster_candidates`, ``W`` their total weight;
 ``x_j^-, P_j^-`` model ``j``'s predicted position and covariance at the beacon). The outlier floor
-makes a list far from both predictions uninformative (ratio -> 1), so wrong retrievals barely move
-``mu``; the switching term keeps either model recoverable. The estimate is the probability-weighted
+makes a list far from both predictions uninformative (ratio -> 1: such a list leaves ``mu`` exactly as it
+is, so a wrong fix far outside both gates changes nothing); the switching term keeps either model
+recoverable. The estimate is the probability-weighted
 mixture of the models' positions (covariance: the mixture's, spread of the means included). The
 filters do not share state (their heading offsets refer to different PDR headings), so this is the
 multiple-model "bank" with IMM-style switching priors, not the full IMM state mixing. Causal.
@@ -146,10 +147,11 @@ class MultiModelFusionFilter:
                 lists = [_check_candidates(c, where) for c in lists]
                 acc_ranks = []
                 for c in lists:  # each list: switching prior, Bayes on the predictions, then each filter's update
-                    mu = (1.0 - cfg.imm_switch) * self.mu + cfg.imm_switch / M
                     ll = np.array([list_log_likelihood(c, f.position, f.covariance, cfg, f.obs_std) for f in self.filters])
-                    w = mu * np.exp(ll - ll.max())
-                    self.mu = w / w.sum()
+                    if ll.max() - ll.min() > 1e-9:  # a list that tells the tracks apart (else mu is left as it is)
+                        mu = (1.0 - cfg.imm_switch) * self.mu + cfg.imm_switch / M
+                        w = mu * np.exp(ll - ll.max())
+                        self.mu = w / w.sum()
                     acc_ranks.append([f._update([c], float(p[2][-1]), where) for f, p in zip(self.filters, preds)])
                 post = int(np.argmax(self.mu))
                 out["ranks"][k] = [r[post][1][0] for r in acc_ranks]

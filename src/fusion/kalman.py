@@ -73,9 +73,11 @@ class FusionConfig:
 
     Parameters
     ----------
-    filter : "ekf" (default: position + heading offset + step-length scale, :mod:`src.fusion.ekf`),
-        "pf" (particle filter over the same state, mixture likelihood, :mod:`src.fusion.particle`)
-        or "kf" (the paper's position-only filter, this module; ``fusion=paper``).
+    filter : "ekf" (dataclass default: position + heading offset + step-length scale, :mod:`src.fusion.ekf`),
+        "imm" (``fusion=default``, :func:`default_config`: one such EKF on each of the two PDR tracks, the
+        more probable by the fixes reported; ``fuse(..., alt=)``), "pf" (particle filter over the same
+        state, mixture likelihood, :mod:`src.fusion.particle`) or "kf" (the paper's position-only filter,
+        this module; ``fusion=paper``).
     mode : "ges" (gated: gross-error suppression) | "top1" | "voted" | "none".
     heading_error : "bias" (default; heading error correlated since the last accepted update,
         cross-track std grows linearly with distance) or "white" (the paper's per-step
@@ -119,6 +121,12 @@ class FusionConfig:
     particles : (pf) number of particles.
     outlier_prob : (pf) weight of the outlier component of the mixture likelihood.
     seed : (pf) random seed.
+    imm_switch, imm_outlier, imm_clutter_area, imm_prior, imm_output : (imm: the two-track bank of
+        :mod:`src.fusion.imm`) Markov switching probability before each list, outlier weight and its
+        uniform density ``1 / imm_clutter_area`` (m^2) in a list's likelihood, start probability of the
+        first track, and the reported estimate ("map": the more probable filter's; "mean": the mixture).
+    obs_adapt, obs_adapt_max : (ekf / imm) EMA weight per accepted fix of the innovation-adapted fix
+        variance (0 = ``obs_std`` fixed) and the largest adapted std (m).
     """
 
     filter: str = "ekf"

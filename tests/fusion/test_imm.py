@@ -135,3 +135,15 @@ def test_fix_noise_adapts_to_the_innovations():
     f = ExtendedFusionFilter(FusionConfig(obs_std=1.0), good.xy[0])  # obs_adapt=0: fixed
     f.run(good.length, good.heading, good.heading_var, {i: [c] for i, c in _fixes(truth, every=10, noise=5.0)})
     assert f.obs_std == 1.0
+
+
+def test_a_wrong_fix_far_outside_both_gates_changes_nothing():
+    truth, good, bad = _two_tracks(n=200, seed=5)
+    cfg = FusionConfig(filter="imm")
+    fixes = _fixes(truth, every=30, noise=0.5)
+    base = fuse(good, fixes, cfg, alt=bad)
+    wrong = sorted(fixes + [(115, truth.xy[116][None] + [[300.0, -250.0]])], key=lambda f: f[0])
+    res = fuse(good, wrong, cfg, alt=bad)
+    assert not res.accepted[115] and res.used_rank[4] == -1
+    for f in ("xy", "cov", "state"):
+        np.testing.assert_allclose(getattr(res, f), getattr(base, f), rtol=0, atol=1e-12, err_msg=f)
