@@ -8,8 +8,11 @@ chunk. Both execute the same floating-point operations in the same order, so the
 bit-identical steps. Speed (issue 10; ``benchmarks/bench_pdr.py``): ``atan2`` and the offset's
 half-angle ``sin``/``cos`` are the polynomial versions of :mod:`src.pdr.fastmath` (a few ulp from
 libm), divisions by a norm are one reciprocal and products, ``|a|`` is computed once per sample
-(for the attitude update and the detector), FMA contraction is allowed, and the per-sample
-outputs are float32 views of one buffer (:func:`src.pdr.core.sample_outputs`).
+(for the attitude update and the detector), and the per-sample outputs are float32 views of one
+buffer (:func:`src.pdr.core.sample_outputs`), and FMA contraction is allowed (``fastmath=
+{"contract"}``, nothing else). Contraction is decided per code site, so every sample's attitude
+update runs at ONE site (the chunk's first sample in an extra iteration ``c = -1``): the same
+rounding however the samples are chunked, streaming = batch bit for bit.
 
 Per sample ``k`` (rate ``fs``, ``dt = 1/fs``):
 
@@ -209,190 +212,190 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
     # floating-point operations and their order within each chain are unchanged.
     y_q0, y_q1, y_q2, y_q3 = x_q0, x_q1, x_q2, x_q3
     y_an = 0.0  # |a| of the next sample (computed with its attitude update)
-    if offset_arch and n > 0:
+    # c = -1 (offset filters): only the attitude update of sample 0, at the same code site as every
+    # other sample's (one site: the same rounding whatever the chunking, streaming = batch bit for bit)
+    for c in range(-1 if (offset_arch and n > 0) else 0, n):
+        k = n_k if c >= 0 else n_k - 1
+        ax, ay, az = 0.0, 0.0, 0.0
         gx, gy, gz = 0.0, 0.0, 0.0
-        if has_gyr:
-            gx, gy, gz, x_bx, x_by, x_bz = _unbias(gyr[0, 0], gyr[0, 1], gyr[0, 2], x_bx, x_by, x_bz, kbias, gstatic2)
-        beta = prm[P_BETA_INIT] if n_k < prm[P_NINIT] else prm[P_BETA]
-        y_an = math.sqrt(acc[0, 0] * acc[0, 0] + acc[0, 1] * acc[0, 1] + acc[0, 2] * acc[0, 2])
-        y_q0, y_q1, y_q2, y_q3 = madgwick_step_n(x_q0, x_q1, x_q2, x_q3, gx, gy, gz, acc[0, 0], acc[0, 1], acc[0, 2],
-                                                 y_an, 0.0, 0.0, 0.0, 0.0, beta, dt)
-    for c in range(n):
-        k = n_k
-        ax, ay, az = acc[c, 0], acc[c, 1], acc[c, 2]
-        gx, gy, gz = 0.0, 0.0, 0.0
-        if has_gyr and not offset_arch:
-            gx, gy, gz, x_bx, x_by, x_bz = _unbias(gyr[c, 0], gyr[c, 1], gyr[c, 2], x_bx, x_by, x_bz, kbias, gstatic2)
-        # ---------------- 1. MDR detector (before the update) ----------------
         alpha = 0.0
         disturbed = 1.0
         mx, my, mz = 0.0, 0.0, 0.0
-        if has_mag:
-            mx, my, mz = mag[c, 0], mag[c, 1], mag[c, 2]
-            qw, qx, qy, qz = x_q0, x_q1, x_q2, x_q3
-            ux = 2.0 * (qx * qz - qw * qy)
-            uy = 2.0 * (qw * qx + qy * qz)
-            uz = 1.0 - 2.0 * (qx * qx + qy * qy)
-            mn = math.sqrt(mx * mx + my * my + mz * mz)
-            if need_dip and mn > 0.0:
-                sdip = -(mx * ux + my * uy + mz * uz) / mn
-                if sdip > 1.0:
-                    sdip = 1.0
-                elif sdip < -1.0:
-                    sdip = -1.0
-                inc = math.asin(sdip)
-            else:
-                inc = 0.0
-            slot = n_ms
-            n_ms = 0 if slot + 1 == W else slot + 1
-            if k >= W:
-                x_summ -= ring_m[slot]
-                x_sumi -= ring_i[slot]
-            ring_m[slot] = mn
-            ring_i[slot] = inc
-            x_summ += mn
-            x_sumi += inc
-            cnt = W if k + 1 >= W else k + 1
-            if ((k + 1) & RM) == 0:
-                sm = 0.0
-                sii = 0.0
-                for i in range(cnt):
-                    sm += ring_m[i]
-                    sii += ring_i[i]
-                x_summ = sm
-                x_sumi = sii
-            icnt = inv_w if cnt == W else 1.0 / cnt
-            mm = x_summ * icnt
-            mi = x_sumi * icnt
-            if offset_arch:
-                # magnetic yaw offset z = -(direction of the horizontal field in the gyro/acc frame)
-                hn = (1.0 - 2.0 * (qy * qy + qz * qz)) * mx + 2.0 * (qx * qy - qw * qz) * my + 2.0 * (qx * qz + qw * qy) * mz
-                hw = 2.0 * (qx * qy + qw * qz) * mx + (1.0 - 2.0 * (qx * qx + qz * qz)) * my + 2.0 * (qy * qz - qw * qx) * mz
-                zk = -fast_atan2(hw, hn)
-                zslot = n_zs
-                n_zs = 0 if zslot + 1 == WQ else zslot + 1
-                z_old = ring_z[zslot] if k >= WQ else zk
-                ring_z[zslot] = zk
-                if k < prm[P_NINIT]:
-                    # start-up: follow the magnetometer (e-compass), reference = current field
-                    x_doff = zk
-                    ok = True
+        if c >= 0:
+            ax, ay, az = acc[c, 0], acc[c, 1], acc[c, 2]
+            gx, gy, gz = 0.0, 0.0, 0.0
+            if has_gyr and not offset_arch:
+                gx, gy, gz, x_bx, x_by, x_bz = _unbias(gyr[c, 0], gyr[c, 1], gyr[c, 2], x_bx, x_by, x_bz, kbias, gstatic2)
+            # ---------------- 1. MDR detector (before the update) ----------------
+            alpha = 0.0
+            disturbed = 1.0
+            mx, my, mz = 0.0, 0.0, 0.0
+            if has_mag:
+                mx, my, mz = mag[c, 0], mag[c, 1], mag[c, 2]
+                qw, qx, qy, qz = x_q0, x_q1, x_q2, x_q3
+                ux = 2.0 * (qx * qz - qw * qy)
+                uy = 2.0 * (qw * qx + qy * qz)
+                uz = 1.0 - 2.0 * (qx * qx + qy * qy)
+                mn = math.sqrt(mx * mx + my * my + mz * mz)
+                if need_dip and mn > 0.0:
+                    sdip = -(mx * ux + my * uy + mz * uz) / mn
+                    if sdip > 1.0:
+                        sdip = 1.0
+                    elif sdip < -1.0:
+                        sdip = -1.0
+                    inc = math.asin(sdip)
                 else:
-                    ok = True
-                    if magdip:
-                        ok = abs(mm - x_mref) < prm[P_TM] and abs(mi - x_iref) < prm[P_TI]
-                    if ok and thr_qsf > 0.0:
-                        dz = zk - z_old
-                        dz = _wrap(dz)
-                        ok = abs(dz) < thr_qsf
-                    if ok and thr_xio > 0.0:
-                        e = zk - x_doff
-                        e = _wrap(e)
-                        ok = abs(e) < thr_xio
-                if ok:
-                    n_okrun += 1
-                    n_badrun = 0
-                else:
-                    n_okrun = 0
-                    n_badrun += 1
-                disturbed = 0.0 if ok else 1.0
-                alpha = 1.0 if ((ok and n_okrun > prm[P_HOLD]) or not use_mdr) else 0.0
-                if use_mdr and n_recover > 0.0 and n_badrun > n_recover:
-                    # recovery trigger (x-io Fusion): rejected for too long -> trust the field again
-                    x_doff = zk
-                    n_badrun = 0
-                    alpha = 1.0
-                d = x_doff + x_drate * dt  # the offset drifts with the estimated gyro yaw bias
-                if use_kf:
-                    # Kalman filter on the offset: P grows with the gyro drift while coasting; the
-                    # magnetometer's variance grows with the field's departure from the reference
-                    p12 = x_p12
-                    p22 = x_p22
-                    poff = x_poff + kf_q * dt
-                    if kf_qr > 0.0:  # second state: the offset's drift rate (gyro yaw bias)
-                        poff += 2.0 * dt * p12 + dt * dt * p22
-                        p12 += dt * p22
-                        p22 += kf_qr * dt
-                    dm = mm - x_mref
-                    di = mi - x_iref
-                    dq = zk - z_old  # field direction change in the gyro frame over the QSF window
-                    dq = _wrap(dq)
-                    if use_mdr:
-                        rk = kf_r0 + kf_cm * dm * dm + kf_ci * di * di + kf_cq * dq * dq
-                    else:
-                        rk = kf_r0
-                    e = zk - d
-                    e = _wrap(e)
-                    if kf_ka > 0.0 and use_mdr:
-                        # adaptive base variance (per walk): the running mean of the squared
-                        # innovation less the predicted offset variance, never below kf_r0
-                        ra = x_rinn - poff
-                        if ra > kf_r0:
-                            rk += ra - kf_r0
-                        if k >= prm[P_NINIT]:
-                            x_rinn += kf_ka * (e * e - x_rinn)
-                    # alpha = weight of this sample relative to an undisturbed one; "disturbed" when
-                    # its std is more than twice the base (weight < 1/4) or it fails the gate
-                    w = kf_r0 / rk
-                    disturbed = 1.0 if w < 0.25 else 0.0
+                    inc = 0.0
+                slot = n_ms
+                n_ms = 0 if slot + 1 == W else slot + 1
+                if k >= W:
+                    x_summ -= ring_m[slot]
+                    x_sumi -= ring_i[slot]
+                ring_m[slot] = mn
+                ring_i[slot] = inc
+                x_summ += mn
+                x_sumi += inc
+                cnt = W if k + 1 >= W else k + 1
+                if ((k + 1) & RM) == 0:
+                    sm = 0.0
+                    sii = 0.0
+                    for i in range(cnt):
+                        sm += ring_m[i]
+                        sii += ring_i[i]
+                    x_summ = sm
+                    x_sumi = sii
+                icnt = inv_w if cnt == W else 1.0 / cnt
+                mm = x_summ * icnt
+                mi = x_sumi * icnt
+                if offset_arch:
+                    # magnetic yaw offset z = -(direction of the horizontal field in the gyro/acc frame)
+                    hn = (1.0 - 2.0 * (qy * qy + qz * qz)) * mx + 2.0 * (qx * qy - qw * qz) * my + 2.0 * (qx * qz + qw * qy) * mz
+                    hw = 2.0 * (qx * qy + qw * qz) * mx + (1.0 - 2.0 * (qx * qx + qz * qz)) * my + 2.0 * (qy * qz - qw * qx) * mz
+                    zk = -fast_atan2(hw, hn)
+                    zslot = n_zs
+                    n_zs = 0 if zslot + 1 == WQ else zslot + 1
+                    z_old = ring_z[zslot] if k >= WQ else zk
+                    ring_z[zslot] = zk
                     if k < prm[P_NINIT]:
-                        poff = kf_r0
-                        p12 = 0.0
-                        p22 = (maxrate * maxrate) if kf_qr > 0.0 else 0.0
-                        alpha = 1.0
-                    elif not use_mdr or (alpha > 0.0 and e * e < kf_gate * (poff + rk)):
-                        sk = poff + rk
-                        g = poff / sk
-                        d = d + g * e
-                        if kf_qr > 0.0:
-                            g2 = p12 / sk
-                            r = x_drate + g2 * e
-                            if r > maxrate:
-                                r = maxrate
-                            elif r < -maxrate:
-                                r = -maxrate
-                            x_drate = r
-                            p22 = p22 - g2 * p12
-                            p12 = (1.0 - g) * p12
-                        poff = (1.0 - g) * poff
-                        alpha = w
+                        # start-up: follow the magnetometer (e-compass), reference = current field
+                        x_doff = zk
+                        ok = True
                     else:
-                        alpha = 0.0
-                        disturbed = 1.0
-                    x_poff = poff
-                    x_p12 = p12
-                    x_p22 = p22
-                elif alpha > 0.0 and k >= prm[P_NINIT]:
-                    e = zk - d
-                    e = _wrap(e)
-                    d = d + koff * e
-                    r = x_drate + krate * e
-                    if r > maxrate:
-                        r = maxrate
-                    elif r < -maxrate:
-                        r = -maxrate
-                    x_drate = r
-                x_doff = _wrap(d)
-                if kref > 0.0 and ok:
-                    # adaptive reference: follows the field slowly while it is trusted
-                    x_mref += kref * (mm - x_mref)
-                    x_iref += kref * (mi - x_iref)
+                        ok = True
+                        if magdip:
+                            ok = abs(mm - x_mref) < prm[P_TM] and abs(mi - x_iref) < prm[P_TI]
+                        if ok and thr_qsf > 0.0:
+                            dz = zk - z_old
+                            dz = _wrap(dz)
+                            ok = abs(dz) < thr_qsf
+                        if ok and thr_xio > 0.0:
+                            e = zk - x_doff
+                            e = _wrap(e)
+                            ok = abs(e) < thr_xio
+                    if ok:
+                        n_okrun += 1
+                        n_badrun = 0
+                    else:
+                        n_okrun = 0
+                        n_badrun += 1
+                    disturbed = 0.0 if ok else 1.0
+                    alpha = 1.0 if ((ok and n_okrun > prm[P_HOLD]) or not use_mdr) else 0.0
+                    if use_mdr and n_recover > 0.0 and n_badrun > n_recover:
+                        # recovery trigger (x-io Fusion): rejected for too long -> trust the field again
+                        x_doff = zk
+                        n_badrun = 0
+                        alpha = 1.0
+                    d = x_doff + x_drate * dt  # the offset drifts with the estimated gyro yaw bias
+                    if use_kf:
+                        # Kalman filter on the offset: P grows with the gyro drift while coasting; the
+                        # magnetometer's variance grows with the field's departure from the reference
+                        p12 = x_p12
+                        p22 = x_p22
+                        poff = x_poff + kf_q * dt
+                        if kf_qr > 0.0:  # second state: the offset's drift rate (gyro yaw bias)
+                            poff += 2.0 * dt * p12 + dt * dt * p22
+                            p12 += dt * p22
+                            p22 += kf_qr * dt
+                        dm = mm - x_mref
+                        di = mi - x_iref
+                        dq = zk - z_old  # field direction change in the gyro frame over the QSF window
+                        dq = _wrap(dq)
+                        if use_mdr:
+                            rk = kf_r0 + kf_cm * dm * dm + kf_ci * di * di + kf_cq * dq * dq
+                        else:
+                            rk = kf_r0
+                        e = zk - d
+                        e = _wrap(e)
+                        if kf_ka > 0.0 and use_mdr:
+                            # adaptive base variance (per walk): the running mean of the squared
+                            # innovation less the predicted offset variance, never below kf_r0
+                            ra = x_rinn - poff
+                            if ra > kf_r0:
+                                rk += ra - kf_r0
+                            if k >= prm[P_NINIT]:
+                                x_rinn += kf_ka * (e * e - x_rinn)
+                        # alpha = weight of this sample relative to an undisturbed one; "disturbed" when
+                        # its std is more than twice the base (weight < 1/4) or it fails the gate
+                        w = kf_r0 / rk
+                        disturbed = 1.0 if w < 0.25 else 0.0
+                        if k < prm[P_NINIT]:
+                            poff = kf_r0
+                            p12 = 0.0
+                            p22 = (maxrate * maxrate) if kf_qr > 0.0 else 0.0
+                            alpha = 1.0
+                        elif not use_mdr or (alpha > 0.0 and e * e < kf_gate * (poff + rk)):
+                            sk = poff + rk
+                            g = poff / sk
+                            d = d + g * e
+                            if kf_qr > 0.0:
+                                g2 = p12 / sk
+                                r = x_drate + g2 * e
+                                if r > maxrate:
+                                    r = maxrate
+                                elif r < -maxrate:
+                                    r = -maxrate
+                                x_drate = r
+                                p22 = p22 - g2 * p12
+                                p12 = (1.0 - g) * p12
+                            poff = (1.0 - g) * poff
+                            alpha = w
+                        else:
+                            alpha = 0.0
+                            disturbed = 1.0
+                        x_poff = poff
+                        x_p12 = p12
+                        x_p22 = p22
+                    elif alpha > 0.0 and k >= prm[P_NINIT]:
+                        e = zk - d
+                        e = _wrap(e)
+                        d = d + koff * e
+                        r = x_drate + krate * e
+                        if r > maxrate:
+                            r = maxrate
+                        elif r < -maxrate:
+                            r = -maxrate
+                        x_drate = r
+                    x_doff = _wrap(d)
+                    if kref > 0.0 and ok:
+                        # adaptive reference: follows the field slowly while it is trusted
+                        x_mref += kref * (mm - x_mref)
+                        x_iref += kref * (mi - x_iref)
+                else:
+                    if paper:
+                        ok = mm < prm[P_TM] and mi < prm[P_TI]
+                    else:
+                        ok = abs(mm - prm[P_MREF]) < prm[P_TM] and abs(mi - prm[P_IREF]) < prm[P_TI]
+                    if ok:
+                        n_okrun += 1
+                    else:
+                        n_okrun = 0
+                    disturbed = 0.0 if ok else 1.0
+                    alpha = 1.0 if ((ok and n_okrun > prm[P_HOLD]) or not use_mdr) else 0.0
+                o_mm[c] = mm
+                o_mi[c] = mi if need_dip else math.nan
             else:
-                if paper:
-                    ok = mm < prm[P_TM] and mi < prm[P_TI]
-                else:
-                    ok = abs(mm - prm[P_MREF]) < prm[P_TM] and abs(mi - prm[P_IREF]) < prm[P_TI]
-                if ok:
-                    n_okrun += 1
-                else:
-                    n_okrun = 0
-                disturbed = 0.0 if ok else 1.0
-                alpha = 1.0 if ((ok and n_okrun > prm[P_HOLD]) or not use_mdr) else 0.0
-            o_mm[c] = mm
-            o_mi[c] = mi if need_dip else math.nan
-        else:
-            o_mm[c] = 0.0
-            o_mi[c] = 0.0
+                o_mm[c] = 0.0
+                o_mi[c] = 0.0
         # ---------------- 2. orientation ----------------
         if offset_arch:
             x_q0, x_q1, x_q2, x_q3 = y_q0, y_q1, y_q2, y_q3
@@ -414,6 +417,8 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
             x_q0, x_q1, x_q2, x_q3 = madgwick_step_n(x_q0, x_q1, x_q2, x_q3, gx, gy, gz, ax, ay, az, anorm, mx, my, mz,
                                                      alpha, beta, dt)
         qw, qx, qy, qz = x_q0, x_q1, x_q2, x_q3
+        if c < 0:
+            continue
         # ---------------- 3. heading and vertical force ----------------
         vn = (1.0 - 2.0 * (qy * qy + qz * qz)) * fx + 2.0 * (qx * qy - qw * qz) * fy + 2.0 * (qx * qz + qw * qy) * fz
         vw = 2.0 * (qx * qy + qw * qz) * fx + (1.0 - 2.0 * (qx * qx + qz * qz)) * fy + 2.0 * (qy * qz - qw * qx) * fz

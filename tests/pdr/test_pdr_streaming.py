@@ -1,6 +1,8 @@
 """StreamingPDR reproduces run_pdr's steps exactly (same floats) on the same samples."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -100,3 +102,22 @@ def test_stream_without_magnetometer_or_gyroscope(walk):
     res_a = run_pdr(a, cfg)
     steps_a = _feed(StreamingPDR(cfg, a.fs, has_gyr=False, has_mag=False), a, [250] * 30)
     assert np.array_equal(_stream_table(steps_a), _batch_table(res_a))
+
+
+
+_IPIN = Path(__file__).resolve().parents[2] / "../shared/data/imu/ipin2023/IPIN2023_T3_TrainingTrial01_repetition01.txt"
+
+
+@pytest.mark.skipif(not _IPIN.is_file(), reason="../shared IPIN recording absent")
+def test_stream_equals_batch_on_a_real_ipin_log_sample_by_sample():
+    # real phone data, one sample per push (every sample a chunk's first) and in random chunks: the
+    # kernel's FMA contraction is decided per code site, so the attitude update has ONE site
+    from src.imu import load_recording
+
+    rec = load_recording(_IPIN).slice_time(0.0, 150.0)
+    for cfg in (PDRConfig(), PDRConfig(mdr_mode="band", use_mdr=False)):
+        res = run_pdr(rec, cfg)
+        assert res.n_steps > 50
+        for sizes in ([], list(np.random.default_rng(1).integers(1, 300, size=100))):
+            steps = _feed(StreamingPDR(cfg, rec.fs, start_t=res.start_t, start_xy=tuple(res.xy[0])), rec, sizes)
+            assert np.array_equal(_stream_table(steps), _batch_table(res))
