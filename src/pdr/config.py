@@ -118,7 +118,12 @@ class PDRConfig:
             optional per-walk adaptive base variance ``mdr_kf_adapt_tau_s`` (s, 0 = off: the base
             variance becomes the running mean, with this time constant, of the squared innovation
             ``(z - d)^2`` less ``P``, never below ``mdr_kf_mag_std_deg^2``: a walk whose compass
-            keeps disagreeing with the gyro-propagated offset trusts it less); ``"qsf"`` -- hard
+            keeps disagreeing with the gyro-propagated offset trusts it less), optional offline
+            Rauch-Tung-Striebel smoothing ``mdr_kf_smooth`` (:mod:`src.pdr.smooth`: a backward pass
+            over the filtered offsets, so a stretch where the walker coasts on the gyro is bridged
+            by the trusted field on BOTH sides instead of extrapolated from the last one; not causal,
+            so :func:`src.pdr.pipeline.run_pdr` only, never the streaming PDR; needs
+            ``mdr_kf_rate_rw_dps = 0``; off by default, see ``GRIDS["nested_mdr_smooth"]``); ``"qsf"`` -- hard
             quasi-static-field test ``|dz| < mdr_qsf_deg``; ``"xio"`` -- x-io Fusion's rejection
             ``|z - d| < mdr_xio_deg`` with its recovery trigger ``mdr_recover_s`` (rejected that long:
             ``d`` is reset to the magnetometer); ``"magdip"`` -- band on magnitude/dip against a
@@ -224,6 +229,7 @@ class PDRConfig:
     mdr_kf_qsf_gain: float = 1.0
     mdr_kf_rate_rw_dps: float = 0.0
     mdr_kf_adapt_tau_s: float = 0.0
+    mdr_kf_smooth: bool = False
     # gyro bias while (nearly) static
     gyro_bias_tau_s: float = 20.0
     gyro_static_rad_s: float = 0.1
@@ -275,6 +281,12 @@ class PDRConfig:
         for name, ok in choices.items():
             if getattr(self, name) not in ok:
                 raise ValueError(f"PDRConfig.{name} must be one of {ok}, got {getattr(self, name)!r}")
+        if not isinstance(self.mdr_kf_smooth, (bool, np.bool_)):
+            raise ValueError(f"PDRConfig.mdr_kf_smooth must be true or false, got {self.mdr_kf_smooth!r}")
+        if self.mdr_kf_smooth and ("kf" not in self.mdr_strategies() or self.mdr_kf_rate_rw_dps > 0):
+            raise ValueError("PDRConfig.mdr_kf_smooth needs the Kalman offset filter (mdr_mode with 'kf') "
+                             f"without the drift-rate state (mdr_kf_rate_rw_dps=0); got mdr_mode={self.mdr_mode!r}, "
+                             f"mdr_kf_rate_rw_dps={self.mdr_kf_rate_rw_dps!r}")
         if self.mdr_ref == "given" and (self.mdr_m_ref is None or self.mdr_i_ref_deg is None):
             raise ValueError("PDRConfig.mdr_ref='given' needs mdr_m_ref and mdr_i_ref_deg")
         if len(self.forward_axis) != 3 or not np.linalg.norm(self.forward_axis) > 0:

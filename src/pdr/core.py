@@ -244,6 +244,8 @@ class PDRCore:
             p_ee0 = prm[K.P_RMAG]
         self.state = K.new_state(prm, q0, (p_ee0, 0.0, cfg.gyro_bias_std ** 2),
                                  (0.0, 0.0) if ref is None else (ref.m_ref, ref.i_ref))
+        #: write the per-sample magnetic offset (out["doff"]) for the offline smoother
+        self.keep_offset = bool(prm[K.P_KF] > 0.0 and cfg.mdr_kf_smooth)
         self.t_time = int(prm[K.P_TTIME])
         self.latency = int((prm[K.P_N] - 1) // 2) + self.t_time  # samples from peak to emission
         self._empty3 = np.zeros((0, 3))
@@ -266,12 +268,14 @@ class PDRCore:
         g = np.ascontiguousarray(gyr, dtype=np.float64) if self.has_gyr else self._empty3
         m = np.ascontiguousarray(mag, dtype=np.float64) if self.has_mag else self._empty3
         out = sample_outputs(n)
+        out["doff"] = np.empty(n if self.keep_offset else 0)
         cap = n // max(1, self.t_time) + 3
         s = [np.empty(cap, dtype=np.int64)] + [np.empty(cap) for _ in range(4)]
         S = self.state
         ns = K.pdr_process(acc, g, m, self.prm, S["st"], S["si"], S["ring_a"], S["ring_v"], S["ring_m"],
                            S["ring_i"], S["ring_z"], S["hist_f"], S["hist_v"], S["hist_c"], S["hist_s"], S["hist_p"], out["q"],
                            out["alpha"], out["disturbed"], out["psi_raw"], out["var"], out["mdr_m"], out["mdr_i"],
+                           out["doff"],
                            *s)
         return out, StepArrays(*(a[:ns].copy() for a in s))
 

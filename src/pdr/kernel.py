@@ -149,9 +149,12 @@ def _confirm(j, last, prm, hist_f, hist_v, hist_c, hist_s, hist_p, H, out_idx, o
 
 @nb.njit(cache=True, error_model="numpy", fastmath={"contract"})
 def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring_z, hist_f, hist_v, hist_c,
-                hist_s, hist_p, o_q, o_alpha, o_dist, o_psi, o_var, o_mm, o_mi, s_idx, s_d, s_len, s_psi,
+                hist_s, hist_p, o_q, o_alpha, o_dist, o_psi, o_var, o_mm, o_mi, o_doff, s_idx, s_d, s_len, s_psi,
                 s_var):  # pragma: no cover - numba
     """Process one chunk of samples; returns the number of steps confirmed in this chunk.
+
+    ``o_doff``: the magnetic offset ``d`` used at each sample (offset filters), written only when
+    it has ``n`` entries (offline smoothing, :mod:`src.pdr.smooth`; pass an empty array otherwise).
 
     ``acc`` (n, 3) m/s^2; ``gyr``/``mag`` (n, 3) or (0, 3) when absent. Per-sample outputs
     ``o_*`` (length n) and step outputs ``s_*`` (capacity >= n // T_time + 2) are written.
@@ -196,6 +199,7 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
     kpk = prm[P_KPK]
     kf_ka = prm[P_KF_KA]
     need_dip = prm[P_NEEDDIP] > 0.0
+    keep_doff = o_doff.shape[0] == n and n > 0
     inv_n = 1.0 / N
     inv_w = 1.0 / W
     max_stride = int(prm[P_MAXSTRIDE])
@@ -476,6 +480,8 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
             o_q[c, 2] = qy
             o_q[c, 3] = qz
         o_alpha[c] = alpha
+        if keep_doff:
+            o_doff[c] = x_doff
         o_dist[c] = disturbed > 0.5
         o_psi[c] = psi
         o_var[c] = var

@@ -72,6 +72,8 @@ class StreamingPDR:
                  start_xy: tuple[float, float] = (0.0, 0.0), heading_offset: float | None = None,
                  keep_samples: bool = False) -> None:
         self.cfg = cfg or PDRConfig()
+        if self.cfg.mdr_kf_smooth:
+            raise ValueError("PDRConfig.mdr_kf_smooth is an offline (backward) pass: batch run_pdr only, not streaming")
         self.fs = float(fs)
         self.has_gyr = bool(has_gyr)
         self.has_mag = bool(has_mag)

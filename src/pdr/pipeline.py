@@ -16,6 +16,7 @@ import numpy as np
 from src.imu.recording import Recording
 from src.pdr.config import MDRReference, PDRConfig
 from src.pdr.core import PDRCore, StepArrays, learn_mdr_reference
+from src.pdr import kernel as K
 from src.pdr.kernel import integrate_steps, offset_wrapped
 from src.utils.errors import DataError
 
@@ -215,6 +216,12 @@ def run_pdr(rec: Recording, cfg: PDRConfig | None = None, *, reference: MDRRefer
                    None if rec.mag is None else rec.mag[0], aligned=(mode != "absolute"))
     out, steps = core.process(rec.acc, rec.gyr, rec.mag)
     steps = StepArrays.concat([steps, core.flush()])
+    if core.keep_offset:  # mdr_kf_smooth: offline RTS pass over the offset (src.pdr.smooth)
+        from src.pdr.smooth import apply_smoothed_offset
+
+        prm = core.prm
+        steps = apply_smoothed_offset(out, steps, prm[K.P_KF_Q], prm[K.P_DT], int(prm[K.P_N]), int(prm[K.P_MAXSTRIDE]),
+                                      cfg.heading_average)
     res = assemble_result(rec.t, out, steps, core, cfg, mode, rec.gt_points, start_of(cfg, rec),
                           source=rec.source or rec.name)
     res.meta["warnings"] = input_warnings(rec, cfg, res)

@@ -193,6 +193,19 @@ def _grid_nested_mdr() -> list[dict[str, Any]]:
     return g
 
 
+def _grid_nested_mdr_smooth() -> list[dict[str, Any]]:
+    """``nested_mdr`` plus the offline RTS-smoothed Kalman offset filter (``mdr_kf_smooth``) on the
+    compact grid's 12 Kalman points (gyro-bias learning off / 20 s, drift density 0.1 / 0.3 / 1
+    deg/sqrt(s), magnitude term 3 / 10 deg per uT): 71 candidates. Drawn up, and committed, before
+    any run of the smoother on the IPIN logs; the smoother is the same filter plus a backward pass,
+    so its points belong to the ``kf`` family (like the adaptive variance)."""
+    g = list(_grid_nested_mdr())
+    for ov in _grid_mdr():
+        if ov.get("mdr_mode") == "kf":
+            g.append({**ov, "mdr_kf_smooth": True})
+    return g
+
+
 def _family(ov: dict[str, Any]) -> str:
     """Strategy family of a candidate (the unit the nested inner level selects): the heading filter
     itself -- ``mdr_mode`` (kf, band, paper, qsf, xio, magdip) with MDR; the Madgwick MARG filter or
@@ -207,7 +220,7 @@ def _family(ov: dict[str, Any]) -> str:
 #: ``nested_mdr`` / ``nested_nomdr``: the fixed grids of the nested cross-validation).
 GRIDS: dict[str, list[dict[str, Any]]] = {"mdr": _grid_mdr(), "mdr_wide": _grid_mdr_wide(), "steps": _grid_steps(),
                                           "none": [{}], "nested_mdr": _grid_nested_mdr(),
-                                          "nested_nomdr": _grid_nomdr()}
+                                          "nested_nomdr": _grid_nomdr(), "nested_mdr_smooth": _grid_nested_mdr_smooth()}
 
 
 def families_of(candidates: Sequence[dict[str, Any]]) -> dict[str, list[int]]:

@@ -1,0 +1,99 @@
+"""Offline Rauch-Tung-Striebel smoothing of the Kalman magnetic-offset filter (``mdr_kf_smooth``).
+
+The causal offset filter (:mod:`src.pdr.kernel`, ``mdr_mode="kf"``) estimates the offset ``d``
+between the gyro-propagated heading and magnetic north from the field measured *so far*: while the
+field is disturbed the walker coasts on the gyro from the last trusted stretch, and the error
+grows with the coasting time. Offline, the trusted stretch *after* the disturbance is known too.
+For the filter's model (``d`` a random walk, ``P`` growing by ``q dt`` per sample) the RTS
+backward pass is, per sample ``k`` (filtered ``d_f``, ``P_f``)::
+
+    C_k   = P_f[k] / (P_f[k] + q dt)
+    d_s[k] = d_f[k] + C_k wrap(d_s[k+1] - d_f[k])
+    P_s[k] = P_f[k] + C_k^2 (P_s[k+1] - P_f[k] - q dt)
+
+so a coasting stretch is bridged between the trusted fields on both sides, weighted by how much
+each is trusted. The smoothed offset replaces the filtered one in every per-sample heading, the
+step headings (circular mean over the same sample windows as the kernel) and variances, and the
+output quaternions. Not causal: :func:`src.pdr.pipeline.run_pdr` only, never
+:class:`src.pdr.online.StreamingPDR`.
+"""
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from src.pdr.core import StepArrays
+
+__all__ = ["rts_offset", "apply_smoothed_offset"]
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _rts(d_f, p_f, qdt, d_s, p_s):  # pragma: no cover - numba
+    n = d_f.shape[0]
+    if n == 0:
+        return
+    d_s[n - 1] = d_f[n - 1]
+    p_s[n - 1] = p_f[n - 1]
+    for k in range(n - 2, -1, -1):
+        pp = p_f[k] + qdt
+        c = p_f[k] / pp if pp > 0.0 else 0.0
+        e = d_s[k + 1] - d_f[k]
+        while e > math.pi:
+            e -= 2.0 * math.pi
+        while e <= -math.pi:
+            e += 2.0 * math.pi
+        d = d_f[k] + c * e
+        while d > math.pi:
+            d -= 2.0 * math.pi
+        while d <= -math.pi:
+            d += 2.0 * math.pi
+        d_s[k] = d
+        p_s[k] = p_f[k] + c * c * (p_s[k + 1] - pp)
+
+
+def rts_offset(d_f: np.ndarray, p_f: np.ndarray, q: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Smoothed ``(d_s, P_s)`` from the filtered offset ``d_f`` (rad) and variance ``P_f`` (rad^2),
+    random-walk density ``q`` (rad^2/s), sample interval ``dt`` (s)."""
+    d_f = np.ascontiguousarray(d_f, dtype=np.float64)
+    p_f = np.ascontiguousarray(p_f, dtype=np.float64)
+    d_s = np.empty_like(d_f)
+    p_s = np.empty_like(p_f)
+    _rts(d_f, p_f, float(q) * float(dt), d_s, p_s)
+    return d_s, p_s
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def apply_smoothed_offset(out: dict[str, np.ndarray], steps: StepArrays, q: float, dt: float, n_window: int,
+                          max_stride: int, heading_average: bool) -> StepArrays:
+    """Replace the filtered offset by the RTS-smoothed one in the kernel outputs ``out`` (in place:
+    ``psi_raw``, ``var``, ``q``) and return the steps with their headings / variances recomputed."""
+    d_f = out["doff"]
+    d_s, p_s = rts_offset(d_f, out["var"], q, dt)
+    delta = _wrap(d_s - d_f)
+    psi = _wrap(out["psi_raw"] + delta)
+    out["psi_raw"][:] = psi
+    out["var"][:] = p_s
+    # rotate the output attitude about "up" by the correction: q <- q_z(delta) (x) q
+    qq = out["q"].astype(np.float64)
+    hc, hs = np.cos(0.5 * delta), np.sin(0.5 * delta)
+    out["q"][:] = np.stack([hc * qq[:, 0] - hs * qq[:, 3], hc * qq[:, 1] - hs * qq[:, 2],
+                            hc * qq[:, 2] + hs * qq[:, 1], hc * qq[:, 3] + hs * qq[:, 0]], axis=1)
+    if len(steps) == 0:
+        return steps
+    j = steps.idx
+    if heading_average:
+        # the kernel's windows: samples (s0, j], s0 = max(previous step, j - max_stride, h - 1)
+        h = (n_window - 1) // 2
+        prev = np.r_[-1, j[:-1]]
+        s0 = np.maximum(np.maximum(prev, j - max_stride), h - 1)
+        cs = np.r_[0.0, np.cumsum(np.cos(psi))]
+        sn = np.r_[0.0, np.cumsum(np.sin(psi))]
+        psi_step = np.arctan2(sn[j + 1] - sn[s0 + 1], cs[j + 1] - cs[s0 + 1])
+    else:
+        psi_step = psi[j]
+    return StepArrays(steps.idx, steps.weinberg_range, steps.length, psi_step, p_s[j].copy())
