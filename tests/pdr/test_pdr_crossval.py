@@ -220,3 +220,32 @@ def test_nested_cli_table_and_json(capsys, tmp_path):
             idx = [i for i, x in enumerate(d["routes"]) if x == r]
             assert len({json.dumps(d[label]["chosen"][i], sort_keys=True) for i in idx}) == 1
             assert r in d[label]["inner"]
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not MORE.is_dir(), reason="../shared/data/imu/ipin2023/more not present")
+def test_nested_figures_with_the_offline_smoother():
+    """Regression guard for the smoother (python -m src.pdr.crossval nested=true grid=nested_mdr_smooth):
+    nested MDR-PDR 3.40 m against 3.83 m without MDR when written; every fold picks kf; the
+    all-logs choice is the pdr=kf_smooth preset."""
+    from dataclasses import replace
+
+    from omegaconf import OmegaConf
+
+    from src.imu import load_recording
+    from src.pdr.config import PDRConfig
+    from src.pdr.crossval import IPIN_DECLINATION_DEG, choose_nested_on_all, nested_crossvalidate, score_matrix
+
+    recs = [load_recording(p) for p in sorted(MORE.glob("*.txt.xz"))]
+    names = [r.name for r in recs]
+    base = PDRConfig(heading_mode="absolute", declination_deg=IPIN_DECLINATION_DEG)
+    cands = GRIDS["nested_mdr_smooth"]
+    m = score_matrix(recs, cands, base)
+    mdr = nested_crossvalidate(m, names, cands)
+    nomdr = nested_crossvalidate(score_matrix(recs, GRIDS["nested_nomdr"], base), names, GRIDS["nested_nomdr"])
+    assert set(mdr.family) == {"kf"} and all(c.get("mdr_kf_smooth") for c in mdr.chosen)
+    assert 3.2 < mdr.mean < 3.6 and mdr.mean < 0.95 * nomdr.mean
+    fam, best = choose_nested_on_all(m, names, cands)
+    preset = OmegaConf.load(Path(__file__).resolve().parents[2] / "conf" / "pdr" / "kf_smooth.yaml")
+    want = {k: v for k, v in OmegaConf.to_container(preset).items() if k != "defaults"}
+    assert fam == "kf" and replace(PDRConfig(), **best) == replace(PDRConfig(), **want)
