@@ -35,21 +35,27 @@ __all__ = ["MultiModelFusionFilter", "list_log_likelihood"]
 
 
 def list_log_likelihood(cands: np.ndarray, x: np.ndarray, P_pos: np.ndarray, cfg: Any,
-                        obs_std: float | None = None) -> float:
+                        obs_std: float | None = None) -> float | np.ndarray:
     """log ``l`` of a ranked (K, 2) candidate list given a predicted position ``x`` (2,) with covariance
     ``P_pos`` (2, 2): outlier floor plus the rank-weighted Gaussian mixture over the list's clusters
-    (fix std ``obs_std``, default ``cfg.obs_std``)."""
+    (fix std ``obs_std``, default ``cfg.obs_std``). ``x`` (M, 2) and ``P_pos`` (M, 2, 2): M predictions
+    at once, (M,) log-likelihoods."""
     cl = cluster_candidates(np.asarray(cands, dtype=np.float64)[: cfg.top_k], cfg.cluster_radius,
                             cfg.obs_std if obs_std is None else obs_std)
-    S = P_pos[None] + cl.R
-    nu = cl.z - np.asarray(x, dtype=np.float64)[None]
-    a, b, d = S[:, 0, 0], S[:, 0, 1], S[:, 1, 1]
+    x = np.asarray(x, dtype=np.float64)
+    P = np.asarray(P_pos, dtype=np.float64)
+    one = x.ndim == 1
+    x, P = x.reshape(-1, 1, 2), P.reshape(-1, 1, 2, 2)
+    S = P + cl.R[None]                                   # (M, C, 2, 2)
+    nu = cl.z[None] - x                                  # (M, C, 2)
+    a, b, d = S[..., 0, 0], S[..., 0, 1], S[..., 1, 1]
     det = a * d - b * b
-    d2 = (d * nu[:, 0] ** 2 - 2 * b * nu[:, 0] * nu[:, 1] + a * nu[:, 1] ** 2) / det
+    d2 = (d * nu[..., 0] ** 2 - 2 * b * nu[..., 0] * nu[..., 1] + a * nu[..., 1] ** 2) / det
     pi = cl.weight / cl.weight.sum()
-    mix = float(np.sum(pi * np.exp(-0.5 * d2) / (2 * math.pi * np.sqrt(det))))
+    mix = np.sum(pi * np.exp(-0.5 * d2) / (2 * math.pi * np.sqrt(det)), axis=1)
     eps = cfg.imm_outlier
-    return math.log(eps / cfg.imm_clutter_area + (1.0 - eps) * mix)
+    ll = np.log(eps / cfg.imm_clutter_area + (1.0 - eps) * mix)
+    return float(ll[0]) if one else ll
 
 
 class MultiModelFusionFilter:
@@ -147,7 +153,13 @@ class MultiModelFusionFilter:
                 lists = [_check_candidates(c, where) for c in lists]
                 acc_ranks = []
                 for c in lists:  # each list: switching prior, Bayes on the predictions, then each filter's update
-                    ll = np.array([list_log_likelihood(c, f.position, f.covariance, cfg, f.obs_std) for f in self.filters])
+                    stds = [f.obs_std for f in self.filters]
+                    if all(v == stds[0] for v in stds):  # one clustering of the list for every model
+                        ll = list_log_likelihood(c, np.array([f.ekf.x[:2, 0] for f in self.filters]),
+                                                 np.array([f.ekf.P[:2, :2] for f in self.filters]), cfg, stds[0])
+                    else:
+                        ll = np.array([list_log_likelihood(c, f.position, f.covariance, cfg, f.obs_std)
+                                       for f in self.filters])
                     if ll.max() - ll.min() > 1e-9:  # a list that tells the tracks apart (else mu is left as it is)
                         mu = (1.0 - cfg.imm_switch) * self.mu + cfg.imm_switch / M
                         w = mu * np.exp(ll - ll.max())
