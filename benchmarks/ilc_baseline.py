@@ -160,6 +160,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--folder", default=str(REPO / ".." / "shared" / "data" / "imu" / "ilc2020"))
     ap.add_argument("--limit", type=int, default=0, help="only the first N files (quick runs)")
+    ap.add_argument("--pdr", default="default", help="a conf/pdr/ preset for our PDR (e.g. kf_smooth)")
     a = ap.parse_args(argv)
     folder = Path(a.folder)
     files = sorted(folder.glob("*.txt*"))[: a.limit or None]
@@ -172,7 +173,14 @@ def main(argv=None) -> int:
     from src.pdr.phone import run_phone_pdr
     from src.pdr.pipeline import run_pdr
 
-    cfg = PDRConfig(heading_mode="absolute", declination_deg=0.0)
+    from omegaconf import OmegaConf
+
+    preset = REPO / "conf" / "pdr" / f"{a.pdr}.yaml"
+    if not preset.is_file():
+        print(f"error: --pdr {a.pdr}: no {preset}", file=sys.stderr)
+        return 2
+    ov = {k: v for k, v in OmegaConf.to_container(OmegaConf.load(preset)).items() if k not in ("defaults", "_target_")}
+    cfg = replace(PDRConfig(), **{**ov, "heading_mode": "absolute", "declination_deg": 0.0})
     cols = [("PDR", lambda r, c: run_pdr(r, replace(c, use_mdr=False))), ("MDR-PDR", run_pdr),
             ("phone", run_phone_pdr)]
     print("| file | waypoints | baseline p75 (m) | " + " | ".join(f"{n} abs. p75 (m)" for n, _ in cols) + " | "

@@ -45,3 +45,11 @@ def test_benchmark_runs(capsys):
     assert _mod().main(["--folder", str(ILC), "--limit", "2"]) == 0
     out = capsys.readouterr().out
     assert "baseline p75" in out and "**mean over 2 files**" in out
+
+
+@pytest.mark.skipif(not ILC.is_dir(), reason="../shared/data/imu/ilc2020 not present")
+def test_benchmark_takes_a_pdr_preset(capsys):
+    assert _mod().main(["--folder", str(ILC), "--limit", "1", "--pdr", "kf_smooth"]) == 0
+    assert "**mean over 1 files**" in capsys.readouterr().out
+    assert _mod().main(["--folder", str(ILC), "--limit", "1", "--pdr", "nope"]) == 2
+    assert "--pdr nope" in capsys.readouterr().err
