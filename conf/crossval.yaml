@@ -2,6 +2,7 @@
 # Leave-one-route-out cross-validation of the PDR parameters on IMU logs with ground-truth points:
 #   python -m src.pdr.crossval [folder=DIR] [grid=mdr] [out=cv.json]     # single level
 #   python -m src.pdr.crossval nested=true                              # nested: the honest figure
+#   python -m src.pdr.crossval nested=true grid=nested_mdr_smooth       # + the offline RTS smoother (pdr=kf_smooth)
 # (src.pdr.crossval; a route's repetitions never sit on both sides of a split)
 defaults:
   - _self_

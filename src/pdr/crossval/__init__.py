@@ -26,7 +26,9 @@ candidate ever run on these logs, 59; ``nested_nomdr``: 12). On the fifteen logs
 ``ipin2023/more/``: MDR-PDR 6.31 m, PDR without MDR 3.83 m (every fold: Madgwick MARG, beta 0.05,
 gyro bias learned), phone 4.58 m. The single-level figures below are optimistic (their grids were
 drawn up after looking at the same logs): ``grid=mdr`` 3.32 m, ``grid=mdr_wide`` 3.79 m; the
-fixed 59-point grid, single-level: 3.79 m.
+fixed 59-point grid, single-level: 3.79 m. With the offline RTS smoother of the offset filter
+(``grid=nested_mdr_smooth``: the same 59 plus 12 smoothed Kalman points, fixed before its first
+run): MDR-PDR 3.40 m against 3.83 m, every fold kf + smoother (``pdr=kf_smooth``, batch only).
 
 :func:`choose_nested_on_all` runs the nested procedure's choice on ALL the given logs: that is how
 the MDR defaults in ``conf/pdr/default.yaml`` are chosen (``kf``, 10 deg/uT, q 0.3, gyro bias
