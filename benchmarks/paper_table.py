@@ -153,6 +153,24 @@ def images_per_s(model, size, repeats: int = 20) -> float:
     return 1.0 / best
 
 
+def chance_recall(source, ns: Sequence[int] = NS) -> dict[str, float]:
+    """Expected Recall@N of a random ranking: ``1 - C(N - p, n) / C(N, n)`` per query with ``p`` of the
+    ``N`` database images within the positives radius, averaged over the queries that have one."""
+    from scipy.spatial import cKDTree
+
+    p = cKDTree(source.utm_db).query_ball_point(source.utm_q, r=float(source.pos_dist_thr), return_length=True)
+    p = np.asarray(p, dtype=np.float64)
+    p = p[p > 0]
+    n_db = len(source.utm_db)
+    out = {}
+    for n in ns:
+        miss = np.ones_like(p)
+        for i in range(n):
+            miss *= np.clip((n_db - p - i) / (n_db - i), 0.0, 1.0)
+        out[f"R@{n}"] = float(100.0 * (1.0 - miss).mean()) if len(p) else 0.0
+    return out
+
+
 def synthetic_test_source(job_cfg) -> Any:
     from hydra.utils import instantiate
 
@@ -206,7 +224,9 @@ def build_table(sweep: Path, pitts_root: str | None = None, tokyo_root: str | No
                                "pretrain_val_top1": (pre.get("metrics") or {}).get("val/top1"),
                                "train_loss_per_epoch": loss_curve(out_dir)}
         own = None if reevaluate else job_test_figures(job.get("metrics") or {})
-        row["synthetic_test"] = own or evaluate(model, synthetic_test_source(cfg), size)
+        test_src = synthetic_test_source(cfg)
+        row["synthetic_test"] = own or evaluate(model, test_src, size)
+        row["synthetic_test_chance"] = chance_recall(test_src)
         for key, root in (("pitts30k", pitts_root), ("tokyo247", tokyo_root)):
             res = real_eval(job["best_checkpoint"], key, root, sweep / f"{job['job']}_{key}.json")
             if res is not None:
@@ -236,12 +256,26 @@ def header(rows: list[dict[str, Any]], sweep: Path, threads: int) -> str:
         f"Sweep `{sweep.name}`; table written {datetime.date.today().isoformat()} on {cpu_model()} "
         f"({os.cpu_count()} logical CPUs); img/s: batch 1 at {size}, {threads} thread(s).",
         f"Budget, the same for every job: {budget}.",
-        f"Ranking here (test R@1): {' > '.join(DISPLAY.get(r['backbone'], r['backbone']) for r in _ranked(rows))}; "
+        f"Ranking here (test R@1; '=' the same R@1, then by R@5): {ranking(rows)}; "
         f"{PAPER_RANKING}.", ""])
 
 
 def _ranked(rows: list[dict[str, Any]], split: str = "synthetic_test") -> list[dict[str, Any]]:
-    return sorted(rows, key=lambda r: -r[split]["recall"]["R@1"])
+    """By R@1, ties broken by R@5."""
+    return sorted(rows, key=lambda r: (-r[split]["recall"]["R@1"], -r[split]["recall"]["R@5"]))
+
+
+def ranking(rows: list[dict[str, Any]], split: str = "synthetic_test") -> str:
+    """``A > B = C`` by R@1 (``=``: the same R@1, the order then by R@5)."""
+    out = ""
+    prev = None
+    for r in _ranked(rows, split):
+        r1 = r[split]["recall"]["R@1"]
+        if prev is not None:
+            out += " = " if abs(r1 - prev) < 1e-9 else " > "
+        out += DISPLAY.get(r["backbone"], r["backbone"])
+        prev = r1
+    return out
 
 
 def markdown(rows: list[dict[str, Any]], split: str = "synthetic_test") -> str:
@@ -264,6 +298,10 @@ def markdown(rows: list[dict[str, Any]], split: str = "synthetic_test") -> str:
         wall = ((r.get("timings_s") or {}).get("total"))
         cells.append(f"{wall / 60:.1f}" if isinstance(wall, (int, float)) else "-")
         lines.append(f"| {DISPLAY.get(r['backbone'], r['backbone'])} | " + " | ".join(cells) + " |")
+    chance = rows[0].get(f"{split}_chance") if rows else None
+    if chance:
+        lines.append("| chance (random ranking) | " + " | ".join(f"{chance[f'R@{n}']:.1f}" for n in NS)
+                     + " |" + " |" * (len(CONDS) + 9))
     return "\n".join(lines)
 
 

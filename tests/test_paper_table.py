@@ -1,8 +1,9 @@
 """benchmarks/paper_table.py on a tiny two-backbone `experiment=paper_synthetic` sweep.
 
-The README's two commands of the five-backbone comparison run as written, small overrides appended:
-the multirun (two backbones here instead of five, the tiny city, a few steps) and the table over
-``logs/paper_synthetic/multiruns`` (its latest sweep). The table must carry the jobs' own test
+The README's table command runs here exactly as written (tests/test_readme_commands.py exempts it),
+over ``logs/paper_synthetic/multiruns`` (its latest sweep) of a tiny two-backbone sweep of the
+README's multirun (the tiny city, a few steps; the five-backbone multirun itself runs in
+tests/test_readme_commands.py). The table must carry the jobs' own test
 figures, the same figures when the checkpoints are evaluated again, the budget, the machine and the
 paper's ranking, and a figure.
 """
@@ -49,8 +50,11 @@ def test_table_from_a_two_backbone_sweep(sweep):
     from benchmarks.paper_table import cpu_model
 
     w = sweep.parents[3]
-    p = _run(["benchmarks/paper_table.py", "logs/paper_synthetic/multiruns"], w)  # the README's command
+    # the README's command, as written
+    p = _run(["benchmarks/paper_table.py", "logs/paper_synthetic/multiruns", "--figure",
+              "docs/figures/recall_vs_cost.png"], w)
     assert p.returncode == 0, p.stderr[-4000:]
+    assert (w / "docs" / "figures" / "recall_vs_cost.png").read_bytes()[:4] == b"\x89PNG"
     assert f"latest sweep under logs/paper_synthetic/multiruns: {sweep.name}" in p.stdout
     rows = json.loads((sweep / "paper_table.json").read_text())
     assert sorted(r["backbone"] for r in rows) == ["alexnet", "msgc"]
@@ -69,6 +73,9 @@ def test_table_from_a_two_backbone_sweep(sweep):
     # ranked by R@1, each row names its place and the paper's
     r1 = [float(line.split("|")[2]) for line in md.splitlines() if line.startswith("| ") and "NetVLAD" in line]
     assert len(r1) == 2 and r1 == sorted(r1, reverse=True)
+    chance = rows[0]["synthetic_test_chance"]
+    assert 0 < chance["R@1"] < chance["R@5"] < chance["R@25"] < 100
+    assert "| chance (random ranking) |" in md
     png = (sweep / "recall_vs_cost.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
 
