@@ -306,24 +306,33 @@ def markdown(rows: list[dict[str, Any]], split: str = "synthetic_test") -> str:
 
 
 def figure(rows: list[dict[str, Any]], path: Path, split: str = "synthetic_test") -> None:
+    """R@1 and R@5 against MACs (log scale), marker size ~ parameters, the chance level dashed."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(5.5, 4))
-    for r in rows:
-        x, y = r["macs_224_M"], r[split]["recall"]["R@1"]
-        ax.scatter([x], [y], s=40 + 40 * r["params_M"])
-        ax.annotate(DISPLAY.get(r["backbone"], r["backbone"]).replace("-NetVLAD", ""), (x, y),
-                    textcoords="offset points", xytext=(5, 4), fontsize=8)
-    ax.set_xscale("log")
-    ax.set_xlabel("MACs at 224x224 (M, log scale); marker size ~ parameters")
-    ax.set_ylabel(f"R@1 (%), {split.replace('_', ' ')}")
-    ax.grid(alpha=0.3)
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.8))
+    chance = rows[0].get(f"{split}_chance") if rows else None
+    for ax, n in zip(axes, (1, 5)):
+        top = 0.0
+        for i, r in enumerate(sorted(rows, key=lambda r: r["macs_224_M"])):
+            x, y = r["macs_224_M"], r[split]["recall"][f"R@{n}"]
+            top = max(top, y)
+            ax.scatter([x], [y], s=40 + 40 * r["params_M"], alpha=0.8)
+            ax.annotate(DISPLAY.get(r["backbone"], r["backbone"]).replace("-NetVLAD", ""), (x, y),
+                        textcoords="offset points", xytext=(6, 8 if i % 2 == 0 else -12), fontsize=8)
+        if chance:
+            ax.axhline(chance[f"R@{n}"], ls="--", color="grey", lw=1, label="chance (random ranking)")
+            ax.legend(fontsize=7, loc="lower right")
+        ax.set_ylim(0, max(top * 1.25, 1.0))
+        ax.set_xscale("log")
+        ax.set_xlabel("MACs at 224x224 (M, log); marker size ~ params")
+        ax.set_ylabel(f"R@{n} (%), {split.replace('_', ' ')}")
+        ax.grid(alpha=0.3)
     fig.tight_layout()
     tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=120)
+    fig.savefig(tmp, dpi=100)
     plt.close(fig)
     tmp.replace(path)
 
