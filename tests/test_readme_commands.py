@@ -59,6 +59,15 @@ OVERRIDES: dict[str, list[str]] = {
     # four CPU processes (gloo); SyncBatchNorm is switched off on CPU by src.train itself
     "src.train trainer=ddp": ["data.preset=tiny", *_TRAIN_SMALL, "trainer.accelerator=cpu", "@slow"],
     "src.train -m": ["data.preset=tiny", "debug=fast_dev_run", "@subprocess"],
+    # the five-backbone comparison: both stages, a few steps each (short job folder names: the overrides
+    # would exceed the file-name limit in the default one; pretraining at the experiment's 64x64 --
+    # GhostNet pretrained one epoch at 32x32 gave non-finite features to the k-means init)
+    "src.train -m experiment=paper_synthetic": ["data.preset=tiny", "task.image_size=[48,64]",
+                                                "pretrain_stage.trainer.max_epochs=1", "trainer.max_epochs=1",
+                                                "trainer.limit_train_batches=2", "task.module.bn_images=16",
+                                                "task.netvlad_init.num_images=40",
+                                                "hydra.sweep.subdir=${hydra.job.num}_${backbone.name}",
+                                                "@subprocess"],
     "src.train ckpt_path": ["data.preset=tiny", "task.image_size=[48,64]", "task.module.bn_images=16",
                             "trainer.max_epochs=2", "trainer.limit_train_batches=1", "test=false"],
     "src.train task=pretrain": ["data.preset=tiny", "debug=fast_dev_run", "task.image_size=[32,32]"],
@@ -106,6 +115,9 @@ EXEMPT: dict[str, str] = {
     ".venv/bin/python -m src.localize recording=path/to/aymdi-loop photos=my_walk/photos database=my_walk/database "
     "ckpt_path=my_walk/model.ckpt recorded.recording_start=2024-05-01T10:00:00 pdr.declination_deg=-32.6":
         "run as written by tests/localization/test_recorded.py (constructed my_walk/ example)",
+    # needs a finished paper_synthetic sweep under logs/: run as written on a tiny one by tests/test_paper_table.py
+    ".venv/bin/python benchmarks/paper_table.py logs/paper_synthetic/multiruns --figure docs/figures/recall_vs_cost.png":
+        "run as written by tests/test_paper_table.py (on a tiny two-backbone sweep)",
 }
 
 # Dataset roots and example paths of the README -> fixtures (see the `fixtures` fixture).
