@@ -13,7 +13,9 @@
 # Cost on one core of the 2-core Xeon (benchmarks/bench_train.py-style probe, 1 thread): a
 # fine-tuning step 0.28 s (MSGC, AlexNet), 0.6 s (MobileNetV3, GhostNet), 7.5 s (VGG16); VGG16's
 # pretraining step 3.6 s and its inference 12.5 img/s at 120x160, so VGG16 is about 3/4 of the sweep
-# (the sweep's wall time per job is in each job's metrics.json `timings_s` and in paper_table.md).
+# (the sweep's wall time per job is in each job's metrics.json `timings_s` and in paper_table.md;
+# measured 2026-12-16 on one core: 82.5 min, VGG16 56.9, GhostNet 8.7, MobileNetV3 8.9, MSGC 4.3,
+# AlexNet 3.7 -- table and figure in the README).
 # The condition augmentation and a 10x NetVLAD learning rate (`task.datamodule.augment={}` /
 # `task.module.aggregator_lr_mult=10`) lost test R@1 in the demo's probes; see the README.
 #   python -m src.train -m experiment=paper_synthetic backbone=msgc,alexnet,mobilenetv3,ghostnet,vgg16
