@@ -127,6 +127,11 @@ def kmeans_centroids(descriptors: np.ndarray, num_clusters: int, seed: int = 0, 
     if x.ndim != 2 or len(x) < num_clusters:
         raise ValueError(f"kmeans_centroids: need at least {num_clusters} descriptors of shape (n, D), "
                          f"got {x.shape}")
+    finite = np.isfinite(x).all(axis=1)
+    if not finite.all():
+        raise DataError(None, f"NetVLAD init: {int((~finite).sum())} of {len(x)} local descriptors of the "
+                              f"backbone are not finite (NaN/inf), so k-means cannot run; the backbone or its "
+                              f"pretraining checkpoint is degenerate (pretrain longer or at a larger image size)")
     km = faiss.Kmeans(x.shape[1], int(num_clusters), niter=int(niter), verbose=False, seed=int(seed),
                       max_points_per_centroid=int(max_points_per_centroid), gpu=False)
     km.train(x)

@@ -142,6 +142,16 @@ def test_cached_init_writes_then_reuses(tmp_path):
         netvlad_init.cached_init(NetVLAD(8, 16), bb, [], cache)
 
 
+def test_non_finite_descriptors_are_one_line_error_not_a_faiss_traceback():
+    x = np.random.default_rng(0).normal(size=(64, 16)).astype(np.float32)
+    x[5, 3] = np.nan
+    x[9, 0] = np.inf
+    with pytest.raises(DataError, match=r"2 of 64 local descriptors .* not finite") as info:
+        netvlad_init.kmeans_centroids(x, 8, niter=2)
+    assert "\n" not in str(info.value)
+    assert netvlad_init.kmeans_centroids(np.nan_to_num(x, posinf=0.0), 8, niter=2).shape == (8, 16)
+
+
 def test_pca_whitening_fit_and_forward():
     rng = np.random.default_rng(0)
     base = rng.normal(size=(200, 50)) @ rng.normal(size=(50, 300))  # rank 50 in 300-D
