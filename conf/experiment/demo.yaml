@@ -45,28 +45,24 @@ task:
   netvlad_init:
     num_descriptors: 20000
     num_images: 300
-  # fine-tuning chosen on val R@1 (400 queries) from one pretraining checkpoint of this recipe (README,
-  # "Triplet fine-tuning, third session"): pretraining alone 44.0; the previous recipe (Adam 3e-5, one
-  # lr, StepLR, no augmentation) added ~0 on test; this one (same 200 steps) 46.8 (day 61.1, sunset
-  # 15.0, night 11.7), within the +-2.5 s.d.; 3x more training queries 44.2-45.8, Adam 3e-4 44.0 (night 3.3).
-  # Full demo with it (2026-12-16, test): 44.7 after pretraining -> 47.2 trained (+2.5; night 9.3 -> 14.7)
+  # fine-tuning: the gentle recipe (Adam 3e-5, one lr, StepLR, no augmentation). A recipe chosen on val
+  # R@1 in the issue-14 probes (Adam 1e-4, NetVLAD x10, cosine with warm-up, query-only condition
+  # augmentation; val 44.0 -> 46.8, within the +-2.5 s.d.) gave test 44.7 -> 47.2 in one full demo and
+  # 45.8 -> 40.8 in the next (fresh clone, 2026-12-16): not reproducible, so not adopted (README,
+  # "Triplet fine-tuning, third session"). Its pieces stay available as overrides.
   datamodule:
     batch_size: 4
     mining:
       num_negs: 5
     eval_batch_size: 64
-    augment: {}             # condition augmentation (src.data.augment defaults) ...
-    augment_target: queries # ... of the training queries only (the database stays as captured)
   module:
-    optimizer:          # Adam; SGD needs far more steps
+    optimizer:          # gentle fine-tuning of the pretrained backbone (Adam; SGD needs far more steps)
       name: adam
-      lr: 1.0e-4
+      lr: 3.0e-5
       weight_decay: 0.0
-    aggregator_lr_mult: 10  # NetVLAD at 1e-3
-    scheduler:          # linear warm-up over 10 % of the steps, then cosine decay (per step)
-      _target_: src.training.optim.make_scheduler
-      name: cosine
-      warmup_frac: 0.1
+    scheduler:
+      step_size: 3
+      gamma: 0.5
 callbacks:
   early_stopping:
     patience: 100
