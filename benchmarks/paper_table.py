@@ -156,10 +156,10 @@ def images_per_s(model, size, repeats: int = 20) -> float:
 def chance_recall(source, ns: Sequence[int] = NS) -> dict[str, float]:
     """Expected Recall@N of a random ranking: ``1 - C(N - p, n) / C(N, n)`` per query with ``p`` of the
     ``N`` database images within the positives radius, averaged over the queries that have one."""
-    from scipy.spatial import cKDTree
+    from src.data.ground_truth import positives_within
 
-    p = cKDTree(source.utm_db).query_ball_point(source.utm_q, r=float(source.pos_dist_thr), return_length=True)
-    p = np.asarray(p, dtype=np.float64)
+    pos = positives_within(source.utm_db, source.utm_q, float(source.pos_dist_thr), sort=False)
+    p = np.array([len(x) for x in pos], dtype=np.float64)
     p = p[p > 0]
     n_db = len(source.utm_db)
     out = {}

@@ -43,3 +43,13 @@ def tiny_city(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("city") / "tiny_seed0"
     prepare(root=root, preset="tiny", seed=0)
     return root
+
+
+def scratch_project(root: Path, tiny_city: Path, city_dir: str = "tiny_seed0") -> Path:
+    """A scratch project root for commands run as a user would: ``.venv`` and ``benchmarks/`` linked
+    from the repository, the tiny city already in ``data/synthetic/<city_dir>``."""
+    (root / ".venv").symlink_to(REPO / ".venv")
+    (root / "benchmarks").symlink_to(REPO / "benchmarks")
+    (root / "data" / "synthetic").mkdir(parents=True)
+    (root / "data" / "synthetic" / city_dir).symlink_to(tiny_city)
+    return root

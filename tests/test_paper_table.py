@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import REPO
+from tests.conftest import REPO, scratch_project
 
 TINY = ["data.preset=tiny", "task.image_size=[48,64]", "pretrain_stage.task.image_size=[32,32]",
         "pretrain_stage.trainer.max_epochs=1", "trainer.max_epochs=1", "trainer.limit_train_batches=2",
@@ -34,11 +34,7 @@ def _run(args: list[str], cwd: Path, timeout: float = 900) -> subprocess.Complet
 
 @pytest.fixture(scope="module")
 def sweep(tmp_path_factory, tiny_city) -> Path:
-    w = tmp_path_factory.mktemp("paper")
-    (w / ".venv").symlink_to(REPO / ".venv")
-    (w / "benchmarks").symlink_to(REPO / "benchmarks")
-    (w / "data" / "synthetic").mkdir(parents=True)
-    (w / "data" / "synthetic" / "paper_tiny_seed0").symlink_to(tiny_city)  # experiment's own city root
+    w = scratch_project(tmp_path_factory.mktemp("paper"), tiny_city, "paper_tiny_seed0")  # the experiment's own city root
     p = _run(["-m", "src.train", "-m", "experiment=paper_synthetic", "backbone=msgc,alexnet", *TINY], w)
     assert p.returncode == 0, p.stderr[-4000:]
     sweeps = sorted((w / "logs" / "paper_synthetic" / "multiruns").iterdir())

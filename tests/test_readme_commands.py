@@ -35,7 +35,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import REPO, SHARED
+from tests.conftest import REPO, SHARED, scratch_project
 
 README = REPO / "README.md"
 
@@ -174,12 +174,7 @@ def _word_matches(arg: str, word: str) -> bool:
 @pytest.fixture(scope="session")
 def workdir(tmp_path_factory, tiny_city) -> Path:
     """A scratch project root: .venv and benchmarks/ linked, the tiny city already in data/."""
-    w = tmp_path_factory.mktemp("readme")
-    (w / ".venv").symlink_to(REPO / ".venv")
-    (w / "benchmarks").symlink_to(REPO / "benchmarks")
-    (w / "data" / "synthetic").mkdir(parents=True)
-    (w / "data" / "synthetic" / "tiny_seed0").symlink_to(tiny_city)
-    return w
+    return scratch_project(tmp_path_factory.mktemp("readme"), tiny_city)
 
 
 @pytest.fixture(scope="session")

@@ -19,12 +19,11 @@ output quaternions. Not causal: :func:`src.pdr.pipeline.run_pdr` only, never
 """
 from __future__ import annotations
 
-import math
-
 import numba as nb
 import numpy as np
 
 from src.pdr.core import StepArrays
+from src.pdr.kernel import _wrap as _wrap_scalar  # the kernel's (-pi, pi] wrap, inlined by numba
 
 __all__ = ["rts_offset", "apply_smoothed_offset"]
 
@@ -39,17 +38,7 @@ def _rts(d_f, p_f, qdt, d_s, p_s):  # pragma: no cover - numba
     for k in range(n - 2, -1, -1):
         pp = p_f[k] + qdt
         c = p_f[k] / pp if pp > 0.0 else 0.0
-        e = d_s[k + 1] - d_f[k]
-        while e > math.pi:
-            e -= 2.0 * math.pi
-        while e <= -math.pi:
-            e += 2.0 * math.pi
-        d = d_f[k] + c * e
-        while d > math.pi:
-            d -= 2.0 * math.pi
-        while d <= -math.pi:
-            d += 2.0 * math.pi
-        d_s[k] = d
+        d_s[k] = _wrap_scalar(d_f[k] + c * _wrap_scalar(d_s[k + 1] - d_f[k]))
         p_s[k] = p_f[k] + c * c * (p_s[k + 1] - pp)
 
 
