@@ -22,6 +22,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from src.pdr.blend import rotate_about_up, step_headings
 from src.pdr.core import StepArrays
 from src.pdr.kernel import _wrap as _wrap_scalar  # the kernel's (-pi, pi] wrap, inlined by numba
 
@@ -68,21 +69,8 @@ def apply_smoothed_offset(out: dict[str, np.ndarray], steps: StepArrays, q: floa
     out["psi_raw"][:] = psi
     out["var"][:] = p_s
     # rotate the output attitude about "up" by the correction: q <- q_z(delta) (x) q
-    qq = out["q"].astype(np.float64)
-    hc, hs = np.cos(0.5 * delta), np.sin(0.5 * delta)
-    out["q"][:] = np.stack([hc * qq[:, 0] - hs * qq[:, 3], hc * qq[:, 1] - hs * qq[:, 2],
-                            hc * qq[:, 2] + hs * qq[:, 1], hc * qq[:, 3] + hs * qq[:, 0]], axis=1)
+    out["q"][:] = rotate_about_up(out["q"], delta)
     if len(steps) == 0:
         return steps
-    j = steps.idx
-    if heading_average:
-        # the kernel's windows: samples (s0, j], s0 = max(previous step, j - max_stride, h - 1)
-        h = (n_window - 1) // 2
-        prev = np.r_[-1, j[:-1]]
-        s0 = np.maximum(np.maximum(prev, j - max_stride), h - 1)
-        cs = np.r_[0.0, np.cumsum(np.cos(psi))]
-        sn = np.r_[0.0, np.cumsum(np.sin(psi))]
-        psi_step = np.arctan2(sn[j + 1] - sn[s0 + 1], cs[j + 1] - cs[s0 + 1])
-    else:
-        psi_step = psi[j]
-    return StepArrays(steps.idx, steps.weinberg_range, steps.length, psi_step, p_s[j].copy())
+    psi_step = step_headings(psi, steps.idx, n_window, max_stride, heading_average)
+    return StepArrays(steps.idx, steps.weinberg_range, steps.length, psi_step, p_s[steps.idx].copy())

@@ -208,11 +208,26 @@ def _grid_nested_mdr_smooth() -> list[dict[str, Any]]:
     return g
 
 
+def _grid_nested_mdr_blend() -> list[dict[str, Any]]:
+    """``nested_mdr_smooth`` plus the offline two-track blend (``mdr_blend_nomdr``, :mod:`src.pdr.blend`):
+    the 12 smoothed Kalman points, each blended with the no-MDR Madgwick MARG heading at weight
+    0.25 / 0.5 / 0.75 (36 points, family ``blend``): 107 candidates. Drawn up, and committed, before
+    any run of the blend on the IPIN logs; the weights are the quartiles of [0, 1], not tuned."""
+    g = list(_grid_nested_mdr_smooth())
+    for w in (0.25, 0.5, 0.75):
+        for ov in _grid_mdr():
+            if ov.get("mdr_mode") == "kf":
+                g.append({**ov, "mdr_kf_smooth": True, "mdr_blend_nomdr": w})
+    return g
+
+
 def _family(ov: dict[str, Any]) -> str:
     """Strategy family of a candidate (the unit the nested inner level selects): the heading filter
     itself -- ``mdr_mode`` (kf, band, paper, qsf, xio, magdip) with MDR; the Madgwick MARG filter or
     the offset filter without it. Never a subset of one filter's parameters: a partition drawn
     around parameter values would let whoever draws it choose the answer."""
+    if ov.get("mdr_blend_nomdr", 0.0) and ov.get("use_mdr", True):
+        return "blend"   # a different heading estimator: two filters combined (src.pdr.blend)
     if not ov.get("use_mdr", True):
         return "madgwick_no_mdr" if ov.get("mdr_mode") in ("band", "paper") else "kf_no_mdr"
     return str(ov.get("mdr_mode", "kf"))
@@ -222,7 +237,8 @@ def _family(ov: dict[str, Any]) -> str:
 #: ``nested_mdr`` / ``nested_nomdr``: the fixed grids of the nested cross-validation).
 GRIDS: dict[str, list[dict[str, Any]]] = {"mdr": _grid_mdr(), "mdr_wide": _grid_mdr_wide(), "steps": _grid_steps(),
                                           "none": [{}], "nested_mdr": _grid_nested_mdr(),
-                                          "nested_nomdr": _grid_nomdr(), "nested_mdr_smooth": _grid_nested_mdr_smooth()}
+                                          "nested_nomdr": _grid_nomdr(), "nested_mdr_smooth": _grid_nested_mdr_smooth(),
+                                          "nested_mdr_blend": _grid_nested_mdr_blend()}
 
 
 def families_of(candidates: Sequence[dict[str, Any]]) -> dict[str, list[int]]:

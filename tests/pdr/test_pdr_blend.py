@@ -1,0 +1,80 @@
+"""Offline two-track blend of the MDR and no-MDR headings (``mdr_blend_nomdr``, src/pdr/blend.py)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from benchmarks.pdr_compare import angle_diff_deg
+from src.pdr.blend import blend_angles
+from src.pdr.config import PDRConfig
+from src.pdr.crossval import GRIDS, families_of
+from src.pdr.online import StreamingPDR
+from src.pdr.pipeline import run_pdr
+from tests.pdr.synthetic_walk import synthetic_walk
+
+T0, T1 = 10.0, 25.0
+BASE = dict(heading_mode="absolute", gyro_bias_tau_s=0.0)
+
+
+def _walk(bias_rad_s: float):
+    # a disturbance for T0..T1 that the Madgwick MARG filter follows (error one way) while the kf
+    # rejects it and coasts on a biased gyro (error the other way)
+    rec = synthetic_walk(duration_s=35.0, psi0=0.7, disturbance=(T0, T1, (12.0, 12.0, 0.0)),
+                         noise={"acc": 0.05, "gyr": 0.002, "mag": 0.2})
+    rec.gyr[:, 2] += bias_rad_s
+    return rec
+
+
+def test_blend_beats_both_tracks_when_their_errors_are_opposite():
+    rec = _walk(0.03)
+    truth = rec.meta["psi_true"]
+    during = (rec.t > T0) & (rec.t < T1)
+    mdr = run_pdr(rec, PDRConfig(**BASE))
+    nomdr = run_pdr(rec, PDRConfig(**BASE, mdr_mode="band", use_mdr=False))
+    blend = run_pdr(rec, PDRConfig(**BASE, mdr_blend_nomdr=0.5))
+    e = {k: angle_diff_deg(r.heading_samples[during], truth[during]) for k, r in
+         (("mdr", mdr), ("nomdr", nomdr), ("blend", blend))}
+    assert np.mean(e["mdr"]) > 5.0 and np.mean(e["nomdr"]) < -5.0       # the premise: opposite errors
+    worst = {k: np.abs(v).max() for k, v in e.items()}
+    assert worst["blend"] < 0.5 * min(worst["mdr"], worst["nomdr"])
+    # the steps (times, lengths) are the MDR track's; only the heading changes
+    assert np.array_equal(blend.step_idx, mdr.step_idx)
+    np.testing.assert_allclose(blend.length, mdr.length)
+    # the blended per-sample heading is the weighted circular mean of the two tracks' headings
+    want = blend_angles(mdr.heading_samples, nomdr.heading_samples, 0.5)
+    assert np.abs(angle_diff_deg(blend.heading_samples, want)).max() < 1e-3
+    # the step headings come from the blended samples, so the track moves with them
+    assert np.linalg.norm(blend.xy - mdr.xy, axis=1).max() > 0.1
+
+
+@pytest.mark.parametrize("smooth", [False, True])
+def test_weight_one_is_the_no_mdr_heading_and_off_is_unchanged(smooth):
+    rec = _walk(0.01)
+    mdr = run_pdr(rec, PDRConfig(**BASE, mdr_kf_smooth=smooth))
+    nomdr = run_pdr(rec, PDRConfig(**BASE, mdr_mode="band", use_mdr=False))
+    one = run_pdr(rec, PDRConfig(**BASE, mdr_kf_smooth=smooth, mdr_blend_nomdr=1.0))
+    assert np.abs(angle_diff_deg(one.heading_samples, nomdr.heading_samples)).max() < 1e-3
+    assert np.array_equal(one.step_idx, mdr.step_idx)
+    off = run_pdr(rec, PDRConfig(**BASE, mdr_kf_smooth=smooth, mdr_blend_nomdr=0.0))
+    np.testing.assert_array_equal(off.xy, mdr.xy)
+    # the blend belongs to MDR-PDR: without MDR the option does nothing
+    a = run_pdr(rec, PDRConfig(**BASE, use_mdr=False))
+    b = run_pdr(rec, PDRConfig(**BASE, use_mdr=False, mdr_blend_nomdr=0.5))
+    np.testing.assert_array_equal(a.xy, b.xy)
+
+
+def test_blend_config_errors_and_streaming_refusal():
+    for bad in (-0.1, 1.5, float("nan"), True):
+        with pytest.raises(ValueError, match="mdr_blend_nomdr"):
+            PDRConfig(mdr_blend_nomdr=bad)
+    with pytest.raises(ValueError, match="offline two-track"):
+        StreamingPDR(PDRConfig(mdr_blend_nomdr=0.5), 100.0)
+    StreamingPDR(PDRConfig(mdr_blend_nomdr=0.5, use_mdr=False), 100.0)   # off without MDR: allowed
+
+
+def test_blend_grid_is_its_own_family_on_top_of_the_smoother_grid():
+    g, s = GRIDS["nested_mdr_blend"], GRIDS["nested_mdr_smooth"]
+    assert g[: len(s)] == s and len(g) == len(s) + 36
+    fam = families_of(g)
+    assert len(fam["blend"]) == 36 and all(g[i]["mdr_kf_smooth"] for i in fam["blend"])
+    assert sorted({g[i]["mdr_blend_nomdr"] for i in fam["blend"]}) == [0.25, 0.5, 0.75]
