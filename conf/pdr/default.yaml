@@ -64,6 +64,7 @@ mdr_kf_rate_rw_dps: 0.0     # kf: drift-rate (gyro bias) state, random walk deg/
 mdr_kf_adapt_tau_s: 0.0     # kf: per-walk adaptive base variance from the innovations, time constant s (0 = off; not chosen by the nested CV)
 mdr_kf_smooth: false        # kf: offline RTS smoothing of the offset (batch run_pdr only; not chosen: see GRIDS["nested_mdr_smooth"])
 mdr_blend_nomdr: 0.0        # offline two-track blend: weight of the no-MDR Madgwick heading (0 = off; batch only; src/pdr/blend.py)
+mdr_blend_std_deg: 0.0      # offline two-track blend, variance-weighted: no-MDR heading std, deg (0 = off; excludes mdr_blend_nomdr)
 # gyro bias learned while the phone barely turns (time constant s, 0 = off): chosen by crossval nested=true
 gyro_bias_tau_s: 20.0
 gyro_static_rad_s: 0.1

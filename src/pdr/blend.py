@@ -15,7 +15,12 @@ step (the step's circular mean over the same sample window as the kernel, :func:
     psi = atan2((1 - w) sin psi_mdr + w sin psi_nomdr, (1 - w) cos psi_mdr + w cos psi_nomdr)
     var = (1 - w)^2 var_mdr + w^2 var_nomdr      (independent errors)
 
-and the output attitude is rotated about "up" by ``psi - psi_mdr``. The no-MDR track is a second
+and the output attitude is rotated about "up" by ``psi - psi_mdr``. Variance-weighted variant
+(``mdr_blend_std_deg = s > 0``, instead of a fixed ``w``): per sample ``w_k = P_k / (P_k + s^2)``
+with ``P_k`` the MDR track's posterior heading variance (the smoother's ``P_s`` with
+``mdr_kf_smooth``: it grows with the distance from the trusted stretches, so mid-coast the no-MDR
+heading takes over smoothly, near a trusted stretch the MDR one) and ``s^2`` a constant variance
+for the no-MDR heading; the blended variance is then ``P_k s^2 / (P_k + s^2)``. The no-MDR track is a second
 run of the same kernel on the same samples with ``mdr_mode="band", use_mdr=False`` and every
 other parameter of the configuration (beta, gyro bias learning, declination); the steps (times,
 lengths) stay those of the MDR track. Batch :func:`src.pdr.pipeline.run_pdr` only (it needs both
@@ -60,20 +65,27 @@ def rotate_about_up(q: np.ndarray, delta: np.ndarray) -> np.ndarray:
                      hc * qq[:, 2] + hs * qq[:, 1], hc * qq[:, 3] + hs * qq[:, 0]], axis=1)
 
 
-def blend_angles(a: np.ndarray, b: np.ndarray, w: float) -> np.ndarray:
-    """Weighted circular mean ``atan2((1-w) sin a + w sin b, (1-w) cos a + w cos b)``."""
+def blend_angles(a: np.ndarray, b: np.ndarray, w: float | np.ndarray) -> np.ndarray:
+    """Weighted circular mean (``w`` a scalar or one weight per element) ``atan2((1-w) sin a + w sin b, (1-w) cos a + w cos b)``."""
     return np.arctan2((1.0 - w) * np.sin(a) + w * np.sin(b), (1.0 - w) * np.cos(a) + w * np.cos(b))
 
 
 def blend_tracks(out: dict[str, np.ndarray], steps: StepArrays, psi_nomdr: np.ndarray, var_nomdr: np.ndarray,
-                 w: float, n_window: int, max_stride: int, heading_average: bool) -> StepArrays:
+                 w: float, n_window: int, max_stride: int, heading_average: bool, std_nomdr_rad: float = 0.0) -> StepArrays:
     """Blend the no-MDR track (per-sample ``psi_nomdr``, ``var_nomdr``) into the MDR kernel outputs
-    ``out`` (in place: ``psi_raw``, ``var``, ``q``) with weight ``w``; return the steps with their
+    ``out`` (in place: ``psi_raw``, ``var``, ``q``) with weight ``w`` or, when ``std_nomdr_rad > 0``,
+    the per-sample inverse-variance weight ``P / (P + std_nomdr_rad^2)``; return the steps with their
     headings and variances recomputed (same sample windows as the kernel)."""
     psi_a = out["psi_raw"].astype(np.float64)
-    psi = blend_angles(psi_a, np.asarray(psi_nomdr, dtype=np.float64), w)
     var_a = out["var"].astype(np.float64)
-    var = (1.0 - w) ** 2 * var_a + w ** 2 * np.asarray(var_nomdr, dtype=np.float64)
+    if std_nomdr_rad > 0:
+        s2 = float(std_nomdr_rad) ** 2
+        wk = var_a / (var_a + s2)
+        psi = blend_angles(psi_a, np.asarray(psi_nomdr, dtype=np.float64), wk)
+        var = var_a * s2 / (var_a + s2)
+    else:
+        psi = blend_angles(psi_a, np.asarray(psi_nomdr, dtype=np.float64), w)
+        var = (1.0 - w) ** 2 * var_a + w ** 2 * np.asarray(var_nomdr, dtype=np.float64)
     out["q"][:] = rotate_about_up(out["q"], _wrap(psi - psi_a))
     out["psi_raw"][:] = psi
     out["var"][:] = var

@@ -126,7 +126,9 @@ class PDRConfig:
             ``mdr_kf_rate_rw_dps = 0``; off by default, see ``GRIDS["nested_mdr_smooth"]``),
             optional offline two-track blend ``mdr_blend_nomdr`` (any ``mdr_mode``, with MDR on: each
             heading is the weighted circular mean of this filter's and the no-MDR Madgwick MARG
-            filter's, weight ``w`` on the latter, 0 = off; :mod:`src.pdr.blend`; batch only); ``"qsf"`` -- hard
+            filter's, weight ``w`` on the latter, 0 = off; or, with ``mdr_blend_std_deg`` = s > 0, the
+            per-sample weight ``P / (P + s^2)`` from this filter's posterior variance ``P``;
+            :mod:`src.pdr.blend`; batch only); ``"qsf"`` -- hard
             quasi-static-field test ``|dz| < mdr_qsf_deg``; ``"xio"`` -- x-io Fusion's rejection
             ``|z - d| < mdr_xio_deg`` with its recovery trigger ``mdr_recover_s`` (rejected that long:
             ``d`` is reset to the magnetometer); ``"magdip"`` -- band on magnitude/dip against a
@@ -234,6 +236,7 @@ class PDRConfig:
     mdr_kf_adapt_tau_s: float = 0.0
     mdr_kf_smooth: bool = False
     mdr_blend_nomdr: float = 0.0
+    mdr_blend_std_deg: float = 0.0
     # gyro bias while (nearly) static
     gyro_bias_tau_s: float = 20.0
     gyro_static_rad_s: float = 0.1
@@ -294,6 +297,12 @@ class PDRConfig:
         v = self.mdr_blend_nomdr
         if isinstance(v, bool) or not (isinstance(v, (int, float)) and np.isfinite(v) and 0.0 <= v <= 1.0):
             raise ValueError(f"PDRConfig.mdr_blend_nomdr must be a weight in [0, 1] (0 = off), got {v!r}")
+        v = self.mdr_blend_std_deg
+        if isinstance(v, bool) or not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
+            raise ValueError(f"PDRConfig.mdr_blend_std_deg must be >= 0 degrees (0 = off), got {v!r}")
+        if v > 0 and self.mdr_blend_nomdr > 0:
+            raise ValueError("PDRConfig.mdr_blend_std_deg (variance-weighted blend) and mdr_blend_nomdr (fixed "
+                             "weight) exclude each other; set one of them to 0")
         if self.mdr_ref == "given" and (self.mdr_m_ref is None or self.mdr_i_ref_deg is None):
             raise ValueError("PDRConfig.mdr_ref='given' needs mdr_m_ref and mdr_i_ref_deg")
         if len(self.forward_axis) != 3 or not np.linalg.norm(self.forward_axis) > 0:

@@ -74,7 +74,7 @@ class StreamingPDR:
         self.cfg = cfg or PDRConfig()
         if self.cfg.mdr_kf_smooth:
             raise ValueError("PDRConfig.mdr_kf_smooth is an offline (backward) pass: batch run_pdr only, not streaming")
-        if self.cfg.mdr_blend_nomdr > 0 and self.cfg.use_mdr:
+        if (self.cfg.mdr_blend_nomdr > 0 or self.cfg.mdr_blend_std_deg > 0) and self.cfg.use_mdr:
             raise ValueError("PDRConfig.mdr_blend_nomdr is an offline two-track blend: batch run_pdr only, not streaming")
         self.fs = float(fs)
         self.has_gyr = bool(has_gyr)

@@ -222,16 +222,17 @@ def run_pdr(rec: Recording, cfg: PDRConfig | None = None, *, reference: MDRRefer
         prm = core.prm
         steps = apply_smoothed_offset(out, steps, prm[K.P_KF_Q], prm[K.P_DT], int(prm[K.P_N]), int(prm[K.P_MAXSTRIDE]),
                                       cfg.heading_average)
-    if cfg.mdr_blend_nomdr > 0 and cfg.use_mdr:  # offline two-track blend with the no-MDR heading (src.pdr.blend)
+    if (cfg.mdr_blend_nomdr > 0 or cfg.mdr_blend_std_deg > 0) and cfg.use_mdr:  # two-track blend (src.pdr.blend)
         from src.pdr.blend import blend_tracks
 
-        cfg_nm = replace(cfg, mdr_mode="band", use_mdr=False, mdr_kf_smooth=False, mdr_blend_nomdr=0.0)
+        cfg_nm = replace(cfg, mdr_mode="band", use_mdr=False, mdr_kf_smooth=False, mdr_blend_nomdr=0.0,
+                         mdr_blend_std_deg=0.0)
         core_nm = PDRCore(cfg_nm, rec.fs, rec.gyr is not None, has_mag, ref, rec.acc[0],
                           None if rec.mag is None else rec.mag[0], aligned=(mode != "absolute"))
         out_nm, _ = core_nm.process(rec.acc, rec.gyr, rec.mag)
         prm = core.prm
         steps = blend_tracks(out, steps, out_nm["psi_raw"], out_nm["var"], cfg.mdr_blend_nomdr, int(prm[K.P_N]),
-                             int(prm[K.P_MAXSTRIDE]), cfg.heading_average)
+                             int(prm[K.P_MAXSTRIDE]), cfg.heading_average, math.radians(cfg.mdr_blend_std_deg))
     res = assemble_result(rec.t, out, steps, core, cfg, mode, rec.gt_points, start_of(cfg, rec),
                           source=rec.source or rec.name)
     res.meta["warnings"] = input_warnings(rec, cfg, res)

@@ -78,3 +78,41 @@ def test_blend_grid_is_its_own_family_on_top_of_the_smoother_grid():
     fam = families_of(g)
     assert len(fam["blend"]) == 36 and all(g[i]["mdr_kf_smooth"] for i in fam["blend"])
     assert sorted({g[i]["mdr_blend_nomdr"] for i in fam["blend"]}) == [0.25, 0.5, 0.75]
+
+
+def test_variance_weighted_blend_leans_on_the_no_mdr_heading_mid_coast():
+    rec = _walk(0.03)
+    cfg = dict(BASE, mdr_kf_smooth=True, mdr_kf_drift_dps=1.0)
+    mdr = run_pdr(rec, PDRConfig(**cfg))
+    nomdr = run_pdr(rec, PDRConfig(**BASE, mdr_mode="band", use_mdr=False))
+    s = 1.0
+    vb = run_pdr(rec, PDRConfig(**cfg, mdr_blend_std_deg=s))
+    p = mdr.heading_var_samples.astype(np.float64)
+    wk = p / (p + np.radians(s) ** 2)
+    want = blend_angles(mdr.heading_samples, nomdr.heading_samples, wk)
+    assert np.abs(angle_diff_deg(vb.heading_samples, want)).max() < 1e-3
+    # the smoother's variance peaks in the middle of the coast: the weight of the no-MDR heading too
+    t = rec.t
+    mid = np.abs(t - 0.5 * (T0 + T1)) < 1.0
+    edge = (t > 2.0) & (t < T0 - 1.0)
+    assert wk[mid].mean() > 0.5 > wk[edge].mean() + 0.2
+    np.testing.assert_allclose(vb.heading_var_samples, p * np.radians(s) ** 2 / (p + np.radians(s) ** 2), rtol=1e-5)
+    # limits: a huge no-MDR std keeps the MDR heading, a tiny one gives the no-MDR heading
+    big = run_pdr(rec, PDRConfig(**cfg, mdr_blend_std_deg=1e4))
+    assert np.abs(angle_diff_deg(big.heading_samples, mdr.heading_samples)).max() < 1e-2
+    tiny = run_pdr(rec, PDRConfig(**cfg, mdr_blend_std_deg=1e-4))
+    assert np.abs(angle_diff_deg(tiny.heading_samples, nomdr.heading_samples)).max() < 1e-2
+
+
+def test_variance_blend_config_errors_and_grid():
+    for bad in (-1.0, float("inf"), True):
+        with pytest.raises(ValueError, match="mdr_blend_std_deg"):
+            PDRConfig(mdr_blend_std_deg=bad)
+    with pytest.raises(ValueError, match="exclude each other"):
+        PDRConfig(mdr_blend_std_deg=1.0, mdr_blend_nomdr=0.5)
+    with pytest.raises(ValueError, match="offline two-track"):
+        StreamingPDR(PDRConfig(mdr_blend_std_deg=1.0), 100.0)
+    g, b = GRIDS["nested_mdr_blend_var"], GRIDS["nested_mdr_blend"]
+    assert g[: len(b)] == b and len(g) == len(b) + 36
+    fam = families_of(g)
+    assert sorted({g[i]["mdr_blend_std_deg"] for i in fam["blend_var"]}) == [0.25, 0.5, 1.0]

@@ -221,11 +221,28 @@ def _grid_nested_mdr_blend() -> list[dict[str, Any]]:
     return g
 
 
+def _grid_nested_mdr_blend_var() -> list[dict[str, Any]]:
+    """``nested_mdr_blend`` plus the variance-weighted blend (``mdr_blend_std_deg``, :mod:`src.pdr.blend`):
+    the 12 smoothed Kalman points with a no-MDR heading std of 0.25 / 0.5 / 1 deg (36 points, family
+    ``blend_var``): 143 candidates. Drawn up, and committed, after the fixed-weight blend's nested run
+    (grid ``nested_mdr_blend``) but before any run of the variance-weighted one; the stds were set
+    from the smoother's posterior std alone (IMU only: 10-90 % range 0.2-0.4 / 0.3-0.8 / 0.6-1.7 deg at
+    drift 0.1 / 0.3 / 1 deg/sqrt(s) on those logs), so that the weights span ~0.1-0.9."""
+    g = list(_grid_nested_mdr_blend())
+    for sd in (0.25, 0.5, 1.0):
+        for ov in _grid_mdr():
+            if ov.get("mdr_mode") == "kf":
+                g.append({**ov, "mdr_kf_smooth": True, "mdr_blend_std_deg": sd})
+    return g
+
+
 def _family(ov: dict[str, Any]) -> str:
     """Strategy family of a candidate (the unit the nested inner level selects): the heading filter
     itself -- ``mdr_mode`` (kf, band, paper, qsf, xio, magdip) with MDR; the Madgwick MARG filter or
     the offset filter without it. Never a subset of one filter's parameters: a partition drawn
     around parameter values would let whoever draws it choose the answer."""
+    if ov.get("mdr_blend_std_deg", 0.0) and ov.get("use_mdr", True):
+        return "blend_var"
     if ov.get("mdr_blend_nomdr", 0.0) and ov.get("use_mdr", True):
         return "blend"   # a different heading estimator: two filters combined (src.pdr.blend)
     if not ov.get("use_mdr", True):
@@ -238,7 +255,8 @@ def _family(ov: dict[str, Any]) -> str:
 GRIDS: dict[str, list[dict[str, Any]]] = {"mdr": _grid_mdr(), "mdr_wide": _grid_mdr_wide(), "steps": _grid_steps(),
                                           "none": [{}], "nested_mdr": _grid_nested_mdr(),
                                           "nested_nomdr": _grid_nomdr(), "nested_mdr_smooth": _grid_nested_mdr_smooth(),
-                                          "nested_mdr_blend": _grid_nested_mdr_blend()}
+                                          "nested_mdr_blend": _grid_nested_mdr_blend(),
+                                          "nested_mdr_blend_var": _grid_nested_mdr_blend_var()}
 
 
 def families_of(candidates: Sequence[dict[str, Any]]) -> dict[str, list[int]]:
