@@ -3,6 +3,8 @@
 #   python -m src.pdr.crossval [folder=DIR] [grid=mdr] [out=cv.json]     # single level
 #   python -m src.pdr.crossval nested=true                              # nested: the honest figure
 #   python -m src.pdr.crossval nested=true grid=nested_mdr_smooth       # + the offline RTS smoother (pdr=kf_smooth)
+#   python -m src.pdr.crossval nested=true grid=nested_mdr_blend        # + the two-track blend (pdr=kf_blend)
+#   python -m src.pdr.crossval nested=true grid=nested_mdr_blend_var    # + its variance-weighted variant
 # (src.pdr.crossval; a route's repetitions never sit on both sides of a split)
 defaults:
   - _self_

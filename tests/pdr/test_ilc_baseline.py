@@ -51,5 +51,7 @@ def test_benchmark_runs(capsys):
 def test_benchmark_takes_a_pdr_preset(capsys):
     assert _mod().main(["--folder", str(ILC), "--limit", "1", "--pdr", "kf_smooth"]) == 0
     assert "**mean over 1 files**" in capsys.readouterr().out
+    assert _mod().main(["--folder", str(ILC), "--limit", "1", "--pdr", "kf_blend"]) == 0
+    assert "**mean over 1 files**" in capsys.readouterr().out
     assert _mod().main(["--folder", str(ILC), "--limit", "1", "--pdr", "nope"]) == 2
     assert "--pdr nope" in capsys.readouterr().err

@@ -1,6 +1,8 @@
 """Offline two-track blend of the MDR and no-MDR headings (``mdr_blend_nomdr``, src/pdr/blend.py)."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -116,3 +118,37 @@ def test_variance_blend_config_errors_and_grid():
     assert g[: len(b)] == b and len(g) == len(b) + 36
     fam = families_of(g)
     assert sorted({g[i]["mdr_blend_std_deg"] for i in fam["blend_var"]}) == [0.25, 0.5, 1.0]
+
+
+MORE = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "imu" / "ipin2023" / "more"
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not MORE.is_dir(), reason="../shared/data/imu/ipin2023/more not present")
+def test_nested_figures_with_the_blend():
+    """Regression guard (python -m src.pdr.crossval nested=true grid=nested_mdr_blend_var): nested
+    MDR-PDR 3.25 m (fixed-weight blend alone, grid nested_mdr_blend: 3.20 m) against 3.83 m without
+    MDR when written; the all-logs choice is the pdr=kf_blend preset."""
+    from dataclasses import replace
+
+    from omegaconf import OmegaConf
+
+    from src.imu import load_recording
+    from src.pdr.crossval import IPIN_DECLINATION_DEG, choose_nested_on_all, nested_crossvalidate, score_matrix
+
+    recs = [load_recording(p) for p in sorted(MORE.glob("*.txt.xz"))]
+    names = [r.name for r in recs]
+    base = PDRConfig(heading_mode="absolute", declination_deg=IPIN_DECLINATION_DEG)
+    nomdr = nested_crossvalidate(score_matrix(recs, GRIDS["nested_nomdr"], base), names, GRIDS["nested_nomdr"])
+    cands = GRIDS["nested_mdr_blend_var"]
+    m = score_matrix(recs, cands, base)
+    n_blend = len(GRIDS["nested_mdr_blend"])
+    fixed = nested_crossvalidate(m[:n_blend], names, cands[:n_blend])
+    both = nested_crossvalidate(m, names, cands)
+    assert set(fixed.family) <= {"blend", "kf"} and fixed.family.count("blend") >= 10
+    assert 3.0 < fixed.mean < 3.4 and fixed.mean < 0.9 * nomdr.mean
+    assert 3.0 < both.mean < 3.45 and both.mean < 0.9 * nomdr.mean
+    fam, best = choose_nested_on_all(m, names, cands)
+    preset = OmegaConf.load(Path(__file__).resolve().parents[2] / "conf" / "pdr" / "kf_blend.yaml")
+    want = {k: v for k, v in OmegaConf.to_container(preset).items() if k != "defaults"}
+    assert fam == "blend" and replace(PDRConfig(), **best) == replace(PDRConfig(), **want)

@@ -29,6 +29,10 @@ drawn up after looking at the same logs): ``grid=mdr`` 3.32 m, ``grid=mdr_wide``
 fixed 59-point grid, single-level: 3.79 m. With the offline RTS smoother of the offset filter
 (``grid=nested_mdr_smooth``: the same 59 plus 12 smoothed Kalman points, fixed before its first
 run): MDR-PDR 3.40 m against 3.83 m, every fold kf + smoother (``pdr=kf_smooth``, batch only).
+With the two-track blend of :mod:`src.pdr.blend` (``grid=nested_mdr_blend``: + 36 blend points,
+fixed before its first run): 3.20 m (0.84x; worst log T02 repetition 1, +1.25 m), seven folds the
+blend at weight 0.25 (``pdr=kf_blend``); its variance-weighted variant (``grid=nested_mdr_blend_var``):
+3.25 m.
 
 :func:`choose_nested_on_all` runs the nested procedure's choice on ALL the given logs: that is how
 the MDR defaults in ``conf/pdr/default.yaml`` are chosen (``kf``, 10 deg/uT, q 0.3, gyro bias

@@ -1,0 +1,20 @@
+# Offline two-track MDR-PDR: the RTS-smoothed Kalman offset filter (pdr=kf_smooth's filter) blended
+# with the no-MDR Madgwick MARG heading at weight 0.25 (mdr_blend_nomdr, src/pdr/blend.py; batch
+# run_pdr only -- StreamingPDR and the streaming localizer refuse it). Parameters: the choice of the
+# nested procedure on all fifteen IPIN logs of ipin2023/more/ over the fixed grid
+# GRIDS["nested_mdr_blend"] (python -m src.pdr.crossval nested=true grid=nested_mdr_blend; blend
+# family, drift 0.1 deg/sqrt(s), 10 deg/uT, gyro bias learned 20 s, weight 0.25). Nested
+# leave-one-route-out on those logs: mean p75 3.20 m against 3.83 m for PDR without MDR (0.84x;
+# worst log T02 repetition 1 +1.25 m).
+defaults:
+  - default
+mdr_mode: kf
+mdr_kf_smooth: true
+mdr_blend_nomdr: 0.25
+mdr_kf_drift_dps: 0.1
+mdr_kf_mag_std_deg: 5.0
+mdr_kf_deg_per_ut: 10.0
+mdr_kf_deg_per_dip_deg: 0.0
+mdr_kf_qsf_gain: 1.0
+mdr_qsf_window_s: 0.5
+gyro_bias_tau_s: 20.0
