@@ -31,6 +31,11 @@ methods:                  # fused methods: name -> {base: paper | fusion, overri
   PDR-VPR (GES): {base: paper, mode: ges}
   PDR-VPR (EKF): {base: fusion}                # the composed fusion= config (default filter); skipped if it is the KF
 tensorboard: true
+# fix std of the extended filters (sets fusion.obs_std; src.localization.fix_noise): auto = the VPR source's own
+# right-fix error (vpr=model: per-axis RMS of the checkpoint's rank-1 offsets within 25 m on the city's validation
+# queries, cached; oracle: vpr.noise; simulated / semi-real: sim.true_noise; candidates=measured: the measured
+# offsets; a real walk with photos: fusion.obs_std as composed) | a std in metres | null (fusion.obs_std as composed)
+fix_std: auto
 # ---- real walk with photos (Q's src.localization.recorded)
 photos: null
 database: null

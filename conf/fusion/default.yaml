@@ -38,6 +38,8 @@ heading_error: bias    # (kf) bias | white, see fusion=paper
 gamma: 2.5             # half the spacing of adjacent beacons (gate=paper / kf); IPIN POSI points: 2.50 m
 sigma_l_frac: 0.15     # white step-length std = 15 % of the step length (the paper's)
 obs_std: 2.5           # std of one right visual fix (m); a cluster adds its spread (F3: 1.5; real fixes lie 3-8 m off)
+                       # python -m src.localize / the demo set it from the VPR source (fix_std: auto, conf/localize.yaml;
+                       # src.localization.fix_noise): the checkpoint's validation right-fix error, the simulator's noise
 obs_adapt: 0.0         # (ekf / imm) EMA weight of the innovation-adapted fix variance per accepted fix (0 = fixed obs_std)
 obs_adapt_max: 10.0    # ... never above this std (m)
 imm_output: map        # (imm) map: the more probable filter's estimate | mean: the probability-weighted mixture

@@ -53,7 +53,13 @@ def run_walks(cfg: DictConfig) -> dict[str, Any]:
     walk_cfg: WalkConfig = instantiate(cfg.walk, _convert_="all")
     fusion: FusionConfig = instantiate(cfg.fusion, _convert_="all")
     pdr = OmegaConf.to_container(cfg.pdr, resolve=True)
-    observer = build_observer(vpr, db, seed=int(walk_cfg.seed), cache_dir=Path(str(cfg.paths.cache_dir)) / "localize_db")
+    cache = Path(str(cfg.paths.cache_dir)) / "localize_db"
+    observer = build_observer(vpr, db, seed=int(walk_cfg.seed), cache_dir=cache)
+    from src.localization.fix_noise import apply_fix_std, resolve_fix_std
+
+    std, note = resolve_fix_std(cfg.get("fix_std"), str(vpr.get("kind")), vpr=vpr, ckpt_path=vpr.get("ckpt_path"),
+                                data_root=str(cfg.data.root), cache_dir=cache)
+    fusion = apply_fix_std(fusion, std)
     t_setup = time.perf_counter() - t0
     seeds = [int(walk_cfg.seed) + i for i in range(int(cfg.walks))]
     if not seeds:
@@ -62,6 +68,7 @@ def run_walks(cfg: DictConfig) -> dict[str, Any]:
     rep = run_ablation(city, observer, walk_cfg, seeds, pdr, fusion, fused, db_xy=db.xy,
                        needs_images=vpr.get("kind") == "model")
     rep["timings_s"]["setup_s"] = t_setup
+    rep["fix_std"], rep["fix_std_note"] = fusion.obs_std, note
     rep["ckpt_path"] = vpr.get("ckpt_path")
     rep["vpr"] = vpr.get("kind")
     rep["data_root"] = str(cfg.data.root)
@@ -73,6 +80,7 @@ def run_walks(cfg: DictConfig) -> dict[str, Any]:
     print(f"# End-to-end localisation: {len(seeds)} simulated walk(s) through the test district "
           f"(vpr={vpr.get('kind')}{', ' + str(vpr.get('ckpt_path')) if vpr.get('ckpt_path') else ''})")
     print(markdown_table(rep))
+    print(note)
     for k, v in files.items():
         print(f"{k}: {v}")
     return rep
@@ -139,6 +147,11 @@ def semireal(cfg: DictConfig) -> dict:
         raise DataError(rec, "recording not found")
     fusion = _build(cfg, "fusion")
     sim = _build(cfg, "sim")
+    from src.localization.fix_noise import apply_fix_std, resolve_fix_std
+
+    std, note = resolve_fix_std(cfg.get("fix_std"), "semireal", sim=sim)
+    fusion = apply_fix_std(fusion, std)
+    print(note)
     out = Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir))
     pdr = OmegaConf.to_container(cfg.pdr, resolve=True) if cfg.get("pdr") else {}
     pdr = {k: v for k, v in pdr.items() if k != "_target_"}  # conf/pdr group (PDRConfig fields)

@@ -46,20 +46,22 @@ class MeasuredRetrievals:
 
 
 def measure_retrievals(ckpt_path: str | Path, data_root: str | Path, k: int = 25, image_size=(120, 160),
-                       cache_dir: str | Path | None = None, max_queries: int | None = None) -> MeasuredRetrievals:
-    """Top-K offsets of ``ckpt_path`` on the test queries of the synthetic city at ``data_root``."""
+                       cache_dir: str | Path | None = None, max_queries: int | None = None,
+                       split: str = "test") -> MeasuredRetrievals:
+    """Top-K offsets of ``ckpt_path`` on the ``split`` queries of the synthetic city at ``data_root``
+    (searched in the same split's database)."""
     from src.data.images import load_image
     from src.data.sources import load_pitts
     from src.data.synthetic import UTM_OFFSET
     from src.localization.observer import ModelVPR, load_database
 
     root = Path(data_root)
-    db = load_database(root)
-    src = load_pitts(root / "datasets" / "synthetic_test.mat", root)
+    db = load_database(root, split)
+    src = load_pitts(root / "datasets" / f"synthetic_{split}.mat", root)
     q_xy = src.utm_q - np.asarray(UTM_OFFSET)
     n = len(src.q_paths) if max_queries is None else min(int(max_queries), len(src.q_paths))
     vpr = ModelVPR(ckpt_path, db, k=k, image_size=image_size, cache_dir=cache_dir)
-    images = [np.asarray(load_image(p).convert("RGB")) for p in src.q_paths[:n]]
+    images = [np.array(load_image(p).convert("RGB")) for p in src.q_paths[:n]]
     idx = vpr.search(vpr.describe(images))
     return MeasuredRetrievals(db.xy[idx] - q_xy[:n, None, :], model=str(ckpt_path))
 
@@ -131,6 +133,11 @@ def run_measured(cfg: Any) -> dict[str, Any]:
         measured.save(out / "measured.npz")
     sim = instantiate(cfg.sim, _convert_="all")
     fusion = instantiate(cfg.fusion, _convert_="all")
+    from src.localization.fix_noise import apply_fix_std, resolve_fix_std
+
+    std, note = resolve_fix_std(cfg.get("fix_std"), "measured", offsets=measured.offsets)
+    fusion = apply_fix_std(fusion, std)
+    print(note)
     pdr = {k: v for k, v in (OmegaConf.to_container(cfg.pdr, resolve=True) or {}).items() if k != "_target_"}
     base = PDRConfig(**pdr)
     files = find_recordings(rec_path) if rec_path.is_dir() else [rec_path]
@@ -158,7 +165,7 @@ def run_measured(cfg: Any) -> dict[str, Any]:
     table = "\n".join(rows)
     rep = {"recording": str(rec_path), "model": measured.model, "recall_at_1_25m": measured.recall_at_1,
            "rank1_right_rate": float(np.mean(rank1)), "seeds": seeds, "logs": logs, "mean": mean, "table": table,
-           "methods": {m: {"p75_mean": v} for m, v in mean.items()}}
+           "methods": {m: {"p75_mean": v} for m, v in mean.items()}, "fix_std": fusion.obs_std, "fix_std_note": note}
     atomic_write_json(out / "measured.json", rep)
     print(f"# Semi-real ablation with measured retrievals of {measured.model or 'a saved list'} "
           f"(R@1 within 25 m on the city's test queries {100 * measured.recall_at_1:.1f} %; rank 1 right in "

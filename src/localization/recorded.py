@@ -382,6 +382,11 @@ def run(cfg: Any) -> dict[str, Any]:
     device = device_of(str(cfg.get("device", "auto") or "auto"))
     model = load_model(cfg.get("ckpt_path"), device)
     fusion = instantiate(cfg.fusion, _convert_="all")
+    from src.localization.fix_noise import apply_fix_std, resolve_fix_std
+
+    std, note = resolve_fix_std(cfg.get("fix_std"), "recorded")
+    fusion = apply_fix_std(fusion, std)
+    print(note)
     pdr = OmegaConf.to_container(cfg.pdr, resolve=True) if cfg.get("pdr") else {}
     methods = OmegaConf.to_container(cfg.methods, resolve=True) if cfg.get("methods") else None
     out = Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir))
