@@ -18,3 +18,5 @@ declination: 3.5          # degrees east; IPIN 2023 venue (NOAA WMM)
 limit: 0                  # only the first N candidates of the grid (quick runs); 0 = all
 out: null                 # JSON with the per-log table
 nested: false             # nested leave-one-route-out: MDR-PDR on `grid` against PDR without MDR (nested_nomdr)
+max_worse: null           # nested only: m; the MDR parameter choices keep every TRAINING log within this of PDR
+                          # without MDR (the issue's 1 m; null = the plain lowest-mean rule)

@@ -249,3 +249,37 @@ def test_nested_figures_with_the_offline_smoother():
     preset = OmegaConf.load(Path(__file__).resolve().parents[2] / "conf" / "pdr" / "kf_smooth.yaml")
     want = {k: v for k, v in OmegaConf.to_container(preset).items() if k != "defaults"}
     assert fam == "kf" and replace(PDRConfig(), **best) == replace(PDRConfig(), **want)
+
+
+def test_constrained_rule_keeps_training_logs_within_max_worse_of_the_reference():
+    from src.pdr.crossval import _argmin_within, nested_crossvalidate
+
+    names = [f"Trial{r:02d}_repetition01" for r in range(4)]
+    ref = np.array([[3.0, 3.0, 3.0, 3.0], [9.0, 9.0, 9.0, 9.0]])   # the reference is ITS best row: 3 m
+    m = np.array([[1.0, 1.0, 1.0, 5.5],     # lowest mean, but 2.5 m worse than the reference on log 3
+                  [2.0, 2.0, 2.0, 3.5],     # within 1 m everywhere
+                  [0.5, 0.5, 0.5, 9.0]])
+    assert _argmin_within(m, [0, 1, 2], [0, 1, 2, 3]) == 0
+    assert _argmin_within(m, [0, 1, 2], [0, 1, 2, 3], ref, 1.0) == 1
+    assert _argmin_within(m, [0, 1, 2], [0, 1, 2], ref, 1.0) == 2        # log 3 not in the training set
+    assert _argmin_within(m, [0, 2], [0, 1, 2, 3], ref, 1.0) == 0        # none feasible: smallest worst excess
+    cands = [{"mdr_mode": "kf", "i": i} for i in range(3)]
+    plain = nested_crossvalidate(m, names, cands)
+    cons = nested_crossvalidate(m, names, cands, ref=ref, max_worse=1.0)
+    # the fold that leaves route T03 out never sees log 3: both rules pick row 2 there
+    assert plain.chosen[3] == cons.chosen[3] == cands[2]
+    # the other folds train on log 3: the constrained rule avoids rows 0 and 2
+    assert [c["i"] for c in plain.chosen[:3]] == [0, 0, 0] and [c["i"] for c in cons.chosen[:3]] == [1, 1, 1]
+
+
+def test_max_worse_config_errors_are_one_line(tmp_path):
+    import subprocess
+    import sys
+
+    from tests.conftest import REPO
+
+    for extra, word in ((["nested=true", "max_worse=-1"], "max_worse"), (["max_worse=1.0"], "nested=true")):
+        r = subprocess.run([sys.executable, "-m", "src.pdr.crossval", *extra, f"folder={tmp_path / 'nope'}",
+                            f"hydra.run.dir={tmp_path / 'run'}"], cwd=REPO, capture_output=True, text=True, timeout=300)
+        err = [line for line in r.stderr.strip().splitlines() if line.strip()]
+        assert r.returncode == 2 and len(err) == 1 and word in err[0], r.stderr

@@ -328,14 +328,29 @@ class NestedResult:
         return float(np.mean(self.p75))
 
 
-def _argmin_within(matrix: np.ndarray, idx: Sequence[int], cols: Sequence[int]) -> int:
-    """Candidate of ``idx`` with the lowest mean over ``cols`` (ties: grid order)."""
-    means = np.mean(matrix[np.asarray(idx)][:, np.asarray(cols)], axis=1)
-    return int(idx[int(np.argmin(means))])
+def _argmin_within(matrix: np.ndarray, idx: Sequence[int], cols: Sequence[int], ref: np.ndarray | None = None,
+                   max_worse: float | None = None) -> int:
+    """Candidate of ``idx`` with the lowest mean over ``cols`` (ties: grid order).
+
+    Constrained rule (``ref``: a reference score matrix over the same logs, e.g. PDR without MDR on
+    its own grid; ``max_worse`` in m): the reference is ITS best candidate on ``cols``, and only the
+    candidates no more than ``max_worse`` worse than it on every log of ``cols`` compete; when none
+    is, the one whose worst excess is smallest (ties: lower mean). Uses ``cols`` only."""
+    sub = matrix[np.asarray(idx)][:, np.asarray(cols)]
+    means = np.mean(sub, axis=1)
+    if ref is None or max_worse is None:
+        return int(idx[int(np.argmin(means))])
+    r = ref[int(np.argmin(np.mean(ref[:, np.asarray(cols)], axis=1))), np.asarray(cols)]
+    worst = np.max(sub - r[None, :], axis=1)
+    ok = worst <= max_worse
+    if np.any(ok):
+        return int(idx[int(np.argmin(np.where(ok, means, np.inf)))])
+    return int(idx[int(np.lexsort((means, worst))[0])])
 
 
 def nested_crossvalidate(matrix: np.ndarray, names: Sequence[str], candidates: Sequence[dict[str, Any]],
-                         families: dict[str, list[int]] | None = None) -> NestedResult:
+                         families: dict[str, list[int]] | None = None, ref: np.ndarray | None = None,
+                         max_worse: float | None = None) -> NestedResult:
     """Nested leave-one-route-out on a precomputed :func:`score_matrix` over a FIXED grid.
 
     Outer level: each route in turn is the test route. Inner level, on the other routes only:
@@ -343,7 +358,10 @@ def nested_crossvalidate(matrix: np.ndarray, names: Sequence[str], candidates: S
     leave-one-route-out (within the family, the candidate with the lowest mean p75 on the inner
     training routes is scored on the inner left-out route); the family with the lowest inner mean
     wins, its best candidate on all the outer training routes is scored on the outer test route.
-    So neither the strategy nor its parameters ever see the route they are scored on.
+    So neither the strategy nor its parameters ever see the route they are scored on. With ``ref``
+    and ``max_worse`` every parameter choice (inner and outer) uses the constrained rule of
+    :func:`_argmin_within` on its own training routes (``max_worse=1.0``: the issue's "no log more
+    than 1 m worse than without MDR", demanded of the training routes); the family rule is unchanged.
     """
     families = families or families_of(candidates)
     n = len(names)
@@ -356,12 +374,12 @@ def nested_crossvalidate(matrix: np.ndarray, names: Sequence[str], candidates: S
         for fam, idx in families.items():
             s = np.full(n, np.nan)
             for _, itrain, itest in inner:
-                c = _argmin_within(matrix, idx, itrain)
+                c = _argmin_within(matrix, idx, itrain, ref, max_worse)
                 s[itest] = matrix[c, itest]
             scores[fam] = float(np.mean(s[train]))
         inner_scores[route] = scores
         best = min(scores, key=lambda f: (scores[f], list(families).index(f)))
-        c = _argmin_within(matrix, families[best], train)
+        c = _argmin_within(matrix, families[best], train, ref, max_worse)
         for i in test:
             p75[i] = matrix[c, i]
             fam_out[i] = best
@@ -370,7 +388,8 @@ def nested_crossvalidate(matrix: np.ndarray, names: Sequence[str], candidates: S
 
 
 def choose_nested_on_all(matrix: np.ndarray, names: Sequence[str], candidates: Sequence[dict[str, Any]],
-                         families: dict[str, list[int]] | None = None) -> tuple[str, dict[str, Any]]:
+                         families: dict[str, list[int]] | None = None, ref: np.ndarray | None = None,
+                         max_worse: float | None = None) -> tuple[str, dict[str, Any]]:
     """``(family, candidate)`` that the nested procedure's inner level picks when ALL the logs are
     its training routes (the family with the lowest leave-one-route-out mean, then its best
     candidate on all logs): how the shipped default is chosen."""
@@ -380,10 +399,10 @@ def choose_nested_on_all(matrix: np.ndarray, names: Sequence[str], candidates: S
     for fam, idx in families.items():
         s = np.full(n, np.nan)
         for _, train, test in loro_splits(names):
-            s[test] = matrix[_argmin_within(matrix, idx, train), test]
+            s[test] = matrix[_argmin_within(matrix, idx, train, ref, max_worse), test]
         scores[fam] = float(np.mean(s))
     best = min(scores, key=lambda f: (scores[f], list(families).index(f)))
-    return best, dict(candidates[_argmin_within(matrix, families[best], list(range(n)))])
+    return best, dict(candidates[_argmin_within(matrix, families[best], list(range(n)), ref, max_worse)])
 
 
 def choose_on_all(matrix: np.ndarray, candidates: Sequence[dict[str, Any]]) -> dict[str, Any]:

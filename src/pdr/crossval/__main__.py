@@ -16,6 +16,11 @@ def main(cfg: DictConfig) -> float:
 
     if str(cfg.grid) not in GRIDS:
         raise DataError(None, f"grid={cfg.grid!r} is not one of {sorted(GRIDS)}")
+    mw = cfg.get("max_worse", None)
+    if mw is not None and (isinstance(mw, bool) or not isinstance(mw, (int, float)) or not mw >= 0):
+        raise DataError(None, f"max_worse={mw!r}: must be a number of metres >= 0, or null (plain lowest-mean rule)")
+    if mw is not None and not bool(cfg.nested):
+        raise DataError(None, "max_worse is a rule of the nested procedure: use it with nested=true")
     if bool(cfg.nested):
         return float(nested(cfg)["mdr_mean"])
     return float(single_level(cfg)["mean"])

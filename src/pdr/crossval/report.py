@@ -61,16 +61,22 @@ def nested(a: Any) -> dict[str, Any]:
     base = PDRConfig(heading_mode="absolute", declination_deg=a.declination)
     res: dict[str, NestedResult] = {}
     on_all: dict[str, tuple[str, dict[str, Any]]] = {}
-    for label, g in (("MDR-PDR", grid), ("PDR without MDR", "nested_nomdr")):
+    max_worse = a.get("max_worse") if hasattr(a, "get") else getattr(a, "max_worse", None)
+    mats: dict[str, np.ndarray] = {}
+    for label, g in (("PDR without MDR", "nested_nomdr"), ("MDR-PDR", grid)):
         cands = GRIDS[g][: a.limit or None]
-        m = score_matrix(recs, cands, base)
-        res[label] = nested_crossvalidate(m, names, cands)
-        on_all[label] = choose_nested_on_all(m, names, cands)
+        m = mats[label] = score_matrix(recs, cands, base)
+        # max_worse: the MDR parameters must stay within max_worse m of PDR without MDR on every training log
+        ref = mats["PDR without MDR"] if (label == "MDR-PDR" and max_worse is not None) else None
+        res[label] = nested_crossvalidate(m, names, cands, ref=ref, max_worse=max_worse)
+        on_all[label] = choose_nested_on_all(m, names, cands, ref=ref, max_worse=max_worse)
+    res = {k: res[k] for k in ("MDR-PDR", "PDR without MDR")}
     phone = np.array([evaluate_pdr(run_phone_pdr(r, base), r)["p75_error_m"]
                       if r.phone_orientation is not None else np.nan for r in recs])
     mdr, nom = res["MDR-PDR"], res["PDR without MDR"]
     print(f"nested leave-one-route-out, MDR grid {grid!r} ({len(GRIDS[grid])} candidates), "
-          f"no-MDR grid 'nested_nomdr' ({len(GRIDS['nested_nomdr'])})")
+          f"no-MDR grid 'nested_nomdr' ({len(GRIDS['nested_nomdr'])})"
+          + ("" if max_worse is None else f"; MDR parameters within {max_worse:g} m of no MDR on every training log"))
     print("| log | route | MDR-PDR p75 (m) | family chosen | PDR without MDR p75 (m) | family chosen | "
           "MDR - no MDR (m) | phone p75 (m) |")
     print("|---|---|---:|---|---:|---|---:|---:|")
