@@ -33,12 +33,12 @@ from __future__ import annotations
 import math
 from typing import Any, Iterable, Sequence
 
+import numba as nb
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
 
 from src.fusion.block import BlockRunFilter
 from src.fusion.gating import Cluster, chi2_gate, cluster_candidates, select_cluster
-from src.fusion.ges import step_noise
 
 __all__ = ["ExtendedFusionFilter", "rts_smooth", "H_POS"]
 
@@ -51,6 +51,86 @@ def _hj(x: np.ndarray) -> np.ndarray:
 
 def _hx(x: np.ndarray) -> np.ndarray:
     return x[:2]
+
+
+
+@nb.njit(cache=True)
+def _segment_kernel(L, psi, hv, x, P, prev_hv, heading_rw2, scale_rw2, sigma_l_frac):  # pragma: no cover - numba
+    """Closed-form prediction of ``m`` steps without updates (the EKF's predict, step by step in one pass).
+
+    With ``P = [[A, B], [B^T, D]]`` (position / parameter blocks) and ``F_i = [[I, G_i], [0, I]]``,
+    ``G_i = [[-s L sin, L cos], [s L cos, L sin]](psi_i + delta)``, the recursion ``P_i = F_i P_{i-1} F_i^T
+    + Q_i`` is ``D_i = D_{i-1} + Qd_i``, ``B_i = B_{i-1} + G_i D_{i-1}``, ``A_i = A_{i-1} + G_i B_{i-1}^T +
+    B_{i-1} G_i^T + G_i D_{i-1} G_i^T + Qp_i`` (delta and s keep their means between updates). ``Qp`` is
+    :func:`src.fusion.ges.step_noise` rotated into the map frame: along ``(sigma_l_frac s L)^2``, cross
+    ``sigma_psi^2 (s L)^2``; ``Qd = diag(heading_rw^2 L + max(0, sigma_psi,i^2 - sigma_psi,i-1^2),
+    scale_rw^2 L)``. Returns positions (m, 2), position covariances (m, 2, 2, symmetrised), the last
+    ``P`` (4, 4), the distance walked ``sum s L``, and the per-step ``G, Qp, Qd, B, D`` (m, 2, 2).
+    """
+    m = L.shape[0]
+    d, s = x[2], x[3]
+    pos = np.empty((m, 2))
+    A = np.empty((m, 2, 2))
+    G = np.empty((m, 2, 2))
+    Qp = np.empty((m, 2, 2))
+    Qd = np.zeros((m, 2, 2))
+    B = np.empty((m, 2, 2))
+    D = np.empty((m, 2, 2))
+    px, py = x[0], x[1]
+    a00, a01, a10, a11 = P[0, 0], P[0, 1], P[1, 0], P[1, 1]
+    b00, b01, b10, b11 = P[0, 2], P[0, 3], P[1, 2], P[1, 3]
+    d00, d01, d10, d11 = P[2, 2], P[2, 3], P[3, 2], P[3, 3]
+    hp = prev_hv
+    walked = 0.0
+    for i in range(m):
+        ph = psi[i] + d
+        c, sn = math.cos(ph), math.sin(ph)
+        sl = s * L[i]
+        walked += sl
+        px += sl * c
+        py += sl * sn
+        g00, g01, g10, g11 = -sl * sn, L[i] * c, sl * c, L[i] * sn
+        along = (sigma_l_frac * sl) ** 2
+        cross = hv[i] * sl ** 2
+        q00 = along * c * c + cross * sn * sn
+        q11 = along * sn * sn + cross * c * c
+        q01 = (along - cross) * c * sn
+        qd0 = heading_rw2 * L[i] + max(0.0, hv[i] - hp)
+        qd1 = scale_rw2 * L[i]
+        hp = hv[i]
+        # G D_prev, G B_prev^T, (G D_prev) G^T
+        e00, e01 = g00 * d00 + g01 * d10, g00 * d01 + g01 * d11
+        e10, e11 = g10 * d00 + g11 * d10, g10 * d01 + g11 * d11
+        t00, t01 = g00 * b00 + g01 * b01, g00 * b10 + g01 * b11
+        t10, t11 = g10 * b00 + g11 * b01, g10 * b10 + g11 * b11
+        u00, u01 = e00 * g00 + e01 * g01, e00 * g10 + e01 * g11
+        u10, u11 = e10 * g00 + e11 * g01, e10 * g10 + e11 * g11
+        a00 += t00 + t00 + u00 + q00
+        a01 += t01 + t10 + u01 + q01
+        a10 += t10 + t01 + u10 + q01
+        a11 += t11 + t11 + u11 + q11
+        b00 += e00
+        b01 += e01
+        b10 += e10
+        b11 += e11
+        d00 += qd0
+        d11 += qd1
+        pos[i, 0], pos[i, 1] = px, py
+        off = 0.5 * (a01 + a10)
+        A[i, 0, 0], A[i, 0, 1], A[i, 1, 0], A[i, 1, 1] = a00, off, off, a11
+        G[i, 0, 0], G[i, 0, 1], G[i, 1, 0], G[i, 1, 1] = g00, g01, g10, g11
+        Qp[i, 0, 0], Qp[i, 0, 1], Qp[i, 1, 0], Qp[i, 1, 1] = q00, q01, q01, q11
+        Qd[i, 0, 0], Qd[i, 1, 1] = qd0, qd1
+        B[i, 0, 0], B[i, 0, 1], B[i, 1, 0], B[i, 1, 1] = b00, b01, b10, b11
+        D[i, 0, 0], D[i, 0, 1], D[i, 1, 0], D[i, 1, 1] = d00, d01, d10, d11
+    P_new = np.empty((4, 4))
+    P_new[0, 0], P_new[0, 1], P_new[1, 0], P_new[1, 1] = a00, a01, a10, a11
+    if m:
+        P_new[:2, :2] = A[m - 1]
+    P_new[0, 2], P_new[0, 3], P_new[1, 2], P_new[1, 3] = b00, b01, b10, b11
+    P_new[2, 0], P_new[3, 0], P_new[2, 1], P_new[3, 1] = b00, b01, b10, b11
+    P_new[2, 2], P_new[2, 3], P_new[3, 2], P_new[3, 3] = d00, d01, d10, d11
+    return pos, A, P_new, walked, G, Qp, Qd, B, D
 
 
 class ExtendedFusionFilter(BlockRunFilter):
@@ -223,12 +303,7 @@ class ExtendedFusionFilter(BlockRunFilter):
 
     def _predict(self, L: np.ndarray, psi: np.ndarray, hv: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Predict ``m`` steps without updates in closed form (vectorised over the steps).
-
-        With ``P = [[A, B], [B^T, D]]`` (position / parameter blocks) and ``F_i = [[I, G_i], [0, I]]``
-        the recursion ``P_i = F_i P_{i-1} F_i^T + Q_i`` is ``D_i = D_{i-1} + Qd_i``,
-        ``B_i = B_{i-1} + G_i D_{i-1}``, ``A_i = A_{i-1} + G_i B_{i-1}^T + B_{i-1} G_i^T +
-        G_i D_{i-1} G_i^T + Qp_i``: cumulative sums. (delta and s keep their means between updates.)
+        """Predict ``m`` steps without updates in closed form (:func:`_segment_kernel`, numba).
 
         Returns positions (m, 2), position covariances (m, 2, 2) and gate radii (m,).
         """
@@ -240,40 +315,11 @@ class ExtendedFusionFilter(BlockRunFilter):
                 self.history["P"][0][2, 2] = hv[0]
             self._prev_hv = float(hv[0])
         x = ekf.x[:, 0]
-        d, s = x[2], x[3]
-        ph = psi + d
-        c, sn = np.cos(ph), np.sin(ph)
-        sl = s * L
-        inc = np.empty((m, 2))
-        inc[:, 0], inc[:, 1] = sl * c, sl * sn
-        pos = x[:2] + np.cumsum(inc, axis=0)
-        G = np.empty((m, 2, 2))
-        G[:, 0, 0], G[:, 1, 0], G[:, 0, 1], G[:, 1, 1] = -sl * sn, sl * c, L * c, L * sn
-        along, cross = step_noise(sl, hv, cfg.sigma_l_frac)
-        Qp = np.empty((m, 2, 2))
-        Qp[:, 0, 0] = along * c * c + cross * sn * sn
-        Qp[:, 1, 1] = along * sn * sn + cross * c * c
-        Qp[:, 0, 1] = Qp[:, 1, 0] = (along - cross) * c * sn
-        hv_prev = np.empty(m)
-        hv_prev[0], hv_prev[1:] = self._prev_hv, hv[:-1]
-        Qd = np.zeros((m, 2, 2))
-        Qd[:, 0, 0] = cfg.heading_rw ** 2 * L + np.maximum(0.0, hv - hv_prev)
-        Qd[:, 1, 1] = cfg.scale_rw ** 2 * L
-        P = ekf.P
-        A0, B0, D0 = P[:2, :2], P[:2, 2:], P[2:, 2:]
-        D_incl = D0 + np.cumsum(Qd, axis=0)
-        D_prev = D_incl - Qd
-        GD = np.matmul(G, D_prev)
-        B_incl = B0 + np.cumsum(GD, axis=0)
-        B_prev = B_incl - GD
-        GBt = np.matmul(G, B_prev.transpose(0, 2, 1))
-        term = GBt + GBt.transpose(0, 2, 1) + np.matmul(GD, G.transpose(0, 2, 1)) + Qp
-        A = A0 + np.cumsum(term, axis=0)
-        A = 0.5 * (A + A.transpose(0, 2, 1))
+        pos, A, P_new, walked, G, Qp, Qd, B, D = _segment_kernel(
+            L, psi, hv, np.ascontiguousarray(x), np.ascontiguousarray(ekf.P), self._prev_hv,
+            cfg.heading_rw ** 2, cfg.scale_rw ** 2, cfg.sigma_l_frac)
         ekf.x[:2, 0] = pos[-1]
-        self._walked += float(sl.sum())
-        P_new = np.empty((4, 4))
-        P_new[:2, :2], P_new[:2, 2:], P_new[2:, :2], P_new[2:, 2:] = A[-1], B_incl[-1], B_incl[-1].T, D_incl[-1]
+        self._walked += walked
         ekf.P = P_new
         self._prev_hv = float(hv[-1])
         if self.record:
@@ -283,9 +329,9 @@ class ExtendedFusionFilter(BlockRunFilter):
             Q = np.zeros((m, 4, 4))
             Q[:, :2, :2], Q[:, 2:, 2:] = Qp, Qd
             Pm = np.empty((m, 4, 4))
-            Pm[:, :2, :2], Pm[:, :2, 2:], Pm[:, 2:, :2], Pm[:, 2:, 2:] = A, B_incl, B_incl.transpose(0, 2, 1), D_incl
+            Pm[:, :2, :2], Pm[:, :2, 2:], Pm[:, 2:, :2], Pm[:, 2:, 2:] = A, B, B.transpose(0, 2, 1), D
             Xm = np.empty((m, 4, 1))
-            Xm[:, :2, 0], Xm[:, 2, 0], Xm[:, 3, 0] = pos, d, s
+            Xm[:, :2, 0], Xm[:, 2, 0], Xm[:, 3, 0] = pos, x[2], x[3]
             h["F"].extend(F)
             h["Q"].extend(Q)
             h["x"].extend(Xm)
