@@ -67,13 +67,14 @@ def calibrate_model(ckpt_path: str | Path, data_root: str | Path, split: str = "
     if not ckpt.is_file():
         raise DataError(ckpt, "checkpoint not found (ckpt_path=)")
     st = ckpt.stat()
-    key = hashlib.sha1(f"{ckpt.resolve()}:{st.st_size}:{st.st_mtime_ns}:{load_database(data_root, split).key()}:"
+    db = load_database(data_root, split)
+    key = hashlib.sha1(f"{ckpt.resolve()}:{st.st_size}:{st.st_mtime_ns}:{db.key()}:"
                        f"{tuple(image_size) if image_size else None}:{radius}".encode()).hexdigest()[:20]
     cache = Path(cache_dir) / f"fix_std_{key}.json" if cache_dir else None
     if cache is not None and cache.is_file():
         d = json.loads(cache.read_text())
         return float(d["fix_std"]), int(d["right"]), int(d["queries"])
-    m = measure_retrievals(ckpt, data_root, k=1, image_size=image_size, cache_dir=cache_dir, split=split)
+    m = measure_retrievals(ckpt, data_root, k=1, image_size=image_size, cache_dir=cache_dir, split=split, database=db)
     std, n = fix_std_from_offsets(m.offsets, radius)
     if cache is not None:
         from src.utils.io import atomic_write_json

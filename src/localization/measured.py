@@ -47,16 +47,16 @@ class MeasuredRetrievals:
 
 def measure_retrievals(ckpt_path: str | Path, data_root: str | Path, k: int = 25, image_size=(120, 160),
                        cache_dir: str | Path | None = None, max_queries: int | None = None,
-                       split: str = "test") -> MeasuredRetrievals:
+                       split: str = "test", database: Any = None) -> MeasuredRetrievals:
     """Top-K offsets of ``ckpt_path`` on the ``split`` queries of the synthetic city at ``data_root``
-    (searched in the same split's database)."""
+    (searched in the same split's database; ``database``: that database if already loaded)."""
     from src.data.images import load_image
     from src.data.sources import load_pitts
     from src.data.synthetic import UTM_OFFSET
     from src.localization.observer import ModelVPR, load_database
 
     root = Path(data_root)
-    db = load_database(root, split)
+    db = database if database is not None else load_database(root, split)
     src = load_pitts(root / "datasets" / f"synthetic_{split}.mat", root)
     q_xy = src.utm_q - np.asarray(UTM_OFFSET)
     n = len(src.q_paths) if max_queries is None else min(int(max_queries), len(src.q_paths))

@@ -33,10 +33,11 @@ import numpy as np
 
 from src.pdr.core import StepArrays
 
-__all__ = ["step_headings", "rotate_about_up", "blend_angles", "blend_tracks"]
+__all__ = ["wrap_angle", "step_headings", "rotate_about_up", "blend_angles", "blend_tracks"]
 
 
-def _wrap(a: np.ndarray) -> np.ndarray:
+def wrap_angle(a: np.ndarray) -> np.ndarray:
+    """Angles wrapped to [-pi, pi)."""
     return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
@@ -86,7 +87,7 @@ def blend_tracks(out: dict[str, np.ndarray], steps: StepArrays, psi_nomdr: np.nd
     else:
         psi = blend_angles(psi_a, np.asarray(psi_nomdr, dtype=np.float64), w)
         var = (1.0 - w) ** 2 * var_a + w ** 2 * np.asarray(var_nomdr, dtype=np.float64)
-    out["q"][:] = rotate_about_up(out["q"], _wrap(psi - psi_a))
+    out["q"][:] = rotate_about_up(out["q"], wrap_angle(psi - psi_a))
     out["psi_raw"][:] = psi
     out["var"][:] = var
     if len(steps) == 0:

@@ -22,7 +22,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from src.pdr.blend import rotate_about_up, step_headings
+from src.pdr.blend import rotate_about_up, step_headings, wrap_angle
 from src.pdr.core import StepArrays
 from src.pdr.kernel import _wrap as _wrap_scalar  # the kernel's (-pi, pi] wrap, inlined by numba
 
@@ -54,9 +54,6 @@ def rts_offset(d_f: np.ndarray, p_f: np.ndarray, q: float, dt: float) -> tuple[n
     return d_s, p_s
 
 
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
-
 
 def apply_smoothed_offset(out: dict[str, np.ndarray], steps: StepArrays, q: float, dt: float, n_window: int,
                           max_stride: int, heading_average: bool) -> StepArrays:
@@ -64,8 +61,8 @@ def apply_smoothed_offset(out: dict[str, np.ndarray], steps: StepArrays, q: floa
     ``psi_raw``, ``var``, ``q``) and return the steps with their headings / variances recomputed."""
     d_f = out["doff"]
     d_s, p_s = rts_offset(d_f, out["var"], q, dt)
-    delta = _wrap(d_s - d_f)
-    psi = _wrap(out["psi_raw"] + delta)
+    delta = wrap_angle(d_s - d_f)
+    psi = wrap_angle(out["psi_raw"] + delta)
     out["psi_raw"][:] = psi
     out["var"][:] = p_s
     # rotate the output attitude about "up" by the correction: q <- q_z(delta) (x) q

@@ -205,11 +205,12 @@ def _grid_nested_mdr_smooth() -> list[dict[str, Any]]:
     deg/sqrt(s), magnitude term 3 / 10 deg per uT): 71 candidates. Drawn up, and committed, before
     any run of the smoother on the IPIN logs; the smoother is the same filter plus a backward pass,
     so its points belong to the ``kf`` family (like the adaptive variance)."""
-    g = list(_grid_nested_mdr())
-    for ov in _grid_mdr():
-        if ov.get("mdr_mode") == "kf":
-            g.append({**ov, "mdr_kf_smooth": True})
-    return g
+    return [*_grid_nested_mdr(), *_smoothed_kf()]
+
+
+def _smoothed_kf(**extra: Any) -> list[dict[str, Any]]:
+    """The 12 Kalman points of ``grid=mdr`` with the RTS smoother (``mdr_kf_smooth``) and ``extra``."""
+    return [{**ov, "mdr_kf_smooth": True, **extra} for ov in _grid_mdr() if ov.get("mdr_mode") == "kf"]
 
 
 def _grid_nested_mdr_blend() -> list[dict[str, Any]]:
@@ -217,12 +218,7 @@ def _grid_nested_mdr_blend() -> list[dict[str, Any]]:
     the 12 smoothed Kalman points, each blended with the no-MDR Madgwick MARG heading at weight
     0.25 / 0.5 / 0.75 (36 points, family ``blend``): 107 candidates. Drawn up, and committed, before
     any run of the blend on the IPIN logs; the weights are the quartiles of [0, 1], not tuned."""
-    g = list(_grid_nested_mdr_smooth())
-    for w in (0.25, 0.5, 0.75):
-        for ov in _grid_mdr():
-            if ov.get("mdr_mode") == "kf":
-                g.append({**ov, "mdr_kf_smooth": True, "mdr_blend_nomdr": w})
-    return g
+    return [*_grid_nested_mdr_smooth(), *(p for w in (0.25, 0.5, 0.75) for p in _smoothed_kf(mdr_blend_nomdr=w))]
 
 
 def _grid_nested_mdr_blend_var() -> list[dict[str, Any]]:
@@ -232,12 +228,7 @@ def _grid_nested_mdr_blend_var() -> list[dict[str, Any]]:
     (grid ``nested_mdr_blend``) but before any run of the variance-weighted one; the stds were set
     from the smoother's posterior std alone (IMU only: 10-90 % range 0.2-0.4 / 0.3-0.8 / 0.6-1.7 deg at
     drift 0.1 / 0.3 / 1 deg/sqrt(s) on those logs), so that the weights span ~0.1-0.9."""
-    g = list(_grid_nested_mdr_blend())
-    for sd in (0.25, 0.5, 1.0):
-        for ov in _grid_mdr():
-            if ov.get("mdr_mode") == "kf":
-                g.append({**ov, "mdr_kf_smooth": True, "mdr_blend_std_deg": sd})
-    return g
+    return [*_grid_nested_mdr_blend(), *(p for sd in (0.25, 0.5, 1.0) for p in _smoothed_kf(mdr_blend_std_deg=sd))]
 
 
 def _family(ov: dict[str, Any]) -> str:
