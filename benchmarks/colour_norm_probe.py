@@ -1,7 +1,7 @@
 """Val Recall@1 of a fine-tuned checkpoint with and without per-image colour normalisation at inference.
 
     .venv/bin/python benchmarks/colour_norm_probe.py --ckpt logs/demo/runs/<run>/checkpoints/<best>.ckpt
-    .venv/bin/python benchmarks/colour_norm_probe.py --ckpt CKPT --root data/synthetic/small_seed0 --split val
+    .venv/bin/python benchmarks/colour_norm_probe.py --ckpt CKPT --root data/synthetic/small_seed0_d625334c --split val
 
 Database and queries of the split go through :func:`src.data.images.make_transform` at 120x160
 (the demo's fine-tuning size), then optionally :class:`src.data.augment.InstanceColourNorm`

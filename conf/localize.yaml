@@ -21,7 +21,7 @@ task_name: localize
 ckpt_path: null           # vpr=model: checkpoint of the place model (any backbone)
 walks: 3                  # walk seeds walk.seed .. walk.seed + walks - 1 (mean ± std over them)
 data:                     # the synthetic city whose test split is the database
-  root: ${paths.data_dir}/synthetic/${.preset}_seed${.seed}
+  root: ${city_dir:${paths.data_dir}/synthetic,${.preset},${.seed},${.overrides}}   # as conf/data/synthetic.yaml
   preset: small           # used only to generate the city when root has none
   seed: 0
   overrides: {}

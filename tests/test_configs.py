@@ -87,3 +87,16 @@ def test_missing_dataset_root_is_one_clear_line(tmp_path):
     assert proc.returncode == 2
     last = proc.stderr.strip().splitlines()[-1]
     assert last.startswith("error:") and "data.root" in last
+
+
+def test_cities_with_other_settings_get_their_own_default_folder(tmp_path):
+    """The demo's city (its own data.overrides) and the shipped preset's never share a folder, so neither
+    run re-renders the other's; the README names the demo's folder."""
+    demo = compose_cfg("train", ["experiment=demo"], tmp_path)
+    plain = compose_cfg("eval", [], tmp_path)
+    walk = compose_cfg("localize", [], tmp_path)
+    data = f"{tmp_path}/data/synthetic"
+    assert plain.data.root == walk.data.root == f"{data}/small_seed0"
+    assert demo.data.root == f"{data}/small_seed0_d625334c"
+    assert demo.data.splits.test.mat_path == f"{data}/small_seed0_d625334c/datasets/synthetic_test.mat"
+    assert "small_seed0_d625334c" in (REPO / "README.md").read_text()

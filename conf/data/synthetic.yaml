@@ -4,7 +4,7 @@ name: synthetic
 preset: small               # tiny (tests) | small (demo)
 seed: 0
 overrides: {}               # difficulty/size knobs of the preset, e.g. {query_offset_max: 15}
-root: ${paths.data_dir}/synthetic/${.preset}_seed${.seed}
+root: ${city_dir:${paths.data_dir}/synthetic,${.preset},${.seed},${.overrides}}   # <preset>_seed<seed>[_<hash of overrides>]
 prepare:
   _target_: src.data.synthetic.prepare
   root: ${..root}

@@ -31,7 +31,7 @@ task_name: paper_synthetic
 tags: [paper, synthetic]
 input_norm: {}            # per-image colour normalisation, part of the model (as in the demo)
 data:
-  root: ${paths.data_dir}/synthetic/paper_${.preset}_seed${.seed}
+  root: ${city_dir:${paths.data_dir}/synthetic,paper_${.preset},${.seed},${.overrides}}
 backbone:
   trainable_from: null        # equal terms: no ImageNet weights, so no layer is frozen (VGG16: conv5 otherwise)
 pretrain_stage:

@@ -107,6 +107,8 @@ def _result(cfg, trainer, metrics, before, best, timings, pretrain_result) -> di
               "pretrained_metrics": before.get("pretrained_metrics", {}), "best_checkpoint": best,
               "global_step": int(trainer.global_step), "epoch": int(trainer.current_epoch), "timings_s": timings,
               "output_dir": str(cfg.paths.output_dir), "skipped_images": skipped}
+    if cfg.data.get("root"):
+        result["data_root"] = str(cfg.data.root)
     if pretrain_result is not None:
         result["pretrain"] = {k: pretrain_result[k] for k in ("metrics", "best_checkpoint", "timings_s")}
     return result

@@ -25,4 +25,8 @@ def report(result: dict, elapsed: float) -> str:
               f"Run directory: {result['output_dir']}",
               f"TensorBoard:   tensorboard --logdir {result['output_dir']}/tensorboard",
               f"Best checkpoint: {result['best_checkpoint']}"]
+    if result.get("data_root") and result.get("best_checkpoint"):
+        lines += [f"City:          {result['data_root']}",
+                  f"Evaluate again on this city: .venv/bin/python -m src.evaluate ckpt_path={result['best_checkpoint']} "
+                  f"data.root={result['data_root']}"]
     return "\n".join(lines)

@@ -1,6 +1,7 @@
 """prepare(): deterministic output, manifest cache (no-op / regeneration), atomic replacement."""
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 
@@ -47,8 +48,13 @@ def test_manifest_cache_noop_and_regeneration(tmp_path):
     assert prepare(root, preset="tiny", seed=0, overrides=dict(SMALLER), progress=False) == root
     assert time.perf_counter() - t0 < 0.5
     assert (root / "manifest.json").stat().st_mtime_ns == mtime       # nothing rewritten
-    # a changed knob regenerates (here: fewer test queries)
-    prepare(root, preset="tiny", seed=0, overrides={**SMALLER, "queries_test": 3}, progress=False)
+    # a changed knob at a folder the user named is refused (nothing rewritten) ...
+    with pytest.raises(DataError, match=r"syn/manifest.json: holds a synthetic city generated with other settings "
+                                        r"\(differing: queries_test\)"):
+        prepare(root, preset="tiny", seed=0, overrides={**SMALLER, "queries_test": 3}, progress=False)
+    assert (root / "manifest.json").stat().st_mtime_ns == mtime
+    # ... and replaced with force (here: fewer test queries)
+    prepare(root, preset="tiny", seed=0, overrides={**SMALLER, "queries_test": 3}, progress=False, force=True)
     m2 = read_manifest(root)
     assert m2["hash"] != m1["hash"]
     assert load_dbstruct(root / "datasets" / "synthetic_test.mat").num_queries == 3
@@ -71,7 +77,7 @@ def test_failed_generation_keeps_the_old_dataset(tmp_path, monkeypatch):
 
     monkeypatch.setattr(ds, "_run_tasks", boom)
     with pytest.raises(RuntimeError, match="render crashed"):
-        prepare(root, preset="tiny", seed=0, overrides={**SMALLER, "queries_val": 2}, progress=False)
+        prepare(root, preset="tiny", seed=0, overrides={**SMALLER, "queries_val": 2}, progress=False, force=True)
     assert read_manifest(root)["hash"] == before
     assert load_dbstruct(root / "datasets" / "synthetic_val.mat").num_queries == SMALLER["queries_val"]
     assert [p.name for p in tmp_path.iterdir() if ".tmp-" in p.name] == []
@@ -130,3 +136,43 @@ def test_cli_config_lists_exactly_the_presets_knobs():
     for preset in ("tiny", "small"):
         assert set(knobs) == set(preset_config(preset))
     assert all(v is None for v in knobs.values())  # null: the preset's value, never a second default
+
+def test_a_city_asked_for_by_folder_alone_is_used_as_generated(tmp_path, capsys):
+    """No settings asked for (e.g. ``src.evaluate data.root=<the demo's city>``): the city there is read as
+    it is, with one line naming the knobs that differ, and nothing is rewritten."""
+    root = tmp_path / "my_city"
+    prepare(root, preset="tiny", seed=0, overrides=SMALLER, progress=False)
+    mtime = (root / "manifest.json").stat().st_mtime_ns
+    assert prepare(root, preset="small", seed=0, progress=False) == root
+    err = capsys.readouterr().err
+    assert f"[data] {root}: using the synthetic city there as it was generated (preset tiny, seed 0;" in err
+    assert (root / "manifest.json").stat().st_mtime_ns == mtime
+    assert read_manifest(root)["config"]["queries_test"] == SMALLER["queries_test"]
+
+
+def test_a_folder_named_after_its_settings_is_regenerated_when_the_preset_changes(tmp_path, monkeypatch):
+    """The configs' default root (``<preset>_seed<seed>[_<hash of overrides>]``) belongs to the framework:
+    when the preset behind it changes, the city is regenerated there (as it always was)."""
+    from src.utils.resolvers import city_dir
+
+    root = Path(city_dir(str(tmp_path), "tiny", 0, SMALLER))
+    assert root.name.startswith("tiny_seed0_") and len(root.name) == len("tiny_seed0_") + 8
+    prepare(root, preset="tiny", seed=0, overrides=SMALLER, progress=False)
+    before = read_manifest(root)
+    m = dict(before)
+    m["config"] = {**before["config"], "db_spacing": before["config"]["db_spacing"] + 1.0}
+    m["hash"] = "0" * 64
+    (root / "manifest.json").write_text(json.dumps(m))
+    prepare(root, preset="tiny", seed=0, overrides=SMALLER, progress=False)
+    assert read_manifest(root)["hash"] == before["hash"]
+
+
+def test_default_city_roots_are_named_after_their_overrides():
+    from omegaconf import OmegaConf
+
+    from src.utils.resolvers import city_dir
+
+    assert city_dir("data/synthetic", "small", 0, {}) == "data/synthetic/small_seed0"
+    a = city_dir("d", "small", 0, {"queries_test": 1000, "condition_mix": {"day": 0.7, "night": 0.3}})
+    b = city_dir("d", "small", 0, OmegaConf.create({"condition_mix": {"night": 0.3, "day": 0.7}, "queries_test": 1000}))
+    assert a == b != city_dir("d", "small", 0, {"queries_test": 999}) and a.startswith("d/small_seed0_")

@@ -22,3 +22,10 @@ def test_rows_untrained_pretrained_trained():
 def test_without_a_pretraining_stage_there_is_no_pretrained_row():
     text = report(_result(untrained_metrics={"test/R@1": 10.0, "test/R@5": 20.0}), 2.0)
     assert "after pretraining" not in text and "| trained | 30.0 | 60.0 |" in text
+
+
+def test_the_report_names_the_city_and_how_to_evaluate_on_it_again():
+    text = report(_result(data_root="/data/synthetic/small_seed0_d625334c"), 2.0)
+    assert "City:          /data/synthetic/small_seed0_d625334c" in text
+    assert ("Evaluate again on this city: .venv/bin/python -m src.evaluate ckpt_path=/out/best.ckpt "
+            "data.root=/data/synthetic/small_seed0_d625334c") in text

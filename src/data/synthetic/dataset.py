@@ -386,20 +386,27 @@ def prepare(root: str | Path, preset: str = "small", seed: int = 0, overrides: M
     """Generate (or reuse) the synthetic datasets under ``root``; returns ``root``.
 
     The full config (``preset`` + ``overrides`` + ``kw`` + ``seed``) is hashed; when
-    ``root/manifest.json`` holds the same hash the call is a fast no-op. Otherwise the data
-    are generated into a temporary sibling folder which then replaces ``root`` (an older
-    generated dataset there is removed; a non-empty folder without a manifest is refused).
-    ``workers`` processes render in parallel (output does not depend on it).
+    ``root/manifest.json`` holds the same hash the call is a fast no-op. A complete city there
+    that was generated with *other settings* is never replaced silently: asked for no particular
+    settings (no ``overrides`` / ``kw``: "the city at root", e.g. ``src.evaluate data.root=<the
+    demo's city>``) it is used as it is, with one line saying so; asked for other settings, it
+    is a :class:`DataError` naming the knobs that differ (``force=True`` replaces it). The
+    configs' default roots (``${city_dir:...}``, :mod:`src.utils.resolvers`) name the folder
+    after the preset, seed and overrides, so cities with different settings live side by side.
+    Otherwise (no city yet, an older generator version with the same settings, ``force``) the
+    data are generated into a temporary sibling folder which then replaces ``root`` (a
+    non-empty folder without a manifest is refused). ``workers`` processes render in parallel
+    (output does not depend on it).
     """
     root = Path(root)
     cfg = make_config(preset, seed, {**dict(overrides or {}), **kw})
     h = config_hash(cfg)
     m = read_manifest(root)
-    if not force and m is not None and m.get("hash") == h and _complete(root, m):
+    if not force and m is not None and _complete(root, m) and (m.get("hash") == h or _keep_other(root, m, cfg, overrides or kw)):
         return root
     with _lock(root):
         m = read_manifest(root)
-        if not force and m is not None and m.get("hash") == h and _complete(root, m):
+        if not force and m is not None and _complete(root, m) and (m.get("hash") == h or _keep_other(root, m, cfg, overrides or kw)):
             return root
         if root.exists() and not root.is_dir():
             raise DataError(root, "exists and is not a folder; cannot write the synthetic city there")
@@ -422,6 +429,37 @@ def prepare(root: str | Path, preset: str = "small", seed: int = 0, overrides: M
             shutil.rmtree(tmp, ignore_errors=True)
             raise
     return root
+
+
+def _settings_diff(have: Mapping[str, Any], want: Mapping[str, Any]) -> list[str]:
+    """Output-relevant knobs whose values differ between two configs (sorted)."""
+    keys = (set(have) | set(want)) - {"workers"}
+    return sorted(k for k in keys if have.get(k) != want.get(k))
+
+
+def _keep_other(root: Path, m: Mapping[str, Any], cfg: Mapping[str, Any], asked: Any) -> bool:
+    """A complete city at ``root`` whose manifest hash differs from ``cfg``'s: ``False`` when it has the
+    same settings (an older generator) or when ``root`` is the folder the configs name after these
+    settings (``<preset>_seed<seed>[_<hash>]``: the preset itself changed; regenerate it), ``True`` (use it as it is, one line on stderr)
+    when the caller asked for no particular settings, else a DataError naming the differing knobs."""
+    from src.utils.resolvers import city_dir
+
+    diff = _settings_diff(dict(m.get("config") or {}), cfg)
+    managed = Path(city_dir(".", cfg.get("preset"), cfg.get("seed"), asked)).name
+    if not diff or root.name.endswith(managed):
+        return False   # same settings from an older generator, or a folder named after these settings
+    if not asked:
+        import sys
+
+        print(f"[data] {root}: using the synthetic city there as it was generated (preset "
+              f"{(m.get('config') or {}).get('preset', '?')}, seed {(m.get('config') or {}).get('seed', '?')}; "
+              f"{len(diff)} knob(s) differ from the composed config: {', '.join(diff[:6])}"
+              f"{', ...' if len(diff) > 6 else ''})", file=sys.stderr)
+        return True
+    raise DataError(root / MANIFEST, f"holds a synthetic city generated with other settings (differing: "
+                                     f"{', '.join(diff[:6])}{', ...' if len(diff) > 6 else ''}); choose another "
+                                     f"data.root (the default one is named after the overrides) or pass "
+                                     f"+data.prepare.force=true to replace it")
 
 
 def load_city(root: str | Path) -> SyntheticCity:
