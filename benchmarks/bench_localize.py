@@ -26,7 +26,7 @@ sys.path.insert(0, str(ROOT))
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--ckpt", default=None)
-    ap.add_argument("--data-root", default=str(ROOT / "data" / "synthetic" / "small_seed0"))
+    ap.add_argument("--data-root", default=str(ROOT / "data" / "synthetic" / "demo_seed0"))
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--samples", type=int, default=120_000)
     a = ap.parse_args()
@@ -38,7 +38,7 @@ def main() -> None:
     from src.localization.walk import WalkConfig, render_beacons, simulate_walk
 
     root = Path(a.data_root)
-    city = load_city(root) if read_manifest(root) else SyntheticCity.generate(seed=0, preset="small")
+    city = load_city(root) if read_manifest(root) else SyntheticCity.generate(seed=0, preset="demo")
     t0 = time.perf_counter()
     cfg = WalkConfig(seed=0, length_m=1500.0)
     walk = simulate_walk(city, cfg)

@@ -1,7 +1,7 @@
 """Val Recall@1 of a fine-tuned checkpoint with and without per-image colour normalisation at inference.
 
     .venv/bin/python benchmarks/colour_norm_probe.py --ckpt logs/demo/runs/<run>/checkpoints/<best>.ckpt
-    .venv/bin/python benchmarks/colour_norm_probe.py --ckpt CKPT --root data/synthetic/small_seed0_d625334c --split val
+    .venv/bin/python benchmarks/colour_norm_probe.py --ckpt CKPT --root data/synthetic/demo_seed0 --split val
 
 Database and queries of the split go through :func:`src.data.images.make_transform` at 120x160
 (the demo's fine-tuning size), then optionally :class:`src.data.augment.InstanceColourNorm`
@@ -27,7 +27,7 @@ from src.retrieval.evaluation import evaluate_descriptors, extract_descriptors
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ckpt", required=True, help="fine-tuning checkpoint (Lightning)")
-    ap.add_argument("--root", default="data/synthetic/small_seed0", help="synthetic city folder")
+    ap.add_argument("--root", default="data/synthetic/demo_seed0", help="synthetic city folder")
     ap.add_argument("--split", default="val", choices=("val", "test"))
     ap.add_argument("--variants", nargs="+", default=["plain", "colour_norm", "log+colour_norm"])
     args = ap.parse_args(argv)

@@ -8,7 +8,7 @@ set; not the run-to-run noise of training), the discordant pairs (right->wrong, 
 how far the wrong rank-1 images lie from the query (near misses vs another part of the district).
 With ``--split train`` it measures how much of the change is fitting the training places.
 
-    python benchmarks/ft_gain_probe.py --root data/synthetic/small_seed0_d625334c --split val \
+    python benchmarks/ft_gain_probe.py --root data/synthetic/demo_seed0 --split val \
         --before <pretrain-only ckpt> --after <fine-tuned ckpt>
 """
 from __future__ import annotations

@@ -22,7 +22,7 @@ ckpt_path: null           # vpr=model: checkpoint of the place model (any backbo
 walks: 3                  # walk seeds walk.seed .. walk.seed + walks - 1 (mean ± std over them)
 data:                     # the synthetic city whose test split is the database
   root: ${city_dir:${paths.data_dir}/synthetic,${.preset},${.seed},${.overrides}}   # as conf/data/synthetic.yaml
-  preset: small           # used only to generate the city when root has none
+  preset: demo            # used only to generate the city when root has none (the demo's city)
   seed: 0
   overrides: {}
 methods:                  # fused methods: name -> {base: paper | fusion, overrides of that FusionConfig}

@@ -6,7 +6,7 @@ defaults:
   - _self_
 
 root: data/synthetic
-preset: small         # tiny | small (src/data/synthetic/config.py)
+preset: small         # tiny | small | demo (src/data/synthetic/config.py)
 seed: 0
 workers: 2            # rendering processes (the output does not depend on them)
 force: false          # regenerate even when the manifest matches

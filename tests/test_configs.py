@@ -89,14 +89,18 @@ def test_missing_dataset_root_is_one_clear_line(tmp_path):
     assert last.startswith("error:") and "data.root" in last
 
 
-def test_cities_with_other_settings_get_their_own_default_folder(tmp_path):
-    """The demo's city (its own data.overrides) and the shipped preset's never share a folder, so neither
-    run re-renders the other's; the README names the demo's folder."""
+def test_the_demo_city_is_the_default_and_other_settings_get_their_own_folder(tmp_path):
+    """make demo, src.evaluate and src.localize default to one city (the `demo` preset), so the README's
+    commands run on the city the demo trained for; other settings get their own folder, so no run
+    re-renders another's city; the paper sweep keeps the `small` preset under its own root."""
     demo = compose_cfg("train", ["experiment=demo"], tmp_path)
     plain = compose_cfg("eval", [], tmp_path)
     walk = compose_cfg("localize", [], tmp_path)
+    probe = compose_cfg("train", ["experiment=demo", "+data.overrides.queries_train=800"], tmp_path)
+    paper = compose_cfg("train", ["experiment=paper_synthetic"], tmp_path)
     data = f"{tmp_path}/data/synthetic"
-    assert plain.data.root == walk.data.root == f"{data}/small_seed0"
-    assert demo.data.root == f"{data}/small_seed0_d625334c"
-    assert demo.data.splits.test.mat_path == f"{data}/small_seed0_d625334c/datasets/synthetic_test.mat"
-    assert "small_seed0_d625334c" in (REPO / "README.md").read_text()
+    assert demo.data.root == plain.data.root == walk.data.root == f"{data}/demo_seed0"
+    assert demo.data.splits.test.mat_path == f"{data}/demo_seed0/datasets/synthetic_test.mat"
+    assert probe.data.root.startswith(f"{data}/demo_seed0_") and len(probe.data.root) == len(f"{data}/demo_seed0_") + 8
+    assert paper.data.root == f"{data}/paper_small_seed0" and paper.data.preset == "small"
+    assert "data/synthetic/demo_seed0" in (REPO / "README.md").read_text()

@@ -1,7 +1,7 @@
 # The embedded synthetic city (default): generated on first use, cached under paths.data_dir,
 # written in the Pitts30k dbStruct layout (read by the same loader as the real dataset).
 name: synthetic
-preset: small               # tiny (tests) | small (demo)
+preset: demo                # demo (make demo, the default) | small (the paper_synthetic sweep) | tiny (tests)
 seed: 0
 overrides: {}               # difficulty/size knobs of the preset, e.g. {query_offset_max: 15}
 root: ${city_dir:${paths.data_dir}/synthetic,${.preset},${.seed},${.overrides}}   # <preset>_seed<seed>[_<hash of overrides>]

@@ -21,23 +21,11 @@ pretrain_stage:
   trainer:
     max_epochs: 30
 data:
-  preset: small
-  overrides:
-    # Pitts30k-like queries: mostly by day (Tokyo-like night/sunset keep 30 %), taken from the
-    # street (within 2.5 m of the centreline, where the database was captured) rather than
-    # pressed against a facade
-    condition_mix: {day: 0.7, sunset: 0.15, night: 0.15}
-    query_lateral_max: 2.5
-    occluder_rate: 0.2
-    exposure_jitter: 0.2
-    repeat_frac: 0.05
-    # scene set of the pretraining stage: 100 views per category (22 categories), 30 epochs; chosen
-    # by the scene set's val top-1 at about the same CPU time: 40 views x 45 epochs 0.655,
-    # 40 x 70 0.705, 150 x 20 0.695, 100 x 30 0.755
-    places_train_per_class: 100
-    # 1,000 test queries: Recall@1 to +-1.5 points (binomial s.d.) instead of +-3 with 200
-    queries_val: 400
-    queries_test: 1000
+  # the `demo` preset (src/data/synthetic/config.py): the `small` city with Pitts30k-like queries (70/15/15
+  # day/sunset/night, from the street, occluders, exposure jitter, 5 % repeated facades), a scene set of
+  # 100 views per category, 400 val / 1,000 test queries; also the default city of data=synthetic and
+  # src.localize, so the README's commands run on the city the demo trained for
+  preset: demo
 trainer:
   max_epochs: 2
   log_every_n_steps: 5

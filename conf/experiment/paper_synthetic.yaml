@@ -31,6 +31,7 @@ task_name: paper_synthetic
 tags: [paper, synthetic]
 input_norm: {}            # per-image colour normalisation, part of the model (as in the demo)
 data:
+  preset: small             # the `small` preset (data=synthetic's default is `demo`, the demo's city)
   root: ${city_dir:${paths.data_dir}/synthetic,paper_${.preset},${.seed},${.overrides}}
 backbone:
   trainable_from: null        # equal terms: no ImageNet weights, so no layer is frozen (VGG16: conv5 otherwise)

@@ -133,7 +133,7 @@ def test_cli_config_lists_exactly_the_presets_knobs():
 
     conf = OmegaConf.load(Path(__file__).resolve().parents[2] / "conf" / "synthetic.yaml")
     knobs = {k: v for k, v in conf.items() if k not in (*RUNNER_KEYS, "defaults", "hydra")}
-    for preset in ("tiny", "small"):
+    for preset in ("tiny", "small", "demo"):
         assert set(knobs) == set(preset_config(preset))
     assert all(v is None for v in knobs.values())  # null: the preset's value, never a second default
 

@@ -87,6 +87,25 @@ _BASE: dict[str, Any] = {
 
 _PRESETS: dict[str, dict[str, Any]] = {
     "small": {},
+    # the city of `make demo`, and the default of `data=synthetic` and `src.localize` (the `small` city
+    # with these queries and this scene set; `small` itself stays the paper_synthetic sweep's city)
+    "demo": {
+        # Pitts30k-like queries: mostly by day (Tokyo-like night/sunset keep 30 %), taken from the
+        # street (within 2.5 m of the centreline, where the database was captured) rather than
+        # pressed against a facade
+        "condition_mix": {"day": 0.7, "sunset": 0.15, "night": 0.15},
+        "query_lateral_max": 2.5,
+        "occluder_rate": 0.2,
+        "exposure_jitter": 0.2,
+        "repeat_frac": 0.05,
+        # scene set of the pretraining stage: 100 views per category (22 categories), 30 epochs; chosen
+        # by the scene set's val top-1 at about the same CPU time: 40 views x 45 epochs 0.655,
+        # 40 x 70 0.705, 150 x 20 0.695, 100 x 30 0.755
+        "places_train_per_class": 100,
+        # 1,000 test queries: Recall@1 to +-1.5 points (binomial s.d.) instead of +-3 with 200
+        "queries_val": 400,
+        "queries_test": 1000,
+    },
     "tiny": {
         "grid_rows": 1,
         "train_cols": 2,
@@ -120,7 +139,7 @@ def preset_names() -> list[str]:
 
 
 def preset_config(name: str = "small") -> dict[str, Any]:
-    """Return a fresh copy of preset ``name`` ('tiny' or 'small') as a flat dict of knobs."""
+    """Return a fresh copy of preset ``name`` ('tiny', 'small' or 'demo') as a flat dict of knobs."""
     if name not in _PRESETS:
         raise ValueError(f"unknown synthetic preset {name!r} (choose from {preset_names()})")
     cfg = copy.deepcopy(_BASE)
