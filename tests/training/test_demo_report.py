@@ -25,7 +25,7 @@ def test_without_a_pretraining_stage_there_is_no_pretrained_row():
 
 
 def test_the_report_names_the_city_and_how_to_evaluate_on_it_again():
-    text = report(_result(data_root="/data/synthetic/small_seed0_d625334c"), 2.0)
-    assert "City:          /data/synthetic/small_seed0_d625334c" in text
+    text = report(_result(data_root="/data/synthetic/demo_seed0"), 2.0)
+    assert "City:          /data/synthetic/demo_seed0" in text
     assert ("Evaluate again on this city: .venv/bin/python -m src.evaluate ckpt_path=/out/best.ckpt "
-            "data.root=/data/synthetic/small_seed0_d625334c") in text
+            "data.root=/data/synthetic/demo_seed0") in text
