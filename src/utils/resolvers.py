@@ -8,9 +8,10 @@ there ("HydraConfig was not set"). Jobs run with ``hydra.job.chdir=false``, so b
 ``${city_dir:BASE,NAME,SEED,OVERRIDES}`` is the default folder of a synthetic city:
 ``BASE/NAME_seedSEED`` for the preset as shipped, ``BASE/NAME_seedSEED_<hash>`` once ``OVERRIDES``
 (``data.overrides``) changes it (8 hex digits of the SHA-256 of their canonical JSON). Cities with
-different settings therefore live side by side: ``make demo`` (its own overrides) and a later
-``python -m src.evaluate`` or ``python -m src.localize`` on the shipped preset no longer replace
-each other's city (each replacement threw away ~30 s of rendering and every cached descriptor).
+different settings therefore live side by side: a run with extra overrides (e.g. the README's
+``experiment=demo +data.overrides.queries_train=800`` probes) no longer replaces the default city
+that ``make demo``, ``src.evaluate`` and ``src.localize`` share (each replacement threw away ~30 s
+of rendering and every cached descriptor).
 """
 from __future__ import annotations
 

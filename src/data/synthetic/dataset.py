@@ -25,6 +25,7 @@ import json
 import multiprocessing as mp
 import os
 import shutil
+import sys
 import time
 import uuid
 from pathlib import Path
@@ -38,7 +39,7 @@ from src.utils.io import atomic_write_bytes, atomic_write_json, atomic_write_tex
 
 from . import styles as st
 from .city import SPLITS, Pose, SyntheticCity
-from .config import CONDITIONS, GENERATOR_VERSION, UTM_OFFSET, config_hash, make_config
+from .config import CONDITIONS, GENERATOR_VERSION, RUNTIME_KEYS, UTM_OFFSET, config_hash, make_config
 from .effects import Effects, sample_effects, sample_pedestrians
 
 MANIFEST = "manifest.json"
@@ -401,13 +402,18 @@ def prepare(root: str | Path, preset: str = "small", seed: int = 0, overrides: M
     root = Path(root)
     cfg = make_config(preset, seed, {**dict(overrides or {}), **kw})
     h = config_hash(cfg)
-    m = read_manifest(root)
-    if not force and m is not None and _complete(root, m) and (m.get("hash") == h or _keep_other(root, m, cfg, overrides or kw)):
+
+    def reusable() -> bool:   # checked before and again under the lock (another process may have written it)
+        m = read_manifest(root)
+        return (not force and m is not None and _complete(root, m)
+                and (m.get("hash") == h or _keep_other(root, m, cfg, overrides or kw)))
+
+    if reusable():
         return root
     with _lock(root):
-        m = read_manifest(root)
-        if not force and m is not None and _complete(root, m) and (m.get("hash") == h or _keep_other(root, m, cfg, overrides or kw)):
+        if reusable():
             return root
+        m = read_manifest(root)
         if root.exists() and not root.is_dir():
             raise DataError(root, "exists and is not a folder; cannot write the synthetic city there")
         if root.is_dir() and any(root.iterdir()) and m is None:
@@ -432,34 +438,33 @@ def prepare(root: str | Path, preset: str = "small", seed: int = 0, overrides: M
 
 
 def _settings_diff(have: Mapping[str, Any], want: Mapping[str, Any]) -> list[str]:
-    """Output-relevant knobs whose values differ between two configs (sorted)."""
-    keys = (set(have) | set(want)) - {"workers"}
+    """Output-relevant knobs (not :data:`RUNTIME_KEYS`) whose values differ between two configs, sorted."""
+    keys = (set(have) | set(want)) - set(RUNTIME_KEYS)
     return sorted(k for k in keys if have.get(k) != want.get(k))
 
 
 def _keep_other(root: Path, m: Mapping[str, Any], cfg: Mapping[str, Any], asked: Any) -> bool:
-    """A complete city at ``root`` whose manifest hash differs from ``cfg``'s: ``False`` when it has the
-    same settings (an older generator) or when ``root`` is the folder the configs name after these
-    settings (``<preset>_seed<seed>[_<hash>]``: the preset itself changed; regenerate it), ``True`` (use it as it is, one line on stderr)
-    when the caller asked for no particular settings, else a DataError naming the differing knobs."""
+    """A complete city at ``root`` whose manifest hash differs from ``cfg``'s.
+
+    ``False`` (regenerate it) when it has the same settings (an older generator) or when ``root`` is
+    the folder the configs name after these settings (``<preset>_seed<seed>[_<hash>]``: the preset
+    itself changed); ``True`` (use it as it is, one line on stderr) when the caller asked for no
+    particular settings; else a DataError naming the differing knobs."""
     from src.utils.resolvers import city_dir
 
-    diff = _settings_diff(dict(m.get("config") or {}), cfg)
-    managed = Path(city_dir(".", cfg.get("preset"), cfg.get("seed"), asked)).name
-    if not diff or root.name.endswith(managed):
-        return False   # same settings from an older generator, or a folder named after these settings
+    have = dict(m.get("config") or {})
+    diff = _settings_diff(have, cfg)
+    if not diff or root.name.endswith(Path(city_dir(".", cfg.get("preset"), cfg.get("seed"), asked)).name):
+        return False
+    knobs = ", ".join(diff[:6]) + (", ..." if len(diff) > 6 else "")
     if not asked:
-        import sys
-
-        print(f"[data] {root}: using the synthetic city there as it was generated (preset "
-              f"{(m.get('config') or {}).get('preset', '?')}, seed {(m.get('config') or {}).get('seed', '?')}; "
-              f"{len(diff)} knob(s) differ from the composed config: {', '.join(diff[:6])}"
-              f"{', ...' if len(diff) > 6 else ''})", file=sys.stderr)
+        print(f"[data] {root}: using the synthetic city there as it was generated (preset {have.get('preset', '?')}, "
+              f"seed {have.get('seed', '?')}; {len(diff)} knob(s) differ from the composed config: {knobs})",
+              file=sys.stderr)
         return True
-    raise DataError(root / MANIFEST, f"holds a synthetic city generated with other settings (differing: "
-                                     f"{', '.join(diff[:6])}{', ...' if len(diff) > 6 else ''}); choose another "
-                                     f"data.root (the default one is named after the overrides) or pass "
-                                     f"+data.prepare.force=true to replace it")
+    raise DataError(root / MANIFEST, f"holds a synthetic city generated with other settings (differing: {knobs}); "
+                                     f"choose another data.root (the default one is named after the overrides) "
+                                     f"or pass +data.prepare.force=true to replace it")
 
 
 def load_city(root: str | Path) -> SyntheticCity:
