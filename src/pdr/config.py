@@ -180,6 +180,17 @@ class PDRConfig:
             (``heading_var = min(var + radians(floor)^2, pi^2)``): the error the filter model does not see (gait
             sway in the step heading, residual field disturbances); 0 = off. conf/pdr/default.yaml
             sets it from the heading error measured on data not used for reporting.
+    Heuristic drift elimination (:mod:`src.pdr.hde`; after the heading filter, causal, batch = streaming)
+        hde : on / off (off by default: it assumes the walk mostly follows the axes of a
+            rectangular building or street grid).
+        hde_axis_deg : the building's axis, degrees CCW from east in the output heading frame
+            (any of its four directions); null = estimated from the walk's straight steps once
+            ``hde_min_length_m`` of them are in.
+        hde_gain : fraction of the gap to the nearest axis closed per straight step.
+        hde_straight_deg, hde_window : a step is straight when the previous ``hde_window`` step
+            headings lie within ``hde_straight_deg`` of its own.
+        hde_snap_deg : only gaps smaller than this are closed (turns and diagonal corridors are left
+            alone).
     Start
         start : ``"auto"`` -- at the first ground-truth point (time and position) when the
             recording has ``gt_points``, else at the first sample at (0, 0); ``"recording"``;
@@ -255,6 +266,14 @@ class PDRConfig:
     mag_tau_s: float = 1.0
     align_heading_std_deg: float = 3.0
     heading_std_floor_deg: float = 5.0  # conf/pdr/default.yaml: calibrated on simulated walk seeds 10-12
+    # heuristic drift elimination (src/pdr/hde.py): off by default
+    hde: bool = False
+    hde_axis_deg: float | None = None
+    hde_gain: float = 0.2
+    hde_straight_deg: float = 10.0
+    hde_window: int = 3
+    hde_snap_deg: float = 15.0
+    hde_min_length_m: float = 30.0
     # start
     start: str = "auto"
 
@@ -303,6 +322,20 @@ class PDRConfig:
         if v > 0 and self.mdr_blend_nomdr > 0:
             raise ValueError("PDRConfig.mdr_blend_std_deg (variance-weighted blend) and mdr_blend_nomdr (fixed "
                              "weight) exclude each other; set one of them to 0")
+        if not isinstance(self.hde, (bool, np.bool_)):
+            raise ValueError(f"PDRConfig.hde must be true or false, got {self.hde!r}")
+        for name in ("hde_gain", "hde_straight_deg", "hde_snap_deg"):
+            pos(name)
+        if not self.hde_gain <= 1.0:
+            raise ValueError(f"PDRConfig.hde_gain must be in (0, 1], got {self.hde_gain!r}")
+        if isinstance(self.hde_window, bool) or not isinstance(self.hde_window, (int, np.integer)) or self.hde_window < 1:
+            raise ValueError(f"PDRConfig.hde_window must be a whole number of steps >= 1, got {self.hde_window!r}")
+        v = self.hde_min_length_m
+        if isinstance(v, bool) or not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
+            raise ValueError(f"PDRConfig.hde_min_length_m must be >= 0 m, got {v!r}")
+        v = self.hde_axis_deg
+        if v is not None and (isinstance(v, bool) or not (isinstance(v, (int, float)) and np.isfinite(v))):
+            raise ValueError(f"PDRConfig.hde_axis_deg must be degrees CCW from east or null (estimated from the walk), got {v!r}")
         if self.mdr_ref == "given" and (self.mdr_m_ref is None or self.mdr_i_ref_deg is None):
             raise ValueError("PDRConfig.mdr_ref='given' needs mdr_m_ref and mdr_i_ref_deg")
         if len(self.forward_axis) != 3 or not np.linalg.norm(self.forward_axis) > 0:

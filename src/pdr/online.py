@@ -101,6 +101,11 @@ class StreamingPDR:
         self.keep_samples = keep_samples
         self.samples: list[dict[str, np.ndarray]] = []
         self.steps: list[Step] = []
+        self._hde = None
+        if self.cfg.hde:
+            from src.pdr.hde import DriftEliminator
+
+            self._hde = DriftEliminator(self.cfg)
 
     # ------------------------------------------------------------------ api
     def push(self, t: np.ndarray | float, acc: np.ndarray, gyr: np.ndarray | None = None,
@@ -213,6 +218,9 @@ class StreamingPDR:
         psi = np.empty_like(psi_raw)
         xy = np.empty((length.shape[0] + 1, 2))
         integrate_steps(length, psi_raw, float(self._offset), self._xy[0], self._xy[1], psi, xy)
+        if self._hde is not None:  # heuristic drift elimination, causal (as run_pdr)
+            psi = self._hde(psi, length)
+            integrate_steps(length, psi, 0.0, self._xy[0], self._xy[1], psi, xy)
         self._xy = (float(xy[-1, 0]), float(xy[-1, 1]))
         rel = self.cfg.step_length_rel_std
         new = [Step(t=float(st[i]), idx=int(idx[i]), length=float(length[i]), heading=float(psi[i]),

@@ -266,6 +266,11 @@ def assemble_result(t: np.ndarray, out: dict[str, np.ndarray], steps: StepArrays
     psi = np.empty_like(psi_raw)
     xy = np.empty((length.shape[0] + 1, 2))
     integrate_steps(length, psi_raw, offset, float(xy0[0]), float(xy0[1]), psi, xy)
+    if cfg.hde:  # heuristic drift elimination (src.pdr.hde): corrected headings, positions again
+        from src.pdr.hde import DriftEliminator
+
+        psi = DriftEliminator(cfg)(psi, length)
+        integrate_steps(length, psi, 0.0, float(xy0[0]), float(xy0[1]), psi, xy)
     hs = out.get("heading")  # the slot of core.sample_outputs (a concatenated streaming output has none)
     if hs is None or hs.shape != out["psi_raw"].shape:
         hs = np.empty_like(out["psi_raw"])

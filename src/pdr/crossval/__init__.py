@@ -231,7 +231,25 @@ def _grid_nested_mdr_blend_var() -> list[dict[str, Any]]:
     return [*_grid_nested_mdr_blend(), *(p for sd in (0.25, 0.5, 1.0) for p in _smoothed_kf(mdr_blend_std_deg=sd))]
 
 
+#: The heuristic drift elimination points added to every candidate of a grid (``*_hde`` grids):
+#: gain 0.1 / 0.2 / 0.5 per straight step, gaps up to 10 / 15 / 20 deg closed, straight = the
+#: previous 3 step headings within 10 deg; the axis is the run's ``hde_axis`` (conf/crossval.yaml).
+HDE_POINTS: tuple[dict[str, Any], ...] = tuple(
+    {"hde": True, "hde_gain": g, "hde_snap_deg": s, "hde_straight_deg": 10.0, "hde_window": 3}
+    for g in (0.1, 0.2, 0.5) for s in (10.0, 15.0, 20.0))
+
+
+def _with_hde(grid: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """``grid`` followed by each of its candidates with each of :data:`HDE_POINTS` (families ``<filter>+hde``)."""
+    return [*grid, *({**ov, **h} for ov in grid for h in HDE_POINTS)]
+
+
 def _family(ov: dict[str, Any]) -> str:
+    """Strategy family of a candidate; ``+hde`` when the drift elimination stage is on (see :func:`_filter_family`)."""
+    return _filter_family(ov) + ("+hde" if ov.get("hde") else "")
+
+
+def _filter_family(ov: dict[str, Any]) -> str:
     """Strategy family of a candidate (the unit the nested inner level selects): the heading filter
     itself -- ``mdr_mode`` (kf, band, paper, qsf, xio, magdip) with MDR; the Madgwick MARG filter or
     the offset filter without it. Never a subset of one filter's parameters: a partition drawn
@@ -251,7 +269,9 @@ GRIDS: dict[str, list[dict[str, Any]]] = {"mdr": _grid_mdr(), "mdr_wide": _grid_
                                           "none": [{}], "nested_mdr": _grid_nested_mdr(),
                                           "nested_nomdr": _grid_nomdr(), "nested_mdr_smooth": _grid_nested_mdr_smooth(),
                                           "nested_mdr_blend": _grid_nested_mdr_blend(),
-                                          "nested_mdr_blend_var": _grid_nested_mdr_blend_var()}
+                                          "nested_mdr_blend_var": _grid_nested_mdr_blend_var(),
+                                          "nested_mdr_blend_hde": _with_hde(_grid_nested_mdr_blend()),
+                                          "nested_nomdr_hde": _with_hde(_grid_nomdr())}
 
 
 def families_of(candidates: Sequence[dict[str, Any]]) -> dict[str, list[int]]:
@@ -265,14 +285,29 @@ def families_of(candidates: Sequence[dict[str, Any]]) -> dict[str, list[int]]:
 
 def score_matrix(recs: Sequence[Recording], candidates: Sequence[dict[str, Any]], base: PDRConfig,
                  verbose: bool = False) -> np.ndarray:
-    """``p75[c, i]``: 75th-percentile error of candidate ``c`` on recording ``i`` (m)."""
+    """``p75[c, i]``: 75th-percentile error of candidate ``c`` on recording ``i`` (m).
+
+    Candidates that differ only in the heuristic drift elimination (``hde*`` keys, a stage after
+    the heading filter: :mod:`src.pdr.hde`) share one filter run per recording; HDE is applied to
+    its result (:func:`src.pdr.hde.drift_eliminated`, the same floats as ``run_pdr`` with HDE on)."""
+    from src.pdr.hde import drift_eliminated
+
     out = np.full((len(candidates), len(recs)), np.nan)
+    groups: dict[tuple, list[int]] = {}
     for c, ov in enumerate(candidates):
-        cfg = replace(base, **ov)
+        key = tuple(sorted((k, repr(v)) for k, v in ov.items() if not k.startswith("hde")))
+        groups.setdefault(key, []).append(c)
+    for cs in groups.values():
+        filt = replace(base, **{k: v for k, v in candidates[cs[0]].items() if not k.startswith("hde")}, hde=False)
+        cfgs = [replace(base, **candidates[c]) for c in cs]
         for i, r in enumerate(recs):
-            out[c, i] = evaluate_pdr(run_pdr(r, cfg), r)["p75_error_m"]
+            res = run_pdr(r, filt)
+            for c, cfg in zip(cs, cfgs):
+                out[c, i] = evaluate_pdr(drift_eliminated(res, cfg) if cfg.hde else res, r)["p75_error_m"]
         if verbose:
-            print(f"  candidate {c + 1}/{len(candidates)} {ov}: mean p75 {np.mean(out[c]):.2f} m", file=sys.stderr)
+            for c in cs:
+                print(f"  candidate {c + 1}/{len(candidates)} {candidates[c]}: mean p75 {np.mean(out[c]):.2f} m",
+                      file=sys.stderr)
     return out
 
 

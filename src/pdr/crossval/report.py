@@ -15,11 +15,19 @@ from src.pdr.phone import run_phone_pdr
 __all__ = ["single_level", "nested"]
 
 
+def _base(a: Any) -> PDRConfig:
+    """The configuration every candidate overrides: absolute heading, the venue's declination and
+    building axis (``hde_axis``, read by the HDE candidates only)."""
+    axis = a.get("hde_axis") if hasattr(a, "get") else getattr(a, "hde_axis", None)
+    return PDRConfig(heading_mode="absolute", declination_deg=a.declination,
+                     hde_axis_deg=None if axis is None else float(axis))
+
+
 def single_level(a: Any) -> dict[str, Any]:
     """Single-level leave-one-route-out of ``a.grid`` (``a``: folder, grid, declination, limit, out); prints the table."""
     recs = _load_folder(Path(a.folder))
     names = [r.name for r in recs]
-    base = PDRConfig(heading_mode="absolute", declination_deg=a.declination)
+    base = _base(a)
     cands = GRIDS[a.grid][: a.limit or None]
     m = score_matrix(recs, cands, base)
     cv = crossvalidate(m, names, cands)
@@ -58,12 +66,13 @@ def nested(a: Any) -> dict[str, Any]:
     grid = "nested_mdr" if a.grid == "mdr" else a.grid
     recs = _load_folder(Path(a.folder))
     names = [r.name for r in recs]
-    base = PDRConfig(heading_mode="absolute", declination_deg=a.declination)
+    base = _base(a)
+    nomdr_grid = "nested_nomdr_hde" if grid.endswith("_hde") else "nested_nomdr"  # HDE on both sides or neither
     res: dict[str, NestedResult] = {}
     on_all: dict[str, tuple[str, dict[str, Any]]] = {}
     max_worse = a.get("max_worse") if hasattr(a, "get") else getattr(a, "max_worse", None)
     mats: dict[str, np.ndarray] = {}
-    for label, g in (("PDR without MDR", "nested_nomdr"), ("MDR-PDR", grid)):
+    for label, g in (("PDR without MDR", nomdr_grid), ("MDR-PDR", grid)):
         cands = GRIDS[g][: a.limit or None]
         m = mats[label] = score_matrix(recs, cands, base)
         # max_worse: the MDR parameters must stay within max_worse m of PDR without MDR on every training log
@@ -75,7 +84,7 @@ def nested(a: Any) -> dict[str, Any]:
                       if r.phone_orientation is not None else np.nan for r in recs])
     mdr, nom = res["MDR-PDR"], res["PDR without MDR"]
     print(f"nested leave-one-route-out, MDR grid {grid!r} ({len(GRIDS[grid])} candidates), "
-          f"no-MDR grid 'nested_nomdr' ({len(GRIDS['nested_nomdr'])})"
+          f"no-MDR grid {nomdr_grid!r} ({len(GRIDS[nomdr_grid])})"
           + ("" if max_worse is None else f"; MDR parameters within {max_worse:g} m of no MDR on every training log"))
     print("| log | route | MDR-PDR p75 (m) | family chosen | PDR without MDR p75 (m) | family chosen | "
           "MDR - no MDR (m) | phone p75 (m) |")
