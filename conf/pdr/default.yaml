@@ -87,4 +87,14 @@ align_heading_std_deg: 3.0
 # against the truth on simulated city walks seeds 10-12 (python -m src.localize walk.seed=10; seeds 0-2 are
 # the reported ones): sqrt(5.0^2 + 0.6^2) ~ 5 deg
 heading_std_floor_deg: 5.0
+# heuristic drift elimination (src/pdr/hde.py; pdr=kf_blend_hde): off by default -- it needs the building's
+# axis to pay (hde_axis_deg, deg CCW from east; null = estimated from the walk, which gains nothing on the
+# IPIN logs: nested 3.19 m against 3.20 m without it)
+hde: false
+hde_axis_deg: null
+hde_gain: 0.2
+hde_straight_deg: 10.0
+hde_window: 3
+hde_snap_deg: 15.0
+hde_min_length_m: 30.0
 start: auto                 # auto | recording | gt

@@ -283,3 +283,36 @@ def test_max_worse_config_errors_are_one_line(tmp_path):
                             f"hydra.run.dir={tmp_path / 'run'}"], cwd=REPO, capture_output=True, text=True, timeout=300)
         err = [line for line in r.stderr.strip().splitlines() if line.strip()]
         assert r.returncode == 2 and len(err) == 1 and word in err[0], r.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not MORE.is_dir(), reason="../shared/data/imu/ipin2023/more not present")
+def test_nested_figures_with_heuristic_drift_elimination():
+    """python -m src.pdr.crossval nested=true grid=nested_mdr_blend_hde (axis 21.1 deg, conf/crossval.yaml):
+    HDE on both sides. When written: MDR-PDR 2.20 m against 2.40 m without MDR, worst log +0.78 m; the
+    all-logs choice is the pdr=kf_blend_hde preset; with the axis estimated from each walk no gain."""
+    from dataclasses import replace
+
+    from omegaconf import OmegaConf
+
+    from src.imu import load_recording
+    from src.pdr.config import PDRConfig
+    from src.pdr.crossval import IPIN_DECLINATION_DEG, choose_nested_on_all, nested_crossvalidate, score_matrix
+
+    recs = [load_recording(p) for p in sorted(MORE.glob("*.txt.xz"))]
+    names = [r.name for r in recs]
+    conf = OmegaConf.load(Path(__file__).resolve().parents[2] / "conf" / "crossval.yaml")
+    base = PDRConfig(heading_mode="absolute", declination_deg=IPIN_DECLINATION_DEG, hde_axis_deg=float(conf.hde_axis))
+    cands, nom_cands = GRIDS["nested_mdr_blend_hde"], GRIDS["nested_nomdr_hde"]
+    m = score_matrix(recs, cands, base)
+    mdr = nested_crossvalidate(m, names, cands)
+    nomdr = nested_crossvalidate(score_matrix(recs, nom_cands, base), names, nom_cands)
+    assert all(f.endswith("+hde") for f in mdr.family + nomdr.family)   # every fold of both sides takes HDE
+    assert mdr.mean < 2.5 and mdr.mean < nomdr.mean < 2.8                # 3.20 / 3.83 m without HDE
+    assert np.max(mdr.p75 - nomdr.p75) <= 1.0
+    fam, best = choose_nested_on_all(m, names, cands)
+    preset = OmegaConf.load(Path(__file__).resolve().parents[2] / "conf" / "pdr" / "kf_blend_hde.yaml")
+    blend = OmegaConf.load(Path(__file__).resolve().parents[2] / "conf" / "pdr" / "kf_blend.yaml")
+    want = {k: v for k, v in {**OmegaConf.to_container(blend), **OmegaConf.to_container(preset)}.items()
+            if k not in ("defaults", "hde_axis_deg")}
+    assert fam == "blend+hde" and replace(PDRConfig(), **best) == replace(PDRConfig(), **want)
