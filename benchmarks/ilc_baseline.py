@@ -173,14 +173,11 @@ def main(argv=None) -> int:
     from src.pdr.phone import run_phone_pdr
     from src.pdr.pipeline import run_pdr
 
-    from omegaconf import OmegaConf
-
-    preset = REPO / "conf" / "pdr" / f"{a.pdr}.yaml"
-    if not preset.is_file():
-        print(f"error: --pdr {a.pdr}: no {preset}", file=sys.stderr)
+    try:  # the preset as pdr=<name> composes it (its defaults chain included)
+        cfg = PDRConfig.preset(a.pdr, heading_mode="absolute", declination_deg=0.0)
+    except ValueError as e:
+        print(f"error: --pdr {a.pdr}: {e}", file=sys.stderr)
         return 2
-    ov = {k: v for k, v in OmegaConf.to_container(OmegaConf.load(preset)).items() if k not in ("defaults", "_target_")}
-    cfg = replace(PDRConfig(), **{**ov, "heading_mode": "absolute", "declination_deg": 0.0})
     cols = [("PDR", lambda r, c: run_pdr(r, replace(c, use_mdr=False))), ("MDR-PDR", run_pdr),
             ("phone", run_phone_pdr)]
     print("| file | waypoints | baseline p75 (m) | " + " | ".join(f"{n} abs. p75 (m)" for n, _ in cols) + " | "

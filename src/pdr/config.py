@@ -369,3 +369,30 @@ class PDRConfig:
         if "forward_axis" in d and d["forward_axis"] is not None:
             d["forward_axis"] = tuple(d["forward_axis"])
         return cls(**d)
+
+    @classmethod
+    def preset(cls, name: str, **overrides: Any) -> "PDRConfig":
+        """The configuration of ``conf/pdr/<name>.yaml`` as ``pdr=<name>`` composes it (its
+        ``defaults`` chain within the group first, then its own keys), then ``overrides``: for
+        scripts outside Hydra (benchmarks)."""
+        from pathlib import Path
+
+        from omegaconf import OmegaConf
+
+        group = Path(__file__).resolve().parents[2] / "conf" / "pdr"
+
+        def load(n: str, seen: tuple[str, ...]) -> dict[str, Any]:
+            f = group / f"{n}.yaml"
+            if not f.is_file():
+                raise ValueError(f"pdr preset {n!r}: no {f} (presets: {sorted(p.stem for p in group.glob('*.yaml'))})")
+            if n in seen:
+                raise ValueError(f"pdr preset {n!r}: its defaults chain loops ({' -> '.join(seen + (n,))})")
+            own = OmegaConf.to_container(OmegaConf.load(f), resolve=True)
+            out: dict[str, Any] = {}
+            for d in own.pop("defaults", None) or []:
+                if d != "_self_":
+                    out.update(load(str(d), seen + (n,)))
+            out.update(own)
+            return out
+
+        return cls.from_dict({**load(name, ()), **overrides})

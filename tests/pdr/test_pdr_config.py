@@ -26,3 +26,16 @@ def test_default_yaml_matches_dataclass_defaults(tmp_path):
     cfg = compose_cfg("pdr", ["recording=x"], tmp_path)
     from_yaml = asdict(instantiate(cfg.pdr, _convert_="all"))
     assert from_yaml == asdict(PDRConfig())
+
+
+@pytest.mark.parametrize("option", sorted(p.stem for p in (CONF / "pdr").glob("*.yaml")))
+def test_preset_outside_hydra_equals_the_composed_one(option, tmp_path):
+    """PDRConfig.preset (for benchmarks) follows the defaults chain exactly as pdr=<option> composes it."""
+    cfg = compose_cfg("pdr", ["recording=x", f"pdr={option}"], tmp_path)
+    assert asdict(PDRConfig.preset(option)) == asdict(instantiate(cfg.pdr, _convert_="all"))
+    assert PDRConfig.preset(option, beta=0.2).beta == 0.2
+
+
+def test_unknown_preset_is_one_line():
+    with pytest.raises(ValueError, match=r"pdr preset 'nope': no .*nope.yaml \(presets: \["):
+        PDRConfig.preset("nope")
