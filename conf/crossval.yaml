@@ -5,7 +5,8 @@
 #   python -m src.pdr.crossval nested=true grid=nested_mdr_smooth       # + the offline RTS smoother (pdr=kf_smooth)
 #   python -m src.pdr.crossval nested=true grid=nested_mdr_blend        # + the two-track blend (pdr=kf_blend)
 #   python -m src.pdr.crossval nested=true grid=nested_mdr_blend_var    # + its variance-weighted variant
-#   python -m src.pdr.crossval nested=true grid=nested_mdr_blend_hde    # + heuristic drift elimination, both sides
+#   python -m src.pdr.crossval nested=true grid=nested_mdr_hde          # + heuristic drift elimination, both sides (pdr=kf_hde)
+#   python -m src.pdr.crossval nested=true grid=nested_mdr_blend_hde    # the blend + HDE (pdr=kf_blend_hde)
 # (src.pdr.crossval; a route's repetitions never sit on both sides of a split)
 defaults:
   - _self_

@@ -87,9 +87,9 @@ align_heading_std_deg: 3.0
 # against the truth on simulated city walks seeds 10-12 (python -m src.localize walk.seed=10; seeds 0-2 are
 # the reported ones): sqrt(5.0^2 + 0.6^2) ~ 5 deg
 heading_std_floor_deg: 5.0
-# heuristic drift elimination (src/pdr/hde.py; pdr=kf_blend_hde): off by default -- it needs the building's
-# axis to pay (hde_axis_deg, deg CCW from east; null = estimated from the walk, which gains nothing on the
-# IPIN logs: nested 3.19 m against 3.20 m without it)
+# heuristic drift elimination (src/pdr/hde.py; pdr=kf_hde, pdr=kf_blend_hde): off by default -- it needs the
+# building's axis to pay (hde_axis_deg, deg CCW from east; with the IPIN venue's, nested 2.00 m against the
+# causal default's 6.31 m; null = estimated from the walk, which gains nothing there)
 hde: false
 hde_axis_deg: null
 hde_gain: 0.2

@@ -287,6 +287,35 @@ def test_max_worse_config_errors_are_one_line(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.skipif(not MORE.is_dir(), reason="../shared/data/imu/ipin2023/more not present")
+def test_nested_figures_of_the_causal_filter_with_heuristic_drift_elimination():
+    """python -m src.pdr.crossval nested=true grid=nested_mdr_hde (axis 21.1 deg): the causal grid with HDE on
+    both sides. When written: MDR-PDR 2.00 m against 2.40 m without MDR (0.83x), worst log +0.22 m, every
+    fold kf + HDE; the all-logs choice is the pdr=kf_hde preset."""
+    from dataclasses import replace
+
+    from omegaconf import OmegaConf
+
+    from src.imu import load_recording
+    from src.pdr.config import PDRConfig
+    from src.pdr.crossval import IPIN_DECLINATION_DEG, choose_nested_on_all, nested_crossvalidate, score_matrix
+
+    recs = [load_recording(p) for p in sorted(MORE.glob("*.txt.xz"))]
+    names = [r.name for r in recs]
+    conf = OmegaConf.load(Path(__file__).resolve().parents[2] / "conf" / "crossval.yaml")
+    base = PDRConfig(heading_mode="absolute", declination_deg=IPIN_DECLINATION_DEG, hde_axis_deg=float(conf.hde_axis))
+    cands, nom_cands = GRIDS["nested_mdr_hde"], GRIDS["nested_nomdr_hde"]
+    m = score_matrix(recs, cands, base)
+    mdr = nested_crossvalidate(m, names, cands)
+    nomdr = nested_crossvalidate(score_matrix(recs, nom_cands, base), names, nom_cands)
+    assert set(mdr.family) == {"kf+hde"}
+    assert mdr.mean < 0.9 * nomdr.mean and mdr.mean < 2.2 and np.max(mdr.p75 - nomdr.p75) <= 0.5
+    fam, best = choose_nested_on_all(m, names, cands)
+    assert fam == "kf+hde"
+    assert replace(PDRConfig.preset("kf_hde"), hde_axis_deg=None) == replace(PDRConfig(), **best)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not MORE.is_dir(), reason="../shared/data/imu/ipin2023/more not present")
 def test_nested_figures_with_heuristic_drift_elimination():
     """python -m src.pdr.crossval nested=true grid=nested_mdr_blend_hde (axis 21.1 deg, conf/crossval.yaml):
     HDE on both sides. When written: MDR-PDR 2.20 m against 2.40 m without MDR, worst log +0.78 m; the
@@ -311,8 +340,5 @@ def test_nested_figures_with_heuristic_drift_elimination():
     assert mdr.mean < 2.5 and mdr.mean < nomdr.mean < 2.8                # 3.20 / 3.83 m without HDE
     assert np.max(mdr.p75 - nomdr.p75) <= 1.0
     fam, best = choose_nested_on_all(m, names, cands)
-    preset = OmegaConf.load(Path(__file__).resolve().parents[2] / "conf" / "pdr" / "kf_blend_hde.yaml")
-    blend = OmegaConf.load(Path(__file__).resolve().parents[2] / "conf" / "pdr" / "kf_blend.yaml")
-    want = {k: v for k, v in {**OmegaConf.to_container(blend), **OmegaConf.to_container(preset)}.items()
-            if k not in ("defaults", "hde_axis_deg")}
-    assert fam == "blend+hde" and replace(PDRConfig(), **best) == replace(PDRConfig(), **want)
+    assert fam == "blend+hde"
+    assert replace(PDRConfig.preset("kf_blend_hde"), hde_axis_deg=None) == replace(PDRConfig(), **best)

@@ -32,9 +32,10 @@ run): MDR-PDR 3.40 m against 3.83 m, every fold kf + smoother (``pdr=kf_smooth``
 With the two-track blend of :mod:`src.pdr.blend` (``grid=nested_mdr_blend``: + 36 blend points,
 fixed before its first run): 3.20 m (0.84x; worst log T02 repetition 1, +1.25 m), seven folds the
 blend at weight 0.25 (``pdr=kf_blend``); its variance-weighted variant (``grid=nested_mdr_blend_var``):
-3.25 m. With heuristic drift elimination on both sides (``grid=nested_mdr_blend_hde`` against
-``nested_nomdr_hde``: every candidate with and without :data:`HDE_POINTS`; the building axis from
-conf/crossval.yaml ``hde_axis``): 2.20 m against 2.40 m (0.92x; worst log +0.78 m), ``pdr=kf_blend_hde``.
+3.25 m. With heuristic drift elimination on both sides (every candidate with and without
+:data:`HDE_POINTS`, against ``nested_nomdr_hde``; the building axis from conf/crossval.yaml ``hde_axis``):
+``grid=nested_mdr_hde`` (causal) 2.00 m against 2.40 m (0.83x; worst log +0.22 m), ``pdr=kf_hde``;
+``grid=nested_mdr_blend_hde`` 2.20 m (0.92x; worst +0.78 m), ``pdr=kf_blend_hde``.
 
 :func:`choose_nested_on_all` runs the nested procedure's choice on ALL the given logs: that is how
 the MDR defaults in ``conf/pdr/default.yaml`` are chosen (``kf``, 10 deg/uT, q 0.3, gyro bias
@@ -272,6 +273,7 @@ GRIDS: dict[str, list[dict[str, Any]]] = {"mdr": _grid_mdr(), "mdr_wide": _grid_
                                           "nested_nomdr": _grid_nomdr(), "nested_mdr_smooth": _grid_nested_mdr_smooth(),
                                           "nested_mdr_blend": _grid_nested_mdr_blend(),
                                           "nested_mdr_blend_var": _grid_nested_mdr_blend_var(),
+                                          "nested_mdr_hde": _with_hde(_grid_nested_mdr()),
                                           "nested_mdr_blend_hde": _with_hde(_grid_nested_mdr_blend()),
                                           "nested_nomdr_hde": _with_hde(_grid_nomdr())}
 
