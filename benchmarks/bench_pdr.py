@@ -94,6 +94,8 @@ def speed(n: int) -> None:
         ("full kernel: Madgwick + MDR + yaw variance + steps + lengths", best_of(kernel)),
         ("heading alignment + position integration", best_of(lambda: assemble_result(rec.t, out, steps, core, cfg, "absolute", None, start_of(cfg, rec)))),
         ("TOTAL run_pdr (all stages)", best_of(lambda: run_pdr(rec, cfg))),
+        ("TOTAL run_pdr with heuristic drift elimination (pdr=kf_hde, axis 0)",
+         best_of(lambda: run_pdr(rec, replace(PDRConfig.preset("kf_hde"), hde_axis_deg=0.0)))),
     ]
 
     def stream_chunks(chunk: int):
