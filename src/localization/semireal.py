@@ -338,7 +338,9 @@ def run_semireal(pdr_by_name: Mapping[str, Any], gt_points: np.ndarray, sim: Sim
         "obs_points": obs_idx.tolist(), "held_out": held.tolist(),
         "rank1_correct_rate": float(np.mean(rank1)),
         "ges_accept_rate": float(np.mean(accepted_any)),
-        "ges_used_right_place_rate": float(np.nanmean(used_true)) if used_true else float("nan"),
+        # NaN when GES used no fix in any seed (every per-seed rate NaN), without numpy's empty-slice warning
+        "ges_used_right_place_rate": (float(np.nanmean(used_true)) if np.isfinite(used_true).any()
+                                      else float("nan")),
         "num_steps": {k: int(len(v.length)) for k, v in trimmed.items()},
         "bases": {m: base for m, _, _, base in fused},
     }
