@@ -10,7 +10,9 @@ t/x/y/heading/length, ground-truth errors where the recording has them: per poin
 percentile; step-count, distance and loop-closure errors) and a trajectory plot
 ``<output stem>_trajectory.png`` next to it, and prints a one-line summary. Bad input prints one
 ``error: ...`` line and exits with code 2. PDR parameters: ``pdr.<field>=value`` (see
-``conf/pdr/default.yaml``); presets ``pdr=no_mdr`` and ``pdr=paper``.
+``conf/pdr/default.yaml``); presets ``pdr=no_mdr``, ``pdr=paper``, ``pdr=band``, ``pdr=madgwick_no_mdr``,
+``pdr=kf_smooth`` / ``pdr=kf_blend`` (offline), ``pdr=kf_hde pdr.hde_axis_deg=<building axis>`` (heuristic drift
+elimination, :mod:`src.pdr.hde`) and ``pdr=kf_blend_hde``.
 """
 from __future__ import annotations
 
