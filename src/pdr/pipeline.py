@@ -36,7 +36,8 @@ class PDRResult:
     length : (S,) m
         Weinberg step length.
     heading : (S,) rad
-        Walking direction, CCW from east (math convention), wrapped to (-pi, pi].
+        Walking direction, CCW from east (math convention), wrapped to (-pi, pi] (after the
+        heuristic drift elimination when ``PDRConfig.hde`` is on: :mod:`src.pdr.hde`).
     xy : (S+1, 2) m
         Positions east/north; ``xy[0]`` is the start, ``xy[i+1] = xy[i] + length[i] [cos, sin](heading[i])``.
     heading_var : (S,) rad^2
@@ -52,7 +53,8 @@ class PDRResult:
         MDR weight of the magnetometer term actually used (1 = used, 0 = rejected).
     t_samples : (N,) s
     heading_samples : (N,) rad
-        Heading of the forward axis at every sample (same frame and offset as ``heading``).
+        Heading of the forward axis at every sample (same frame and offset as ``heading``; without
+        the per-step heuristic drift elimination of ``PDRConfig.hde``, which only ``heading``/``xy`` carry).
     disturbed : (N,) bool
         Raw verdict of the disturbance detector (also computed when ``use_mdr=False``).
     heading_var_samples : (N,) rad^2
