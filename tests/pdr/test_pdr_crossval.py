@@ -285,6 +285,26 @@ def test_max_worse_config_errors_are_one_line(tmp_path):
         assert r.returncode == 2 and len(err) == 1 and word in err[0], r.stderr
 
 
+def _nested_with_hde(grid: str):
+    """Nested leave-one-route-out of ``grid`` against ``nested_nomdr_hde`` on the fifteen logs, with the
+    building axis of conf/crossval.yaml: ``(matrix, names, candidates, MDR result, no-MDR result)``."""
+    from omegaconf import OmegaConf
+
+    from src.imu import load_recording
+    from src.pdr.config import PDRConfig
+    from src.pdr.crossval import IPIN_DECLINATION_DEG, nested_crossvalidate, score_matrix
+
+    recs = [load_recording(p) for p in sorted(MORE.glob("*.txt.xz"))]
+    names = [r.name for r in recs]
+    conf = OmegaConf.load(Path(__file__).resolve().parents[2] / "conf" / "crossval.yaml")
+    base = PDRConfig(heading_mode="absolute", declination_deg=IPIN_DECLINATION_DEG, hde_axis_deg=float(conf.hde_axis))
+    cands, nom_cands = GRIDS[grid], GRIDS["nested_nomdr_hde"]
+    m = score_matrix(recs, cands, base)
+    mdr = nested_crossvalidate(m, names, cands)
+    nomdr = nested_crossvalidate(score_matrix(recs, nom_cands, base), names, nom_cands)
+    return m, names, cands, mdr, nomdr
+
+
 @pytest.mark.slow
 @pytest.mark.skipif(not MORE.is_dir(), reason="../shared/data/imu/ipin2023/more not present")
 def test_nested_figures_of_the_causal_filter_with_heuristic_drift_elimination():
@@ -293,20 +313,10 @@ def test_nested_figures_of_the_causal_filter_with_heuristic_drift_elimination():
     fold kf + HDE; the all-logs choice is the pdr=kf_hde preset."""
     from dataclasses import replace
 
-    from omegaconf import OmegaConf
-
-    from src.imu import load_recording
     from src.pdr.config import PDRConfig
-    from src.pdr.crossval import IPIN_DECLINATION_DEG, choose_nested_on_all, nested_crossvalidate, score_matrix
+    from src.pdr.crossval import choose_nested_on_all
 
-    recs = [load_recording(p) for p in sorted(MORE.glob("*.txt.xz"))]
-    names = [r.name for r in recs]
-    conf = OmegaConf.load(Path(__file__).resolve().parents[2] / "conf" / "crossval.yaml")
-    base = PDRConfig(heading_mode="absolute", declination_deg=IPIN_DECLINATION_DEG, hde_axis_deg=float(conf.hde_axis))
-    cands, nom_cands = GRIDS["nested_mdr_hde"], GRIDS["nested_nomdr_hde"]
-    m = score_matrix(recs, cands, base)
-    mdr = nested_crossvalidate(m, names, cands)
-    nomdr = nested_crossvalidate(score_matrix(recs, nom_cands, base), names, nom_cands)
+    m, names, cands, mdr, nomdr = _nested_with_hde("nested_mdr_hde")
     assert set(mdr.family) == {"kf+hde"}
     assert mdr.mean < 0.9 * nomdr.mean and mdr.mean < 2.2 and np.max(mdr.p75 - nomdr.p75) <= 0.5
     fam, best = choose_nested_on_all(m, names, cands)
@@ -319,23 +329,13 @@ def test_nested_figures_of_the_causal_filter_with_heuristic_drift_elimination():
 def test_nested_figures_with_heuristic_drift_elimination():
     """python -m src.pdr.crossval nested=true grid=nested_mdr_blend_hde (axis 21.1 deg, conf/crossval.yaml):
     HDE on both sides. When written: MDR-PDR 2.20 m against 2.40 m without MDR, worst log +0.78 m; the
-    all-logs choice is the pdr=kf_blend_hde preset; with the axis estimated from each walk no gain."""
+    all-logs choice is the pdr=kf_blend_hde preset."""
     from dataclasses import replace
 
-    from omegaconf import OmegaConf
-
-    from src.imu import load_recording
     from src.pdr.config import PDRConfig
-    from src.pdr.crossval import IPIN_DECLINATION_DEG, choose_nested_on_all, nested_crossvalidate, score_matrix
+    from src.pdr.crossval import choose_nested_on_all
 
-    recs = [load_recording(p) for p in sorted(MORE.glob("*.txt.xz"))]
-    names = [r.name for r in recs]
-    conf = OmegaConf.load(Path(__file__).resolve().parents[2] / "conf" / "crossval.yaml")
-    base = PDRConfig(heading_mode="absolute", declination_deg=IPIN_DECLINATION_DEG, hde_axis_deg=float(conf.hde_axis))
-    cands, nom_cands = GRIDS["nested_mdr_blend_hde"], GRIDS["nested_nomdr_hde"]
-    m = score_matrix(recs, cands, base)
-    mdr = nested_crossvalidate(m, names, cands)
-    nomdr = nested_crossvalidate(score_matrix(recs, nom_cands, base), names, nom_cands)
+    m, names, cands, mdr, nomdr = _nested_with_hde("nested_mdr_blend_hde")
     assert all(f.endswith("+hde") for f in mdr.family + nomdr.family)   # every fold of both sides takes HDE
     assert mdr.mean < 2.5 and mdr.mean < nomdr.mean < 2.8                # 3.20 / 3.83 m without HDE
     assert np.max(mdr.p75 - nomdr.p75) <= 1.0
