@@ -1,7 +1,8 @@
 """``python -m src.pdr recording=PATH [format=auto|ipin|ilc|phyphox|csv] [output=out.json]``.
 
 ``recording=FOLDER`` (a folder that is not a phyphox export) runs every recording in it and writes
-one table (``pdr_folder.md``/``.json``: steps, distance, p50/p75/max error per file and the mean)
+one table (``pdr_folder.md``/``.json``: steps, the true count and its error where the file has one,
+distance, p50/p75/max error per file, the means)
 and one error CDF (``pdr_folder_cdf.png``) for PDR, MDR-PDR and the phone's own orientation
 (:mod:`src.pdr.folder`), into the folder of ``output`` (default: the Hydra run directory).
 

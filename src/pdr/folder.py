@@ -72,7 +72,7 @@ def recordings_in(folder: str | Path, **load_kw: Any) -> Iterator[tuple[Path, Re
 def _row(rec: Recording, res, method: str, mode: str) -> dict[str, Any]:
     ev = evaluate_pdr(res, rec)
     return {"warnings": list(res.meta.get("warnings", [])), "file": rec.name, "method": method, "heading_mode": res.heading_mode, "steps": res.n_steps,
-            "distance_m": res.distance, "p50_m": float(np.median(ev["point_errors_m"])) if "point_errors_m" in ev else None,
+            "gt_steps": ev.get("gt_steps"), "step_error_pct": ev.get("step_count_error_pct"), "distance_m": res.distance, "p50_m": float(np.median(ev["point_errors_m"])) if "point_errors_m" in ev else None,
             "p75_m": ev.get("p75_error_m"), "max_m": ev.get("max_error_m"), "errors_m": ev.get("point_errors_m", []),
             "magnetometer_used": float(np.mean(res.alpha)) if res.alpha.size else None}
 
@@ -93,13 +93,13 @@ def run_folder(folder: str | Path, cfg: PDRConfig, out_dir: str | Path, plot: bo
                 rows.append(_row(rec, run_phone_pdr(rec, c), "phone", mode))
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    summary = _summary(rows)
-    table = _markdown(rows, summary)
+    summary, counts = _summary(rows), _step_counts(rows)
+    table = _markdown(rows, summary, counts)
     atomic_write_text(out_dir / "pdr_folder.md", table)
     atomic_write_json(out_dir / "pdr_folder.json", {"folder": str(folder), "config": cfg.to_dict(), "rows": rows,
-                                                    "mean": summary})
+                                                    "mean": summary, "step_count": counts})
     warnings = list(dict.fromkeys(w for r in rows for w in r["warnings"]))
-    rep: dict[str, Any] = {"warnings": warnings, "rows": rows, "mean": summary, "table": table, "markdown": str(out_dir / "pdr_folder.md"),
+    rep: dict[str, Any] = {"warnings": warnings, "rows": rows, "mean": summary, "step_count": counts, "table": table, "markdown": str(out_dir / "pdr_folder.md"),
                            "json": str(out_dir / "pdr_folder.json")}
     if plot:
         rep["plot"] = str(_plot_cdf(rows, out_dir / "pdr_folder_cdf.png"))
@@ -118,19 +118,35 @@ def _summary(rows: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
     return out
 
 
+def _step_counts(rows: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
+    """Per method: mean signed and mean absolute step-count error (%) over the files with a ground-truth count."""
+    out: dict[str, dict[str, float]] = {}
+    for key in dict.fromkeys((r["method"], r["heading_mode"]) for r in rows):
+        e = [r["step_error_pct"] for r in rows if (r["method"], r["heading_mode"]) == key and r["gt_steps"] is not None]
+        if e:
+            out[f"{key[0]} [{key[1]}]"] = {"files": len(e), "error_pct": float(np.mean(e)),
+                                           "abs_error_pct": float(np.mean(np.abs(e)))}
+    return out
+
+
 def _fmt(v: Any) -> str:
     return "-" if v is None else (f"{v:.2f}" if isinstance(v, float) else str(v))
 
 
-def _markdown(rows: list[dict[str, Any]], summary: dict[str, dict[str, float]]) -> str:
-    lines = ["| file | method | heading | steps | distance (m) | p50 (m) | p75 (m) | max (m) |",
-             "|---|---|---|---:|---:|---:|---:|---:|"]
+def _markdown(rows: list[dict[str, Any]], summary: dict[str, dict[str, float]],
+              counts: dict[str, dict[str, float]] | None = None) -> str:
+    lines = ["| file | method | heading | steps | true steps | step error (%) | distance (m) | p50 (m) | p75 (m) | max (m) |",
+             "|---|---|---|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
-        lines.append(f"| {r['file']} | {r['method']} | {r['heading_mode']} | {r['steps']} | {_fmt(r['distance_m'])} | "
-                     f"{_fmt(r['p50_m'])} | {_fmt(r['p75_m'])} | {_fmt(r['max_m'])} |")
+        err = "-" if r.get("step_error_pct") is None else f"{r['step_error_pct']:+.1f}"
+        lines.append(f"| {r['file']} | {r['method']} | {r['heading_mode']} | {r['steps']} | {_fmt(r.get('gt_steps'))} | "
+                     f"{err} | {_fmt(r['distance_m'])} | {_fmt(r['p50_m'])} | {_fmt(r['p75_m'])} | {_fmt(r['max_m'])} |")
     for k, s in summary.items():
-        lines.append(f"| **mean over {int(s['files'])} files** | {k} | | {s['steps']:.1f} | {s['distance_m']:.2f} | "
+        lines.append(f"| **mean over {int(s['files'])} files** | {k} | | {s['steps']:.1f} | | | {s['distance_m']:.2f} | "
                      f"{s['p50_m']:.2f} | {s['p75_m']:.2f} | {s['max_m']:.2f} |")
+    for k, c in (counts or {}).items():
+        lines.append(f"| **step count over {int(c['files'])} files** | {k} | | | | {c['error_pct']:+.1f} "
+                     f"(abs. {c['abs_error_pct']:.1f}) | | | | |")
     return "\n".join(lines) + "\n"
 
 

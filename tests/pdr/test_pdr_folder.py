@@ -73,7 +73,7 @@ def test_folder_mode_one_table_and_one_cdf(tmp_path):
         modes = ["absolute", "gt_segment"] if n.startswith("site") else ["absolute"]
         assert mine == [(m, h) for h in modes for m in ("PDR", "MDR-PDR", "phone")]
     for r in rows:
-        assert set(r) >= {"steps", "distance_m", "p50_m", "p75_m", "max_m"}
+        assert set(r) >= {"steps", "gt_steps", "step_error_pct", "distance_m", "p50_m", "p75_m", "max_m"}
     # the plain and the .xz copy of the same excerpt give the same figures
     a = [r for r in rows if r["file"].endswith("repetition01")]
     b = [r for r in rows if r["file"].endswith("repetition02")]
@@ -82,6 +82,30 @@ def test_folder_mode_one_table_and_one_cdf(tmp_path):
     assert "**mean over" in md
     png = out.parent / "pdr_folder_cdf.png"
     assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_folder_of_step_counting_traces_reports_the_count_error(tmp_path):
+    """Oxford step-counter traces (no positions, a ground-truth count): per-file true steps and error, and the mean."""
+    from src.pdr.folder import run_folder
+
+    walk = synthetic_walk(duration_s=40.0, step_freq=1.8, amp=2.5, seed=5)
+    folder = tmp_path / "traces"
+    folder.mkdir()
+    ns = (584_391_996_435_789 + walk.t * 1e9).astype(np.int64)   # ns since boot, as the traces store them
+    for name, gt in (("user9_hand_1.csv", 70), ("user9_bag_2.csv", 75)):
+        # timestamp_ns, ax, ay, az, algorithm count, ground-truth count (cumulative), hardware count
+        rows = [f"{t},{a[0]:.6f},{a[1]:.6f},{a[2]:.6f},0,{round(gt * i / (len(ns) - 1))},0"
+                for i, (t, a) in enumerate(zip(ns, walk.acc))]
+        (folder / name).write_text("\n".join(rows) + "\n")
+    rep = run_folder(folder, PDRConfig(), tmp_path / "out", plot=False)
+    n = run_pdr(walk.slice_time(0, walk.t[-1]), PDRConfig(heading_mode="initial")).n_steps
+    rows = [r for r in rep["rows"] if r["method"] == "PDR"]
+    assert {r["file"]: r["gt_steps"] for r in rows} == {"user9_hand_1": 70, "user9_bag_2": 75}
+    for r in rows:
+        assert abs(r["steps"] - n) <= 1 and r["step_error_pct"] == pytest.approx(100.0 * (r["steps"] - r["gt_steps"]) / r["gt_steps"])
+    c = rep["step_count"]["PDR [initial]"]
+    assert c["files"] == 2 and c["abs_error_pct"] == pytest.approx(np.mean([abs(r["step_error_pct"]) for r in rows]))
+    assert "**step count over 2 files** | PDR [initial]" in rep["table"] and rep["mean"] == {}
 
 
 def test_folder_without_recordings(tmp_path):
