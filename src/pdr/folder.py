@@ -72,7 +72,8 @@ def recordings_in(folder: str | Path, **load_kw: Any) -> Iterator[tuple[Path, Re
 def _row(rec: Recording, res, method: str, mode: str) -> dict[str, Any]:
     ev = evaluate_pdr(res, rec)
     return {"warnings": list(res.meta.get("warnings", [])), "file": rec.name, "method": method, "heading_mode": res.heading_mode, "steps": res.n_steps,
-            "gt_steps": ev.get("gt_steps"), "step_error_pct": ev.get("step_count_error_pct"), "distance_m": res.distance, "p50_m": float(np.median(ev["point_errors_m"])) if "point_errors_m" in ev else None,
+            "gt_steps": ev.get("gt_steps"), "step_error_pct": ev.get("step_count_error_pct"), "distance_m": res.distance,
+            "p50_m": float(np.median(ev["point_errors_m"])) if "point_errors_m" in ev else None,
             "p75_m": ev.get("p75_error_m"), "max_m": ev.get("max_error_m"), "errors_m": ev.get("point_errors_m", []),
             "magnetometer_used": float(np.mean(res.alpha)) if res.alpha.size else None}
 

@@ -105,8 +105,8 @@ class DriftEliminator:
 
 
 def drift_eliminated(res, cfg):
-    """``res`` (a :class:`src.pdr.pipeline.PDRResult` computed with ``hde`` off) with HDE of ``cfg``
-    applied: the same as ``run_pdr`` with ``cfg`` (``cfg.hde`` on), without running the filter again."""
+    """``res`` (a :class:`src.pdr.pipeline.PDRResult` before HDE) with HDE of ``cfg`` applied: how
+    ``run_pdr`` applies it, and how the cross-validation applies HDE variants to one filter run."""
     from dataclasses import replace
 
     from src.pdr.kernel import integrate_steps

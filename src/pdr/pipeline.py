@@ -268,16 +268,11 @@ def assemble_result(t: np.ndarray, out: dict[str, np.ndarray], steps: StepArrays
     psi = np.empty_like(psi_raw)
     xy = np.empty((length.shape[0] + 1, 2))
     integrate_steps(length, psi_raw, offset, float(xy0[0]), float(xy0[1]), psi, xy)
-    if cfg.hde:  # heuristic drift elimination (src.pdr.hde): corrected headings, positions again
-        from src.pdr.hde import DriftEliminator
-
-        psi = DriftEliminator(cfg)(psi, length)
-        integrate_steps(length, psi, 0.0, float(xy0[0]), float(xy0[1]), psi, xy)
     hs = out.get("heading")  # the slot of core.sample_outputs (a concatenated streaming output has none)
     if hs is None or hs.shape != out["psi_raw"].shape:
         hs = np.empty_like(out["psi_raw"])
     offset_wrapped(out["psi_raw"], float(offset), hs)
-    return PDRResult(
+    res = PDRResult(
         step_t=step_t, step_idx=idx, length=length, heading=psi, xy=xy, heading_var=np.minimum(steps.var[keep] + math.radians(cfg.heading_std_floor_deg) ** 2, math.pi ** 2),
         alpha=out["alpha"], t_samples=np.asarray(t, dtype=np.float64), heading_samples=hs,
         step_length_var=(cfg.step_length_rel_std * length) ** 2, disturbed=np.asarray(out["disturbed"], dtype=bool),
@@ -286,3 +281,8 @@ def assemble_result(t: np.ndarray, out: dict[str, np.ndarray], steps: StepArrays
         mdr_reference=core.ref, config=cfg,
         meta={"n_steps_before_start": int(np.sum(~keep)), "vertical": core.vertical, "latency_samples": core.latency},
     )
+    if cfg.hde:  # heuristic drift elimination (src.pdr.hde): corrected headings, positions again
+        from src.pdr.hde import drift_eliminated
+
+        res = drift_eliminated(res, cfg)
+    return res

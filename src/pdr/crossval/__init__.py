@@ -296,13 +296,15 @@ def score_matrix(recs: Sequence[Recording], candidates: Sequence[dict[str, Any]]
     its result (:func:`src.pdr.hde.drift_eliminated`, the same floats as ``run_pdr`` with HDE on)."""
     from src.pdr.hde import drift_eliminated
 
+    def filter_part(ov: dict[str, Any]) -> dict[str, Any]:
+        return {k: v for k, v in ov.items() if not k.startswith("hde")}
+
     out = np.full((len(candidates), len(recs)), np.nan)
     groups: dict[tuple, list[int]] = {}
     for c, ov in enumerate(candidates):
-        key = tuple(sorted((k, repr(v)) for k, v in ov.items() if not k.startswith("hde")))
-        groups.setdefault(key, []).append(c)
+        groups.setdefault(tuple(sorted((k, repr(v)) for k, v in filter_part(ov).items())), []).append(c)
     for cs in groups.values():
-        filt = replace(base, **{k: v for k, v in candidates[cs[0]].items() if not k.startswith("hde")}, hde=False)
+        filt = replace(base, **filter_part(candidates[cs[0]]), hde=False)
         cfgs = [replace(base, **candidates[c]) for c in cs]
         for i, r in enumerate(recs):
             res = run_pdr(r, filt)
