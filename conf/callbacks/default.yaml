@@ -1,6 +1,8 @@
 # ModelCheckpoint on the task's monitored metric (finetune: val/R@1), last.ckpt (the last state:
 # every epoch end and every N steps, src.training.checkpointing), early stopping (finetune: on
-# val/R@5), learning-rate monitor and a Rich progress bar.
+# val/R@5), learning-rate monitor and a Rich progress bar. The best checkpoint holds the weights
+# (and hyper-parameters) only, for evaluation and deployment; resuming reads last.ckpt, which
+# also holds the optimiser, loops and random generators. VGG16: 59 MB instead of 177 MB.
 model_checkpoint:
   _target_: lightning.pytorch.callbacks.ModelCheckpoint
   dirpath: ${paths.output_dir}/checkpoints
@@ -9,6 +11,7 @@ model_checkpoint:
   mode: max
   save_last: false              # Lightning's last.ckpt follows the best one; see last_checkpoint
   save_top_k: 1
+  save_weights_only: true
   auto_insert_metric_name: false
 last_checkpoint:
   _target_: src.training.checkpointing.LastCheckpoint

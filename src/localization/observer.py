@@ -25,6 +25,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from src.localization.walk import Beacon
+from src.utils.cache import prune, touch
 from src.utils.errors import DataError
 
 __all__ = ["Database", "load_database", "ModelVPR", "OracleVPR", "SimulatedVPR", "build_observer",
@@ -103,6 +104,7 @@ class ModelVPR:
         cache = Path(cache_dir) / f"{key.hexdigest()[:20]}.npy" if cache_dir else None
         if cache is not None and cache.is_file():
             self.db_desc = np.load(cache)
+            touch(cache)
         else:
             from src.retrieval.evaluation import extract_descriptors
 
@@ -112,7 +114,8 @@ class ModelVPR:
                 from src.utils.io import atomic_write_with
 
                 cache.parent.mkdir(parents=True, exist_ok=True)
-                atomic_write_with(cache, lambda tmp: np.save(open(tmp, "wb"), self.db_desc))
+                atomic_write_with(cache, lambda tmp: np.save(tmp, self.db_desc))
+                prune(cache.parent, "*.npy", protect=cache)
         self.name = ckpt.name
 
     def describe(self, images: Sequence[np.ndarray]) -> np.ndarray:

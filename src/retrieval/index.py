@@ -30,6 +30,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 import torch
 
+from src.utils.cache import prune, touch
 from src.utils.errors import DataError
 from src.utils.io import atomic_path
 
@@ -201,6 +202,7 @@ def load_or_build(model: torch.nn.Module, paths: Sequence[str], names: Sequence[
         if old["meta"]["stats"] != [list(s) for s in stats]:  # touched, same bytes: refresh the stats only
             _write(path, old["descriptors"], old["valid"], old["index"], {**old["meta"], "paths": list(paths),
                                                                          "stats": [list(s) for s in stats]})
+        touch(path)
         log(f"index: reused {path} ({len(paths)} images, model {fp})")
         return DatabaseIndex(old["descriptors"], old["valid"].astype(bool), kind_used, path, info, index)
     # which descriptors can be reused (same content hash, same model/settings)
@@ -229,6 +231,7 @@ def load_or_build(model: torch.nn.Module, paths: Sequence[str], names: Sequence[
     meta = {"version": CACHE_VERSION, "key": key, "kind": kind_used, "names": list(names), "paths": list(paths),
             "hashes": hashes, "stats": [list(s) for s in stats], "created": time.strftime("%Y-%m-%dT%H:%M:%S")}
     _write(path, desc, valid, _serialise(kind_used, index), meta)
+    prune(cache_dir, "index_*.npz", protect=path)
     info.update(reused=False, extracted=len(todo), reused_descriptors=len(paths) - len(todo),
                 extract_s=round(extract_s, 3), index_build_s=round(build_s, 3),
                 total_s=round(time.perf_counter() - t0, 3))

@@ -1,0 +1,46 @@
+"""Bounded on-disk caches: the most recently used entries stay, the oldest go.
+
+Database descriptors (``src.localization.observer``) and search indexes
+(``src.retrieval.index``) are cached per model and database. A new checkpoint makes a new
+entry, so without a bound every training run would leave another few hundred MB behind.
+:func:`prune` keeps the ``keep`` entries used last (a hit refreshes an entry's time with
+:func:`touch`) and deletes the rest; a cache that cannot be written to is left as it is.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+from pathlib import Path
+
+CACHE_KEEP = 8  # entries kept per cache folder and kind
+
+
+def touch(path: str | Path) -> None:
+    """Mark a cache entry as just used (its modification time is the recency :func:`prune` reads)."""
+    with contextlib.suppress(OSError):
+        os.utime(path)
+
+
+def prune(folder: str | Path, pattern: str, keep: int = CACHE_KEEP, protect: str | Path | None = None) -> list[Path]:
+    """Delete all but the ``keep`` most recently used files matching ``pattern`` in ``folder``.
+
+    ``protect`` (the entry just written or read) is never deleted. Returns the deleted paths.
+    """
+    if keep < 1:
+        raise ValueError(f"keep must be >= 1, got {keep}")
+    folder = Path(folder)
+    entries = []
+    for p in folder.glob(pattern):
+        with contextlib.suppress(OSError):
+            entries.append((p.stat().st_mtime_ns, p))
+    entries.sort(reverse=True)
+    keep_set = {p for _, p in entries[:keep]}
+    if protect is not None:
+        keep_set.add(Path(protect))
+    gone = []
+    for _, p in entries:
+        if p not in keep_set:
+            with contextlib.suppress(OSError):
+                p.unlink()
+                gone.append(p)
+    return gone
