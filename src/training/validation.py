@@ -73,8 +73,12 @@ def validate_train(cfg: DictConfig) -> None:
 
     backbone = str(cfg.backbone.name)
     if cfg.get("ckpt_path"):
-        check_checkpoint(cfg.ckpt_path, "ckpt_path", kinds=(task,), backbone=backbone,
-                         hint=f" to resume task={task}")
+        info = check_checkpoint(cfg.ckpt_path, "ckpt_path", kinds=(task,), backbone=backbone,
+                                hint=f" to resume task={task}")
+        if "optimizer_states" not in info["ckpt"]:
+            raise DataError(cfg.ckpt_path, "ckpt_path: a weights-only checkpoint (the best one of a run, for "
+                                           "evaluation and deployment); resume from that run's last.ckpt, or start "
+                                           "a new run from these weights with backbone.init_from=")
     init_from = cfg.backbone.get("init_from")
     if init_from:
         check_checkpoint(init_from, "backbone.init_from", kinds=("pretrain", "finetune", "plain"), backbone=backbone)

@@ -53,6 +53,7 @@ TRAIN_CASES = [
     P(["ckpt_path={ckpt:garbage}"], "garbage.ckpt", id="resume-garbage-file"),
     P(["ckpt_path={ckpt:vgg16}"], "backbone 'vgg16'", id="resume-other-backbone"),
     P(["ckpt_path={ckpt:pretrain}"], "pretraining checkpoint", id="resume-pretrain-kind"),
+    P(["ckpt_path={ckpt:finetune}"], "weights-only checkpoint", id="resume-weights-only"),
     P(["backbone.init_from={ckpt:garbage}"], "garbage.ckpt", id="init_from-garbage"),
     P(["backbone.init_from={ckpt:missing}"], "nowhere.ckpt", id="init_from-missing"),
     P(["backbone.init_from={ckpt:vgg16}"], "backbone 'vgg16'", id="init_from-other-backbone"),
