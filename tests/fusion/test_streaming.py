@@ -9,21 +9,12 @@ import pytest
 from src.fusion.kalman import FusionConfig, fuse, paper_config
 from src.fusion.streaming import StreamingLocalizer
 
-from ._synth import make_pdr
+from ._synth import noisy_walk_with_lists
 from src.pdr.online import Step
 
 
 def _case(seed=0, n=80):
-    rng = np.random.default_rng(seed)
-    pdr = make_pdr(rng.uniform(0.5, 0.9, n), np.cumsum(rng.normal(0, 0.1, n)), rng.uniform(0, 0.02, n),
-                   start=(2.0, -3.0), dt=0.55, t0=10.0)
-    obs = []
-    for t in np.sort(rng.uniform(10.0, 10.0 + 0.55 * n + 2.0, 15)):
-        i = min(int(np.searchsorted(pdr.step_t, t)), n)
-        c = pdr.xy[i] + rng.normal(0, 1.0, (25, 2))
-        c[: rng.integers(0, 3)] += rng.uniform(-40, 40, 2)  # some gross outliers at the top ranks
-        obs.append((float(t), c))
-    return pdr, obs
+    return noisy_walk_with_lists(seed, n)
 
 
 @pytest.mark.parametrize("mode", ["ges", "top1", "voted", "none"])
