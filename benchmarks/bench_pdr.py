@@ -87,6 +87,7 @@ def speed(n: int) -> None:
         return core, out, steps
 
     core, out, steps = kernel()
+    hde_cfg = replace(PDRConfig.preset("kf_hde"), hde_axis_deg=0.0)  # composed once, outside the timing
     rows = [
         ("MDR reference (numpy, first static window)", best_of(lambda: learn_mdr_reference(rec.t, rec.acc, rec.gyr, rec.mag, cfg, rec.fs))),
         ("Madgwick MARG alone (numba)", best_of(lambda: madgwick_filter(rec.gyr, rec.acc, rec.mag, 100.0, 0.05, q0))),
@@ -95,7 +96,7 @@ def speed(n: int) -> None:
         ("heading alignment + position integration", best_of(lambda: assemble_result(rec.t, out, steps, core, cfg, "absolute", None, start_of(cfg, rec)))),
         ("TOTAL run_pdr (all stages)", best_of(lambda: run_pdr(rec, cfg))),
         ("TOTAL run_pdr with heuristic drift elimination (pdr=kf_hde, axis 0)",
-         best_of(lambda: run_pdr(rec, replace(PDRConfig.preset("kf_hde"), hde_axis_deg=0.0)))),
+         best_of(lambda: run_pdr(rec, hde_cfg))),
     ]
 
     def stream_chunks(chunk: int):
