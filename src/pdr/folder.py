@@ -107,26 +107,32 @@ def run_folder(folder: str | Path, cfg: PDRConfig, out_dir: str | Path, plot: bo
     return rep
 
 
+def _by_method(rows: list[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
+    """Rows grouped by ``"<method> [<heading mode>]"``, in order of first appearance."""
+    out: dict[str, list[dict[str, Any]]] = {}
+    for r in rows:
+        out.setdefault(f"{r['method']} [{r['heading_mode']}]", []).append(r)
+    return out
+
+
 def _summary(rows: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
+    """Per method: the means over the files with ground-truth points."""
     out: dict[str, dict[str, float]] = {}
-    for key in dict.fromkeys((r["method"], r["heading_mode"]) for r in rows):
-        sel = [r for r in rows if (r["method"], r["heading_mode"]) == key and r["p75_m"] is not None]
-        if not sel:
-            continue
-        out[f"{key[0]} [{key[1]}]"] = {k: float(np.mean([r[k] for r in sel])) for k in ("steps", "distance_m", "p50_m",
-                                                                                      "p75_m", "max_m")}
-        out[f"{key[0]} [{key[1]}]"]["files"] = len(sel)
+    for label, group in _by_method(rows).items():
+        sel = [r for r in group if r["p75_m"] is not None]
+        if sel:
+            out[label] = {k: float(np.mean([r[k] for r in sel])) for k in ("steps", "distance_m", "p50_m", "p75_m", "max_m")}
+            out[label]["files"] = len(sel)
     return out
 
 
 def _step_counts(rows: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
     """Per method: mean signed and mean absolute step-count error (%) over the files with a ground-truth count."""
     out: dict[str, dict[str, float]] = {}
-    for key in dict.fromkeys((r["method"], r["heading_mode"]) for r in rows):
-        e = [r["step_error_pct"] for r in rows if (r["method"], r["heading_mode"]) == key and r["gt_steps"] is not None]
+    for label, group in _by_method(rows).items():
+        e = [r["step_error_pct"] for r in group if r["gt_steps"] is not None]
         if e:
-            out[f"{key[0]} [{key[1]}]"] = {"files": len(e), "error_pct": float(np.mean(e)),
-                                           "abs_error_pct": float(np.mean(np.abs(e)))}
+            out[label] = {"files": len(e), "error_pct": float(np.mean(e)), "abs_error_pct": float(np.mean(np.abs(e)))}
     return out
 
 

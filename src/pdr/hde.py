@@ -29,11 +29,12 @@ the heading filter computed it (HDE adds no claim of its own).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numba as nb
 import numpy as np
 
-from src.pdr.kernel import _wrap
+from src.pdr.kernel import _wrap, integrate_steps
 
 __all__ = ["DriftEliminator", "hde_headings", "drift_eliminated", "axis_of_points"]
 
@@ -107,10 +108,6 @@ class DriftEliminator:
 def drift_eliminated(res, cfg):
     """``res`` (a :class:`src.pdr.pipeline.PDRResult` before HDE) with HDE of ``cfg`` applied: how
     ``run_pdr`` applies it, and how the cross-validation applies HDE variants to one filter run."""
-    from dataclasses import replace
-
-    from src.pdr.kernel import integrate_steps
-
     psi = DriftEliminator(cfg)(res.heading, res.length)
     xy = np.empty_like(res.xy)
     integrate_steps(res.length, psi, 0.0, float(res.xy[0, 0]), float(res.xy[0, 1]), psi, xy)

@@ -403,17 +403,16 @@ def prepare(root: str | Path, preset: str = "small", seed: int = 0, overrides: M
     cfg = make_config(preset, seed, {**dict(overrides or {}), **kw})
     h = config_hash(cfg)
 
-    def reusable() -> bool:   # checked before and again under the lock (another process may have written it)
-        m = read_manifest(root)
+    def reusable(m: Mapping[str, Any] | None) -> bool:   # checked before and again under the lock
         return (not force and m is not None and _complete(root, m)
                 and (m.get("hash") == h or _keep_other(root, m, cfg, overrides or kw)))
 
-    if reusable():
+    if reusable(read_manifest(root)):
         return root
     with _lock(root):
-        if reusable():
+        m = read_manifest(root)  # again: another process may have written it meanwhile
+        if reusable(m):
             return root
-        m = read_manifest(root)
         if root.exists() and not root.is_dir():
             raise DataError(root, "exists and is not a folder; cannot write the synthetic city there")
         if root.is_dir() and any(root.iterdir()) and m is None:

@@ -15,10 +15,15 @@ from src.pdr.phone import run_phone_pdr
 __all__ = ["single_level", "nested"]
 
 
+def _opt(a: Any, key: str) -> Any:
+    """An optional setting of ``a`` (a DictConfig or a plain namespace), None when absent."""
+    return a.get(key) if hasattr(a, "get") else getattr(a, key, None)
+
+
 def _base(a: Any) -> PDRConfig:
     """The configuration every candidate overrides: absolute heading, the venue's declination and
     building axis (``hde_axis``, read by the HDE candidates only)."""
-    axis = a.get("hde_axis") if hasattr(a, "get") else getattr(a, "hde_axis", None)
+    axis = _opt(a, "hde_axis")
     return PDRConfig(heading_mode="absolute", declination_deg=a.declination,
                      hde_axis_deg=None if axis is None else float(axis))
 
@@ -70,7 +75,7 @@ def nested(a: Any) -> dict[str, Any]:
     nomdr_grid = "nested_nomdr_hde" if grid.endswith("_hde") else "nested_nomdr"  # HDE on both sides or neither
     res: dict[str, NestedResult] = {}
     on_all: dict[str, tuple[str, dict[str, Any]]] = {}
-    max_worse = a.get("max_worse") if hasattr(a, "get") else getattr(a, "max_worse", None)
+    max_worse = _opt(a, "max_worse")
     mats: dict[str, np.ndarray] = {}
     for label, g in (("PDR without MDR", nomdr_grid), ("MDR-PDR", grid)):
         cands = GRIDS[g][: a.limit or None]
