@@ -213,6 +213,24 @@ def test_nested_cli_table_and_json(capsys, tmp_path):
     assert text.count("| IPIN2023_T3_TrainingTrial") == 15 and "| **mean** |" in text
     assert np.isfinite(rep["mdr_mean"]) and np.isfinite(rep["nomdr_mean"])
     d = json.loads(out.read_text())
+    assert "the same filter, MDR off p75 (m)" in text and "the paper's ablation" in text
+    same = d["same_filter_mdr_off"]
+    assert len(same) == 15 and all(np.isfinite(same)) and rep["same_filter_mdr_off_mean"] == pytest.approx(np.mean(same))
+    # the column is the fold's own MDR choice with the magnetometer never down-weighted, recomputed here directly
+    from dataclasses import replace
+
+    from src.imu import load_recording
+    from src.pdr.config import PDRConfig
+    from src.pdr.evaluate import evaluate_pdr
+    from src.pdr.pipeline import run_pdr
+
+    i = 3
+    rec = load_recording(sorted(MORE.glob("*.txt*"))[i])
+    assert rec.name == d["names"][i]
+    base = PDRConfig(heading_mode="absolute", declination_deg=cfg.declination, hde_axis_deg=cfg.hde_axis)
+    cfg_off = replace(base, **{**d["MDR-PDR"]["chosen"][i], "use_mdr": False})
+    assert not cfg_off.use_mdr
+    assert same[i] == pytest.approx(evaluate_pdr(run_pdr(rec, cfg_off), rec)["p75_error_m"], abs=1e-9)
     for label in ("MDR-PDR", "PDR without MDR"):
         assert len(d[label]["p75"]) == 15 and all(np.isfinite(d[label]["p75"]))
         # every log of a route is scored with the same choice, made without that route

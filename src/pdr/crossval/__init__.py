@@ -35,7 +35,10 @@ blend at weight 0.25 (``pdr=kf_blend``); its variance-weighted variant (``grid=n
 3.25 m. With heuristic drift elimination on both sides (every candidate with and without
 :data:`HDE_POINTS`, against ``nested_nomdr_hde``; the building axis from conf/crossval.yaml ``hde_axis``):
 ``grid=nested_mdr_hde`` (causal) 2.00 m against 2.40 m (0.83x; worst log +0.22 m), ``pdr=kf_hde``;
-``grid=nested_mdr_blend_hde`` 2.20 m (0.92x; worst +0.78 m), ``pdr=kf_blend_hde``.
+``grid=nested_mdr_blend_hde`` 2.20 m (0.92x; worst +0.78 m), ``pdr=kf_blend_hde``. The nested table also
+scores each fold's MDR choice with ``use_mdr=False`` (the paper's ablation, the MDR alone:
+:func:`src.pdr.crossval.report.same_filter_without_mdr`): 2.11 m with HDE (0.95x), 4.08 m for the blend
+grid (0.78x, worst log +1.78 m).
 
 :func:`choose_nested_on_all` runs the nested procedure's choice on ALL the given logs: that is how
 the MDR defaults in ``conf/pdr/default.yaml`` are chosen (``kf``, 10 deg/uT, q 0.3, gyro bias

@@ -12,7 +12,7 @@ from src.pdr.crossval import (GRIDS, NestedResult, _load_folder, choose_nested_o
 from src.pdr.evaluate import evaluate_pdr
 from src.pdr.phone import run_phone_pdr
 
-__all__ = ["single_level", "nested"]
+__all__ = ["single_level", "nested", "same_filter_without_mdr"]
 
 
 def _opt(a: Any, key: str) -> Any:
@@ -88,18 +88,22 @@ def nested(a: Any) -> dict[str, Any]:
     phone = np.array([evaluate_pdr(run_phone_pdr(r, base), r)["p75_error_m"]
                       if r.phone_orientation is not None else np.nan for r in recs])
     mdr, nom = res["MDR-PDR"], res["PDR without MDR"]
+    same = same_filter_without_mdr(recs, mdr.chosen, base)
     print(f"nested leave-one-route-out, MDR grid {grid!r} ({len(GRIDS[grid])} candidates), "
           f"no-MDR grid {nomdr_grid!r} ({len(GRIDS[nomdr_grid])})"
           + ("" if max_worse is None else f"; MDR parameters within {max_worse:g} m of no MDR on every training log"))
     print("| log | route | MDR-PDR p75 (m) | family chosen | PDR without MDR p75 (m) | family chosen | "
-          "MDR - no MDR (m) | phone p75 (m) |")
-    print("|---|---|---:|---|---:|---|---:|---:|")
+          "MDR - no MDR (m) | the same filter, MDR off p75 (m) | phone p75 (m) |")
+    print("|---|---|---:|---|---:|---|---:|---:|---:|")
     for i, n in enumerate(names):
         print(f"| {n} | {mdr.routes[i]} | {mdr.p75[i]:.2f} | {mdr.family[i]} | {nom.p75[i]:.2f} | {nom.family[i]} | "
-              f"{mdr.p75[i] - nom.p75[i]:+.2f} | {phone[i]:.2f} |")
-    print(f"| **mean** | | {mdr.mean:.2f} | | {nom.mean:.2f} | | {mdr.mean - nom.mean:+.2f} | {np.nanmean(phone):.2f} |")
+              f"{mdr.p75[i] - nom.p75[i]:+.2f} | {same[i]:.2f} | {phone[i]:.2f} |")
+    print(f"| **mean** | | {mdr.mean:.2f} | | {nom.mean:.2f} | | {mdr.mean - nom.mean:+.2f} | {np.mean(same):.2f} | "
+          f"{np.nanmean(phone):.2f} |")
     print(f"\nnested MDR-PDR / nested PDR without MDR mean p75 = {mdr.mean / nom.mean:.2f}; worst log "
           f"{np.max(mdr.p75 - nom.p75):+.2f} m")
+    print(f"nested MDR-PDR / the same filter with MDR off (each fold's choice, use_mdr=false: the paper's ablation) "
+          f"= {mdr.mean / np.mean(same):.2f}; worst log {np.max(mdr.p75 - same):+.2f} m")
     for label, (fam, ov) in on_all.items():
         print(f"{label}, the same procedure on all {len(names)} logs (-> its preset): {fam} {ov}")
     for label, r in res.items():
@@ -112,6 +116,17 @@ def nested(a: Any) -> dict[str, Any]:
         from src.utils.io import atomic_write_json
 
         atomic_write_json(a.out, {"names": names, "routes": mdr.routes, "phone": phone.tolist(),
+                                  "same_filter_mdr_off": same.tolist(),
                                   **{k: {"p75": v.p75.tolist(), "family": v.family, "chosen": v.chosen,
                                          "inner": v.inner, "chosen_on_all": on_all[k]} for k, v in res.items()}})
-    return {"mdr_mean": mdr.mean, "nomdr_mean": nom.mean}
+    return {"mdr_mean": mdr.mean, "nomdr_mean": nom.mean, "same_filter_mdr_off_mean": float(np.mean(same))}
+
+
+def same_filter_without_mdr(recs: list, chosen: list[dict[str, Any]], base: PDRConfig) -> np.ndarray:
+    """p75 of each log with its fold's MDR choice and ``use_mdr=False``: the same filter and stages, every
+    magnetometer sample at the filter's base weight (the paper's ablation; the nested no-MDR column is a
+    separately chosen filter). One run per distinct choice and log."""
+    out = np.empty(len(recs))
+    for i, r in enumerate(recs):
+        out[i] = score_matrix([r], [{**chosen[i], "use_mdr": False}], base)[0, 0]
+    return out
