@@ -24,13 +24,17 @@ def touch(path: str | Path) -> None:
 def prune(folder: str | Path, pattern: str, keep: int = CACHE_KEEP, protect: str | Path | None = None) -> list[Path]:
     """Delete all but the ``keep`` most recently used files matching ``pattern`` in ``folder``.
 
-    ``protect`` (the entry just written or read) is never deleted. Returns the deleted paths.
+    ``protect`` (the entry just written or read) is never deleted, nor are hidden files: the
+    temporary files of :func:`src.utils.io.atomic_path` (``.<name>.XXXX<suffix>``), which another
+    process may be writing. Returns the deleted paths.
     """
     if keep < 1:
         raise ValueError(f"keep must be >= 1, got {keep}")
     folder = Path(folder)
     entries = []
     for p in folder.glob(pattern):
+        if p.name.startswith("."):
+            continue
         with contextlib.suppress(OSError):
             entries.append((p.stat().st_mtime_ns, p))
     entries.sort(reverse=True)

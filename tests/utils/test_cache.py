@@ -37,3 +37,12 @@ def test_a_touched_entry_counts_as_recent_and_protect_is_never_deleted(tmp_path)
 def test_keep_must_be_positive(tmp_path):
     with pytest.raises(ValueError, match="keep"):
         prune(tmp_path, "*.npy", keep=0)
+
+
+def test_temporary_files_of_atomic_writers_are_never_pruned(tmp_path):
+    _entries(tmp_path, 3)
+    tmp = tmp_path / ".e9.npy.abc123.npy"  # src.utils.io.atomic_path's name for an entry being written
+    tmp.write_bytes(b"x")
+    os.utime(tmp, ns=(1, 1))  # the oldest of all
+    prune(tmp_path, "*.npy", keep=1)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".e9.npy.abc123.npy", "e2.npy"]

@@ -125,7 +125,7 @@ def nested(a: Any) -> dict[str, Any]:
 def same_filter_without_mdr(recs: list, chosen: list[dict[str, Any]], base: PDRConfig) -> np.ndarray:
     """p75 of each log with its fold's MDR choice and ``use_mdr=False``: the same filter and stages, every
     magnetometer sample at the filter's base weight (the paper's ablation; the nested no-MDR column is a
-    separately chosen filter). One run per distinct choice and log."""
+    separately chosen filter). One filter run per log."""
     out = np.empty(len(recs))
     for i, r in enumerate(recs):
         out[i] = score_matrix([r], [{**chosen[i], "use_mdr": False}], base)[0, 0]
