@@ -17,8 +17,10 @@ candidate clusters of :func:`src.fusion.gating.cluster_candidates`, ``W`` their 
 ``x_j^-, P_j^-`` model ``j``'s predicted position and covariance at the beacon). The outlier floor
 makes a list far from both predictions uninformative (ratio -> 1: such a list leaves ``mu`` exactly as it
 is, so a wrong fix far outside both gates changes nothing); the switching term keeps either model
-recoverable. The estimate is the probability-weighted
-mixture of the models' positions (covariance: the mixture's, spread of the means included). The
+recoverable. The reported estimate is the most
+probable model's (``imm_output=map``, the default; tied models: their mean) or the probability-weighted
+mixture of the models' positions (``mean``; covariance: the mixture's, spread of the means included), in
+the batch output and in :attr:`position` / :attr:`covariance` / :attr:`state` alike. The
 filters do not share state (their heading offsets refer to different PDR headings), so this is the
 multiple-model "bank" with IMM-style switching priors, not the full IMM state mixing. Causal.
 """
@@ -80,18 +82,29 @@ class MultiModelFusionFilter:
         self.mu = prior
         self.num_steps = 0
 
+    def _output_weights(self) -> np.ndarray:
+        """Weights of the models in the reported estimate: ``mu`` (``imm_output=mean``) or the most
+        probable model alone (``map``; tied models share equally), as :meth:`run` reports."""
+        if self.cfg.imm_output == "map":
+            w = (self.mu == self.mu.max()).astype(np.float64)
+            return w / w.sum()
+        return self.mu
+
     @property
     def position(self) -> np.ndarray:
-        return np.einsum("j,jk->k", self.mu, np.array([f.position for f in self.filters]))
+        """(2,) the reported position (the estimate of :meth:`run`'s ``xy`` after the last step)."""
+        return np.einsum("j,jk->k", self._output_weights(), np.array([f.position for f in self.filters]))
 
     @property
     def covariance(self) -> np.ndarray:
+        """(2, 2) the reported covariance (of the mixture ``imm_output=mean``; the MAP model's for ``map``)."""
         xs = np.array([f.position for f in self.filters])
-        return _mixture_cov(self.mu[None], xs[None], np.array([f.covariance for f in self.filters])[None])[0]
+        return _mixture_cov(self._output_weights()[None], xs[None],
+                            np.array([f.covariance for f in self.filters])[None])[0]
 
     @property
     def state(self) -> np.ndarray:
-        """(4,) the most probable model's ``[x, y, heading offset, scale]`` with the mixed position."""
+        """(4,) the most probable model's ``[x, y, heading offset, scale]`` with the reported position."""
         s = self.filters[int(np.argmax(self.mu))].state
         s[:2] = self.position
         return s

@@ -93,7 +93,8 @@ def test_imm_needs_the_other_track_with_the_same_steps():
         FusionConfig(filter="imm", imm_output="median")
 
 
-def test_imm_streaming_equals_batch():
+@pytest.mark.parametrize("output", ["map", "mean"])
+def test_imm_streaming_equals_batch(output):
     truth, good, bad = _two_tracks(n=120, seed=2)
     rng = np.random.default_rng(3)
     obs = []
@@ -101,10 +102,11 @@ def test_imm_streaming_equals_batch():
         c = truth.xy[i + 1] + rng.normal(0, 1.0, (25, 2))
         c[: rng.integers(0, 3)] += rng.uniform(-40, 40, 2)
         obs.append((float(good.step_t[i]), c))
-    cfg = FusionConfig(filter="imm")
+    cfg = FusionConfig(filter="imm", imm_output=output)
     batch = fuse(good, obs, cfg, alt=bad, start_t=0.0)
     loc = StreamingLocalizer(None, cfg, fs=100.0, start_xy=good.xy[0], start_t=0.0)
     k = 0
+    tied = True
     for i in range(len(good.length)):
         mk = lambda p: Step(float(p.step_t[i]), i, float(p.length[i]), float(p.heading[i]), float(p.heading_var[i]),
                             *p.xy[i + 1])
@@ -112,11 +114,16 @@ def test_imm_streaming_equals_batch():
         while k < len(obs) and obs[k][0] <= s.t:
             loc.push_candidates(*obs[k])
             k += 1
-        loc.push_step(s, mk(bad))
+        out = loc.push_step(s, mk(bad))
+        # what a caller reads between steps is what the step reported (the MAP model's estimate for map)
+        np.testing.assert_allclose(loc.position(), out.xy, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(loc.covariance(), out.cov, rtol=0, atol=1e-12)
+        tied = tied and bool(np.ptp(loc._filter.mu) < 1e-12)
+    assert not tied                                    # the models did separate, so map and mean differ
     stream = loc.result()
     for f in ("accepted", "used_rank", "obs_step", "t"):
         np.testing.assert_array_equal(getattr(stream, f), getattr(batch, f), err_msg=f)
-    for f in ("xy", "cov", "thresholds"):
+    for f in ("xy", "cov", "thresholds", "state"):
         np.testing.assert_allclose(getattr(stream, f), getattr(batch, f), rtol=1e-9, atol=1e-9, err_msg=f)
     assert batch.accepted.sum() > 0
     with pytest.raises(ValueError, match="alt_step"):
