@@ -102,7 +102,8 @@ def test_streaming_imu_sample_by_sample_equals_batch_on_ipin(filt):
     n_steps += len(loc.finish())
     stream = loc.result()
     assert n_steps == len(pdr.length)
-    for f in ("xy", "cov", "t", "accepted", "thresholds", "used_rank", "obs_step"):
+    fields = ("xy", "cov", "t", "accepted", "thresholds", "used_rank", "obs_step") + (() if filt == "kf" else ("state",))
+    for f in fields:
         if filt == "kf" or f in ("t", "accepted", "used_rank", "obs_step"):
             np.testing.assert_array_equal(getattr(stream, f), getattr(batch, f), err_msg=f)
         else:  # the EKF's batch run predicts whole segments in closed form
