@@ -1,7 +1,8 @@
 """NetVLAD ``dbStruct`` .mat files (Pittsburgh 30k/250k, Tokyo 24/7, TokyoTM).
 
-The files hold one MATLAB struct ``dbStruct`` whose fields are read **by position**, as the
-NetVLAD reference code does:
+The files hold one MATLAB struct ``dbStruct``. The NetVLAD reference code reads its fields by
+position; this reader reads them **by name** (a file whose fields are renamed is rejected with the
+names it has), in this layout:
 
 =====  ======================  ===========================================
  pos    10-field (Pitts, 24/7)  12-field (TokyoTM)
@@ -56,8 +57,10 @@ class DbStruct:
     q_time_stamp: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        self.utm_db = np.asarray(self.utm_db, dtype=np.float64).reshape(-1, 2)
-        self.utm_q = np.asarray(self.utm_q, dtype=np.float64).reshape(-1, 2)
+        from src.data.ground_truth import as_positions
+
+        self.utm_db = as_positions(self.utm_db, "DbStruct.utm_db")
+        self.utm_q = as_positions(self.utm_q, "DbStruct.utm_q")
         if len(self.db_image_fns) != len(self.utm_db):
             raise ValueError(f"{len(self.db_image_fns)} database names but {len(self.utm_db)} positions")
         if len(self.q_image_fns) != len(self.utm_q):

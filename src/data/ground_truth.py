@@ -16,8 +16,22 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 
-def _xy(a: np.ndarray) -> np.ndarray:
-    return np.ascontiguousarray(np.asarray(a, dtype=np.float64).reshape(-1, 2))
+def as_positions(a, what: str = "positions") -> np.ndarray:
+    """``a`` as (N, 2) float64 easting/northing: (N, 2), one (2,) point, or empty. Anything else (e.g.
+    the (2, N) layout of a dbStruct's utmDb) raises, where a reshape would silently regroup the values."""
+    arr = np.asarray(a, dtype=np.float64)
+    if arr.size == 0:
+        return arr.reshape(0, 2)
+    if arr.ndim == 1 and arr.shape[0] == 2:
+        return arr.reshape(1, 2)
+    if arr.ndim == 2 and arr.shape[1] == 2:
+        return arr
+    hint = " (a (2, N) array: pass its transpose)" if arr.ndim == 2 and arr.shape[0] == 2 else ""
+    raise ValueError(f"{what} must be (N, 2) easting/northing, got shape {arr.shape}{hint}")
+
+
+def _xy(a: np.ndarray, what: str = "positions") -> np.ndarray:
+    return np.ascontiguousarray(as_positions(a, what))
 
 
 def positives_within(utm_db: np.ndarray, utm_q: np.ndarray, radius: float, sort: bool = True,
@@ -38,7 +52,7 @@ def positives_within(utm_db: np.ndarray, utm_q: np.ndarray, radius: float, sort:
     -------
     list of M int64 arrays (and, with ``return_distances``, M float64 arrays).
     """
-    db, q = _xy(utm_db), _xy(utm_q)
+    db, q = _xy(utm_db, "utm_db"), _xy(utm_q, "utm_q")
     m = len(q)
     if m == 0:
         return ([], []) if return_distances else []
@@ -84,7 +98,7 @@ def correct_by_distance(pred_idx: np.ndarray, utm_db: np.ndarray, utm_q: np.ndar
     """(M, K) bool: retrieved image within ``radius`` of the query (same as :func:`correct_matrix`
     with ``positives_within(..., radius)``, computed only for the retrieved pairs)."""
     pred = np.asarray(pred_idx, dtype=np.int64)
-    db, q = _xy(utm_db), _xy(utm_q)
+    db, q = _xy(utm_db, "utm_db"), _xy(utm_q, "utm_q")
     safe = np.where(pred >= 0, pred, 0)
     d2 = ((db[safe] - q[:, None, :]) ** 2).sum(-1)
     return (d2 <= float(radius) ** 2) & (pred >= 0)

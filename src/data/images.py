@@ -38,7 +38,7 @@ def load_image(path: str | Path) -> Image.Image:
     try:
         with Image.open(path) as im:
             im.load()
-            return im.convert("RGB")
+            return _to_rgb8(im)
     except Exception as exc:  # PIL raises OSError, SyntaxError, ValueError, DecompressionBombError ...
         pil_err = f"{type(exc).__name__}: {exc}"
     try:  # cv2 reads a few files PIL rejects (e.g. some truncated JPEGs)
@@ -50,6 +50,22 @@ def load_image(path: str | Path) -> Image.Image:
     except Exception:  # pragma: no cover - cv2 missing or crashing
         pass
     raise DataError(path, f"corrupt or unreadable image ({pil_err})")
+
+
+def _to_rgb8(im: Image.Image) -> Image.Image:
+    """8-bit RGB of a decoded image. PIL's ``convert("RGB")`` clips 16-bit and 32-bit integer
+    greyscale (``I;16*``, ``I``) at 255 and truncates float (``F``) images, so those are scaled first:
+    16-bit by 255/65535, float by 255 when its values lie within [0, 1], else like 8-bit (clipped)."""
+    mode = im.mode
+    if mode.startswith("I;16") or mode in ("I", "F"):
+        a = np.asarray(im, dtype=np.float64)
+        if mode.startswith("I;16") or (mode == "I" and a.size and a.max() > 255):
+            a = a * (255.0 / 65535.0)
+        elif mode == "F" and a.size and np.nanmin(a) >= 0.0 and np.nanmax(a) <= 1.0:
+            a = a * 255.0
+        a = np.nan_to_num(np.clip(np.rint(a), 0, 255)).astype(np.uint8)
+        return Image.fromarray(a, mode="L").convert("RGB")
+    return im.convert("RGB")
 
 
 class ResizeLongSide(torch.nn.Module):

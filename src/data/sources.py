@@ -37,6 +37,7 @@ from typing import Sequence
 import numpy as np
 
 from src.data.dbstruct import DbStruct, load_dbstruct
+from src.data.ground_truth import as_positions
 from src.data import tokyo as _tokyo
 from src.utils.errors import DataError
 
@@ -82,8 +83,8 @@ class PlaceSource:
     def __post_init__(self) -> None:
         self.db_paths = [str(p) for p in self.db_paths]
         self.q_paths = [str(p) for p in self.q_paths]
-        self.utm_db = np.asarray(self.utm_db, dtype=np.float64).reshape(-1, 2)
-        self.utm_q = np.asarray(self.utm_q, dtype=np.float64).reshape(-1, 2)
+        self.utm_db = as_positions(self.utm_db, f"{self.name}: utm_db")
+        self.utm_q = as_positions(self.utm_q, f"{self.name}: utm_q")
         if len(self.db_paths) != len(self.utm_db):
             raise ValueError(f"{self.name}: {len(self.db_paths)} database paths but {len(self.utm_db)} positions")
         if len(self.q_paths) != len(self.utm_q):

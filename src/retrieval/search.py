@@ -124,7 +124,9 @@ def exact_topk(q: Any, db: Any, k: int, backend: str = "auto", q_block: int = 10
 
     Returns
     -------
-    dist_sq : (M, k) float32, ascending; ties ordered by database index.
+    dist_sq : (M, k) float32, ascending; ties among the returned items ordered by database index
+        (which of several database items tied at the k-th distance is returned depends on the
+        backend and the blocks: only exactly duplicated descriptors tie).
     idx : (M, k) int64.
     """
     if backend not in BACKENDS:

@@ -77,3 +77,20 @@ def test_real_pitts30k_geometry_matches_brute_force():
         np.testing.assert_array_equal(pos[i], w)
     counts = np.array([len(p) for p in pos])
     assert counts.min() >= 1  # every Pitts30k-test query has a positive within 25 m
+
+
+def test_positions_in_the_files_2_by_n_layout_are_rejected_not_regrouped():
+    from src.data.dbstruct import DbStruct
+    from src.data.ground_truth import as_positions
+    from src.data.sources import PlaceSource
+
+    xy = np.array([[100.0, 0.0], [200.0, 0.0], [300.0, 0.0]])
+    np.testing.assert_array_equal(as_positions(xy), xy)
+    np.testing.assert_array_equal(as_positions([5.0, 6.0]), [[5.0, 6.0]])
+    assert as_positions(np.zeros(0)).shape == (0, 2)
+    with pytest.raises(ValueError, match=r"\(N, 2\).*transpose"):
+        positives_within(xy.T, xy, 10.0)
+    with pytest.raises(ValueError, match="utm_db"):
+        PlaceSource("x", ["a", "b", "c"], [], xy.T, np.zeros((0, 2)))
+    with pytest.raises(ValueError, match="DbStruct.utm_db"):
+        DbStruct("test", ["a", "b", "c"], xy.T, [], np.zeros((0, 2)))

@@ -85,3 +85,19 @@ def test_collate_mixed_sizes_returns_list(tmp_path):
     images, idx = collate_skip_none([ds[0], ds[1]])
     assert isinstance(images, list) and images[0].shape == (3, 6, 8) and images[1].shape == (3, 8, 6)
     assert idx.tolist() == [0, 1]
+
+
+def test_high_bit_depth_and_float_images_keep_their_range(tmp_path):
+    """16-bit greyscale (I;16) is scaled to 8 bits, float images in [0, 1] by 255: PIL's plain
+    convert("RGB") would clip the one to white and truncate the other to black."""
+    ramp = np.linspace(0, 65535, 64 * 48).reshape(48, 64).astype(np.uint16)
+    Image.fromarray(ramp).save(tmp_path / "g16.png")
+    assert Image.open(tmp_path / "g16.png").mode.startswith("I")
+    a = np.asarray(load_image(tmp_path / "g16.png"))
+    assert a.shape == (48, 64, 3) and a.dtype == np.uint8
+    np.testing.assert_allclose(a[..., 0].astype(float), ramp / 257.0, atol=0.6)
+    f = (ramp / 65535.0).astype(np.float32)
+    Image.fromarray(f, mode="F").save(tmp_path / "f.tif")
+    b = np.asarray(load_image(tmp_path / "f.tif"))
+    np.testing.assert_allclose(b[..., 1].astype(float), f * 255.0, atol=0.6)
+    assert b.max() == 255 and b.min() == 0
