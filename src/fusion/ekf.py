@@ -228,12 +228,12 @@ class ExtendedFusionFilter(BlockRunFilter):
         mode = cfg.mode
         if mode == "none":
             return None, -1
-        if mode == "top1":
-            return (c[0], self.ekf.R), 0
+        if mode == "top1":  # the fix variance in use (innovation-adapted with obs_adapt > 0)
+            return (c[0], np.eye(2) * self._obs_var), 0
         if mode == "voted":
             from src.fusion.kalman import RANK_VOTED, voted_position
 
-            return (voted_position(c, **cfg.voting), self.ekf.R), RANK_VOTED
+            return (voted_position(c, **cfg.voting), np.eye(2) * self._obs_var), RANK_VOTED
         x = self.ekf.x[:2, 0]
         P_pos = self.ekf.P[:2, :2]
         if cfg.gate == "paper":
@@ -359,6 +359,14 @@ class ExtendedFusionFilter(BlockRunFilter):
         if cfg.scale_max is not None:
             x[3, 0] = float(np.clip(x[3, 0], 1.0 - cfg.scale_max, 1.0 + cfg.scale_max))
 
+    def _shift_pending(self, delta: np.ndarray) -> None:
+        """Move the held beacon's reference position by a correction of the state, so that at the next
+        beacon ``x - x1`` is the displacement the filter predicts since that beacon (not that plus the
+        correction the held fix itself made)."""
+        if self._pending is not None:
+            z1, x1 = self._pending
+            self._pending = (z1, x1 + delta)
+
     def _update(self, lists: Iterable[np.ndarray], threshold: float, where: str) -> tuple[bool, list[int]]:
         from src.fusion.kalman import _check_candidates
 
@@ -377,6 +385,7 @@ class ExtendedFusionFilter(BlockRunFilter):
             else:
                 ekf.update(z, _hj, _hx, R=R)
             self._bound_parameters()
+            self._shift_pending(ekf.x[:2, 0] - x_pred)
             self._adapt_obs(z, x_pred, P_pred)
             self._walked = 0.0
             accepted = True
@@ -412,7 +421,9 @@ class ExtendedFusionFilter(BlockRunFilter):
                 if acc:
                     out["accepted"][k] = True
                     if a < 1.0:
+                        before = self.ekf.x[:2, 0].copy()
                         self.ekf.x[:2, 0] = a * self.ekf.x[:2, 0] + (1.0 - a) * prev
+                        self._shift_pending(self.ekf.x[:2, 0] - before)
                     out["xy"][k], out["cov"][k], out["state"][k] = self.position, self.covariance, self.state
                     if self.record:
                         self.history["x"][-1] = self.ekf.x.copy()

@@ -86,16 +86,17 @@ class FusionConfig:
     sigma_l_frac : step-length standard deviation as a fraction of the step length (paper: 0.15).
     obs_std : standard deviation of a visual fix, ``R = obs_std^2 I``.
     init_std : standard deviation of the start position, ``P_0 = init_std^2 I``.
-    smoothing : low-pass factor ``a`` of ``x = a x + (1 - a) x_{i-1}`` (1 = off).
+    smoothing : (kf / ekf) low-pass factor ``a`` of ``x = a x + (1 - a) x_{i-1}`` at updates (1 = off).
     smooth_every_step : also smooth at steps without an update (shrinks PDR steps by ``a``).
     top_k : number of ranked candidates considered per observation (paper: 25).
     voting : keyword arguments for :func:`src.retrieval.voting.reference_position` (mode "voted").
-    gate : (ekf / pf) "chi2": innovation test, squared Mahalanobis distance of a candidate cluster
+    gate : (ekf / imm) "chi2": innovation test, squared Mahalanobis distance of a candidate cluster
         below the chi-square quantile ``gate_prob`` (2 dof); "paper": the paper's radius
         ``T = sqrt(trace P) + gamma``. The "kf" filter always uses the paper's radius.
     gate_prob : chi-square gate probability.
-    cluster_radius : (ekf / pf) candidates within this distance of a better-ranked one are scored
-        together (:mod:`src.fusion.gating`); 0 = rank order only.
+    cluster_radius : (ekf / imm) candidates within this distance of a better-ranked one are scored
+        together (:mod:`src.fusion.gating`); 0 = rank order only. The particle filter has no gate, no
+        clusters and no ``mode``: every candidate enters its mixture likelihood (``outlier_prob``).
     heading_std0 : (ekf / pf) start std of the heading offset (rad); None = the PDR's own yaw std at
         the first step.
     heading_rw : (ekf / pf) heading-offset random walk (rad per sqrt(metre walked)).
@@ -110,9 +111,11 @@ class FusionConfig:
         whole list's weight (a lone low-ranked candidate near the prediction is no evidence).
     heading_max, scale_max : (ekf) bounds on ``|delta|`` (rad) and ``|s - 1|`` after an update (what
         the PDR error model allows; one wrong fix cannot swing them further); None = unbounded.
-    confirm_above_m : (ekf) when the gate radius exceeds this (m), a fix is held back until the next
-        beacon confirms it: a cluster whose offset from the held fix agrees with the PDR displacement
-        in between within ``confirm_tol_m``; only then the filter updates (with the new fix). None = off.
+    confirm_above_m : (ekf) when the gate radius exceeds this (m), two-fix consistency: a fix is
+        *confirmed* when its offset from a gated cluster of the previous beacon agrees with the
+        displacement the filter predicts in between within ``confirm_tol_m``. A confirmed fix updates the
+        whole state; an unconfirmed one only the position (heading offset and scale held). None = off
+        (every accepted fix updates the whole state).
     confirm_tol_m : (ekf) tolerance of that two-fix consistency test (m).
     confirm_support : (ekf) the rank-weight share a *confirmed* cluster needs (``min_support`` is
         for unconfirmed ones).
@@ -177,6 +180,9 @@ class FusionConfig:
             raise ValueError(f"FusionConfig.smoother must be one of {SMOOTHERS}, got {self.smoother!r}")
         if self.smooth_every_step and self.filter != "kf":
             raise ValueError(f"FusionConfig.smooth_every_step needs filter=kf, got filter={self.filter!r}")
+        if self.smoothing < 1.0 and self.filter in ("imm", "pf"):
+            raise ValueError(f"FusionConfig.smoothing (the paper's low-pass) applies to filter=kf or ekf, not "
+                             f"filter={self.filter!r}; set smoothing=1")
         if self.smoother == "rts" and self.filter != "ekf":
             raise ValueError(f"FusionConfig.smoother=rts needs filter=ekf, got filter={self.filter!r}")
         if not 0.0 < self.gate_prob < 1.0:
@@ -487,6 +493,8 @@ def fuse(pdr: Any, observations: Iterable[Any], cfg: FusionConfig, start_xy: Seq
                 raise ValueError(f"fuse: observation {j} has step index {o.step}, outside 0..{n - 1}")
             obs_step[j] = o.step
         else:
+            if not math.isfinite(o.t):
+                raise ValueError(f"fuse: observation {j} has time {o.t!r}; a finite time (or a step index) is needed")
             k = int(np.searchsorted(step_t, o.t, side="left"))
             obs_step[j] = k if k < n else -1
     by_step: dict[int, list[int]] = {}
@@ -574,9 +582,26 @@ def pf_config(**overrides: Any) -> FusionConfig:
     return FusionConfig(**{**PF_OVERRIDES, **overrides})
 
 
+def _check_start_cov(start_cov: Any) -> np.ndarray | None:
+    """``start_cov`` as a (2, 2) array; a non-finite, asymmetric or indefinite one is an error (a NaN
+    covariance would otherwise reject every fix without a word)."""
+    if start_cov is None:
+        return None
+    C = np.asarray(start_cov, dtype=np.float64)
+    if C.shape not in ((2, 2), (4,)):
+        raise ValueError(f"start_cov must be a (2, 2) covariance, got shape {C.shape}")
+    C = C.reshape(2, 2)
+    if not (np.all(np.isfinite(C)) and np.allclose(C, C.T, rtol=1e-9, atol=1e-12)
+            and np.linalg.eigvalsh(0.5 * (C + C.T)).min() >= 0.0):
+        raise ValueError(f"start_cov must be a finite, symmetric, positive semi-definite (2, 2) matrix, got "
+                         f"{C.tolist()}")
+    return C
+
+
 def make_filter(cfg: FusionConfig, start_xy: Sequence[float] | np.ndarray, start_cov: np.ndarray | None = None,
                 record: bool = False) -> Any:
     """The step-by-step filter ``cfg.filter`` selects (all share ``step(...) -> StepOutcome``)."""
+    start_cov = _check_start_cov(start_cov)
     if cfg.filter == "kf":
         return FusionFilter(cfg, start_xy, start_cov)
     if cfg.filter == "imm":

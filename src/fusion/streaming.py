@@ -12,6 +12,7 @@ sample by sample, with the candidate lists pushed in time order between the samp
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Sequence
 
@@ -89,9 +90,12 @@ class StreamingLocalizer:
     # -- input -----------------------------------------------------------------------------
     def push_candidates(self, t: float, positions: np.ndarray) -> None:
         """Queue ranked (K, 2) candidate positions observed at time ``t``; applied at the next step."""
-        pos = np.asarray(positions, dtype=np.float64)
-        if pos.ndim != 2 or pos.shape[1] != 2 or len(pos) == 0:
-            raise ValueError(f"StreamingLocalizer.push_candidates: positions must be (K, 2), got {pos.shape}")
+        from src.fusion.kalman import _check_candidates
+
+        # checked now (shape, finite), so that a bad list never reaches a half-advanced step
+        pos = _check_candidates(positions, "StreamingLocalizer.push_candidates")
+        if not math.isfinite(float(t)):
+            raise ValueError(f"StreamingLocalizer.push_candidates: time must be finite, got {t!r}")
         self._pending.append((self._num_obs, float(t), pos.copy()))
         self._used_rank.append(RANK_NONE)
         self._obs_step.append(-1)

@@ -147,19 +147,21 @@ def semireal(cfg: DictConfig) -> dict:
         raise DataError(rec, "recording not found")
     fusion = _build(cfg, "fusion")
     sim = _build(cfg, "sim")
-    from src.localization.fix_noise import apply_fix_std, resolve_fix_std
+    from src.localization.fix_noise import apply_fix_std, extended_rows_fusion, resolve_fix_std
 
     std, note = resolve_fix_std(cfg.get("fix_std"), "semireal", sim=sim)
+    ext_fusion = extended_rows_fusion(fusion, std)
     fusion = apply_fix_std(fusion, std)
     print(note)
     out = Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir))
     pdr = OmegaConf.to_container(cfg.pdr, resolve=True) if cfg.get("pdr") else {}
     pdr = {k: v for k, v in pdr.items() if k != "_target_"}  # conf/pdr group (PDRConfig fields)
     if rec.is_dir():
-        return _folder(cfg, rec, out, fusion, sim, pdr)
+        return _folder(cfg, rec, out, fusion, sim, pdr, ext_fusion)
     rep = run_recording(rec, out, fusion, sim, seeds=int(cfg.seeds), ps=[float(p) for p in cfg.ps],
                         pdr_overrides=pdr, plots=bool(cfg.plots), compare_white=bool(cfg.compare_white),
-                        oracle=bool(cfg.get("oracle", True)), ext_base=str(cfg.get("ext_base", "MDR-PDR")))
+                        oracle=bool(cfg.get("oracle", True)), ext_base=str(cfg.get("ext_base", "MDR-PDR")),
+                        ext_fusion=ext_fusion)
     main = rep["main"]
     print(f"# Semi-real fusion ablation: {rep['name']} ({rep['gt_points']} ground-truth points; observations at "
           f"{main['obs_points']}, scored at {main['held_out']})")
@@ -176,12 +178,12 @@ def semireal(cfg: DictConfig) -> dict:
     return rep
 
 
-def _folder(cfg: DictConfig, rec: Path, out: Path, fusion, sim, pdr) -> dict:
+def _folder(cfg: DictConfig, rec: Path, out: Path, fusion, sim, pdr, ext_fusion=None) -> dict:
     from src.localization.semireal import run_folder
 
     rep = run_folder(rec, out, fusion, sim, seeds=int(cfg.seeds), ps=[float(p) for p in cfg.ps], pdr_overrides=pdr,
                      compare_white=bool(cfg.compare_white), oracle=bool(cfg.get("oracle", True)),
-                     ext_base=str(cfg.get("ext_base", "MDR-PDR")))
+                     ext_base=str(cfg.get("ext_base", "MDR-PDR")), ext_fusion=ext_fusion)
     print(f"# Semi-real fusion ablation over {len(rep['logs'])} logs of {rec}")
     print(rep["table"])
     print()

@@ -36,7 +36,8 @@ import numpy as np
 
 from src.utils.errors import DataError
 
-__all__ = ["fix_std_from_offsets", "calibrate_model", "resolve_fix_std", "apply_fix_std", "MIN_RIGHT"]
+__all__ = ["fix_std_from_offsets", "calibrate_model", "resolve_fix_std", "apply_fix_std", "extended_rows_fusion",
+           "MIN_RIGHT"]
 
 MIN_RIGHT = 10   #: fewer right rank-1 retrievals than this: too few to estimate a std (the composed one is kept)
 
@@ -125,6 +126,16 @@ def resolve_fix_std(value: Any, source: str, *, vpr: dict | None = None, sim: An
     if source == "recorded":
         return None, "fix std: fusion.obs_std as composed (auto: a real walk has no validation split to calibrate on)"
     raise ValueError(f"resolve_fix_std: unknown source {source!r}")
+
+
+def extended_rows_fusion(fusion: Any, std: float | None) -> Any:
+    """The ablation's extended rows' fusion when the composed one is not an EKF (``fusion=paper`` or ``pf``):
+    ``fusion=default`` with the run's fix std; None when ``fusion`` itself is an EKF (imm / ekf)."""
+    if getattr(fusion, "filter", "kf") in ("imm", "ekf"):
+        return None
+    from src.fusion.kalman import default_config
+
+    return apply_fix_std(default_config(), std)
 
 
 def apply_fix_std(fusion: Any, std: float | None) -> Any:

@@ -133,9 +133,10 @@ def run_measured(cfg: Any) -> dict[str, Any]:
         measured.save(out / "measured.npz")
     sim = instantiate(cfg.sim, _convert_="all")
     fusion = instantiate(cfg.fusion, _convert_="all")
-    from src.localization.fix_noise import apply_fix_std, resolve_fix_std
+    from src.localization.fix_noise import apply_fix_std, extended_rows_fusion, resolve_fix_std
 
     std, note = resolve_fix_std(cfg.get("fix_std"), "measured", offsets=measured.offsets)
+    ext_fusion = extended_rows_fusion(fusion, std)
     fusion = apply_fix_std(fusion, std)
     print(note)
     pdr = {k: v for k, v in (OmegaConf.to_container(cfg.pdr, resolve=True) or {}).items() if k != "_target_"}
@@ -152,7 +153,7 @@ def run_measured(cfg: Any) -> dict[str, Any]:
             raise DataError(f, "no ground-truth points (need >= 3 for the semi-real ablation)")
         pdrs = run_pdr_pair(rec, base)
         res = run_semireal(pdrs, np.asarray(rec.gt_points, dtype=np.float64), sim, fusion, seeds,
-                           compare_white=False, candidates=source)
+                           compare_white=False, candidates=source, ext_fusion=ext_fusion)
         logs[rec.name] = {m: v["p75_mean"] for m, v in res["methods"].items()}
         rank1.append(res["rank1_correct_rate"])
     names = list(next(iter(logs.values())))

@@ -42,7 +42,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from src.fusion.kalman import PF_OVERRIDES, FusionConfig, FusionResult, Observation, fuse, paper_config
+from src.fusion.kalman import (PF_OVERRIDES, FusionConfig, FusionResult, Observation, default_config, fuse,
+                               paper_config)
 from src.localization.metrics import percentile, summarize
 from src.utils.trajectory import position_errors
 
@@ -61,7 +62,7 @@ _FUSED_WHITE = (("PDR-VPR (top1, white model)", {"mode": "top1", "heading_error"
                 ("PDR-VPR (GES, white model)", {"mode": "ges", "heading_error": "white"}))
 #: the extended filters (fusion=default / pf) on ``ext_base``: (name, overrides of the extended config;
 #: the particle filter's row takes conf/fusion/pf.yaml's own heading random walk, PF_OVERRIDES)
-#: (the default row takes the composed filter when it is "imm" or "ekf", else "imm": see run_semireal)
+#: (the default row is the composed filter when it is "imm" or "ekf", else fusion=default's: see run_semireal)
 _EXTENDED = ((DEFAULT_METHOD, {"smoother": "none"}),
              (ONE_TRACK_METHOD, {"filter": "ekf", "smoother": "none"}),
              ("PDR-VPR (PF)", {**PF_OVERRIDES, "smoother": "none"}),
@@ -250,7 +251,7 @@ def _errors(res: FusionResult | TrimmedPDR, gt: np.ndarray, held: np.ndarray) ->
 def run_semireal(pdr_by_name: Mapping[str, Any], gt_points: np.ndarray, sim: SimConfig, fusion: FusionConfig,
                  seeds: Sequence[int], fused_base: str = "MDR-PDR", keep_trajectories: bool = False,
                  compare_white: bool = True, ext_base: str = "MDR-PDR", extended: bool = True,
-                 candidates: Any = None) -> dict[str, Any]:
+                 candidates: Any = None, ext_fusion: FusionConfig | None = None) -> dict[str, Any]:
     """Run the ablation over seeds.
 
     Parameters
@@ -259,11 +260,13 @@ def run_semireal(pdr_by_name: Mapping[str, Any], gt_points: np.ndarray, sim: Sim
         subset; every entry is scored as a no-vision baseline).
     gt_points : (P, 3) ``[t, east, north]``.
     sim : candidate simulation.
-    fusion : fusion parameters. With ``fusion.filter`` "ekf" / "pf" (``fusion=default``) they are
+    fusion : fusion parameters. With ``fusion.filter`` "imm" / "ekf" (``fusion=default``) they are
         the extended filters' (``filter`` / ``smoother`` overridden per method) and the paper's rows
         use :func:`src.fusion.kalman.paper_config`; with ``filter="kf"`` (``fusion=paper``) the
-        paper's rows use them and the extended rows the :class:`FusionConfig` defaults.
-        ``mode`` is overridden per paper method.
+        paper's rows use them and the extended rows ``ext_fusion``; with ``filter="pf"`` the PF row
+        uses them and the other extended rows ``ext_fusion``. ``mode`` is overridden per paper method.
+    ext_fusion : the extended rows' parameters when ``fusion`` is not an EKF (default:
+        :func:`src.fusion.kalman.default_config`, ``fusion=default``; the CLI passes it with the run's fix std).
     seeds : random seeds of the candidate simulation.
     fused_base : which PDR result the paper's PDR-VPR methods fuse (the paper: MDR-PDR).
     keep_trajectories : also return the seed-0 trajectories (for plots).
@@ -290,16 +293,21 @@ def run_semireal(pdr_by_name: Mapping[str, Any], gt_points: np.ndarray, sim: Sim
     t0, start = float(gt[0, 0]), gt[0, 1:3]
     trimmed = {name: trim_pdr(r, t0, start) for name, r in pdr_by_name.items()}
     errs: dict[str, list[np.ndarray]] = {name: [] for name in trimmed}
-    paper, ext = (fusion, FusionConfig()) if fusion.filter == "kf" else (paper_config(), fusion)
+    # the paper's rows take the composed filter when it is the paper's (fusion=paper); the extended rows take
+    # it when it is an EKF (imm / ekf), else the defaults (fusion=default); the PF row a composed pf itself
+    paper = fusion if fusion.filter == "kf" else paper_config()
+    ext = fusion if fusion.filter in ("imm", "ekf") else (ext_fusion or default_config())
     if ext_base not in trimmed:
         ext_base = fused_base
     fused = [(m, paper, over, fused_base) for m, over in _FUSED]
     if compare_white and paper.heading_error != "white":
         fused += [(m, paper, over, fused_base) for m, over in _FUSED_WHITE]
     if extended:
-        default_filter = ext.filter if ext.filter in ("imm", "ekf") else "imm"
-        fused += [(m, ext, {"filter": default_filter, **over} if m == DEFAULT_METHOD else over, ext_base)
-                  for m, over in _EXTENDED]
+        for m, over in _EXTENDED:
+            if m == "PDR-VPR (PF)" and fusion.filter == "pf":
+                fused.append((m, fusion, {"smoother": "none"}, ext_base))
+            else:
+                fused.append((m, ext, over, ext_base))
     # the two-track bank (filter=imm) runs on its base and the other PDR track
     other = {b: next((n for n in trimmed if n != b), None) for b in trimmed}
     errs.update({m: [] for m, *_ in fused})
@@ -382,7 +390,8 @@ def markdown_table(results_by_p: Mapping[float, Mapping[str, Any]], oracle: bool
 def run_recording(recording: str | Path, output: str | Path | None, fusion: FusionConfig, sim: SimConfig,
                   seeds: int | Sequence[int] = 20, ps: Sequence[float] = (0.3, 0.5, 0.7, 0.9),
                   pdr_overrides: Mapping[str, Any] | None = None, plots: bool = True,
-                  compare_white: bool = True, oracle: bool = True, ext_base: str = "MDR-PDR") -> dict[str, Any]:
+                  compare_white: bool = True, oracle: bool = True, ext_base: str = "MDR-PDR",
+                  ext_fusion: FusionConfig | None = None) -> dict[str, Any]:
     """End-to-end semi-real ablation on a recording with ground-truth points.
 
     Loads the recording (``src.imu.loader.load_recording``), runs PDR with and without MDR
@@ -403,7 +412,7 @@ def run_recording(recording: str | Path, output: str | Path | None, fusion: Fusi
     pdrs = run_pdr_pair(rec, base)
     seed_list = list(range(seeds)) if isinstance(seeds, int) else [int(s) for s in seeds]
     gt = np.asarray(rec.gt_points, dtype=np.float64)
-    kw = dict(compare_white=compare_white, ext_base=ext_base)
+    kw = dict(compare_white=compare_white, ext_base=ext_base, ext_fusion=ext_fusion)
     main = run_semireal(pdrs, gt, sim, fusion, seed_list, keep_trajectories=True, **kw)
     cols = sorted({float(p) for p in ps} | ({1.0} if oracle else set()))
     sweep = sweep_p(pdrs, gt, sim, fusion, seed_list, [p for p in cols if p != float(sim.p)], **kw)
@@ -469,7 +478,7 @@ def find_recordings(folder: str | Path) -> list[Path]:
 def run_folder(folder: str | Path, output: str | Path | None, fusion: FusionConfig, sim: SimConfig,
                seeds: int | Sequence[int] = 20, ps: Sequence[float] = (0.3, 0.5, 0.7, 0.9),
                pdr_overrides: Mapping[str, Any] | None = None, compare_white: bool = True, oracle: bool = True,
-               ext_base: str = "MDR-PDR") -> dict[str, Any]:
+               ext_base: str = "MDR-PDR", ext_fusion: FusionConfig | None = None) -> dict[str, Any]:
     """:func:`run_recording` on every log of a folder, and the table of means over the logs.
 
     Returns ``{"logs": {name: {p: {method: p75 mean over seeds}}}, "mean": {p: {method: mean over
@@ -485,7 +494,7 @@ def run_folder(folder: str | Path, output: str | Path | None, fusion: FusionConf
     for f in files:
         rep = run_recording(f, None if output is None else Path(output) / Path(f).name.split(".")[0], fusion, sim,
                             seeds=seeds, ps=ps, pdr_overrides=pdr_overrides, plots=False, compare_white=compare_white,
-                            oracle=oracle, ext_base=ext_base)
+                            oracle=oracle, ext_base=ext_base, ext_fusion=ext_fusion)
         logs[rep["name"]] = {p: {m: v["p75_mean"] for m, v in r["methods"].items()} for p, r in rep["sweep"].items()}
     cols = list(next(iter(logs.values())))
     methods = list(next(iter(logs.values()))[cols[0]])

@@ -167,3 +167,51 @@ def test_bad_extended_config_values():
             FusionConfig(**kw)
     with pytest.raises(ValueError, match="bad step"):
         ExtendedFusionFilter(FusionConfig(), (0, 0)).step(-1.0, 0.0, 0.0)
+
+
+def test_second_fix_is_confirmed_against_the_pdr_displacement_after_a_large_first_correction():
+    """Two-fix consistency compares the fixes' offset with the displacement the filter predicts since
+    the held fix, not that plus the correction the held fix made: a start 8 m off must not keep the
+    second (exact) fix from being confirmed and from correcting the heading offset."""
+    n = 30
+    truth = make_pdr(np.full(n, 0.7), np.zeros(n), 0.0)
+    pdr = make_pdr(np.full(n, 0.7), np.full(n, -0.1), 1e-4)           # heading 0.1 rad too small
+    fixes = [(9, np.repeat(truth.xy[10][None], 3, 0)), (19, np.repeat(truth.xy[20][None], 3, 0))]
+    cfg = FusionConfig(filter="ekf", confirm_above_m=0.0, confirm_tol_m=5.0, cluster_radius=8.0)
+    res = fuse(pdr, fixes, cfg, start_xy=truth.xy[0] + [0.0, 8.0], start_cov=np.eye(2) * 100.0)
+    assert res.accepted.sum() == 2
+    assert abs(res.state[15, 2]) < 1e-12         # the first fix is unconfirmed: position only
+    assert res.state[-1, 2] > 0.005              # the second is confirmed: the heading offset moves towards +0.1
+
+
+def test_bad_fusion_inputs_fail_loudly_and_leave_the_streaming_state_alone():
+    pdr, obs = noisy_walk_with_lists(seed=1, n=40)
+    for bad in (np.full((2, 2), np.nan), [[1.0, 2.0], [0.0, 1.0]], [[-1.0, 0.0], [0.0, 1.0]]):
+        with pytest.raises(ValueError, match="start_cov"):
+            fuse(pdr, obs, FusionConfig(), start_cov=bad)
+    with pytest.raises(ValueError, match="observation 0 has time nan"):
+        fuse(pdr, [(float("nan"), obs[0][1])], FusionConfig())
+    with pytest.raises(ValueError, match="smoothing"):
+        FusionConfig(filter="imm", smoothing=0.8)
+    loc = StreamingLocalizer(None, FusionConfig(), fs=100.0, start_xy=pdr.xy[0], start_t=10.0)
+    s = Step(float(pdr.step_t[0]), 0, float(pdr.length[0]), float(pdr.heading[0]), float(pdr.heading_var[0]),
+             *pdr.xy[1])
+    c = obs[0][1].copy()
+    c[3] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        loc.push_candidates(float(pdr.step_t[0]) - 0.1, c)
+    loc.push_step(s)                         # the bad list was never queued: the step fuses normally
+    assert loc.num_steps == 1 and len(loc.result().xy) == 2
+
+
+@pytest.mark.parametrize("mode", ["top1", "voted"])
+def test_innovation_adapted_fix_noise_is_used_by_the_top1_and_voted_modes(mode):
+    truth, pdr = _biased_walk(n=120, seed=3)
+    rng = np.random.default_rng(0)
+    fixes = [(i, truth.xy[i + 1][None] + rng.normal(0, 6.0, (1, 2))) for i in range(5, 120, 8)]
+    fixed = fuse(pdr, fixes, FusionConfig(mode=mode, obs_std=0.5))
+    adapted = fuse(pdr, fixes, FusionConfig(mode=mode, obs_std=0.5, obs_adapt=0.5))
+    assert np.abs(adapted.xy - fixed.xy).max() > 0.1
+    # the adapted (larger) fix variance follows the noisy fixes less closely: smaller jumps at the fixes
+    jump = lambda r: np.mean([np.linalg.norm(r.xy[i + 1] - r.xy[i]) for i, _ in fixes])
+    assert jump(adapted) < jump(fixed)

@@ -105,3 +105,25 @@ def test_ipin_semireal_end_to_end(tmp_path):
     saved = json.loads((tmp_path / "ablation.json").read_text())
     assert saved["main"]["methods"]["PDR-VPR (GES)"]["p75_mean"] == pytest.approx(m["PDR-VPR (GES)"]["p75_mean"])
     assert (tmp_path / "error_cdf.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_paper_or_pf_fusion_keeps_the_default_extended_rows():
+    """With fusion=paper (or pf) the "PDR-VPR (EKF)" row is still the default two-track bank with the run's
+    fix std (ext_fusion), not a copy of the one-track row; with fusion=pf the PF row is the composed pf."""
+    from dataclasses import replace
+
+    from src.fusion.kalman import pf_config
+
+    truth, pdr, gt = _walk()
+    alt = make_pdr(pdr.length, pdr.heading - np.linspace(0, 0.2, len(pdr.length)), 0.01, dt=0.6, t0=5.0)
+    pdrs = {"PDR": alt, "MDR-PDR": pdr}
+    sim = SimConfig(p=0.6)
+    ext = default_config(obs_std=1.0)
+    ref = run_semireal(pdrs, gt, sim, ext, seeds=range(3), compare_white=False)["methods"]
+    for fusion in (paper_config(), replace(pf_config(particles=200), obs_std=1.0)):
+        m = run_semireal(pdrs, gt, sim, fusion, seeds=range(3), compare_white=False, ext_fusion=ext)["methods"]
+        assert m["PDR-VPR (EKF)"]["p75_mean"] == ref["PDR-VPR (EKF)"]["p75_mean"]
+        assert m["PDR-VPR (EKF, one track)"]["p75_mean"] == ref["PDR-VPR (EKF, one track)"]["p75_mean"]
+    assert ref["PDR-VPR (EKF)"]["p75_mean"] != ref["PDR-VPR (EKF, one track)"]["p75_mean"]
+    pf_row = m["PDR-VPR (PF)"]["p75_mean"]
+    assert pf_row != ref["PDR-VPR (PF)"]["p75_mean"]      # 200 particles of the composed pf, not the default 1,000
