@@ -17,6 +17,8 @@ Presets (:data:`PRESETS`):
 """
 from __future__ import annotations
 
+import warnings
+
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Sequence, Union
@@ -196,11 +198,14 @@ def read_csv(path: str | Path, layout: CsvLayout | str | None = None, *, fs: flo
     header = is_header if layout.header is None else layout.header
     names = toks if header else None
     try:
-        with open_text(path, encoding="utf-8-sig") as fh:
+        with open_text(path, encoding="utf-8-sig") as fh, warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="genfromtxt: Empty input", category=UserWarning)  # said below
             data = np.genfromtxt(fh, delimiter=delim, skip_header=1 if header else 0, dtype=np.float64,
                                  invalid_raise=True, ndmin=2)
     except ValueError as e:
         raise DataError(path, f"malformed CSV: {e}".splitlines()[0])
+    if data.size == 0:
+        raise DataError(path, "no data rows (the file has a header only)" if header else "no data rows")
     if data.ndim != 2 or data.shape[1] < 2:
         raise DataError(path, f"CSV has {data.shape[1] if data.ndim == 2 else 1} column(s); "
                               "a time column and sensor columns expected")

@@ -151,6 +151,7 @@ def read_ilc(path: str | Path, *, fs: float = 100.0, required: tuple[str, ...] =
                           allow_gaps=allow_gaps, meta=meta, **gt)
     if len(rot) >= 2:
         r = np.asarray(rot, dtype=np.float64)
+        r = r[np.argsort(r[:, 0], kind="stable")]  # time order (the phone heading is interpolated in time)
         xyz = r[:, 1:4]
         wq = np.sqrt(np.clip(1.0 - np.sum(xyz ** 2, axis=1), 0.0, None))
         q = np.column_stack([wq, xyz])

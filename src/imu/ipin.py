@@ -17,7 +17,9 @@ device -> ENU, ``w = sqrt(1 - x^2 - y^2 - z^2)``) become ``Recording.phone_orien
 same clock as the other sensors.
 
 The header's MAGN line has a stray ``;;`` the data lines do not have, so the reader maps fields by
-the *names* in the header after dropping empty fields, and checks the data lines' field count.
+the *names* in the header after dropping its empty fields, and checks the data lines' field count.
+Data lines keep every field in place: an empty value is a one-line error naming the line type, never a
+shift of the values after it.
 
 Clocks. ``AppTimestamp`` is when the app read the value (common to all sensors, jittery);
 ``SensorTimestamp`` is when the sensor captured it (accurate spacing, arbitrary origin). POSI
@@ -144,7 +146,12 @@ def read_ipin(path: str | Path, *, fs: float = 100.0, max_clock_disagreement_s: 
                 continue
             kind = line[:4]
             if kind in rows and len(line) > 5 and line[4] == ";":
-                rows[kind].append([v for v in line.rstrip("\r\n").split(";")[1:] if v.strip()])
+                # fields keep their positions: an empty field in the middle must not shift the values
+                # after it one column left (only trailing empty fields, from a final ';', are dropped)
+                v = line.rstrip("\r\n").split(";")[1:]
+                while v and not v[-1].strip():
+                    v.pop()
+                rows[kind].append(v)
     if not last.endswith("\n"):
         raise DataError(path, f"the file ends in the middle of a line ({last[:40].strip()!r}...): truncated; "
                               "re-copy the complete logfile")

@@ -64,14 +64,13 @@ def load_recording(path: str | Path, format: str = "auto", **kwargs: Any) -> Rec
     if format not in FORMATS:
         raise DataError(path, f"unknown format {format!r}", f"one of {FORMATS}")
     fmt = detect_format(path) if format == "auto" else format
-    if fmt == "ipin":
-        kwargs.pop("gt_closed_loop", None)
+    if fmt in ("ipin", "ilc"):
+        closed = kwargs.pop("gt_closed_loop", None)
         kwargs.pop("layout", None)
-        return read_ipin(path, **kwargs)
-    if fmt == "ilc":
-        kwargs.pop("gt_closed_loop", None)
-        kwargs.pop("layout", None)
-        return read_ilc(path, **kwargs)
+        rec = (read_ipin if fmt == "ipin" else read_ilc)(path, **kwargs)
+        if closed is not None:  # the user's word that the walk ends where it began (loop-closure metric)
+            rec.gt_closed_loop = bool(closed)
+        return rec
     if fmt == "phyphox":
         kwargs.pop("layout", None)
         return read_phyphox(path, **kwargs)

@@ -107,7 +107,10 @@ class Recording:
         dt = np.diff(self.t)
         if not np.all(dt > 0):
             raise DataError(src, "recording time stamps are not strictly increasing")
-        if np.max(np.abs(dt - 1.0 / self.fs)) > 1e-6 * max(1.0, abs(self.t[-1])):
+        # a uniform grid up to float rounding: the tolerance follows the sample interval and the
+        # magnitude of the time stamps (Unix-epoch seconds carry ~1e-7 s rounding), not the duration
+        tol = 1e-6 / self.fs + 8.0 * np.finfo(np.float64).eps * float(np.max(np.abs(self.t[[0, -1]])))
+        if np.max(np.abs(dt - 1.0 / self.fs)) > tol:
             raise DataError(src, f"recording time grid is not uniform at fs={self.fs} Hz")
         for name in ("acc", "gyr", "mag"):
             x = getattr(self, name)

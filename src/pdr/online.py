@@ -86,6 +86,9 @@ class StreamingPDR:
             raise ValueError("heading_mode='gt_segment' needs heading_offset= in streaming")
         if mode == "absolute" and not has_mag and heading_offset is None:
             raise ValueError("absolute heading needs a magnetometer")
+        if not has_gyr and mode != "initial":  # as run_pdr
+            raise ValueError("heading needs a gyroscope; without one only step counts and lengths are meaningful "
+                             "(use heading_mode='initial')")
         self.mode = mode
         self._offset = heading_offset
         if heading_offset is None and mode == "absolute":

@@ -160,3 +160,64 @@ def test_unit_shorthands(tmp_path):
         load_recording(d)
     rec = load_recording(d, acc_unit="g")
     assert np.allclose(rec.acc, rec_ok.acc, atol=1e-6)
+
+
+def test_ipin_empty_value_is_an_error_not_a_shift(tmp_path):
+    """An empty field in a data line must not move the values after it one column left."""
+    p = write_ipin(tmp_path / "ok.txt")
+    lines = p.read_text().splitlines(keepends=True)
+    i = next(k for k, ln in enumerate(lines) if ln.startswith("ACCE;"))
+    f = lines[i].rstrip("\n").split(";")
+    f[3] = ""                                            # Acc_X emptied, the field kept
+    lines[i] = ";".join(f) + "\n"
+    bad = tmp_path / "empty.txt"
+    bad.write_text("".join(lines))
+    with pytest.raises(DataError, match="malformed ACCE line") as ei:
+        read_ipin(bad)
+    assert str(bad) in str(ei.value)
+    lines[i] = ";".join(p.read_text().splitlines()[i].split(";")) + ";\n"   # a trailing ';' is harmless
+    (tmp_path / "trail.txt").write_text("".join(lines))
+    np.testing.assert_array_equal(read_ipin(tmp_path / "trail.txt").acc, read_ipin(p).acc)
+
+
+def test_closed_loop_flag_reaches_ipin_and_ilc_recordings(tmp_path):
+    from pathlib import Path
+
+    p = write_ipin(tmp_path / "loop.txt")
+    assert not load_recording(p).gt_closed_loop
+    assert load_recording(p, gt_closed_loop=True).gt_closed_loop
+    ilc = Path(__file__).resolve().parents[1] / "fixtures" / "imu" / "ilc_excerpt.txt"
+    assert load_recording(ilc, gt_closed_loop=True).gt_closed_loop
+
+
+def test_ilc_phone_orientation_is_in_time_order(tmp_path):
+    from pathlib import Path
+
+    src = Path(__file__).resolve().parents[1] / "fixtures" / "imu" / "ilc_excerpt.txt"
+    lines = src.read_text(encoding="utf-8").splitlines(keepends=True)
+    rot = [k for k, ln in enumerate(lines) if "\tTYPE_ROTATION_VECTOR\t" in ln]
+    a, b = rot[2], rot[5]
+    lines[a], lines[b] = lines[b], lines[a]               # two rotation-vector lines out of order
+    swapped = tmp_path / "swapped.txt"
+    swapped.write_text("".join(lines), encoding="utf-8")
+    po, ref = load_recording(swapped).phone_orientation, load_recording(src).phone_orientation
+    assert np.all(np.diff(po[:, 0]) >= 0)
+    np.testing.assert_array_equal(po, ref)
+
+
+def test_recording_grid_check_holds_for_epoch_time_stamps():
+    from src.imu.recording import Recording
+
+    t = 1.7e9 + np.arange(2000) / 100.0
+    Recording(t=t, fs=100.0, acc=np.zeros((2000, 3)))   # uniform: accepted
+    t2 = t.copy()
+    t2[1000:] += 10.0                                     # a 10 s hole
+    with pytest.raises(DataError, match="not uniform"):
+        Recording(t=t2, fs=100.0, acc=np.zeros((2000, 3)))
+
+
+def test_csv_with_a_header_only_says_so(tmp_path):
+    p = tmp_path / "hdr.csv"
+    p.write_text("t,ax,ay,az\n")
+    with pytest.raises(DataError, match="no data rows"):
+        read_csv(p)

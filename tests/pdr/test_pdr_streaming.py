@@ -102,6 +102,13 @@ def test_stream_without_magnetometer_or_gyroscope(walk):
     res_a = run_pdr(a, cfg)
     steps_a = _feed(StreamingPDR(cfg, a.fs, has_gyr=False, has_mag=False), a, [250] * 30)
     assert np.array_equal(_stream_table(steps_a), _batch_table(res_a))
+    # without a gyroscope only the initial heading mode runs, in streaming as in batch
+    am = Recording(t=walk.t, fs=walk.fs, acc=walk.acc, mag=walk.mag)
+    for mode in ("auto", "absolute"):
+        with pytest.raises(Exception, match="heading needs a gyroscope"):
+            run_pdr(am, PDRConfig(heading_mode=mode))
+        with pytest.raises(ValueError, match="heading needs a gyroscope"):
+            StreamingPDR(PDRConfig(heading_mode=mode), am.fs, has_gyr=False, has_mag=True)
 
 
 
