@@ -60,6 +60,8 @@ def run_walks(cfg: DictConfig) -> dict[str, Any]:
     std, note = resolve_fix_std(cfg.get("fix_std"), str(vpr.get("kind")), vpr=vpr, ckpt_path=vpr.get("ckpt_path"),
                                 data_root=str(cfg.data.root), cache_dir=cache)
     fusion = apply_fix_std(fusion, std)
+    if std is not None and fusion.filter == "kf":
+        note += f"; not used: fusion=paper keeps its own fix std {fusion.obs_std:g} m"
     t_setup = time.perf_counter() - t0
     seeds = [int(walk_cfg.seed) + i for i in range(int(cfg.walks))]
     if not seeds:

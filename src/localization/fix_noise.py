@@ -117,7 +117,8 @@ def resolve_fix_std(value: Any, source: str, *, vpr: dict | None = None, sim: An
     if source == "model":
         if not ckpt_path or data_root is None:
             raise DataError(None, "fix_std=auto with vpr=model needs ckpt_path and the city (data.root)")
-        v, n, q = calibrate_model(ckpt_path, data_root, image_size=tuple((vpr or {}).get("image_size") or (120, 160)),
+        size = (vpr or {}).get("image_size", (120, 160))  # as the observer runs it (null = native size)
+        v, n, q = calibrate_model(ckpt_path, data_root, image_size=tuple(size) if size else None,
                                   cache_dir=cache_dir)
         if n < MIN_RIGHT:
             return None, (f"fix std: fusion.obs_std as composed (auto: only {n} of {q} validation queries right at "

@@ -24,7 +24,8 @@ def percentile(errors: Sequence[float] | np.ndarray, q: float = 75.0) -> float:
 
 
 def empirical_cdf(errors: Sequence[float] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Empirical CDF: sorted errors ``x`` and ``F(x_i) = (i + 1) / n`` (fraction of errors <= x_i)."""
+    """Empirical CDF as step-plot points: sorted errors ``x`` and ``F_i = (i + 1) / n`` (with ties, the last
+    of equal errors carries the fraction ``<=`` it; drawn with ``where="post"`` the steps are exact)."""
     e = np.sort(np.asarray(errors, dtype=np.float64).ravel())
     if len(e) == 0:
         raise ValueError("empirical_cdf: no errors given")
@@ -32,10 +33,12 @@ def empirical_cdf(errors: Sequence[float] | np.ndarray) -> tuple[np.ndarray, np.
 
 
 def cdf_at(errors: Sequence[float] | np.ndarray, x: float | np.ndarray) -> float | np.ndarray:
-    """Fraction of errors ``<= x``."""
+    """Fraction of errors ``<= x`` (non-finite errors, e.g. of a lost track, are an error, not a silent miss)."""
     e = np.sort(np.asarray(errors, dtype=np.float64).ravel())
     if len(e) == 0:
         raise ValueError("cdf_at: no errors given")
+    if not np.all(np.isfinite(e)):
+        raise ValueError(f"cdf_at: {int(np.sum(~np.isfinite(e)))} non-finite errors")
     r = np.searchsorted(e, np.asarray(x, dtype=np.float64), side="right") / len(e)
     return float(r) if np.ndim(r) == 0 else r
 

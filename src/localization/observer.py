@@ -11,8 +11,9 @@ first, local metres), so everything after the candidate list is the same code:
 * :class:`OracleVPR` (``vpr=oracle``): the true position plus ``N(0, noise^2)`` at rank 1, the
   rest near misses around it -- the upper bound.
 * :class:`SimulatedVPR` (``vpr=simulated``): the semi-real ablation's candidate simulator
-  (:func:`src.localization.semireal.simulate_candidates`) with the database places as the confusable
-  places; beacons without database coverage never get the right place.
+  (:func:`src.localization.semireal.simulate_candidates`) with the database places beyond the 25 m
+  recall radius as the confusable places; beacons without database coverage never get the right place
+  nor a near miss.
 """
 from __future__ import annotations
 
@@ -164,8 +165,14 @@ class OracleVPR:
         return out
 
 
+#: a retrieval within this distance of the truth is the right place (the 25 m of every public VPR protocol)
+RECALL_RADIUS_M = 25.0
+
+
 class SimulatedVPR:
-    """Lists from :func:`src.localization.semireal.simulate_candidates`; uncovered beacons: never the right place."""
+    """Lists from :func:`src.localization.semireal.simulate_candidates`; wrong places (and random far
+    positions) lie beyond :data:`RECALL_RADIUS_M` of the beacon; uncovered beacons: never the right place
+    nor a near miss."""
 
     name = "simulated"
 
@@ -180,10 +187,16 @@ class SimulatedVPR:
         from src.localization.semireal import simulate_candidates
 
         out = []
+        # a wrong place is one beyond the recall radius (neighbouring database images of the right place
+        # would be right by that definition); an uncovered beacon has no database image near it at all,
+        # so neither the right place nor near misses
+        far = max(float(self.sim.far_min), RECALL_RADIUS_M)
         for b in beacons:
             rng = np.random.default_rng(np.random.SeedSequence([self.seed, b.seed, 19]))
-            sim = self.sim if b.covered else dataclasses.replace(self.sim, p=0.0, true_in_list=0.0)
-            c, _ = simulate_candidates(rng, b.xy, self.places, sim, self.bounds)
+            sim = (dataclasses.replace(self.sim, far_min=far) if b.covered else
+                   dataclasses.replace(self.sim, p=0.0, true_in_list=0.0, near_miss_frac=0.0, far_min=far))
+            places = self.places[np.linalg.norm(self.places - b.xy, axis=1) > RECALL_RADIUS_M]
+            c, _ = simulate_candidates(rng, b.xy, places, sim, self.bounds)
             out.append(c)
         return out
 
@@ -211,7 +224,7 @@ def build_observer(vpr: Any, database: Database | None, seed: int = 0, cache_dir
     raise DataError(None, f"vpr.kind must be model | oracle | simulated, got {kind!r}")
 
 
-def beacon_recall(beacons: Sequence[Beacon], candidates: Sequence[np.ndarray], radius: float = 25.0
+def beacon_recall(beacons: Sequence[Beacon], candidates: Sequence[np.ndarray], radius: float = RECALL_RADIUS_M
                   ) -> dict[str, float]:
     """Rank-1 within ``radius`` of the truth: over all beacons and over the covered ones."""
     ok = np.array([np.linalg.norm(c[0] - b.xy) <= radius for b, c in zip(beacons, candidates)], dtype=bool)

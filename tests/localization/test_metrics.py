@@ -44,3 +44,31 @@ def test_summarize_and_bad_input():
         interpolate_trajectory([0.0, 2.0, 1.0], np.zeros((3, 2)), 0.5)
     with pytest.raises(ValueError, match="ground-truth"):
         position_errors([0.0, 1.0], np.zeros((2, 2)), [0.5, 0.6], np.zeros((3, 2)))
+
+
+def test_cdf_at_rejects_non_finite_errors():
+    with pytest.raises(ValueError, match="non-finite"):
+        cdf_at([1.0, 2.0, float("nan")], 5.0)
+
+
+def test_simulated_observer_wrong_places_lie_beyond_the_recall_radius():
+    """vpr=simulated: a wrong rank 1 is never a neighbouring database image within 25 m (which would be
+    right by the recall definition), and an uncovered beacon gets neither the right place nor near misses."""
+    from src.localization.observer import SimulatedVPR
+    from src.localization.semireal import SimConfig
+    from src.localization.walk import Beacon
+
+    gx, gy = np.meshgrid(np.arange(0.0, 400.0, 8.0), np.arange(0.0, 400.0, 40.0))   # streets of db images
+    places = np.c_[gx.ravel(), gy.ravel()]
+    rng = np.random.default_rng(0)
+    mk = lambda i, covered: Beacon(0.0, places[rng.integers(len(places))] + rng.normal(0, 2.0, 2), 0.0, 0.0, 1.6,
+                                   "day", i, covered)
+    covered = [mk(i, True) for i in range(300)]
+    for p in (0.0, 0.7):
+        lists = SimulatedVPR(SimConfig(p=p), places, seed=1)(covered)
+        r1 = np.mean([np.linalg.norm(c[0] - b.xy) <= 25.0 for b, c in zip(covered, lists)])
+        assert abs(r1 - p) < 0.07, (p, r1)
+    uncovered = [mk(i, False) for i in range(300)]
+    lists = SimulatedVPR(SimConfig(p=0.7), places, seed=1)(uncovered)
+    d = np.array([np.linalg.norm(c - b.xy, axis=1).min() for b, c in zip(uncovered, lists)])
+    assert d.min() > 25.0
