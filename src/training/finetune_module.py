@@ -175,6 +175,9 @@ class FinetuneModule(L.LightningModule):
         self._since_refresh = int(state["since_refresh"])
 
     def on_save_checkpoint(self, checkpoint: dict) -> None:
+        # the refresh counter seeds the BatchNorm recalibration images: a run resumed from an epoch-end
+        # checkpoint must go on counting, or its next recalibration draws other images than the uninterrupted run
+        checkpoint["n_refresh"] = int(self._n_refresh)
         trainer = self._trainer
         if trainer is None or getattr(self, "_refresh_weights", None) is None or not trainer.training:
             return
@@ -185,6 +188,7 @@ class FinetuneModule(L.LightningModule):
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:
         self._resume_refresh = checkpoint.get("mining_refresh")
+        self._n_refresh = int(checkpoint.get("n_refresh", 0))
 
     def mine(self, queries: Sequence[int]) -> list[Triplet]:
         if self.miner is None:

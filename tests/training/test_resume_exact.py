@@ -90,3 +90,51 @@ def _step_losses(root: Path) -> dict[int, float]:
             if v.get("train/loss_step"):
                 out[int(v["step"])] = float(v["train/loss_step"])
     return out
+
+
+def test_refresh_counter_survives_an_epoch_end_checkpoint():
+    """The BatchNorm recalibration seed is (epoch, refresh count): the count is saved in every checkpoint,
+    not only in mid-epoch ones, so an epoch-end resume draws the same recalibration images."""
+    from src.training.finetune_module import FinetuneModule
+
+    m = FinetuneModule.__new__(FinetuneModule)      # the hooks only: no network needed
+    m._n_refresh, m._trainer = 3, None
+    ckpt: dict = {}
+    m.on_save_checkpoint(ckpt)
+    assert ckpt["n_refresh"] == 3 and "mining_refresh" not in ckpt
+    r = FinetuneModule.__new__(FinetuneModule)
+    r._n_refresh = 0
+    r.on_load_checkpoint(ckpt)
+    assert r._n_refresh == 3
+
+
+@pytest.mark.slow  # three short training runs on the tiny city (~75 s)
+def test_resume_from_an_epoch_end_last_ckpt_equals_uninterrupted(tmp_path, tiny_city):
+    from omegaconf import open_dict
+
+    from src.train import train
+    from tests.conftest import compose_cfg
+
+    common = ["data.preset=tiny", "callbacks.rich_progress_bar=null", "callbacks.model_summary=null", "logger=csv",
+              "callbacks.early_stopping=null", "test=false", "task.module.log_images=false", "task.image_size=[48,64]",
+              "task.netvlad_init.num_descriptors=2000", "task.netvlad_init.num_images=40",
+              "task.netvlad_init.cache=false", "task.datamodule.eval_batch_size=64", "task.module.bn_images=16",
+              "trainer.limit_train_batches=2"]
+
+    def run(name, extra):
+        cfg = compose_cfg("train", common + extra, tmp_path / name)
+        with open_dict(cfg):
+            cfg.paths.data_dir = str(tiny_city.parent.parent)
+            cfg.data.root = str(tiny_city)
+        return train(cfg)
+
+    ref = run("ref", ["trainer.max_epochs=2"])
+    one = run("one", ["trainer.max_epochs=1"])
+    last = Path(one["output_dir"]) / "checkpoints" / "last.ckpt"
+    assert "mining_refresh" not in torch.load(last, map_location="cpu", weights_only=True)  # an epoch-end save
+    run("resumed", ["trainer.max_epochs=2", f"ckpt_path={last}"])   # a resumed run goes on in its run folder
+    a = torch.load(Path(ref["output_dir"]) / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
+    b = torch.load(last, map_location="cpu", weights_only=True)
+    assert a["global_step"] == b["global_step"] == 4
+    for k, v in a["state_dict"].items():
+        assert torch.equal(v, b["state_dict"][k]), k
