@@ -11,8 +11,9 @@ API requires) and ahrs' pure-Python Madgwick.
 Real recordings (../shared/data/imu): aymdi-loop (steps, distance, loop closure), oxford
 step-counter (step counts), IPIN 2023 (75th-percentile error at the POSI points, with and without
 MDR, absolute heading with +3.5 deg declination and heading aligned on the first segment), xio
-(MDR detector vs imufusion's magnetometer rejection). ``--sweep`` adds the MDR sensitivity grid
-used to choose the MDR defaults.
+(MDR detector vs imufusion's magnetometer rejection). ``--sweep`` adds the sensitivity grid of the
+band detector (``pdr=band``: hold, T_m, T_I; the grid that chose the band defaults before the nested
+cross-validation of ``python -m src.pdr.crossval`` chose today's).
 """
 from __future__ import annotations
 
@@ -209,7 +210,9 @@ def real() -> None:
 def sweep() -> None:
     ay = load_recording(DATA / "aymdi-loop", gt_steps=168, gt_distance=116.0, gt_closed_loop=True)
     ip = load_recording(IPIN)
-    base = PDRConfig()
+    # the band detector (pdr=band) is the one whose hold and T_m / T_I these are; the default Kalman
+    # offset filter (mdr_mode=kf) reads none of them, so a grid over it would vary nothing
+    base = PDRConfig(mdr_mode="band")
 
     def ev(c):
         a = evaluate_pdr(run_pdr(ip, replace(c, heading_mode="absolute", declination_deg=3.5)), ip)["p75_error_m"]

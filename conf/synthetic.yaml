@@ -5,7 +5,7 @@ defaults:
   - override hydra/hydra_logging: none
   - _self_
 
-root: data/synthetic
+root: data/synthetic/${preset}_seed${seed}   # the folder of this city (data/synthetic holds every city's)
 preset: small         # tiny | small | demo (src/data/synthetic/config.py)
 seed: 0
 workers: 2            # rendering processes (the output does not depend on them)

@@ -124,6 +124,12 @@ def test_cli_generates_and_prints_summary(tmp_path, capsys):
                         capsys)
     assert code == 2 and "error: unknown synthetic-city option 'bogus_knob'" in err
     assert np.isfinite(read_manifest(tmp_path / "cli")["generation_seconds"])
+    # another seed or preset at that root is refused, not silently served (nor summarised as asked)
+    for other in ("seed=1", "preset=small"):
+        code, err = run_cli("src.data.synthetic", [f"root={tmp_path / 'cli'}", "preset=tiny", other, "progress=false"],
+                            tmp_path, capsys)
+        assert code == 2 and "holds the synthetic city 'tiny' seed 0" in err, err
+    assert read_manifest(tmp_path / "cli")["config"]["db_yaws"] == SMALLER["db_yaws"]   # left as it was
 
 
 def test_cli_config_lists_exactly_the_presets_knobs():

@@ -33,7 +33,14 @@ def generate_city(cfg: Any) -> dict[str, Any]:
     except ValueError as exc:  # an unknown preset or knob, a knob out of range: one line naming it
         raise DataError(None, str(exc)) from None
     m = read_manifest(path) or {}
-    print_summary(m, path, str(cfg.preset), int(cfg.seed), time.perf_counter() - t0)
+    have = m.get("config") or {}
+    if (have.get("preset"), have.get("seed")) != (str(cfg.preset), int(cfg.seed)):
+        # prepare() keeps a city generated with other settings when no knob was asked for; the CLI asked
+        # for a preset and a seed, so another city there is an error, not a silent reuse
+        raise DataError(path, f"holds the synthetic city {have.get('preset')!r} seed {have.get('seed')}, not "
+                              f"{str(cfg.preset)!r} seed {int(cfg.seed)}; choose another root (the default is "
+                              "data/synthetic/<preset>_seed<seed>) or pass force=true to replace it")
+    print_summary(m, path, str(have.get("preset")), int(have.get("seed")), time.perf_counter() - t0)
     return m
 
 
