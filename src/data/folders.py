@@ -158,8 +158,8 @@ def read_name_table(path: str | Path, columns: dict[str, Sequence[str]], layout:
 def read_positions_csv(path: str | Path) -> tuple[str, dict[str, tuple[float, float]]]:
     """``("en" | "ll", {name: (a, b)})`` from a ``name,east,north`` or ``name,lat,lon`` CSV."""
     path = Path(path)
-    with open(path, newline="", encoding="utf-8-sig") as fh:
-        first = next(csv.reader(fh), [])
+    with open(path, newline="", encoding="utf-8-sig") as fh:  # the header: the first non-blank row, as read_name_table
+        first = next((r for r in csv.reader(fh) if any(c.strip() for c in r)), [])
     header = [h.strip().lower() for h in first]
     if any(c in header for c in _LAT_COLS) and any(c in header for c in _LON_COLS):
         kind, table = "ll", read_name_table(path, {"lat": _LAT_COLS, "lon": _LON_COLS}, POSITIONS_LAYOUT)
@@ -303,14 +303,19 @@ def load_folder(path: str | Path, csv_path: str | Path | None = None, use_exif: 
         for i, nm in enumerate(names):
             by_base.setdefault(nm.rsplit("/", 1)[-1], []).append(i)
         index = {nm: i for i, nm in enumerate(names)}
-        for nm, ab in table.items():
-            nm = nm[2:] if nm.startswith("./") else nm
+        row_of: dict[int, str] = {}
+        for nm0, ab in table.items():
+            nm = nm0[2:] if nm0.startswith("./") else nm0
             i = index.get(nm)
             if i is None and len(by_base.get(nm, [])) == 1:
                 i = by_base[nm][0]
             if i is None:
                 unmatched += 1
                 continue
+            if i in row_of:  # two rows that name one image differently ("b.png" / "./b.png", "sub/a.png" / "a.png")
+                raise DataError(csv_file, f"image {names[i]!r} is listed twice (as {row_of[i]!r} and {nm0!r})",
+                                POSITIONS_LAYOUT)
+            row_of[i] = nm0
             raw[i], kind[i], source[i] = ab, k, "csv"
     for i, f in enumerate(files):
         if kind[i]:

@@ -18,7 +18,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 import torch
-from PIL import Image
+from PIL import Image, ImageOps
 from torch.utils.data import Dataset, default_collate
 from torchvision.transforms import v2
 
@@ -38,7 +38,9 @@ def load_image(path: str | Path) -> Image.Image:
     try:
         with Image.open(path) as im:
             im.load()
-            return _to_rgb8(im)
+            # a phone photo stored sideways with an EXIF Orientation tag is shown upright by every viewer
+            # (and by cv2.imread): describe it as it is seen
+            return _to_rgb8(ImageOps.exif_transpose(im))
     except Exception as exc:  # PIL raises OSError, SyntaxError, ValueError, DecompressionBombError ...
         pil_err = f"{type(exc).__name__}: {exc}"
     try:  # cv2 reads a few files PIL rejects (e.g. some truncated JPEGs)

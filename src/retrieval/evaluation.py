@@ -33,6 +33,10 @@ ARRAY_KEYS = ("predictions", "distances", "correct")
 
 
 # ------------------------------------------------------------------------------ extraction
+
+class AllSkipped(RuntimeError):
+    """No image of a batch could be read (``on_error="skip"``): nothing to stack a descriptor width from."""
+
 def _forward(model: Callable, images: torch.Tensor | list[torch.Tensor], device: torch.device,
              channels_last: bool = False) -> torch.Tensor:
     if isinstance(images, list):  # differently sized images (no resize): one at a time
@@ -96,7 +100,7 @@ def extract_descriptors(model: Callable, paths_or_dataset: Sequence[str] | Datas
         if n == 0:
             out = np.zeros((0, 0), np.float32)
         else:
-            raise RuntimeError(f"none of the {n} images could be read (all skipped)")
+            raise AllSkipped(f"none of the {n} images could be read (all skipped)")
     return (out, valid) if return_valid else out
 
 

@@ -8,7 +8,7 @@ extract the query descriptors, search the top-k, and write
   (+ ``lat, lon`` when the positions came as latitude/longitude, + ``correct`` when the query has
   a position);
 * ``retrieval.json`` -- the same per query, plus the settings, the index information and Recall@N;
-* ``grids/<query>.png`` -- the query and its top-5, framed green / red (within / beyond
+* ``grids/<query>.png`` (sub-folders joined by ``__``; distinct per query, each result names its ``grid``) -- the query and its top-5, framed green / red (within / beyond
   ``pos_thr`` of the query) when the query has a position, blue otherwise, grey where the database
   image has no position.
 
@@ -80,7 +80,7 @@ def open_database(model: torch.nn.Module, db: ImageFolder, cache_dir: str | Path
                        desc=f"indexing {len(paths)} database images")
 
     return load_or_build(model, db.paths, db.names, cache, _extract, {"image_size": size}, kind=index,
-                         index_params=index_params, rebuild=rebuild, log=log)
+                         index_params=index_params, rebuild=rebuild, log=log, require_all=on_error == "raise")
 
 
 def search_topk(dbi: DatabaseIndex, q_desc: np.ndarray, q_valid: np.ndarray, k: int,
@@ -126,8 +126,30 @@ def query_grid(query_path: str, db_paths: Sequence[str], pred: np.ndarray, corre
     return np.concatenate(row[:-1] if len(cells) > 1 else row, axis=1)
 
 
-def _safe_name(name: str) -> str:
-    return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name.replace("/", "__"))
+def _safe_name(name: str, max_len: int = 120) -> str:
+    """A file name for ``name`` (sub-folders joined by ``__``); long names are cut and end in a short hash."""
+    safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name.replace("/", "__"))
+    if len(safe) > max_len:
+        import hashlib
+
+        safe = safe[: max_len - 9] + "_" + hashlib.sha1(name.encode()).hexdigest()[:8]
+    return safe
+
+
+def _grid_names(names: Sequence[str]) -> list[str]:
+    """One distinct ``grids/`` file name per query name (``a.jpg`` / ``a.png`` and ``sub/x`` / ``sub__x`` differ)."""
+    out, used = [], set()
+    for n in names:
+        cand = f"{_safe_name(n.rsplit('.', 1)[0])}.png"      # the name without its extension, as a rule
+        if cand in used:
+            cand = f"{_safe_name(n)}.png"                      # ... with it where two queries differ only there
+        base, i = cand[:-4], 1
+        while cand in used:
+            i += 1
+            cand = f"{base}~{i}.png"
+        used.add(cand)
+        out.append(cand)
+    return out
 
 
 def _write_png(path: Path, rgb: np.ndarray) -> None:
@@ -160,6 +182,9 @@ def retrieve_folders(model: torch.nn.Module, database: str | Path, queries: str 
     from src.retrieval.recall import recall_from_correct
 
     timings: dict[str, float] = {}
+    if isinstance(k, bool) or int(k) != k or int(k) < 1:
+        raise DataError(None, f"k must be a whole number >= 1 (candidates per query), got {k!r}")
+    k = int(k)
     t0 = time.perf_counter()
     db = load_folder(database, database_csv, what="database")
     qf = load_folder(queries, queries_csv, what="queries")
@@ -180,7 +205,6 @@ def retrieve_folders(model: torch.nn.Module, database: str | Path, queries: str 
                                   f"{q_desc.shape[1]}-D; delete the cache or pass rebuild=true")
     timings["queries_s"] = round(time.perf_counter() - t2, 3)
     t3 = time.perf_counter()
-    k = int(k)
     pred, dist = search_topk(dbi, q_desc, q_valid, k, device)
     timings["search_s"] = round(time.perf_counter() - t3, 3)
     q_has, db_has = qf.has_position, db.has_position
@@ -222,7 +246,6 @@ def retrieve_folders(model: torch.nn.Module, database: str | Path, queries: str 
             w.writerow(row)
         qpos = None if not q_has[qi] else [float(qf.xy[qi, 0]), float(qf.xy[qi, 1])]
         results.append({"query": qname, "position": qpos, "readable": bool(q_valid[qi]), "top": top})
-    atomic_write_text(out / "retrieval.csv", buf.getvalue())
     report: dict[str, Any] = {
         "database": str(db.root), "queries": str(qf.root), "k": k, "image_size": size,
         "num_db": len(db), "num_db_with_position": int(db_has.sum()), "num_queries": len(qf),
@@ -230,16 +253,23 @@ def retrieve_folders(model: torch.nn.Module, database: str | Path, queries: str 
         "frame": "local east/north metres" + (" around origin_wgs84" if origin else " (as given)"),
         "index": {**dbi.info, "kind": dbi.kind}, "recall": recall, "results": results,
     }
-    if grids:
+    if grids:  # first, so that a grid that cannot be written leaves the text outputs of one run, not of two
         t4 = time.perf_counter()
         gdir = out / "grids"
-        for qi in range(min(len(qf), int(max_grids))):
+        n_grid = min(len(qf), int(max_grids))
+        gnames = _grid_names(qf.names[:n_grid])
+        for qi in range(n_grid):
             img = query_grid(qf.paths[qi], db.paths, pred[qi], correct[qi] if q_has[qi] else None, db_has, grid_k)
-            _write_png(gdir / f"{_safe_name(qf.names[qi].rsplit('.', 1)[0])}.png", img)
+            _write_png(gdir / gnames[qi], img)
+            results[qi]["grid"] = gnames[qi]
+        for old in gdir.glob("*.png"):  # a previous run's grids in the same output folder
+            if old.name not in set(gnames):
+                old.unlink()
         timings["grids_s"] = round(time.perf_counter() - t4, 3)
         report["grids"] = str(gdir)
     report["timings_s"] = timings
     report["csv"], report["json"] = str(out / "retrieval.csv"), str(out / "retrieval.json")
+    atomic_write_text(out / "retrieval.csv", buf.getvalue())
     atomic_write_json(out / "retrieval.json", report)
     report["predictions"], report["distances"], report["db_folder"], report["query_folder"] = pred, dist, db, qf
     return report

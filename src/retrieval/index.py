@@ -32,6 +32,7 @@ import torch
 
 from src.utils.cache import prune, touch
 from src.utils.errors import DataError
+from src.retrieval.evaluation import AllSkipped
 from src.utils.io import atomic_path
 
 __all__ = ["DatabaseIndex", "load_or_build", "model_fingerprint", "content_hashes", "INDEX_KINDS",
@@ -39,7 +40,7 @@ __all__ = ["DatabaseIndex", "load_or_build", "model_fingerprint", "content_hashe
 
 INDEX_KINDS = ("exact", "ivf", "hnsw", "auto")
 CACHE_DIRNAME = ".pdr_vpr_index"
-CACHE_VERSION = 1
+CACHE_VERSION = 2   #: 2: images decoded upright (EXIF Orientation applied), so caches of version 1 are rebuilt
 
 
 def model_fingerprint(model: torch.nn.Module) -> str:
@@ -162,7 +163,7 @@ def _read_cache(path: Path) -> dict[str, Any] | None:
 def load_or_build(model: torch.nn.Module, paths: Sequence[str], names: Sequence[str], cache_dir: str | Path,
                   extract: Callable[[list[str]], tuple[np.ndarray, np.ndarray]], settings: dict[str, Any],
                   kind: str = "exact", index_params: dict[str, Any] | None = None, rebuild: bool = False,
-                  log: Callable[[str], None] = print) -> DatabaseIndex:
+                  log: Callable[[str], None] = print, require_all: bool = False) -> DatabaseIndex:
     """Load the database index from ``cache_dir`` or (re)build it.
 
     Parameters
@@ -195,7 +196,9 @@ def load_or_build(model: torch.nn.Module, paths: Sequence[str], names: Sequence[
         old = None
     hashes, stats, n_hashed = content_hashes(list(paths), prev)
     info: dict[str, Any] = {"cache": str(path), "model": fp, "hashed": n_hashed, "num_db": len(paths)}
-    if old is not None and old["meta"]["hashes"] == hashes and old["meta"]["names"] == list(names):
+    # an image a skip-mode run could not read is tried again when every image is required (on_error=raise)
+    complete = old is not None and (not require_all or bool(np.all(old["valid"])))
+    if complete and old["meta"]["hashes"] == hashes and old["meta"]["names"] == list(names):
         kind_used = old["meta"]["kind"]
         index = _deserialise(kind_used, old["index"])
         info.update(reused=True, extracted=0, load_s=round(time.perf_counter() - t0, 3))
@@ -213,8 +216,15 @@ def load_or_build(model: torch.nn.Module, paths: Sequence[str], names: Sequence[
                 reuse.setdefault(h, j)
     todo = [i for i, h in enumerate(hashes) if h not in reuse]
     t1 = time.perf_counter()
-    new_desc, new_valid = extract([paths[i] for i in todo]) if todo else (np.zeros((0, 0), np.float32),
-                                                                          np.zeros(0, bool))
+    try:
+        new_desc, new_valid = extract([paths[i] for i in todo]) if todo else (np.zeros((0, 0), np.float32),
+                                                                              np.zeros(0, bool))
+    except AllSkipped:
+        if old is None:
+            raise
+        # skip mode, and none of the new images is readable: they stay invalid rows of the cached width
+        new_desc = np.full((len(todo), old["descriptors"].shape[1]), np.nan, np.float32)
+        new_valid = np.zeros(len(todo), bool)
     extract_s = time.perf_counter() - t1
     dim = new_desc.shape[1] if len(todo) and new_desc.size else (old["descriptors"].shape[1] if old is not None else 0)
     desc = np.full((len(paths), dim), np.nan, np.float32)

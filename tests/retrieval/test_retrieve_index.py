@@ -118,3 +118,62 @@ def test_images_without_position_are_retrieved_and_reported(tmp_path):
     assert rep["recall"]["R@1"] == pytest.approx(50.0)
     grid = cv2.imread(str(tmp_path / "out" / "grids" / "green.png"))
     assert grid is not None and grid.shape[0] == 96 + 8
+
+
+def test_unreadable_images_under_skip_and_raise(tmp_path):
+    """skip: a later unreadable addition is one more invalid row (it crashed the update); raise: an image a
+    skip-mode run left unread is read again, and its error names it (a cache must not hide it)."""
+    from src.utils.errors import DataError
+
+    d = _db(tmp_path)
+    m = ScaledColour()
+    _open(m, d, on_error="skip")
+    (d / "broken.jpg").write_bytes(b"not an image")
+    upd = _open(m, d, on_error="skip")
+    assert upd.info["extracted"] == 1 and len(upd.valid) == 13 and upd.valid.sum() == 12
+    with pytest.raises(DataError, match="broken.jpg"):
+        _open(m, d, on_error="raise")
+
+
+def test_photos_are_described_upright_and_grid_files_stay_distinct(tmp_path):
+    from PIL import Image
+
+    from src.data.images import load_image
+    from src.utils.errors import DataError
+
+    rng = np.random.default_rng(0)
+    up = rng.integers(0, 255, (80, 60, 3), dtype=np.uint8)          # an upright (portrait) photo
+    Image.fromarray(up).save(tmp_path / "upright.png")
+    ex = Image.fromarray(np.ascontiguousarray(np.rot90(up, 1)))       # stored sideways, EXIF Orientation 6
+    exif = ex.getexif()
+    exif[0x0112] = 6
+    ex.save(tmp_path / "tagged.png", exif=exif)
+    a, b = np.asarray(load_image(tmp_path / "upright.png")), np.asarray(load_image(tmp_path / "tagged.png"))
+    np.testing.assert_array_equal(a, b)
+    # query names that map to one grid name each get their own file; k is checked up front
+    d, q = _db(tmp_path), tmp_path / "q"
+    for n in ("a.jpg", "a.png", "sub/x.png", "sub__x.png", "p" * 240 + ".png"):
+        _img(q / n, PLACE_BGR[0])
+    rep = retrieve_folders(ScaledColour(), d, q, k=3, output_dir=tmp_path / "out", image_size=(12, 16),
+                           progress=False, log=lambda s: None)
+    files = sorted(p.name for p in (tmp_path / "out" / "grids").glob("*.png"))
+    assert len(files) == 5 and sorted(r["grid"] for r in rep["results"]) == files
+    with pytest.raises(DataError, match="k must be"):
+        retrieve_folders(ScaledColour(), d, q, k=0, output_dir=tmp_path / "out2", progress=False, log=lambda s: None)
+
+
+def test_positions_csv_names_one_image_once_and_may_start_with_a_blank_line(tmp_path):
+    from src.utils.errors import DataError
+
+    d = tmp_path / "db"
+    for n in ("a.png", "b.png", "sub/c.png"):
+        _img(d / n, PLACE_BGR[1])
+    (d / "positions.csv").write_text("name,east,north\nb.png,1,1\n./b.png,2,2\n")
+    with pytest.raises(DataError, match="'b.png' is listed twice"):
+        load_folder(d)
+    (d / "positions.csv").write_text("name,east,north\nsub/c.png,5,5\nc.png,7,7\n")
+    with pytest.raises(DataError, match="'sub/c.png' is listed twice"):
+        load_folder(d)
+    (d / "positions.csv").write_text("\nname,lat,lon\nb.png,35.6,139.7\na.png,35.6001,139.7\n")
+    f = load_folder(d)
+    assert int(f.has_position.sum()) == 2
