@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 import scipy.io
 
+from src.data.ground_truth import as_positions
 from src.utils.errors import DataError
 from src.utils.io import atomic_path
 
@@ -57,8 +58,6 @@ class DbStruct:
     q_time_stamp: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        from src.data.ground_truth import as_positions
-
         self.utm_db = as_positions(self.utm_db, "DbStruct.utm_db")
         self.utm_q = as_positions(self.utm_q, "DbStruct.utm_q")
         if len(self.db_image_fns) != len(self.utm_db):

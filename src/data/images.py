@@ -39,8 +39,9 @@ def load_image(path: str | Path) -> Image.Image:
         with Image.open(path) as im:
             im.load()
             # a phone photo stored sideways with an EXIF Orientation tag is shown upright by every viewer
-            # (and by cv2.imread): describe it as it is seen
-            return _to_rgb8(ImageOps.exif_transpose(im))
+            # (and by cv2.imread): describe it as it is seen (in place: no copy of an untagged image)
+            ImageOps.exif_transpose(im, in_place=True)
+            return _to_rgb8(im)
     except Exception as exc:  # PIL raises OSError, SyntaxError, ValueError, DecompressionBombError ...
         pil_err = f"{type(exc).__name__}: {exc}"
     try:  # cv2 reads a few files PIL rejects (e.g. some truncated JPEGs)

@@ -18,7 +18,6 @@ Presets (:data:`PRESETS`):
 from __future__ import annotations
 
 import warnings
-
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Sequence, Union

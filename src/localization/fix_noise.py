@@ -37,7 +37,7 @@ import numpy as np
 from src.utils.errors import DataError
 
 __all__ = ["fix_std_from_offsets", "calibrate_model", "resolve_fix_std", "apply_fix_std", "extended_rows_fusion",
-           "MIN_RIGHT"]
+           "vpr_image_size", "MIN_RIGHT"]
 
 MIN_RIGHT = 10   #: fewer right rank-1 retrievals than this: too few to estimate a std (the composed one is kept)
 
@@ -85,6 +85,12 @@ def calibrate_model(ckpt_path: str | Path, data_root: str | Path, split: str = "
     return std, n, int(len(m.offsets))
 
 
+def vpr_image_size(vpr: Any) -> tuple[int, int] | None:
+    """``vpr.image_size`` as the observer runs it: (H, W), or None for the native size (``null``)."""
+    size = vpr.get("image_size", (120, 160))
+    return tuple(size) if size else None
+
+
 def resolve_fix_std(value: Any, source: str, *, vpr: dict | None = None, sim: Any = None, offsets: Any = None,
                     ckpt_path: str | None = None, data_root: str | Path | None = None,
                     cache_dir: str | Path | None = None) -> tuple[float | None, str]:
@@ -117,8 +123,7 @@ def resolve_fix_std(value: Any, source: str, *, vpr: dict | None = None, sim: An
     if source == "model":
         if not ckpt_path or data_root is None:
             raise DataError(None, "fix_std=auto with vpr=model needs ckpt_path and the city (data.root)")
-        size = (vpr or {}).get("image_size", (120, 160))  # as the observer runs it (null = native size)
-        v, n, q = calibrate_model(ckpt_path, data_root, image_size=tuple(size) if size else None,
+        v, n, q = calibrate_model(ckpt_path, data_root, image_size=vpr_image_size(vpr or {}),
                                   cache_dir=cache_dir)
         if n < MIN_RIGHT:
             return None, (f"fix std: fusion.obs_std as composed (auto: only {n} of {q} validation queries right at "

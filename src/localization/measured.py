@@ -45,12 +45,6 @@ class MeasuredRetrievals:
         return cls(np.asarray(d["offsets"], dtype=np.float64), str(d["model"]))
 
 
-def _image_size(vpr: Any) -> tuple[int, int] | None:
-    """``vpr.image_size`` as the observer runs it: (H, W), or None for the native size (``null``)."""
-    size = vpr.get("image_size", (120, 160))
-    return tuple(size) if size else None
-
-
 def measure_retrievals(ckpt_path: str | Path, data_root: str | Path, k: int = 25, image_size=(120, 160),
                        cache_dir: str | Path | None = None, max_queries: int | None = None,
                        split: str = "test", database: Any = None) -> MeasuredRetrievals:
@@ -109,6 +103,7 @@ def run_measured(cfg: Any) -> dict[str, Any]:
     one). Prints one table (methods x logs, p75 mean over seeds, and the mean over the logs) and writes
     ``measured.json``.
     """
+    from src.localization.fix_noise import vpr_image_size
     from hydra.utils import instantiate
     from omegaconf import OmegaConf
 
@@ -134,7 +129,7 @@ def run_measured(cfg: Any) -> dict[str, Any]:
             raise DataError(None, "candidates=measured needs ckpt_path=<checkpoint> (or measured_retrievals=PATH)")
         ensure_city(cfg.data)
         measured = measure_retrievals(str(cfg.ckpt_path), str(cfg.data.root), k=int(cfg.sim.k),
-                                      image_size=_image_size(vpr),
+                                      image_size=vpr_image_size(vpr),
                                       cache_dir=Path(str(cfg.paths.cache_dir)) / "localize_db")
         measured.save(out / "measured.npz")
     sim = instantiate(cfg.sim, _convert_="all")

@@ -33,9 +33,9 @@ ARRAY_KEYS = ("predictions", "distances", "correct")
 
 
 # ------------------------------------------------------------------------------ extraction
-
 class AllSkipped(RuntimeError):
     """No image of a batch could be read (``on_error="skip"``): nothing to stack a descriptor width from."""
+
 
 def _forward(model: Callable, images: torch.Tensor | list[torch.Tensor], device: torch.device,
              channels_last: bool = False) -> torch.Tensor:

@@ -262,8 +262,9 @@ def retrieve_folders(model: torch.nn.Module, database: str | Path, queries: str 
             img = query_grid(qf.paths[qi], db.paths, pred[qi], correct[qi] if q_has[qi] else None, db_has, grid_k)
             _write_png(gdir / gnames[qi], img)
             results[qi]["grid"] = gnames[qi]
+        keep = set(gnames)
         for old in gdir.glob("*.png"):  # a previous run's grids in the same output folder
-            if old.name not in set(gnames):
+            if old.name not in keep:
                 old.unlink()
         timings["grids_s"] = round(time.perf_counter() - t4, 3)
         report["grids"] = str(gdir)

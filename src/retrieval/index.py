@@ -30,9 +30,9 @@ from typing import Any, Callable, Sequence
 import numpy as np
 import torch
 
+from src.retrieval.evaluation import AllSkipped
 from src.utils.cache import prune, touch
 from src.utils.errors import DataError
-from src.retrieval.evaluation import AllSkipped
 from src.utils.io import atomic_path
 
 __all__ = ["DatabaseIndex", "load_or_build", "model_fingerprint", "content_hashes", "INDEX_KINDS",
