@@ -138,7 +138,11 @@ class PDRConfig:
             (bounded by ``mdr_max_rate_dps``) so gyro-only coasting continues the drift; coasting
             is bounded by ``mdr_recover_s``.
         gyro_bias_tau_s, gyro_static_rad_s : gyro bias learned while |w - b| < gyro_static_rad_s
-            (0.1 rad/s: standing or holding the phone still) with this time constant (0 = off). On
+            with this time constant (0 = off). The test is on the gyro alone, so it learns whenever
+            the phone turns slower than 0.1 rad/s: standing, but also walking straight (92 % of the
+            updates on the aymdi loop fall between steps) -- a high-pass on slow rotation, not a
+            standstill estimate. A turn held below that rate is absorbed with this time constant
+            (120 s at 0.06 rad/s: 1.2 of 7.2 rad kept); pedestrian turns are faster. On
             by default (20 s): the IPIN phones' yaw rate is biased by up to ~0.5 deg/s (route 27:
             gyro-only heading drifts ~60 deg in 2 min against the magnetometer), and the offset
             filter can only absorb a bias through its random walk. Chosen by ``python -m

@@ -9,7 +9,10 @@ and ``|x|`` so that only one division precedes the rational function (~12 ns).
 ``|x| <= pi/2`` (truncation < 1e-19), the range of the kernel's half-angle ``d / 2`` of a wrapped
 offset ``d``; outside it, it calls libm. Both agree with numpy to a few ulp
 (tests/pdr/test_pdr_fastmath.py), far below any sensor noise. Finite inputs (the kernel's);
-signed zeros as libm (``atan2(0, -0) = pi``), NaN propagates; infinities are not supported.
+signed zeros as libm (``atan2(0, -0) = pi``), NaN propagates; infinities are not supported, nor
+magnitudes beyond ~1e307 (``a + b`` overflows) or subnormal ones (``0.66 * b`` rounds), where
+:func:`atan2` is off by up to 0.2 rad: the kernel's inputs are rotated sensor vectors of order 1-100.
+The cosine's bound is absolute (``cos(pi / 2)`` gives 0.0, not 6.1e-17).
 """
 from __future__ import annotations
 

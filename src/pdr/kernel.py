@@ -464,7 +464,7 @@ def pdr_process(acc, gyr, mag, prm, st, si, ring_a, ring_v, ring_m, ring_i, ring
             x_pee = pee
             x_peb = peb
             x_pbb = pbb
-            var = x_poff if use_kf else pee
+            var = x_poff if (use_kf and has_mag) else pee   # no field: the Kalman offset is never fed
         else:
             var = prm[P_NOHEAD_VAR]
         # ---------------- per-sample outputs and history ----------------

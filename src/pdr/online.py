@@ -101,6 +101,8 @@ class StreamingPDR:
         self._t_hist: np.ndarray | None = None
         self._n = 0
         self._checked = 0
+        self._t_last: float | None = None      # last pushed time stamp (grid check across chunks)
+        self._pushed = 0
         self.keep_samples = keep_samples
         self.samples: list[dict[str, np.ndarray]] = []
         self.steps: list[Step] = []
@@ -124,6 +126,7 @@ class StreamingPDR:
             raise ValueError("gyroscope samples required (has_gyr=True)")
         if self.has_mag and (mag is None or mag.shape != acc.shape):
             raise ValueError("magnetometer samples required (has_mag=True)")
+        self._check_chunk(t, acc, gyr if self.has_gyr else None, mag if self.has_mag else None)
         if self.core is None:
             self._buf.append((t, acc, gyr, mag))
             return self._try_start()
@@ -151,6 +154,32 @@ class StreamingPDR:
         return self._xy
 
     # ------------------------------------------------------------ internals
+    def _check_chunk(self, t: np.ndarray, acc: np.ndarray, gyr: np.ndarray | None, mag: np.ndarray | None) -> None:
+        """As :meth:`Recording.validate` does for batch: finite samples on the uniform grid at ``fs``,
+        continuing the previous chunk (a NaN froze the heading or lost steps; a gap was integrated as
+        one sample interval). Nothing is consumed when a chunk is refused."""
+        n = t.shape[0]
+        if n == 0:
+            return
+        for name, x in (("acc", acc), ("gyr", gyr), ("mag", mag)):
+            if x is not None and not np.all(np.isfinite(x)):
+                k = int(np.flatnonzero(~np.all(np.isfinite(x), axis=1))[0])
+                raise ValueError(f"StreamingPDR.push: {name} sample {self._pushed + k} is NaN or infinite "
+                                 f"(fill or drop it before pushing, as batch resampling does)")
+        tt = t if self._t_last is None else np.concatenate([[self._t_last], t])
+        if not np.all(np.isfinite(tt)):
+            raise ValueError(f"StreamingPDR.push: time stamp near sample {self._pushed} is not finite")
+        if tt.shape[0] > 1:
+            dt = np.diff(tt)
+            tol = 1e-6 / self.fs + 8.0 * np.finfo(np.float64).eps * float(np.max(np.abs(tt[[0, -1]])))
+            bad = np.flatnonzero(np.abs(dt - 1.0 / self.fs) > tol)
+            if bad.size:
+                k = self._pushed + int(bad[0]) - (0 if self._t_last is None else 1)
+                raise ValueError(f"StreamingPDR.push: time stamps are not on the uniform {self.fs:g} Hz grid at "
+                                 f"sample {k + 1} (step {dt[bad[0]]:.6g} s; resample the stream first)")
+        self._t_last = float(t[-1])
+        self._pushed += n
+
     def _concat_buf(self):
         t = np.concatenate([b[0] for b in self._buf])
         acc = np.concatenate([b[1] for b in self._buf])

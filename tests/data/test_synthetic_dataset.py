@@ -106,6 +106,25 @@ def test_splits_come_from_disjoint_districts(tiny_root):
         assert set(city.region_of(city.from_utm(db.utm_db))) == {split}
 
 
+@pytest.mark.parametrize("preset", ["tiny", "demo"])
+def test_scene_views_never_show_a_val_or_test_place(preset):
+    """Every scene-pretraining view stands more than 25 m (a positive's radius) from every val / test
+    database place; before, a buffer block's facades on the val / test boundary streets were drawn
+    (312 of the demo city's 2,420 views within 12 m of a val / test place)."""
+    from scipy.spatial import cKDTree
+
+    from src.data.synthetic import SyntheticCity
+    from src.data.synthetic.dataset import plan_places, plan_split
+
+    city = SyntheticCity.generate(seed=0, preset=preset)
+    places = plan_places(city)
+    views = np.array([[it["x"], it["y"]] for it in places["train"] + places["val"]])
+    held = np.array([[d["x"], d["y"]] for s in ("val", "test") for d in plan_split(city, s)["db"]])
+    dist, _ = cKDTree(held).query(views)
+    assert dist.min() > 25.0, f"{int((dist <= 25).sum())} scene views within 25 m of a val / test place"
+    assert len(places["categories"]) >= 10 and "/l/lakeside" in places["categories"]
+
+
 def test_places365_lists_are_consistent(tiny_root):
     root = tiny_root / "places365"
     cats = [ln.split() for ln in (root / "categories_places365.txt").read_text().splitlines()]

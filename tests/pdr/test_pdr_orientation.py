@@ -77,6 +77,21 @@ def test_constant_yaw_rate_gives_heading():
     assert res_g.heading[0] == pytest.approx(0.0, abs=1e-12)
 
 
+def test_gyro_only_heading_variance_grows_in_every_mdr_mode():
+    """Without a magnetometer the heading coasts on the gyro, so its variance must grow; the Kalman
+    offset filter (the default ``mdr_mode``) had reported the untouched offset variance, 0, at every step."""
+    rec = synthetic_walk(duration_s=60.0, psi0=1.0, yaw_rate=0.0, noise={"acc": 0.05, "gyr": 0.003, "mag": 0.3})
+    g = Recording(t=rec.t, fs=rec.fs, acc=rec.acc, gyr=rec.gyr)
+    var = {}
+    for mode in ("kf", "band"):
+        res = run_pdr(g, PDRConfig(mdr_mode=mode, heading_mode="initial", initial_heading=0.0,
+                                   heading_std_floor_deg=0.0))
+        assert res.heading_var[0] > 0 and res.heading_var[-1] > 10 * res.heading_var[0], mode
+        var[mode] = res.heading_var
+    # the gyro's drift model is the same whichever filter would have used the field
+    np.testing.assert_allclose(var["kf"], var["band"], rtol=1e-6)
+
+
 def test_heading_convention_and_declination():
     # walking north (psi = pi/2) -> y grows; east (psi = 0) -> x grows
     for psi0, axis in [(np.pi / 2, 1), (0.0, 0), (np.pi, 0)]:

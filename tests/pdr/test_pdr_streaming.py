@@ -128,3 +128,29 @@ def test_stream_equals_batch_on_a_real_ipin_log_sample_by_sample():
         for sizes in ([], list(np.random.default_rng(1).integers(1, 300, size=100))):
             steps = _feed(StreamingPDR(cfg, rec.fs, start_t=res.start_t, start_xy=tuple(res.xy[0])), rec, sizes)
             assert np.array_equal(_stream_table(steps), _batch_table(res))
+
+
+def test_push_refuses_non_finite_samples_and_off_grid_time_stamps(walk):
+    """Batch validates its Recording; streaming checks every pushed chunk the same way. A refused
+    chunk consumes nothing, so the stream then goes on exactly as batch (before: one NaN gyro sample
+    froze every later heading, and a 1 s gap was integrated as one sample interval)."""
+    cfg = PDRConfig()
+    res = run_pdr(walk, cfg)
+    sp = StreamingPDR(cfg, walk.fs, start_t=res.start_t, start_xy=tuple(res.xy[0]))
+    out = sp.push(walk.t[:3000], walk.acc[:3000], walk.gyr[:3000], walk.mag[:3000])
+    sl = slice(3000, 3050)
+    for name in ("acc", "gyr", "mag"):
+        bad = {k: getattr(walk, k)[sl].copy() for k in ("acc", "gyr", "mag")}
+        bad[name][7, 1] = np.nan
+        with pytest.raises(ValueError, match=f"{name} sample 3007 is NaN"):
+            sp.push(walk.t[sl], bad["acc"], bad["gyr"], bad["mag"])
+    with pytest.raises(ValueError, match="not on the uniform"):                     # a 1 s gap
+        sp.push(walk.t[sl] + 1.0, walk.acc[sl], walk.gyr[sl], walk.mag[sl])
+    with pytest.raises(ValueError, match="not on the uniform"):                     # time runs back
+        sp.push(walk.t[sl][::-1], walk.acc[sl], walk.gyr[sl], walk.mag[sl])
+    t_bad = walk.t[sl].copy()
+    t_bad[20:] += 0.5 / walk.fs                                                      # a jump inside the chunk
+    with pytest.raises(ValueError, match="sample 3020"):
+        sp.push(t_bad, walk.acc[sl], walk.gyr[sl], walk.mag[sl])
+    out += sp.push(walk.t[3000:], walk.acc[3000:], walk.gyr[3000:], walk.mag[3000:])
+    assert np.array_equal(_stream_table(out + sp.finish()), _batch_table(res))

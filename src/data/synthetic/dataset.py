@@ -147,27 +147,50 @@ def _plan_queries(city: SyntheticCity, split: str, db_xy: np.ndarray) -> list[di
     return out
 
 
+#: a scene view's camera stays this far (m) from the val / test districts' streets: the distance
+#: within which two views count as one place (Recall@N's 25 m), so no scene view shows a val / test place
+SCENE_CLEARANCE_M = 25.0
+
+
+def _scene_pool(city: SyntheticCity) -> np.ndarray:
+    """Facade segments the scene set may show: on a training or buffer block, and every camera
+    position :func:`_scene_pose` can draw for it more than :data:`SCENE_CLEARANCE_M` from the
+    street extent of the val / test districts (a buffer block's facades on a val / test boundary
+    street, or near its corner, are also in the val / test databases' views)."""
+    kinds = np.array(city.col_kind, dtype=object)[city.seg_block[:, 0]]
+    pool = (kinds == "train") | (kinds == "buffer")
+    a, b, nrm = city.seg_a, city.seg_b, city.seg_n
+    clear = np.full(len(a), np.inf)
+    for s in ("val", "test"):
+        (x0, x1), (y0, y1) = city.regions[s].x_range, city.regions[s].y_range
+        for frac in (0.3, 0.7):                                     # the extent of _scene_pose's draws
+            for d in (4.0, 2 * city.half_street - 2.0):
+                p = a + frac * (b - a) + d * nrm
+                dx = np.maximum(np.maximum(x0 - p[:, 0], p[:, 0] - x1), 0.0)
+                dy = np.maximum(np.maximum(y0 - p[:, 1], p[:, 1] - y1), 0.0)
+                clear = np.minimum(clear, np.hypot(dx, dy))
+    return pool & (clear > SCENE_CLEARANCE_M)
+
+
 def _places_categories(city: SyntheticCity) -> list[tuple[str, str, np.ndarray]]:
     """(category path '/b/brick_row', kind, candidate ids) for the scene set, sorted by name."""
     n_styles = int(city.cfg["n_styles"])
-    bi = city.seg_block[:, 0]
-    kinds = np.array(city.col_kind, dtype=object)[bi]
-    pool = (kinds == "train") | (kinds == "buffer")    # never the val/test districts
+    pool = _scene_pool(city)                            # never a view of the val / test districts
     out = []
+    # a style seen only in or near the val / test districts is no scene class (its views would show their places)
     for s in range(n_styles):
         ids = np.flatnonzero((city.seg_style == s) & pool)
-        if len(ids) == 0:
-            ids = np.flatnonzero(city.seg_style == s)
         if len(ids):
             name = st.STYLE_NAMES[s]
             out.append((f"/{name[0]}/{name}", "facade", ids))
     hedges = np.flatnonzero((city.seg_style == st.HEDGE_STYLE) & pool)
-    if len(hedges) == 0:
-        hedges = np.flatnonzero(city.seg_style == st.HEDGE_STYLE)
     if len(hedges):
         out.append(("/p/park_edge", "facade", hedges))
     if city.cfg["lakeside"]:
         out.append(("/l/lakeside", "lake", np.zeros(0, np.int64)))
+    if len(out) < 2:
+        raise ValueError(f"synthetic city: only {len(out)} scene class(es) stand clear of the val / test districts; "
+                         f"add train_cols")
     return sorted(out, key=lambda t: t[0])
 
 
@@ -200,9 +223,31 @@ def plan_places(city: SyntheticCity) -> dict[str, Any]:
     return {"categories": [c[0] for c in cats], "train": train, "val": val}
 
 
+def _lakeside_x(city: SyntheticCity, u: float) -> float:
+    """x of a lakeside scene view for a uniform draw ``u``: uniform over the lakeside street
+    ``[xs[1], xs[-2]]`` less the val / test districts and :data:`SCENE_CLEARANCE_M` around them."""
+    lo, hi = float(city.xs[1]), float(city.xs[-2])
+    cuts = sorted((city.regions[s].x_range[0] - SCENE_CLEARANCE_M, city.regions[s].x_range[1] + SCENE_CLEARANCE_M)
+                  for s in ("val", "test"))
+    parts, x = [], lo
+    for c0, c1 in cuts:
+        if c0 > x:
+            parts.append((x, min(c0, hi)))
+        x = max(x, c1)
+    if x < hi:
+        parts.append((x, hi))
+    parts = [(a, b) for a, b in parts if b > a]
+    if not parts:
+        raise ValueError("synthetic city: no lakeside street clear of the val / test districts for the scene set")
+    widths = np.array([b - a for a, b in parts])
+    t = u * widths.sum()
+    k = min(int(np.searchsorted(np.cumsum(widths), t, side="right")), len(parts) - 1)
+    return parts[k][0] + (t - (np.cumsum(widths)[k] - widths[k]))
+
+
 def _scene_pose(city: SyntheticCity, kind: str, ids: np.ndarray, rng: np.random.Generator) -> Pose:
     if kind == "lake":
-        x = float(rng.uniform(city.xs[1], city.xs[-2]))
+        x = float(_lakeside_x(city, rng.uniform(0, 1)))
         y = float(city.ys[0] + rng.uniform(-city.road_half, city.road_half))
         return Pose(x, y, float(-np.pi / 2 + rng.uniform(-0.6, 0.6)), float(np.deg2rad(rng.uniform(-3, 5))))
     k = int(rng.choice(ids))
