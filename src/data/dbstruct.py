@@ -96,10 +96,16 @@ def _utm(arr: np.ndarray, n: int, path: Path, field: str) -> np.ndarray:
     if a.size == 0 and n == 0:
         return np.zeros((0, 2))
     if a.shape == (2, n):
-        return a.T.copy()
-    if a.shape == (n, 2):  # tolerate files saved transposed
-        return a.copy()
-    raise DataError(path, f"field {field} has shape {a.shape}, expected (2, {n})")
+        out, axis = a.T.copy(), "column"
+    elif a.shape == (n, 2):  # tolerate files saved transposed
+        out, axis = a.copy(), "row"
+    else:
+        raise DataError(path, f"field {field} has shape {a.shape}, expected (2, {n})")
+    bad = ~np.isfinite(out).all(1)
+    if bad.any():
+        raise DataError(path, f"field {field}: {int(bad.sum())} non-finite coordinates (NaN/inf; first at "
+                              f"{axis} {int(np.argmax(bad))})")
+    return out
 
 
 FIELDS_10 = ("whichSet", "dbImageFns", "utmDb", "qImageFns", "utmQ", "numImages", "numQueries", "posDistThr",

@@ -16,22 +16,32 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 
-def as_positions(a, what: str = "positions") -> np.ndarray:
+def as_positions(a, what: str = "positions", finite: bool = True) -> np.ndarray:
     """``a`` as (N, 2) float64 easting/northing: (N, 2), one (2,) point, or empty. Anything else (e.g.
-    the (2, N) layout of a dbStruct's utmDb) raises, where a reshape would silently regroup the values."""
+    the (2, N) layout of a dbStruct's utmDb) raises, where a reshape would silently regroup the values.
+
+    With ``finite`` (the default) a NaN/inf coordinate raises ``ValueError`` naming the first row;
+    ``finite=False`` lets them through (positions that are unknown on purpose, e.g. folder images
+    without coordinates, which the caller masks itself)."""
     arr = np.asarray(a, dtype=np.float64)
     if arr.size == 0:
         return arr.reshape(0, 2)
     if arr.ndim == 1 and arr.shape[0] == 2:
-        return arr.reshape(1, 2)
-    if arr.ndim == 2 and arr.shape[1] == 2:
-        return arr
-    hint = " (a (2, N) array: pass its transpose)" if arr.ndim == 2 and arr.shape[0] == 2 else ""
-    raise ValueError(f"{what} must be (N, 2) easting/northing, got shape {arr.shape}{hint}")
+        arr = arr.reshape(1, 2)
+    elif not (arr.ndim == 2 and arr.shape[1] == 2):
+        hint = " (a (2, N) array: pass its transpose)" if arr.ndim == 2 and arr.shape[0] == 2 else ""
+        raise ValueError(f"{what} must be (N, 2) easting/northing, got shape {arr.shape}{hint}")
+    if finite:
+        bad = ~np.isfinite(arr).all(1)
+        if bad.any():
+            raise ValueError(f"{what}: {int(bad.sum())} of {len(arr)} positions are not finite (NaN/inf; first at "
+                             f"row {int(np.argmax(bad))}: {arr[np.argmax(bad)].tolist()})")
+    return arr
 
 
 def _xy(a: np.ndarray, what: str = "positions") -> np.ndarray:
-    return np.ascontiguousarray(as_positions(a, what))
+    # the search helpers take positions as given (NaN rows: unknown positions the caller masks)
+    return np.ascontiguousarray(as_positions(a, what, finite=False))
 
 
 def positives_within(utm_db: np.ndarray, utm_q: np.ndarray, radius: float, sort: bool = True,

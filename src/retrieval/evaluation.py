@@ -10,7 +10,8 @@
 * :func:`recall_table_markdown`, :func:`save_results_json` — reports.
 
 Skipped images (``on_error="skip"``): a skipped database image is removed from the search; a
-skipped query is excluded from Recall@N and counted in ``result["skipped"]``.
+skipped query is excluded from Recall@N and counted in ``result["skipped"]``; ``num_queries`` and
+``num_queries_with_positives`` count the evaluated queries (against the evaluated database) only.
 """
 from __future__ import annotations
 
@@ -130,12 +131,26 @@ def fit_pca_whitening(desc: np.ndarray, dim: int | None = None, eps: float = 1e-
     return PCAWhitening(x.shape[1], dim, eps=eps).fit(x).eval()
 
 
-def count_with_positives(source: Any) -> int:
+def count_with_positives(source: Any, q_idx: np.ndarray | None = None, db_idx: np.ndarray | None = None) -> int:
+    """Number of queries with a database image within ``source.pos_dist_thr``.
+
+    ``q_idx`` / ``db_idx`` restrict the count to those queries / database images (e.g. the ones
+    evaluated when unreadable images were skipped); default all.
+    """
     from scipy.spatial import cKDTree
 
-    if source.num_db == 0 or source.num_queries == 0:
+    utm_db = np.asarray(source.utm_db, dtype=np.float64)
+    utm_q = np.asarray(source.utm_q, dtype=np.float64)
+    if db_idx is not None:
+        utm_db = utm_db[np.asarray(db_idx, dtype=np.int64)]
+    if q_idx is not None:
+        utm_q = utm_q[np.asarray(q_idx, dtype=np.int64)]
+    if len(utm_db) == 0 or len(utm_q) == 0:
         return 0
-    n = cKDTree(source.utm_db).query_ball_point(source.utm_q, r=float(source.pos_dist_thr), return_length=True)
+    for what, a in (("utm_db", utm_db), ("utm_q", utm_q)):
+        if not np.isfinite(a).all():  # PlaceSource rejects these; a duck-typed source may not
+            raise ValueError(f"{getattr(source, 'name', 'source')}: {what} holds non-finite (NaN/inf) positions")
+    n = cKDTree(utm_db).query_ball_point(utm_q, r=float(source.pos_dist_thr), return_length=True)
     return int((np.asarray(n) > 0).sum())
 
 
@@ -164,7 +179,8 @@ def evaluate_descriptors(q_desc: np.ndarray, db_desc: np.ndarray, source: Any, n
     Returns
     -------
     dict with ``recall`` {"R@N": %}, ``recall_by_condition`` {cond: {...}} or None, ``num_queries``,
-    ``num_db``, ``num_queries_with_positives``, ``skipped`` {"db", "queries"}, ``timing``
+    ``num_db``, ``num_queries_with_positives`` (of the ``num_queries`` evaluated queries, against the
+    ``num_db`` evaluated database images), ``skipped`` {"db", "queries"}, ``timing``
     {"search_s"}, ``predictions`` (M, K) int64 (``-1`` = none), ``correct`` (M, K) bool and, with
     ``return_distances``, ``distances`` (M, K) float32 (``inf`` = none). The arrays are not
     JSON material: write results with :func:`save_results_json`, which leaves them out.
@@ -214,7 +230,7 @@ def evaluate_descriptors(q_desc: np.ndarray, db_desc: np.ndarray, source: Any, n
         "recall_by_condition": by_cond,
         "num_queries": int(len(qi)),
         "num_db": int(len(db_ids)),
-        "num_queries_with_positives": count_with_positives(source),
+        "num_queries_with_positives": count_with_positives(source, qi, db_ids),  # of the evaluated ones
         "skipped": {"db": int(n_db - len(db_ids)), "queries": int(m - len(qi))},
         "nms": pano is not None,
         "timing": {"search_s": search_s},
@@ -350,7 +366,7 @@ def _jsonable(res: Any, include_arrays: bool) -> Any:
     if isinstance(res, np.ndarray):
         return np.where(np.isfinite(res), res, None).tolist() if res.dtype.kind == "f" else res.tolist()
     if isinstance(res, np.generic):
-        return res.item()
+        res = res.item()  # then as the Python scalar (a NaN/inf np.float64 becomes null too)
     if isinstance(res, float) and not np.isfinite(res):
         return None
     if isinstance(res, Path):

@@ -32,25 +32,44 @@ def _device(name: str) -> torch.device:
 
 def _no_silent_results(cfg: DictConfig, model, source, pca_source) -> list[str]:
     """Ground truth and PCA size checked before the evaluation: an error when no query can be
-    right (recall would be a meaningless 0), warnings (printed, and kept in the JSON) otherwise."""
+    right (recall would be a meaningless 0), PCA warnings (printed, and kept in the JSON). Queries
+    without positives are warned about after the evaluation (:func:`_positives_warnings`), counted
+    over the queries actually evaluated."""
     from src.retrieval.evaluation import count_with_positives
 
     warnings: list[str] = []
-    n_pos = count_with_positives(source)
     where = OmegaConf.select(cfg, f"data.splits.{cfg.split}.mat_path") or source.name
+    try:
+        n_pos = count_with_positives(source)
+    except ValueError as exc:  # e.g. NaN positions of a source built in code: one line, not a traceback
+        raise DataError(where, str(exc)) from None
     if source.num_queries and n_pos == 0:
         raise DataError(where, f"no query of split '{cfg.split}' has a database image within posDistThr="
                                f"{source.pos_dist_thr:g} m: Recall@N would be 0 for any model (wrong split, "
                                "coordinates or threshold?)")
-    if n_pos < source.num_queries:
-        warnings.append(f"{source.num_queries - n_pos} of {source.num_queries} queries have no database image within "
-                        f"{source.pos_dist_thr:g} m (they count as misses)")
     if pca_source is not None:
         n_fit = min(10_000, pca_source.num_db)
         used = min(int(cfg.pca_dim), int(model.descriptor_dim), max(1, n_fit - 1))
         if used < int(cfg.pca_dim):
             warnings.append(f"pca_dim={cfg.pca_dim} clipped to {used} (descriptor dim {model.descriptor_dim}, "
                             f"{n_fit} training database images fit the PCA)")
+    for w in warnings:
+        print(f"[warn] {w}", file=sys.stderr)
+    return warnings
+
+
+def _positives_warnings(result: dict[str, Any], pos_dist_thr: float) -> list[str]:
+    """Warnings on the evaluated queries (skipped ones excluded, as in ``result``'s counts)."""
+    n_q, n_pos = int(result["num_queries"]), int(result["num_queries_with_positives"])
+    skipped = int(result.get("skipped", {}).get("queries", 0)) + int(result.get("skipped", {}).get("db", 0))
+    after = " after skipping unreadable images" if skipped else ""
+    warnings = []
+    if n_q and n_pos == 0:
+        warnings.append(f"none of the {n_q} evaluated queries has a database image within {pos_dist_thr:g} m{after}: "
+                        "Recall@N is 0 for any model")
+    elif n_pos < n_q:
+        warnings.append(f"{n_q - n_pos} of {n_q} evaluated queries have no database image within "
+                        f"{pos_dist_thr:g} m{after} (they count as misses)")
     for w in warnings:
         print(f"[warn] {w}", file=sys.stderr)
     return warnings
@@ -82,6 +101,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
                                  pca_dim=cfg.get("pca_dim"), query_resize=cfg.get("query_resize"),
                                  on_error=str(cfg.on_error), device=_device(cfg.device),
                                  num_workers=int(cfg.num_workers), backend=str(cfg.search))
+    warnings += _positives_warnings(result, source.pos_dist_thr)
     name = str(info.get("backbone") or "model")
     predictions, correct = result.pop("predictions", None), result.pop("correct", None)
     out = {"model": name, "checkpoint": str(ckpt), "data": str(cfg.data.name), "split": str(cfg.split),
