@@ -4,8 +4,10 @@ Loads the fine-tuned model with :func:`src.models.place_model.load_place_model` 
 descriptor model: input ``images`` ``(B, 3, H, W)`` float32, ImageNet-normalised (mean
 0.485/0.456/0.406, std 0.229/0.224/0.225), dynamic batch and image size; output
 ``descriptors`` ``(B, D)`` float32, unit L2 norm. Formats: ``onnx`` (the TorchScript-based
-ONNX exporter with dynamic axes; onnxruntime parity is checked after writing) and
-``torchscript`` (``torch.jit.trace``).
+ONNX exporter with dynamic axes) and ``torchscript`` (``torch.jit.trace``); the runtime's
+output is checked against torch before the file is moved into place. ``output`` may not be the
+checkpoint itself (the default, the checkpoint path with ``.onnx`` / ``.pt``, would be for a
+``.pt`` checkpoint and ``format=torchscript``).
 
 With ``fuse_dilations=true`` the parallel dilated branches of MSGC-Net are folded into one
 identical convolution before export (see :meth:`src.models.backbones.msgc.MSGCModule.fuse_dilations`).
@@ -21,6 +23,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
+from src.utils.errors import DataError
 from src.utils.io import atomic_path
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
@@ -64,6 +67,19 @@ def onnx_parity(model: nn.Module, onnx_path: str | Path, x: torch.Tensor) -> flo
     return float(np.max(1.0 - cos))
 
 
+def _parity(model: nn.Module, path: Path, fmt: str, size: tuple[int, int]) -> float:
+    """Largest cosine distance between the exported file at ``path`` and ``model`` on a fixed batch of 2."""
+    x = torch.randn(2, 3, *size, generator=torch.Generator().manual_seed(0))
+    if fmt == "onnx":
+        return onnx_parity(model, path, x)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        loaded = torch.jit.load(str(path))
+    with torch.no_grad():
+        a, b = loaded(x), model(x)
+    return float((1 - torch.nn.functional.cosine_similarity(a, b, dim=1)).max())
+
+
 def export_model(model: nn.Module, output: str | Path, fmt: str = "onnx",
                  image_size: tuple[int, int] = (224, 224), opset: int = 17, check: bool = True,
                  tolerance: float = 1e-4, check_size: tuple[int, int] | None = None) -> dict[str, Any]:
@@ -71,8 +87,10 @@ def export_model(model: nn.Module, output: str | Path, fmt: str = "onnx",
 
     Returns a dict with ``path``, ``format``, ``descriptor_dim`` and (when checked)
     ``max_cosine_distance`` measured on a random batch of 2 at ``check_size`` (default: a
-    size different from ``image_size``, to exercise the dynamic axes). Raises ``RuntimeError``
-    when the check exceeds ``tolerance``.
+    size different from ``image_size``, to exercise the dynamic axes). The check runs on the
+    temporary file before it is renamed onto ``output``: when it exceeds ``tolerance`` a
+    :class:`~src.utils.errors.DataError` naming ``output`` is raised, nothing is written and a
+    file already at ``output`` is left as it was.
     """
     if fmt not in FORMATS:
         raise ValueError(f"unknown export format {fmt!r}; choose one of {sorted(FORMATS)}")
@@ -83,6 +101,7 @@ def export_model(model: nn.Module, output: str | Path, fmt: str = "onnx",
         dim = int(model(dummy).shape[1])
     meta = {"descriptor_dim": dim, "input": "images (B,3,H,W) float32 RGB, ImageNet-normalised",
             "mean": IMAGENET_MEAN, "std": IMAGENET_STD, "output": "descriptors (B,D) unit L2 norm"}
+    info: dict[str, Any] = {"path": str(out), "format": fmt, "descriptor_dim": dim}
     with atomic_path(out) as tmp:
         if fmt == "onnx":
             _export_onnx(model, dummy, tmp, opset)
@@ -94,24 +113,24 @@ def export_model(model: nn.Module, output: str | Path, fmt: str = "onnx",
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 torch.jit.save(traced, str(tmp), _extra_files={"meta.json": json.dumps(meta)})
-    info: dict[str, Any] = {"path": str(out), "format": fmt, "descriptor_dim": dim}
-    if check:
-        h, w = check_size or (image_size[0] + 32, image_size[1] + 64)
-        x = torch.randn(2, 3, h, w, generator=torch.Generator().manual_seed(0))
-        if fmt == "onnx":
-            dist = onnx_parity(model, out, x)
-        else:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                loaded = torch.jit.load(str(out))
-            with torch.no_grad():
-                a, b = loaded(x), model(x)
-            dist = float((1 - torch.nn.functional.cosine_similarity(a, b, dim=1)).max())
-        info["max_cosine_distance"] = dist
-        if not dist < tolerance:
-            raise RuntimeError(f"{out}: exported model differs from torch (cosine distance {dist:.2e} "
-                               f">= {tolerance:.0e})")
+        if check:  # verify the temporary file; only a verified export reaches ``out``
+            dist = _parity(model, tmp, fmt, check_size or (image_size[0] + 32, image_size[1] + 64))
+            info["max_cosine_distance"] = dist
+            if not dist < tolerance:
+                raise DataError(out, f"exported {fmt} model differs from torch (max cosine distance "
+                                     f"{dist:.2e} >= tolerance {tolerance:.0e}); nothing written")
     return info
+
+
+def _same_file(a: str | Path, b: str | Path) -> bool:
+    """``a`` and ``b`` name one file: the same resolved path, or (both existing) a hard or symbolic link."""
+    pa, pb = Path(a), Path(b)
+    if pa.resolve() == pb.resolve():
+        return True
+    try:
+        return pa.samefile(pb)
+    except OSError:  # one of them does not exist
+        return False
 
 
 def run_export(cfg: Any) -> dict[str, Any]:
@@ -129,12 +148,14 @@ def run_export(cfg: Any) -> dict[str, Any]:
     check_int(cfg, "opset", lo=7)
     check_float(cfg, "tolerance", lo=0.0)
     check_int(cfg, "num_threads", lo=1)
-    check_writable(cfg.get("output") or Path(cfg.ckpt_path).with_suffix(FORMATS[fmt]), "output")
+    output = str(cfg.get("output") or Path(cfg.ckpt_path).with_suffix(FORMATS[fmt]))
+    check_writable(output, "output")
+    if _same_file(output, cfg.ckpt_path):
+        raise DataError(output, "output would overwrite the input checkpoint (ckpt_path); pass another output=PATH")
     torch.set_num_threads(int(cfg.get("num_threads", 2)))
     model = load_place_model(cfg.ckpt_path)
     if cfg.get("fuse_dilations") and hasattr(model.backbone, "fuse_dilations"):
         model.backbone.fuse_dilations()
-    output = cfg.get("output") or str(Path(cfg.ckpt_path).with_suffix(FORMATS[fmt]))
     info = export_model(model, output, fmt, tuple(cfg.image_size), int(cfg.opset), bool(cfg.check),
                         float(cfg.tolerance))
     msg = f"wrote {info['path']} ({fmt}, descriptor dim {info['descriptor_dim']})"

@@ -129,3 +129,59 @@ def test_export_cli(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "src.export", f"ckpt_path={tmp_path / 'nope.ckpt'}"], cwd=tmp_path,
                          env=env, capture_output=True, text=True, timeout=180)
     assert bad.returncode != 0 and "nope.ckpt: checkpoint not found" in bad.stderr
+
+
+def _export_cfg(**over):
+    from omegaconf import OmegaConf
+
+    cfg = OmegaConf.load(REPO / "conf/export.yaml")
+    cfg.pop("defaults")
+    cfg.pop("hydra")
+    cfg.image_size = [64, 64]
+    for k, v in over.items():
+        cfg[k] = v
+    return cfg
+
+
+def test_export_refuses_to_overwrite_its_own_checkpoint(tmp_path, monkeypatch):
+    from src.models.export import run_export
+
+    _write_ckpt(tmp_path / "model.pt")  # a checkpoint named like a TorchScript file
+    before = (tmp_path / "model.pt").read_bytes()
+    # the default output (checkpoint path with .pt), the same path given explicitly, relatively, via a link
+    (tmp_path / "link.pt").symlink_to(tmp_path / "model.pt")
+    monkeypatch.chdir(tmp_path)
+    for output in (None, str(tmp_path / "model.pt"), "model.pt", str(tmp_path / "sub" / ".." / "model.pt"),
+                   str(tmp_path / "link.pt")):
+        with pytest.raises(DataError, match="overwrite the input checkpoint") as err:
+            run_export(_export_cfg(ckpt_path=str(tmp_path / "model.pt"), format="torchscript", output=output))
+        assert err.value.path == (output or str(tmp_path / "model.pt"))
+    assert (tmp_path / "model.pt").read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link.pt", "model.pt"]
+
+
+class _ShapeBranch(torch.nn.Module):
+    """Eager output flips sign above 64 px high; tracing at 64 px freezes the other branch."""
+
+    def forward(self, x):
+        y = x.mean((2, 3)) + 1.0
+        if x.shape[2] > 64:
+            y = -y
+        return torch.nn.functional.normalize(y, dim=1)
+
+
+@pytest.mark.parametrize("fmt", ["torchscript", "onnx"])
+def test_failed_parity_check_leaves_the_previous_file_and_no_temporary(tmp_path, fmt):
+    if fmt == "onnx":
+        pytest.importorskip("onnxruntime")
+    out = tmp_path / f"m.{'onnx' if fmt == 'onnx' else 'pt'}"
+    with pytest.raises(DataError, match="differs from torch") as err:
+        export_model(_ShapeBranch(), out, fmt, image_size=(64, 64))
+    assert err.value.path == str(out)
+    assert list(tmp_path.iterdir()) == []  # the unverified export never reached its final path
+    out.write_bytes(b"an earlier good export")
+    with pytest.raises(DataError, match="differs from torch"):
+        export_model(_ShapeBranch(), out, fmt, image_size=(64, 64))
+    assert out.read_bytes() == b"an earlier good export" and list(tmp_path.iterdir()) == [out]
+    info = export_model(_ShapeBranch(), out, fmt, image_size=(64, 64), check=False)  # unchecked: written
+    assert "max_cosine_distance" not in info and out.read_bytes() != b"an earlier good export"

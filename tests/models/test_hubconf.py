@@ -73,3 +73,73 @@ def test_entry_point_takes_a_checkpoint_of_the_old_single_factory(tmp_path):
         torch.testing.assert_close(model(x), ref(x))
     with pytest.raises(DataError, match="holds a msgc model, not vgg16"):
         torch.hub.load(str(REPO), "vgg16_netvlad", source="local", ckpt=str(tmp_path / "old.ckpt"))
+
+
+def _hub_module():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("hubconf", REPO / "hubconf.py")
+    hub = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(hub)
+    return hub
+
+
+def test_url_checkpoints_with_the_same_file_name_get_separate_cache_entries(tmp_path, monkeypatch):
+    import shutil
+
+    (tmp_path / "run1").mkdir()
+    (tmp_path / "run2").mkdir()
+    ref1 = _write_ckpt(tmp_path / "run1" / "best.ckpt", TINY_MSGC)
+    ck = torch.load(tmp_path / "run1" / "best.ckpt", weights_only=False)
+    ck["state_dict"]["model.aggregator.centroids"] += 1.0  # run2: other weights, same file name
+    torch.save(ck, tmp_path / "run2" / "best.ckpt")
+    served = {f"https://example.org/{r}/best.ckpt": tmp_path / r / "best.ckpt" for r in ("run1", "run2")}
+    downloads = []
+
+    def fake_download(url, dst, hash_prefix=None, progress=True):
+        downloads.append(url)
+        shutil.copyfile(served[url], dst)
+
+    old_dir = torch.hub.get_dir()
+    torch.hub.set_dir(str(tmp_path / "hub"))
+    try:
+        monkeypatch.setattr(torch.hub, "download_url_to_file", fake_download)
+        hub = _hub_module()
+        m1 = hub.msgc_netvlad(ckpt="https://example.org/run1/best.ckpt")
+        m2 = hub.msgc_netvlad(ckpt="https://example.org/run2/best.ckpt")
+        again = hub.msgc_netvlad(ckpt="https://example.org/run1/best.ckpt")  # cached: no third download
+    finally:
+        torch.hub.set_dir(old_dir)
+    assert downloads == list(served)
+    torch.testing.assert_close(m1.aggregator.centroids, ref1.aggregator.centroids)
+    torch.testing.assert_close(m2.aggregator.centroids, ck["state_dict"]["model.aggregator.centroids"])
+    torch.testing.assert_close(again.aggregator.centroids, ref1.aggregator.centroids)
+    cached = sorted(p.name for p in (tmp_path / "hub" / "checkpoints" / "pdr_vpr").iterdir())
+    assert len(cached) == 2 and all(n.startswith("best-") and n.endswith(".ckpt") for n in cached)
+
+
+def test_failed_download_is_a_data_error(tmp_path, monkeypatch):
+    from urllib.error import URLError
+
+    def fail(url, dst, hash_prefix=None, progress=True):
+        raise URLError("connection refused")
+
+    old_dir = torch.hub.get_dir()
+    torch.hub.set_dir(str(tmp_path / "hub"))
+    try:
+        monkeypatch.setattr(torch.hub, "download_url_to_file", fail)
+        with pytest.raises(DataError, match="cannot be downloaded"):
+            _hub_module().msgc_netvlad(ckpt="https://example.org/run1/best.ckpt")
+    finally:
+        torch.hub.set_dir(old_dir)
+
+
+def test_wrong_entry_point_is_named_for_a_checkpoint_without_a_backbone_label(tmp_path):
+    unlabelled = {k: v for k, v in TINY_MSGC.items() if k != "name"}  # the label is optional
+    ref = _write_ckpt(tmp_path / "nolabel.ckpt", unlabelled)
+    model = torch.hub.load(str(REPO), "msgc_netvlad", source="local", ckpt=str(tmp_path / "nolabel.ckpt"))
+    x = torch.randn(1, 3, 64, 64)
+    with torch.no_grad():
+        torch.testing.assert_close(model(x), ref(x))
+    with pytest.raises(DataError, match=r"holds a msgc model, not alexnet \(use the msgc_netvlad entry point\)"):
+        torch.hub.load(str(REPO), "alexnet_netvlad", source="local", ckpt=str(tmp_path / "nolabel.ckpt"))
