@@ -32,10 +32,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from src.pdr.config import PDRConfig  # noqa: E402
-from src.pdr.crossval import IPIN_DECLINATION_DEG, route_of  # noqa: E402
+from src.pdr.crossval import IPIN_DECLINATION_DEG, require_ground_truth, route_of  # noqa: E402
 from src.pdr.evaluate import point_errors  # noqa: E402
 from src.pdr.folder import recordings_in  # noqa: E402
 from src.pdr.pipeline import run_pdr  # noqa: E402
+from src.utils.runtime import cli_errors  # noqa: E402
 
 
 def _segment_of(step_t: np.ndarray, gt: np.ndarray) -> np.ndarray:
@@ -54,6 +55,8 @@ def _p75(res, length, heading, gt) -> float:
 
 
 def headroom(rec, cfg_nomdr: PDRConfig, cfg_mdr: PDRConfig) -> dict[str, float]:
+    """The floors of one log (the columns of the table); a one-line DataError for a log without surveyed points."""
+    require_ground_truth([rec])
     gt = rec.gt_points
     r0 = run_pdr(rec, cfg_nomdr)
     r1 = run_pdr(rec, cfg_mdr)
@@ -80,6 +83,7 @@ def headroom(rec, cfg_nomdr: PDRConfig, cfg_mdr: PDRConfig) -> dict[str, float]:
     return out
 
 
+@cli_errors
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--folder", default="../shared/data/imu/ipin2023/more")
@@ -88,9 +92,11 @@ def main(argv=None) -> int:
     nomdr = replace(base, mdr_mode="band", use_mdr=False)
     cols = ["no_mdr", "mdr", "gt_heading", "gt_heading+walk_scale", "gt_len", "dist_ratio"]
     rows = []
+    recs = [rec for _, rec in recordings_in(a.folder)]
+    require_ground_truth(recs)   # every log must have surveyed points: said before any row is printed
     print("| log | route | " + " | ".join(cols) + " |")
     print("|---|---|" + "---:|" * len(cols))
-    for p, rec in recordings_in(a.folder):
+    for rec in recs:
         r = headroom(rec, nomdr, base)
         rows.append(r)
         print(f"| {rec.name} | {route_of(rec.name)} | " + " | ".join(f"{r[c]:.2f}" for c in cols) + " |", flush=True)

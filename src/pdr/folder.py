@@ -12,16 +12,31 @@ Heading alignment: the configured ``heading_mode`` (``absolute`` = magnetometer 
 which assumes the ground-truth frame points north). For recordings whose ground truth is in a
 floor plan's own frame (ILC 2.0: ``meta["gt_frame"] == "floor_plan"``), whose axes need not point
 north, the table also reports ``gt_segment`` (heading rotated onto the first waypoint segment).
+
+Which files are recordings (:func:`recording_paths`): phyphox export sub-folders, and the
+``.txt``/``.csv``/``.tsv`` files (plain or compressed) that a format detector recognises: an IPIN
+GetSensorData log (:func:`src.imu.ipin.is_ipin_file`), an ILC 2.0 path file
+(:func:`src.imu.ilc.is_ilc_file`), a CSV preset (:func:`src.imu.csvfile.detect_csv_preset`) or a
+sensor CSV (first data row, after an optional header line, of at least four numbers: time and three
+axes). Any other such file (a README.txt of notes) is skipped with a one-line warning on stderr; a
+recognised file that fails to load is an error. Files of other types are ignored.
+
+Ground truth is each file's own. The per-recording options of ``python -m src.pdr`` (``gt_steps``,
+``gt_distance``) describe one walk and are refused for a folder (:func:`run_folder`). ``closed_loop``
+is kept as a flag for every file: no format records it, so it never replaces a file's own ground
+truth; it adds the loop-closure distance (|end - start| of the track) to each row.
 """
 from __future__ import annotations
 
+import re
+import sys
 from dataclasses import replace
 from pathlib import Path
 from typing import Any, Iterator
 
 import numpy as np
 
-from src.imu.compressed import COMPRESSED_SUFFIXES
+from src.imu.compressed import COMPRESSED_SUFFIXES, open_text
 from src.imu.recording import Recording
 from src.pdr.config import PDRConfig
 from src.pdr.evaluate import evaluate_pdr
@@ -30,14 +45,61 @@ from src.pdr.pipeline import run_pdr
 from src.utils.errors import DataError
 from src.utils.io import atomic_write_json, atomic_write_text, atomic_write_with
 
-__all__ = ["recording_paths", "recordings_in", "run_folder", "METHODS"]
+__all__ = ["recording_format", "recording_paths", "recordings_in", "run_folder", "METHODS", "PER_RECORDING_OPTIONS"]
 
 METHODS = ("PDR", "MDR-PDR", "phone")
 _EXT = (".txt", ".csv", ".tsv")
+#: Reader options that are one walk's ground truth: refused in folder mode (they would replace every file's own).
+PER_RECORDING_OPTIONS = ("gt_steps", "gt_distance")
+
+
+def _is_sensor_csv(path: Path) -> bool:
+    """True if the first data row (the first line, or the second after a header line) is at least four
+    numbers separated by ``,`` ``;`` or tab (time + three axes: the default CSV layout)."""
+    try:
+        with open_text(path, encoding="utf-8-sig") as f:
+            lines = [f.readline() for _ in range(2)]
+    except (OSError, ValueError, DataError):  # ValueError: undecodable bytes
+        return False
+    for line in lines:
+        line = line.strip()
+        if not line:
+            return False
+        delim = max([",", ";", "\t"], key=line.count)
+        toks = [x.strip().strip('"') for x in line.split(delim)]
+        try:
+            [float(x) for x in toks]
+        except ValueError:
+            continue   # a header line: look at the next one
+        return len(toks) >= 4
+    return False
+
+
+def recording_format(path: str | Path) -> str | None:
+    """The format a detector recognises in ``path`` (``"phyphox"``, ``"ipin"``, ``"ilc"``, a CSV preset
+    name, ``"csv"``), or None when it is not a recording."""
+    from src.imu.csvfile import detect_csv_preset
+    from src.imu.ilc import is_ilc_file
+    from src.imu.ipin import is_ipin_file
+    from src.imu.phyphox import is_phyphox_dir
+
+    p = Path(path)
+    if p.is_dir():
+        return "phyphox" if is_phyphox_dir(p) else None
+    if is_ipin_file(p):
+        return "ipin"
+    if is_ilc_file(p):
+        return "ilc"
+    preset = detect_csv_preset(p)
+    if preset:
+        return preset
+    return "csv" if _is_sensor_csv(p) else None
 
 
 def recording_paths(folder: str | Path) -> list[Path]:
-    """Recording files (``.txt``/``.csv``, plain or compressed) and phyphox sub-folders, sorted by name."""
+    """Recordings of ``folder``, sorted by name: phyphox sub-folders and the ``.txt``/``.csv``/``.tsv``
+    files (plain or compressed) that :func:`recording_format` recognises; each other such file is
+    skipped with a one-line warning on stderr (files of other types are ignored)."""
     from src.imu.phyphox import is_phyphox_dir
 
     root = Path(folder)
@@ -55,6 +117,10 @@ def recording_paths(folder: str | Path) -> list[Path]:
             if name.endswith(suf):
                 name = name[: -len(suf)]
         if name.endswith(_EXT):
+            if recording_format(p) is None:
+                print(f"warning: {p}: not a recording (no IPIN, ILC, phyphox or sensor-CSV content); skipped",
+                      file=sys.stderr)
+                continue
             out.append(p)
     if not out:
         raise DataError(root, "no recordings in the folder", "GetSensorData/ILC .txt[.xz], CSV files or phyphox folders")
@@ -75,12 +141,23 @@ def _row(rec: Recording, res, method: str, mode: str) -> dict[str, Any]:
             "gt_steps": ev.get("gt_steps"), "step_error_pct": ev.get("step_count_error_pct"), "distance_m": res.distance,
             "p50_m": float(np.median(ev["point_errors_m"])) if "point_errors_m" in ev else None,
             "p75_m": ev.get("p75_error_m"), "max_m": ev.get("max_error_m"), "errors_m": ev.get("point_errors_m", []),
+            "loop_closure_m": ev.get("loop_closure_m"),
             "magnetometer_used": float(np.mean(res.alpha)) if res.alpha.size else None}
 
 
 def run_folder(folder: str | Path, cfg: PDRConfig, out_dir: str | Path, plot: bool = True,
                **load_kw: Any) -> dict[str, Any]:
-    """Run the three methods on every recording of ``folder``; write ``pdr_folder.{json,md}`` and the CDF."""
+    """Run the three methods on every recording of ``folder``; write ``pdr_folder.{json,md}`` and the CDF.
+
+    ``load_kw`` are reader options for every file (``fs``, ``units``, ``layout``...). One walk's ground
+    truth (:data:`PER_RECORDING_OPTIONS`: ``gt_steps``, ``gt_distance``) is refused with a one-line
+    :class:`DataError`: each file keeps its own. ``gt_closed_loop=True`` (``closed_loop=true``) is a
+    flag for all files (every walk ends where it began): no format records it, so it replaces nothing;
+    it adds the loop closure to each row (``loop_closure_m``, a table column)."""
+    for k in PER_RECORDING_OPTIONS:
+        if load_kw.get(k) is not None:
+            raise DataError(folder, f"{k}: one recording's ground truth, not applied to every file of a folder "
+                                    f"(each keeps its own); run that file alone: recording=FILE {k}=...")
     rows: list[dict[str, Any]] = []
     for _, rec in recordings_in(folder, **load_kw):
         modes = [cfg.heading_mode]
@@ -103,7 +180,7 @@ def run_folder(folder: str | Path, cfg: PDRConfig, out_dir: str | Path, plot: bo
     rep: dict[str, Any] = {"warnings": warnings, "rows": rows, "mean": summary, "step_count": counts, "table": table, "markdown": str(out_dir / "pdr_folder.md"),
                            "json": str(out_dir / "pdr_folder.json")}
     if plot:
-        rep["plot"] = str(_plot_cdf(rows, out_dir / "pdr_folder_cdf.png"))
+        rep["plot"] = str(_plot_cdf(rows, out_dir / "pdr_folder_cdf.png", summary))
     return rep
 
 
@@ -142,22 +219,37 @@ def _fmt(v: Any) -> str:
 
 def _markdown(rows: list[dict[str, Any]], summary: dict[str, dict[str, float]],
               counts: dict[str, dict[str, float]] | None = None) -> str:
-    lines = ["| file | method | heading | steps | true steps | step error (%) | distance (m) | p50 (m) | p75 (m) | max (m) |",
-             "|---|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    loop = any(r.get("loop_closure_m") is not None for r in rows)   # closed_loop=true: one more column
+    head = "| file | method | heading | steps | true steps | step error (%) | distance (m) | p50 (m) | p75 (m) | max (m) |"
+    lines = [head + (" loop closure (m) |" if loop else ""), "|---|---|---|---:|---:|---:|---:|---:|---:|---:|"
+             + ("---:|" if loop else "")]
+    end = " |" if loop else ""
     for r in rows:
         err = "-" if r.get("step_error_pct") is None else f"{r['step_error_pct']:+.1f}"
         lines.append(f"| {r['file']} | {r['method']} | {r['heading_mode']} | {r['steps']} | {_fmt(r.get('gt_steps'))} | "
-                     f"{err} | {_fmt(r['distance_m'])} | {_fmt(r['p50_m'])} | {_fmt(r['p75_m'])} | {_fmt(r['max_m'])} |")
+                     f"{err} | {_fmt(r['distance_m'])} | {_fmt(r['p50_m'])} | {_fmt(r['p75_m'])} | {_fmt(r['max_m'])} |"
+                     + (f" {_fmt(r.get('loop_closure_m'))} |" if loop else ""))
     for k, s in summary.items():
         lines.append(f"| **mean over {int(s['files'])} files** | {k} | | {s['steps']:.1f} | | | {s['distance_m']:.2f} | "
-                     f"{s['p50_m']:.2f} | {s['p75_m']:.2f} | {s['max_m']:.2f} |")
+                     f"{s['p50_m']:.2f} | {s['p75_m']:.2f} | {s['max_m']:.2f} |" + end)
     for k, c in (counts or {}).items():
         lines.append(f"| **step count over {int(c['files'])} files** | {k} | | | | {c['error_pct']:+.1f} "
-                     f"(abs. {c['abs_error_pct']:.1f}) | | | | |")
+                     f"(abs. {c['abs_error_pct']:.1f}) | | | | |" + end)
     return "\n".join(lines) + "\n"
 
 
-def _plot_cdf(rows: list[dict[str, Any]], path: Path) -> Path:
+def _cdf_label(method: str, mode: str, errors: np.ndarray, summary: dict[str, dict[str, float]]) -> str:
+    """Legend entry of one curve: the curve is ALL points pooled, so its p75 is the pooled one; the table's
+    p75 is the mean of the per-file p75s (:func:`_summary`), given next to it so the two are never confused."""
+    label = f"{method} [{mode}]: p75 of all points {np.percentile(errors, 75):.2f} m"
+    s = summary.get(f"{method} [{mode}]")
+    if s is not None:
+        label += f"; mean per-file p75 {s['p75_m']:.2f} m ({int(s['files'])} files)"
+    return label
+
+
+def _plot_cdf(rows: list[dict[str, Any]], path: Path, summary: dict[str, dict[str, float]] | None = None) -> Path:
+    """Error CDF of every method (all ground-truth points of all files pooled); legend: :func:`_cdf_label`."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -167,12 +259,12 @@ def _plot_cdf(rows: list[dict[str, Any]], path: Path) -> Path:
     for key in dict.fromkeys((r["method"], r["heading_mode"]) for r in rows):
         e = np.sort(np.concatenate([r["errors_m"] for r in rows if (r["method"], r["heading_mode"]) == key] or [[]]))
         if e.size:
-            ax.step(e, np.arange(1, e.size + 1) / e.size, where="post", label=f"{key[0]} [{key[1]}] p75 "
-                                                                             f"{np.percentile(e, 75):.2f} m")
+            ax.step(e, np.arange(1, e.size + 1) / e.size, where="post",
+                    label=_cdf_label(key[0], key[1], e, summary if summary is not None else _summary(rows)))
     ax.set_xlabel("horizontal error at the ground-truth points (m)")
     ax.set_ylabel("fraction of points")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8, loc="lower right")
+    ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     atomic_write_with(path, lambda p: fig.savefig(p, dpi=110))
     plt.close(fig)

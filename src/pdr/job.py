@@ -24,12 +24,24 @@ def _number(key: str, value: Any, kind: type) -> Any:
 
 
 def run(cfg: DictConfig) -> dict[str, Any]:
-    """Load, run PDR, write outputs; returns the report."""
+    """Load, run PDR, write outputs; returns the report.
+
+    ``recording`` a folder (not a phyphox export): folder mode (:func:`src.pdr.folder.run_folder`).
+    There ``gt_steps`` / ``gt_distance`` (one walk's ground truth) are refused with a one-line
+    DataError, since they would replace every file's own; ``closed_loop=true`` is kept as a flag for
+    all files (no format records it, so it replaces nothing: it adds the loop closure per row)."""
     from src.imu.loader import load_recording
     from src.pdr.pipeline import run_pdr
     from src.pdr.report import summary_line, write_outputs
 
     require_values(cfg)
+    path = Path(str(cfg.recording))
+    folder_mode = path.is_dir() and not is_phyphox_dir(path)
+    if folder_mode:
+        given = [k for k in ("gt_steps", "gt_distance") if cfg.get(k) is not None]
+        if given:
+            raise DataError(path, f"{' / '.join(given)}: one recording's ground truth, not applied to every file of "
+                                  f"a folder (each keeps its own); run that file alone: recording=FILE {given[0]}=...")
     kw: dict[str, Any] = {"fs": float(cfg.fs), "allow_gaps": bool(cfg.allow_gaps), "max_gap_s": float(cfg.max_gap_s)}
     units = OmegaConf.to_container(cfg.units, resolve=True) if cfg.get("units") else {}
     for sensor in ("acc", "gyr", "mag"):
@@ -50,8 +62,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     except Exception as e:  # ValueError from PDRConfig.validate, wrapped by hydra's instantiate
         cause = e.__cause__ or e
         raise DataError(None, f"invalid pdr.* setting: {str(cause).splitlines()[0]}") from None
-    path = Path(str(cfg.recording))
-    if path.is_dir() and not is_phyphox_dir(path):
+    if folder_mode:
         from src.pdr.folder import run_folder
 
         out_dir = Path(str(cfg.output)).parent if cfg.get("output") else Path(str(cfg.paths.output_dir))

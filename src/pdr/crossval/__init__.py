@@ -9,7 +9,8 @@ Several IPIN 2023 logs walk the same route twice (``..._TrainingTrial27_repetiti
 ``..._repetition02``): two repetitions of one route are nearly the same walk, so tuning on one and
 scoring on the other would leak. The unit of the split is therefore the *route*, parsed from the
 file name (:func:`route_of`: ``TrialNN`` for IPIN; ``<site>_<floor>`` for ILC 2.0 path files, whose
-walks on one floor may share corridors); every repetition of the left-out route is scored with the
+walks on one floor may share corridors; otherwise the name less a ``_repetitionNN`` / ``-repNN`` suffix)
+and compared case-insensitively (:func:`route_key`); every repetition of the left-out route is scored with the
 parameters chosen on the other routes (:func:`loro_splits`).
 
 Selection rule: the candidate (a set of :class:`PDRConfig` overrides from :data:`GRIDS`) with the
@@ -64,32 +65,66 @@ from src.pdr.phone import run_phone_pdr
 from src.pdr.pipeline import run_pdr
 from src.utils.errors import DataError
 
-__all__ = ["route_of", "loro_splits", "nested_splits", "GRIDS", "families_of", "score_matrix", "crossvalidate",
-           "nested_crossvalidate", "choose_nested_on_all", "choose_on_all", "CVResult", "NestedResult", "IPIN_DECLINATION_DEG"]
+__all__ = ["route_of", "route_key", "route_labels", "require_routes", "loro_splits", "nested_splits", "GRIDS",
+           "families_of", "score_matrix", "require_ground_truth", "crossvalidate", "nested_crossvalidate",
+           "choose_nested_on_all", "choose_on_all", "CVResult", "NestedResult", "IPIN_DECLINATION_DEG"]
 
 #: Magnetic declination at the IPIN 2023 venue (Nuremberg, 2023), degrees east (NOAA WMM: +3.5).
 IPIN_DECLINATION_DEG = 3.5
 
 _TRIAL = re.compile(r"Trial(\d+)", re.IGNORECASE)
-_ILC = re.compile(r"^(site\d+_[A-Z]\d+)_", re.IGNORECASE)
+#: ILC 2.0 path files: ``<site>_<floor>_<path id>``; the floor is any token (``F4``, ``1F``, ``LG1``, ``B1``).
+_ILC = re.compile(r"^site(\d+)_([A-Za-z0-9]+)_", re.IGNORECASE)
+#: A repetition suffix of the fallback (``walkA_repetition02``, ``loop-rep2``, ``loop.rep_03``).
+_REPETITION = re.compile(r"[_\-. ]*(?:repetition|rep)[_\-]?\d+$", re.IGNORECASE)
 
 
 def route_of(name: str) -> str:
-    """Route id of a recording name: ``"T27"`` for ``IPIN2023_T3_TrainingTrial27_repetition02``,
-    ``"site2_F4"`` for ``site2_F4_5dd3b10f44333f00067aa751``, else the name itself."""
+    """Route id of a recording name, for display: ``"T27"`` for ``IPIN2023_T3_TrainingTrial27_repetition02``,
+    ``"site2_F4"`` for ``site2_F4_5dd3b10f44333f00067aa751`` (any floor token: ``site5_1F``, ``site5_LG1``;
+    the site lower-case, the floor upper-case, whatever the name's casing), else the name without its
+    extensions and without a repetition suffix (``walkA_repetition02`` -> ``walkA``).
+
+    Two names are the same route when their :func:`route_key` (the lower-case id) is equal; the
+    splits group by that key, so ``SITE2_F4_...`` and ``site2_f4_...`` are never on both sides."""
     base = Path(name).name
     m = _TRIAL.search(base)
     if m:
         return f"T{int(m.group(1)):02d}"
     m = _ILC.match(base)
     if m:
-        return m.group(1)
-    return base.split(".")[0]
+        return f"site{int(m.group(1))}_{m.group(2).upper()}"
+    stem = base.split(".")[0]
+    return _REPETITION.sub("", stem) or stem
+
+
+def route_key(name: str) -> str:
+    """Canonical route id of a recording name (the grouping key of the splits): :func:`route_of`
+    lower-cased."""
+    return route_of(name).lower()
+
+
+def route_labels(names: Sequence[str]) -> list[str]:
+    """Per name, the display id of its route: :func:`route_of` of the FIRST name with the same
+    :func:`route_key`, so every name of one route carries one label."""
+    first: dict[str, str] = {}
+    return [first.setdefault(route_key(n), route_of(n)) for n in names]
+
+
+def require_routes(names: Sequence[str], at_least: int, what: str, path: str | Path | None = None) -> None:
+    """One-line :class:`DataError` unless ``names`` hold at least ``at_least`` routes (naming the routes found)."""
+    labels = route_labels(names)
+    found = list(dict.fromkeys(labels))
+    if len(found) < at_least:
+        listed = ", ".join(f"{r} ({labels.count(r)} file{'s' if labels.count(r) != 1 else ''})" for r in found)
+        raise DataError(path, f"{what} needs at least {at_least} routes, found {len(found)}"
+                              + (f": {listed}" if found else ""))
 
 
 def loro_splits(names: Sequence[str]) -> list[tuple[str, list[int], list[int]]]:
-    """``[(route, train indices, test indices)]``: one fold per route, all its repetitions held out."""
-    routes = [route_of(n) for n in names]
+    """``[(route, train indices, test indices)]``: one fold per route (:func:`route_key`), all its
+    repetitions held out; ``route`` is its display id (:func:`route_labels`)."""
+    routes = route_labels(names)
     out = []
     for r in dict.fromkeys(routes):
         test = [i for i, x in enumerate(routes) if x == r]
@@ -290,15 +325,24 @@ def families_of(candidates: Sequence[dict[str, Any]]) -> dict[str, list[int]]:
 
 
 
+def require_ground_truth(recs: Sequence[Recording]) -> None:
+    """One-line :class:`DataError` naming the first recording without ground-truth points (nothing to score)."""
+    for r in recs:
+        if r.gt_points is None or not len(r.gt_points):
+            raise DataError(r.source or r.name, "no ground-truth points (POSI / waypoints): cannot be scored")
+
+
 def score_matrix(recs: Sequence[Recording], candidates: Sequence[dict[str, Any]], base: PDRConfig,
                  verbose: bool = False) -> np.ndarray:
     """``p75[c, i]``: 75th-percentile error of candidate ``c`` on recording ``i`` (m).
 
     Candidates that differ only in the heuristic drift elimination (``hde*`` keys, a stage after
     the heading filter: :mod:`src.pdr.hde`) share one filter run per recording; HDE is applied to
-    its result (:func:`src.pdr.hde.drift_eliminated`, the same floats as ``run_pdr`` with HDE on)."""
+    its result (:func:`src.pdr.hde.drift_eliminated`, the same floats as ``run_pdr`` with HDE on).
+    Every recording needs ground-truth points (:func:`require_ground_truth`)."""
     from src.pdr.hde import drift_eliminated
 
+    require_ground_truth(recs)
     def filter_part(ov: dict[str, Any]) -> dict[str, Any]:
         return {k: v for k, v in ov.items() if not k.startswith("hde")}
 
@@ -336,7 +380,11 @@ class CVResult:
 
 
 def crossvalidate(matrix: np.ndarray, names: Sequence[str], candidates: Sequence[dict[str, Any]]) -> CVResult:
-    """Leave-one-route-out selection on a precomputed :func:`score_matrix`."""
+    """Leave-one-route-out selection on a precomputed :func:`score_matrix`.
+
+    Needs at least two routes (one fold's training side would be empty): a one-line
+    :class:`DataError` naming the routes found otherwise."""
+    require_routes(names, 2, "leave-one-route-out cross-validation")
     p75 = np.full(len(names), np.nan)
     chosen: list[dict[str, Any]] = [{} for _ in names]
     for _, train, test in loro_splits(names):
@@ -344,7 +392,7 @@ def crossvalidate(matrix: np.ndarray, names: Sequence[str], candidates: Sequence
         for i in test:
             p75[i] = matrix[c, i]
             chosen[i] = dict(candidates[c])
-    return CVResult(list(names), [route_of(n) for n in names], p75, chosen, matrix)
+    return CVResult(list(names), route_labels(names), p75, chosen, matrix)
 
 
 @dataclass
@@ -397,7 +445,11 @@ def nested_crossvalidate(matrix: np.ndarray, names: Sequence[str], candidates: S
     and ``max_worse`` every parameter choice (inner and outer) uses the constrained rule of
     :func:`_argmin_within` on its own training routes (``max_worse=1.0``: the issue's "no log more
     than 1 m worse than without MDR", demanded of the training routes); the family rule is unchanged.
+
+    Needs at least three routes (with two, the inner level of each fold has no training route): a
+    one-line :class:`DataError` naming the routes found otherwise.
     """
+    require_routes(names, 3, "nested leave-one-route-out cross-validation")
     families = families or families_of(candidates)
     n = len(names)
     p75 = np.full(n, np.nan)
@@ -419,7 +471,7 @@ def nested_crossvalidate(matrix: np.ndarray, names: Sequence[str], candidates: S
             p75[i] = matrix[c, i]
             fam_out[i] = best
             chosen[i] = dict(candidates[c])
-    return NestedResult(list(names), [route_of(x) for x in names], p75, fam_out, chosen, inner_scores)
+    return NestedResult(list(names), route_labels(names), p75, fam_out, chosen, inner_scores)
 
 
 def choose_nested_on_all(matrix: np.ndarray, names: Sequence[str], candidates: Sequence[dict[str, Any]],
@@ -427,7 +479,8 @@ def choose_nested_on_all(matrix: np.ndarray, names: Sequence[str], candidates: S
                          max_worse: float | None = None) -> tuple[str, dict[str, Any]]:
     """``(family, candidate)`` that the nested procedure's inner level picks when ALL the logs are
     its training routes (the family with the lowest leave-one-route-out mean, then its best
-    candidate on all logs): how the shipped default is chosen."""
+    candidate on all logs): how the shipped default is chosen. Needs at least two routes."""
+    require_routes(names, 2, "the nested procedure's choice (a leave-one-route-out on all logs)")
     families = families or families_of(candidates)
     n = len(names)
     scores = {}

@@ -8,7 +8,7 @@ import numpy as np
 
 from src.pdr.config import PDRConfig
 from src.pdr.crossval import (GRIDS, NestedResult, _load_folder, choose_nested_on_all, choose_on_all, crossvalidate,
-                              nested_crossvalidate, score_matrix)
+                              nested_crossvalidate, require_ground_truth, require_routes, score_matrix)
 from src.pdr.evaluate import evaluate_pdr
 from src.pdr.phone import run_phone_pdr
 
@@ -18,6 +18,36 @@ __all__ = ["single_level", "nested", "same_filter_without_mdr"]
 def _opt(a: Any, key: str) -> Any:
     """An optional setting of ``a`` (a DictConfig or a plain namespace), None when absent."""
     return a.get(key) if hasattr(a, "get") else getattr(a, key, None)
+
+
+def _cell(v: float) -> str:
+    """One table cell: ``-`` for a log without the figure (no phone orientation)."""
+    return f"{v:.2f}" if np.isfinite(v) else "-"
+
+
+def _mean_cell(x: np.ndarray) -> str:
+    """The mean row's cell: the mean over the logs that have the figure, and when that is not all of
+    them, over how many (``"5.81 (2 of 3 files)"``), so a partial mean is never read as a full one."""
+    ok = np.isfinite(x)
+    if not ok.any():
+        return "-"
+    m = f"{np.mean(x[ok]):.2f}"
+    return m if ok.all() else f"{m} ({int(ok.sum())} of {x.size} files)"
+
+
+def _phone_p75(recs: list, base: PDRConfig) -> np.ndarray:
+    """p75 of the phone's own orientation per log; NaN for a log without one."""
+    return np.array([evaluate_pdr(run_phone_pdr(r, base), r)["p75_error_m"]
+                     if r.phone_orientation is not None else np.nan for r in recs])
+
+
+def _load_checked(a: Any, routes: int, what: str) -> list:
+    """The recordings of ``a.folder``, each with ground-truth points, from at least ``routes`` routes
+    (one-line :class:`DataError` naming the file / the routes found otherwise), before any scoring."""
+    recs = _load_folder(Path(a.folder))
+    require_ground_truth(recs)
+    require_routes([r.name for r in recs], routes, what, a.folder)
+    return recs
 
 
 def _base(a: Any) -> PDRConfig:
@@ -30,7 +60,7 @@ def _base(a: Any) -> PDRConfig:
 
 def single_level(a: Any) -> dict[str, Any]:
     """Single-level leave-one-route-out of ``a.grid`` (``a``: folder, grid, declination, limit, out); prints the table."""
-    recs = _load_folder(Path(a.folder))
+    recs = _load_checked(a, 2, "leave-one-route-out cross-validation")
     names = [r.name for r in recs]
     base = _base(a)
     cands = GRIDS[a.grid][: a.limit or None]
@@ -42,16 +72,15 @@ def single_level(a: Any) -> dict[str, Any]:
            "previous default (pdr=band)": {"mdr_mode": "band", "mdr_hold_s": 2.0, "gyro_bias_tau_s": 0.0,
                                             "step_rel_threshold": 0.0}}
     cols = {k: score_matrix(recs, [v], base)[0] for k, v in ref.items()}
-    cols["phone's own orientation"] = np.array([evaluate_pdr(run_phone_pdr(r, base), r)["p75_error_m"]
-                                                if r.phone_orientation is not None else np.nan for r in recs])
+    cols["phone's own orientation"] = _phone_p75(recs, base)
     cols[f"chosen on all logs (grid={a.grid})"] = m[cands.index(best)]
     cols[f"leave-one-route-out (grid={a.grid})"] = cv.p75
     heads = list(cols)
     print("| log | route | " + " | ".join(f"{h} p75 (m)" for h in heads) + " |")
     print("|---|---|" + "---:|" * len(heads))
     for i, n in enumerate(names):
-        print(f"| {n} | {cv.routes[i]} | " + " | ".join(f"{cols[h][i]:.2f}" for h in heads) + " |")
-    print("| **mean** | | " + " | ".join(f"{np.nanmean(cols[h]):.2f}" for h in heads) + " |")
+        print(f"| {n} | {cv.routes[i]} | " + " | ".join(_cell(cols[h][i]) for h in heads) + " |")
+    print("| **mean** | | " + " | ".join(_mean_cell(cols[h]) for h in heads) + " |")
     nomdr = cols[heads[0]]
     print(f"\nchosen on all {len(names)} logs (-> conf/pdr/default.yaml): {best}")
     print(f"leave-one-route-out / PDR without MDR (Madgwick) mean p75 = {cv.mean / np.mean(nomdr):.2f}; worst log "
@@ -61,7 +90,8 @@ def single_level(a: Any) -> dict[str, Any]:
     if a.out:
         from src.utils.io import atomic_write_json
 
-        atomic_write_json(a.out, {"names": names, "routes": cv.routes, "p75": {h: cols[h].tolist() for h in heads},
+        atomic_write_json(a.out, {"names": names, "routes": cv.routes,
+                                  "p75": {h: [v if np.isfinite(v) else None for v in cols[h].tolist()] for h in heads},
                                   "chosen": cv.chosen, "chosen_on_all": best, "candidates": cands})
     return {"mean": cv.mean, "chosen_on_all": best}
 
@@ -69,7 +99,7 @@ def single_level(a: Any) -> dict[str, Any]:
 def nested(a: Any) -> dict[str, Any]:
     """Nested leave-one-route-out (MDR grid ``a.grid``, ``mdr`` meaning ``nested_mdr``) against PDR without MDR."""
     grid = "nested_mdr" if a.grid == "mdr" else a.grid
-    recs = _load_folder(Path(a.folder))
+    recs = _load_checked(a, 3, "nested leave-one-route-out cross-validation")
     names = [r.name for r in recs]
     base = _base(a)
     nomdr_grid = "nested_nomdr_hde" if grid.endswith("_hde") else "nested_nomdr"  # HDE on both sides or neither
@@ -85,8 +115,7 @@ def nested(a: Any) -> dict[str, Any]:
         res[label] = nested_crossvalidate(m, names, cands, ref=ref, max_worse=max_worse)
         on_all[label] = choose_nested_on_all(m, names, cands, ref=ref, max_worse=max_worse)
     res = {k: res[k] for k in ("MDR-PDR", "PDR without MDR")}
-    phone = np.array([evaluate_pdr(run_phone_pdr(r, base), r)["p75_error_m"]
-                      if r.phone_orientation is not None else np.nan for r in recs])
+    phone = _phone_p75(recs, base)
     mdr, nom = res["MDR-PDR"], res["PDR without MDR"]
     same = same_filter_without_mdr(recs, mdr.chosen, base)
     print(f"nested leave-one-route-out, MDR grid {grid!r} ({len(GRIDS[grid])} candidates), "
@@ -97,9 +126,9 @@ def nested(a: Any) -> dict[str, Any]:
     print("|---|---|---:|---|---:|---|---:|---:|---:|")
     for i, n in enumerate(names):
         print(f"| {n} | {mdr.routes[i]} | {mdr.p75[i]:.2f} | {mdr.family[i]} | {nom.p75[i]:.2f} | {nom.family[i]} | "
-              f"{mdr.p75[i] - nom.p75[i]:+.2f} | {same[i]:.2f} | {phone[i]:.2f} |")
+              f"{mdr.p75[i] - nom.p75[i]:+.2f} | {same[i]:.2f} | {_cell(phone[i])} |")
     print(f"| **mean** | | {mdr.mean:.2f} | | {nom.mean:.2f} | | {mdr.mean - nom.mean:+.2f} | {np.mean(same):.2f} | "
-          f"{np.nanmean(phone):.2f} |")
+          f"{_mean_cell(phone)} |")
     print(f"\nnested MDR-PDR / nested PDR without MDR mean p75 = {mdr.mean / nom.mean:.2f}; worst log "
           f"{np.max(mdr.p75 - nom.p75):+.2f} m")
     print(f"nested MDR-PDR / the same filter with MDR off (each fold's choice, use_mdr=false: the paper's ablation) "
@@ -115,7 +144,8 @@ def nested(a: Any) -> dict[str, Any]:
     if a.out:
         from src.utils.io import atomic_write_json
 
-        atomic_write_json(a.out, {"names": names, "routes": mdr.routes, "phone": phone.tolist(),
+        atomic_write_json(a.out, {"names": names, "routes": mdr.routes,
+                                  "phone": [v if np.isfinite(v) else None for v in phone.tolist()],
                                   "same_filter_mdr_off": same.tolist(),
                                   **{k: {"p75": v.p75.tolist(), "family": v.family, "chosen": v.chosen,
                                          "inner": v.inner, "chosen_on_all": on_all[k]} for k, v in res.items()}})
