@@ -21,16 +21,31 @@ from src.localization.methods import error_stats, ges_outcomes, run_methods
 from src.localization.observer import beacon_recall
 from src.localization.walk import WalkConfig, render_beacons, simulate_walk
 
-__all__ = ["run_ablation", "markdown_table", "write_outputs", "GES_METHOD", "BASE_METHOD"]
+__all__ = ["run_ablation", "observer_for_seed", "markdown_table", "write_outputs", "GES_METHOD", "BASE_METHOD"]
 
 GES_METHOD = "PDR-VPR (GES)"
 BASE_METHOD = "MDR-PDR"
+#: the files :func:`write_outputs` writes (besides ``tensorboard/``)
+OUTPUT_FILES = ("localize.json", "localize.md", "error_cdf.png", "trajectories.png")
 CDF_METHODS = ("PDR", "MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (GES)", "PDR-VPR (EKF)")
 
 
 def _mean_std(v: Sequence[float]) -> tuple[float, float]:
     a = np.asarray(v, dtype=np.float64)
     return float(a.mean()), float(a.std(ddof=1)) if len(a) > 1 else 0.0
+
+
+def observer_for_seed(observer: Any, seed: int) -> Any:
+    """``observer`` reseeded with one walk's seed (a copy; an observer without a ``seed``, e.g. the model,
+    is returned as is): each walk's candidate lists depend on that walk's own seed only, so its row is the
+    same whichever run (``walk.seed``, ``walks``) it is part of."""
+    if not hasattr(observer, "seed"):
+        return observer
+    import copy
+
+    o = copy.copy(observer)
+    o.seed = int(seed)
+    return o
 
 
 def run_ablation(city: Any, observer: Any, walk_cfg: WalkConfig, seeds: Sequence[int], pdr: Any, fusion: Any,
@@ -50,7 +65,7 @@ def run_ablation(city: Any, observer: Any, walk_cfg: WalkConfig, seeds: Sequence
         t1 = time.perf_counter()
         images = render_beacons(city, walk.beacons) if needs_images else None
         t2 = time.perf_counter()
-        cands = observer(walk.beacons, images)
+        cands = observer_for_seed(observer, seed)(walk.beacons, images)
         t3 = time.perf_counter()
         trajs = run_methods(walk, cands, pdr, fusion, fused)
         t4 = time.perf_counter()
@@ -134,11 +149,13 @@ def markdown_table(rep: Mapping[str, Any]) -> str:
 def write_outputs(rep: dict[str, Any], out: str | Path, city: Any, db_xy: np.ndarray | None = None,
                   plots: bool = True, tensorboard: bool = True) -> dict[str, str]:
     """Write localize.json / localize.md / trajectories.png / error_cdf.png / tensorboard/ into ``out``."""
-    from src.localization.plots import plot_city_walk, plot_error_cdf
+    from src.localization.plots import plot_city_walk, plot_error_cdf, remove_previous_outputs
     from src.utils.io import atomic_write_json, atomic_write_text
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    # a reused folder: nothing of the previous run (its table, a figure or event file this run skips) stays
+    remove_previous_outputs(out, OUTPUT_FILES, tensorboard="tensorboard")
     table = markdown_table(rep)
     files = {"json": str(out / "localize.json"), "table": str(out / "localize.md")}
     if plots:

@@ -42,6 +42,7 @@ def run_walks(cfg: DictConfig) -> dict[str, Any]:
     """Run the simulated-walk ablation described by ``cfg`` (conf/localize.yaml); prints the table."""
     from src.fusion.kalman import FusionConfig
     from src.localization.ablation import markdown_table, run_ablation, write_outputs
+    from src.localization.methods import check_methods
     from src.localization.observer import build_observer
     from src.localization.walk import WalkConfig
 
@@ -49,11 +50,15 @@ def run_walks(cfg: DictConfig) -> dict[str, Any]:
     vpr = OmegaConf.to_container(cfg.vpr, resolve=True)
     if vpr.get("kind") == "model" and not vpr.get("ckpt_path"):
         raise DataError(None, "vpr=model needs ckpt_path=<checkpoint> (or vpr=oracle / vpr=simulated)")
-    city, db = load_city_and_database(cfg.data)
-    walk_cfg: WalkConfig = instantiate(cfg.walk, _convert_="all")
-    fusion: FusionConfig = instantiate(cfg.fusion, _convert_="all")
+    walk_cfg: WalkConfig = _build(cfg, "walk")
+    fusion: FusionConfig = _build(cfg, "fusion")
     pdr = OmegaConf.to_container(cfg.pdr, resolve=True)
+    _check_walk_pdr(pdr, walk_cfg)
+    fused = OmegaConf.to_container(cfg.methods, resolve=True) if cfg.get("methods") is not None else None
+    check_methods(fusion, fused)
+    city, db = load_city_and_database(cfg.data)
     cache = Path(str(cfg.paths.cache_dir)) / "localize_db"
+    # built with the first walk's seed; run_ablation reseeds it with each walk's own seed
     observer = build_observer(vpr, db, seed=int(walk_cfg.seed), cache_dir=cache)
     from src.localization.fix_noise import apply_fix_std, resolve_fix_std
 
@@ -66,7 +71,6 @@ def run_walks(cfg: DictConfig) -> dict[str, Any]:
     seeds = [int(walk_cfg.seed) + i for i in range(int(cfg.walks))]
     if not seeds:
         raise DataError(None, "walks must be >= 1")
-    fused = OmegaConf.to_container(cfg.methods, resolve=True) if cfg.get("methods") is not None else None
     rep = run_ablation(city, observer, walk_cfg, seeds, pdr, fusion, fused, db_xy=db.xy,
                        needs_images=vpr.get("kind") == "model")
     rep["timings_s"]["setup_s"] = t_setup
@@ -86,6 +90,20 @@ def run_walks(cfg: DictConfig) -> dict[str, Any]:
     for k, v in files.items():
         print(f"{k}: {v}")
     return rep
+
+
+def _check_walk_pdr(pdr: Any, walk_cfg: Any) -> None:
+    """The ``pdr`` settings with the walk's phone (:func:`src.localization.methods.walk_pdr_settings`), checked
+    before any walk is simulated: a conflicting or invalid value -> one line naming ``pdr.<key>``."""
+    from src.localization.methods import walk_pdr_settings
+    from src.localization.walk import walk_pdr_overrides
+    from src.pdr.config import PDRConfig
+
+    d = walk_pdr_settings(pdr, walk_pdr_overrides(walk_cfg))
+    try:
+        PDRConfig.from_dict(d)
+    except (TypeError, ValueError) as exc:
+        raise DataError(None, f"pdr: {exc}".splitlines()[0]) from None
 
 
 def demo_stage(cfg: DictConfig, ckpt: str, overrides: tuple[str, ...] = ()) -> dict:

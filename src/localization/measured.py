@@ -37,12 +37,43 @@ class MeasuredRetrievals:
     def save(self, path: str | Path) -> None:
         from src.utils.io import atomic_write_with
 
-        atomic_write_with(path, lambda tmp: np.savez(open(tmp, "wb"), offsets=self.offsets, model=self.model))
+        def write(tmp: Path) -> None:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, offsets=self.offsets, model=self.model)
+
+        atomic_write_with(path, write)
 
     @classmethod
     def load(cls, path: str | Path) -> "MeasuredRetrievals":
-        d = np.load(path)
-        return cls(np.asarray(d["offsets"], dtype=np.float64), str(d["model"]))
+        """A saved ``measured.npz``; anything else (not an .npz, no ``offsets``, offsets not a finite
+        (Q, K, 2) array) -> :class:`DataError` naming the file."""
+        import zipfile
+
+        from src.utils.errors import DataError
+
+        p = Path(path)
+        what = "a measured.npz of an earlier candidates=measured run: offsets (Q, K, 2) in metres, model"
+        try:
+            d = np.load(p, allow_pickle=False)
+            if not hasattr(d, "files"):
+                raise DataError(p, "not an .npz archive (a single .npy array)", what)
+            with d:
+                if "offsets" not in d.files:
+                    raise DataError(p, f"no 'offsets' array (has: {', '.join(d.files) or 'none'})", what)
+                raw = np.asarray(d["offsets"])
+                model = str(d["model"]) if "model" in d.files else ""
+        except DataError:
+            raise
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+            raise DataError(p, f"not a readable .npz ({type(exc).__name__}: {exc})".splitlines()[0], what) from None
+        if raw.dtype.kind not in "iuf":
+            raise DataError(p, f"offsets are not numbers (dtype {raw.dtype})", what)
+        off = raw.astype(np.float64)
+        if off.ndim != 3 or off.shape[2] != 2 or off.shape[0] < 1 or off.shape[1] < 1:
+            raise DataError(p, f"offsets have shape {off.shape}, not (queries >= 1, K >= 1, 2)", what)
+        if not np.isfinite(off).all():
+            raise DataError(p, f"offsets hold {int((~np.isfinite(off)).sum())} non-finite values (NaN/inf)", what)
+        return cls(off, model)
 
 
 def measure_retrievals(ckpt_path: str | Path, data_root: str | Path, k: int = 25, image_size=(120, 160),
@@ -109,11 +140,12 @@ def run_measured(cfg: Any) -> dict[str, Any]:
 
     from src.localization.semireal import find_recordings, run_semireal
     from src.imu.loader import load_recording
-    from src.localization.cli import ensure_city
+    from src.localization.cli import _check_options, ensure_city
     from src.pdr.pipeline import PDRConfig, run_pdr_pair
     from src.utils.errors import DataError
     from src.utils.io import atomic_write_json
 
+    _check_options(cfg)   # seeds (and p, ps, ext_base) as in the simulated-candidates mode
     rec_path = Path(str(cfg.recording))
     if not rec_path.exists():
         raise DataError(rec_path, "recording not found")

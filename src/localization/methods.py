@@ -19,7 +19,8 @@ from src.fusion.kalman import FusionConfig, Observation, fuse
 from src.utils.trajectory import position_errors
 from src.localization.walk import Beacon, Walk
 
-__all__ = ["DEFAULT_FUSED", "run_methods", "error_stats", "ges_outcomes"]
+__all__ = ["DEFAULT_FUSED", "METHOD_BASES", "method_config", "check_methods", "walk_pdr_settings", "run_methods",
+           "error_stats", "ges_outcomes"]
 
 #: fused methods: name -> {"base": "paper" | "fusion", **FusionConfig overrides}. ``paper`` = the
 #: paper's position-only KF + GES (the composed config itself when it is one, e.g. ``fusion=paper``,
@@ -31,6 +32,10 @@ DEFAULT_FUSED: dict[str, dict[str, Any]] = {"PDR-VPR (top1)": {"base": "paper", 
                                             "PDR-VPR (EKF)": {"base": "fusion"}}
 
 
+#: the ``base`` values of a fused method
+METHOD_BASES = ("paper", "fusion")
+
+
 def _paper(fusion: FusionConfig) -> FusionConfig:
     if getattr(fusion, "filter", "kf") == "kf":
         return fusion
@@ -39,11 +44,83 @@ def _paper(fusion: FusionConfig) -> FusionConfig:
     return paper_config()
 
 
+def method_config(fusion: Any, spec: Mapping[str, Any] | None, name: str | None = None) -> Any:
+    """The FusionConfig of one fused method: ``base: paper`` = the paper's position-only KF + GES (the
+    composed config when it is one, else :func:`src.fusion.kalman.paper_config`), ``base: fusion`` = the
+    composed config (None, skipped, when that is the paper's KF already), with the other keys of ``spec``
+    as overrides. A base other than those, a spec that is not a mapping or an override that is not a
+    FusionConfig field: :class:`DataError` naming ``methods.<name>``."""
+    from src.utils.errors import DataError
+
+    key = "methods" if name is None else f"methods.{name}"
+    if spec is not None and not isinstance(spec, Mapping):
+        raise DataError(None, f"{key} must be a mapping {{base: paper | fusion, <FusionConfig overrides>}}, "
+                              f"got {spec!r}")
+    over = dict(spec or {})
+    kind = over.pop("base", "paper")
+    if kind not in METHOD_BASES:
+        raise DataError(None, f"{key}: base must be 'paper' or 'fusion', got {kind!r}")
+    is_kf = getattr(fusion, "filter", "kf") == "kf"
+    if kind == "fusion" and is_kf:
+        return None  # the composed config is the paper's KF: already covered by the paper methods
+    base = fusion if kind == "fusion" else _paper(fusion)
+    if dataclasses.is_dataclass(base):
+        known = {f.name for f in dataclasses.fields(base)}
+        unknown = sorted(set(over) - known)
+        if unknown:
+            raise DataError(None, f"{key}: {unknown[0]!r} is not a FusionConfig setting")
+    try:
+        return dataclasses.replace(base, **over)
+    except (TypeError, ValueError) as exc:
+        raise DataError(None, f"{key}: {exc}".splitlines()[0]) from None
+
+
+def check_methods(fusion: Any, fused: Mapping[str, Mapping[str, Any]] | None) -> None:
+    """Validate every fused method up front (:func:`method_config`)."""
+    from src.utils.errors import DataError
+
+    if fused is None:
+        return
+    if not isinstance(fused, Mapping):
+        raise DataError(None, f"methods must be a mapping name -> {{base: paper | fusion, ...}}, got {fused!r}")
+    for name, spec in fused.items():
+        method_config(fusion, spec, str(name))
+
+
+def _same(a: Any, b: Any) -> bool:
+    try:
+        if isinstance(b, (list, tuple)):
+            return len(a) == len(b) and bool(np.allclose(np.asarray(a, dtype=np.float64), np.asarray(b, float)))
+        if isinstance(b, float):
+            return not isinstance(a, bool) and abs(float(a) - b) <= 1e-9
+    except (TypeError, ValueError):
+        return False
+    return a == b
+
+
+def walk_pdr_settings(base: Any, walk_overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """``base`` (PDRConfig or its mapping) with the settings the walk's simulated phone defines
+    (``walk_overrides``: forward axis, declination, heading mode). A value the user set to something
+    other than the walk's (i.e. not PDRConfig's default) is a :class:`DataError` naming ``pdr.<key>``."""
+    from src.pdr.config import PDRConfig
+    from src.utils.errors import DataError
+
+    d = base.to_dict() if hasattr(base, "to_dict") else {k: v for k, v in dict(base or {}).items() if k != "_target_"}
+    defaults = {f.name: f.default for f in dataclasses.fields(PDRConfig)}
+    for key, need in walk_overrides.items():
+        if key not in d or _same(d[key], need) or _same(d[key], defaults.get(key)):
+            continue
+        hint = " (set walk.declination_deg to change the walk's field)" if key == "declination_deg" else ""
+        raise DataError(None, f"pdr.{key}={d[key]!r}: the simulated walk's phone defines it as {need!r}; "
+                              f"leave pdr.{key} unset (or give the walk's value){hint}")
+    d.update(walk_overrides)
+    return d
+
+
 def _pdr_config(base: Any, walk: Walk, use_mdr: bool):
     from src.pdr.config import PDRConfig
 
-    d = base.to_dict() if hasattr(base, "to_dict") else {k: v for k, v in dict(base or {}).items() if k != "_target_"}
-    d.update(walk.pdr_overrides())
+    d = walk_pdr_settings(base, walk.pdr_overrides())
     d["use_mdr"] = use_mdr
     return PDRConfig.from_dict(d)
 
@@ -66,11 +143,9 @@ def run_methods(walk: Walk, candidates: Sequence[np.ndarray], pdr: Any, fusion: 
     obs = [Observation(np.asarray(c, dtype=np.float64), t=float(b.t)) for b, c in zip(walk.beacons, candidates)]
     base = res["MDR-PDR"]
     for name, spec in (fused if fused is not None else DEFAULT_FUSED).items():
-        over = dict(spec or {})
-        base_kind = over.pop("base", "paper")
-        if base_kind == "fusion" and getattr(fusion, "filter", "kf") == "kf":
+        cfg = method_config(fusion, spec, str(name))
+        if cfg is None:
             continue  # the composed config is the paper's KF: already covered by the paper methods
-        cfg = dataclasses.replace(_paper(fusion) if base_kind == "paper" else fusion, **over)
         fr = fuse(base, obs, cfg, start_t=float(base.start_t), alt=res["PDR"])
         out[name] = {"t": fr.t, "xy": fr.xy, "fusion": fr, "pdr": None}
     return out

@@ -47,6 +47,8 @@ DEFAULT_METHODS: dict[str, dict[str, Any]] = {"PDR-VPR (top1)": {"base": "paper"
                                               "PDR-VPR (voted)": {"base": "paper", "mode": "voted"},
                                               "PDR-VPR (GES)": {"base": "paper", "mode": "ges"},
                                               "PDR-VPR (EKF)": {"base": "fusion"}}
+#: the files a recorded walk writes into its output folder
+OUTPUT_FILES = ("recorded.json", "recorded.md", "trajectory.png")
 TIMES_LAYOUT = "CSV header 'name,t' (seconds on the recording's clock, before clock_offset_s)"
 
 
@@ -180,6 +182,13 @@ def localize_recorded(recording: str | Path, photos: str | Path, database: str |
     from src.retrieval.folder_search import extract, open_database, search_topk
 
     rec = load_recording(str(recording), format=cfg.format)
+    if cfg.start_xy is not None and cfg.start_t is not None:
+        _start_time(cfg.start_t, rec.t)   # checked before the retrieval
+    if methods is not None:
+        from src.localization.methods import check_methods
+
+        check_methods(fusion, methods)
+    truth_all = _read_truth(cfg.truth) if cfg.truth else None
     db = load_folder(database, cfg.database_csv, what="database")
     to_local(db)
     has_pos = db.has_position
@@ -212,7 +221,7 @@ def localize_recorded(recording: str | Path, photos: str | Path, database: str |
     start_photo = None
     if cfg.start_xy is not None:
         start_xy = np.asarray(cfg.start_xy, dtype=np.float64).reshape(2)
-        start_t = float(rec.t[0] if cfg.start_t is None else cfg.start_t)
+        start_t = float(rec.t[0]) if cfg.start_t is None else _start_time(cfg.start_t, rec.t)
         how = "given"
     else:
         for j in usable:
@@ -233,7 +242,7 @@ def localize_recorded(recording: str | Path, photos: str | Path, database: str |
         traj[n] = {"t": np.concatenate([[start_t], tr.step_t]), "xy": tr.xy}
     used: dict[str, list[int]] = {}
     for name, spec in (methods if methods is not None else DEFAULT_METHODS).items():
-        fcfg = _method_config(fusion, spec)
+        fcfg = _method_config(fusion, spec, str(name))
         if fcfg is None:
             continue
         fr = fuse(trimmed["MDR-PDR"], obs, fcfg, start_t=start_t, alt=trimmed.get("PDR"))
@@ -241,8 +250,10 @@ def localize_recorded(recording: str | Path, photos: str | Path, database: str |
         used[name] = [int(r) for r in fr.used_rank]
     truth = None
     if cfg.truth:
-        truth = _read_truth(cfg.truth)
-        truth = truth[truth[:, 0] >= start_t]
+        truth = truth_all[truth_all[:, 0] >= start_t]
+        if not len(truth):
+            raise DataError(cfg.truth, f"no truth point at or after the start t={start_t:.1f} s",
+                            "CSV header 't,east,north' with rows on the recording's clock")
     rows, methods_out = [], {}
     for name, tr in traj.items():
         xy = tr["xy"]
@@ -276,7 +287,11 @@ def localize_recorded(recording: str | Path, photos: str | Path, database: str |
     if output is not None:
         from src.utils.io import atomic_write_json, atomic_write_text
 
+        from src.localization.plots import remove_previous_outputs
+
         out = Path(output)
+        # a reused folder: no figure or table of a previous run stays beside this run's
+        remove_previous_outputs(out, OUTPUT_FILES)
         if plots:
             report["trajectory_png"] = str(_plot(out / "trajectory.png", traj, db.xy[has_pos],
                                                  np.array([cands[j][0] for j in obs_j]).reshape(-1, 2),
@@ -289,20 +304,24 @@ def localize_recorded(recording: str | Path, photos: str | Path, database: str |
     return report
 
 
-def _method_config(fusion: Any, spec: Mapping[str, Any] | None) -> Any:
-    """The FusionConfig of one method, as the simulated walk builds it: ``base: paper`` = the paper's
-    position-only KF + GES (the composed config when it is one), ``base: fusion`` = the composed
-    config (skipped, None, when that is the paper's KF already)."""
-    from src.fusion.kalman import paper_config
+def _method_config(fusion: Any, spec: Mapping[str, Any] | None, name: str | None = None) -> Any:
+    """The FusionConfig of one method, as the simulated walk builds it
+    (:func:`src.localization.methods.method_config`)."""
+    from src.localization.methods import method_config
 
-    over = dict(spec or {})
-    kind = over.pop("base", "paper")
-    is_kf = getattr(fusion, "filter", "kf") == "kf"
-    if kind == "fusion":
-        return None if is_kf else dataclasses.replace(fusion, **over)
-    if kind != "paper":
-        raise DataError(None, f"methods: base must be 'paper' or 'fusion', got {kind!r}")
-    return dataclasses.replace(fusion if is_kf else paper_config(), **over)
+    return method_config(fusion, spec, name)
+
+
+def _start_time(value: Any, t: np.ndarray) -> float:
+    """``recorded.start_t`` checked against the recording's time span ``t[0] <= start_t < t[-1]``."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = float("nan")
+    if not (np.isfinite(v) and float(t[0]) <= v < float(t[-1])):
+        raise DataError(None, f"recorded.start_t={value!r} lies outside the recording "
+                              f"({float(t[0]):.1f}..{float(t[-1]):.1f} s)")
+    return v
 
 
 def _read_truth(path: str) -> np.ndarray:

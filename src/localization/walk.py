@@ -45,7 +45,8 @@ import numpy as np
 
 from src.imu.recording import Recording
 
-__all__ = ["WalkConfig", "Walk", "simulate_walk", "plan_route", "city_dipoles", "dipole_field", "Beacon"]
+__all__ = ["WalkConfig", "Walk", "simulate_walk", "walk_pdr_overrides", "plan_route", "city_dipoles", "dipole_field",
+           "Beacon"]
 
 G = 9.80665
 SMOOTH_S = 0.15  #: window of the sliding mean under which the walker's Weinberg constant is defined
@@ -184,13 +185,19 @@ class Walk:
 
     def pdr_overrides(self) -> dict[str, Any]:
         """PDRConfig fields the phone posture and the city's field imply (forward axis, declination)."""
-        return {"forward_axis": [0.0, 0.0, -1.0], "declination_deg": float(self.cfg.declination_deg),
-                "heading_mode": "absolute"}
+        return walk_pdr_overrides(self.cfg)
 
     def position_at(self, t: np.ndarray | float) -> np.ndarray:
         from src.utils.trajectory import interpolate_trajectory
 
         return interpolate_trajectory(self.t, self.xy, t)
+
+
+def walk_pdr_overrides(cfg: WalkConfig) -> dict[str, Any]:
+    """PDRConfig fields the simulated phone of ``cfg`` defines: forward axis ``-z`` (camera ahead), the
+    city field's declination, absolute headings (see :meth:`Walk.pdr_overrides`)."""
+    return {"forward_axis": [0.0, 0.0, -1.0], "declination_deg": float(cfg.declination_deg),
+            "heading_mode": "absolute"}
 
 
 # ---------------------------------------------------------------------------------- route
@@ -518,6 +525,12 @@ def simulate_walk(city: Any, cfg: WalkConfig | Mapping[str, Any] | None = None, 
         cfg = WalkConfig()
     elif not isinstance(cfg, WalkConfig):
         cfg = WalkConfig(**{k: v for k, v in dict(cfg).items() if k != "_target_"})
+    regions = getattr(city, "regions", None)
+    if regions is not None and cfg.region not in regions:
+        from src.utils.errors import DataError
+
+        raise DataError(None, f"walk.region={cfg.region!r} is not a district of the city "
+                              f"(valid: {', '.join(sorted(map(str, regions)))})")
     rng = np.random.default_rng(np.random.SeedSequence([int(cfg.seed), 4242]))
     nodes, kinds = plan_route(city, cfg, rng)
     route = _offset(nodes, cfg.lateral_m)
@@ -627,7 +640,7 @@ def _beacons(walk: Walk, city: Any, cfg: WalkConfig, s: np.ndarray, db_xy: np.nd
     if mode == "none" or len(moving) == 0:
         return []
     if mode == "list":
-        times = [float(v) for v in b["times"]]
+        times = _listed_times(b["times"], float(t[-1]))
     elif mode == "every":
         marks = np.arange(float(b["offset_m"]), s[-1], float(b["every_m"]))
         times = [float(t[min(np.searchsorted(s, m), len(t) - 1)]) for m in marks]
@@ -666,6 +679,24 @@ def _beacons(walk: Walk, city: Any, cfg: WalkConfig, s: np.ndarray, db_xy: np.nd
             pitch=float(walk.meta["camera_pitch"][k] + math.radians(rng.normal(0, cfg.camera_pitch_jitter_deg))),
             eye=float(city.cfg["eye_height"] + rng.normal(0, cfg.eye_height_jitter_m)), condition=cond,
             seed=int(rng.integers(2 ** 31)), covered=bool(covered), kind=kind))
+    return out
+
+
+def _listed_times(values: Any, duration: float) -> list[float]:
+    """``walk.beacons.times`` checked: numbers (s) within the walk, ``[0, duration]``."""
+    from src.utils.errors import DataError
+
+    if isinstance(values, (str, bytes)) or not isinstance(values, Sequence):
+        raise DataError(None, f"walk.beacons.times must be a list of times in seconds, got {values!r}")
+    out = []
+    for v in values:
+        ok = isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+        if not ok or not math.isfinite(float(v)):
+            raise DataError(None, f"walk.beacons.times: {v!r} is not a time in seconds")
+        if not 0.0 <= float(v) <= duration:
+            raise DataError(None, f"walk.beacons.times: {float(v):g} s lies outside the walk "
+                                  f"(0..{duration:.1f} s)")
+        out.append(float(v))
     return out
 
 
