@@ -433,10 +433,11 @@ def run_recording(recording: str | Path, output: str | Path | None, fusion: Fusi
         "gt_steps": rec.gt_steps, "gt_distance_m": rec.gt_distance,
     }
     if output is not None:
-        from src.localization.plots import plot_error_cdf, plot_trajectories
+        from src.localization.plots import plot_error_cdf, plot_trajectories, remove_previous_outputs
         from src.utils.io import atomic_write_json
 
         out = Path(output)
+        remove_previous_outputs(out, ("error_cdf.png", "trajectories.png"))   # never an old figure beside new tables
         if plots:
             errs = {n: np.asarray(m["errors"]) for n, m in main["methods"].items() if n in CDF_METHODS}
             report["cdf_png"] = str(plot_error_cdf(

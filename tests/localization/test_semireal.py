@@ -105,6 +105,10 @@ def test_ipin_semireal_end_to_end(tmp_path):
     saved = json.loads((tmp_path / "ablation.json").read_text())
     assert saved["main"]["methods"]["PDR-VPR (GES)"]["p75_mean"] == pytest.approx(m["PDR-VPR (GES)"]["p75_mean"])
     assert (tmp_path / "error_cdf.png").read_bytes()[:4] == b"\x89PNG"
+    # a rerun without figures into the same folder leaves no figure of the previous run beside its table
+    run_recording(IPIN, tmp_path, default_config(gamma=2.5), SimConfig(p=0.7), seeds=2, ps=(0.7,), plots=False)
+    assert not (tmp_path / "error_cdf.png").exists() and not (tmp_path / "trajectories.png").exists()
+    assert json.loads((tmp_path / "ablation.json").read_text())["main"]["seeds"] == [0, 1]
 
 
 def test_paper_or_pf_fusion_keeps_the_default_extended_rows():
