@@ -1,4 +1,6 @@
 # Run directories: logs/<task_name>/runs/<timestamp> and logs/<task_name>/multiruns/<timestamp>/<job>
+# A job folder is <job number>_<overrides>; path-valued overrides are left out of the name (their
+# '/' would nest the folder; the job number keeps jobs apart and .hydra/overrides.yaml lists them).
 run:
   dir: ${paths.log_dir}/${task_name}/runs/${now:%Y-%m-%d_%H-%M-%S}
 sweep:
@@ -8,7 +10,9 @@ job:
   chdir: false
   config:
     override_dirname:
-      exclude_keys: [ckpt_path, paths.root_dir, paths.log_dir, paths.data_dir, paths.cache_dir]
+      exclude_keys: [ckpt_path, paths.root_dir, paths.log_dir, paths.data_dir, paths.cache_dir, data.root,
+                     places365_root, pretrain_stage.data.root, backbone.init_from, backbone.weights,
+                     output]
 callbacks:
   combine_results:
     _target_: src.utils.hydra_callbacks.CombineResults

@@ -18,13 +18,18 @@ exactly those to a float RGB image in [0, 1] (before the ImageNet normalisation)
 :func:`make_train_transform` prepends the geometric part (``RandomResizedCrop`` with a scale in
 ``crop_scale`` and an aspect-ratio jitter, i.e. a small shift/zoom of the framing) and appends the
 normalisation, giving a drop-in replacement of :func:`src.data.images.make_transform` for
-training. Every draw comes from ``torch``'s generator (seeded by Lightning), or from an explicit
-``generator`` for tests.
+training. Every draw comes from ``torch``'s generator (seeded by Lightning), from an explicit
+``generator`` (tests), or -- inside :func:`seeded_draws` -- from a generator of that image's own:
+the thread pool of a training step (:class:`~src.training.image_loader.ThreadedImageLoader`) draws
+one seed per image in the main thread, in index order, so that the images' random draws do not
+depend on which thread runs first (torch's global generator is shared by the threads).
 """
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping, Sequence
+import threading
+from contextlib import contextmanager
+from typing import Any, Iterator, Mapping, Sequence
 
 import torch
 import torch.nn.functional as F
@@ -34,6 +39,29 @@ from src.data.images import IMAGENET_MEAN, IMAGENET_STD, ImageListDataset, read_
 
 #: linear-light approximation of the sRGB tone curve used by the condition shifts
 _GAMMA = 2.2
+
+
+_local = threading.local()
+
+
+@contextmanager
+def seeded_draws(seed: int) -> Iterator[torch.Generator]:
+    """Within the block, the augmentation ops of *this thread* draw from a ``torch.Generator`` seeded
+    with ``seed`` (instead of torch's global generator or their own ``generator``)."""
+    g = torch.Generator().manual_seed(int(seed))
+    prev = getattr(_local, "generator", None)
+    _local.generator = g
+    try:
+        yield g
+    finally:
+        _local.generator = prev
+
+
+def current_generator(default: torch.Generator | None = None) -> torch.Generator | None:
+    """The generator of the enclosing :func:`seeded_draws` block of this thread, else ``default``
+    (``None``: torch's global generator)."""
+    g = getattr(_local, "generator", None)
+    return default if g is None else g
 
 
 def _uniform(lo: float, hi: float, g: torch.Generator | None) -> float:
@@ -103,7 +131,7 @@ class ConditionAugment(torch.nn.Module):
         if img.ndim != 3 or img.shape[0] != 3 or not img.is_floating_point():
             raise ValueError(f"ConditionAugment expects a float (3, H, W) image in [0, 1], got "
                              f"{tuple(img.shape)} {img.dtype}")
-        g = self.generator
+        g = current_generator(self.generator)
         _, h, w = img.shape
         x = img.clamp(0, 1) ** _GAMMA  # ~linear light
         u = float(torch.rand((), generator=g))
@@ -141,6 +169,44 @@ class ConditionAugment(torch.nn.Module):
                 f"occluder_prob={self.occluder_prob}")
 
 
+class RandomResizedCrop(v2.RandomResizedCrop):
+    """``torchvision.transforms.v2.RandomResizedCrop`` whose draws come from :func:`current_generator`
+    (or ``generator``): the same crop distribution (torchvision's algorithm, the same calls with a
+    ``generator``); without either, torchvision's own draws from the global generator."""
+
+    def __init__(self, *args: Any, generator: torch.Generator | None = None, **kwargs: Any):
+        super().__init__(*args, **kwargs)
+        self.generator = generator
+
+    def make_params(self, flat_inputs: list[Any]) -> dict[str, Any]:
+        g = current_generator(self.generator)
+        if g is None:
+            return super().make_params(flat_inputs)
+        from torchvision.transforms.v2._utils import query_size
+
+        height, width = query_size(flat_inputs)
+        area = height * width
+        log_ratio = self._log_ratio
+        for _ in range(10):
+            target_area = area * torch.empty(1).uniform_(self.scale[0], self.scale[1], generator=g).item()
+            aspect_ratio = torch.exp(torch.empty(1).uniform_(float(log_ratio[0]), float(log_ratio[1]),
+                                                             generator=g)).item()
+            w = int(round(math.sqrt(target_area * aspect_ratio)))
+            h = int(round(math.sqrt(target_area / aspect_ratio)))
+            if 0 < w <= width and 0 < h <= height:
+                i = int(torch.randint(0, height - h + 1, size=(1,), generator=g).item())
+                j = int(torch.randint(0, width - w + 1, size=(1,), generator=g).item())
+                return dict(top=i, left=j, height=h, width=w)
+        in_ratio = float(width) / float(height)  # fallback: central crop (as torchvision)
+        if in_ratio < min(self.ratio):
+            w, h = width, int(round(width / min(self.ratio)))
+        elif in_ratio > max(self.ratio):
+            h, w = height, int(round(height * max(self.ratio)))
+        else:
+            w, h = width, height
+        return dict(top=(height - h) // 2, left=(width - w) // 2, height=h, width=w)
+
+
 #: keys of an ``augment`` config mapping besides those of :class:`ConditionAugment`
 GEOMETRIC_KEYS = ("crop_scale", "crop_ratio")
 
@@ -173,8 +239,9 @@ def make_train_transform(image_size: Sequence[int] | int, augment: Mapping[str, 
         ops.append(v2.Resize(size, antialias=True))
     else:
         aspect = size[1] / size[0]
-        ops.append(v2.RandomResizedCrop(size, scale=tuple(float(s) for s in scale),
-                                        ratio=(aspect * float(ratio[0]), aspect * float(ratio[1])), antialias=True))
+        ops.append(RandomResizedCrop(size, scale=tuple(float(s) for s in scale),
+                                     ratio=(aspect * float(ratio[0]), aspect * float(ratio[1])), antialias=True,
+                                     generator=generator))
     ops += [v2.ToDtype(torch.float32, scale=True), ConditionAugment(generator=generator, **cfg),
             v2.Normalize(mean=list(mean), std=list(std))]
     return v2.Compose(ops)

@@ -20,7 +20,9 @@ therefore reads the same layout itself; torchvision's class is used only when bo
 files pass the integrity check and its image folder exists.
 
 ``layout="easyformat"`` — ``places365standard_easyformat``: ``root/{train,val}/<class>/*.jpg``
-(read with ``torchvision.datasets.ImageFolder``; classes = sorted folder names).
+(read with ``torchvision.datasets.ImageFolder``; classes = the sorted folder names of ``train/``,
+for both splits: a class that val lacks shifts no label; a val class folder that train lacks is an
+error).
 
 ``layout="auto"`` picks torchvision when ``categories_places365.txt`` exists, else easyformat.
 """
@@ -178,7 +180,39 @@ def build_places365(root: str | Path, split: str = "train", layout: str = "auto"
         raise DataError(folder, "Places365 easyformat split folder not found", EASY_LAYOUT)
     from torchvision.datasets import ImageFolder
 
+    if split == "train-standard":
+        try:
+            return ImageFolder(str(folder), transform=transform, loader=_pil_loader)
+        except (FileNotFoundError, RuntimeError) as exc:
+            raise DataError(folder, f"no class folders with images ({exc})", EASY_LAYOUT) from None
+    # val: the train split's class indices, so that the labels mean the same classes in both splits
+    train_folder = root / "train"
+    if not train_folder.is_dir():
+        raise DataError(train_folder, "Places365 easyformat train folder not found: the val labels are the "
+                                      "train split's class indices", EASY_LAYOUT)
+    train_classes = _class_folders(train_folder)
+    if not train_classes:
+        raise DataError(train_folder, "no class folders", EASY_LAYOUT)
+    extra = [c for c in _class_folders(folder) if c not in set(train_classes)]
+    if extra:
+        raise DataError(folder / extra[0], f"val class folder {extra[0]!r} is not a class of the train split "
+                                           f"({train_folder}; {len(extra)} such folder(s)): it has no label",
+                        EASY_LAYOUT)
+    class_to_idx = {c: i for i, c in enumerate(train_classes)}
+
+    class _TrainClasses(ImageFolder):
+        def find_classes(self, directory: str) -> tuple[list[str], dict[str, int]]:
+            return list(train_classes), dict(class_to_idx)
+
     try:
-        return ImageFolder(str(folder), transform=transform, loader=_pil_loader)
+        ds = _TrainClasses(str(folder), transform=transform, loader=_pil_loader, allow_empty=True)
     except (FileNotFoundError, RuntimeError) as exc:
         raise DataError(folder, f"no class folders with images ({exc})", EASY_LAYOUT) from None
+    if not ds.samples:
+        raise DataError(folder, "no images in the class folders", EASY_LAYOUT)
+    return ds
+
+
+def _class_folders(folder: Path) -> list[str]:
+    """The class names of an easyformat split: its sub-folders, sorted (as ImageFolder)."""
+    return sorted(e.name for e in folder.iterdir() if e.is_dir())

@@ -256,7 +256,10 @@ class FinetuneModule(L.LightningModule):
         neg_mask[starts + 1] = False
         n = desc[neg_mask.to(desc.device)]
         loss = self.criterion(q, p, n, counts)
-        self.log("train/loss", loss, on_step=True, on_epoch=True, prog_bar=True, batch_size=len(counts))
+        # TensorBoard tags train/loss_step, train/loss_epoch and train/loss (the epoch mean, as loss_epoch)
+        self.log("train/loss_step", loss, on_step=True, on_epoch=False, prog_bar=True, batch_size=len(counts))
+        self.log("train/loss_epoch", loss, on_step=False, on_epoch=True, prog_bar=True, batch_size=len(counts))
+        self.log("train/loss", loss, on_step=False, on_epoch=True, batch_size=len(counts))
         self.log("train/negatives_per_query", float(np.mean(counts)), on_step=False, on_epoch=True,
                  batch_size=len(counts))
         if self.skipped_train_images:

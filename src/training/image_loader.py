@@ -20,14 +20,28 @@ class ThreadedImageLoader:
         self._pool: ThreadPoolExecutor | None = None
 
     def load(self, paths: Sequence[str]) -> list[torch.Tensor | None]:
-        """Images of ``paths`` in order; ``None`` for an image a skipping dataset could not read."""
+        """Images of ``paths`` in order; ``None`` for an image a skipping dataset could not read.
+
+        Random transforms (training augmentation) draw from a generator of the image's own, seeded
+        from torch's global generator here, in the calling thread and in index order
+        (:func:`src.data.augment.seeded_draws`): the same seed gives the same images whatever the
+        number of threads and their scheduling.
+        """
+        from src.data.augment import seeded_draws
+
         ds = self.dataset_factory(list(paths))
+        seeds = torch.randint(0, 2**63 - 1, (len(ds),), dtype=torch.int64).tolist()
+
+        def item(i: int):
+            with seeded_draws(seeds[i]):
+                return ds[i]
+
         if self.threads == 1:
-            items = [ds[i] for i in range(len(ds))]
+            items = [item(i) for i in range(len(ds))]
         else:
             if self._pool is None:
                 self._pool = ThreadPoolExecutor(self.threads)
-            items = list(self._pool.map(ds.__getitem__, range(len(ds))))
+            items = list(self._pool.map(item, range(len(ds))))
         return [None if it is None else (it[0] if isinstance(it, (tuple, list)) else it) for it in items]
 
     def __getstate__(self):  # the pool cannot be pickled (ddp_spawn); it is recreated lazily

@@ -5,10 +5,14 @@
    ``backbone.init_from``): with ``test_before_fit`` the randomly initialised network (k-means
    NetVLAD) is tested first (``untrained_metrics``), then the scene-classification stage runs as a
    run of its own (:func:`~src.training.stages.pretrain_stage_cfg`) and its best checkpoint becomes
-   ``backbone.init_from``;
+   ``backbone.init_from`` (without one, e.g. ``debug=fast_dev_run``: its final backbone weights,
+   ``pretrain/checkpoints/backbone.pt``);
 3. the task's data module and module are built (fine-tuning: BatchNorm recalibration and k-means
    NetVLAD init), with ``test_before_fit`` the network is tested before fine-tuning
-   (``pretrained_metrics`` when it starts from a pretraining checkpoint, else ``untrained_metrics``);
+   (``pretrained_metrics`` when it starts from a pretraining checkpoint, else ``untrained_metrics``).
+   Not when resuming (``ckpt_path``): the network is not yet the checkpoint's, so the figures would
+   be meaningless; the interrupted run's before-fit figures come back from the checkpoint
+   (:class:`BeforeFitMetrics`) or ``before_fit`` in ``metrics.json`` says they are not available;
 4. fit, test of the best checkpoint, ``metrics.json`` (final figures, stage timings).
 """
 from __future__ import annotations
@@ -20,6 +24,7 @@ from typing import Any
 
 import lightning as L
 import torch
+from lightning.pytorch.callbacks import Callback
 from omegaconf import DictConfig, open_dict
 
 from src.data.images import reset_skipped, skipped_report
@@ -29,8 +34,40 @@ from src.utils.io import atomic_write_json
 from src.utils.runtime import require_values, stage
 
 
+BEFORE_FIT_KEYS = ("untrained_metrics", "pretrained_metrics")
+
+
 def _before_fit(cfg: DictConfig) -> str:
     return "pretrained_metrics" if cfg.backbone.get("init_from") else "untrained_metrics"
+
+
+class BeforeFitMetrics(Callback):
+    """Carries the test-before-fit figures in the run's checkpoints (``last.ckpt``), so that a resumed
+    run reports the interrupted run's figures instead of testing a network that is not yet the
+    checkpoint's. ``restored`` is True once a checkpoint's figures were loaded."""
+
+    def __init__(self, metrics: dict[str, dict[str, float]] | None = None):
+        self.metrics = {k: dict(v) for k, v in (metrics or {}).items()}
+        self.restored = False
+
+    def state_dict(self) -> dict[str, Any]:
+        # always non-empty, so that the checkpoint says "tested nothing before fit" too
+        return {"before_fit": {k: dict(v) for k, v in self.metrics.items()}}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        before = state_dict.get("before_fit")
+        if isinstance(before, dict):
+            self.metrics = {k: {m: float(x) for m, x in v.items()} for k, v in before.items() if k in BEFORE_FIT_KEYS}
+            self.restored = True
+
+
+def _pretrain_weights(result: dict[str, Any]) -> str:
+    """What the pretraining stage hands to fine-tuning: its best checkpoint, else its final backbone
+    weights (``debug=fast_dev_run`` and ``callbacks=none`` save no best checkpoint)."""
+    for key in ("best_checkpoint", "backbone_weights"):
+        if result.get(key) and Path(result[key]).is_file():
+            return str(result[key])
+    raise RuntimeError(f"the pretraining stage in {result.get('output_dir')} wrote no checkpoint or backbone weights")
 
 
 def _pretrain_first(cfg: DictConfig, sources: dict, timings: dict, before: dict) -> dict | None:
@@ -48,10 +85,12 @@ def _pretrain_first(cfg: DictConfig, sources: dict, timings: dict, before: dict)
             before["untrained_metrics"] = stages.run_test(stages.quiet_trainer(cfg), module, dm)
     with stage("pretrain (scene classification)", timings):
         result = run(stages.pretrain_stage_cfg(cfg))
-    if not result.get("best_checkpoint"):
-        raise RuntimeError("the pretraining stage wrote no checkpoint")
+    weights = _pretrain_weights(result)
+    if weights != result.get("best_checkpoint"):
+        print(f"[stage] the pretraining stage saved no best checkpoint; fine-tuning starts from its final "
+              f"backbone weights {weights}")
     with open_dict(cfg):
-        cfg.backbone.init_from = result["best_checkpoint"]
+        cfg.backbone.init_from = weights
     return result
 
 
@@ -74,13 +113,27 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         stages.init_finetune(cfg, dm, module, timings)
     else:
         dm, module = stages.build_pretrain(cfg)
-    trainer, loggers = stages.make_trainer(cfg)
-    if finetune and cfg.get("test_before_fit") and "test" in dm.sources:
+    resuming = cfg.get("ckpt_path") is not None
+    carrier = BeforeFitMetrics()
+    trainer, loggers = stages.make_trainer(cfg, extra_callbacks=[carrier] if finetune else ())
+    if finetune and cfg.get("test_before_fit") and "test" in dm.sources and not resuming:
         with stage("test before fine-tuning", timings):
             before[_before_fit(cfg)] = stages.run_test(trainer, module, dm)
+    elif finetune and cfg.get("test_before_fit") and resuming:
+        print("[resume] test_before_fit skipped: the network is not the checkpoint's until fit restores it; "
+              "the interrupted run's before-fit figures are carried from the checkpoint")
+    carrier.metrics = {k: dict(v) for k, v in before.items()}
 
     with stage("fit", timings):
         trainer.fit(module, datamodule=dm, ckpt_path=cfg.get("ckpt_path"))
+    before_fit = "tested in this run" if before else "not tested (test_before_fit=false or no test split)"
+    if finetune and resuming:
+        before.clear()
+        before.update(carrier.metrics)
+        before_fit = (("carried from the interrupted run (checkpoint ckpt_path)" if before else
+                       "not tested in the interrupted run") if carrier.restored else
+                      "not available: the checkpoint (ckpt_path) does not hold the interrupted run's before-fit "
+                      "figures; see that run's metrics.json")
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if v.numel() == 1}
     best = None
     if trainer.checkpoint_callback is not None and getattr(trainer.checkpoint_callback, "best_model_path", ""):
@@ -91,6 +144,10 @@ def run(cfg: DictConfig) -> dict[str, Any]:
                                                ckpt_path=None if trainer.fast_dev_run else (best or None)))
     timings["total"] = round(time.perf_counter() - t_start, 3)
     result = _result(cfg, trainer, metrics, before, best, timings, pretrain_result)
+    if finetune:
+        result["before_fit"] = before_fit
+    else:
+        result["backbone_weights"] = _backbone_weights(cfg, trainer, module)
     if trainer.is_global_zero and cfg.get("metrics_file"):
         atomic_write_json(Path(cfg.paths.output_dir) / cfg.metrics_file, result)
     _log_final_hparams(cfg, loggers, metrics)
@@ -110,8 +167,28 @@ def _result(cfg, trainer, metrics, before, best, timings, pretrain_result) -> di
     if cfg.data.get("root"):
         result["data_root"] = str(cfg.data.root)
     if pretrain_result is not None:
-        result["pretrain"] = {k: pretrain_result[k] for k in ("metrics", "best_checkpoint", "timings_s")}
+        result["pretrain"] = {k: pretrain_result.get(k) for k in ("metrics", "best_checkpoint", "backbone_weights",
+                                                                   "timings_s")}
     return result
+
+
+def _backbone_weights(cfg: DictConfig, trainer: L.Trainer, module) -> str | None:
+    """A pretraining run's plain backbone weights: the ``backbone.pt`` that
+    :meth:`~src.training.pretrain_module.PretrainModule.on_fit_end` wrote next to the checkpoints,
+    else (no checkpoint callback) the final backbone written to ``<output_dir>/backbone.pt``."""
+    cb = trainer.checkpoint_callback
+    dirpath = getattr(cb, "dirpath", None) if cb is not None else None
+    if dirpath and (Path(dirpath) / "backbone.pt").is_file():
+        return str(Path(dirpath) / "backbone.pt")
+    if not trainer.is_global_zero or not hasattr(module, "backbone"):
+        return None
+    from src.utils.io import atomic_path
+
+    path = Path(str(cfg.paths.output_dir)) / "backbone.pt"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp:
+        torch.save({"backbone_cfg": dict(module.hparams.backbone_cfg), "state_dict": module.backbone.state_dict()}, tmp)
+    return str(path)
 
 
 def _log_final_hparams(cfg: DictConfig, loggers: list, metrics: dict[str, float]) -> None:

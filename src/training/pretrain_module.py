@@ -44,7 +44,10 @@ class PretrainModule(L.LightningModule):
         logits = self(x)
         loss = self.criterion(logits, y)
         self.train_top1(logits, y)
-        self.log("train/loss", loss, on_step=True, on_epoch=True, prog_bar=True, batch_size=len(y))
+        # TensorBoard tags train/loss_step, train/loss_epoch and train/loss (the epoch mean, as loss_epoch)
+        self.log("train/loss_step", loss, on_step=True, on_epoch=False, prog_bar=True, batch_size=len(y))
+        self.log("train/loss_epoch", loss, on_step=False, on_epoch=True, prog_bar=True, batch_size=len(y))
+        self.log("train/loss", loss, on_step=False, on_epoch=True, batch_size=len(y))
         self.log("train/top1", self.train_top1, on_step=False, on_epoch=True, batch_size=len(y))
         return loss
 

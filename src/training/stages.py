@@ -128,14 +128,16 @@ def _cpu_sync_batchnorm_off(cfg: DictConfig) -> None:
             cfg.trainer.sync_batchnorm = False
 
 
-def make_trainer(cfg: DictConfig) -> tuple[L.Trainer, list]:
-    """The run's trainer with its callbacks and loggers (the config logged as hyperparameters)."""
+def make_trainer(cfg: DictConfig, extra_callbacks: Iterable[L.Callback] = ()) -> tuple[L.Trainer, list]:
+    """The run's trainer with its callbacks (the config's, then ``extra_callbacks``) and loggers
+    (the config logged as hyperparameters)."""
     from src.utils.runtime import flatten
 
     _cpu_sync_batchnorm_off(cfg)
     _resume_into_checkpoint_folder(cfg)
     loggers = [instantiate(lg) for lg in (cfg.get("logger") or {}).values() if lg is not None]
     callbacks = [instantiate(cb) for cb in (cfg.get("callbacks") or {}).values() if cb is not None]
+    callbacks += list(extra_callbacks)
     trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
     for lg in loggers:
         lg.log_hyperparams(flatten(to_dict(cfg)))

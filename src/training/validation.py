@@ -1,6 +1,7 @@
 """Checks of a ``src.train`` / ``src.evaluate`` config before any work (see :mod:`src.utils.validate`)."""
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
@@ -31,6 +32,8 @@ def validate_train(cfg: DictConfig) -> None:
         raise DataError(None, f"trainer.fast_dev_run={fdr!r}: expected true, false or a number of batches")
 
     task = cfg.task.name
+    if task == "finetune":
+        _check_finetune_splits(cfg)
     check_size(cfg, "task.image_size", min_side=32)
     dm, mod = "task.datamodule", "task.module"
     check_int(cfg, f"{dm}.batch_size", lo=1)
@@ -59,6 +62,7 @@ def validate_train(cfg: DictConfig) -> None:
         check_float(cfg, f"{mod}.bn_query_frac", lo=0.0, hi=1.0)
         check_choice(cfg, f"{mod}.bn_mode", ("recalibrate", "train"))
         check_int_list(cfg, f"{mod}.recall_ns", lo=1)
+        _check_monitored_recall(cfg)
         if cfg.task.get("netvlad_init") is not None:
             check_int(cfg, "task.netvlad_init.num_descriptors", lo=1)
             check_int(cfg, "task.netvlad_init.num_images", lo=1)
@@ -82,6 +86,35 @@ def validate_train(cfg: DictConfig) -> None:
     init_from = cfg.backbone.get("init_from")
     if init_from:
         check_checkpoint(init_from, "backbone.init_from", kinds=("pretrain", "finetune", "plain"), backbone=backbone)
+
+
+def _check_finetune_splits(cfg: DictConfig) -> None:
+    """Fine-tuning mines triplets in the data's ``train`` split: a test-only set (Tokyo 24/7) cannot train."""
+    splits = cfg.data.get("splits") or {}
+    have = sorted(k for k, v in splits.items() if v is not None)
+    if "train" not in have:
+        raise DataError(None, f"task=finetune: data={cfg.data.name} has no train split (its splits: "
+                              f"{', '.join(have) or 'none'}); fine-tune on a dataset with one (data=pitts30k, "
+                              f"data=synthetic, ...) and evaluate on this one with python -m src.evaluate")
+
+
+_RECALL_KEY = re.compile(r"^(?:val|test)/(?:[^/]+/)?R@(\d+)$")
+
+
+def _check_monitored_recall(cfg: DictConfig) -> None:
+    """Every monitored ``val/R@N`` (``task.monitor``, the callbacks' ``monitor``: the best checkpoint,
+    early stopping) needs N in ``task.module.recall_ns``, else the run fails after its first epoch."""
+    ns = [int(n) for n in OmegaConf.select(cfg, "task.module.recall_ns")]
+    keys = [("task.monitor", OmegaConf.select(cfg, "task.monitor"))]
+    for name, cb in (cfg.get("callbacks") or {}).items():
+        if isinstance(cb, DictConfig) and cb.get("monitor") is not None:
+            keys.append((f"callbacks.{name}.monitor", cb.monitor))
+    for key, monitor in keys:
+        m = _RECALL_KEY.match(str(monitor)) if monitor is not None else None
+        if m and int(m.group(1)) not in ns:
+            raise DataError(None, f"task.module.recall_ns={ns} has no {m.group(1)}, but {key}={monitor} needs it "
+                                  f"(add {m.group(1)} to recall_ns or monitor one of "
+                                  f"{', '.join(f'val/R@{n}' for n in ns)})")
 
 
 def validate_eval(cfg: DictConfig) -> tuple[Path, dict]:

@@ -75,3 +75,28 @@ def test_easyformat_layout(tmp_path):
     assert len(build_places365(root, "val", layout="easyformat")) == 3
     with pytest.raises(DataError, match="easyformat"):
         build_places365(tmp_path, "val", layout="easyformat")
+
+
+def test_easyformat_val_uses_the_train_class_indices(tmp_path):
+    """A class that val lacks must not shift the labels of the classes after it."""
+    root = tmp_path / "places365_standard"
+    for i, c in enumerate(["airfield", "beach", "canyon"]):
+        write_image(root / "train" / c / "0.jpg", i)
+    for i, c in enumerate(["airfield", "canyon"]):  # no beach in val
+        write_image(root / "val" / c / "0.jpg", 10 + i)
+    tr = build_places365(root, "train", layout="auto")
+    va = build_places365(root, "val", layout="auto")
+    assert va.classes == tr.classes and va.class_to_idx == tr.class_to_idx
+    assert sorted((Path(p).parent.name, t) for p, t in va.samples) == [("airfield", 0), ("canyon", 2)]
+    assert va.targets == [0, 2]
+
+
+def test_easyformat_val_class_missing_from_train_is_one_line(tmp_path):
+    root = tmp_path / "places365_standard"
+    write_image(root / "train" / "airfield" / "0.jpg", 0)
+    write_image(root / "val" / "airfield" / "0.jpg", 1)
+    write_image(root / "val" / "zoo" / "0.jpg", 2)
+    with pytest.raises(DataError) as err:
+        build_places365(root, "val", layout="easyformat")
+    msg = str(err.value)
+    assert "\n" not in msg and str(root / "val" / "zoo") in msg and "not a class of the train split" in msg
