@@ -64,6 +64,24 @@ def current_generator(default: torch.Generator | None = None) -> torch.Generator
     return default if g is None else g
 
 
+def draws_seeded(dataset: Any) -> bool:
+    """Whether a dataset's transforms hold an op that draws from :func:`current_generator`
+    (:class:`ConditionAugment`, this module's :class:`RandomResizedCrop`). Only then does an image
+    loader draw per-image seeds, so a run without augmentation consumes torch's global generator
+    exactly as it did before per-image seeding."""
+    def ops(tf: Any) -> Iterator[Any]:
+        if tf is None:
+            return
+        yield tf
+        for sub in getattr(tf, "transforms", None) or ():
+            yield from ops(sub)
+
+    for tf in (getattr(dataset, "transform", None), getattr(dataset, "query_transform", None)):
+        if any(isinstance(op, (ConditionAugment, RandomResizedCrop)) for op in ops(tf)):
+            return True
+    return False
+
+
 def _uniform(lo: float, hi: float, g: torch.Generator | None) -> float:
     return float(lo + (hi - lo) * torch.rand((), generator=g))
 

@@ -27,14 +27,17 @@ class ThreadedImageLoader:
         (:func:`src.data.augment.seeded_draws`): the same seed gives the same images whatever the
         number of threads and their scheduling.
         """
-        from src.data.augment import seeded_draws
+        from src.data.augment import draws_seeded, seeded_draws
 
         ds = self.dataset_factory(list(paths))
-        seeds = torch.randint(0, 2**63 - 1, (len(ds),), dtype=torch.int64).tolist()
+        if draws_seeded(ds):
+            seeds = torch.randint(0, 2**63 - 1, (len(ds),), dtype=torch.int64).tolist()
 
-        def item(i: int):
-            with seeded_draws(seeds[i]):
-                return ds[i]
+            def item(i: int):
+                with seeded_draws(seeds[i]):
+                    return ds[i]
+        else:  # deterministic transforms: torch's global generator is left untouched
+            item = ds.__getitem__
 
         if self.threads == 1:
             items = [item(i) for i in range(len(ds))]

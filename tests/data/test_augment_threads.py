@@ -63,3 +63,20 @@ def test_per_image_generator_gives_the_same_draws_as_before():
     a = crop_new.make_params([img])
     torch.manual_seed(7)
     assert a == crop_old.make_params([img])
+
+
+def test_loading_without_augmentation_leaves_the_global_generator_alone(tmp_path):
+    """Per-image seeds are drawn only when a transform draws from them: without augmentation a run
+    consumes torch's global generator as before (the demo's fine-tuning figures stay reproducible)."""
+    from src.data.augment import draws_seeded
+    from src.data.images import make_transform
+
+    paths = _images(tmp_path, n=6)
+    plain = ThreadedImageLoader(lambda p: ImageListDataset(p, make_transform((48, 64), train=True)), threads=2)
+    torch.manual_seed(7)
+    state = torch.get_rng_state()
+    plain.load(paths)
+    assert torch.equal(torch.get_rng_state(), state)
+    assert not draws_seeded(ImageListDataset(paths, make_transform((48, 64), train=True)))
+    assert draws_seeded(ImageListDataset(paths, make_train_transform((48, 64), {})))
+    assert draws_seeded(ImageListDataset(paths, make_train_transform((48, 64), {"crop_scale": None})))
