@@ -6,11 +6,25 @@ A crash or a bad input never leaves a half-written or corrupted output behind: t
 from __future__ import annotations
 
 import contextlib
+import glob
 import json
 import os
+import stat
 import tempfile
 from pathlib import Path
 from typing import Any, Callable, Iterator
+
+
+#: Temporary files of :func:`atomic_path` are ``.tmp-XXXXXXXX<suffix>`` (8 random characters from
+#: :func:`tempfile.mkstemp`): short, so that a target name near the file-system limit (255 bytes)
+#: still works, and hidden. :func:`src.utils.cache.prune` recognises them by :func:`temp_glob`.
+TMP_PREFIX = ".tmp-"
+_MAX_SUFFIX = 64  # a longer "suffix" is no format extension (``a.<200 chars>``): the temp goes without it
+
+
+def temp_glob(suffix: str = "*") -> str:
+    """Glob of :func:`atomic_path`'s temporary files for targets ending in ``suffix`` (e.g. ``.npy``)."""
+    return TMP_PREFIX + "?" * 8 + suffix
 
 
 @contextlib.contextmanager
@@ -18,19 +32,31 @@ def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
     """Yield a temporary path next to ``path``; on success it is renamed onto ``path``.
 
     ``suffix`` defaults to the target's suffix so that writers that infer the format from the
-    extension (``savemat``, ``cv2.imwrite``, ``np.save``) behave as for the real name.
+    extension (``savemat``, ``cv2.imwrite``, ``np.save``) behave as for the real name. A symlink
+    is written through (its target is replaced, the link stays); the output keeps an existing
+    file's permission bits, a new file gets 0666 minus the umask. A writer that wrote to
+    ``tmp + its own extension`` instead of ``tmp`` (``np.save`` to a name without ``.npy``) is an
+    error, not an empty output.
     """
     path = Path(path)
+    if path.is_symlink():
+        path = Path(os.path.realpath(path))  # write through to the link's target, keep the link
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix if suffix is not None else path.suffix,
-                               dir=path.parent)
+    sfx = suffix if suffix is not None else path.suffix
+    if len(os.fsencode(sfx)) > _MAX_SUFFIX:
+        sfx = ""
+    fd, tmp = tempfile.mkstemp(prefix=TMP_PREFIX, suffix=sfx, dir=path.parent)
     os.close(fd)
     tmp_path = Path(tmp)
     try:
         yield tmp_path
-        # mkstemp creates 0600; the output gets the mode any new file would (0666 minus the umask)
+        _check_not_redirected(tmp_path, path)
+        try:
+            mode = stat.S_IMODE(os.stat(path).st_mode)  # keep an existing file's mode (0600 stays 0600)
+        except FileNotFoundError:
+            mode = 0o666 & ~_umask()  # mkstemp creates 0600; a new output gets any new file's mode
         with contextlib.suppress(FileNotFoundError):
-            os.chmod(tmp_path, 0o666 & ~_umask())
+            os.chmod(tmp_path, mode)
         os.replace(tmp_path, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
@@ -38,7 +64,33 @@ def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
         raise
 
 
+def _check_not_redirected(tmp: Path, path: Path) -> None:
+    """The writer left ``tmp`` empty and wrote ``tmp<ext>`` (it appends its own extension): an error."""
+    try:
+        if tmp.stat().st_size:
+            return
+    except FileNotFoundError:
+        return
+    strays = sorted(tmp.parent.glob(glob.escape(tmp.name) + ".*"))
+    if not strays:
+        return
+    for p in strays:
+        with contextlib.suppress(OSError):
+            p.unlink()
+    ext = strays[0].name[len(tmp.name):]
+    raise ValueError(f"{path}: the writer wrote to '<temporary file>{ext}' instead of the path it was given "
+                     f"(it appends its own extension); name the output with that extension ({path.name}{ext}) "
+                     f"or pass atomic_path(..., suffix='{ext}')")
+
+
 def _umask() -> int:
+    """The process umask, read without changing it where the OS tells it (Linux ``/proc``), so that
+    threads creating files meanwhile are not affected; elsewhere set and restore."""
+    with contextlib.suppress(OSError, ValueError):
+        with open("/proc/self/status", encoding="ascii", errors="replace") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
     mask = os.umask(0o022)  # the only portable way to read it: set and restore
     os.umask(mask)
     return mask

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import functools
+import re
 import sys
 import time
 from contextlib import contextmanager
@@ -14,14 +15,18 @@ from src.utils.errors import DataError
 
 
 def cli_errors(fn: Callable) -> Callable:
-    """Turn data/config errors into one clear line on stderr and exit code 2 (no traceback)."""
+    """Turn data/config errors into one clear line on stderr and exit code 2 (no traceback).
+
+    A DataError raised in a DataLoader worker (``num_workers > 0``) reaches here re-raised by torch
+    ("Caught DataError in DataLoader worker process N. Original Traceback ..."); the line printed is
+    the original error's message."""
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any):
         try:
             return fn(*args, **kwargs)
         except DataError as exc:
-            print(f"error: {exc}", file=sys.stderr)
+            print(f"error: {_one_line(exc)}", file=sys.stderr)
             _drop_empty_run_dir()
             sys.exit(2)
         except MissingMandatoryValue as exc:
@@ -34,18 +39,36 @@ def cli_errors(fn: Callable) -> Callable:
             cause = _data_error_in(exc)
             if cause is None:
                 raise
-            print(f"error: {cause}", file=sys.stderr)
+            print(f"error: {_one_line(cause)}", file=sys.stderr)
             _drop_empty_run_dir()
             sys.exit(2)
 
     return wrapper
 
 
-def _data_error_in(exc: BaseException) -> DataError | None:
-    """The DataError an exception wraps (``raise ... from``), if any."""
+_WORKER_PREFIX = "Caught DataError"  # torch.utils.data: "Caught DataError in DataLoader worker process 0. ..."
+
+
+def _from_worker(exc: BaseException) -> bool:
+    """A DataError that torch's DataLoader re-raised from a worker (as DataError or RuntimeError)."""
+    return isinstance(exc, (DataError, RuntimeError)) and str(exc).startswith(_WORKER_PREFIX)
+
+
+def _one_line(exc: BaseException) -> str:
+    """The message to print: for a worker's error, the original DataError's (the traceback's last line)."""
+    text = str(exc)
+    if not _from_worker(exc):
+        return text
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+    last = lines[-1] if lines else text
+    return re.sub(r"^(?:[\w.]+\.)?DataError: ", "", last)
+
+
+def _data_error_in(exc: BaseException) -> BaseException | None:
+    """The DataError an exception wraps (``raise ... from``), if any; also a worker's re-raised one."""
     seen = 0
     while exc is not None and seen < 10:
-        if isinstance(exc, DataError):
+        if isinstance(exc, DataError) or _from_worker(exc):
             return exc
         exc = exc.__cause__ or exc.__context__
         seen += 1

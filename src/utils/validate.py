@@ -12,6 +12,7 @@
 """
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
@@ -55,7 +56,7 @@ def check_float(cfg: DictConfig, key: str, lo: float | None = None, hi: float | 
     v = _get(cfg, key, None if allow_none else _MISSING)
     if v is None and allow_none:
         return None
-    ok = isinstance(v, (int, float)) and not isinstance(v, bool)
+    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)  # not inf / nan
     if ok and lo is not None:
         ok = v > lo if lo_open else v >= lo
     if ok and hi is not None:
@@ -63,7 +64,7 @@ def check_float(cfg: DictConfig, key: str, lo: float | None = None, hi: float | 
     if not ok:
         lo_s = "" if lo is None else (f" > {lo}" if lo_open else f" >= {lo}")
         hi_s = "" if hi is None else f" <= {hi}"
-        raise _bad(key, v, f"a number{lo_s}{' and' if lo_s and hi_s else ''}{hi_s}")
+        raise _bad(key, v, f"a finite number{lo_s}{' and' if lo_s and hi_s else ''}{hi_s}")
     return float(v)
 
 

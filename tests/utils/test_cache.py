@@ -2,10 +2,13 @@
 from __future__ import annotations
 
 import os
+import time
 
 import pytest
 
+from src.utils import cache
 from src.utils.cache import prune, touch
+from src.utils.io import atomic_path
 
 
 def _entries(tmp_path, n):
@@ -39,10 +42,35 @@ def test_keep_must_be_positive(tmp_path):
         prune(tmp_path, "*.npy", keep=0)
 
 
-def test_temporary_files_of_atomic_writers_are_never_pruned(tmp_path):
+def test_temporary_files_being_written_are_never_pruned(tmp_path):
     _entries(tmp_path, 3)
-    tmp = tmp_path / ".e9.npy.abc123.npy"  # src.utils.io.atomic_path's name for an entry being written
-    tmp.write_bytes(b"x")
-    os.utime(tmp, ns=(1, 1))  # the oldest of all
-    prune(tmp_path, "*.npy", keep=1)
-    assert sorted(p.name for p in tmp_path.iterdir()) == [".e9.npy.abc123.npy", "e2.npy"]
+    legacy = tmp_path / ".e9.npy.abc12345.npy"  # the name older versions of atomic_path gave an entry's temp
+    legacy.write_bytes(b"x")
+    with atomic_path(tmp_path / "e9.npy") as tmp:  # another process writing an entry right now
+        tmp.write_bytes(b"x")
+        prune(tmp_path, "*.npy", keep=1)
+        assert tmp.exists() and legacy.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".e9.npy.abc12345.npy", "e2.npy", "e9.npy"]
+
+
+def test_temporary_files_of_killed_writers_are_pruned_after_an_hour(tmp_path):
+    _entries(tmp_path, 2)
+    with atomic_path(tmp_path / "e8.npy") as tmp:  # the name atomic_path really uses
+        name = tmp.name
+    stale_now = tmp_path / name                    # left by a writer killed mid-write
+    stale_old = tmp_path / ".e7.npy.k3j4h5l6.npy"   # ... by an older version
+    young = tmp_path / ".tmp-abcd1234.npy"
+    other_kind = tmp_path / ".tmp-abcd1234.npz"     # another cache's temp
+    unrelated = tmp_path / ".keep.npy"
+    old = time.time() - cache.TEMP_MAX_AGE_S - 60
+    for p in (stale_now, stale_old, young, other_kind, unrelated):
+        p.write_bytes(b"x" * 10)
+        if p is not young:
+            os.utime(p, (old, old))
+    os.utime(young, (time.time() - cache.TEMP_MAX_AGE_S + 60,) * 2)  # 59 min: may still be written
+    gone = prune(tmp_path, "*.npy", keep=5)
+    assert sorted(p.name for p in gone) == sorted([stale_now.name, stale_old.name])
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        [".keep.npy", ".tmp-abcd1234.npy", ".tmp-abcd1234.npz", "e0.npy", "e1.npy", "e8.npy"])
+    # a cache with a name pattern: its own old temps (suffix .npz) go, the .npy cache's stay
+    assert [p.name for p in prune(tmp_path, "index_*.npz")] == [".tmp-abcd1234.npz"]
