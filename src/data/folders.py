@@ -112,12 +112,26 @@ def read_name_table(path: str | Path, columns: dict[str, Sequence[str]], layout:
 
     ``columns`` maps output keys to accepted header names (case-insensitive); the first column
     whose header is a name column gives ``name``. Raises :class:`DataError` (naming the file and
-    the line) for a missing header column or a value that is not a number.
+    the line) for a missing header column or a value that is not a number. Blank rows are
+    skipped; line numbers in errors are the file's own (blank rows counted).
     """
+    return _read_name_table(path, columns, layout)[0]
+
+
+def _read_name_table(path: str | Path, columns: dict[str, Sequence[str]],
+                     layout: str) -> tuple[dict[str, list], list[int]]:
+    """:func:`read_name_table` plus the file line number of each data row."""
     path = Path(path)
     try:
         with open(path, newline="", encoding="utf-8-sig") as fh:
-            rows = [r for r in csv.reader(fh) if r and any(c.strip() for c in r)]
+            reader = csv.reader(fh)
+            # (line number in the file where the row starts, row), counted before blank rows are dropped
+            numbered, last = [], 0
+            for r in reader:
+                numbered.append((last + 1, r))
+                last = reader.line_num
+            numbered = [(n, r) for n, r in numbered if r and any(c.strip() for c in r)]
+            rows = [r for _, r in numbered]
     except OSError as exc:
         raise DataError(path, f"cannot read ({exc.strerror or exc})") from None
     if not rows:
@@ -140,7 +154,8 @@ def read_name_table(path: str | Path, columns: dict[str, Sequence[str]], layout:
             raise DataError(path, f"header {rows[0]} has no '{names[0]}' column", layout)
         idx[key] = i
     out: dict[str, list] = {"name": [], **{k: [] for k in columns}}
-    for lineno, r in enumerate(rows[1:], start=2):
+    lines = [n for n, _ in numbered[1:]]
+    for lineno, r in numbered[1:]:
         if len(r) <= max([name_i, *idx.values()]):
             raise DataError(path, f"line {lineno} has {len(r)} fields, expected {len(header)}", layout)
         out["name"].append(r[name_i].strip().replace("\\", "/"))
@@ -152,7 +167,7 @@ def read_name_table(path: str | Path, columns: dict[str, Sequence[str]], layout:
             if not np.isfinite(v):
                 raise DataError(path, f"line {lineno}: {k} value {r[i]!r} is not finite", layout)
             out[k].append(v)
-    return out
+    return out, lines
 
 
 def read_positions_csv(path: str | Path) -> tuple[str, dict[str, tuple[float, float]]]:
@@ -162,18 +177,19 @@ def read_positions_csv(path: str | Path) -> tuple[str, dict[str, tuple[float, fl
         first = next((r for r in csv.reader(fh) if any(c.strip() for c in r)), [])
     header = [h.strip().lower() for h in first]
     if any(c in header for c in _LAT_COLS) and any(c in header for c in _LON_COLS):
-        kind, table = "ll", read_name_table(path, {"lat": _LAT_COLS, "lon": _LON_COLS}, POSITIONS_LAYOUT)
+        kind, (table, lines) = "ll", _read_name_table(path, {"lat": _LAT_COLS, "lon": _LON_COLS}, POSITIONS_LAYOUT)
         a, b = table["lat"], table["lon"]
-        for lineno, (la, lo) in enumerate(zip(a, b), start=2):
+        for lineno, la, lo in zip(lines, a, b):
             if not (-90 <= la <= 90 and -180 <= lo <= 180):
                 raise DataError(path, f"line {lineno}: lat/lon ({la}, {lo}) out of range", POSITIONS_LAYOUT)
     else:
-        kind, table = "en", read_name_table(path, {"east": _EAST_COLS, "north": _NORTH_COLS}, POSITIONS_LAYOUT)
+        kind, (table, lines) = "en", _read_name_table(path, {"east": _EAST_COLS, "north": _NORTH_COLS},
+                                                      POSITIONS_LAYOUT)
         a, b = table["east"], table["north"]
     pos: dict[str, tuple[float, float]] = {}
-    for n, a, b in zip(table["name"], a, b):
+    for lineno, n, a, b in zip(lines, table["name"], a, b):
         if n in pos:
-            raise DataError(path, f"image {n!r} is listed twice", POSITIONS_LAYOUT)
+            raise DataError(path, f"line {lineno}: image {n!r} is listed twice", POSITIONS_LAYOUT)
         pos[n] = (a, b)
     return kind, pos
 

@@ -312,7 +312,11 @@ def parse_utm_name(path: str | Path) -> tuple[float, float]:
 
 
 def _list_images(folder: Path) -> list[Path]:
-    return sorted(p for p in folder.rglob("*") if p.suffix in IMAGE_EXTS and p.is_file())
+    """Image files under ``folder`` (recursively, sorted by path); hidden files and folders (a name
+    starting with ``.``, e.g. macOS ``._x.jpg`` AppleDouble files) are skipped, as in
+    :func:`src.data.folders.list_images`."""
+    return sorted(p for p in folder.rglob("*") if p.suffix in IMAGE_EXTS and p.is_file()
+                  and not any(part.startswith(".") for part in p.relative_to(folder).parts))
 
 
 def load_utm_folders(root: str | Path, split: str, name: str | None = None,

@@ -14,10 +14,16 @@ Presets (:data:`PRESETS`):
     the last row.
 ``xio``
     x-io Fusion's ``sensor_data.csv``: header, ``time_s, gyr xyz (deg/s), acc xyz (g), mag xyz (uT)``.
+    The column order and the units are read from the header (``Gyroscope X (rad/s)`` is read as
+    rad/s, wherever the column is); an unknown or missing unit is a :class:`DataError`.
+
+Cells: a number, or an empty / ``nan`` cell (a missing value, bridged or trimmed by
+:func:`src.imu.streams.build_recording`, which reports it). Any other text is a
+:class:`DataError` naming the line.
 """
 from __future__ import annotations
 
-import warnings
+import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Sequence, Union
@@ -109,9 +115,29 @@ def detect_csv_preset(path: str | Path) -> str | None:
             t0 = float(toks[0])
         except ValueError:
             return None
-        if t0 > 1e9 and float(toks[0]).is_integer():  # nanosecond time stamps
+        if t0 > 1e9 and float(toks[0]).is_integer() and _ns_spacing(path, delim):  # nanosecond time stamps
             return "oxford"
     return None
+
+
+def _ns_spacing(path: Path, delim: str, rows: int = 50) -> bool:
+    """Whether the first time stamps of a header-less CSV are spaced like nanoseconds of a sensor
+    stream (median step 10 us .. 10 s). Integer milliseconds since the epoch are also > 1e9, but
+    step by ~1..1000: those are not Oxford traces."""
+    ts = []
+    try:
+        with open_text(path, encoding="utf-8-sig") as f:
+            for line in f:
+                if len(ts) >= rows:
+                    break
+                if line.strip():
+                    ts.append(float(line.split(delim, 1)[0]))
+    except (OSError, ValueError, UnicodeDecodeError):
+        return False
+    if len(ts) < 2:
+        return True  # a single row: nothing to compare (read_csv then says there are too few rows)
+    step = float(np.median(np.diff(ts)))
+    return 1e4 <= step <= 1e10
 
 
 def _not_another_format(path: Path) -> None:
@@ -138,6 +164,117 @@ def _check_xio_header(path: Path, toks: list[str]) -> None:
                               f"{', '.join(missing) or 'trailing columns'}", ", ".join(_XIO_COLUMNS))
 
 
+_XIO_NAME = re.compile(r"^(time|gyroscope|accelerometer|magnetometer)(?:\s+([xyz]))?\s*(?:\((.*)\))?\s*$",
+                       re.IGNORECASE)
+_XIO_SENSOR = {"gyroscope": "gyr", "accelerometer": "acc", "magnetometer": "mag"}
+# header unit (after µ/μ -> u, ² -> ^2) -> unit name of src.imu.streams / TIME_UNITS, per sensor
+_XIO_UNITS = {
+    "t": {"s": "s", "ms": "ms", "us": "us", "ns": "ns"},
+    "gyr": {"deg/s": "deg/s", "°/s": "deg/s", "dps": "deg/s", "rad/s": "rad/s"},
+    "acc": {"g": "g", "m/s^2": "m/s^2", "m/s2": "m/s^2"},
+    "mag": {"uT": "uT", "nT": "nT", "G": "G", "mG": "mG", "gauss": "G"},
+}
+
+
+def _xio_layout(path: Path, toks: list[str]) -> CsvLayout:
+    """The ``xio`` preset with its column indices and units taken from the header.
+
+    ``Time (s)`` and ``<Sensor> <X|Y|Z> (<unit>)`` columns, in any order (other columns are
+    ignored); each sensor's three axes must share one unit. Raises :class:`DataError` naming the
+    column for a missing, unknown or inconsistent unit and for a repeated column.
+    """
+    _check_xio_header(path, toks)
+    t_col: tuple[int, str] | None = None
+    axes: dict[str, dict[str, tuple[int, str]]] = {"gyr": {}, "acc": {}, "mag": {}}
+    for i, tok in enumerate(toks):
+        m = _XIO_NAME.match(tok.strip())
+        if not m:
+            continue
+        kind, axis, unit_txt = m.group(1).lower(), (m.group(2) or "").upper(), m.group(3)
+        sensor = "t" if kind == "time" else _XIO_SENSOR[kind]
+        if (sensor == "t") == bool(axis):
+            continue  # "Time X (s)" or "Gyroscope (deg/s)": not a column of the layout
+        if unit_txt is None or not unit_txt.strip():
+            raise DataError(path, f"x-io column {tok!r} gives no unit in parentheses", ", ".join(_XIO_COLUMNS))
+        raw = unit_txt.strip().replace("µ", "u").replace("μ", "u").replace("²", "^2")
+        table = _XIO_UNITS[sensor]
+        # case-blind, except magnetometer G (gauss) / mG, which a lower-case g would confuse
+        unit = table.get(raw) or {k.lower(): v for k, v in table.items() if k not in ("G", "mG")}.get(raw.lower())
+        if unit is None:
+            raise DataError(path, f"x-io column {tok!r}: unknown unit {unit_txt.strip()!r}",
+                            f"one of {sorted(set(table))}")
+        if sensor == "t":
+            if t_col is not None:
+                raise DataError(path, f"x-io header has two time columns ({toks[t_col[0]]!r}, {tok!r})")
+            t_col = (i, unit)
+            continue
+        if axis in axes[sensor]:
+            raise DataError(path, f"x-io header has two {kind} {axis} columns "
+                                  f"({toks[axes[sensor][axis][0]]!r}, {tok!r})")
+        axes[sensor][axis] = (i, unit)
+    if t_col is None or any(len(a) != 3 for a in axes.values()):  # e.g. "Time" spelt differently
+        raise DataError(path, "x-io header lacks a time column or a sensor axis", ", ".join(_XIO_COLUMNS))
+    units = {}
+    for sensor in PRESETS["xio"].units:  # the preset's key order: the same repr when nothing differs
+        a = axes[sensor]
+        us = {a[k][1] for k in "XYZ"}
+        if len(us) != 1:
+            raise DataError(path, f"x-io {sensor} axes have different units "
+                                  f"({', '.join(repr(toks[a[k][0]]) for k in 'XYZ')})")
+        units[sensor] = us.pop()
+    col = {s: tuple(a[k][0] for k in "XYZ") for s, a in axes.items()}
+    return replace(PRESETS["xio"], t=t_col[0], gyr=col["gyr"], acc=col["acc"], mag=col["mag"],
+                   time_unit=t_col[1], units=units)
+
+
+_MISSING = ("", "nan")  # the only non-numeric cells read as missing values (NaN)
+
+
+def _read_numbers(path: Path, delim: str, header: bool) -> np.ndarray:
+    """The numeric cells of a CSV, one row a line, as a float array.
+
+    Blank lines and ``#`` comments are skipped (as ``np.genfromtxt`` did); empty and ``nan`` cells
+    become NaN; cells may be quoted. A cell that is not a number, or a row whose field count
+    differs from the first row's, raises :class:`DataError` naming the line.
+    """
+    rows: list[list[float]] = []
+    ncol, first = 0, 0
+    with open_text(path, encoding="utf-8-sig") as fh:
+        for lineno, line in enumerate(fh, start=1):
+            if header and lineno == 1:
+                continue
+            if "#" in line:
+                line = line.split("#", 1)[0]
+            if not line.strip():
+                continue
+            cells = line.rstrip("\r\n").split(delim)
+            try:
+                if "_" in line:  # float() reads '1_000' as 1000: not a CSV number
+                    raise ValueError
+                row = [float(c) for c in cells]
+            except ValueError:
+                row = []
+                for j, c in enumerate(cells):
+                    v = c.strip().strip('"').strip()
+                    if v.lower() in _MISSING:
+                        row.append(float("nan"))
+                        continue
+                    try:
+                        if "_" in v:
+                            raise ValueError
+                        row.append(float(v))
+                    except ValueError:
+                        raise DataError(path, f"line {lineno}: value {c.strip()!r} is not a number "
+                                              f"(column {j + 1})") from None
+            if not rows:
+                ncol, first = len(row), lineno
+            elif len(row) != ncol:
+                raise DataError(path, f"line {lineno} has {len(row)} fields, expected {ncol} "
+                                      f"(as on line {first})")
+            rows.append(row)
+    return np.array(rows, dtype=np.float64).reshape(len(rows), ncol)
+
+
 def _resolve(col: Col, names: list[str] | None, path: Path) -> int:
     if isinstance(col, (int, np.integer)):
         return int(col)
@@ -147,6 +284,21 @@ def _resolve(col: Col, names: list[str] | None, path: Path) -> int:
     if str(col).lower() not in low:
         raise DataError(path, f"no column named {col!r}", f"one of {names}")
     return low.index(str(col).lower())
+
+
+def _check_assumed_time_unit(path: Path, t: np.ndarray, layout: CsvLayout) -> None:
+    """With no layout given and no preset matched, the time column is assumed to be in seconds:
+    say so, and which unit would fit, when its spacing is no sensor's (over 1 s between rows)."""
+    d = np.diff(t[np.isfinite(t)])
+    if d.size == 0:
+        return
+    step = float(np.median(d))
+    if step <= 1.0:
+        return
+    fits = [u for u in ("ms", "us", "ns") if 1e-4 <= step * TIME_UNITS[u] <= 1.0]
+    hint = f"pass time_unit={fits[0]!r}" if fits else "pass time_unit= and the column map"
+    raise DataError(path, f"no CSV preset matched, so column {layout.t} was assumed to be time in s; its median "
+                          f"spacing of {step:g} s is no sensor rate ({hint}, or a layout)")
 
 
 def read_csv(path: str | Path, layout: CsvLayout | str | None = None, *, fs: float = 100.0,
@@ -177,32 +329,31 @@ def read_csv(path: str | Path, layout: CsvLayout | str | None = None, *, fs: flo
     path = Path(path)
     if not path.is_file():
         raise DataError(path, "file not found")
+    assumed = layout is None and not layout_overrides
     if layout is None:
         preset = detect_csv_preset(path)
         layout = PRESETS[preset] if preset else CsvLayout()
+        assumed = assumed and preset is None
     elif isinstance(layout, str):
         if layout not in PRESETS:
             raise DataError(path, f"unknown CSV preset {layout!r}", f"one of {sorted(PRESETS)}")
         layout = PRESETS[layout]
+    _not_another_format(path)
+    delim, toks, is_header = _sniff(path)
+    if layout == PRESETS["xio"]:  # columns and units from the header; overrides still win
+        layout = _xio_layout(path, toks)
     if layout_overrides:
         layout = replace(layout, **layout_overrides)
     if layout.time_unit not in TIME_UNITS:
         raise DataError(path, f"unknown time unit {layout.time_unit!r}", f"one of {sorted(TIME_UNITS)}")
-    _not_another_format(path)
-    delim, toks, is_header = _sniff(path)
-    if layout == PRESETS["xio"]:
-        _check_xio_header(path, toks)
     if layout.delimiter is not None:
         delim = layout.delimiter
     header = is_header if layout.header is None else layout.header
     names = toks if header else None
     try:
-        with open_text(path, encoding="utf-8-sig") as fh, warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message="genfromtxt: Empty input", category=UserWarning)  # said below
-            data = np.genfromtxt(fh, delimiter=delim, skip_header=1 if header else 0, dtype=np.float64,
-                                 invalid_raise=True, ndmin=2)
-    except ValueError as e:
-        raise DataError(path, f"malformed CSV: {e}".splitlines()[0])
+        data = _read_numbers(path, delim, header)
+    except UnicodeDecodeError as e:
+        raise DataError(path, f"not a text CSV ({e.reason} at byte {e.start})") from None
     if data.size == 0:
         raise DataError(path, "no data rows (the file has a header only)" if header else "no data rows")
     if data.ndim != 2 or data.shape[1] < 2:
@@ -220,6 +371,8 @@ def read_csv(path: str | Path, layout: CsvLayout | str | None = None, *, fs: flo
         return data[:, idx]
 
     t = take([layout.t])[:, 0] * TIME_UNITS[layout.time_unit]
+    if assumed:
+        _check_assumed_time_unit(path, t, layout)
     streams: dict[str, Stream | None] = {}
     for sensor in ("acc", "gyr", "mag"):
         cols = getattr(layout, sensor)

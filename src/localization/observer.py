@@ -42,16 +42,20 @@ class Database:
     name: str = "test"
 
     def key(self) -> str:
-        """Fingerprint of the database (names, positions, file sizes/mtimes of the first/last image)."""
+        """Fingerprint of the database: names, positions, and the size and mtime of every image file.
+
+        One ``stat`` per image (cheap next to describing it): replacing any image, not only the
+        first or the last, changes the key, so stale cached descriptors are never reused.
+        """
         h = hashlib.sha1()
         h.update("\n".join(self.paths).encode())
         h.update(np.ascontiguousarray(self.xy, dtype=np.float64).tobytes())
-        for p in (self.paths[:1] + self.paths[-1:]):
+        for p in self.paths:
             try:
                 st = Path(p).stat()
-                h.update(f"{st.st_size}:{st.st_mtime_ns}".encode())
+                h.update(f"\n{p}:{st.st_size}:{st.st_mtime_ns}".encode())
             except OSError:
-                pass
+                h.update(f"\n{p}:missing".encode())
         return h.hexdigest()[:16]
 
 

@@ -159,6 +159,22 @@ def test_utm_folders_bad_name(utm_root):
     assert parse_utm_name("x/@1.5@-2.25@17@T@.jpg") == (1.5, -2.25)
 
 
+def test_utm_folders_skip_hidden_files_and_folders(utm_root):
+    """macOS AppleDouble ``._<name>.jpg`` files (whose names parse as positions) and hidden folders
+    are not images: they are skipped, as ``folders.list_images`` does."""
+    root, db_pos, q_pos = utm_root
+    db_dir, q_dir = root / "images" / "test" / "database", root / "images" / "test" / "queries"
+    for f in list(db_dir.iterdir()) + list((q_dir / "sub").iterdir()):
+        (f.parent / f"._{f.name}").write_bytes(b"\x00\x05\x16\x07 AppleDouble")
+    (db_dir / ".thumbs").mkdir()
+    write_image(db_dir / ".thumbs" / "@585000.0@4477000.0@17@T@.jpg", 7)
+    src = load_utm_folders(root, "test")
+    assert src.num_db == 3 and src.num_queries == 2
+    assert not any(Path(p).name.startswith(".") or "/." in p for p in src.db_paths + src.q_paths)
+    np.testing.assert_allclose(src.utm_db, db_pos)
+    np.testing.assert_allclose(src.utm_q, q_pos)
+
+
 def test_placesource_validation_and_subset():
     s = PlaceSource("s", ["a", "b", "c"], ["q"], np.zeros((3, 2)), np.ones((1, 2)), db_panorama=[0, 0, 1],
                     q_conditions=["day"])
