@@ -4,18 +4,24 @@
     .venv/bin/python benchmarks/paper_table.py logs/paper_synthetic/multiruns/<timestamp>
     .venv/bin/python benchmarks/paper_table.py <sweep dir> --pitts-root /data/pitts --tokyo-root /data/tokyo247
 
-For every job of the sweep (``combined.json``, or the jobs' ``metrics.json``, so a sweep stopped
-before its last job still gives the rows it finished): the best checkpoint's test Recall@1/5/10/20/25
+For every job of the sweep (its job folders' ``metrics.json``, so a sweep stopped before its last job
+still gives the rows it finished; every job ``multirun.yaml`` lists that has no folder, no
+``metrics.json`` or no best checkpoint is named on stderr and in a "missing / failed jobs" line of
+the table and ``missing_jobs`` of the JSON): the best checkpoint's test Recall@1/5/10/20/25
 on the job's own synthetic city, overall and by condition (day / sunset / night) -- the job's own
 test figures (``metrics.json``), or the checkpoint evaluated again with ``--reevaluate`` --, the
 paper's Table 1 figures (thop MACs at 224x224, parameters without the NetVLAD centroids), CPU
 images/s (batch 1, the training image size, ``--threads`` threads, best of a few runs), the budget
-each job had (pretraining epochs and scene val top-1, fine-tuning steps and image size, the first
+each job had (pretraining epochs and the scene val top-1 of its best epoch -- the checkpoint fine-tuning
+started from --, fine-tuning steps and image size, the first
 and last logged training loss, wall time) and the paper's place beside ours. The header names the
 date, the machine (CPU model name) and the thread count. With ``--pitts-root`` / ``--tokyo-root``
 the same checkpoints are also evaluated on the real Pitts30k-test / Tokyo 24/7 layouts (skipped with
-a message when the folder is absent). Writes ``paper_table.md``, ``paper_table.json`` and
-``recall_vs_cost.png`` into the sweep dir (``--figure`` copies the figure elsewhere too).
+a message when the folder is absent). Writes ``paper_table.md``, ``paper_table.json`` (``rows``,
+``missing_jobs``) and ``recall_vs_cost.png`` into the sweep dir, or ``--output DIR`` (``--figure``
+writes the figure elsewhere too, in its suffix's format). A moved or copied sweep reads its own
+checkpoints (the recorded paths are rebased onto the job folders found); the synthetic city is the
+one each job recorded (``data_root`` of its ``metrics.json``), wherever this runs.
 """
 from __future__ import annotations
 
@@ -85,7 +91,8 @@ def loss_curve(out_dir: Path, tag: str = "train/loss_epoch") -> list[float]:
 
 
 def _is_sweep(d: Path) -> bool:
-    return (d / "combined.json").is_file() or any(d.glob("*/metrics.json"))
+    return ((d / "combined.json").is_file() or (d / "multirun.yaml").is_file()
+            or any(d.glob("*/metrics.json")))
 
 
 def resolve_sweep(path: Path) -> Path:
@@ -102,20 +109,153 @@ def resolve_sweep(path: Path) -> Path:
     return subs[-1]
 
 
-def jobs_of(sweep: Path) -> list[dict[str, Any]]:
-    comb = sweep / "combined.json"
-    rows = json.loads(comb.read_text()) if comb.is_file() else []
-    if not rows:
-        for m in sorted(sweep.glob("*/metrics.json")):
-            r = json.loads(m.read_text())
-            r["job"] = m.parent.name
-            rows.append(r)
-    rows = [r for r in rows if r.get("best_checkpoint")]
-    if not rows:
-        from src.utils.errors import DataError
+def expected_jobs(sweep: Path) -> list[list[str]] | None:
+    """The jobs ``multirun.yaml`` launches, each as its override list (Hydra's basic sweeper: the product
+    of the sweep overrides, in job order); None when the sweep does not say (no ``multirun.yaml``,
+    another sweeper)."""
+    f = sweep / "multirun.yaml"
+    if not f.is_file():
+        return None
+    try:
+        from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+        from hydra.core.override_parser.overrides_parser import OverridesParser
+        from omegaconf import OmegaConf
 
-        raise DataError(sweep, "no job with a best checkpoint", "a src.train multirun directory of fine-tuning jobs")
-    return rows
+        h = OmegaConf.to_container(OmegaConf.load(f).hydra, resolve=False)
+        if not str((h.get("sweeper") or {}).get("_target_", "")).endswith("BasicSweeper"):
+            return None
+        params = [f"{k}={v}" for k, v in ((h["sweeper"].get("params") or {}).items())]
+        overrides = OverridesParser.create().parse_overrides(params + list(h["overrides"]["task"]))
+        return [list(j) for j in BasicSweeper.split_arguments(overrides, None)[0]]
+    except Exception as e:  # noqa: BLE001 - the table still names what it finds
+        print(f"[warn] {f}: the sweep's job list could not be read ({type(e).__name__}: {e}); "
+              "jobs that left no folder are not named", file=sys.stderr)
+        return None
+
+
+def _job_num_of(job_dir: Path) -> int | None:
+    """Hydra's ``hydra.job.num`` of a job folder (``.hydra/hydra.yaml``)."""
+    from omegaconf import OmegaConf
+
+    try:
+        h = OmegaConf.to_container(OmegaConf.load(job_dir / ".hydra" / "hydra.yaml"), resolve=False)
+        return int(h["hydra"]["job"]["num"])
+    except Exception:  # noqa: BLE001
+        return None
+
+
+def jobs_of(sweep: Path) -> tuple[list[tuple[Path, dict[str, Any]]], list[str]]:
+    """``(job folder, metrics.json)`` of every job with a best checkpoint, in job order, and one line per
+    job that has none: no folder (``multirun.yaml`` lists it), no ``metrics.json`` (failed, interrupted or
+    still running), an unreadable one, or no best checkpoint. Each missing job is warned about on stderr."""
+    from src.utils.errors import DataError
+    from src.utils.hydra_callbacks import job_dirs
+
+    rows: list[tuple[Path, dict[str, Any]]] = []
+    missing: list[str] = []
+    dirs = [d for d in job_dirs(sweep) if (d / ".hydra").is_dir() or (d / "metrics.json").is_file()]
+    expected = expected_jobs(sweep)
+    if expected is not None:
+        nums = {_job_num_of(d) for d in dirs}
+        swept = [k for k in dict.fromkeys(o.split("=", 1)[0] for j in expected for o in j)
+                 if len({o for j in expected for o in j if o.split("=", 1)[0] == k}) > 1]
+        for i, job in enumerate(expected):
+            if i not in nums:
+                what = " ".join(o for o in job if o.split("=", 1)[0] in swept)
+                missing.append(f"job #{i}{f' ({what})' if what else ''}: no job folder (failed before it started, "
+                               "or not launched yet)")
+    if not dirs and (sweep / "combined.json").is_file():  # the job folders are gone: combined.json's records
+        for r in json.loads((sweep / "combined.json").read_text()):
+            rows.append((sweep / str(r["job"]), r))
+    for d in dirs:
+        rel = d.relative_to(sweep).as_posix()
+        m = d / "metrics.json"
+        if not m.is_file():
+            missing.append(f"{rel}: no metrics.json (failed, interrupted or still running)")
+            continue
+        try:
+            r = json.loads(m.read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            missing.append(f"{rel}: metrics.json unreadable ({e})")
+            continue
+        if not isinstance(r, dict) or not r.get("best_checkpoint"):
+            missing.append(f"{rel}: no best checkpoint in metrics.json")
+            continue
+        r["job"] = rel
+        rows.append((d, r))
+    for line in missing:
+        print(f"[warn] {sweep}: {line}; left out of the table", file=sys.stderr)
+    if not rows:
+        raise DataError(sweep, "no job with a best checkpoint" + (f" ({'; '.join(missing)})" if missing else ""),
+                        "a src.train multirun directory of fine-tuning jobs")
+    return rows, missing
+
+
+def job_file(path: str | None, job: dict[str, Any], job_dir: Path, what: str, required: bool = True) -> Path | None:
+    """A file a job recorded (absolute, under its ``output_dir``), in the job folder found: a sweep that was
+    moved or copied has its files beside this table, not at the recorded place (a copy must not read the
+    original's). A missing file is an error naming the job (``required``), else None."""
+    from src.utils.errors import DataError
+
+    if not path:
+        return None
+    p = Path(path)
+    rec = job.get("output_dir")
+    if rec and Path(rec).resolve() != job_dir.resolve():
+        try:
+            p = job_dir / p.relative_to(rec)
+        except ValueError:
+            pass  # recorded outside the job's folder: read where recorded
+    if not p.is_file():
+        if not required:
+            return None
+        moved = f" (recorded as {path})" if str(p) != str(path) else ""
+        raise DataError(p, f"job {job.get('job')}: its {what} is missing{moved}",
+                        "the sweep's job folders as src.train wrote them, checkpoints included")
+    return p
+
+
+def _load_ckpt(path: Path) -> dict[str, Any] | None:
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=True)  # the project's checkpoints load so
+    except Exception:  # noqa: BLE001 - unreadable: the caller takes the next source
+        return None
+    return ck if isinstance(ck, dict) else None
+
+
+def pretrain_top1(job: dict[str, Any], job_dir: Path) -> tuple[float | None, str]:
+    """The pretraining stage's scene val top-1 of the checkpoint fine-tuning started from (its best) and
+    where it comes from (``"best epoch"`` or ``"last epoch"``).
+
+    ``metrics.json``'s ``pretrain.best_model_score`` (recorded since it exists); for sweeps written
+    before, the stage's ModelCheckpoint state: the best checkpoint holds weights only, so its
+    ``last.ckpt`` -- written at each epoch end just before ModelCheckpoint's own update, so its state
+    is the previous epoch's: when it names the best checkpoint, its score is the best's; when the
+    best checkpoint is of the last epoch itself, the last epoch's ``val/top1`` is the best's. Else the
+    last epoch's ``val/top1``, said so.
+    """
+    pre = job.get("pretrain") or {}
+    score = pre.get("best_model_score")
+    if pre.get("monitor") == "val/top1" and isinstance(score, (int, float)):
+        return float(score), "best epoch"
+    last = (pre.get("metrics") or {}).get("val/top1")
+    last = float(last) if isinstance(last, (int, float)) else None
+    best = job_file(pre.get("best_checkpoint"), job, job_dir, "pretraining best checkpoint", required=False)
+    best_ck = _load_ckpt(best) if best is not None else None
+    if best_ck is not None:
+        for c in (best, best.parent / "last.ckpt"):
+            ck = best_ck if c == best else (_load_ckpt(c) if c.is_file() else None)
+            if ck is None:
+                continue
+            for key, v in (ck.get("callbacks") or {}).items():
+                if (str(key).startswith("ModelCheckpoint") and isinstance(v, dict) and v.get("monitor") == "val/top1"
+                        and v.get("best_model_score") is not None
+                        and Path(str(v.get("best_model_path", ""))).name == best.name):
+                    return float(v["best_model_score"]), "best epoch"
+            if (c != best and last is not None and ck.get("epoch") is not None
+                    and ck.get("epoch") == best_ck.get("epoch") and ck.get("global_step") == best_ck.get("global_step")):
+                return last, "best epoch"  # the best checkpoint is the last epoch's
+    return (last, "last epoch") if last is not None else (None, "-")
 
 
 def descriptors(model, paths: Sequence[str], size, batch: int = 64) -> np.ndarray:
@@ -177,6 +317,15 @@ def synthetic_test_source(job_cfg) -> Any:
     return instantiate(job_cfg.data.splits.test)
 
 
+def _q(value: str) -> str:
+    """A Hydra override value, quoted (a job folder's name holds ``=`` and ``,``)."""
+    import re
+
+    # Hydra's quoted strings: a backslash run is doubled only before a quote or the closing quote
+    value = re.sub(r"(\\+)(?='|$)", lambda m: m.group(1) * 2, value)
+    return "'" + value.replace("'", "\\'") + "'"
+
+
 def real_eval(ckpt: str, key: str, root: str | None, out: Path) -> dict[str, Any] | None:
     """``python -m src.evaluate`` (the real protocol: Tokyo NMS, query resizing) on a real layout."""
     import subprocess
@@ -187,30 +336,42 @@ def real_eval(ckpt: str, key: str, root: str | None, out: Path) -> dict[str, Any
     if not Path(root, "datasets", mat).is_file():
         print(f"[skip] {key}: {Path(root, 'datasets', mat)} not found")
         return None
-    cmd = [sys.executable, "-m", "src.evaluate", f"ckpt_path={ckpt}", f"data={key}", f"data.root={root}",
-           f"output={out}", "image_size=[480,640]"] + (["query_resize=640"] if key == "tokyo247" else [])
+    # absolute paths: the evaluation runs in the repository (cwd=ROOT), this script anywhere
+    ckpt, root, out = (os.path.abspath(v) for v in (ckpt, root, out))
+    cmd = [sys.executable, "-m", "src.evaluate", f"ckpt_path={_q(ckpt)}", f"data={key}", f"data.root={_q(root)}",
+           f"output={_q(out)}", "image_size=[480,640]"] + (["query_resize=640"] if key == "tokyo247" else [])
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
     subprocess.run(cmd, check=True, cwd=ROOT)
+    out = Path(out)
     r = json.loads(out.read_text())
     return {"recall": r["recall"], "by_condition": r.get("recall_by_condition"), "num_queries": r.get("num_queries")}
 
 
 def build_table(sweep: Path, pitts_root: str | None = None, tokyo_root: str | None = None,
-                speed: bool = True, threads: int = 1, reevaluate: bool = False) -> list[dict[str, Any]]:
+                speed: bool = True, threads: int = 1, reevaluate: bool = False,
+                out: Path | None = None) -> tuple[list[dict[str, Any]], list[str]]:
+    """The rows of the jobs with a best checkpoint and the lines naming the jobs left out
+    (:func:`jobs_of`); ``out``: where the real evaluations' JSON go (default: the sweep dir)."""
     from omegaconf import OmegaConf
 
     from src.models.complexity import model_complexity
     from src.models.place_model import load_place_model
 
     torch.set_num_threads(threads)
+    out = Path(out) if out is not None else sweep
     rows = []
-    for job in jobs_of(sweep):
-        out_dir = Path(job["output_dir"])
-        if not out_dir.is_dir():  # the sweep folder was moved: its jobs are beside this table
-            out_dir = sweep / str(job["job"])
+    jobs, missing = jobs_of(sweep)
+    for out_dir, job in jobs:
         cfg = OmegaConf.load(out_dir / ".hydra" / "config.yaml")
         OmegaConf.update(cfg, "paths.output_dir", str(out_dir), force_add=True)
+        if job.get("data_root"):  # the city the job used (the config's root may depend on its cwd)
+            OmegaConf.update(cfg, "data.root", str(job["data_root"]), force_add=True)
+        else:
+            print(f"[warn] job {job['job']}: metrics.json records no data_root; its city is the config's "
+                  f"data.root resolved here (cwd {os.getcwd()})", file=sys.stderr)
         size = tuple(int(v) for v in cfg.task.image_size)
-        model = load_place_model(job["best_checkpoint"])
+        ckpt = str(job_file(job["best_checkpoint"], job, out_dir, "best checkpoint"))
+        model = load_place_model(ckpt)
         name = str(job.get("backbone", cfg.backbone.name))
         pre = job.get("pretrain") or {}
         ps = cfg.get("pretrain_stage") or {}
@@ -221,27 +382,28 @@ def build_table(sweep: Path, pitts_root: str | None = None, tokyo_root: str | No
                                "timings_s": job.get("timings_s"), "pretrain_timings_s": pre.get("timings_s"),
                                "pretrain_epochs": (ps.get("trainer") or {}).get("max_epochs") if pre else None,
                                "pretrain_image_size": list((ps.get("task") or {}).get("image_size") or []) or None,
-                               "pretrain_val_top1": (pre.get("metrics") or {}).get("val/top1"),
                                "train_loss_per_epoch": loss_curve(out_dir)}
+        if pre:
+            row["pretrain_val_top1"], row["pretrain_val_top1_of"] = pretrain_top1(job, out_dir)
         own = None if reevaluate else job_test_figures(job.get("metrics") or {})
         test_src = synthetic_test_source(cfg)
         row["synthetic_test"] = own or evaluate(model, test_src, size)
         row["synthetic_test_chance"] = chance_recall(test_src)
         for key, root in (("pitts30k", pitts_root), ("tokyo247", tokyo_root)):
-            res = real_eval(job["best_checkpoint"], key, root, sweep / f"{job['job']}_{key}.json")
+            res = real_eval(ckpt, key, root, out / f"{job['job'].replace('/', '_')}_{key}.json")
             if res is not None:
                 row[key] = res
-        cx = model_complexity(load_place_model(job["best_checkpoint"]), name)
+        cx = model_complexity(load_place_model(ckpt), name)
         row["macs_224_M"], row["params_M"] = cx["macs_224"], cx["params_paper"]
         if speed:
             row["images_per_s"] = images_per_s(model, size)
         rows.append(row)
         print(f"{name}: test R@1 {row['synthetic_test']['recall']['R@1']:.1f}", flush=True)
-    return rows
+    return rows, missing
 
 
-def header(rows: list[dict[str, Any]], sweep: Path, threads: int) -> str:
-    """Date, machine, budget and the paper's ranking: what the table was measured on."""
+def header(rows: list[dict[str, Any]], sweep: Path, threads: int, missing: Sequence[str] = ()) -> str:
+    """Date, machine, budget, the paper's ranking and the jobs left out: what the table was measured on."""
     import datetime
 
     r0 = rows[0] if rows else {}
@@ -257,12 +419,28 @@ def header(rows: list[dict[str, Any]], sweep: Path, threads: int) -> str:
         f"({os.cpu_count()} logical CPUs); img/s: batch 1 at {size}, {threads} thread(s).",
         f"Budget, the same for every job: {budget}.",
         f"Ranking here (test R@1; '=' the same R@1, then by R@5): {ranking(rows)}; "
-        f"{PAPER_RANKING}.", ""])
+        f"{PAPER_RANKING}.", *([missing_line(missing)] if missing else []), ""])
+
+
+def missing_line(missing: Sequence[str]) -> str:
+    return f"**missing / failed jobs** (not in the table): {'; '.join(missing)}."
+
+
+def _key(r: dict[str, Any], split: str) -> tuple[float, float]:
+    rec = r[split]["recall"]
+    return (-round(float(rec["R@1"]), 6), -round(float(rec["R@5"]), 6))
 
 
 def _ranked(rows: list[dict[str, Any]], split: str = "synthetic_test") -> list[dict[str, Any]]:
-    """By R@1, ties broken by R@5."""
-    return sorted(rows, key=lambda r: (-r[split]["recall"]["R@1"], -r[split]["recall"]["R@5"]))
+    """By R@1, ties broken by R@5 (exact ties: by name, so that the job order does not matter)."""
+    return sorted(rows, key=lambda r: (_key(r, split), DISPLAY.get(r["backbone"], r["backbone"])))
+
+
+def places(rows: list[dict[str, Any]], split: str = "synthetic_test") -> list[str]:
+    """Competition ranking of :func:`_ranked`'s rows: the same (R@1, R@5) the same place, marked ``=``
+    (``1=``, ``1=``, ``3``)."""
+    keys = [_key(r, split) for r in _ranked(rows, split)]
+    return [f"{1 + sum(o < k for o in keys)}{'=' if keys.count(k) > 1 else ''}" for k in keys]
 
 
 def ranking(rows: list[dict[str, Any]], split: str = "synthetic_test") -> str:
@@ -280,18 +458,20 @@ def ranking(rows: list[dict[str, Any]], split: str = "synthetic_test") -> str:
 
 def markdown(rows: list[dict[str, Any]], split: str = "synthetic_test") -> str:
     head = ("| Model | " + " | ".join(f"R@{n}" for n in NS) + " | " + " | ".join(f"{c} R@1/5" for c in CONDS)
-            + " | Params (M) | MACs 224 (M) | img/s | place | paper's place | scene top-1 (%) | FT steps "
+            + " | Params (M) | MACs 224 (M) | img/s | place | paper's place | scene val top-1 (%, best epoch) "
+              "| FT steps "
               "| loss first -> last epoch | wall (min) |")
     lines = [head, "|---|" + "---:|" * (len(NS) + len(CONDS) + 9)]
-    for i, r in enumerate(_ranked(rows, split), 1):
+    for place, r in zip(places(rows, split), _ranked(rows, split)):
         rec, bc = r[split]["recall"], r[split].get("by_condition") or {}
         cells = [f"{rec[f'R@{n}']:.1f}" for n in NS]
         cells += [f"{bc[c]['R@1']:.1f}/{bc[c]['R@5']:.1f}" if c in bc else "-" for c in CONDS]
         ips = f"{r['images_per_s']:.0f}" if "images_per_s" in r else "-"
         cells += [f"{r['params_M']:.2f}", f"{r['macs_224_M']:.0f}", ips]
-        cells += [str(i), PAPER_PLACE.get(r["backbone"], "-")]
+        cells += [place, PAPER_PLACE.get(r["backbone"], "-")]
         top1 = r.get("pretrain_val_top1")
-        cells.append(f"{100 * top1:.1f}" if isinstance(top1, (int, float)) else "-")
+        of = "" if r.get("pretrain_val_top1_of") == "best epoch" else " (last epoch: no best score recorded)"
+        cells.append(f"{100 * top1:.1f}{of}" if isinstance(top1, (int, float)) else "-")
         cells.append(str(r.get("global_step", "-")))
         loss = r.get("train_loss_per_epoch") or []
         cells.append(f"{loss[0]:.3f} -> {loss[-1]:.3f}" if loss else "-")
@@ -331,10 +511,22 @@ def figure(rows: list[dict[str, Any]], path: Path, split: str = "synthetic_test"
         ax.set_ylabel(f"R@{n} (%), {split.replace('_', ' ')}")
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=100)
+    from src.utils.io import atomic_path
+
+    with atomic_path(path) as tmp:  # the temporary keeps the suffix; the format is the suffix's
+        fig.savefig(tmp, dpi=100, format=figure_format(path))
     plt.close(fig)
-    tmp.replace(path)
+
+
+def figure_format(path: Path) -> str:
+    """The image format of ``path``'s suffix (``.svg``, ``.pdf``, ...; none: PNG); an unknown one is an error."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    fmt = Path(path).suffix[1:].lower() or "png"
+    if fmt not in FigureCanvasBase.get_supported_filetypes():
+        raise ValueError(f"{path}: unknown figure format {fmt!r} (one of: "
+                         f"{', '.join(sorted(FigureCanvasBase.get_supported_filetypes()))})")
+    return fmt
 
 
 def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
@@ -346,26 +538,39 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
     ap.add_argument("--threads", type=int, default=1, help="torch threads for img/s (default 1)")
     ap.add_argument("--reevaluate", action="store_true",
                     help="evaluate the best checkpoints on the test split again instead of reading metrics.json")
-    ap.add_argument("--figure", type=Path, default=None, help="also write the figure to this path")
+    ap.add_argument("--figure", type=Path, default=None,
+                    help="also write the figure to this path (its suffix picks the format: .png, .svg, .pdf, ...)")
+    ap.add_argument("--output", type=Path, default=None,
+                    help="folder for paper_table.md/.json, recall_vs_cost.png and the real evaluations' JSON "
+                         "(default: the sweep dir)")
     args = ap.parse_args(argv)
     from src.utils.io import atomic_write_json, atomic_write_text
 
+    if args.figure is not None:
+        try:
+            figure_format(args.figure)
+        except ValueError as e:
+            ap.error(str(e))
     args.sweep = resolve_sweep(args.sweep)
+    out = (args.output if args.output is not None else args.sweep).absolute()
+    out.mkdir(parents=True, exist_ok=True)
 
-    rows = build_table(args.sweep, args.pitts_root, args.tokyo_root, speed=not args.no_speed,
-                       threads=args.threads, reevaluate=args.reevaluate)
-    md = header(rows, args.sweep, args.threads) + markdown(rows)
+    rows, missing = build_table(args.sweep, args.pitts_root, args.tokyo_root, speed=not args.no_speed,
+                                threads=args.threads, reevaluate=args.reevaluate, out=out)
+    md = header(rows, args.sweep, args.threads, missing) + markdown(rows)
     for key in ("pitts30k", "tokyo247"):
         if rows and key in rows[0]:
             md += f"\n\n{key}:\n" + markdown(rows, key)
-    atomic_write_json(args.sweep / "paper_table.json", rows)
-    atomic_write_text(args.sweep / "paper_table.md", md + "\n")
-    figure(rows, args.sweep / "recall_vs_cost.png")
+    atomic_write_json(out / "paper_table.json", {"sweep": str(args.sweep.absolute()), "rows": rows,
+                                                 "missing_jobs": list(missing)})
+    atomic_write_text(out / "paper_table.md", md + "\n")
+    figure(rows, out / "recall_vs_cost.png")
     if args.figure is not None:
-        args.figure.parent.mkdir(parents=True, exist_ok=True)
         figure(rows, args.figure)
     print(md)
-    print(f"wrote {args.sweep / 'paper_table.md'}, paper_table.json, recall_vs_cost.png")
+    print(f"wrote {out / 'paper_table.md'}, paper_table.json, recall_vs_cost.png")
+    if missing:
+        print(f"[warn] {len(missing)} job(s) of the sweep are not in the table: {missing_line(missing)}", file=sys.stderr)
     return rows
 
 

@@ -166,9 +166,17 @@ def _result(cfg, trainer, metrics, before, best, timings, pretrain_result) -> di
               "output_dir": str(cfg.paths.output_dir), "skipped_images": skipped}
     if cfg.data.get("root"):
         result["data_root"] = str(cfg.data.root)
+    # the best checkpoint's own score (``metrics`` holds the last epoch's figures, not the best's)
+    import math
+
+    cb = trainer.checkpoint_callback
+    score = getattr(cb, "best_model_score", None) if cb is not None and best else None
+    score = float(score) if score is not None else None
+    result["monitor"] = str(cb.monitor) if cb is not None and getattr(cb, "monitor", None) else None
+    result["best_model_score"] = score if score is not None and math.isfinite(score) else None
     if pretrain_result is not None:
         result["pretrain"] = {k: pretrain_result.get(k) for k in ("metrics", "best_checkpoint", "backbone_weights",
-                                                                   "timings_s")}
+                                                                   "timings_s", "monitor", "best_model_score")}
     return result
 
 
