@@ -159,7 +159,7 @@ def test_a_city_asked_for_by_folder_alone_is_used_as_generated(tmp_path, capsys)
 def test_a_folder_named_after_its_settings_is_regenerated_when_the_preset_changes(tmp_path, monkeypatch):
     """The configs' default root (``<preset>_seed<seed>[_<hash of overrides>]``) belongs to the framework:
     when the preset behind it changes, the city is regenerated there (as it always was)."""
-    from src.utils.resolvers import city_dir
+    from src.data.synthetic.naming import city_dir
 
     root = Path(city_dir(str(tmp_path), "tiny", 0, SMALLER))
     assert root.name.startswith("tiny_seed0_") and len(root.name) == len("tiny_seed0_") + 8
@@ -176,7 +176,7 @@ def test_a_folder_named_after_its_settings_is_regenerated_when_the_preset_change
 def test_default_city_roots_are_named_after_their_overrides():
     from omegaconf import OmegaConf
 
-    from src.utils.resolvers import city_dir
+    from src.data.synthetic.naming import city_dir
 
     assert city_dir("data/synthetic", "small", 0, {}) == "data/synthetic/small_seed0"
     a = city_dir("d", "small", 0, {"queries_test": 1000, "condition_mix": {"day": 0.7, "night": 0.3}})

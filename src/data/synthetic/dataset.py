@@ -437,7 +437,7 @@ def prepare(root: str | Path, preset: str = "small", seed: int = 0, overrides: M
     settings (no ``overrides`` / ``kw``: "the city at root", e.g. ``src.evaluate data.root=<the
     demo's city>``) it is used as it is, with one line saying so; asked for other settings, it
     is a :class:`DataError` naming the knobs that differ (``force=True`` replaces it). The
-    configs' default roots (``${city_dir:...}``, :mod:`src.utils.resolvers`) name the folder
+    configs' default roots (``${city_dir:...}``, :mod:`src.data.synthetic.naming`) name the folder
     after the preset, seed and overrides, so cities with different settings live side by side.
     Otherwise (no city yet, an older generator version with the same settings, ``force``) the
     data are generated into a temporary sibling folder which then replaces ``root`` (a
@@ -494,7 +494,7 @@ def _keep_other(root: Path, m: Mapping[str, Any], cfg: Mapping[str, Any], asked:
     the folder the configs name after these settings (``<preset>_seed<seed>[_<hash>]``: the preset
     itself changed); ``True`` (use it as it is, one line on stderr) when the caller asked for no
     particular settings; else a DataError naming the differing knobs."""
-    from src.utils.resolvers import city_dir
+    from src.data.synthetic.naming import city_dir
 
     have = dict(m.get("config") or {})
     diff = _settings_diff(have, cfg)

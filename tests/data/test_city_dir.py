@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from omegaconf import OmegaConf
 
-from src.utils.resolvers import city_dir
+from src.data.synthetic.naming import city_dir
 
 
 def test_the_same_city_gets_the_same_folder():
