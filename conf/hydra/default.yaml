@@ -1,10 +1,11 @@
-# Run directories: logs/<task_name>/runs/<timestamp> and logs/<task_name>/multiruns/<timestamp>/<job>
+# Run directories: logs/<task_name>/runs/<timestamp> and logs/<task_name>/multiruns/<timestamp>/<job>; the
+# timestamp carries microseconds, so two runs started in the same second (two terminals, a script) never share a folder
 # A job folder is <job number>_<overrides>; path-valued overrides are left out of the name (their
 # '/' would nest the folder; the job number keeps jobs apart and .hydra/overrides.yaml lists them).
 run:
-  dir: ${paths.log_dir}/${task_name}/runs/${now:%Y-%m-%d_%H-%M-%S}
+  dir: ${paths.log_dir}/${task_name}/runs/${now:%Y-%m-%d_%H-%M-%S_%f}
 sweep:
-  dir: ${paths.log_dir}/${task_name}/multiruns/${now:%Y-%m-%d_%H-%M-%S}
+  dir: ${paths.log_dir}/${task_name}/multiruns/${now:%Y-%m-%d_%H-%M-%S_%f}
   subdir: ${hydra.job.num}_${hydra.job.override_dirname}
 job:
   chdir: false
