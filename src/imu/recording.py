@@ -25,7 +25,13 @@ import numpy as np
 
 from src.utils.errors import DataError
 
-__all__ = ["Recording"]
+__all__ = ["Recording", "grid_tolerance"]
+
+
+def grid_tolerance(fs: float, t: np.ndarray) -> float:
+    """Largest departure of a sample interval from ``1 / fs`` that still counts as the uniform grid: it
+    follows the interval and the magnitude of the time stamps (Unix-epoch seconds carry ~1e-7 s rounding)."""
+    return 1e-6 / fs + 8.0 * np.finfo(np.float64).eps * float(np.max(np.abs(t[[0, -1]])))
 
 
 @dataclass
@@ -109,7 +115,7 @@ class Recording:
             raise DataError(src, "recording time stamps are not strictly increasing")
         # a uniform grid up to float rounding: the tolerance follows the sample interval and the
         # magnitude of the time stamps (Unix-epoch seconds carry ~1e-7 s rounding), not the duration
-        tol = 1e-6 / self.fs + 8.0 * np.finfo(np.float64).eps * float(np.max(np.abs(self.t[[0, -1]])))
+        tol = grid_tolerance(self.fs, self.t)
         if np.max(np.abs(dt - 1.0 / self.fs)) > tol:
             raise DataError(src, f"recording time grid is not uniform at fs={self.fs} Hz")
         for name in ("acc", "gyr", "mag"):

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from src.imu.recording import grid_tolerance
 from src.pdr.config import MDRReference, PDRConfig
 from src.pdr.core import PDRCore, StepArrays, learn_mdr_reference, reference_ready
 from src.pdr.kernel import integrate_steps
@@ -171,7 +172,7 @@ class StreamingPDR:
             raise ValueError(f"StreamingPDR.push: time stamp near sample {self._pushed} is not finite")
         if tt.shape[0] > 1:
             dt = np.diff(tt)
-            tol = 1e-6 / self.fs + 8.0 * np.finfo(np.float64).eps * float(np.max(np.abs(tt[[0, -1]])))
+            tol = grid_tolerance(self.fs, tt)
             bad = np.flatnonzero(np.abs(dt - 1.0 / self.fs) > tol)
             if bad.size:
                 k = self._pushed + int(bad[0]) - (0 if self._t_last is None else 1)

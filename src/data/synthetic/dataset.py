@@ -240,9 +240,10 @@ def _lakeside_x(city: SyntheticCity, u: float) -> float:
     if not parts:
         raise ValueError("synthetic city: no lakeside street clear of the val / test districts for the scene set")
     widths = np.array([b - a for a, b in parts])
+    ends = np.cumsum(widths)
     t = u * widths.sum()
-    k = min(int(np.searchsorted(np.cumsum(widths), t, side="right")), len(parts) - 1)
-    return parts[k][0] + (t - (np.cumsum(widths)[k] - widths[k]))
+    k = min(int(np.searchsorted(ends, t, side="right")), len(parts) - 1)
+    return parts[k][0] + (t - (ends[k] - widths[k]))
 
 
 def _scene_pose(city: SyntheticCity, kind: str, ids: np.ndarray, rng: np.random.Generator) -> Pose:
