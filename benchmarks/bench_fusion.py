@@ -31,7 +31,7 @@ def make_walk(minutes: float, fixes: int, seed: int = 0):
     h = np.cumsum(rng.normal(0, 0.05, n))
     xy = np.vstack([[0, 0], np.cumsum(L[:, None] * np.c_[np.cos(h), np.sin(h)], axis=0)])
     pdr = SimpleNamespace(step_t=0.55 * np.arange(1, n + 1), length=L, heading=h, heading_var=np.full(n, 0.01),
-                          xy=xy)
+                          xy=xy, start_t=0.0)
     h2 = h + np.cumsum(rng.normal(0, 0.01, n))   # the other PDR track (fusion=default's two-track bank): same steps
     alt = SimpleNamespace(step_t=pdr.step_t, length=L, heading=h2, heading_var=np.full(n, 0.01),
                           xy=np.vstack([[0, 0], np.cumsum(L[:, None] * np.c_[np.cos(h2), np.sin(h2)], axis=0)]))

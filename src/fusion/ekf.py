@@ -20,9 +20,12 @@ Per PDR step ``(L, psi, sigma_psi^2)``::
 
 Visual observations are gated as an innovation test (:mod:`src.fusion.gating`): the top-k list
 is clustered, each cluster's innovation is tested against ``S = P_pos + R_cluster`` with a
-chi-square threshold (``gate="chi2"``) or the paper's radius ``T = sqrt(trace P_pos) + gamma``
-(``gate="paper"``), and the accepted cluster with the largest rank weight x likelihood updates the
-filter with its own ``R`` (from the cluster's spread).
+chi-square threshold (``gate="chi2"``) or the paper's radius ``|z - x| < T = sqrt(trace P_pos) + gamma``
+on the clusters of the whole list (``gate="paper"``), then against ``max_gate_m``, ``min_support``
+and the two-fix confirmation (``confirm_above_m``) with either gate; the accepted cluster with the
+largest rank weight x likelihood (``select="likelihood"``) or the best-ranked one (``"rank"``)
+updates the filter with its own ``R`` (from the cluster's spread). Several lists on one step are
+gated in turn, each against the state (and radius) the previous one left.
 
 Offline smoothing (``smoother="rts"``) runs filterpy's Rauch-Tung-Striebel smoother over the
 recorded filter states (see :func:`rts_smooth`); the filter itself stays causal, so the
@@ -236,16 +239,10 @@ class ExtendedFusionFilter(BlockRunFilter):
             return (voted_position(c, **cfg.voting), np.eye(2) * self._obs_var), RANK_VOTED
         x = self.ekf.x[:2, 0]
         P_pos = self.ekf.P[:2, :2]
-        if cfg.gate == "paper":
-            dist = np.linalg.norm(c - x, axis=1)
-            ok = np.flatnonzero(dist < threshold)
-            if not len(ok):
-                return None, -1
-            cl = cluster_candidates(c[ok], cfg.cluster_radius, self.obs_std)
-            j, _ = select_cluster(cl, x, P_pos, None)
-            return (cl.z[j], cl.R[j]), int(ok[cl.best_rank[j]])
         cl = cluster_candidates(c, cfg.cluster_radius, self.obs_std)
         ok = np.ones(len(cl), dtype=bool)
+        if cfg.gate == "paper":  # the paper's radius on the clusters of the whole list (the list's own ranks)
+            ok &= np.linalg.norm(cl.z - x, axis=1) < threshold
         if cfg.max_gate_m is not None:
             ok &= np.linalg.norm(cl.z - x, axis=1) < cfg.max_gate_m + cfg.gate_growth * self._walked
         support = cl.weight >= cfg.min_support * cl.weight.sum()
@@ -257,22 +254,33 @@ class ExtendedFusionFilter(BlockRunFilter):
         idx = np.flatnonzero(ok)
         if not len(idx):
             return None, -1
-        if getattr(cfg, "select", "likelihood") == "rank":  # the paper's rule: the best-ranked cluster in the gate
-            S = P_pos[None] + cl.R[idx]
-            nu = cl.z[idx] - x
-            d2 = np.einsum("ki,kij,kj->k", nu, np.linalg.inv(S), nu)
-            idx = idx[d2 < self._gate][:1] if self._gate is not None else idx[:1]
-            if not len(idx):
-                return None, -1
         sub = Cluster(cl.z[idx], cl.R[idx], cl.weight[idx], cl.best_rank[idx], cl.size[idx])
         self._pending = (sub.z.copy(), x.copy())
-        j, _ = select_cluster(sub, x, P_pos, self._gate)
+        j = self._pick(sub, x, P_pos)
         if j is None:
             return None, -1
         return (sub.z[j], sub.R[j]), int(sub.best_rank[j])
 
+    def _pick(self, cl: Cluster, x: np.ndarray, P_pos: np.ndarray) -> int | None:
+        """Index of the cluster ``cfg.select`` takes among ``cl`` (clusters in rank order): "likelihood"
+        the gated one with the largest rank weight x innovation likelihood (:func:`select_cluster`),
+        "rank" the best-ranked one in the chi-square gate (the paper's rule; with ``gate="paper"`` the
+        clusters are already inside its radius: the first). None when none passes."""
+        if getattr(self.cfg, "select", "likelihood") != "rank":
+            return select_cluster(cl, x, P_pos, self._gate)[0]
+        if not len(cl):
+            return None
+        if self._gate is None:
+            return 0
+        S = P_pos[None] + cl.R
+        nu = cl.z - x
+        d2 = np.einsum("ki,kij,kj->k", nu, np.linalg.inv(S), nu)
+        inside = np.flatnonzero(d2 < self._gate)
+        return int(inside[0]) if len(inside) else None
+
     def _confirm(self, cl: Cluster, x: np.ndarray, P_pos: np.ndarray, support: np.ndarray) -> tuple[Any, int]:
-        """Two-fix consistency: the best gated cluster is *confirmed* when its offset from one of the
+        """Two-fix consistency: the best gated cluster (by ``cfg.select``, as in :meth:`_select`: first
+        among the confirmed clusters, then among the supported ones) is *confirmed* when its offset from one of the
         gated clusters of the previous beacon matches the PDR displacement since then (within
         ``confirm_tol_m``). Confirmed fixes update the whole state; unconfirmed ones only the position
         (the heading offset and scale are held, Schmidt "consider" update), so a lone wrong fix can
@@ -289,14 +297,14 @@ class ExtendedFusionFilter(BlockRunFilter):
             good = np.flatnonzero(mis < cfg.confirm_tol_m)
             if len(good):
                 sub = Cluster(cl.z[good], cl.R[good], cl.weight[good], cl.best_rank[good], cl.size[good])
-                k, _ = select_cluster(sub, x, P_pos, self._gate)
+                k = self._pick(sub, x, P_pos)
                 if k is not None:
                     return (sub.z[k], sub.R[k], True), int(sub.best_rank[k])
         idx = np.flatnonzero(support)
         if not len(idx):
             return None, -1
         sub = Cluster(cl.z[idx], cl.R[idx], cl.weight[idx], cl.best_rank[idx], cl.size[idx])
-        j, _ = select_cluster(sub, x, P_pos, self._gate)
+        j = self._pick(sub, x, P_pos)
         if j is None:
             return None, -1
         return (sub.z[j], sub.R[j], False), int(sub.best_rank[j])
@@ -367,13 +375,20 @@ class ExtendedFusionFilter(BlockRunFilter):
             z1, x1 = self._pending
             self._pending = (z1, x1 + delta)
 
-    def _update(self, lists: Iterable[np.ndarray], threshold: float, where: str) -> tuple[bool, list[int]]:
+    def _threshold_now(self) -> float:
+        """Gate radius (m) of the current position covariance (each list on a step meets the state the
+        previous list's update left, as in the paper's filter)."""
+        return float(self._thresholds(self.ekf.P[None, :2, :2])[0])
+
+    def _update(self, lists: Iterable[np.ndarray], where: str) -> tuple[bool, list[int]]:
+        """Gate and apply each candidate list in turn, each against the state (and gate radius) left
+        by the previous one. Returns whether any was accepted and the used rank per list."""
         from src.fusion.kalman import _check_candidates
 
         ekf = self.ekf
         accepted, ranks = False, []
         for cands in lists:
-            sel, rank = self._select(_check_candidates(cands, where), threshold)
+            sel, rank = self._select(_check_candidates(cands, where), self._threshold_now())
             ranks.append(rank)
             if sel is None:
                 continue
@@ -416,7 +431,7 @@ class ExtendedFusionFilter(BlockRunFilter):
             lists = lists_by_step.get(k, [])
             if lists:
                 prev = pos[-2] if k > i0 else self._last_xy
-                acc, ranks = self._update(lists, float(thr[-1]), f"ExtendedFusionFilter.step {self.num_steps + k}")
+                acc, ranks = self._update(lists, f"ExtendedFusionFilter.step {self.num_steps + k}")
                 out["ranks"][k] = ranks
                 if acc:
                     out["accepted"][k] = True
@@ -471,5 +486,7 @@ def rts_smooth(history: dict[str, list[np.ndarray]]) -> tuple[np.ndarray, np.nda
     # filterpy pairs Fs[k + 1] / Qs[k + 1] with the transition k -> k+1 (Fs[0] is unused)
     Fs = np.concatenate([np.eye(4)[None], Fk], axis=0)
     Qs = np.concatenate([np.zeros((1, 4, 4)), Qk], axis=0)
-    ys, ps, _, _ = KalmanFilter(dim_x=4, dim_z=2).rts_smoother(Y[:, :, None], P, Fs=Fs, Qs=Qs)
+    # pinv: F P F^T + Q is singular when a parameter has no noise at all (scale_std0 = scale_rw = 0, or
+    # the heading's); the pseudo-inverse then leaves that parameter as filtered (equal to inv otherwise)
+    ys, ps, _, _ = KalmanFilter(dim_x=4, dim_z=2).rts_smoother(Y[:, :, None], P, Fs=Fs, Qs=Qs, inv=np.linalg.pinv)
     return ys[:, :, 0] + m, ps

@@ -130,8 +130,9 @@ class MultiModelFusionFilter:
         """Fuse ``m`` steps of every track (``tracks[j] = (length, heading, heading_var)``, equal lengths).
 
         Returns the EKF's ``run`` layout (``xy``, ``cov``, ``state``, ``accepted``, ``thresholds``,
-        ``ranks``; accepted / ranks / thresholds of the most probable model at each beacon) plus
-        ``mu`` (m, M): the model probabilities after each step.
+        ``ranks``) plus ``mu`` (m, M): the model probabilities after each step. At a beacon step accepted,
+        ranks and the threshold (its predicted gate radius, before any update) are those of the model
+        most probable after the step's lists; between beacons the threshold is the most probable model's.
         """
         from src.fusion.kalman import _check_candidates
 
@@ -177,8 +178,9 @@ class MultiModelFusionFilter:
                         mu = (1.0 - cfg.imm_switch) * self.mu + cfg.imm_switch / M
                         w = mu * np.exp(ll - ll.max())
                         self.mu = w / w.sum()
-                    acc_ranks.append([f._update([c], float(p[2][-1]), where) for f, p in zip(self.filters, preds)])
+                    acc_ranks.append([f._update([c], where) for f in self.filters])
                 post = int(np.argmax(self.mu))
+                out["thresholds"][k] = thr[-1, post]   # the beacon's radius: the model reported after its lists
                 out["ranks"][k] = [r[post][1][0] for r in acc_ranks]
                 out["accepted"][k] = any(r[post][0] for r in acc_ranks)
                 pos[-1] = [f.position for f in self.filters]

@@ -53,6 +53,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from src.fusion.ges import HEADING_ERROR_MODELS, GESThreshold, step_noise
+from src.utils.errors import DataError
 
 __all__ = ["FusionConfig", "Observation", "FusionResult", "StepOutcome", "FusionFilter", "fuse", "make_filter",
            "step_process_noise", "voted_position", "paper_config", "pf_config", "PF_OVERRIDES",
@@ -92,7 +93,9 @@ class FusionConfig:
     voting : keyword arguments for :func:`src.retrieval.voting.reference_position` (mode "voted").
     gate : (ekf / imm) "chi2": innovation test, squared Mahalanobis distance of a candidate cluster
         below the chi-square quantile ``gate_prob`` (2 dof); "paper": the paper's radius
-        ``T = sqrt(trace P) + gamma``. The "kf" filter always uses the paper's radius.
+        ``T = sqrt(trace P) + gamma`` on the clusters of the whole list (``max_gate_m``, ``select``,
+        ``min_support`` and ``confirm_above_m`` apply with either gate). The "kf" filter always uses the
+        paper's radius.
     gate_prob : chi-square gate probability.
     cluster_radius : (ekf / imm) candidates within this distance of a better-ranked one are scored
         together (:mod:`src.fusion.gating`); 0 = rank order only. The particle filter has no gate, no
@@ -105,8 +108,9 @@ class FusionConfig:
     max_gate_m : (ekf) upper bound (m) on the innovation of an accepted cluster, whatever the
         covariance says (the paper's GES idea on top of the chi-square test), plus ``gate_growth``
         times the distance walked since the last accepted fix (the PDR's error growth); None = no bound.
-    select : (ekf, gate chi2) "likelihood": among the gated clusters the one with the largest rank
-        weight x innovation likelihood; "rank": the best-ranked gated cluster (the paper's GES rule).
+    select : (ekf) "likelihood": among the gated clusters the one with the largest rank
+        weight x innovation likelihood; "rank": the best-ranked gated cluster (the paper's GES rule;
+        with ``confirm_above_m``: the best-ranked confirmed one, else the best-ranked supported one).
     min_support : (ekf) a cluster is accepted only if its rank weight is at least this share of the
         whole list's weight (a lone low-ranked candidate near the prediction is no evidence).
     heading_max, scale_max : (ekf) bounds on ``|delta|`` (rad) and ``|s - 1|`` after an update (what
@@ -440,6 +444,9 @@ def _steps_of(pdr: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
     if not (len(heading) == len(heading_var) == len(step_t) == n) or xy.shape != (n + 1, 2):
         raise ValueError(f"fuse: inconsistent PDR result (length {length.shape}, heading {heading.shape}, "
                          f"heading_var {heading_var.shape}, step_t {step_t.shape}, xy {xy.shape})")
+    if not np.all(np.isfinite(step_t)):
+        i = int(np.flatnonzero(~np.isfinite(step_t))[0])
+        raise DataError(None, f"fuse: PDR step time {i} is {float(step_t[i])} (step times must be finite)")
     if n > 1 and np.any(np.diff(step_t) < 0):
         raise ValueError("fuse: PDR step times are not sorted")
     return length, heading, heading_var, step_t, xy
@@ -474,8 +481,8 @@ def fuse(pdr: Any, observations: Iterable[Any], cfg: FusionConfig, start_xy: Seq
     cfg : fusion parameters.
     start_xy : start position, default ``pdr.xy[0]``.
     start_cov : start covariance, default ``cfg.init_std^2 I``.
-    start_t : time of the start position, default ``pdr.t_samples[0]`` if present, else the
-        first step time.
+    start_t : time of the start position (``t[0]``), default ``pdr.start_t`` (a PDRResult's: the time
+        ``xy[0]`` holds at) if present, else ``pdr.t_samples[0]`` if present, else the first step time.
     alt : the other PDR track (same steps, other headings: ``run_pdr_pair``'s ``"PDR"`` when ``pdr``
         is the MDR-PDR); required by ``filter="imm"`` (:mod:`src.fusion.imm`), ignored otherwise.
 
@@ -539,6 +546,8 @@ def fuse(pdr: Any, observations: Iterable[Any], cfg: FusionConfig, start_xy: Seq
         thresholds[i] = res.threshold
         for j, r in zip(js, res.ranks):
             used_rank[j] = r
+    if start_t is None:
+        start_t = getattr(pdr, "start_t", None)   # PDRResult: the time xy[0] holds at
     if start_t is None:
         ts = getattr(pdr, "t_samples", None)
         start_t = float(ts[0]) if ts is not None and len(ts) else (float(step_t[0]) if n else 0.0)

@@ -8,8 +8,9 @@ the measurement likelihood of a particle at position ``p`` given a ranked top-k 
 
     l(p) = eps u + (1 - eps) sum_r pi_r N(c_r; p, obs_std^2 I),    pi_r ∝ 1 / (r + 1)
 
-(``eps = outlier_prob``, ``u`` = uniform density over the list's bounding box grown by 10 m, at
-least 1 / 100 m^-2). So several candidates that agree on a place add up, a wrong rank 1 far from
+(``eps = outlier_prob``, ``u`` = uniform density over the list's bounding box grown by 10 m on
+every side, ``1 / max(area, 100 m^2)``: at most 1 / 400 m^-2, the grown box being at least 20 m x
+20 m). So several candidates that agree on a place add up, a wrong rank 1 far from
 every particle only costs the outlier floor, and a place off the current cloud is kept as a
 low-weight hypothesis until later lists confirm it. Resampling: filterpy's
 ``monte_carlo.systematic_resample`` when the effective sample size falls below ``N / 2``. The

@@ -7,8 +7,9 @@ online result is always causal (``smoother=rts`` applies to the batch :func:`fus
 samples) and the same :class:`src.fusion.kalman.FusionFilter` that the batch :func:`fuse` uses.
 Candidate lists pushed with time ``t`` wait until the first step whose time is ``>= t`` (the
 next step) and are applied there — the same rule as the batch API, so feeding a recording
-sample by sample, with the candidate lists pushed in time order between the samples, reproduces
-``fuse(run_pdr(rec, cfg), observations, fusion_cfg)`` exactly.
+sample by sample, with the candidate lists pushed in time order between the samples and the localizer
+started at ``start_t=pdr.start_t`` (the batch PDR's start, which ``fuse`` takes as ``t[0]``), reproduces
+``fuse(pdr := run_pdr(rec, cfg), observations, fusion_cfg)`` exactly (``t`` included).
 """
 from __future__ import annotations
 
