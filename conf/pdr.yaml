@@ -21,7 +21,8 @@ fs: 100.0               # common output rate, Hz (linear interpolation)
 allow_gaps: false       # interpolate across gaps > max_gap_s instead of failing
 max_gap_s: 0.5
 csv_layout: null        # CSV preset (oxford | xio) or null = detect
-units: {}               # source units, e.g. {acc: g, gyr: deg/s, mag: uT}
+time_unit: null         # CSV time column unit (s | ms | us | ns), null = the preset's, else s
+units: null             # source units, e.g. units={acc: g, gyr: deg/s, mag: uT}
 acc_unit: null          # shorthands: acc_unit=g gyr_unit=deg/s mag_unit=nT
 gyr_unit: null
 mag_unit: null

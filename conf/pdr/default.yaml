@@ -43,7 +43,7 @@ mdr_ref: static             # static | window | given
 mdr_m_ref: null
 mdr_i_ref_deg: null
 mdr_ref_window_s: 2.0
-mdr_ref_t0: null
+mdr_ref_t0: null            # window start, s of recording time (null = first sample; outside the recording: error)
 mdr_ref_search_s: 60.0
 mdr_static_gyr: 0.25
 mdr_qsf_deg: 5.0            # qsf: hard test on the field-direction change over mdr_qsf_window_s
@@ -73,7 +73,8 @@ heading_mode: auto          # auto | absolute | initial | gt_segment
 declination_deg: 0.0
 initial_heading: null
 heading_average: true
-# yaw-variance model
+# yaw-variance model (heading_var) of band/paper (and qsf/xio/magdip without kf): no effect in the default
+# kf mode, whose heading_var is the offset filter's P (mdr_kf_drift_dps, mdr_kf_mag_std_deg... above)
 gyro_noise: 0.003
 gyro_bias_std: 0.005
 gyro_bias_rw: 1.0e-4

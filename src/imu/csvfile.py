@@ -32,7 +32,7 @@ import numpy as np
 
 from src.imu.compressed import open_text, strip_compression_suffix
 from src.imu.recording import Recording
-from src.imu.streams import Stream, build_recording
+from src.imu.streams import Stream, build_recording, check_unit_keys
 from src.utils.errors import DataError
 
 __all__ = ["CsvLayout", "PRESETS", "read_csv", "detect_csv_preset", "TIME_UNITS"]
@@ -329,6 +329,7 @@ def read_csv(path: str | Path, layout: CsvLayout | str | None = None, *, fs: flo
     path = Path(path)
     if not path.is_file():
         raise DataError(path, "file not found")
+    check_unit_keys(units, path)
     assumed = layout is None and not layout_overrides
     if layout is None:
         preset = detect_csv_preset(path)

@@ -50,7 +50,8 @@ def load_recording(path: str | Path, format: str = "auto", **kwargs: Any) -> Rec
         Reader to use; ``auto`` calls :func:`detect_format`.
     **kwargs
         Passed to the reader (``fs``, ``required``, ``allow_gaps``, ``gt_steps``, ``gt_distance``,
-        ``units``; for CSV also ``layout`` and layout fields). ``acc_unit``, ``gyr_unit`` and
+        ``units``; for CSV also ``layout`` and layout fields such as ``time_unit``, which the other
+        formats ignore). ``acc_unit``, ``gyr_unit`` and
         ``mag_unit`` are shorthands for ``units={"acc": ..., ...}`` (e.g. ``acc_unit="g"`` converts
         data in g instead of rejecting them).
     """
@@ -67,12 +68,14 @@ def load_recording(path: str | Path, format: str = "auto", **kwargs: Any) -> Rec
     if fmt in ("ipin", "ilc"):
         closed = kwargs.pop("gt_closed_loop", None)
         kwargs.pop("layout", None)
+        kwargs.pop("time_unit", None)
         rec = (read_ipin if fmt == "ipin" else read_ilc)(path, **kwargs)
         if closed is not None:  # the user's word that the walk ends where it began (loop-closure metric)
             rec.gt_closed_loop = bool(closed)
         return rec
     if fmt == "phyphox":
         kwargs.pop("layout", None)
+        kwargs.pop("time_unit", None)
         return read_phyphox(path, **kwargs)
     if "required" not in kwargs:
         kwargs["required"] = ("acc",)

@@ -16,7 +16,7 @@ import numpy as np
 
 from src.imu.compressed import COMPRESSED_SUFFIXES, open_text
 from src.imu.recording import Recording
-from src.imu.streams import Stream, build_recording
+from src.imu.streams import Stream, build_recording, check_unit_keys
 from src.utils.errors import DataError
 
 __all__ = ["read_phyphox", "is_phyphox_dir", "PHYPHOX_FILES"]
@@ -94,6 +94,7 @@ def read_phyphox(path: str | Path, *, fs: float = 100.0, required: tuple[str, ..
     root = Path(path)
     if not root.is_dir():
         raise DataError(root, "phyphox export folder not found")
+    check_unit_keys(units, root)
     streams: dict[str, Stream | None] = {}
     hdr_units: dict[str, str] = {}
     for sensor, fname in PHYPHOX_FILES.items():

@@ -4,7 +4,9 @@ Every reader turns its file into raw, irregular streams ``(t, xyz)`` per sensor 
 :func:`build_recording`, so all formats get the same checks and the same documented repairs:
 
 Repairs (recorded in ``Recording.meta["repairs"]``)
-    * rows that repeat the previous row exactly (same time stamp, same values) are dropped;
+    * rows that repeat the previous row exactly (same time stamp, same values) are dropped, and so
+      are all-missing rows that share their time stamp with a valid one (a CSV with one line per
+      sensor reading, the other sensors' cells empty);
     * an all-zero accelerometer or magnetometer vector (physically impossible: it is what phones
       log before the sensor delivers its first value) is treated as a missing value;
     * missing values (NaN/inf/zero-vector) at the start or the end of a stream are trimmed;
@@ -42,7 +44,7 @@ from src.imu.recording import Recording
 from src.utils.errors import DataError
 
 __all__ = [
-    "G0", "Stream", "clean_stream", "convert_units", "check_units", "resample_linear", "build_recording",
+    "G0", "Stream", "clean_stream", "convert_units", "check_units", "check_unit_keys", "resample_linear", "build_recording",
     "ACC_UNITS", "GYR_UNITS", "MAG_UNITS",
 ]
 
@@ -105,6 +107,17 @@ def clean_stream(stream: Stream, sensor: str, *, max_nan_s: float = 0.1, max_gap
         k = int(np.argmax(dt < 0))
         raise DataError(path, f"{label} time stamps are not monotonic: t[{k + 1}]={t[k + 1]:.6f} s "
                               f"< t[{k}]={t[k]:.6f} s")
+    if np.any(dt == 0):
+        # an all-missing row sharing its time stamp with a valid one (CSV lines interleaving the
+        # sensors: the other sensors' cells empty) is no conflicting duplicate: drop it
+        gid = np.concatenate([[0], np.cumsum(dt != 0)])
+        empty = np.all(np.isnan(x), axis=1)
+        drop = empty & (np.bincount(gid, weights=~empty) > 0)[gid]
+        if drop.any():
+            t, x = t[~drop], x[~drop]
+            dt = np.diff(t)
+            if notes is not None:
+                notes.append(f"{label}: dropped {int(drop.sum())} empty rows sharing a time stamp with a valid one")
     dup = np.flatnonzero(dt == 0)
     if dup.size:
         same = np.all((x[dup + 1] == x[dup]) | (np.isnan(x[dup + 1]) & np.isnan(x[dup])), axis=1)
@@ -169,6 +182,13 @@ def convert_units(x: np.ndarray, sensor: str, unit: str, path: str | None = None
     if unit not in table:
         raise DataError(path, f"unknown {_SENSOR_LABEL[sensor]} unit {unit!r}", f"one of {sorted(table)}")
     return x * table[unit]
+
+
+def check_unit_keys(units: dict[str, Any] | None, path: str | Path | None = None) -> None:
+    """Raise :class:`DataError` for a ``units`` key that is no sensor (``{"gyro": ...}`` was ignored)."""
+    bad = sorted(str(k) for k in (units or {}) if k not in _SENSOR_LABEL)
+    if bad:
+        raise DataError(path, f"units: unknown sensor key {', '.join(map(repr, bad))}", "keys acc, gyr, mag")
 
 
 def check_units(x: np.ndarray, sensor: str, path: str | None = None) -> None:
@@ -247,6 +267,7 @@ def build_recording(streams: dict[str, Stream | None], *, fs: float = 100.0, nam
         Ground-truth fields passed to :class:`Recording` (``gt_points``, ``gt_steps``,
         ``gt_distance``, ``origin_wgs84``, ``gt_closed_loop``).
     """
+    check_unit_keys(units, source or None)
     units = dict(units or {})
     notes: list[str] = []
     gaps: list[tuple[float, float]] = []

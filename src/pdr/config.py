@@ -159,8 +159,8 @@ class PDRConfig:
         mdr_ref : how the band centre is obtained: ``"static"`` -- median over the first
             stationary stretch of mdr_ref_window_s (gyro norm < mdr_static_gyr, starting within the
             first mdr_ref_search_s; falls back to ``"window"``), ``"window"`` -- median over
-            [mdr_ref_t0, mdr_ref_t0 + mdr_ref_window_s] (default: the first seconds), ``"given"`` --
-            mdr_m_ref (uT) / mdr_i_ref_deg.
+            [mdr_ref_t0, mdr_ref_t0 + mdr_ref_window_s] (default: the first seconds; recording time,
+            s; a window outside the recording is a DataError), ``"given"`` -- mdr_m_ref (uT) / mdr_i_ref_deg.
     Heading
         heading_mode : ``"absolute"`` (magnetometer + declination), ``"initial"`` (rotate so the
             first step's heading is ``initial_heading``), ``"gt_segment"`` (rotate so the mean
@@ -170,7 +170,10 @@ class PDRConfig:
         initial_heading : psi of the first step for ``"initial"`` (rad, CCW from east; default 0).
         heading_average : heading of a step = circular mean over its samples (else the value at
             the peak).
-    Yaw-variance model (PDRResult.heading_var)
+    Yaw-variance model (PDRResult.heading_var) -- only without the ``kf`` test, i.e. for
+    ``mdr_mode`` ``band``/``paper`` (and ``qsf``/``xio``/``magdip`` not joined with ``kf``). In the
+    default ``kf`` mode these eight options have no effect: ``heading_var`` is the offset filter's
+    variance ``P`` (``mdr_kf_drift_dps``, ``mdr_kf_mag_std_deg``... above).
         gyro_noise : white-noise density, rad/s/sqrt(Hz).
         gyro_bias_std : initial yaw-rate bias std, rad/s; gyro_bias_rw : bias random walk,
             rad/s/sqrt(s).

@@ -14,6 +14,7 @@ import numpy as np
 from src.pdr import kernel as K
 from src.pdr.config import MDRReference, PDRConfig
 from src.pdr.madgwick import ecompass_quaternion
+from src.utils.errors import DataError
 
 __all__ = ["PDRCore", "StepArrays", "sample_outputs", "learn_mdr_reference", "reference_ready", "odd_window", "G_STD"]
 
@@ -69,9 +70,14 @@ def reference_ready(t: np.ndarray, gyr: np.ndarray | None, cfg: PDRConfig, fs: f
         t0 = t[0] if cfg.mdr_ref_t0 is None else cfg.mdr_ref_t0
         i0 = int(np.searchsorted(t, t0, side="left"))
         return t.shape[0] >= i0 + n_win
-    if _first_static(gyr, n_win, cfg.mdr_static_gyr, int(round(cfg.mdr_ref_search_s * fs))) is not None:
+    n_search = int(round(cfg.mdr_ref_search_s * fs))
+    if _first_static(gyr, n_win, cfg.mdr_static_gyr, n_search) is not None:
         return True
-    return t.shape[0] >= int(round(cfg.mdr_ref_search_s * fs)) + n_win
+    if t.shape[0] < n_search + n_win:  # a still stretch may yet start within mdr_ref_search_s
+        return False
+    # none: the fallback window (at mdr_ref_t0) must be covered too
+    i0 = 0 if cfg.mdr_ref_t0 is None else int(np.searchsorted(t, cfg.mdr_ref_t0, side="left"))
+    return t.shape[0] >= i0 + n_win
 
 
 def _first_static(gyr: np.ndarray, n_win: int, thr: float, n_search: int) -> int | None:
@@ -86,7 +92,7 @@ def _first_static(gyr: np.ndarray, n_win: int, thr: float, n_search: int) -> int
 
 
 def learn_mdr_reference(t: np.ndarray, acc: np.ndarray, gyr: np.ndarray | None, mag: np.ndarray,
-                        cfg: PDRConfig, fs: float) -> MDRReference:
+                        cfg: PDRConfig, fs: float, path: str | None = None) -> MDRReference:
     """Reference field magnitude (uT) and inclination (rad) for the band-mode MDR test.
 
     ``static``: medians of |m| and of the accelerometer/field dip over the first window of
@@ -95,7 +101,9 @@ def learn_mdr_reference(t: np.ndarray, acc: np.ndarray, gyr: np.ndarray | None, 
     is found (or there is no gyroscope) it falls back to ``window``: the window starting at
     ``mdr_ref_t0`` (default: the first sample). ``given``: the configured values.
     Only a prefix of the data is read, so streaming can call this as soon as
-    :func:`reference_ready` is true and get the same result as batch.
+    :func:`reference_ready` is true and get the same result as batch. A fallback window at
+    ``mdr_ref_t0`` with fewer than 2 samples (``mdr_ref_t0`` outside the recording) is a
+    :class:`DataError` naming ``path`` (the recording).
     """
     if cfg.mdr_ref == "given":
         return MDRReference(float(cfg.mdr_m_ref), math.radians(float(cfg.mdr_i_ref_deg)), source="given")
@@ -109,6 +117,9 @@ def learn_mdr_reference(t: np.ndarray, acc: np.ndarray, gyr: np.ndarray | None, 
     if i0 is None:
         t0 = t[0] if cfg.mdr_ref_t0 is None else cfg.mdr_ref_t0
         i0 = int(np.searchsorted(t, t0, side="left"))
+        if cfg.mdr_ref_t0 is not None and (i0 + 2 > t.shape[0] or t0 + cfg.mdr_ref_window_s < t[0]):
+            raise DataError(path, f"mdr_ref_t0={cfg.mdr_ref_t0:g} s is outside the recording "
+                                  f"({t[0]:g} .. {t[-1]:g} s): no magnetic reference window there")
     i1 = min(i0 + n_win, t.shape[0])
     if i1 - i0 < 2:
         i0, i1 = 0, min(n_win, t.shape[0])

@@ -45,12 +45,15 @@ from src.pdr.pipeline import run_pdr
 from src.utils.errors import DataError
 from src.utils.io import atomic_write_json, atomic_write_text, atomic_write_with
 
-__all__ = ["recording_format", "recording_paths", "recordings_in", "run_folder", "METHODS", "PER_RECORDING_OPTIONS"]
+__all__ = ["recording_format", "recording_paths", "recordings_in", "load_for_pdr", "run_folder", "METHODS",
+           "PER_RECORDING_OPTIONS", "PDR_REQUIRED"]
 
 METHODS = ("PDR", "MDR-PDR", "phone")
 _EXT = (".txt", ".csv", ".tsv")
 #: Reader options that are one walk's ground truth: refused in folder mode (they would replace every file's own).
 PER_RECORDING_OPTIONS = ("gt_steps", "gt_distance")
+#: Sensors ``python -m src.pdr`` requires of a phone export (IPIN, ILC, phyphox); the magnetometer is used when present.
+PDR_REQUIRED = ("acc", "gyr")
 
 
 def _is_sensor_csv(path: Path) -> bool:
@@ -135,6 +138,18 @@ def recordings_in(folder: str | Path, **load_kw: Any) -> Iterator[tuple[Path, Re
         yield p, load_recording(p, **load_kw)
 
 
+def load_for_pdr(path: str | Path, format: str = "auto", **load_kw: Any) -> Recording:
+    """:func:`~src.imu.loader.load_recording` requiring what PDR needs: :data:`PDR_REQUIRED` of a
+    phone export (whose readers require a magnetometer too by default; without one ``heading_mode=auto``
+    runs ``initial``), the CSV reader's own default (acc) of a CSV file; ``required=`` overrides."""
+    from src.imu.loader import FORMATS, detect_format, load_recording
+
+    fmt = detect_format(path) if format == "auto" else format
+    if fmt in FORMATS and fmt != "csv":
+        load_kw.setdefault("required", PDR_REQUIRED)
+    return load_recording(path, format=fmt, **load_kw)
+
+
 def _row(rec: Recording, res, method: str, mode: str) -> dict[str, Any]:
     ev = evaluate_pdr(res, rec)
     return {"warnings": list(res.meta.get("warnings", [])), "file": rec.name, "method": method, "heading_mode": res.heading_mode, "steps": res.n_steps,
@@ -149,7 +164,8 @@ def run_folder(folder: str | Path, cfg: PDRConfig, out_dir: str | Path, plot: bo
                **load_kw: Any) -> dict[str, Any]:
     """Run the three methods on every recording of ``folder``; write ``pdr_folder.{json,md}`` and the CDF.
 
-    ``load_kw`` are reader options for every file (``fs``, ``units``, ``layout``...). One walk's ground
+    ``load_kw`` are reader options for every file (``fs``, ``units``, ``layout``...; sensors required:
+    :func:`load_for_pdr`). One walk's ground
     truth (:data:`PER_RECORDING_OPTIONS`: ``gt_steps``, ``gt_distance``) is refused with a one-line
     :class:`DataError`: each file keeps its own. ``gt_closed_loop=True`` (``closed_loop=true``) is a
     flag for all files (every walk ends where it began): no format records it, so it replaces nothing;
@@ -159,7 +175,8 @@ def run_folder(folder: str | Path, cfg: PDRConfig, out_dir: str | Path, plot: bo
             raise DataError(folder, f"{k}: one recording's ground truth, not applied to every file of a folder "
                                     f"(each keeps its own); run that file alone: recording=FILE {k}=...")
     rows: list[dict[str, Any]] = []
-    for _, rec in recordings_in(folder, **load_kw):
+    for p in recording_paths(folder):
+        rec = load_for_pdr(p, **load_kw)
         modes = [cfg.heading_mode]
         if rec.meta.get("gt_frame") == "floor_plan" and "gt_segment" not in modes:
             modes.append("gt_segment")

@@ -9,6 +9,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from src.imu.phyphox import is_phyphox_dir
+from src.imu.streams import check_unit_keys
 from src.utils.errors import DataError
 from src.utils.runtime import require_values
 
@@ -29,8 +30,10 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     ``recording`` a folder (not a phyphox export): folder mode (:func:`src.pdr.folder.run_folder`).
     There ``gt_steps`` / ``gt_distance`` (one walk's ground truth) are refused with a one-line
     DataError, since they would replace every file's own; ``closed_loop=true`` is kept as a flag for
-    all files (no format records it, so it replaces nothing: it adds the loop closure per row)."""
-    from src.imu.loader import load_recording
+    all files (no format records it, so it replaces nothing: it adds the loop closure per row).
+    Sensors required: accelerometer and gyroscope (CSV: accelerometer), see :func:`src.pdr.folder.load_for_pdr`;
+    the magnetometer is used when present."""
+    from src.pdr.folder import load_for_pdr
     from src.pdr.pipeline import run_pdr
     from src.pdr.report import summary_line, write_outputs
 
@@ -44,6 +47,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
                                   f"a folder (each keeps its own); run that file alone: recording=FILE {given[0]}=...")
     kw: dict[str, Any] = {"fs": float(cfg.fs), "allow_gaps": bool(cfg.allow_gaps), "max_gap_s": float(cfg.max_gap_s)}
     units = OmegaConf.to_container(cfg.units, resolve=True) if cfg.get("units") else {}
+    check_unit_keys(units)  # a mistyped key ({gyro: deg/s}) would be ignored
     for sensor in ("acc", "gyr", "mag"):
         if cfg.get(f"{sensor}_unit"):
             units[sensor] = cfg.get(f"{sensor}_unit")
@@ -57,6 +61,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         kw["gt_closed_loop"] = True
     if cfg.get("csv_layout"):
         kw["layout"] = str(cfg.csv_layout)
+    if cfg.get("time_unit"):
+        kw["time_unit"] = str(cfg.time_unit)
     try:
         pdr_cfg = instantiate(cfg.pdr, _convert_="all")
     except Exception as e:  # ValueError from PDRConfig.validate, wrapped by hydra's instantiate
@@ -74,7 +80,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         if "plot" in rep:
             print(f"plot: {rep['plot']}")
         return rep
-    rec = load_recording(str(cfg.recording), format=str(cfg.format), **kw)
+    rec = load_for_pdr(str(cfg.recording), format=str(cfg.format), **kw)
     res = run_pdr(rec, pdr_cfg)
     out = Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir)) / "pdr.json"
     rep = write_outputs(rec, res, out, plot=bool(cfg.plot))

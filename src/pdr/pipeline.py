@@ -41,8 +41,10 @@ class PDRResult:
     xy : (S+1, 2) m
         Positions east/north; ``xy[0]`` is the start, ``xy[i+1] = xy[i] + length[i] [cos, sin](heading[i])``.
     heading_var : (S,) rad^2
-        Yaw variance at the step from the gyro/acc/mag noise model (grows while the magnetometer
-        is rejected, bounded while it is used).
+        Yaw variance at the step (grows while the magnetometer is rejected, bounded while it is
+        used), plus ``heading_std_floor_deg^2``: in the ``kf`` modes (the default) the offset
+        filter's ``P`` (``mdr_kf_*``); otherwise (``band``/``paper``, offset filter without ``kf``)
+        the gyro/acc/mag noise model (``gyro_noise`` ... ``mag_tau_s``, ``align_heading_std_deg``).
     step_length_var : (S,) m^2
         ``(step_length_rel_std * length)^2``.
 
@@ -213,7 +215,7 @@ def run_pdr(rec: Recording, cfg: PDRConfig | None = None, *, reference: MDRRefer
     has_mag = rec.mag is not None
     ref = reference
     if has_mag and ref is None:
-        ref = learn_mdr_reference(rec.t, rec.acc, rec.gyr, rec.mag, cfg, rec.fs)
+        ref = learn_mdr_reference(rec.t, rec.acc, rec.gyr, rec.mag, cfg, rec.fs, rec.source or rec.name)
     core = PDRCore(cfg, rec.fs, rec.gyr is not None, has_mag, ref, rec.acc[0],
                    None if rec.mag is None else rec.mag[0], aligned=(mode != "absolute"))
     out, steps = core.process(rec.acc, rec.gyr, rec.mag)

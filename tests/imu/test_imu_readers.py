@@ -221,3 +221,19 @@ def test_csv_with_a_header_only_says_so(tmp_path):
     p.write_text("t,ax,ay,az\n")
     with pytest.raises(DataError, match="no data rows"):
         read_csv(p)
+
+
+def test_a_units_key_that_is_no_sensor_is_an_error(tmp_path):
+    """Before: ``units={"gyro": "deg/s"}`` was dropped and the data read unconverted."""
+    from pathlib import Path
+
+    ilc = Path(__file__).resolve().parents[1] / "fixtures" / "imu" / "ilc_excerpt.txt"
+    files = [write_phyphox(tmp_path / "w"), write_ipin(tmp_path / "i.txt"), write_oxford(tmp_path / "user1_hand_1.csv"),
+             write_xio(tmp_path / "sensor_data.csv"), ilc]
+    for p in files:
+        with pytest.raises(DataError, match=r"units: unknown sensor key 'gyro' \(expected: keys acc, gyr, mag\)") as ei:
+            load_recording(p, units={"gyro": "deg/s"})
+        assert str(ei.value).startswith(str(p))
+    with pytest.raises(DataError, match="'accel', 'gyro'"):
+        read_csv(files[2], units={"gyro": "deg/s", "accel": "g", "acc": "m/s^2"})
+    assert load_recording(files[0], units={"gyr": "rad/s"}).meta["units_in"]["gyr"] == "rad/s"

@@ -59,6 +59,30 @@ def test_exact_duplicates_dropped_conflicting_duplicates_rejected():
         clean_stream(Stream(td, xc, FILE), "acc")
 
 
+def test_interleaved_csv_lines_sharing_a_time_stamp_are_no_conflict(tmp_path):
+    """One line per sensor reading, the same time stamp, the other sensors' cells empty: each
+    stream sees its value and an all-missing row at that time (before: "different values")."""
+    from src.imu.csvfile import read_csv
+
+    t, s = _streams(n=300)
+    acc, gyr = s["acc"].x, s["gyr"].x
+    p = tmp_path / "interleaved.csv"
+    rows = ["t,ax,ay,az,gx,gy,gz"]
+    for k in range(t.shape[0]):
+        a = ",".join(f"{v:.6f}" for v in acc[k])
+        g = ",".join(f"{v:.6f}" for v in gyr[k])
+        rows += [f"{t[k]:.3f},{a},,,", f"{t[k]:.3f},,,,{g}"] if k % 2 else [f"{t[k]:.3f},,,,{g}", f"{t[k]:.3f},{a},,,"]
+    p.write_text("\n".join(rows) + "\n")
+    rec = read_csv(p, t=0, acc=(1, 2, 3), gyr=(4, 5, 6))
+    assert rec.n == 300 and np.allclose(rec.acc, acc, atol=1e-6) and np.allclose(rec.gyr, gyr, atol=1e-6)
+    assert any("empty rows sharing a time stamp" in n for n in rec.meta["repairs"])
+    # a partly missing row is still a conflicting duplicate
+    td = np.insert(t, 50, t[50])
+    xd = np.insert(acc, 50, [np.nan, np.nan, 1.0], axis=0)
+    with pytest.raises(DataError, match="duplicated time stamp"):
+        clean_stream(Stream(td, xd, FILE), "acc")
+
+
 def test_short_nan_run_interpolated_long_run_rejected():
     t, s = _streams()
     x = s["gyr"].x.copy()

@@ -60,3 +60,40 @@ def test_cli_bad_input_one_line_exit_2(tmp_path):
     assert not (tmp_path / "x.json").exists()
     p = _run(cwd=tmp_path)
     assert p.returncode == 2 and "recording" in p.stderr
+
+
+def test_cli_runs_a_phone_export_without_magnetometer(tmp_path):
+    """The readers require a magnetometer by default; the CLI requires acc + gyr only (before:
+    "missing Magnetometer.csv"). heading_mode=auto then runs 'initial'."""
+    d = _phyphox_walk(tmp_path / "walks" / "nomag")
+    (d / "Magnetometer.csv").unlink()
+    p = _run(f"recording={d}", f"output={tmp_path / 'one.json'}", "plot=false", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    rep = json.loads((tmp_path / "one.json").read_text())
+    assert rep["steps"] == 15 and rep["heading_mode"] == "initial"
+    p = _run(f"recording={d.parent}", f"output={tmp_path / 'f' / 'x.json'}", "plot=false", cwd=tmp_path)  # folder mode
+    assert p.returncode == 0, p.stderr
+    assert "| nomag | MDR-PDR | initial | 15 |" in p.stdout
+
+
+def test_cli_time_unit_option_and_units_keys(tmp_path):
+    """The hint for a CSV in ms names an option the CLI has (before: time_unit was no key of
+    conf/pdr.yaml); units={...} overrides (before: refused by hydra, units: {} being a struct); a
+    units key that is no sensor is an error (before: silently ignored with +units=)."""
+    from tests.pdr.synthetic_walk import synthetic_walk
+
+    rec = synthetic_walk(duration_s=12.0, fs=100.0)
+    csv = tmp_path / "walk_ms.csv"
+    csv.write_text("t_ms,ax,ay,az\n" + "\n".join(f"{t * 1000:.3f},{a:.6f},{b:.6f},{c:.6f}"
+                                                  for t, (a, b, c) in zip(rec.t, rec.acc)) + "\n")
+    p = _run(f"recording={csv}", f"output={tmp_path / 'x.json'}", "plot=false", cwd=tmp_path)
+    assert p.returncode == 2 and "time_unit='ms'" in p.stderr
+    p = _run(f"recording={csv}", f"output={tmp_path / 'x.json'}", "plot=false", "time_unit=ms",
+             "units={gyr: rad/s}", cwd=tmp_path)  # units= as conf/pdr.yaml shows it (before: "not in struct")
+    assert p.returncode == 0, p.stderr
+    assert json.loads((tmp_path / "x.json").read_text())["steps"] == 15
+    p = _run(f"recording={csv}", f"output={tmp_path / 'y.json'}", "plot=false", "time_unit=ms",
+             "units={gyro: deg/s}", cwd=tmp_path)
+    lines = [l for l in p.stderr.strip().splitlines() if l.strip()]
+    assert p.returncode == 2 and len(lines) == 1, p.stderr
+    assert "unknown sensor key 'gyro'" in lines[0] and "acc, gyr, mag" in lines[0]

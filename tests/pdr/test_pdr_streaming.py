@@ -111,6 +111,34 @@ def test_stream_without_magnetometer_or_gyroscope(walk):
             StreamingPDR(PDRConfig(heading_mode=mode), am.fs, has_gyr=False, has_mag=True)
 
 
+def test_stream_learns_the_mdr_ref_t0_fallback_window_as_batch(walk):
+    """mdr_ref='static' without a still stretch falls back to the window at mdr_ref_t0. Streaming
+    used to start once the static search was over (3 s here) and, t0 not yet seen, took the first
+    window instead of batch's (25 s, inside the disturbance: another field, other headings)."""
+    cfg = PDRConfig(mdr_mode="band", mdr_ref="static", mdr_static_gyr=1e-9, mdr_ref_search_s=1.0, mdr_ref_t0=25.0)
+    res = run_pdr(walk, cfg)
+    assert res.mdr_reference.source == "window" and abs(res.mdr_reference.t0 - 25.0) < 0.02
+    sp = StreamingPDR(cfg, walk.fs)
+    steps = _feed(sp, walk, [50] * 2000)
+    assert sp.reference == res.mdr_reference
+    assert np.array_equal(_stream_table(steps), _batch_table(res))
+
+
+def test_mdr_ref_t0_outside_the_recording_is_an_error(walk):
+    """Before: silently replaced by the first window."""
+    from src.utils.errors import DataError
+
+    for t0 in (1e6, -100.0):
+        for ref in ("window", "static"):
+            cfg = PDRConfig(mdr_mode="band", mdr_ref=ref, mdr_static_gyr=1e-9, mdr_ref_t0=t0)
+            with pytest.raises(DataError, match=r"^synthetic: mdr_ref_t0=.* is outside the recording"):
+                run_pdr(walk, cfg)
+            with pytest.raises(DataError, match="is outside the recording"):
+                _feed(StreamingPDR(cfg, walk.fs), walk, [500] * 20)
+    # t0 just before the first sample (window still overlaps): the first window, as before
+    assert run_pdr(walk, PDRConfig(mdr_mode="band", mdr_ref="window", mdr_ref_t0=-1.0)).mdr_reference.t0 == walk.t[0]
+
+
 
 _IPIN = Path(__file__).resolve().parents[2] / "../shared/data/imu/ipin2023/IPIN2023_T3_TrainingTrial01_repetition01.txt"
 
