@@ -44,7 +44,7 @@ recorded:                 # -> src.localization.recorded.RecordedConfig
   recording_start: null   # ISO date-time of the recording's t=0 on the camera clock (no zone = as EXIF, UTC)
   clock_offset_s: 0.0     # added to every photo time
   start_xy: null          # [east, north] start in the database frame; null: the first confident fix
-  start_t: null           # time of start_xy (null: the recording's first sample)
+  start_t: null           # time of start_xy (null: the recording's first sample); only with start_xy
   min_support: 3          # confident fix: >= 3 of the top fix_top candidates within support_radius
   fix_top: 5
   support_radius: 10.0

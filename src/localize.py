@@ -20,8 +20,8 @@ from src.utils.runtime import cli_errors
 
 
 def localize(cfg: DictConfig) -> dict:
-    if cfg.get("recording") and (cfg.get("photos") or cfg.get("database")):
-        if not (cfg.get("photos") and cfg.get("database")):
+    if cfg.get("photos") or cfg.get("database"):
+        if not (cfg.get("recording") and cfg.get("photos") and cfg.get("database")):
             raise DataError(None, "a real walk needs recording=, photos= and database= together")
         try:
             from src.localization.recorded import run

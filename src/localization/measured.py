@@ -131,16 +131,16 @@ def run_measured(cfg: Any) -> dict[str, Any]:
     ``recording`` is one log or a folder of logs with ground-truth points (each run through PDR with
     and without MDR, then :func:`src.localization.semireal.run_semireal` over ``seeds``). The retrievals are
     measured once (``measured.npz`` in the output folder; ``measured_retrievals=PATH`` reuses a saved
-    one). Prints one table (methods x logs, p75 mean over seeds, and the mean over the logs) and writes
-    ``measured.json``.
+    one). ``ext_base`` and ``compare_white`` as in the simulated-candidates mode; a folder's logs are named
+    as there (:func:`src.localization.semireal.log_names`). Prints one table (methods x logs, p75 mean over
+    seeds, and the mean over the logs) and writes ``measured.json``.
     """
     from src.localization.fix_noise import vpr_image_size
-    from hydra.utils import instantiate
     from omegaconf import OmegaConf
 
-    from src.localization.semireal import find_recordings, run_semireal
+    from src.localization.semireal import check_split, find_recordings, log_names, run_semireal
     from src.imu.loader import load_recording
-    from src.localization.cli import _check_options, ensure_city
+    from src.localization.cli import _build, _check_options, ensure_city
     from src.pdr.pipeline import PDRConfig, run_pdr_pair
     from src.utils.errors import DataError
     from src.utils.io import atomic_write_json
@@ -164,8 +164,8 @@ def run_measured(cfg: Any) -> dict[str, Any]:
                                       image_size=vpr_image_size(vpr),
                                       cache_dir=Path(str(cfg.paths.cache_dir)) / "localize_db")
         measured.save(out / "measured.npz")
-    sim = instantiate(cfg.sim, _convert_="all")
-    fusion = instantiate(cfg.fusion, _convert_="all")
+    sim = _build(cfg, "sim")
+    fusion = _build(cfg, "fusion")
     from src.localization.fix_noise import apply_fix_std, extended_rows_fusion, resolve_fix_std
 
     std, note = resolve_fix_std(cfg.get("fix_std"), "measured", offsets=measured.offsets)
@@ -177,17 +177,21 @@ def run_measured(cfg: Any) -> dict[str, Any]:
     files = find_recordings(rec_path) if rec_path.is_dir() else [rec_path]
     if not files:
         raise DataError(rec_path, "no IMU logs (*.txt / *.csv, plain or compressed) in this folder")
+    names = log_names(rec_path, files) if rec_path.is_dir() else [None]   # a single log: its recording's name
+    ext_base = str(cfg.get("ext_base", "MDR-PDR"))
     source, seeds = MeasuredCandidates(measured), list(range(int(cfg.seeds)))
     logs: dict[str, dict[str, float]] = {}
     rank1 = []
-    for f in files:
+    for f, name in zip(files, names):
         rec = load_recording(f)
         if rec.gt_points is None or len(rec.gt_points) < 3:
             raise DataError(f, "no ground-truth points (need >= 3 for the semi-real ablation)")
+        check_split(f, len(rec.gt_points), sim)
         pdrs = run_pdr_pair(rec, base)
         res = run_semireal(pdrs, np.asarray(rec.gt_points, dtype=np.float64), sim, fusion, seeds,
-                           compare_white=False, candidates=source, ext_fusion=ext_fusion)
-        logs[rec.name] = {m: v["p75_mean"] for m, v in res["methods"].items()}
+                           compare_white=bool(cfg.get("compare_white", True)), ext_base=ext_base,
+                           candidates=source, ext_fusion=ext_fusion)
+        logs[name or rec.name] = {m: v["p75_mean"] for m, v in res["methods"].items()}
         rank1.append(res["rank1_correct_rate"])
     names = list(next(iter(logs.values())))
     mean = {m: float(np.mean([v[m] for v in logs.values()])) for m in names}

@@ -16,10 +16,13 @@ def percentile(errors: Sequence[float] | np.ndarray, q: float = 75.0) -> float:
     """``q``-th percentile with linear interpolation between order statistics (numpy default).
 
     For sorted errors ``e_0 <= ... <= e_{n-1}`` the value is at fractional index ``q/100 (n-1)``.
+    Non-finite errors (NaN / inf, e.g. of a lost track or a bad truth point) are an error, not a NaN result.
     """
     e = np.asarray(errors, dtype=np.float64).ravel()
     if len(e) == 0:
         raise ValueError("percentile: no errors given")
+    if not np.all(np.isfinite(e)):
+        raise ValueError(f"percentile: {int(np.sum(~np.isfinite(e)))} non-finite errors")
     return float(np.percentile(e, q))
 
 
@@ -44,9 +47,11 @@ def cdf_at(errors: Sequence[float] | np.ndarray, x: float | np.ndarray) -> float
 
 
 def summarize(errors: Sequence[float] | np.ndarray) -> dict[str, float]:
-    """``{"n", "mean", "median", "p75", "rmse", "max"}`` of a set of errors (m)."""
+    """``{"n", "mean", "median", "p75", "rmse", "max"}`` of a set of errors (m); non-finite errors are an error."""
     e = np.asarray(errors, dtype=np.float64).ravel()
     if len(e) == 0:
         raise ValueError("summarize: no errors given")
+    if not np.all(np.isfinite(e)):
+        raise ValueError(f"summarize: {int(np.sum(~np.isfinite(e)))} non-finite errors")
     return {"n": int(len(e)), "mean": float(e.mean()), "median": float(np.median(e)),
             "p75": percentile(e, 75.0), "rmse": float(np.sqrt(np.mean(e ** 2))), "max": float(e.max())}

@@ -63,7 +63,8 @@ class RecordedConfig:
         EXIF times without an offset are read) of the recording's ``t = 0``; needed with EXIF times.
     clock_offset_s : added to every photo time (camera clock minus IMU clock correction).
     start_xy : (east, north) start in the database frame; None = first confident fix.
-    start_t : time of ``start_xy`` on the recording's clock (default: the recording's first sample).
+    start_t : time of ``start_xy`` on the recording's clock (default: the recording's first sample); only
+        with ``start_xy`` (the first confident fix has its photo's time).
     min_support, fix_top, support_radius : confident fix = voted position of the top ``fix_top``
         candidates supported by ``min_support`` of them within ``support_radius`` m.
     k : candidates per photo (25).
@@ -112,20 +113,31 @@ def _parse_time(text: str, key: str) -> float:
 
 
 def photo_times(names: Sequence[str], paths: Sequence[str], cfg: RecordedConfig) -> np.ndarray:
-    """Time of every photo on the recording's clock (s); see the module docstring."""
+    """Time of every photo on the recording's clock (s); see the module docstring. A CSV row names a photo by
+    its path in the photo folder, or by its file name alone where that is unique among the rows and the photos."""
     from src.data.folders import exif_datetime, read_name_table
 
     if cfg.photo_times:
         table = read_name_table(cfg.photo_times, {"t": ("t", "time", "timestamp")}, TIMES_LAYOUT)
         by_name = dict(zip(table["name"], table["t"]))
-        by_base = {}
+        by_base: dict[str, list[float]] = {}
         for n, t in by_name.items():
             by_base.setdefault(n.rsplit("/", 1)[-1], []).append(t)
+        photos_by_base: dict[str, list[str]] = {}
+        for n in names:
+            photos_by_base.setdefault(n.rsplit("/", 1)[-1], []).append(n)
         out = []
         for n in names:
             t = by_name.get(n)
-            if t is None and len(by_base.get(n.rsplit("/", 1)[-1], [])) == 1:
-                t = by_base[n.rsplit("/", 1)[-1]][0]
+            base = n.rsplit("/", 1)[-1]
+            if t is None and base in by_base:   # a row by file name only: unique among the rows and the photos
+                rows, same = len(by_base[base]), len(photos_by_base[base])
+                if rows > 1 or same > 1:
+                    raise DataError(cfg.photo_times, f"photo {n!r} has no row of its own and its file name {base!r} "
+                                                     f"is not unique ({rows} row{'s' * (rows > 1)}, {same} "
+                                                     f"photo{'s' * (same > 1)}); name the rows by the photos' "
+                                                     "paths in the folder", TIMES_LAYOUT)
+                t = by_base[base][0]
             if t is None:
                 raise DataError(cfg.photo_times, f"photo {n!r} has no row", TIMES_LAYOUT)
             out.append(t)
@@ -181,8 +193,12 @@ def localize_recorded(recording: str | Path, photos: str | Path, database: str |
     from src.pdr.pipeline import run_pdr_pair
     from src.retrieval.folder_search import extract, open_database, search_topk
 
+    if cfg.start_t is not None and cfg.start_xy is None:
+        raise DataError(None, f"recorded.start_t={cfg.start_t!r} needs recorded.start_xy (without it the walk "
+                              "starts at the first confident fix, at that photo's time)")
+    start_xy = None if cfg.start_xy is None else _start_xy(cfg.start_xy)
     rec = load_recording(str(recording), format=cfg.format)
-    if cfg.start_xy is not None and cfg.start_t is not None:
+    if cfg.start_t is not None:
         _start_time(cfg.start_t, rec.t)   # checked before the retrieval
     if methods is not None:
         from src.localization.methods import check_methods
@@ -219,8 +235,7 @@ def localize_recorded(recording: str | Path, photos: str | Path, database: str |
         raise DataError(None, f"pdr: {exc}") from None
     pdrs = run_pdr_pair(rec, base)
     start_photo = None
-    if cfg.start_xy is not None:
-        start_xy = np.asarray(cfg.start_xy, dtype=np.float64).reshape(2)
+    if start_xy is not None:
         start_t = float(rec.t[0]) if cfg.start_t is None else _start_time(cfg.start_t, rec.t)
         how = "given"
     else:
@@ -240,6 +255,9 @@ def localize_recorded(recording: str | Path, photos: str | Path, database: str |
     traj: dict[str, dict[str, Any]] = {}
     for n, tr in trimmed.items():
         traj[n] = {"t": np.concatenate([[start_t], tr.step_t]), "xy": tr.xy}
+    # a photo after the last step is never applied (fuse: obs_step -1); the same steps for every method
+    step_t = trimmed["MDR-PDR"].step_t
+    applied = np.searchsorted(step_t, [o.t for o in obs], side="left") < len(step_t)
     used: dict[str, list[int]] = {}
     for name, spec in (methods if methods is not None else DEFAULT_METHODS).items():
         fcfg = _method_config(fusion, spec, str(name))
@@ -248,6 +266,7 @@ def localize_recorded(recording: str | Path, photos: str | Path, database: str |
         fr = fuse(trimmed["MDR-PDR"], obs, fcfg, start_t=start_t, alt=trimmed.get("PDR"))
         traj[name] = {"t": fr.t, "xy": fr.xy}
         used[name] = [int(r) for r in fr.used_rank]
+        applied = np.asarray(fr.obs_step) >= 0
     truth = None
     if cfg.truth:
         truth = truth_all[truth_all[:, 0] >= start_t]
@@ -274,11 +293,14 @@ def localize_recorded(recording: str | Path, photos: str | Path, database: str |
         if j in obs_j:
             k = obs_j.index(j)
             item["used_rank"] = {n: used[n][k] for n in used}
+            if not applied[k]:
+                item["after_last_step"] = True
         photos_out.append(item)
     report: dict[str, Any] = {
         "recording": str(recording), "photos": str(ph.root), "database": str(db.root),
         "start": {"how": how, "xy": [float(v) for v in start_xy], "t": start_t},
-        "num_photos": len(ph), "num_observations": len(obs), "index": {**dbi.info, "kind": dbi.kind},
+        "num_photos": len(ph), "num_observations": int(np.sum(applied)),
+        "num_after_last_step": int(np.sum(~applied)), "index": {**dbi.info, "kind": dbi.kind},
         "fusion": dataclasses.asdict(fusion) if dataclasses.is_dataclass(fusion) else str(fusion),
         "methods": methods_out, "photos_detail": photos_out,
         "trajectories": {n: {"t": tr["t"].tolist(), "xy": tr["xy"].tolist()} for n, tr in traj.items()},
@@ -324,6 +346,18 @@ def _start_time(value: Any, t: np.ndarray) -> float:
     return v
 
 
+def _start_xy(value: Any) -> np.ndarray:
+    """``recorded.start_xy`` checked up front: ``[east, north]``, two finite numbers."""
+    try:
+        xy = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        xy = np.full(3, np.nan)
+    if xy.shape != (2,) or not np.all(np.isfinite(xy)):
+        raise DataError(None, f"recorded.start_xy={value!r} is not [east, north] (two finite numbers, metres in the "
+                              "database frame)")
+    return xy
+
+
 def _read_truth(path: str) -> np.ndarray:
     import csv
 
@@ -333,19 +367,25 @@ def _read_truth(path: str) -> np.ndarray:
     if not p.is_file():
         raise DataError(p, "truth CSV not found", "CSV header 't,east,north'")
     with open(p, newline="", encoding="utf-8-sig") as fh:
-        rows = [r for r in csv.reader(fh) if r]
-    head = [h.strip().lower() for h in rows[0]] if rows else []
+        reader = csv.reader(fh)
+        rows = [(reader.line_num, r) for r in reader if r]
+    head = [h.strip().lower() for h in rows[0][1]] if rows else []
     try:
         it, ie = head.index("t"), next(head.index(c) for c in _EAST_COLS if c in head)
         inn = next(head.index(c) for c in _NORTH_COLS if c in head)
     except (ValueError, StopIteration):
-        raise DataError(p, f"header {rows[0] if rows else []} lacks t / east / north", "CSV header 't,east,north'") \
-            from None
-    try:
-        out = np.array([[float(r[it]), float(r[ie]), float(r[inn])] for r in rows[1:]], dtype=np.float64)
-    except (ValueError, IndexError):
-        raise DataError(p, "a row is not three numbers t,east,north") from None
-    return out.reshape(-1, 3)
+        raise DataError(p, f"header {rows[0][1] if rows else []} lacks t / east / north",
+                        "CSV header 't,east,north'") from None
+    out = []
+    for line, r in rows[1:]:
+        try:
+            v = [float(r[it]), float(r[ie]), float(r[inn])]
+        except (ValueError, IndexError):
+            raise DataError(p, f"line {line}: not three numbers t,east,north") from None
+        if not all(np.isfinite(v)):
+            raise DataError(p, f"line {line}: t,east,north = {r[it]},{r[ie]},{r[inn]} is not finite (NaN / inf)")
+        out.append(v)
+    return np.asarray(out, dtype=np.float64).reshape(-1, 3)
 
 
 def _table(report: Mapping[str, Any], scored: bool) -> str:
@@ -359,7 +399,9 @@ def _table(report: Mapping[str, Any], scored: bool) -> str:
         lines.append(row)
     s = report["start"]
     lines += ["", f"Start: {s['how']} at ({s['xy'][0]:.1f}, {s['xy'][1]:.1f}) m, t = {s['t']:.1f} s; "
-                  f"{report['num_observations']} of {report['num_photos']} photos fused."]
+                  f"{report['num_observations']} of {report['num_photos']} photos fused"
+                  + (f" ({report['num_after_last_step']} after the last step, not fused)."
+                     if report.get("num_after_last_step") else ".")]
     return "\n".join(lines)
 
 
@@ -388,9 +430,9 @@ def _plot(path: Path, traj: Mapping[str, Mapping[str, np.ndarray]], db_xy: np.nd
 
 def run(cfg: Any) -> dict[str, Any]:
     """Entry of ``python -m src.localize recording=IMU photos=DIR database=DIR`` (composed config)."""
-    from hydra.utils import instantiate
     from omegaconf import OmegaConf
 
+    from src.localization.cli import _build
     from src.retrieval.folder_search import device_of, load_model
 
     for key in ("recording", "photos", "database"):
@@ -400,7 +442,7 @@ def run(cfg: Any) -> dict[str, Any]:
     rcfg = RecordedConfig.from_cfg(OmegaConf.to_container(cfg.recorded, resolve=True) if cfg.get("recorded") else {})
     device = device_of(str(cfg.get("device", "auto") or "auto"))
     model = load_model(cfg.get("ckpt_path"), device)
-    fusion = instantiate(cfg.fusion, _convert_="all")
+    fusion = _build(cfg, "fusion")
     from src.localization.fix_noise import apply_fix_std, resolve_fix_std
 
     std, note = resolve_fix_std(cfg.get("fix_std"), "recorded")

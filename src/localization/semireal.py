@@ -48,7 +48,8 @@ from src.localization.metrics import percentile, summarize
 from src.utils.trajectory import position_errors
 
 __all__ = ["DEFAULT_METHOD", "SimConfig", "simulate_candidates", "simulate_observations", "trim_pdr", "TrimmedPDR",
-           "run_semireal", "sweep_p", "markdown_table", "run_recording", "run_folder", "find_recordings", "METHODS"]
+           "run_semireal", "sweep_p", "markdown_table", "run_recording", "run_folder", "find_recordings", "log_names",
+           "check_split", "METHODS"]
 
 DEFAULT_METHOD = "PDR-VPR (EKF)"   #: the default fusion (fusion=default): two-track EKF bank (filter=imm) on both PDRs
 ONE_TRACK_METHOD = "PDR-VPR (EKF, one track)"  #: the single extended filter on ext_base (filter=ekf)
@@ -191,6 +192,17 @@ def _split(n_points: int, cfg: SimConfig) -> tuple[np.ndarray, np.ndarray]:
         raise ValueError(f"semi-real split of {n_points} ground-truth points leaves no observation or no "
                          f"held-out point (obs_every={cfg.obs_every}, obs_offset={cfg.obs_offset})")
     return obs, held
+
+
+def check_split(recording: str | Path, n_points: int, cfg: SimConfig) -> None:
+    """:func:`_split` of a recording's ``n_points`` ground-truth points, checked right after loading it:
+    nothing to observe or to score -> :class:`DataError` naming the recording."""
+    from src.utils.errors import DataError
+
+    try:
+        _split(n_points, cfg)
+    except ValueError as exc:
+        raise DataError(recording, str(exc)) from None
 
 
 def simulate_observations(gt_points: np.ndarray, cfg: SimConfig, seed: int) -> tuple[list[Observation], np.ndarray]:
@@ -408,6 +420,7 @@ def run_recording(recording: str | Path, output: str | Path | None, fusion: Fusi
     rec = load_recording(recording)
     if rec.gt_points is None or len(rec.gt_points) < 3:
         raise DataError(recording, "no ground-truth points (need >= 3 for the semi-real ablation)")
+    check_split(recording, len(rec.gt_points), sim)
     base = PDRConfig(**dict(pdr_overrides or {}))
     pdrs = run_pdr_pair(rec, base)
     seed_list = list(range(seeds)) if isinstance(seeds, int) else [int(s) for s in seeds]
@@ -459,21 +472,40 @@ SUMMARY_METHODS = ("PDR", "MDR-PDR", "PDR-VPR (GES)", DEFAULT_METHOD, ONE_TRACK_
 def find_recordings(folder: str | Path) -> list[Path]:
     """The IMU logs under ``folder`` (recursive): ``*.txt`` / ``*.csv``, plain or ``.xz`` / ``.gz`` / ``.bz2``.
 
-    A log present both plain and compressed is taken once (the plain file).
+    A log present both plain and compressed at the same path (``x.txt`` and ``x.txt.xz``) is taken once
+    (the plain file); logs of the same name in different subfolders are all taken. Sorted by file name.
     """
     from src.imu.compressed import strip_compression_suffix
 
-    found: dict[str, Path] = {}
+    found: dict[Path, Path] = {}
     for f in sorted(Path(folder).rglob("*")):
         if not f.is_file():
             continue
         plain = Path(strip_compression_suffix(str(f)))
         if plain.suffix.lower() not in _LOG_SUFFIXES:
             continue
-        key = plain.name
-        if key not in found or f == plain:
-            found[key] = f
-    return [found[k] for k in sorted(found)]
+        if plain not in found or f == plain:
+            found[plain] = f
+    return [found[k] for k in sorted(found, key=lambda p: (p.name, str(p)))]
+
+
+def log_names(folder: str | Path, files: Sequence[str | Path]) -> list[str]:
+    """A name per log of :func:`find_recordings`, unique in ``folder``: the file name without its compression
+    and log suffix (``Trial01.txt.xz`` -> ``Trial01``, ``trial.rep01.txt`` -> ``trial.rep01``), or, where two logs
+    share it (``x.txt`` / ``x.csv``, ``phoneA/walk.txt`` / ``phoneB/walk.txt``), the path relative to ``folder``
+    without the compression suffix (``x.txt``, ``phoneA/walk.txt``). Used as table rows and output subfolders."""
+    from collections import Counter
+
+    from src.imu.compressed import strip_compression_suffix
+    from src.utils.errors import DataError
+
+    plain = [Path(strip_compression_suffix(str(f))) for f in files]
+    stems = Counter(p.stem for p in plain)
+    names = [p.stem if stems[p.stem] == 1 else p.relative_to(folder).as_posix() for p in plain]
+    twice = [n for n, c in Counter(names).items() if c > 1]
+    if twice:
+        raise DataError(folder, f"two logs would both be named {twice[0]!r} (rename one)")
+    return names
 
 
 def run_folder(folder: str | Path, output: str | Path | None, fusion: FusionConfig, sim: SimConfig,
@@ -484,7 +516,7 @@ def run_folder(folder: str | Path, output: str | Path | None, fusion: FusionConf
 
     Returns ``{"logs": {name: {p: {method: p75 mean over seeds}}}, "mean": {p: {method: mean over
     logs}}, "table", "per_log_table", "checks"}`` and writes ``ablation_all.json`` (plus each log's
-    ``<name>/ablation.json``) to ``output``.
+    ``<name>/ablation.json``, ``name`` from :func:`log_names`) to ``output``.
     """
     from src.utils.errors import DataError
 
@@ -492,11 +524,11 @@ def run_folder(folder: str | Path, output: str | Path | None, fusion: FusionConf
     if not files:
         raise DataError(folder, "no IMU logs (*.txt / *.csv, plain or compressed) in this folder")
     logs: dict[str, dict[str, dict[str, float]]] = {}
-    for f in files:
-        rep = run_recording(f, None if output is None else Path(output) / Path(f).name.split(".")[0], fusion, sim,
+    for f, name in zip(files, log_names(folder, files)):
+        rep = run_recording(f, None if output is None else Path(output) / name, fusion, sim,
                             seeds=seeds, ps=ps, pdr_overrides=pdr_overrides, plots=False, compare_white=compare_white,
                             oracle=oracle, ext_base=ext_base, ext_fusion=ext_fusion)
-        logs[rep["name"]] = {p: {m: v["p75_mean"] for m, v in r["methods"].items()} for p, r in rep["sweep"].items()}
+        logs[name] = {p: {m: v["p75_mean"] for m, v in r["methods"].items()} for p, r in rep["sweep"].items()}
     cols = list(next(iter(logs.values())))
     methods = list(next(iter(logs.values()))[cols[0]])
     mean = {p: {m: float(np.mean([logs[n][p][m] for n in logs])) for m in methods} for p in cols}

@@ -118,6 +118,15 @@ class WalkConfig:
             raise ValueError(f"WalkConfig.condition must be day|sunset|night|mixed, got {self.condition!r}")
         if self.beacons["mode"] not in ("every", "landmarks", "list", "none"):
             raise ValueError(f"WalkConfig.beacons.mode must be every|landmarks|list|none, got {self.beacons['mode']!r}")
+        for key, value, ok, need in (("checkpoint_every_m", self.checkpoint_every_m, lambda v: v > 0, "> 0"),
+                                     ("beacons.every_m", self.beacons["every_m"], lambda v: v > 0, "> 0"),
+                                     ("beacons.offset_m", self.beacons["offset_m"], lambda v: v >= 0, ">= 0")):
+            try:
+                good = math.isfinite(float(value)) and ok(float(value))
+            except (TypeError, ValueError):
+                good = False
+            if not good:
+                raise ValueError(f"WalkConfig.{key} must be a number {need}, got {value!r}")
 
 
 DEFAULT_DIPOLES: dict[str, Any] = {

@@ -262,3 +262,131 @@ def test_measured_retrievals_file_is_validated(tmp_path):
         with pytest.raises(DataError, match=name.replace(".", r"\.") + ": " + expect[name]) as ei:
             MeasuredRetrievals.load(p)
         assert "\n" not in str(ei.value)
+
+
+def test_recorded_truth_with_a_non_finite_row_names_file_and_line(fake_chain, tmp_path):
+    """A NaN in the truth CSV: one line naming the file and the line, before the retrieval (not a table of nan)."""
+    truth = tmp_path / "truth_nan.csv"
+    truth.write_text("t,east,north\n5,0,0\n\n20,nan,0\n")
+    with pytest.raises(DataError, match=r"truth_nan\.csv: line 4: t,east,north = 20,nan,0 is not finite") as ei:
+        _run_recorded(tmp_path, truth=str(truth))
+    assert "\n" not in str(ei.value)
+    truth.write_text("t,east,north\n5,0,0\n6,inf,0\n7,x,0\n")
+    with pytest.raises(DataError, match=r"truth_nan\.csv: line 3: .* is not finite"):
+        _run_recorded(tmp_path, truth=str(truth))
+
+
+def test_recorded_start_t_needs_start_xy(fake_chain, tmp_path):
+    """start_t without start_xy was silently ignored (the walk started at the first confident fix)."""
+    with pytest.raises(DataError, match=r"recorded\.start_t=22\.0 needs recorded\.start_xy"):
+        _run_recorded(tmp_path, start_xy=None, start_t=22.0)
+
+
+@pytest.mark.parametrize("start_xy", [[1.0, 2.0, 3.0], [float("nan"), 0.0], ["east", 0.0], 5.0])
+def test_recorded_bad_start_xy_is_rejected_up_front(fake_chain, tmp_path, start_xy, monkeypatch):
+    import src.retrieval.folder_search as fs
+
+    def no_retrieval(*a, **k):
+        raise AssertionError("the retrieval ran before recorded.start_xy was checked")
+
+    monkeypatch.setattr(fs, "open_database", no_retrieval)
+    with pytest.raises(DataError, match=r"recorded\.start_xy=.* is not \[east, north\]") as ei:
+        _run_recorded(tmp_path, start_xy=start_xy)
+    assert "\n" not in str(ei.value)
+
+
+def test_recorded_photo_after_the_last_step_is_not_counted_as_fused(fake_chain, tmp_path, monkeypatch):
+    import src.localization.recorded as recorded
+
+    monkeypatch.setattr(recorded, "photo_times", lambda names, paths, cfg: np.array([8.0, 14.0, 20.0, 29.8]))
+    rep = _run_recorded(tmp_path)
+    assert max(rep["trajectories"]["MDR-PDR"]["t"]) < 29.8          # the last photo comes after the last step
+    assert rep["num_observations"] == 3 and rep["num_after_last_step"] == 1
+    assert rep["table"].splitlines()[-1].endswith("3 of 4 photos fused (1 after the last step, not fused).")
+    assert rep["photos_detail"][-1]["after_last_step"] is True
+    assert "after_last_step" not in rep["photos_detail"][0]
+
+
+def test_recorded_bad_fusion_value_is_one_line(tmp_path, monkeypatch):
+    """fusion= of the recorded walk goes through cli._build, as in the other modes (was a Hydra traceback)."""
+    import src.retrieval.folder_search as fs
+    from src.localization.recorded import run
+
+    monkeypatch.setattr(fs, "load_model", lambda ckpt, device: object())
+    cfg = compose_cfg("localize", ["recording=r.txt", "photos=p", "database=db", "ckpt_path=x.ckpt",
+                                   "fusion.obs_std=-1"], tmp_path)
+    with pytest.raises(DataError, match=r"^fusion: FusionConfig\.obs_std must be > 0, got -1$"):
+        run(cfg)
+
+
+def test_photo_times_row_by_file_name_only_when_unique_among_the_photos(tmp_path):
+    from src.localization.recorded import RecordedConfig, photo_times
+
+    csv = tmp_path / "times.csv"
+    csv.write_text("name,t\nIMG_0001.jpg,5.0\nIMG_0002.jpg,9.0\n")
+    cfg = RecordedConfig(photo_times=str(csv))
+    names = ["a/IMG_0001.jpg", "a/IMG_0002.jpg"]
+    np.testing.assert_allclose(photo_times(names, [str(tmp_path / n) for n in names], cfg), [5.0, 9.0])
+    names = ["a/IMG_0001.jpg", "b/IMG_0001.jpg", "a/IMG_0002.jpg"]   # one row, two photos of that name
+    with pytest.raises(DataError, match=r"times\.csv: photo 'a/IMG_0001\.jpg' has no row of its own and its file "
+                                        r"name 'IMG_0001\.jpg' is not unique \(1 row, 2 photos\)"):
+        photo_times(names, [str(tmp_path / n) for n in names], cfg)
+    csv.write_text("name,t\na/IMG_0001.jpg,5.0\nb/IMG_0001.jpg,6.0\nIMG_0002.jpg,9.0\n")  # by path: fine
+    np.testing.assert_allclose(photo_times(names, [str(tmp_path / n) for n in names], cfg), [5.0, 6.0, 9.0])
+
+
+@pytest.mark.parametrize("over", [["photos=/nowhere/photos", "database=/nowhere/db"], ["photos=/nowhere/photos"],
+                                  ["database=/nowhere/db"]])
+def test_photos_or_database_without_recording_is_an_error(tmp_path, over):
+    """photos= / database= without recording= ran the simulated city walk, ignoring them."""
+    from src.localize import localize
+
+    with pytest.raises(DataError, match=r"^a real walk needs recording=, photos= and database= together$"):
+        localize(compose_cfg("localize", WALK + over, tmp_path))   # (the walk would stop at: no ckpt_path)
+
+
+# ------------------------------------------------------------------------------ measured candidates (2)
+def test_measured_bad_sim_or_fusion_value_is_one_line(tmp_path):
+    from src.localization.measured import MeasuredRetrievals, run_measured
+
+    rec = tmp_path / "rec.txt"
+    rec.write_text("not read: the options are checked first\n")
+    npz = tmp_path / "m.npz"
+    MeasuredRetrievals(np.zeros((4, 25, 2)), model="m").save(npz)
+    base = [f"recording={rec}", "candidates=measured", f"measured_retrievals={npz}", "seeds=1"]
+    for over, match in (("sim.k=0", r"^sim: SimConfig: k >= 1"),
+                        ("fusion.obs_std=-1", r"^fusion: FusionConfig\.obs_std must be > 0, got -1$")):
+        with pytest.raises(DataError, match=match):
+            run_measured(compose_cfg("localize", base + [over, f"output={tmp_path / 'out'}"], tmp_path))
+
+
+IPIN_T01 = Path(__file__).resolve().parents[2] / "../shared/data/imu/ipin2023" / \
+    "IPIN2023_T3_TrainingTrial01_repetition01.txt"
+
+
+@pytest.mark.skipif(not IPIN_T01.exists(), reason="IPIN recording (../shared) absent")
+def test_measured_passes_ext_base_and_compare_white_and_keeps_same_named_logs(tmp_path):
+    """candidates=measured: ext_base and compare_white reach the ablation (ext_base was checked but dropped,
+    compare_white hard-coded off); two logs of one name in two subfolders are two rows (one was dropped)."""
+    from src.localization.measured import MeasuredRetrievals, run_measured
+
+    npz = tmp_path / "m.npz"
+    MeasuredRetrievals(np.random.default_rng(0).normal(0.0, 3.0, (20, 25, 2)), model="m").save(npz)
+    base = ["candidates=measured", f"measured_retrievals={npz}", "seeds=1"]
+    one = run_measured(compose_cfg("localize", base + [f"recording={IPIN_T01}", "+ext_base=PDR",
+                                                       f"output={tmp_path / 'one'}"], tmp_path))
+    logs = tmp_path / "logs"
+    for sub in ("phoneA", "phoneB"):
+        (logs / sub).mkdir(parents=True)
+        (logs / sub / "walk.txt").symlink_to(IPIN_T01.resolve())
+    two = run_measured(compose_cfg("localize", base + [f"recording={logs}", "compare_white=false",
+                                                       f"output={tmp_path / 'two'}"], tmp_path))
+    row = one["logs"][IPIN_T01.stem]
+    assert "PDR-VPR (GES, white model)" in row                       # compare_white (default true) honoured
+    assert list(two["logs"]) == ["phoneA/walk.txt", "phoneB/walk.txt"]
+    other = two["logs"]["phoneA/walk.txt"]
+    assert "PDR-VPR (GES, white model)" not in other                 # compare_white=false honoured
+    assert other == two["logs"]["phoneB/walk.txt"]
+    # the paper's rows fuse the MDR-PDR either way; the one-track EKF fuses ext_base (PDR vs the default MDR-PDR)
+    assert row["PDR-VPR (GES)"] == pytest.approx(other["PDR-VPR (GES)"])
+    assert row["PDR-VPR (EKF, one track)"] != pytest.approx(other["PDR-VPR (EKF, one track)"])

@@ -51,6 +51,15 @@ def test_cdf_at_rejects_non_finite_errors():
         cdf_at([1.0, 2.0, float("nan")], 5.0)
 
 
+def test_percentile_and_summarize_reject_non_finite_errors():
+    """A NaN error (a bad truth point, a lost track) was a table of nan; now an error."""
+    for bad in ([1.0, float("nan"), 3.0], [1.0, float("inf")]):
+        with pytest.raises(ValueError, match="percentile: 1 non-finite errors"):
+            percentile(bad)
+        with pytest.raises(ValueError, match="summarize: 1 non-finite errors"):
+            summarize(bad)
+
+
 def test_simulated_observer_wrong_places_lie_beyond_the_recall_radius():
     """vpr=simulated: a wrong rank 1 is never a neighbouring database image within 25 m (which would be
     right by the recall definition), and an uncovered beacon gets neither the right place nor near misses."""

@@ -228,7 +228,8 @@ def _check_first_confident_fix(rep: dict) -> None:
     for name, tr in rep["trajectories"].items():         # every method starts at the fix, at its time
         assert tr["t"][0] == start["t"] and tr["xy"][0] == pytest.approx(start["xy"]), name
         assert tr["t"][1] > start["t"]
-    assert rep["num_observations"] == sum(p["t"] > start["t"] for p in photos)
+    # photos after the start are fused, but for any after the last step (counted apart)
+    assert rep["num_observations"] + rep["num_after_last_step"] == sum(p["t"] > start["t"] for p in photos)
 
 
 def test_photo_times_from_csv_or_exif(tmp_path):

@@ -116,3 +116,80 @@ def test_cli_folder_of_logs_mean_table(tmp_path, capsys):
     saved = json.loads((out / "ablation_all.json").read_text())
     assert saved["mean"] == rep["mean"]
     assert (out / "IPIN2023_T3_TrainingTrial27_repetition01" / "ablation.json").exists()
+
+
+def test_find_recordings_and_log_names_keep_every_log(tmp_path):
+    """Same-named logs in two subfolders, x.txt beside x.csv, trial.rep01/02: every log once, a unique name each
+    (only a plain and a compressed copy of one path are one log)."""
+    import lzma
+
+    from src.localization.semireal import find_recordings, log_names
+
+    for rel in ("phoneA/walk.txt", "phoneB/walk.txt", "trial.rep01.txt", "trial.rep02.txt", "x.txt", "x.csv",
+                "more/T01.txt", "notes.md"):
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text("x")
+    (tmp_path / "more" / "T01.txt.xz").write_bytes(lzma.compress(b"x"))   # the same log compressed: once
+    (tmp_path / "more" / "T02.txt.xz").write_bytes(lzma.compress(b"x"))
+    files = find_recordings(tmp_path)
+    rel = [f.relative_to(tmp_path).as_posix() for f in files]
+    assert rel == ["more/T01.txt", "more/T02.txt.xz", "trial.rep01.txt", "trial.rep02.txt", "phoneA/walk.txt",
+                   "phoneB/walk.txt", "x.csv", "x.txt"]                    # by file name, as before
+    assert log_names(tmp_path, files) == ["T01", "T02", "trial.rep01", "trial.rep02", "phoneA/walk.txt",
+                                          "phoneB/walk.txt", "x.csv", "x.txt"]
+
+
+def test_log_names_refuses_a_name_two_logs_would_share(tmp_path):
+    from src.localization.semireal import find_recordings, log_names
+    from src.utils.errors import DataError
+
+    for rel in ("x.txt", "x.csv", "x.txt.csv"):   # x.txt.csv's own name is x.txt, x.txt's fallback too
+        (tmp_path / rel).write_text("x")
+    with pytest.raises(DataError, match=r"two logs would both be named 'x\.txt'"):
+        log_names(tmp_path, find_recordings(tmp_path))
+
+
+def test_run_folder_writes_one_output_folder_per_log(tmp_path, monkeypatch):
+    """Each log's ablation.json in its own folder, one table row each (trial.rep01 and trial.rep02 both wrote
+    trial/ablation.json; phoneA/walk.txt was dropped; x.txt and x.csv were one row)."""
+    import src.localization.semireal as sr
+
+    logs = tmp_path / "logs"
+    for rel in ("phoneA/walk.txt", "phoneB/walk.txt", "trial.rep01.txt", "trial.rep02.txt", "x.txt", "x.csv"):
+        (logs / rel).parent.mkdir(parents=True, exist_ok=True)
+        (logs / rel).write_text("x")
+    seen = {}
+
+    def one_log(f, out, *a, **k):   # stands in for the PDR + ablation of one log; records where it writes
+        seen[Path(f).relative_to(logs).as_posix()] = Path(out).relative_to(tmp_path / "out").as_posix()
+        value = float(len(seen))
+        return {"name": Path(f).stem, "sweep": {"0.7": {"methods": {m: {"p75_mean": value} for m in
+                                                                   ("PDR", "MDR-PDR", sr.DEFAULT_METHOD)}}}}
+
+    monkeypatch.setattr(sr, "run_recording", one_log)
+    rep = sr.run_folder(logs, tmp_path / "out", FusionConfig(), sr.SimConfig(), seeds=1, ps=[0.7], oracle=False)
+    assert seen == {"phoneA/walk.txt": "phoneA/walk.txt", "phoneB/walk.txt": "phoneB/walk.txt",
+                    "trial.rep01.txt": "trial.rep01", "trial.rep02.txt": "trial.rep02", "x.csv": "x.csv",
+                    "x.txt": "x.txt"}
+    assert sorted(rep["logs"]) == sorted(seen.values()) and len(set(seen.values())) == 6
+    assert rep["mean"]["0.7"]["PDR"] == pytest.approx(3.5)   # the mean over all six logs
+
+
+@pytest.mark.skipif(not IPIN.exists(), reason="IPIN recording (../shared) absent")
+def test_split_leaving_nothing_to_observe_is_one_line_naming_the_recording(tmp_path, monkeypatch):
+    """sim.obs_offset past the last ground-truth point: a DataError naming the log, before the PDR runs
+    (was a plain ValueError from inside the ablation)."""
+    import src.pdr.pipeline as pipeline
+    from src.localization.cli import semireal
+    from src.utils.errors import DataError
+
+    def no_pdr(*a, **k):
+        raise AssertionError("the PDR ran before the split was checked")
+
+    monkeypatch.setattr(pipeline, "run_pdr_pair", no_pdr)
+    cfg = _cfg([f"recording={IPIN}", f"output={tmp_path}", "seeds=1", "ps=[0.7]", "sim.obs_offset=1000",
+                f"paths.root_dir={tmp_path}", f"paths.output_dir={tmp_path}"])
+    with pytest.raises(DataError, match=rf"{IPIN.name}: semi-real split of \d+ ground-truth points leaves no "
+                                        r"observation or no held-out point \(obs_every=2, obs_offset=1000\)") as ei:
+        semireal(cfg)
+    assert "\n" not in str(ei.value)

@@ -106,6 +106,27 @@ def test_bad_walk_config():
         WalkConfig(cadence=(1.0, 1.2))
 
 
+@pytest.mark.parametrize("over, key", [({"beacons": {"every_m": 0.0}}, "beacons.every_m"),
+                                       ({"beacons": {"every_m": -40.0}}, "beacons.every_m"),
+                                       ({"beacons": {"offset_m": -1.0}}, "beacons.offset_m"),
+                                       ({"beacons": {"every_m": "far"}}, "beacons.every_m"),
+                                       ({"checkpoint_every_m": 0.0}, "checkpoint_every_m")])
+def test_zero_or_negative_spacing_is_rejected(tmp_path, over, key):
+    """every_m=0 was a numpy error, checkpoint_every_m=0 a ZeroDivisionError, a negative every_m no beacons."""
+    from src.localization.cli import _build
+    from src.utils.errors import DataError
+    from tests.conftest import compose_cfg
+
+    with pytest.raises(ValueError, match=rf"WalkConfig\.{key} must be a number"):
+        WalkConfig(**over)
+    flat = [f"walk.{k}={v}" for k, v in over.items() if not isinstance(v, dict)]
+    flat += [f"walk.beacons.{k}={v}" for k, v in over.get("beacons", {}).items()]
+    with pytest.raises(DataError, match=rf"^walk: WalkConfig\.{key} must be a number [>=]+ 0, got") as ei:
+        _build(compose_cfg("localize", flat, tmp_path), "walk")
+    assert "\n" not in str(ei.value)
+    WalkConfig(beacons={"offset_m": 0.0})   # a beacon at the start is fine
+
+
 def test_walk_and_recorded_yaml_defaults_equal_the_dataclass_defaults():
     """One source of truth: conf/walk/default.yaml and conf/localize.yaml's ``recorded`` block restate the
     dataclass defaults (a change to one without the other fails here)."""
