@@ -74,6 +74,13 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--steps", type=int, default=None, help="walk length in steps instead of --minutes")
     args = ap.parse_args()
+    for key in ("particles", "repeat", "steps"):
+        if getattr(args, key) is not None and getattr(args, key) < 1:
+            ap.error(f"--{key} must be >= 1, got {getattr(args, key)}")
+    if args.fixes < 0:
+        ap.error(f"--fixes must be >= 0, got {args.fixes}")
+    if args.steps is None and not args.minutes * 60 / 0.55 >= 1:  # one step every 0.55 s
+        ap.error(f"--minutes must give at least one step (>= {0.55 / 60:.4f}), got {args.minutes:g}")
     if args.steps is not None:
         args.minutes = args.steps * 0.55 / 60.0
         args.fixes = min(args.fixes, max(1, args.steps // 10))

@@ -46,6 +46,9 @@ def main() -> None:
     ap.add_argument("--poses", type=int, default=40)
     ap.add_argument("--preset", default="small")
     args = ap.parse_args()
+    for key in ("repeats", "poses"):
+        if getattr(args, key) < 1:
+            ap.error(f"--{key} must be >= 1, got {getattr(args, key)}")
 
     t0 = time.perf_counter()
     city = SyntheticCity.generate(seed=0, preset=args.preset)

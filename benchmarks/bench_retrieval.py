@@ -144,6 +144,9 @@ def main() -> None:
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--skip-gt", action="store_true")
     args = ap.parse_args()
+    for key in ("threads", "repeats", "dim", "k"):
+        if getattr(args, key) < 1:
+            ap.error(f"--{key} must be >= 1, got {getattr(args, key)}")
 
     import faiss
     import torch

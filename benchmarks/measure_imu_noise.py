@@ -1,8 +1,8 @@
 """Sensor noise levels of the real phone recordings, measured on their stationary segments.
 
-Run once (``.venv/bin/python benchmarks/measure_imu_noise.py``); the numbers it prints are copied
-into ``conf/walk/*.yaml`` (comments name this script and the files), so the simulated walk never
-reads ``../shared`` at run time.
+Run once (``.venv/bin/python benchmarks/measure_imu_noise.py [--data ../shared/data/imu]``); the
+numbers it prints are copied into ``conf/walk/*.yaml`` (comments name this script and the files), so
+the simulated walk never reads ``../shared`` at run time.
 
 A stationary segment is a stretch of at least ``min_s`` seconds where the gyroscope norm stays
 below 0.05 rad/s and |acc| within 0.15 m/s^2 of its median. On each segment (first and last 0.5 s
@@ -13,8 +13,10 @@ bias drift.
 """
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
@@ -50,8 +52,11 @@ def detrended_std(x: np.ndarray) -> np.ndarray:
     return np.array([np.std(x[:, j] - np.polyval(np.polyfit(t, x[:, j], 1), t)) for j in range(x.shape[1])])
 
 
-def main() -> None:
-    base = ROOT.parent / "shared" / "data" / "imu"
+def main(argv: Sequence[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", type=Path, default=ROOT.parent / "shared" / "data" / "imu",
+                    help="folder holding the recordings (default: %(default)s); files: " + ", ".join(FILES))
+    base = ap.parse_args(argv).data
     for f in FILES:
         p = base / f
         if not p.exists():

@@ -12,6 +12,7 @@ from src.imu.phyphox import is_phyphox_dir
 from src.imu.streams import check_unit_keys
 from src.utils.errors import DataError
 from src.utils.runtime import require_values
+from src.utils.validate import check_writable
 
 __all__ = ["run"]
 
@@ -32,7 +33,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     DataError, since they would replace every file's own; ``closed_loop=true`` is kept as a flag for
     all files (no format records it, so it replaces nothing: it adds the loop closure per row).
     Sensors required: accelerometer and gyroscope (CSV: accelerometer), see :func:`src.pdr.folder.load_for_pdr`;
-    the magnetometer is used when present."""
+    the magnetometer is used when present. The output files are checked writable before any work
+    (:func:`src.utils.validate.check_writable`: a one-line DataError, not a traceback after the run)."""
     from src.pdr.folder import load_for_pdr
     from src.pdr.pipeline import run_pdr
     from src.pdr.report import summary_line, write_outputs
@@ -72,6 +74,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         from src.pdr.folder import run_folder
 
         out_dir = Path(str(cfg.output)).parent if cfg.get("output") else Path(str(cfg.paths.output_dir))
+        for name in ("pdr_folder.json", "pdr_folder.md") + (("pdr_folder_cdf.png",) if bool(cfg.plot) else ()):
+            check_writable(out_dir / name, "output")
         rep = run_folder(path, pdr_cfg, out_dir, plot=bool(cfg.plot), **kw)
         for w in rep["warnings"]:
             print(f"warning: {w}", file=sys.stderr)
@@ -80,9 +84,12 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         if "plot" in rep:
             print(f"plot: {rep['plot']}")
         return rep
+    out = Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir)) / "pdr.json"
+    check_writable(out, "output")
+    if bool(cfg.plot):
+        check_writable(out.with_name(out.stem + "_trajectory.png"), "output")
     rec = load_for_pdr(str(cfg.recording), format=str(cfg.format), **kw)
     res = run_pdr(rec, pdr_cfg)
-    out = Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir)) / "pdr.json"
     rep = write_outputs(rec, res, out, plot=bool(cfg.plot))
     for w in rep.get("warnings", []):
         print(f"warning: {w}", file=sys.stderr)
