@@ -27,7 +27,8 @@ test: true
 # also evaluate the test split before training (the demo reports untrained vs trained)
 test_before_fit: false
 # per-image colour normalisation carried by the fine-tuned model and saved in its checkpoint, so that
-# src.evaluate / src.retrieve / src.localize apply it too (src.data.augment.InstanceColourNorm options;
+# src.evaluate / src.retrieve / src.localize apply it too; the pretraining (pretrain_stage, task=pretrain)
+# applies it before the backbone as well (src.data.augment.InstanceColourNorm options;
 # {} = its defaults: each channel to a daytime view's mean/std; null = none)
 input_norm: null
 # pretrain_stage (a config group, conf/pretrain_stage/): the paper's scene-classification stage

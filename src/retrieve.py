@@ -16,13 +16,24 @@ from omegaconf import DictConfig, OmegaConf
 from src.utils.runtime import cli_errors, require_values
 
 
+def recall_line(rep: dict) -> str:
+    """The Recall@N line of a :func:`~src.retrieval.folder_search.retrieve_folders` report: its base is
+    the queries scored (with a position and readable), and the unreadable ones skipped are counted."""
+    skipped = rep["num_queries_with_position"] - rep["num_queries_scored"]
+    return (f"Recall@N ({rep['num_queries_scored']} queries with a position"
+            + (f", {skipped} unreadable skipped" if skipped else "") + f", {rep['pos_thr_m']:g} m): "
+            + "  ".join(f"{n} {v:.1f}" for n, v in rep["recall"].items()))
+
+
 def retrieve(cfg: DictConfig) -> dict:
     from src.retrieval.folder_search import device_of, load_model, retrieve_folders
 
+    from src.utils.validate import check_writable_dir
+
     require_values(cfg)
+    out = check_writable_dir(Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir)), "output")
     device = device_of(str(cfg.device))
     model = load_model(cfg.get("ckpt_path"), device)
-    out = Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir))
     plain = OmegaConf.to_container(cfg, resolve=True)
     rep = retrieve_folders(
         model, str(cfg.database), str(cfg.queries), k=int(cfg.k), output_dir=out,
@@ -40,8 +51,7 @@ def retrieve(cfg: DictConfig) -> dict:
     print(f"index {how} in {t['index_s']:.2f} s; {rep['num_queries']} queries in {t['queries_s']:.2f} s, "
           f"search {t['search_s']:.3f} s")
     if rep["recall"] is not None:
-        print(f"Recall@N ({rep['num_queries_with_position']} queries with a position, {cfg.pos_thr:g} m): "
-              + "  ".join(f"{n} {v:.1f}" for n, v in rep["recall"].items()))
+        print(recall_line(rep))
     print(f"csv: {rep['csv']}\njson: {rep['json']}" + (f"\ngrids: {rep['grids']}" if "grids" in rep else ""))
     return rep
 

@@ -4,7 +4,7 @@ Examples
 --------
 python -m src.train backbone=msgc                                  # triplet fine-tuning on the embedded city
 python -m src.train task=pretrain backbone=msgc                    # scene-classification pretraining
-python -m src.train -m backbone=vgg16,alexnet,mobilenetv3,ghostnet,msgc   # Hydra multirun
+python -m src.train -m backbone=vgg16,alexnet,mobilenetv3,ghostnet,msgc backbone.trainable_from=null  # Hydra multirun
 python -m src.train ckpt_path=logs/train/runs/<run>/checkpoints/last.ckpt  # resume
 
 The stages (dataset, optional pretraining stage, k-means NetVLAD init, fit, test, metrics.json)

@@ -21,9 +21,9 @@ datamodule:
   augment_target: all           # augmented triplet images: all | queries (database kept as captured)
   colour_norm: null             # removed (setting it is an error): use the model's input_norm (conf/train.yaml), which every reader applies
   seed: ${seed}
-  mining:
-    pos_thr: 10.0               # training positives within 10 m
-    neg_thr: 25.0               # negatives beyond 25 m
+  mining:                       # the radii default to the training split's own (null); set them to override
+    pos_thr: null               # training positives within sqrt(nonTrivPosDistSqThr) m (10 m in Pitts30k/250k, TokyoTM, the city)
+    neg_thr: null               # negatives beyond posDistThr m (25 m in the same sets)
     num_neg_samples: 1000
     num_negs: 10
     neg_cache_size: 10

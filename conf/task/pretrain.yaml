@@ -9,7 +9,7 @@ datamodule:
   image_size: ${..image_size}
   batch_size: 64
   num_workers: 0
-  augment: null                 # condition augmentation (src.data.augment options) after the random crop; null = none
+  augment: null                 # condition augmentation (src.data.augment options) after the random crop, flip and colour jitter; null = none
 module:
   _target_: src.training.pretrain_module.PretrainModule
   _partial_: true

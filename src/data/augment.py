@@ -231,12 +231,16 @@ GEOMETRIC_KEYS = ("crop_scale", "crop_ratio")
 
 def make_train_transform(image_size: Sequence[int] | int, augment: Mapping[str, Any] | None = None,
                          mean: Sequence[float] = IMAGENET_MEAN, std: Sequence[float] = IMAGENET_STD,
-                         generator: torch.Generator | None = None) -> v2.Compose:
+                         generator: torch.Generator | None = None, hflip: bool = False,
+                         jitter: float = 0.0) -> v2.Compose:
     """Training pipeline: decode -> RandomResizedCrop -> float -> :class:`ConditionAugment` -> normalise.
 
     ``augment`` holds ``crop_scale`` (default ``(0.7, 1.0)``; null = plain resize), ``crop_ratio``
     (aspect-ratio range relative to the target's, default ``(0.9, 1.1)``) and any
     :class:`ConditionAugment` keyword. Unknown keys raise ``ValueError`` naming them.
+    ``hflip`` / ``jitter`` add, right after the crop, the random horizontal flip and the ColorJitter
+    of :func:`src.data.images.make_transform` (scene pretraining; off for the triplet images). These
+    two draw from torch's global generator, not from :func:`current_generator`.
     """
     if isinstance(image_size, int):
         image_size = (image_size, image_size)
@@ -260,6 +264,10 @@ def make_train_transform(image_size: Sequence[int] | int, augment: Mapping[str, 
         ops.append(RandomResizedCrop(size, scale=tuple(float(s) for s in scale),
                                      ratio=(aspect * float(ratio[0]), aspect * float(ratio[1])), antialias=True,
                                      generator=generator))
+    if hflip:
+        ops.append(v2.RandomHorizontalFlip())
+    if jitter > 0:
+        ops.append(v2.ColorJitter(brightness=jitter, contrast=jitter, saturation=jitter))
     ops += [v2.ToDtype(torch.float32, scale=True), ConditionAugment(generator=generator, **cfg),
             v2.Normalize(mean=list(mean), std=list(std))]
     return v2.Compose(ops)

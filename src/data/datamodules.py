@@ -96,7 +96,9 @@ class VPRDataModule(L.LightningDataModule):
     batch_size : training queries per step (each brings 1 positive and up to ``num_negs`` negatives).
     eval_batch_size : images per batch for descriptor extraction.
     num_workers : DataLoader workers for extraction (training images are loaded by a thread pool).
-    mining : keyword arguments of :class:`~src.data.triplets.TripletMiner`.
+    mining : keyword arguments of :class:`~src.data.triplets.TripletMiner`; ``pos_thr`` / ``neg_thr``
+        default to the training split's own radii (``train_pos_thr`` = sqrt(nonTrivPosDistSqThr),
+        ``pos_dist_thr`` = posDistThr), and a None value keeps that default.
     on_error_train / on_error_eval : "skip" or "raise" for unreadable images.
     max_train_queries : optional cap on the training queries (debugging).
     augment : options of :func:`src.data.augment.make_train_transform` for the triplet images
@@ -150,7 +152,11 @@ class VPRDataModule(L.LightningDataModule):
     def miner(self) -> TripletMiner:
         src = self.source("train")
         kw = {"pos_thr": src.train_pos_thr, "neg_thr": src.pos_dist_thr, "seed": self.seed}
-        kw.update(self.mining_kwargs)
+        kw.update({k: v for k, v in self.mining_kwargs.items() if v is not None})  # None: the split's radius
+        if kw["neg_thr"] < kw["pos_thr"]:
+            raise DataError(None, f"split {src.name!r}: mining.neg_thr={kw['neg_thr']} is below mining.pos_thr="
+                                  f"{kw['pos_thr']} (null = the split's radius): a place cannot be both a "
+                                  "positive and a negative")
         return TripletMiner(src.utm_db, src.utm_q, **kw)
 
     def train_queries(self) -> np.ndarray:
@@ -216,7 +222,9 @@ class ClassificationDataModule(L.LightningDataModule):
     """Scene classification (Places365 or the embedded city's scene set) for pretraining.
 
     ``dataset_factory(split, transform)`` builds a torch Dataset with a ``classes`` attribute for
-    ``split`` in {"train", "val"}.
+    ``split`` in {"train", "val"}. Training images get a random resized crop, ``hflip`` and a
+    ColorJitter of strength ``jitter``; ``augment`` (options of :mod:`src.data.augment`) adds the
+    condition augmentation after them (:func:`~src.data.augment.make_train_transform`).
     """
 
     def __init__(self, dataset_factory: Callable[..., Dataset], image_size: Sequence[int] = (224, 224),
@@ -240,7 +248,8 @@ class ClassificationDataModule(L.LightningDataModule):
                 from src.data.augment import make_train_transform
 
                 opts = {"crop_scale": self.augment["random_crop_scale"], "crop_ratio": (0.75, 1.333)}
-                tf = make_train_transform(self.image_size, {**opts, **self.condition_augment})
+                tf = make_train_transform(self.image_size, {**opts, **self.condition_augment},
+                                          hflip=self.augment["hflip"], jitter=self.augment["jitter"])
             self._datasets[split] = self.dataset_factory(split=split, transform=tf)
         return self._datasets[split]
 

@@ -19,7 +19,8 @@ error (one line naming the folder).
 
 Times (:func:`exif_datetime`): EXIF ``DateTimeOriginal`` (+ ``SubSecTimeOriginal``; with
 ``OffsetTimeOriginal`` the time is converted to UTC, without it the wall-clock time is read as
-if it were UTC) in seconds since the Unix epoch.
+if it were UTC) in seconds since the Unix epoch; without it ``DateTimeDigitized`` or ``DateTime``,
+with their own sub-second and offset tags.
 """
 from __future__ import annotations
 
@@ -242,20 +243,30 @@ def exif_gps(path: str | Path) -> tuple[float, float] | None:
     return float(lat), float(lon)
 
 
+#: EXIF date tags in order of preference, each with its own sub-second and UTC-offset tags:
+#: DateTimeOriginal (SubSecTimeOriginal, OffsetTimeOriginal), DateTimeDigitized (SubSecTimeDigitized,
+#: OffsetTimeDigitized), DateTime of IFD0 (SubSecTime, OffsetTime)
+_DATE_TAGS = ((36867, 37521, 36881), (36868, 37522, 36882), (306, 37520, 36880))
+
+
 def exif_datetime(path: str | Path) -> float | None:
-    """EXIF ``DateTimeOriginal`` (+ sub-seconds, + UTC offset if present) as Unix seconds, or None."""
+    """EXIF ``DateTimeOriginal`` -- else ``DateTimeDigitized``, else ``DateTime`` -- with the
+    sub-seconds and UTC offset belonging to that tag (if present), as Unix seconds, or None."""
     exif, sub = _exif_ifd(path, 0x8769)
     if exif is None:
         return None
-    text = sub.get(36867) or sub.get(36868) or exif.get(306)
-    if not text:
+    for date_tag, subsec_tag, offset_tag in _DATE_TAGS:
+        text = (exif if date_tag == 306 else sub).get(date_tag)
+        if text:
+            break
+    else:
         return None
     try:
         t = _dt.datetime.strptime(str(text).strip().rstrip("\x00"), "%Y:%m:%d %H:%M:%S")
     except ValueError:
         return None
-    frac = str(sub.get(37521, "") or "").strip().rstrip("\x00")
-    off = str(sub.get(36881, "") or "").strip().rstrip("\x00")
+    frac = str(sub.get(subsec_tag, "") or "").strip().rstrip("\x00")
+    off = str(sub.get(offset_tag, "") or "").strip().rstrip("\x00")
     tz = _dt.timezone.utc
     if len(off) == 6 and off[0] in "+-" and off[3] == ":":
         try:
@@ -340,6 +351,8 @@ def load_folder(path: str | Path, csv_path: str | Path | None = None, use_exif: 
             try:
                 raw[i], kind[i], source[i] = parse_utm_name(f), "en", "utm"
                 continue
+            except DataError:  # numeric but NaN/inf fields: an error, not "no @UTM name"
+                raise
             except ValueError:
                 pass
         if use_exif:

@@ -304,11 +304,18 @@ def load_tokyotm(mat_path: str | Path, root: str | Path, queries_dir: str = "",
 
 
 def parse_utm_name(path: str | Path) -> tuple[float, float]:
-    """(easting, northing) from a ``@east@north@zone@letter@lat@lon@...@.jpg`` file name."""
+    """(easting, northing) from a ``@east@north@zone@letter@lat@lon@...@.jpg`` file name.
+
+    A name without two numeric fields raises ``ValueError``; numeric but non-finite ones
+    (``@nan@inf@``) raise :class:`DataError` naming the file.
+    """
     parts = os.path.basename(str(path)).split("@")
     if len(parts) < 3:
         raise ValueError("name does not start with @easting@northing@")
-    return float(parts[1]), float(parts[2])
+    east, north = float(parts[1]), float(parts[2])
+    if not (np.isfinite(east) and np.isfinite(north)):
+        raise DataError(path, f"@UTM file name: easting/northing ({parts[1]}, {parts[2]}) are not finite")
+    return east, north
 
 
 def _list_images(folder: Path) -> list[Path]:
@@ -345,6 +352,8 @@ def load_utm_folders(root: str | Path, split: str, name: str | None = None,
         for i, f in enumerate(files):
             try:
                 utm[i] = parse_utm_name(f)
+            except DataError:
+                raise
             except ValueError:
                 raise DataError(f, "file name does not carry @easting@northing@ UTM fields", UTM_LAYOUT) from None
         out[sub] = ([str(f) for f in files], utm)

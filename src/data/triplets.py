@@ -40,6 +40,7 @@ class TripletMiner:
         if neg_thr < pos_thr:
             raise ValueError(f"neg_thr ({neg_thr}) must be >= pos_thr ({pos_thr})")
         self.num_db = len(utm_db)
+        self.pos_thr, self.neg_thr = float(pos_thr), float(neg_thr)
         self.num_neg_samples = int(num_neg_samples)
         self.num_negs = int(num_negs)
         self.margin = float(margin)

@@ -46,7 +46,10 @@ def run_walks(cfg: DictConfig) -> dict[str, Any]:
     from src.localization.observer import build_observer
     from src.localization.walk import WalkConfig
 
+    from src.utils.validate import check_writable_dir
+
     t0 = time.perf_counter()
+    out = check_writable_dir(Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir)), "output")
     vpr = OmegaConf.to_container(cfg.vpr, resolve=True)
     if vpr.get("kind") == "model" and not vpr.get("ckpt_path"):
         raise DataError(None, "vpr=model needs ckpt_path=<checkpoint> (or vpr=oracle / vpr=simulated)")
@@ -78,7 +81,6 @@ def run_walks(cfg: DictConfig) -> dict[str, Any]:
     rep["ckpt_path"] = vpr.get("ckpt_path")
     rep["vpr"] = vpr.get("kind")
     rep["data_root"] = str(cfg.data.root)
-    out = Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir))
     files = write_outputs(rep, out, city, db_xy=db.xy, plots=bool(cfg.plots),
                           tensorboard=bool(cfg.get("tensorboard", True)))
     rep["files"] = files
@@ -162,9 +164,12 @@ def semireal(cfg: DictConfig) -> dict:
         raise DataError(None, "recording is required: python -m src.localize recording=PATH (an IMU recording "
                               "with ground-truth points)")
     _check_options(cfg)
+    from src.utils.validate import check_writable_dir
+
     rec = Path(str(cfg.recording))
     if not rec.exists():
         raise DataError(rec, "recording not found")
+    out = check_writable_dir(Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir)), "output")
     fusion = _build(cfg, "fusion")
     sim = _build(cfg, "sim")
     from src.localization.fix_noise import apply_fix_std, extended_rows_fusion, resolve_fix_std
@@ -173,7 +178,6 @@ def semireal(cfg: DictConfig) -> dict:
     ext_fusion = extended_rows_fusion(fusion, std)
     fusion = apply_fix_std(fusion, std)
     print(note)
-    out = Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir))
     pdr = OmegaConf.to_container(cfg.pdr, resolve=True) if cfg.get("pdr") else {}
     pdr = {k: v for k, v in pdr.items() if k != "_target_"}  # conf/pdr group (PDRConfig fields)
     if rec.is_dir():

@@ -149,7 +149,9 @@ def run_measured(cfg: Any) -> dict[str, Any]:
     rec_path = Path(str(cfg.recording))
     if not rec_path.exists():
         raise DataError(rec_path, "recording not found")
-    out = Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir))
+    from src.utils.validate import check_writable_dir
+
+    out = check_writable_dir(Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir)), "output")
     saved = cfg.get("measured_retrievals")
     vpr = OmegaConf.to_container(cfg.vpr, resolve=True)
     if saved:

@@ -439,6 +439,9 @@ def run(cfg: Any) -> dict[str, Any]:
         if not cfg.get(key):
             raise DataError(None, f"config value '{key}' is required for a recorded walk "
                                   "(recording=IMU_FILE photos=FOLDER database=FOLDER)")
+    from src.utils.validate import check_writable_dir
+
+    out = check_writable_dir(Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir)), "output")
     rcfg = RecordedConfig.from_cfg(OmegaConf.to_container(cfg.recorded, resolve=True) if cfg.get("recorded") else {})
     device = device_of(str(cfg.get("device", "auto") or "auto"))
     model = load_model(cfg.get("ckpt_path"), device)
@@ -450,7 +453,6 @@ def run(cfg: Any) -> dict[str, Any]:
     print(note)
     pdr = OmegaConf.to_container(cfg.pdr, resolve=True) if cfg.get("pdr") else {}
     methods = OmegaConf.to_container(cfg.methods, resolve=True) if cfg.get("methods") else None
-    out = Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir))
     rep = localize_recorded(cfg.recording, cfg.photos, cfg.database, model, rcfg, fusion, pdr, methods, out,
                             plots=bool(cfg.get("plots", True)), device=device)
     print(rep["table"])

@@ -176,7 +176,9 @@ def retrieve_folders(model: torch.nn.Module, database: str | Path, queries: str 
     """Top-``k`` database images of every query; writes CSV, JSON and grids to ``output_dir``.
 
     Returns the report (``results`` per query, ``recall`` or None, ``index`` info, ``timings_s``
-    and the output paths); ``predictions`` / ``distances`` hold the (M, k) arrays.
+    and the output paths); ``predictions`` / ``distances`` hold the (M, k) arrays. ``recall`` is
+    over the ``num_queries_scored`` queries that have a position and could be read
+    (``on_error="skip"`` leaves unreadable ones out; ``num_queries_with_position`` counts them).
     """
     from src.data.ground_truth import correct_by_distance
     from src.retrieval.recall import recall_from_correct
@@ -249,7 +251,9 @@ def retrieve_folders(model: torch.nn.Module, database: str | Path, queries: str 
     report: dict[str, Any] = {
         "database": str(db.root), "queries": str(qf.root), "k": k, "image_size": size,
         "num_db": len(db), "num_db_with_position": int(db_has.sum()), "num_queries": len(qf),
-        "num_queries_with_position": int(q_has.sum()), "pos_thr_m": float(pos_thr), "origin_wgs84": origin,
+        "num_queries_with_position": int(q_has.sum()),
+        "num_queries_scored": int(len(scored)) if recall is not None else 0,  # the base of recall: positioned, readable
+        "pos_thr_m": float(pos_thr), "origin_wgs84": origin,
         "frame": "local east/north metres" + (" around origin_wgs84" if origin else " (as given)"),
         "index": {**dbi.info, "kind": dbi.kind}, "recall": recall, "results": results,
     }

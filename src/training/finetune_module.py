@@ -295,7 +295,8 @@ class FinetuneModule(L.LightningModule):
         """All-gathered descriptors of ``split`` and a mask of the images that were seen.
 
         Images can be missing when the loop is limited (``fast_dev_run``, ``limit_val_batches``)
-        or an unreadable image was skipped; Recall@N is then computed over the images seen.
+        or an unreadable image was skipped; Recall@N is then computed over the images seen, as long
+        as they include database images and queries (:meth:`_eval_end`).
         """
         buf = self._eval_buffers.pop(split)
         desc, count = buf["desc"], buf["count"]
@@ -307,7 +308,12 @@ class FinetuneModule(L.LightningModule):
 
     def _eval_end(self, split: str) -> dict[str, float]:
         """Recall@N of the split through :func:`evaluate_descriptors` (as ``src.evaluate``): every
-        process scores all queries of the all-gathered descriptors, so no further sync is needed."""
+        process scores all queries of the all-gathered descriptors, so no further sync is needed.
+
+        A pass that saw no query or no database image has no Recall@N: fine for the sanity check,
+        ``fast_dev_run`` and ``overfit_batches`` (smoke tests, nothing monitored); under
+        ``trainer.limit_val_batches`` / ``limit_test_batches`` it is an error (the split's loader
+        yields its database images first, so a small limit covers no query)."""
         if split not in self._eval_buffers:
             return {}
         src = self.dm.source(split)
@@ -315,7 +321,20 @@ class FinetuneModule(L.LightningModule):
         desc, seen = desc.cpu().numpy(), seen.cpu().numpy()
         n_db = len(src.db_paths)
         if not seen[:n_db].any() or not seen[n_db:].any():
-            return {}
+            tr = self.trainer
+            if tr.sanity_checking or tr.fast_dev_run or tr.overfit_batches:
+                return {}
+            from src.utils.errors import DataError
+
+            what = "query" if seen[:n_db].any() else "database image"
+            key = f"limit_{split}_batches"
+            limit = getattr(tr, key)
+            if limit == 1.0 and not isinstance(limit, int):
+                raise DataError(None, f"the {split} pass saw no {what} of the {split} split (all unreadable and "
+                                      f"skipped?): no {split}/R@N")
+            raise DataError(None, f"trainer.{key}={limit} covers no {what} of the {split} split (its loader yields "
+                                  f"{n_db} database images, then {len(src.q_paths)} queries, in batches of "
+                                  f"{self.dm.eval_batch_size}): no {split}/R@N; raise it or use 1.0")
         res = evaluate_descriptors(desc[n_db:], desc[:n_db], src, ns=self.recall_ns, q_valid=seen[n_db:],
                                    db_valid=seen[:n_db])
         recall = res["recall"]

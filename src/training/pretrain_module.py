@@ -3,7 +3,10 @@
 The backbone is stored as ``self.backbone`` and the classifier as ``self.head``, so a checkpoint
 of this module can be handed to fine-tuning with ``backbone.init_from=<ckpt>`` (the loader takes
 the ``backbone.*`` keys and ignores ``head.*``). At the end of fitting a plain backbone state dict
-is also written next to the checkpoints as ``backbone.pt``.
+is also written next to the checkpoints as ``backbone.pt``. With ``input_norm`` (the run's
+per-image colour normalisation, ``input_norm`` of the config) the images pass through it before the
+backbone, as in the fine-tuned :class:`~src.models.place_model.PlaceModel`, so that the backbone sees
+in pretraining the inputs it sees later.
 """
 from __future__ import annotations
 
@@ -19,14 +22,25 @@ from torchmetrics.classification import MulticlassAccuracy
 class PretrainModule(L.LightningModule):
     """Scene classification: ``backbone`` (an object, built from config by :mod:`src.training.stages`)
     + pooling/dropout/linear head. ``backbone_cfg`` (the backbone's config) is saved as a
-    hyperparameter so that the checkpoint says which backbone it holds."""
+    hyperparameter so that the checkpoint says which backbone it holds. ``input_norm``: options of
+    :class:`~src.data.augment.InstanceColourNorm` (``{}`` = its defaults) applied before the backbone;
+    None = none."""
 
     def __init__(self, backbone: nn.Module, backbone_cfg: Mapping[str, Any], num_classes: int, optimizer: Callable,
-                 scheduler: Callable | None = None, label_smoothing: float = 0.0, dropout: float = 0.2):
+                 scheduler: Callable | None = None, label_smoothing: float = 0.0, dropout: float = 0.2,
+                 input_norm: Mapping[str, Any] | None = None):
         super().__init__()
         # objects are not saved: checkpoints stay loadable with weights_only=True
         self.save_hyperparameters(logger=False, ignore=["backbone", "optimizer", "scheduler"])
         self.optimizer_factory, self.scheduler_factory = optimizer, scheduler
+        self.input_norm = None
+        if input_norm is not None:
+            from src.data.augment import InstanceColourNorm
+
+            try:
+                self.input_norm = InstanceColourNorm(**dict(input_norm))
+            except TypeError as exc:  # an unknown key
+                raise ValueError(f"input_norm: {exc}") from None
         self.backbone = backbone
         self.head = nn.Sequential(nn.AdaptiveAvgPool2d(1), nn.Flatten(), nn.Dropout(dropout),
                                   nn.Linear(int(self.backbone.out_channels), int(num_classes)))
@@ -37,7 +51,7 @@ class PretrainModule(L.LightningModule):
         self.val_top5 = MulticlassAccuracy(num_classes, top_k=top5, average="micro")
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.head(self.backbone(x))
+        return self.head(self.backbone(self.input_norm(x) if self.input_norm is not None else x))
 
     def training_step(self, batch, batch_idx: int):
         x, y = batch

@@ -56,7 +56,7 @@ def build_finetune(cfg: DictConfig, sources: dict[str, Any]):
     if "train" in sources and len(dm.train_queries()) == 0:
         where = OmegaConf.select(cfg, "data.splits.train.mat_path") or cfg.data.name
         raise DataError(where, f"no training query has a database image within mining.pos_thr="
-                               f"{cfg.task.datamodule.mining.pos_thr} m: nothing to train on (wrong coordinates or threshold?)")
+                               f"{dm.miner.pos_thr:g} m: nothing to train on (wrong coordinates or threshold?)")
     model_cfg = {"backbone": to_dict(cfg.backbone), "aggregator": to_dict(cfg.aggregator)}
     if cfg.get("input_norm") is not None:  # per-image colour normalisation carried by the model (and checkpoint)
         model_cfg["input_norm"] = to_dict(cfg.input_norm)
@@ -87,14 +87,18 @@ def init_finetune(cfg: DictConfig, dm, module, timings: dict[str, float]) -> Non
 
 
 def build_pretrain(cfg: DictConfig):
-    """The scene-classification data module and :class:`~src.training.pretrain_module.PretrainModule`."""
+    """The scene-classification data module and :class:`~src.training.pretrain_module.PretrainModule`
+    (with the run's ``input_norm`` before the backbone, as the fine-tuned model applies it)."""
     if cfg.data.get("scenes") is None:
         raise DataError(None, f"task=pretrain: data={cfg.data.name} has no scene-classification set; use "
                               "data=places365 or data=synthetic")
     dm = instantiate(cfg.task.datamodule)(dataset_factory=instantiate(cfg.data.scenes))
     backbone_cfg = to_dict(cfg.backbone)
     backbone = _network(cfg, lambda: instantiate(backbone_cfg))
-    module = instantiate(cfg.task.module)(backbone=backbone, backbone_cfg=backbone_cfg, num_classes=dm.num_classes)
+    # the run's per-image colour normalisation before the backbone, as the fine-tuned model applies it
+    input_norm = to_dict(cfg.input_norm) if cfg.get("input_norm") is not None else None
+    module = _network(cfg, lambda: instantiate(cfg.task.module)(backbone=backbone, backbone_cfg=backbone_cfg,
+                                                                num_classes=dm.num_classes, input_norm=input_norm))
     return dm, module
 
 
@@ -145,8 +149,11 @@ def make_trainer(cfg: DictConfig, extra_callbacks: Iterable[L.Callback] = ()) ->
 
 
 def quiet_trainer(cfg: DictConfig) -> L.Trainer:
-    """A one-device trainer without loggers, checkpoints or progress bar (a test pass outside the run)."""
-    return L.Trainer(accelerator=cfg.trainer.get("accelerator", "cpu"), devices=1, logger=False,
+    """A one-device trainer without loggers, checkpoints or progress bar (a test pass outside the run),
+    in the run's ``trainer.precision`` and ``trainer.deterministic``, as its other test passes."""
+    tr = cfg.trainer
+    return L.Trainer(accelerator=tr.get("accelerator", "cpu"), devices=1, precision=tr.get("precision", "32-true"),
+                     deterministic=tr.get("deterministic", False), logger=False,
                      enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False)
 
 
@@ -165,16 +172,18 @@ def pretrain_stage_cfg(cfg: DictConfig) -> DictConfig:
     """The config of the pretraining stage that runs before fine-tuning (``pretrain_stage=...``).
 
     It is the run's own config with ``task`` = ``pretrain_stage.task`` (conf/task/pretrain.yaml as
-    composed by the stage option), ``trainer`` merged with ``pretrain_stage.trainer``, ``data`` =
-    ``pretrain_stage.data`` (null: the run's own data, e.g. the city's scene set), and outputs in
-    ``<output_dir>/pretrain``. Interpolations resolve in the stage's config (``${trainer.max_epochs}``
-    is the stage's).
+    composed by the stage option), ``trainer`` merged with ``pretrain_stage.trainer``, ``backbone``
+    merged with ``pretrain_stage.backbone`` (the options set ``trainable_from: null``: the stage trains
+    every layer, whatever the fine-tuning freezes), ``data`` = ``pretrain_stage.data`` (null: the run's
+    own data, e.g. the city's scene set), and outputs in ``<output_dir>/pretrain``. Interpolations
+    resolve in the stage's config (``${trainer.max_epochs}`` is the stage's).
     """
     st = cfg.pretrain_stage
     out = OmegaConf.create(OmegaConf.to_container(cfg, resolve=False))
     with open_dict(out):
         out.task = OmegaConf.create(OmegaConf.to_container(st.task, resolve=False))
         out.trainer = OmegaConf.merge(cfg.trainer, st.get("trainer") or {})
+        out.backbone = OmegaConf.merge(out.backbone, st.get("backbone") or {})
         if st.get("data") is not None:
             out.data = OmegaConf.create(OmegaConf.to_container(st.data, resolve=False))
         out.paths.output_dir = str(Path(str(cfg.paths.output_dir)) / "pretrain")

@@ -47,9 +47,10 @@ def validate_train(cfg: DictConfig) -> None:
         check_int(cfg, f"{dm}.max_train_queries", lo=1, allow_none=True)
         check_choice(cfg, f"{dm}.on_error_train", ("raise", "skip"))
         check_choice(cfg, f"{dm}.on_error_eval", ("raise", "skip"))
-        pos = check_float(cfg, f"{dm}.mining.pos_thr", lo=0.0, lo_open=True)
-        neg = check_float(cfg, f"{dm}.mining.neg_thr", lo=0.0, lo_open=True)
-        if neg < pos:
+        # null: the training split's own radius (the data module checks the pair then)
+        pos = check_float(cfg, f"{dm}.mining.pos_thr", lo=0.0, lo_open=True, allow_none=True)
+        neg = check_float(cfg, f"{dm}.mining.neg_thr", lo=0.0, lo_open=True, allow_none=True)
+        if pos is not None and neg is not None and neg < pos:
             raise DataError(None, f"task.datamodule.mining.neg_thr={neg} is below mining.pos_thr={pos}: a place "
                                   "cannot be both a positive and a negative")
         check_int(cfg, f"{dm}.mining.num_neg_samples", lo=1)
@@ -72,6 +73,12 @@ def validate_train(cfg: DictConfig) -> None:
         check_float(cfg, f"{mod}.optimizer.weight_decay", lo=0.0)
     if OmegaConf.select(cfg, f"{mod}.optimizer.momentum") is not None:
         check_float(cfg, f"{mod}.optimizer.momentum", lo=0.0, hi=1.0)
+    if OmegaConf.select(cfg, f"{mod}.aggregator_lr_mult") is not None:
+        check_float(cfg, f"{mod}.aggregator_lr_mult", lo=0.0, lo_open=True)
+    if OmegaConf.select(cfg, f"{mod}.scheduler.step_size") is not None:
+        check_int(cfg, f"{mod}.scheduler.step_size", lo=1)
+    if OmegaConf.select(cfg, f"{mod}.scheduler.gamma") is not None:
+        check_float(cfg, f"{mod}.scheduler.gamma", lo=0.0, lo_open=True)
     if OmegaConf.select(cfg, "callbacks.last_checkpoint") is not None:
         check_int(cfg, "callbacks.last_checkpoint.every_n_train_steps", lo=0, allow_none=True)
 
@@ -86,6 +93,38 @@ def validate_train(cfg: DictConfig) -> None:
     init_from = cfg.backbone.get("init_from")
     if init_from:
         check_checkpoint(init_from, "backbone.init_from", kinds=("pretrain", "finetune", "plain"), backbone=backbone)
+    _check_frozen_layers_are_loaded(cfg)
+
+
+def _check_frozen_layers_are_loaded(cfg: DictConfig) -> None:
+    """``backbone.trainable_from`` may only freeze layers that get weights: ImageNet ones
+    (``pretrained``, ``weights``), a checkpoint's (``init_from``, resuming with ``ckpt_path``) or,
+    for fine-tuning, the pretraining stage's. Frozen at their random initialisation they would
+    stay noise for the whole run (VGG16's ``trainable_from: conv5`` without ImageNet weights)."""
+    bb = cfg.backbone
+    spec = bb.get("trainable_from")
+    if spec is None or bb.get("pretrained") or bb.get("weights") or bb.get("init_from") or cfg.get("ckpt_path"):
+        return
+    if cfg.task.name == "finetune" and OmegaConf.select(cfg, "pretrain_stage.task.module") is not None:
+        return  # the stage's weights become backbone.init_from (the stage itself trains every layer)
+    import torch
+    from hydra.errors import InstantiationException
+    from hydra.utils import instantiate
+
+    try:
+        with torch.device("meta"):  # the layer names only: no memory, no initialisation cost
+            net = instantiate(OmegaConf.to_container(bb, resolve=True))
+        frozen = net.layer_names()[: net.resolve_layer_index(spec)]
+    except (InstantiationException, ValueError, KeyError, TypeError):
+        return  # a bad option: building the network reports it (stages._network)
+    if frozen:
+        span = frozen[0] if len(frozen) == 1 else f"{frozen[0]} .. {frozen[-1]}"
+        layers = f"{len(frozen)} layer{'s' if len(frozen) > 1 else ''}"
+        stage = ", no pretrain_stage" if cfg.task.name == "finetune" else ""
+        raise DataError(None, f"backbone.trainable_from={spec} freezes {layers} of {bb.name} ({span}) "
+                              f"that nothing loads (backbone.pretrained=false, no backbone.weights or init_from"
+                              f"{stage}): they would stay at their random initialisation; set "
+                              f"backbone.trainable_from=null or give the backbone weights")
 
 
 def _check_finetune_splits(cfg: DictConfig) -> None:

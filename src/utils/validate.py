@@ -130,6 +130,22 @@ def check_writable(path: str | Path, key: str) -> Path:
     return p
 
 
+
+def check_writable_dir(path: str | Path, key: str) -> Path:
+    """``path`` is an output folder that exists or can be created: not a file, and its first existing
+    ancestor is a writable folder (checked before a run, so a run never ends on an unwritable output)."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise DataError(p, f"{key} is a file, expected a folder")
+    anc = p
+    while not anc.exists() and anc != anc.parent:
+        anc = anc.parent
+    if not anc.is_dir():
+        raise DataError(p, f"{key}: cannot create it, {anc} is a file, not a folder")
+    if not os.access(anc, os.W_OK | os.X_OK):
+        raise DataError(p, f"{key}: folder {anc} is not writable")
+    return p
+
 # ------------------------------------------------------------------------------- checkpoints ----
 
 def checkpoint_info(path: str | Path, key: str = "ckpt_path") -> dict[str, Any]:

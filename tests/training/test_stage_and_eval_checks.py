@@ -1,0 +1,111 @@
+"""The pretraining stage trains every layer and sees the run's input_norm; layers frozen at random
+init, bad optimiser settings and eval limits that cover no query are one-line errors; the untrained
+test runs in the run's precision."""
+from __future__ import annotations
+
+import lightning as L
+import pytest
+import torch
+
+from src.training import stages
+from src.training.validation import validate_train
+from src.utils.errors import DataError
+from tests.conftest import compose_cfg
+from tests.training.test_train_e2e import TINY, _cfg
+
+
+def _quiet(**kw) -> L.Trainer:
+    return L.Trainer(accelerator="cpu", devices=1, logger=False, enable_checkpointing=False,
+                     enable_progress_bar=False, enable_model_summary=False, **kw)
+
+
+def test_pretraining_stage_trains_every_layer(tmp_path):
+    """VGG16's trainable_from=conv5 is fine-tuning's: the stage (pretrain_stage.backbone) trains all of it."""
+    cfg = compose_cfg("train", ["backbone=vgg16", "pretrain_stage=scenes"], tmp_path)
+    st = stages.pretrain_stage_cfg(cfg)
+    assert cfg.backbone.trainable_from == "conv5" and st.backbone.trainable_from is None
+    assert st.backbone.name == "vgg16" and st.backbone._target_ == cfg.backbone._target_
+    with torch.device("meta"):
+        from hydra.utils import instantiate
+
+        assert all(p.requires_grad for p in instantiate(st.backbone).parameters())
+    paper = compose_cfg("train", ["experiment=paper_pitts30k", "backbone=vgg16", "data.root=/x", "places365_root=/y"],
+                        tmp_path)
+    assert stages.pretrain_stage_cfg(paper).backbone.trainable_from is None
+    validate_train(paper)  # fine-tuning from the stage's weights may freeze conv1-conv4
+    # set for the stage explicitly: honoured
+    own = compose_cfg("train", ["backbone=vgg16", "pretrain_stage=scenes", "pretrain_stage.backbone.trainable_from=conv4"],
+                      tmp_path)
+    assert stages.pretrain_stage_cfg(own).backbone.trainable_from == "conv4"
+
+
+@pytest.mark.parametrize("experiment,backbone", [("demo", "msgc"), ("paper_synthetic", "vgg16"),
+                                                 ("paper_synthetic", "alexnet"), ("paper_synthetic", "msgc")])
+def test_demo_and_paper_stages_freeze_as_before(experiment, backbone, tmp_path):
+    """trainable_from is null in both experiments: the stage's backbone config is the run's, unchanged."""
+    cfg = compose_cfg("train", [f"experiment={experiment}", f"backbone={backbone}"], tmp_path)
+    assert cfg.backbone.trainable_from is None
+    assert stages.pretrain_stage_cfg(cfg).backbone == cfg.backbone
+    validate_train(cfg)
+
+
+def test_frozen_layers_that_nothing_loads_are_one_line(tmp_path):
+    for task in (["task=finetune"], ["task=pretrain"]):
+        cfg = compose_cfg("train", task + ["backbone=vgg16"], tmp_path)
+        with pytest.raises(DataError, match=r"backbone.trainable_from=conv5 freezes 24 layers of vgg16 "
+                                            r"\(features.0 .. features.23\) that nothing loads") as err:
+            validate_train(cfg)
+        assert "\n" not in str(err.value) and "backbone.trainable_from=null" in str(err.value)
+    for ok in (["backbone.trainable_from=null"], ["backbone.trainable_from=0"], ["pretrain_stage=scenes"],
+               ["backbone.pretrained=true"]):
+        validate_train(compose_cfg("train", ["backbone=vgg16", *ok], tmp_path))
+    with pytest.raises(DataError, match="trainable_from=block3 freezes 3 layers of msgc"):
+        validate_train(compose_cfg("train", ["backbone.trainable_from=block3"], tmp_path))
+
+
+@pytest.mark.parametrize("override,message", [
+    ("task.module.aggregator_lr_mult=-10", "task.module.aggregator_lr_mult=-10: expected a finite number > 0.0"),
+    ("task.module.aggregator_lr_mult=0", "task.module.aggregator_lr_mult=0: expected a finite number > 0.0"),
+    ("task.module.scheduler.step_size=0", "task.module.scheduler.step_size=0: expected an integer >= 1"),
+    ("task.module.scheduler.gamma=0", "task.module.scheduler.gamma=0: expected a finite number > 0.0"),
+])
+def test_optimiser_settings_are_checked(override, message, tmp_path):
+    with pytest.raises(DataError, match=message):
+        validate_train(compose_cfg("train", TINY + [override], tmp_path))
+
+
+def test_defaults_of_the_optimiser_pass(tmp_path):
+    validate_train(compose_cfg("train", TINY + ["task.module.aggregator_lr_mult=10"], tmp_path))
+
+
+def test_pretraining_stage_applies_the_runs_input_norm(tmp_path, tiny_city):
+    from src.data.augment import InstanceColourNorm
+
+    cfg = _cfg(tmp_path, tiny_city, ["experiment=demo", "pretrain_stage.task.image_size=[32,32]"])
+    _, module = stages.build_pretrain(stages.pretrain_stage_cfg(cfg))
+    assert isinstance(module.input_norm, InstanceColourNorm) and module.hparams.input_norm == {}
+    x = torch.randn(2, 3, 32, 32) * 3 + 1.0  # a dark / tinted batch
+    module.eval()
+    with torch.no_grad():
+        assert torch.allclose(module(x), module.head(module.backbone(InstanceColourNorm()(x))))
+    plain = _cfg(tmp_path, tiny_city, ["pretrain_stage=scenes", "pretrain_stage.task.image_size=[32,32]"])
+    assert plain.input_norm is None and stages.build_pretrain(stages.pretrain_stage_cfg(plain))[1].input_norm is None
+
+
+def test_eval_limits_that_cover_no_query_are_one_line(tmp_path, tiny_city):
+    """The split loaders yield database images first: a small limit saw no query, so no R@N at all."""
+    cfg = _cfg(tmp_path, tiny_city, [])
+    dm, module = stages.build_finetune(cfg, stages.place_sources(cfg.data))
+    with pytest.raises(DataError, match=r"trainer.limit_test_batches=1 covers no query of the test split \(its loader "
+                                        r"yields 132 database images, then 12 queries, in batches of 64\)"):
+        stages.run_test(_quiet(limit_test_batches=1), module, dm)
+    with pytest.raises(DataError, match="trainer.limit_val_batches=1 covers no query of the val split"):
+        _quiet(limit_val_batches=1).validate(module, datamodule=dm, verbose=False)
+    assert "test/R@1" in stages.run_test(_quiet(limit_test_batches=3), module, dm)  # 3 x 64 >= 144 images
+    assert stages.run_test(_quiet(fast_dev_run=True), module, dm) == {}  # a smoke test: no R@N, no error
+
+
+def test_untrained_test_runs_in_the_runs_precision(tmp_path):
+    cfg = compose_cfg("train", TINY + ["trainer.precision=bf16-mixed"], tmp_path)
+    assert stages.quiet_trainer(cfg).precision == "bf16-mixed"
+    assert stages.quiet_trainer(compose_cfg("train", TINY, tmp_path)).precision == "32-true"
