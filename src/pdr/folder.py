@@ -157,7 +157,7 @@ def _row(rec: Recording, res, method: str, mode: str) -> dict[str, Any]:
             "p50_m": float(np.median(ev["point_errors_m"])) if "point_errors_m" in ev else None,
             "p75_m": ev.get("p75_error_m"), "max_m": ev.get("max_error_m"), "errors_m": ev.get("point_errors_m", []),
             "loop_closure_m": ev.get("loop_closure_m"),
-            "magnetometer_used": float(np.mean(res.alpha)) if res.alpha.size else None}
+            "magnetometer_used": float(np.mean(res.alpha)) if res.alpha.size and rec.mag is not None else None}
 
 
 def run_folder(folder: str | Path, cfg: PDRConfig, out_dir: str | Path, plot: bool = True,

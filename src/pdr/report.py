@@ -27,7 +27,8 @@ def pdr_report(rec: Recording, res: PDRResult) -> dict[str, Any]:
         "start_t": res.start_t,
         "mdr_reference": None if ref is None else {"m_ref_uT": ref.m_ref, "i_ref_deg": float(np.degrees(ref.i_ref)),
                                                    "t0": ref.t0, "t1": ref.t1, "source": ref.source},
-        "magnetometer_used_fraction": float(np.mean(res.alpha)) if res.alpha.size else None,
+        # None without a magnetometer (nothing to use), not 0 % "used"
+        "magnetometer_used_fraction": float(np.mean(res.alpha)) if res.alpha.size and rec.mag is not None else None,
         "warnings": list(res.meta.get("warnings", [])),
         "steps": res.n_steps,
         "distance_m": res.distance,

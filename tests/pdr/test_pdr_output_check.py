@@ -45,3 +45,22 @@ def test_folder_mode_output_under_a_file_is_refused(tmp_path):
     line = _one_error_line(_run(tmp_path, f"recording={d.parent}", f"output={tmp_path / 'afile' / 'x.json'}",
                                 "plot=false"))
     assert "afile" in line and "not a folder" in line
+
+
+def test_report_without_magnetometer_gives_no_used_fraction():
+    """A recording without a magnetometer reports no 'magnetometer used' share (None), not 0 %."""
+    import numpy as np
+
+    from src.imu.recording import Recording
+    from src.pdr.pipeline import run_pdr
+    from src.pdr.report import pdr_report, summary_line
+
+    fs, n = 100.0, 3000
+    t = np.arange(n) / fs
+    acc = np.zeros((n, 3))
+    acc[:, 2] = 9.81 + 2.0 * np.sin(2 * np.pi * 1.8 * t)       # walking-like vertical bounce
+    gyr = np.zeros((n, 3))
+    rec = Recording(t=t, fs=fs, acc=acc, gyr=gyr, mag=None, name="nomag", source="synthetic")
+    rep = pdr_report(rec, run_pdr(rec))
+    assert rep["magnetometer_used_fraction"] is None
+    assert "magnetometer used" not in summary_line(rep)
