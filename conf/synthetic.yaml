@@ -1,16 +1,18 @@
-# python -m src.data.synthetic root=DIR preset=small seed=0 [workers=2] [force=true] [KNOB=VALUE ...]
+# python -m src.data.synthetic [root=DIR] preset=small seed=0 [workers=2] [force=true] [KNOB=VALUE ...]
 # Generates (or reuses, when the config is unchanged) the synthetic city (src/data/synthetic/job.py).
 defaults:
   - override hydra/job_logging: none
   - override hydra/hydra_logging: none
   - _self_
 
-root: data/synthetic/${preset}_seed${seed}   # the folder of this city (data/synthetic holds every city's)
+# the folder of this city; null: the one data=synthetic uses for these settings,
+# data/synthetic/<preset>_seed<seed>[_<hash of the knobs that differ from the preset>] (src/data/synthetic/naming.py)
+root: null
 preset: small         # tiny | small | demo (src/data/synthetic/config.py)
 seed: 0
 workers: 2            # rendering processes (the output does not depend on them)
-force: false          # regenerate even when the manifest matches
-progress: true
+force: false          # regenerate even when the manifest matches (true / false)
+progress: true        # true / false
 
 # The city's knobs, every other key: null keeps the preset's value (e.g. db_spacing=20.0
 # 'condition_mix={day:1.0}'); exactly the keys of preset_config(), pinned by tests/data/test_synthetic_prepare.py.

@@ -13,6 +13,8 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
+import math
+import numbers
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -158,7 +160,8 @@ def plain(obj: Any) -> Any:
 
 
 def make_config(preset: str = "small", seed: int = 0, overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """Preset + overrides + seed, validated. Unknown override keys raise ``ValueError``."""
+    """Preset + overrides + seed, validated. Unknown override keys, a value of the wrong type (a fraction
+    or a bool for an integer knob, inf / nan) or out of range raise ``ValueError`` naming the knob."""
     cfg = preset_config(preset)
     for key, value in plain(dict(overrides or {})).items():
         if key not in cfg:
@@ -167,24 +170,57 @@ def make_config(preset: str = "small", seed: int = 0, overrides: Mapping[str, An
         if key in OPTIONAL_MIX_KEYS:
             if value is not None and not isinstance(value, dict):
                 raise ValueError(f"synthetic-city option {key!r} must be null or a mapping like {cfg['condition_mix']}")
-            value = None if value is None else {str(k): float(v) for k, v in value.items()}
+            value = None if value is None else {str(k): _as_float(f"{key}.{k}", v) for k, v in value.items()}
         elif isinstance(default, dict):
             if not isinstance(value, dict):
                 raise ValueError(f"synthetic-city option {key!r} must be a mapping like {default}")
-            value = {str(k): float(v) for k, v in value.items()}
+            value = {str(k): _as_float(f"{key}.{k}", v) for k, v in value.items()}
         elif isinstance(default, bool):
             value = _as_bool(key, value)
         elif isinstance(default, int):
-            value = int(value)
+            value = _as_int(key, value)
         elif isinstance(default, float):
-            value = float(value)
+            value = _as_float(key, value)
         elif isinstance(default, str):
             value = str(value)
         cfg[key] = value
     cfg["preset"] = preset
-    cfg["seed"] = int(seed)
+    cfg["seed"] = _as_int("seed", seed)
     validate(cfg)
     return cfg
+
+
+def _bad_value(key: str, value: Any, expected: str) -> ValueError:
+    return ValueError(f"synthetic-city option {key!r}={value!r}: expected {expected}")
+
+
+def _as_int(key: str, value: Any) -> int:
+    """A whole number (``800`` or ``800.0``, or such a string); not a bool, a fraction or inf/nan."""
+    v = value
+    if isinstance(v, str):
+        try:
+            v = float(v.strip()) if any(c in v for c in ".eE") else int(v.strip())
+        except ValueError:
+            raise _bad_value(key, value, "a whole number") from None
+    if isinstance(v, bool) or not isinstance(v, numbers.Real):
+        raise _bad_value(key, value, "a whole number")
+    if not isinstance(v, numbers.Integral):
+        if not (math.isfinite(v) and float(v).is_integer()):
+            raise _bad_value(key, value, "a whole number")
+    return int(v)
+
+
+def _as_float(key: str, value: Any) -> float:
+    """A finite number (or such a string); not a bool."""
+    v = value
+    if isinstance(v, str):
+        try:
+            v = float(v.strip())
+        except ValueError:
+            raise _bad_value(key, value, "a finite number") from None
+    if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
+        raise _bad_value(key, value, "a finite number")
+    return float(v)
 
 
 def _as_bool(key: str, value: Any) -> bool:
@@ -199,11 +235,18 @@ def _as_bool(key: str, value: Any) -> bool:
 
 
 def validate(cfg: Mapping[str, Any]) -> None:
-    """Raise ``ValueError`` naming the first inconsistent knob."""
+    """Raise ``ValueError`` naming the first inconsistent knob (every number finite and in range)."""
     def need(cond: bool, msg: str) -> None:
         if not cond:
             raise ValueError(f"synthetic-city config: {msg}")
 
+    for k, default in _BASE.items():   # every number finite (inf / nan in the settings of a full config dict)
+        v = cfg[k]
+        if isinstance(default, float):
+            need(isinstance(v, (int, float)) and math.isfinite(v), f"{k} must be a finite number, got {v!r}")
+        elif isinstance(default, int) and not isinstance(default, bool):
+            need(isinstance(v, int) and not isinstance(v, bool), f"{k} must be a whole number, got {v!r}")
+    need(isinstance(cfg["seed"], int) and cfg["seed"] >= 0, "seed must be a whole number >= 0")
     need(cfg["grid_rows"] >= 1 and min(cfg["train_cols"], cfg["val_cols"], cfg["test_cols"]) >= 1,
          "grid_rows and *_cols must be >= 1")
     need(0 < cfg["block_min"] <= cfg["block_max"], "need 0 < block_min <= block_max")
@@ -214,8 +257,18 @@ def validate(cfg: Mapping[str, Any]) -> None:
               "occluder_rate", "night_lit_windows"):
         need(0.0 <= cfg[k] <= 1.0, f"{k} must be in [0, 1]")
     need(cfg["repeat_frac"] + cfg["park_frac"] <= 0.9, "repeat_frac + park_frac must be <= 0.9")
+    for k in ("tree_spacing", "lamp_spacing", "eye_height", "view_distance"):
+        need(cfg[k] > 0, f"{k} must be > 0, got {cfg[k]!r}")
+    for k in ("n_landmarks", "db_yaw_jitter_deg", "query_pitch_jitter_deg", "query_height_jitter",
+              "query_fov_jitter_deg", "exposure_jitter", "white_balance_jitter", "blur_sigma_max", "occluder_max",
+              "places_train_per_class", "places_val_per_class"):
+        need(cfg[k] >= 0, f"{k} must be >= 0, got {cfg[k]!r}")
     need(cfg["image_width"] >= 8 and cfg["image_height"] >= 6, "image too small")
     need(1.0 <= cfg["fov_deg"] < 170.0, "fov_deg must be in [1, 170)")
+    jit = cfg["query_fov_jitter_deg"]   # a query's fov is fov_deg +- query_fov_jitter_deg
+    need(cfg["fov_deg"] + jit < 170.0 and cfg["fov_deg"] - jit >= 1.0,
+         f"a query's fov, fov_deg +- query_fov_jitter_deg = {cfg['fov_deg']} +- {jit}, must stay in [1, 170)")
+    need(1 <= cfg["jpeg_quality"] <= 100, f"jpeg_quality must be in 1..100, got {cfg['jpeg_quality']!r}")
     need(cfg["db_spacing"] > 0 and cfg["db_yaws"] >= 1, "db_spacing > 0 and db_yaws >= 1")
     need(cfg["db_condition"] in CONDITIONS, f"db_condition must be one of {CONDITIONS}")
     need(0 <= cfg["query_offset_min"] < cfg["query_offset_max"], "need 0 <= query_offset_min < query_offset_max")
@@ -226,9 +279,10 @@ def validate(cfg: Mapping[str, Any]) -> None:
         mix = cfg.get(key)
         if mix is None and key != "condition_mix":
             continue
-        need(set(mix) <= set(CONDITIONS) and sum(mix.values()) > 0 and min(mix.values()) >= 0,
-             f"{key} keys must be among {CONDITIONS} with non-negative weights")
-    need(set(cfg["noise"]) == set(CONDITIONS), f"noise must give a std for each of {CONDITIONS}")
+        need(set(mix) <= set(CONDITIONS) and all(math.isfinite(w) and w >= 0 for w in mix.values())
+             and sum(mix.values()) > 0, f"{key} keys must be among {CONDITIONS} with finite non-negative weights")
+    need(set(cfg["noise"]) == set(CONDITIONS) and all(math.isfinite(v) and v >= 0 for v in cfg["noise"].values()),
+         f"noise must give a finite std >= 0 for each of {CONDITIONS}")
     need(min(cfg["queries_train"], cfg["queries_val"], cfg["queries_test"]) >= 0, "query counts >= 0")
     need(cfg["places_size"] >= 8, "places_size must be >= 8")
 

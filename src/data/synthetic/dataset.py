@@ -21,6 +21,7 @@ config (same seed and knobs -> byte-identical images and .mat files).
 from __future__ import annotations
 
 import contextlib
+import glob
 import json
 import multiprocessing as mp
 import os
@@ -429,7 +430,8 @@ def _lock(root: Path) -> Iterator[None]:
 
 
 def prepare(root: str | Path, preset: str = "small", seed: int = 0, overrides: Mapping[str, Any] | None = None,
-            *, workers: int = 2, progress: bool = True, force: bool = False, **kw: Any) -> Path:
+            *, workers: int = 2, progress: bool = True, force: bool = False, other_settings_hint: str | None = None,
+            **kw: Any) -> Path:
     """Generate (or reuse) the synthetic datasets under ``root``; returns ``root``.
 
     The full config (``preset`` + ``overrides`` + ``kw`` + ``seed``) is hashed; when
@@ -437,24 +439,28 @@ def prepare(root: str | Path, preset: str = "small", seed: int = 0, overrides: M
     that was generated with *other settings* is never replaced silently: asked for no particular
     settings (no ``overrides`` / ``kw``: "the city at root", e.g. ``src.evaluate data.root=<the
     demo's city>``) it is used as it is, with one line saying so; asked for other settings, it
-    is a :class:`DataError` naming the knobs that differ (``force=True`` replaces it). The
+    is a :class:`DataError` naming the knobs that differ (``force=True`` replaces it), ending in
+    ``other_settings_hint`` (default: the training configs' ``data.root`` / ``+data.prepare.force=true``). The
     configs' default roots (``${city_dir:...}``, :mod:`src.data.synthetic.naming`) name the folder
     after the preset, seed and overrides, so cities with different settings live side by side.
     Otherwise (no city yet, an older generator version with the same settings, ``force``) the
     data are generated into a temporary sibling folder which then replaces ``root`` (a
     non-empty folder without a manifest is refused). ``workers`` processes render in parallel
-    (output does not depend on it).
+    (output does not depend on it). A ``root`` that cannot be created is a :class:`DataError` before any work.
     """
+    from src.utils.validate import check_writable_dir
+
     root = Path(root)
     cfg = make_config(preset, seed, {**dict(overrides or {}), **kw})
     h = config_hash(cfg)
 
     def reusable(m: Mapping[str, Any] | None) -> bool:   # checked before and again under the lock
         return (not force and m is not None and _complete(root, m)
-                and (m.get("hash") == h or _keep_other(root, m, cfg, overrides or kw)))
+                and (m.get("hash") == h or _keep_other(root, m, cfg, overrides or kw, other_settings_hint)))
 
     if reusable(read_manifest(root)):
         return root
+    check_writable_dir(root, "root")
     with _lock(root):
         m = read_manifest(root)  # again: another process may have written it meanwhile
         if reusable(m):
@@ -464,7 +470,7 @@ def prepare(root: str | Path, preset: str = "small", seed: int = 0, overrides: M
         if root.is_dir() and any(root.iterdir()) and m is None:
             raise DataError(root, "folder is not empty and holds no synthetic-city manifest.json; "
                                   "refusing to overwrite it (choose another root)")
-        for stale in root.parent.glob(f".{root.name}.tmp-*"):
+        for stale in root.parent.glob(f".{glob.escape(root.name)}.tmp-*"):
             shutil.rmtree(stale, ignore_errors=True)   # left by a killed run (we hold the lock)
         tmp = root.parent / f".{root.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
         try:
@@ -488,13 +494,13 @@ def _settings_diff(have: Mapping[str, Any], want: Mapping[str, Any]) -> list[str
     return sorted(k for k in keys if have.get(k) != want.get(k))
 
 
-def _keep_other(root: Path, m: Mapping[str, Any], cfg: Mapping[str, Any], asked: Any) -> bool:
+def _keep_other(root: Path, m: Mapping[str, Any], cfg: Mapping[str, Any], asked: Any, hint: str | None = None) -> bool:
     """A complete city at ``root`` whose manifest hash differs from ``cfg``'s.
 
     ``False`` (regenerate it) when it has the same settings (an older generator) or when ``root`` is
     the folder the configs name after these settings (``<preset>_seed<seed>[_<hash>]``: the preset
     itself changed); ``True`` (use it as it is, one line on stderr) when the caller asked for no
-    particular settings; else a DataError naming the differing knobs."""
+    particular settings; else a DataError naming the differing knobs, ending in ``hint`` (what to do instead)."""
     from src.data.synthetic.naming import city_dir
 
     have = dict(m.get("config") or {})
@@ -507,9 +513,11 @@ def _keep_other(root: Path, m: Mapping[str, Any], cfg: Mapping[str, Any], asked:
               f"seed {have.get('seed', '?')}; {len(diff)} knob(s) differ from the composed config: {knobs})",
               file=sys.stderr)
         return True
+    if hint is None:
+        hint = ("choose another data.root (the default one is named after the overrides) "
+                "or pass +data.prepare.force=true to replace it")
     raise DataError(root / MANIFEST, f"holds a synthetic city generated with other settings (differing: {knobs}); "
-                                     f"choose another data.root (the default one is named after the overrides) "
-                                     f"or pass +data.prepare.force=true to replace it")
+                                     f"{hint}")
 
 
 def load_city(root: str | Path) -> SyntheticCity:

@@ -10,24 +10,45 @@ from src.utils.errors import DataError
 
 RUNNER_KEYS = ("root", "preset", "seed", "workers", "force", "progress")
 
+#: The folder of the default roots (``root=null``): ``data/synthetic/<preset>_seed<seed>[_<hash>]``.
+BASE = "data/synthetic"
+
+#: What to do about a city generated with other settings at ``root`` (the end of prepare()'s error).
+OTHER_SETTINGS_HINT = ("choose another root= (the default one is named after the settings) "
+                       "or pass force=true to replace it")
+
+
+def _check_bool(cfg: Any, key: str) -> bool:
+    """``true`` / ``false`` only (a string such as ``no`` is an error, not a non-empty, i.e. true, value)."""
+    v = OmegaConf.select(cfg, key)
+    if not isinstance(v, bool):
+        raise DataError(None, f"{key}={v!r}: expected true or false")
+    return v
+
 
 def generate_city(cfg: Any) -> dict[str, Any]:
     """Generate (or reuse) the city under ``cfg.root``; every key but :data:`RUNNER_KEYS` is a knob of
-    :func:`~src.data.synthetic.config.preset_config` (null: the preset's value). Returns the manifest."""
+    :func:`~src.data.synthetic.config.preset_config` (null: the preset's value). ``root=null`` is the
+    folder ``data=synthetic`` uses for these settings, ``data/synthetic/<preset>_seed<seed>[_<hash>]``
+    (:func:`~src.data.synthetic.naming.city_dir`). Returns the manifest."""
     from src.utils.validate import check_int
 
     from .config import preset_config
     from .dataset import prepare, read_manifest
+    from .naming import city_dir
 
     plain = OmegaConf.to_container(cfg, resolve=True)
     knobs = {k: v for k, v in plain.items() if k not in RUNNER_KEYS and v is not None}
-    check_int(cfg, "seed")
+    check_int(cfg, "seed", lo=0)
     check_int(cfg, "workers", lo=1)
+    progress, force = _check_bool(cfg, "progress"), _check_bool(cfg, "force")
     try:
         preset_config(str(cfg.preset))
+        root = city_dir(BASE, cfg.preset, cfg.seed, knobs) if cfg.root is None else str(cfg.root)
         t0 = time.perf_counter()
-        path = prepare(str(cfg.root), preset=str(cfg.preset), seed=int(cfg.seed), overrides=knobs,
-                       workers=int(cfg.workers), progress=bool(cfg.progress), force=bool(cfg.force))
+        path = prepare(root, preset=str(cfg.preset), seed=int(cfg.seed), overrides=knobs,
+                       workers=int(cfg.workers), progress=progress, force=force,
+                       other_settings_hint=OTHER_SETTINGS_HINT)
     except DataError:
         raise
     except ValueError as exc:  # an unknown preset or knob, a knob out of range: one line naming it
@@ -38,8 +59,7 @@ def generate_city(cfg: Any) -> dict[str, Any]:
         # prepare() keeps a city generated with other settings when no knob was asked for; the CLI asked
         # for a preset and a seed, so another city there is an error, not a silent reuse
         raise DataError(path, f"holds the synthetic city {have.get('preset')!r} seed {have.get('seed')}, not "
-                              f"{str(cfg.preset)!r} seed {int(cfg.seed)}; choose another root (the default is "
-                              "data/synthetic/<preset>_seed<seed>) or pass force=true to replace it")
+                              f"{str(cfg.preset)!r} seed {int(cfg.seed)}; {OTHER_SETTINGS_HINT}")
     print_summary(m, path, str(have.get("preset")), int(have.get("seed")), time.perf_counter() - t0)
     return m
 

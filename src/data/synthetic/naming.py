@@ -53,7 +53,7 @@ def _settings_changed(name: str, seed: Any, overrides: Any) -> dict[str, Any] | 
         return None
     try:
         cfg = make_config(preset, seed, overrides)
-    except (ValueError, TypeError):
+    except Exception:   # any value the city rejects: hashed as given, the city's generation names it
         return None
     base = preset_config(preset)
     return {k: v for k, v in cfg.items() if k in base and k not in RUNTIME_KEYS and v != base[k]}
