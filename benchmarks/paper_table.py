@@ -17,7 +17,8 @@ started from --, fine-tuning steps and image size, the first
 and last logged training loss, wall time) and the paper's place beside ours. The header names the
 date, the machine (CPU model name) and the thread count. With ``--pitts-root`` / ``--tokyo-root``
 the same checkpoints are also evaluated on the real Pitts30k-test / Tokyo 24/7 layouts (skipped with
-a message when the folder is absent). Writes ``paper_table.md``, ``paper_table.json`` (``rows``,
+a message when the folder is absent; a job whose evaluation fails is warned about and named in a note
+under that table). Writes ``paper_table.md``, ``paper_table.json`` (``rows``,
 ``missing_jobs``) and ``recall_vs_cost.png`` into the sweep dir, or ``--output DIR`` (``--figure``
 writes the figure elsewhere too, in its suffix's format). A moved or copied sweep reads its own
 checkpoints (the recorded paths are rebased onto the job folders found); the synthetic city is the
@@ -91,8 +92,9 @@ def loss_curve(out_dir: Path, tag: str = "train/loss_epoch") -> list[float]:
 
 
 def _is_sweep(d: Path) -> bool:
+    # a job folder (its own .hydra/) is none: its pretrain/metrics.json is no job of a sweep
     return ((d / "combined.json").is_file() or (d / "multirun.yaml").is_file()
-            or any(d.glob("*/metrics.json")))
+            or (not (d / ".hydra").is_dir() and any(d.glob("*/metrics.json"))))
 
 
 def resolve_sweep(path: Path) -> Path:
@@ -101,6 +103,8 @@ def resolve_sweep(path: Path) -> Path:
 
     if path.is_dir() and _is_sweep(path):
         return path
+    if (path / ".hydra").is_dir() and (path / "metrics.json").is_file():
+        raise DataError(path, "this is a job folder; pass its parent (the sweep)")
     subs = sorted(d for d in path.iterdir() if d.is_dir() and _is_sweep(d)) if path.is_dir() else []
     if not subs:
         raise DataError(path, "no combined.json and no <job>/metrics.json here or in a sub-folder",
@@ -164,9 +168,8 @@ def jobs_of(sweep: Path) -> tuple[list[tuple[Path, dict[str, Any]]], list[str]]:
                 what = " ".join(o for o in job if o.split("=", 1)[0] in swept)
                 missing.append(f"job #{i}{f' ({what})' if what else ''}: no job folder (failed before it started, "
                                "or not launched yet)")
-    if not dirs and (sweep / "combined.json").is_file():  # the job folders are gone: combined.json's records
-        for r in json.loads((sweep / "combined.json").read_text()):
-            rows.append((sweep / str(r["job"]), r))
+    if not dirs and (sweep / "combined.json").is_file():  # the table needs each job's .hydra/config.yaml
+        raise DataError(sweep, "job folders missing; combined.json alone cannot rebuild the table")
     for d in dirs:
         rel = d.relative_to(sweep).as_posix()
         m = d / "metrics.json"
@@ -295,12 +298,12 @@ def images_per_s(model, size, repeats: int = 20) -> float:
 
 def chance_recall(source, ns: Sequence[int] = NS) -> dict[str, float]:
     """Expected Recall@N of a random ranking: ``1 - C(N - p, n) / C(N, n)`` per query with ``p`` of the
-    ``N`` database images within the positives radius, averaged over the queries that have one."""
+    ``N`` database images within the positives radius, averaged over all the queries (one without a
+    positive counts 0, a miss, as in Recall@N)."""
     from src.data.ground_truth import positives_within
 
     pos = positives_within(source.utm_db, source.utm_q, float(source.pos_dist_thr), sort=False)
-    p = np.array([len(x) for x in pos], dtype=np.float64)
-    p = p[p > 0]
+    p = np.array([len(x) for x in pos], dtype=np.float64)  # p = 0: never a hit (miss stays 1)
     n_db = len(source.utm_db)
     out = {}
     for n in ns:
@@ -317,18 +320,13 @@ def synthetic_test_source(job_cfg) -> Any:
     return instantiate(job_cfg.data.splits.test)
 
 
-def _q(value: str) -> str:
-    """A Hydra override value, quoted (a job folder's name holds ``=`` and ``,``)."""
-    import re
-
-    # Hydra's quoted strings: a backslash run is doubled only before a quote or the closing quote
-    value = re.sub(r"(\\+)(?='|$)", lambda m: m.group(1) * 2, value)
-    return "'" + value.replace("'", "\\'") + "'"
-
-
-def real_eval(ckpt: str, key: str, root: str | None, out: Path) -> dict[str, Any] | None:
-    """``python -m src.evaluate`` (the real protocol: Tokyo NMS, query resizing) on a real layout."""
+def real_eval(ckpt: str, key: str, root: str | None, out: Path, job: str = "") -> dict[str, Any] | None:
+    """``python -m src.evaluate`` (the real protocol: Tokyo NMS, query resizing) on a real layout; None when
+    skipped (no ``root``, its ``.mat`` absent), ``{"failed": reason}`` when the evaluation stopped (its error
+    is on stderr; warned about, the table goes on)."""
     import subprocess
+
+    from src.utils.overrides import hydra_quote as _q
 
     if not root:
         return None
@@ -341,7 +339,12 @@ def real_eval(ckpt: str, key: str, root: str | None, out: Path) -> dict[str, Any
     cmd = [sys.executable, "-m", "src.evaluate", f"ckpt_path={_q(ckpt)}", f"data={key}", f"data.root={_q(root)}",
            f"output={_q(out)}", "image_size=[480,640]"] + (["query_resize=640"] if key == "tokyo247" else [])
     Path(out).parent.mkdir(parents=True, exist_ok=True)
-    subprocess.run(cmd, check=True, cwd=ROOT)
+    rc = subprocess.run(cmd, cwd=ROOT).returncode
+    if rc != 0:
+        why = f"python -m src.evaluate stopped (exit {rc}; its error above)"
+        print(f"[warn] {f'job {job}: ' if job else ''}{key} evaluation of {ckpt} failed: {why}; left out of the {key} table",
+              file=sys.stderr)
+        return {"failed": why}
     out = Path(out)
     r = json.loads(out.read_text())
     return {"recall": r["recall"], "by_condition": r.get("recall_by_condition"), "num_queries": r.get("num_queries")}
@@ -390,7 +393,7 @@ def build_table(sweep: Path, pitts_root: str | None = None, tokyo_root: str | No
         row["synthetic_test"] = own or evaluate(model, test_src, size)
         row["synthetic_test_chance"] = chance_recall(test_src)
         for key, root in (("pitts30k", pitts_root), ("tokyo247", tokyo_root)):
-            res = real_eval(ckpt, key, root, out / f"{job['job'].replace('/', '_')}_{key}.json")
+            res = real_eval(ckpt, key, root, out / f"{job['job'].replace('/', '_')}_{key}.json", job["job"])
             if res is not None:
                 row[key] = res
         cx = model_complexity(load_place_model(ckpt), name)
@@ -485,6 +488,21 @@ def markdown(rows: list[dict[str, Any]], split: str = "synthetic_test") -> str:
     return "\n".join(lines)
 
 
+def real_tables(rows: list[dict[str, Any]]) -> str:
+    """The Pitts30k / Tokyo 24/7 tables of the rows evaluated there, each with a note naming the jobs whose
+    evaluation failed ("" when none was asked for)."""
+    md = ""
+    for key in ("pitts30k", "tokyo247"):
+        done = [r for r in rows if "recall" in (r.get(key) or {})]
+        failed = [r["job"] for r in rows if "failed" in (r.get(key) or {})]
+        if done:
+            md += f"\n\n{key}:\n" + markdown(done, key)
+        if failed:
+            md += (f"\n\n{key}: **evaluation failed** for {', '.join(failed)} (python -m src.evaluate stopped; "
+                   "its error is on stderr), not in this table.")
+    return md
+
+
 def figure(rows: list[dict[str, Any]], path: Path, split: str = "synthetic_test") -> None:
     """R@1 and R@5 against MACs (log scale), marker size ~ parameters, the chance level dashed."""
     import matplotlib
@@ -505,6 +523,7 @@ def figure(rows: list[dict[str, Any]], path: Path, split: str = "synthetic_test"
         if chance:
             ax.axhline(chance[f"R@{n}"], ls="--", color="grey", lw=1, label="chance (random ranking)")
             ax.legend(fontsize=7, loc="lower right")
+            top = max(top, chance[f"R@{n}"])  # the chance line inside the axes too
         ax.set_ylim(0, max(top * 1.25, 1.0))
         ax.set_xscale("log")
         ax.set_xlabel("MACs at 224x224 (M, log); marker size ~ params")
@@ -544,6 +563,8 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
                     help="folder for paper_table.md/.json, recall_vs_cost.png and the real evaluations' JSON "
                          "(default: the sweep dir)")
     args = ap.parse_args(argv)
+    if args.threads < 1:
+        ap.error(f"--threads must be >= 1, got {args.threads}")
     from src.utils.io import atomic_write_json, atomic_write_text
 
     if args.figure is not None:
@@ -558,9 +579,7 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
     rows, missing = build_table(args.sweep, args.pitts_root, args.tokyo_root, speed=not args.no_speed,
                                 threads=args.threads, reevaluate=args.reevaluate, out=out)
     md = header(rows, args.sweep, args.threads, missing) + markdown(rows)
-    for key in ("pitts30k", "tokyo247"):
-        if rows and key in rows[0]:
-            md += f"\n\n{key}:\n" + markdown(rows, key)
+    md += real_tables(rows)
     atomic_write_json(out / "paper_table.json", {"sweep": str(args.sweep.absolute()), "rows": rows,
                                                  "missing_jobs": list(missing)})
     atomic_write_text(out / "paper_table.md", md + "\n")

@@ -1,14 +1,15 @@
 """``python -m src.demo`` (``make demo``): the main job on the embedded default.
 
 Generates the `small` synthetic city (cached after the first run), initialises MSGC-NetVLAD
-(k-means), reports test-split Recall@N of the untrained model, trains it with the NetVLAD triplet
-protocol, reports Recall@N of the trained model side by side, the time of each stage and where
-the TensorBoard logs are. Any ``python -m src.train`` override works here too.
+(k-means; ``backbone=...`` another, named so in the report), reports test-split Recall@N of the
+untrained model, trains it with the NetVLAD triplet protocol, reports Recall@N of the trained model
+side by side, the time of each stage and where the TensorBoard logs are. Any ``python -m src.train``
+override works here too.
 
 The last stage is the product's chain end to end (``python -m src.localize``): three ~1.5 km walks
-through the city's test district with the trained MSGC-NetVLAD in the loop (PDR, MDR-PDR,
-PDR-VPR without / with GES; mean ± std over walk seeds 0-2, ``+localize_walks=N`` for another
-count); ``+localize_stage=false`` skips it.
+through the city's test district with the trained model in the loop (PDR, MDR-PDR, PDR-VPR without /
+with GES; mean ± std over walk seeds 0-2, ``+localize_walks=N`` for another count), in the demo's
+folders (``paths.*``: its cache too); ``+localize_stage=false`` skips it.
 """
 from __future__ import annotations
 

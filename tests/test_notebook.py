@@ -33,3 +33,18 @@ def test_results_notebook_executes(tmp_path, tiny_city, monkeypatch):
     assert "1 runs with Recall@N" in outputs
     assert "msgc" in outputs
     assert fig.is_file() and fig.stat().st_size > 1000
+
+
+def test_load_runs_reads_src_trains_condition_figures(tmp_path):
+    """src.train's metrics.json holds test/<condition>/R@N (no recall_by_condition): the condition table has them."""
+    nb = nbformat.read(REPO / "notebooks" / "results.ipynb", as_version=4)
+    src = next(c.source for c in nb.cells if c.cell_type == "code" and "def load_runs" in c.source)
+    ns = {"Path": Path, "json": json}
+    exec(src.split("runs = load_runs")[0], ns)
+    (tmp_path / "0_msgc").mkdir()
+    m = {f"test/R@{n}": 10.0 * n for n in (1, 5)}
+    m.update({f"test/{c}/R@{n}": v + n for c, v in (("day", 50.0), ("night", 5.0)) for n in (1, 5)})
+    (tmp_path / "0_msgc" / "metrics.json").write_text(json.dumps({"backbone": "msgc", "metrics": m}))
+    (run,) = ns["load_runs"](tmp_path)
+    assert run["recall"] == {"R@1": 10.0, "R@5": 50.0}
+    assert run["by_condition"] == {"day": {"R@1": 51.0, "R@5": 55.0}, "night": {"R@1": 6.0, "R@5": 10.0}}

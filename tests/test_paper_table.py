@@ -305,3 +305,77 @@ def test_figure_is_written_in_its_suffix_format(tmp_path, name, magic):
 def test_unknown_figure_format_is_refused_first(tmp_path):
     p = _run([str(REPO / "benchmarks" / "paper_table.py"), str(tmp_path), "--figure", "x.txt"], REPO)
     assert p.returncode == 2 and "unknown figure format 'txt'" in p.stderr
+
+
+# --- one-line errors, the chance level, real evaluations that fail -------------------------------
+
+def test_a_sweep_with_only_combined_json_is_one_line(tmp_path):
+    """The job folders are gone: the table cannot be rebuilt from combined.json (no .hydra/config.yaml)."""
+    (tmp_path / "combined.json").write_text(json.dumps([{"job": "0_msgc", "backbone": "msgc",
+                                                          "best_checkpoint": "/nowhere/best.ckpt"}]))
+    p = _run([str(REPO / "benchmarks" / "paper_table.py"), str(tmp_path), "--no-speed"], REPO)
+    assert p.returncode == 2
+    assert p.stderr.strip().splitlines() == [
+        f"error: {tmp_path}: job folders missing; combined.json alone cannot rebuild the table"]
+
+
+def test_a_job_folder_is_one_line(tmp_path):
+    """One job folder (its pretrain/metrics.json looks like a job of a sweep) -> its parent is asked for."""
+    job = tmp_path / "0_backbone=msgc"
+    (job / ".hydra").mkdir(parents=True)
+    (job / "pretrain").mkdir()
+    (job / ".hydra" / "config.yaml").write_text("backbone: {name: msgc}\n")
+    (job / "metrics.json").write_text(json.dumps({"backbone": "msgc", "best_checkpoint": str(job / "best.ckpt")}))
+    (job / "pretrain" / "metrics.json").write_text(json.dumps({"best_checkpoint": str(job / "pretrain/best.ckpt")}))
+    p = _run([str(REPO / "benchmarks" / "paper_table.py"), str(job), "--no-speed"], REPO)
+    assert p.returncode == 2
+    assert p.stderr.strip().splitlines() == [f"error: {job}: this is a job folder; pass its parent (the sweep)"]
+
+
+@pytest.mark.parametrize("threads", ["0", "-1"])
+def test_threads_must_be_positive(tmp_path, threads):
+    (tmp_path / "0_msgc").mkdir()
+    (tmp_path / "0_msgc" / "metrics.json").write_text(json.dumps({"backbone": "msgc"}))
+    p = _run([str(REPO / "benchmarks" / "paper_table.py"), str(tmp_path), "--threads", threads], REPO)
+    assert p.returncode == 2 and p.stderr.strip().splitlines()[-1].endswith(
+        f"error: --threads must be >= 1, got {threads}")
+
+
+def test_chance_counts_the_queries_without_a_positive_as_misses():
+    """As Recall@N does: 5 of 10 queries with 1 positive among 20 images -> R@1 2.5 %, R@5 12.5 %."""
+    from benchmarks.paper_table import chance_recall
+    from src.data.sources import PlaceSource
+
+    db = np.c_[np.arange(20) * 100.0, np.zeros(20)]
+    q = np.r_[db[:5] + 1.0, db[:5] + [0.0, 5000.0]]
+    src = PlaceSource("fake", [f"d{i}" for i in range(20)], [f"q{i}" for i in range(10)], db, q, 25.0)
+    assert chance_recall(src, ns=(1, 5)) == pytest.approx({"R@1": 2.5, "R@5": 12.5})
+
+
+def test_figure_shows_a_chance_level_above_the_models(tmp_path, monkeypatch):
+    import matplotlib.pyplot as plt
+
+    from benchmarks.paper_table import figure
+
+    figs = []
+    monkeypatch.setattr(plt, "close", figs.append)  # keep the figure to read its axes
+    rows = [_row("msgc", 6.0, 20.0), _row("alexnet", 4.0, 15.0)]
+    rows[0]["synthetic_test_chance"] = {"R@1": 8.0, "R@5": 35.0}
+    figure(rows, tmp_path / "f.png")
+    for ax, chance in zip(figs[0].axes, (8.0, 35.0)):
+        assert ax.get_ylim()[1] > chance
+
+
+def test_a_failed_real_evaluation_is_a_warning_and_a_note(tmp_path):
+    """src.evaluate stops with its one-line error: warned, the row has no real figures, the table says so."""
+    from benchmarks.paper_table import real_eval, real_tables
+
+    (tmp_path / "pitts" / "datasets").mkdir(parents=True)
+    (tmp_path / "pitts" / "datasets" / "pitts30k_test.mat").write_bytes(b"not a mat file")
+    (tmp_path / "best.ckpt").write_bytes(b"not a checkpoint")
+    res = real_eval(str(tmp_path / "best.ckpt"), "pitts30k", str(tmp_path / "pitts"), tmp_path / "o.json", "1_x")
+    assert set(res) == {"failed"} and "exit 2" in res["failed"]
+    ok = {**_row("msgc", 10.0, 30.0), "pitts30k": _row("msgc", 10.0, 30.0)["synthetic_test"]}
+    md = real_tables([ok, {**_row("alexnet", 5.0, 20.0), "job": "1_x", "pitts30k": res}])
+    assert md.count("| MSGC-NetVLAD |") == 1 and "AlexNet" not in md
+    assert "pitts30k: **evaluation failed** for 1_x" in md

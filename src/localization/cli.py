@@ -108,16 +108,24 @@ def _check_walk_pdr(pdr: Any, walk_cfg: Any) -> None:
         raise DataError(None, f"pdr: {exc}".splitlines()[0]) from None
 
 
+PASSED_PATHS = ("root_dir", "data_dir", "cache_dir")  # the demo's folders the end-to-end stage uses too
+
+
 def demo_stage(cfg: DictConfig, ckpt: str, overrides: tuple[str, ...] = ()) -> dict:
-    """End-to-end localisation with the trained checkpoint on ``localize_walks`` (3) default test-district walks."""
+    """End-to-end localisation with the trained checkpoint on ``localize_walks`` (3) default test-district walks
+    (the demo's city and ``paths``: its root, data and cache folders)."""
     from hydra import compose
+
+    from src.utils.overrides import hydra_quote as q
 
     t0 = time.perf_counter()
     out = Path(str(cfg.paths.output_dir)) / "localize"
-    lcfg = compose(config_name="localize", overrides=[f"ckpt_path={ckpt}", f"data.root={cfg.data.root}",
+    # quoted: a multirun job folder (<num>_<override_dirname>) holds '=' and ','
+    lcfg = compose(config_name="localize", overrides=[f"ckpt_path={q(ckpt)}", f"data.root={q(cfg.data.root)}",
                                                       f"walks={int(cfg.get('localize_walks', 3))}",
-                                                      f"output={out}", f"paths.root_dir={cfg.paths.root_dir}",
-                                                      *overrides])
+                                                      f"output={q(out)}",
+                                                      *(f"paths.{k}={q(cfg.paths[k])}" for k in PASSED_PATHS
+                                                        if cfg.paths.get(k) is not None), *overrides])
     rep = run_walks(lcfg)
     metres = "/".join(f"{s['distance_m']:.0f}" for s in rep["per_seed"])
     print(f"[stage] localize (end to end, {len(rep['per_seed'])} walk(s) of {metres} m) done in "

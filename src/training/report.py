@@ -5,9 +5,13 @@ __all__ = ["report"]
 
 
 def report(result: dict, elapsed: float) -> str:
+    from src.models.complexity import DISPLAY  # the paper's names; another backbone: <name>-NetVLAD
+    from src.utils.overrides import shell_override
+
     ns = [k.split("/", 1)[1] for k in result["metrics"] if k.startswith("test/R@")]
     ns = sorted(set(ns), key=lambda s: int(s[2:]))
-    head = "| MSGC-NetVLAD | " + " | ".join(ns) + " |"
+    backbone = str(result.get("backbone") or "msgc")
+    head = f"| {DISPLAY.get(backbone, backbone + '-NetVLAD')} | " + " | ".join(ns) + " |"
     sep = "|---|" + "---|" * len(ns)
     rows = []
     table = [("untrained (random init, k-means NetVLAD)", result.get("untrained_metrics", {}))]
@@ -27,6 +31,7 @@ def report(result: dict, elapsed: float) -> str:
               f"Best checkpoint: {result['best_checkpoint']}"]
     if result.get("data_root") and result.get("best_checkpoint"):
         lines += [f"City:          {result['data_root']}",
-                  f"Evaluate again on this city: .venv/bin/python -m src.evaluate ckpt_path={result['best_checkpoint']} "
-                  f"data.root={result['data_root']}"]
+                  "Evaluate again on this city: .venv/bin/python -m src.evaluate "
+                  f"{shell_override('ckpt_path', result['best_checkpoint'])} "
+                  f"{shell_override('data.root', result['data_root'])}"]
     return "\n".join(lines)
