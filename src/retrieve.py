@@ -28,10 +28,10 @@ def recall_line(rep: dict) -> str:
 def retrieve(cfg: DictConfig) -> dict:
     from src.retrieval.folder_search import device_of, load_model, retrieve_folders
 
-    from src.utils.validate import check_writable_dir
+    from src.utils.validate import check_output_dir
 
     require_values(cfg)
-    out = check_writable_dir(Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir)), "output")
+    out = check_output_dir(cfg)
     device = device_of(str(cfg.device))
     model = load_model(cfg.get("ckpt_path"), device)
     plain = OmegaConf.to_container(cfg, resolve=True)

@@ -46,10 +46,10 @@ def run_walks(cfg: DictConfig) -> dict[str, Any]:
     from src.localization.observer import build_observer
     from src.localization.walk import WalkConfig
 
-    from src.utils.validate import check_writable_dir
+    from src.utils.validate import check_output_dir
 
     t0 = time.perf_counter()
-    out = check_writable_dir(Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir)), "output")
+    out = check_output_dir(cfg)
     vpr = OmegaConf.to_container(cfg.vpr, resolve=True)
     if vpr.get("kind") == "model" and not vpr.get("ckpt_path"):
         raise DataError(None, "vpr=model needs ckpt_path=<checkpoint> (or vpr=oracle / vpr=simulated)")
@@ -172,12 +172,12 @@ def semireal(cfg: DictConfig) -> dict:
         raise DataError(None, "recording is required: python -m src.localize recording=PATH (an IMU recording "
                               "with ground-truth points)")
     _check_options(cfg)
-    from src.utils.validate import check_writable_dir
+    from src.utils.validate import check_output_dir
 
     rec = Path(str(cfg.recording))
     if not rec.exists():
         raise DataError(rec, "recording not found")
-    out = check_writable_dir(Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir)), "output")
+    out = check_output_dir(cfg)
     fusion = _build(cfg, "fusion")
     sim = _build(cfg, "sim")
     from src.localization.fix_noise import apply_fix_std, extended_rows_fusion, resolve_fix_std

@@ -149,9 +149,9 @@ def run_measured(cfg: Any) -> dict[str, Any]:
     rec_path = Path(str(cfg.recording))
     if not rec_path.exists():
         raise DataError(rec_path, "recording not found")
-    from src.utils.validate import check_writable_dir
+    from src.utils.validate import check_output_dir
 
-    out = check_writable_dir(Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir)), "output")
+    out = check_output_dir(cfg)
     saved = cfg.get("measured_retrievals")
     vpr = OmegaConf.to_container(cfg.vpr, resolve=True)
     if saved:

@@ -439,9 +439,9 @@ def run(cfg: Any) -> dict[str, Any]:
         if not cfg.get(key):
             raise DataError(None, f"config value '{key}' is required for a recorded walk "
                                   "(recording=IMU_FILE photos=FOLDER database=FOLDER)")
-    from src.utils.validate import check_writable_dir
+    from src.utils.validate import check_output_dir
 
-    out = check_writable_dir(Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir)), "output")
+    out = check_output_dir(cfg)
     rcfg = RecordedConfig.from_cfg(OmegaConf.to_container(cfg.recorded, resolve=True) if cfg.get("recorded") else {})
     device = device_of(str(cfg.get("device", "auto") or "auto"))
     model = load_model(cfg.get("ckpt_path"), device)

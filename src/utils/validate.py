@@ -68,6 +68,14 @@ def check_float(cfg: DictConfig, key: str, lo: float | None = None, hi: float | 
     return float(v)
 
 
+def check_bool(cfg: DictConfig, key: str) -> bool:
+    """``true`` / ``false`` only (a string such as ``no`` is an error, not a non-empty, i.e. true, value)."""
+    v = _get(cfg, key)
+    if not isinstance(v, bool):
+        raise _bad(key, v, "true or false")
+    return v
+
+
 def check_choice(cfg: DictConfig, key: str, choices: Iterable[Any]) -> Any:
     v = _get(cfg, key)
     choices = list(choices)
@@ -115,20 +123,24 @@ def check_limit(cfg: DictConfig, key: str) -> None:
     raise _bad(key, v, "an integer >= 0 (batches) or a fraction in [0, 1]")
 
 
-def check_writable(path: str | Path, key: str) -> Path:
-    """``path`` can be created: not a folder, and its first existing ancestor is a writable folder."""
-    p = Path(path)
-    if p.is_dir():
-        raise DataError(p, f"{key} is a folder, expected a file path")
-    anc = p.parent
+def _check_creatable(p: Path, start: Path, key: str) -> None:
+    """The first existing folder at or above ``start`` is a writable folder (so ``p`` can be created)."""
+    anc = start
     while not anc.exists() and anc != anc.parent:
         anc = anc.parent
     if not anc.is_dir():
         raise DataError(p, f"{key}: cannot create it, {anc} is a file, not a folder")
     if not os.access(anc, os.W_OK | os.X_OK):
         raise DataError(p, f"{key}: folder {anc} is not writable")
-    return p
 
+
+def check_writable(path: str | Path, key: str) -> Path:
+    """``path`` can be created: not a folder, and its first existing ancestor is a writable folder."""
+    p = Path(path)
+    if p.is_dir():
+        raise DataError(p, f"{key} is a folder, expected a file path")
+    _check_creatable(p, p.parent, key)
+    return p
 
 
 def check_writable_dir(path: str | Path, key: str) -> Path:
@@ -137,14 +149,16 @@ def check_writable_dir(path: str | Path, key: str) -> Path:
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise DataError(p, f"{key} is a file, expected a folder")
-    anc = p
-    while not anc.exists() and anc != anc.parent:
-        anc = anc.parent
-    if not anc.is_dir():
-        raise DataError(p, f"{key}: cannot create it, {anc} is a file, not a folder")
-    if not os.access(anc, os.W_OK | os.X_OK):
-        raise DataError(p, f"{key}: folder {anc} is not writable")
+    _check_creatable(p, p, key)
     return p
+
+
+
+def check_output_dir(cfg: DictConfig) -> Path:
+    """The app's output folder (``output=``, else the run folder ``paths.output_dir``), checked by
+    :func:`check_writable_dir` before the run."""
+    return check_writable_dir(Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir)),
+                              "output")
 
 # ------------------------------------------------------------------------------- checkpoints ----
 

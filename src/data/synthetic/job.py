@@ -18,20 +18,12 @@ OTHER_SETTINGS_HINT = ("choose another root= (the default one is named after the
                        "or pass force=true to replace it")
 
 
-def _check_bool(cfg: Any, key: str) -> bool:
-    """``true`` / ``false`` only (a string such as ``no`` is an error, not a non-empty, i.e. true, value)."""
-    v = OmegaConf.select(cfg, key)
-    if not isinstance(v, bool):
-        raise DataError(None, f"{key}={v!r}: expected true or false")
-    return v
-
-
 def generate_city(cfg: Any) -> dict[str, Any]:
     """Generate (or reuse) the city under ``cfg.root``; every key but :data:`RUNNER_KEYS` is a knob of
     :func:`~src.data.synthetic.config.preset_config` (null: the preset's value). ``root=null`` is the
     folder ``data=synthetic`` uses for these settings, ``data/synthetic/<preset>_seed<seed>[_<hash>]``
     (:func:`~src.data.synthetic.naming.city_dir`). Returns the manifest."""
-    from src.utils.validate import check_int
+    from src.utils.validate import check_bool, check_int
 
     from .config import preset_config
     from .dataset import prepare, read_manifest
@@ -41,7 +33,7 @@ def generate_city(cfg: Any) -> dict[str, Any]:
     knobs = {k: v for k, v in plain.items() if k not in RUNNER_KEYS and v is not None}
     check_int(cfg, "seed", lo=0)
     check_int(cfg, "workers", lo=1)
-    progress, force = _check_bool(cfg, "progress"), _check_bool(cfg, "force")
+    progress, force = check_bool(cfg, "progress"), check_bool(cfg, "force")
     try:
         preset_config(str(cfg.preset))
         root = city_dir(BASE, cfg.preset, cfg.seed, knobs) if cfg.root is None else str(cfg.root)
