@@ -24,6 +24,17 @@ from src.fusion.kalman import RANK_NONE, FusionConfig, FusionResult, make_filter
 __all__ = ["StreamingLocalizer", "LocalizedStep"]
 
 
+def _finite(name: str, value: Any) -> float:
+    """``float(value)``, or a ValueError naming the argument when it is not a finite number."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"StreamingLocalizer: {name} must be a finite number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise ValueError(f"StreamingLocalizer: {name} must be a finite number, got {value!r}")
+    return v
+
+
 @dataclass
 class LocalizedStep:
     """One fused step as returned by :meth:`StreamingLocalizer.push_imu` / :meth:`push_step`."""
@@ -50,7 +61,8 @@ class StreamingLocalizer:
     start_xy : (2,) start position (m).
     start_cov : (2, 2) start covariance (default ``fusion_cfg.init_std^2 I``).
     start_t : time of the start position (s); the internal StreamingPDR drops steps before it
-        (batch ``run_pdr`` starts at the first ground-truth point), and :meth:`result` uses it.
+        (batch ``run_pdr`` starts at the first ground-truth point), and :meth:`result` uses it as ``t[0]``
+        (default: the internal StreamingPDR's start, its first sample; without pdr_cfg the first step's time).
     observer : optional ``observer(beacons, images) -> candidate lists`` used by :meth:`push_image`.
     **pdr_kwargs : further keyword arguments of :class:`src.pdr.online.StreamingPDR`
         (``has_gyr``, ``has_mag``, ``reference``, ``heading_offset``, ...).
@@ -60,7 +72,11 @@ class StreamingLocalizer:
                  start_cov: np.ndarray | None = None, start_t: float | None = None, observer: Any = None,
                  **pdr_kwargs: Any):
         self.fusion_cfg = fusion_cfg
-        self.fs = float(fs)
+        self.fs = _finite("fs", fs)
+        if self.fs <= 0:
+            raise ValueError(f"StreamingLocalizer: fs must be a positive sampling rate (Hz), got {fs!r}")
+        if start_t is not None:
+            start_t = _finite("start_t", start_t)
         self._filter = make_filter(fusion_cfg, start_xy, start_cov)  # causal: no RTS smoothing online
         self._pdr = None
         self._pdr_alt = None
@@ -95,9 +111,8 @@ class StreamingLocalizer:
 
         # checked now (shape, finite), so that a bad list never reaches a half-advanced step
         pos = _check_candidates(positions, "StreamingLocalizer.push_candidates")
-        if not math.isfinite(float(t)):
-            raise ValueError(f"StreamingLocalizer.push_candidates: time must be finite, got {t!r}")
-        self._pending.append((self._num_obs, float(t), pos.copy()))
+        t = _finite("push_candidates time t", t)
+        self._pending.append((self._num_obs, t, pos.copy()))
         self._used_rank.append(RANK_NONE)
         self._obs_step.append(-1)
         self._num_obs += 1
@@ -139,8 +154,21 @@ class StreamingLocalizer:
 
     def push_step(self, step: Any, alt_step: Any = None) -> LocalizedStep:
         """Fuse one PDR step (an object with ``t, length, heading, heading_var``); ``fusion.filter=imm`` also
-        needs ``alt_step``, the same step of the other PDR track (its ``heading, heading_var``)."""
-        t = float(step.t)
+        needs ``alt_step``, the same step of the other PDR track (its ``heading, heading_var``).
+        A refused step (bad time, length, heading, ...) consumes nothing: the queued candidate lists
+        stay queued."""
+        idx = self._filter.num_steps
+        try:  # as batch fuse: finite, in time order
+            t = float(step.t)
+        except AttributeError as e:
+            raise ValueError(f"StreamingLocalizer.push_step: step {idx} lacks a field ({e})") from None
+        except (TypeError, ValueError):
+            raise ValueError(f"StreamingLocalizer.push_step: step {idx} time must be a number, got {step.t!r}") from None
+        if not math.isfinite(t):
+            raise ValueError(f"StreamingLocalizer.push_step: step {idx} time is {t} (step times must be finite)")
+        if self._t and t < self._t[-1]:
+            raise ValueError(f"StreamingLocalizer.push_step: step {idx} time {t!r} is before the previous "
+                             f"step's ({self._t[-1]!r}); steps must come in time order")
         alt = ()
         if self.fusion_cfg.filter == "imm":
             if alt_step is None:
@@ -148,11 +176,13 @@ class StreamingLocalizer:
                                  "the other PDR track)")
             alt = [(float(alt_step.heading), float(alt_step.heading_var))]
         due = [p for p in self._pending if p[1] <= t]
-        if due:
-            self._pending = [p for p in self._pending if p[1] > t]
-        idx = self._filter.num_steps
-        args = (float(step.length), float(step.heading), float(step.heading_var), [p[2] for p in due])
+        try:
+            args = (float(step.length), float(step.heading), float(step.heading_var), [p[2] for p in due])
+        except AttributeError as e:
+            raise ValueError(f"StreamingLocalizer.push_step: step {idx} lacks a field ({e})") from None
         res = self._filter.step(*args, alt=alt) if alt else self._filter.step(*args)
+        if due:  # dequeued only once the filter took the step (a refused step consumes nothing)
+            self._pending = [p for p in self._pending if p[1] > t]
         for (j, _, _), r in zip(due, res.ranks):
             self._used_rank[j] = r
             self._obs_step[j] = idx
@@ -181,7 +211,11 @@ class StreamingLocalizer:
     def result(self) -> FusionResult:
         """Everything fused so far, in the layout of the batch :class:`FusionResult`."""
         st = np.asarray(self._t, dtype=np.float64)
-        t0 = self._start_t if self._start_t is not None else (float(st[0]) if len(st) else 0.0)
+        t0 = self._start_t
+        if t0 is None and self._pdr is not None:
+            t0 = self._pdr.start_t  # the time xy[0] holds at (the first sample), as batch fuse takes pdr.start_t
+        if t0 is None:
+            t0 = float(st[0]) if len(st) else 0.0
         return FusionResult(
             xy=np.asarray(self._xy), cov=np.asarray(self._cov), t=np.concatenate([[t0], st]),
             accepted=np.asarray(self._accepted, dtype=bool), thresholds=np.asarray(self._thr, dtype=np.float64),

@@ -30,6 +30,17 @@ from src.pdr.kernel import integrate_steps
 __all__ = ["Step", "StreamingPDR"]
 
 
+def _finite(name: str, value: object) -> float:
+    """``float(value)``, or a ValueError naming the argument when it is not a finite number."""
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ValueError(f"StreamingPDR: {name} must be a finite number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise ValueError(f"StreamingPDR: {name} must be a finite number, got {value!r}")
+    return v
+
+
 @dataclass(frozen=True)
 class Step:
     """One detected step (heading CCW from east, radians; position after the step, metres)."""
@@ -77,7 +88,19 @@ class StreamingPDR:
             raise ValueError("PDRConfig.mdr_kf_smooth is an offline (backward) pass: batch run_pdr only, not streaming")
         if (self.cfg.mdr_blend_nomdr > 0 or self.cfg.mdr_blend_std_deg > 0) and self.cfg.use_mdr:
             raise ValueError("PDRConfig.mdr_blend_nomdr is an offline two-track blend: batch run_pdr only, not streaming")
-        self.fs = float(fs)
+        self.fs = _finite("fs", fs)
+        if self.fs <= 0:
+            raise ValueError(f"StreamingPDR: fs must be a positive sampling rate (Hz), got {fs!r}")
+        if start_t is not None:
+            start_t = _finite("start_t", start_t)
+        if heading_offset is not None:
+            heading_offset = _finite("heading_offset", heading_offset)
+        try:
+            x0, y0 = (float(v) for v in start_xy)
+        except (TypeError, ValueError):
+            raise ValueError(f"StreamingPDR: start_xy must be two finite numbers, got {start_xy!r}") from None
+        if not (math.isfinite(x0) and math.isfinite(y0)):
+            raise ValueError(f"StreamingPDR: start_xy must be two finite numbers, got {start_xy!r}")
         self.has_gyr = bool(has_gyr)
         self.has_mag = bool(has_mag)
         mode = self.cfg.heading_mode
@@ -96,7 +119,7 @@ class StreamingPDR:
             self._offset = -math.radians(self.cfg.declination_deg)
         self.reference = reference
         self.start_t = start_t
-        self._xy = (float(start_xy[0]), float(start_xy[1]))
+        self._xy = (x0, y0)
         self.core: PDRCore | None = None
         self._buf: list[tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]] = []
         self._t_hist: np.ndarray | None = None
@@ -121,6 +144,8 @@ class StreamingPDR:
         acc = np.atleast_2d(np.asarray(acc, dtype=np.float64))
         gyr = None if gyr is None else np.atleast_2d(np.asarray(gyr, dtype=np.float64))
         mag = None if mag is None else np.atleast_2d(np.asarray(mag, dtype=np.float64))
+        if t.ndim != 1:
+            raise ValueError(f"StreamingPDR.push: t must be one time stamp or a 1-D array of them, got shape {t.shape}")
         if acc.shape != (t.shape[0], 3):
             raise ValueError(f"acc shape {acc.shape} does not match {t.shape[0]} time stamps")
         if self.has_gyr and (gyr is None or gyr.shape != acc.shape):
@@ -128,6 +153,8 @@ class StreamingPDR:
         if self.has_mag and (mag is None or mag.shape != acc.shape):
             raise ValueError("magnetometer samples required (has_mag=True)")
         self._check_chunk(t, acc, gyr if self.has_gyr else None, mag if self.has_mag else None)
+        if t.shape[0] == 0:  # no new samples (e.g. an empty sensor callback): nothing to do
+            return []
         if self.core is None:
             self._buf.append((t, acc, gyr, mag))
             return self._try_start()

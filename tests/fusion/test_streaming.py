@@ -108,3 +108,90 @@ def test_streaming_imu_sample_by_sample_equals_batch_on_ipin(filt):
             np.testing.assert_array_equal(getattr(stream, f), getattr(batch, f), err_msg=f)
         else:  # the EKF's batch run predicts whole segments in closed form
             np.testing.assert_allclose(getattr(stream, f), getattr(batch, f), rtol=1e-9, atol=1e-9, err_msg=f)
+
+
+def _step(t, length=0.7, i=0):
+    return Step(t=t, idx=i, length=length, heading=0.0, heading_var=0.01, x=0.0, y=0.0)
+
+
+@pytest.mark.parametrize("filt", ["kf", "ekf"])
+def test_refused_step_keeps_the_queued_candidate_lists(filt):
+    """A refused step consumes nothing: the list queued before it is applied at the next good step
+    (before: it was dequeued before the filter refused the step, and lost)."""
+    loc = StreamingLocalizer(None, FusionConfig(filter=filt), fs=100.0, start_xy=(0, 0), start_t=0.0)
+    loc.push_candidates(0.5, np.array([[0.7, 0.0], [5.0, 5.0]]))
+    with pytest.raises(ValueError, match="bad step"):
+        loc.push_step(_step(1.0, length=float("nan")))
+    assert loc.num_steps == 0 and loc.result().t.tolist() == [0.0]
+    out = loc.push_step(_step(1.0))
+    assert out.idx == 0 and out.ranks == [0]
+    r = loc.result()
+    assert r.used_rank.tolist() == [0] and r.obs_step.tolist() == [0]
+
+
+def test_push_step_refuses_nan_and_backwards_times():
+    """As batch fuse (finite, sorted step times); the refused step leaves everything as it was (before:
+    both were accepted, and a list queued before a NaN-time step waited forever)."""
+    loc = StreamingLocalizer(None, paper_config(), fs=100.0, start_xy=(0, 0), start_t=0.0)
+    loc.push_step(_step(2.0))
+    loc.push_candidates(2.5, np.array([[1.4, 0.0]]))
+    before = loc.result()
+    for t, match in ((float("nan"), "step 1 time is nan"), (1.0, "before the previous step"),
+                     (float("inf"), "must be finite"), (None, "must be a number")):
+        with pytest.raises(ValueError, match=match):
+            loc.push_step(_step(t))
+    after = loc.result()
+    for f in ("xy", "cov", "t", "used_rank", "obs_step"):
+        np.testing.assert_array_equal(getattr(after, f), getattr(before, f), err_msg=f)
+    out = loc.push_step(_step(2.0))           # equal times are fine (batch: sorted, not strictly)
+    out = loc.push_step(_step(3.0))
+    assert out.ranks == [0] and loc.result().obs_step.tolist() == [2]
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"fs": 0.0}, "fs must be a positive"), ({"fs": float("nan")}, "fs must be a finite"),
+    ({"start_t": float("nan")}, "start_t must be a finite"),
+])
+def test_constructor_refuses_bad_arguments(kw, match):
+    kw = {"fs": 100.0, **kw}
+    with pytest.raises(ValueError, match=match):
+        StreamingLocalizer(None, paper_config(), kw.pop("fs"), start_xy=(0, 0), **kw)
+
+
+@pytest.mark.parametrize("t", ["abc", None, float("inf")])
+def test_push_candidates_refuses_a_bad_time(t):
+    loc = StreamingLocalizer(None, paper_config(), 100.0, start_xy=(0, 0))
+    with pytest.raises(ValueError, match="push_candidates time t must be a finite number"):
+        loc.push_candidates(t, np.zeros((3, 2)))
+    assert loc.result().used_rank.size == 0
+
+
+def test_push_step_names_a_missing_field():
+    loc = StreamingLocalizer(None, paper_config(), 100.0, start_xy=(0, 0))
+    with pytest.raises(ValueError, match="lacks a field"):
+        loc.push_step(type("S", (), {"t": 1.0, "length": 0.7, "heading": 0.0})())
+
+
+def test_internal_pdr_empty_imu_chunk_does_nothing():
+    """Before: finish() after an empty IMU chunk raised IndexError."""
+    from src.pdr.config import PDRConfig
+
+    e0, e3 = np.zeros(0), np.zeros((0, 3))
+    loc = StreamingLocalizer(PDRConfig(), paper_config(), 100.0, start_xy=(0, 0))
+    assert loc.push_imu(e0, e3, e3, e3) == []
+    assert loc.finish() == [] and loc.result().t.tolist() == [0.0]
+
+
+def test_internal_pdr_without_start_t_starts_at_the_first_sample():
+    """Without start_t, result().t[0] is the internal PDR's start (the first sample, as batch fuse takes
+    pdr.start_t), not the first step's time."""
+    from src.pdr.config import PDRConfig
+    from tests.pdr.synthetic_walk import synthetic_walk
+
+    walk = synthetic_walk(duration_s=10.0, seed=1)
+    t = walk.t + 0.25
+    loc = StreamingLocalizer(PDRConfig(), paper_config(), walk.fs, start_xy=(0, 0))
+    steps = loc.push_imu(t, walk.acc, walk.gyr, walk.mag) + loc.finish()
+    r = loc.result()
+    assert len(steps) > 5 and r.t[1] > t[0]
+    assert r.t[0] == t[0] == loc._pdr.start_t

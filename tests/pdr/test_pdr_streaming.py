@@ -182,3 +182,47 @@ def test_push_refuses_non_finite_samples_and_off_grid_time_stamps(walk):
         sp.push(t_bad, walk.acc[sl], walk.gyr[sl], walk.mag[sl])
     out += sp.push(walk.t[3000:], walk.acc[3000:], walk.gyr[3000:], walk.mag[3000:])
     assert np.array_equal(_stream_table(out + sp.finish()), _batch_table(res))
+
+
+def test_empty_chunks_do_nothing(walk):
+    """An empty chunk (a sensor callback with no new samples) returns [] and changes nothing; finish()
+    with no samples returns [] (before: IndexError in finish(), and on the first push without start-up
+    buffering)."""
+    e0, e3 = np.zeros(0), np.zeros((0, 3))
+    sp = StreamingPDR(PDRConfig(), walk.fs)
+    assert sp.push(e0, e3, e3, e3) == []
+    assert sp.finish() == []
+    cfg_g = PDRConfig(heading_mode="initial")
+    g = Recording(t=walk.t, fs=walk.fs, acc=walk.acc, gyr=walk.gyr)
+    sp = StreamingPDR(cfg_g, walk.fs, has_mag=False)                 # starts on the first sample
+    assert sp.push(e0, e3, e3) == []
+    assert sp.finish() == []
+    # empty chunks interleaved in a stream: still bit-identical with batch
+    for cfg, rec, kw in ((PDRConfig(), walk, {}), (cfg_g, g, {"has_mag": False})):
+        res = run_pdr(rec, cfg)
+        sp = StreamingPDR(cfg, rec.fs, **kw)
+        out = []
+        for a in range(0, rec.n, 500):
+            for sl in (slice(a, a), slice(a, a + 500), slice(a + 500, a + 500)):
+                out += sp.push(rec.t[sl], rec.acc[sl], rec.gyr[sl], None if rec.mag is None else rec.mag[sl])
+        assert np.array_equal(_stream_table(out + sp.finish()), _batch_table(res))
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"fs": 0.0}, "fs must be a positive"), ({"fs": -100.0}, "fs must be a positive"),
+    ({"fs": float("nan")}, "fs must be a finite"), ({"fs": float("inf")}, "fs must be a finite"),
+    ({"start_t": float("nan")}, "start_t must be a finite"), ({"start_xy": (np.nan, 0.0)}, "start_xy must be two"),
+    ({"start_xy": (1.0,)}, "start_xy must be two"), ({"heading_offset": float("nan")}, "heading_offset must be a finite"),
+])
+def test_constructor_refuses_bad_arguments(kw, match):
+    """Before: fs=0 ZeroDivisionError, fs=nan a raw conversion error, and a NaN start_t / start_xy /
+    heading_offset silently dropped every step or gave a NaN track."""
+    kw = {"fs": 100.0, **kw}
+    with pytest.raises(ValueError, match=match):
+        StreamingPDR(PDRConfig(), kw.pop("fs"), **kw)
+
+
+def test_push_refuses_a_non_1d_time_array(walk):
+    sp = StreamingPDR(PDRConfig(), walk.fs)
+    with pytest.raises(ValueError, match="1-D"):
+        sp.push(walk.t[:10, None], walk.acc[:10], walk.gyr[:10], walk.mag[:10])
