@@ -1,6 +1,6 @@
 # @package _global_
 # MDR-PDR on one IMU recording:
-#   python -m src.pdr recording=PATH [format=auto|ipin|phyphox|csv] [output=out.json]
+#   python -m src.pdr recording=PATH [format=auto|ipin|ilc|phyphox|csv] [output=out.json]
 # Writes the JSON report (steps, distance, per-step t/x/y/heading/length, ground-truth errors) and
 # <output stem>_trajectory.png next to it; prints a one-line summary. Any PDRConfig field can be
 # overridden as pdr.<field>=..., e.g. pdr.use_mdr=false pdr.declination_deg=3.5
@@ -12,8 +12,8 @@ defaults:
   - pdr: default
 
 task_name: pdr
-recording: ???          # GetSensorData .txt, phyphox export folder, or CSV file
-format: auto            # auto | ipin | phyphox | csv
+recording: ???          # GetSensorData .txt, ILC 2.0 path file, phyphox export folder, or CSV file
+format: auto            # auto | ipin | ilc | phyphox | csv
 output: null            # JSON path (null: <hydra run dir>/pdr.json)
 plot: true
 # reader options

@@ -81,10 +81,20 @@ PRESETS: dict[str, CsvLayout] = {
 }
 
 
+def _is_content(line: str) -> bool:
+    """Whether a line holds a header or data (not blank, not only a ``#`` comment)."""
+    return bool(line.split("#", 1)[0].strip())
+
+
 def _sniff(path: Path) -> tuple[str, list[str], bool]:
+    """Delimiter, cells and header-ness of the first line that is not blank or a ``#`` comment."""
+    first = ""
     with open_text(path, encoding="utf-8-sig") as f:
-        first = f.readline()
-    if not first.strip():
+        for line in f:
+            if _is_content(line):
+                first = line
+                break
+    if not first:
         raise DataError(path, "empty CSV file")
     delim = max([",", ";", "\t"], key=first.count)
     toks = [x.strip().strip('"') for x in first.rstrip("\r\n").split(delim)]
@@ -130,8 +140,8 @@ def _ns_spacing(path: Path, delim: str, rows: int = 50) -> bool:
             for line in f:
                 if len(ts) >= rows:
                     break
-                if line.strip():
-                    ts.append(float(line.split(delim, 1)[0]))
+                if _is_content(line):
+                    ts.append(float(line.split("#", 1)[0].split(delim, 1)[0]))
     except (OSError, ValueError, UnicodeDecodeError):
         return False
     if len(ts) < 2:
@@ -230,23 +240,91 @@ def _xio_layout(path: Path, toks: list[str]) -> CsvLayout:
 _MISSING = ("", "nan")  # the only non-numeric cells read as missing values (NaN)
 
 
+_NUMBER = re.compile(r"[+-]?(?:\d+(\.\d*)?|(\.\d+))([eE][+-]?\d+)?")
+_SAMPLE_ROWS = 200  # data rows whose number format the last line of a file without a final line end must match
+
+
+def _cell_format(cell: str) -> tuple[int, bool] | None:
+    """``(digits after the point, -1 for none; has an exponent)`` of a number cell, None for any other."""
+    m = _NUMBER.fullmatch(cell.strip().strip('"').strip())
+    if m is None:
+        return None
+    frac = m.group(1) or m.group(2)
+    return (len(frac) - 1 if frac else -1, m.group(3) is not None)
+
+
+def _check_last_line(path: Path, lineno: int, last: str, others: list[str], delim: str) -> None:
+    """The last line of a file has no line end: raise :class:`DataError` unless it is a complete row.
+
+    A cut mid-number still parses (``-40.62421`` -> ``-4``), so the line is accepted only when the
+    writer evidently just omits the final line end (phyphox does): in ``others`` (sampled data rows,
+    one field count) the last column has one number format with digits after the point (``%.9E``,
+    ``%.5f``), and ``last`` has their field count and, in every column of one format there, that
+    format. A cut anywhere in the last cell then changes it (a cut inside a two-digit exponent,
+    ``E-10`` -> ``E-1``, is the one it cannot see).
+    """
+    def row_format(line: str) -> tuple[tuple[int, bool] | None, ...]:
+        cells = line.rstrip("\r\n").split(delim)
+        return tuple(_cell_format(c if delim == "," else c.replace(",", ".")) for c in cells)  # decimal comma
+
+    rows = [row_format(o) for o in others]
+    cut = f"the file ends in the middle of a line: truncated last line {lineno}"
+    if len({len(r) for r in rows}) == 1:
+        fixed = [col.pop() if len(col) == 1 else False for col in map(set, zip(*rows))]  # False: mixed formats
+        if fixed and fixed[-1] and fixed[-1][0] > 0:
+            got = row_format(last)
+            cells, ref = last.split(delim), others[-1].rstrip("\r\n").split(delim)
+            if len(got) != len(fixed):
+                raise DataError(path, f"{cut} ({len(got)} of the {len(fixed)} fields of the other rows); "
+                                      "re-copy the complete file")
+            for j, (g, f) in enumerate(zip(got, fixed)):
+                if f is not False and g != f:
+                    raise DataError(path, f"{cut} (column {j + 1}: {cells[j].strip()!r} lacks the number format "
+                                          f"of the other rows, e.g. {ref[j].strip()!r}); re-copy the complete file")
+            return
+    tail = last.strip()
+    tail = tail if len(tail) <= 40 else "..." + tail[-37:]
+    raise DataError(path, f"{cut} ({tail!r} has no line end); re-copy the complete file, "
+                          "or end the line with a newline if it is complete")
+
+
+def _all_numbers(line: str, delim: str) -> bool:
+    """Whether every cell of a (comment-free) line is a number."""
+    return all(_cell_format(c) is not None for c in line.rstrip("\r\n").split(delim))
+
+
 def _read_numbers(path: Path, delim: str, header: bool) -> np.ndarray:
     """The numeric cells of a CSV, one row a line, as a float array.
 
-    Blank lines and ``#`` comments are skipped (as ``np.genfromtxt`` did); empty and ``nan`` cells
-    become NaN; cells may be quoted. A cell that is not a number, or a row whose field count
-    differs from the first row's, raises :class:`DataError` naming the line.
+    Blank lines and ``#`` comments are skipped (as ``np.genfromtxt`` did), also before the header
+    (with ``header``, the first other line); empty and ``nan`` cells become NaN; cells may be quoted.
+    A cell that is not a number, or a row whose field count differs from the first row's, raises
+    :class:`DataError` naming the line; so does a last data line without a line end that
+    :func:`_check_last_line` cannot tell from a line cut short.
     """
     rows: list[list[float]] = []
     ncol, first = 0, 0
+    sample: list[str] = []
+    prev = ""
+    saw_comment = False
     with open_text(path, encoding="utf-8-sig") as fh:
         for lineno, line in enumerate(fh, start=1):
-            if header and lineno == 1:
-                continue
+            raw = line
             if "#" in line:
                 line = line.split("#", 1)[0]
             if not line.strip():
+                saw_comment = saw_comment or bool(raw.strip())
                 continue
+            if header:
+                header = False
+                if not (saw_comment and _all_numbers(line, delim)):
+                    continue  # the header line; a numeric row after a comment is data: the comment was the
+                    # header (np.savetxt's "# a,b,c"), never a data row taken for the header
+            if rows and not raw.endswith("\n") and "#" not in raw:  # no line end: the last line, maybe cut
+                _check_last_line(path, lineno, raw, sample + [prev], delim)
+            if len(sample) < _SAMPLE_ROWS:
+                sample.append(raw)
+            prev = raw
             cells = line.rstrip("\r\n").split(delim)
             try:
                 if "_" in line:  # float() reads '1_000' as 1000: not a CSV number
@@ -327,6 +405,8 @@ def read_csv(path: str | Path, layout: CsvLayout | str | None = None, *, fs: flo
         Fields of :class:`CsvLayout` to replace (``time_unit="ms"``, ``acc=(...)``...).
     """
     path = Path(path)
+    if path.is_dir():
+        raise DataError(path, "is a folder, not a CSV file")
     if not path.is_file():
         raise DataError(path, "file not found")
     check_unit_keys(units, path)

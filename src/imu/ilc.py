@@ -78,6 +78,8 @@ def read_ilc(path: str | Path, *, fs: float = 100.0, required: tuple[str, ...] =
         Ground truth to attach; by default ``gt_distance`` is the waypoint polyline length.
     """
     path = Path(path)
+    if path.is_dir():
+        raise DataError(path, "is a folder, not an ILC 2.0 path file")
     if not path.is_file():
         raise DataError(path, "file not found")
     t0_ms: float | None = None

@@ -133,6 +133,8 @@ def read_ipin(path: str | Path, *, fs: float = 100.0, max_clock_disagreement_s: 
         POSI point as origin (``origin_wgs84``).
     """
     path = Path(path)
+    if path.is_dir():
+        raise DataError(path, "is a folder, not an IPIN GetSensorData logfile")
     if not path.is_file():
         raise DataError(path, "file not found")
     header: list[str] = []

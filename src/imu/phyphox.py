@@ -8,13 +8,16 @@ and converted; the unit checks of :mod:`src.imu.streams` still apply.
 from __future__ import annotations
 
 import csv
+import io
 import re
+import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from src.imu.compressed import COMPRESSED_SUFFIXES, open_text
+from src.imu.csvfile import _SAMPLE_ROWS, _check_last_line
 from src.imu.recording import Recording
 from src.imu.streams import Stream, build_recording, check_unit_keys
 from src.utils.errors import DataError
@@ -45,11 +48,18 @@ def is_phyphox_dir(path: str | Path) -> bool:
 
 
 def _read_csv_3axis(path: Path, sensor: str) -> tuple[Stream, str | None]:
+    """Time and x, y, z columns of one phyphox CSV, and the unit its header gives.
+
+    phyphox writes no line end after the last row, so a file cut mid-line is recognised by its last
+    row lacking the number format of the others (:func:`src.imu.csvfile._check_last_line`).
+    """
     try:
         with open_text(path, encoding="utf-8-sig") as f:
-            first = f.readline()
+            text = f.read()
     except OSError as e:
         raise DataError(path, f"cannot read: {e}")
+    nl = text.find("\n")
+    first = text if nl < 0 else text[:nl + 1]
     delim = "\t" if first.count("\t") > first.count(",") else ("," if "," in first else ";")
     header = next(csv.reader([first], delimiter=delim))
     if len(header) < 4:
@@ -62,11 +72,18 @@ def _read_csv_3axis(path: Path, sensor: str) -> tuple[Stream, str | None]:
         if sensor == "mag" and key == "g":
             key = "g_mag"
         unit = _UNIT_MAP.get(key, u)
+    if nl >= 0 and not text.endswith("\n"):
+        body = text[nl + 1:].split("\n")
+        if len(body) >= 2 and body[-1].strip():
+            _check_last_line(path, len(body) + 1, body[-1], body[:-1][:_SAMPLE_ROWS] + body[-2:-1], delim)
     try:
-        with open_text(path, encoding="utf-8-sig") as fh:
-            data = np.loadtxt(fh, delimiter=delim, skiprows=1, usecols=(0, 1, 2, 3), ndmin=2)
+        with warnings.catch_warnings():  # a header-only file: "input contained no data", said below
+            warnings.simplefilter("ignore", UserWarning)
+            data = np.loadtxt(io.StringIO(text), delimiter=delim, skiprows=1, usecols=(0, 1, 2, 3), ndmin=2)
     except ValueError as e:
         raise DataError(path, f"malformed numeric data: {e}")
+    if data.shape[0] == 0:
+        raise DataError(path, "no data rows (the file has a header only)")
     if data.shape[0] < 2:
         raise DataError(path, f"only {data.shape[0]} data rows")
     return Stream(t=data[:, 0], x=data[:, 1:4], path=str(path)), unit
@@ -92,6 +109,8 @@ def read_phyphox(path: str | Path, *, fs: float = 100.0, required: tuple[str, ..
         Override the units read from the headers.
     """
     root = Path(path)
+    if root.is_file():
+        raise DataError(root, "is a file, not a phyphox export folder")
     if not root.is_dir():
         raise DataError(root, "phyphox export folder not found")
     check_unit_keys(units, root)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from src.imu import load_recording, read_csv
-from src.imu.csvfile import detect_csv_preset
+from src.imu.csvfile import CsvLayout, detect_csv_preset
 from src.utils.errors import DataError
 
 from ._fixtures import smooth_signals, write_oxford, write_xio
@@ -163,3 +163,89 @@ def test_standard_xio_header_gives_the_preset_unchanged(tmp_path):
     real = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "imu" / "xio-fusion" / "sensor_data.csv"
     if real.is_file():
         assert read_csv(real).meta["layout"] == repr(PRESETS["xio"])
+
+
+# ------------------------------------------------------------------ 4. truncated last line; lines before the header
+def test_csv_cut_mid_number_in_its_last_line_is_rejected(tmp_path):
+    """Before: an x-io file that lost its last 8 bytes (``-40.62421`` -> ``-4``) loaded silently."""
+    full = write_xio(tmp_path / "sensor_data.csv", duration=2.0)
+    data = full.read_bytes()
+    assert data.endswith(b"\n")
+    whole = read_csv(full)
+    for n in (2, 5, 8):
+        cut = tmp_path / f"cut{n}.csv"
+        cut.write_bytes(data[:-n])
+        with pytest.raises(DataError, match=r"cut%d\.csv: the file ends in the middle of a line: truncated last line"
+                                             % n):
+            load_recording(cut)
+    # a cut exactly at a line end loses whole rows only: read as before
+    at_eol = tmp_path / "at_eol.csv"
+    at_eol.write_bytes(data[: data.rstrip(b"\n").rfind(b"\n") + 1])
+    assert load_recording(at_eol).n < whole.n
+
+
+def test_csv_without_a_final_line_end_loads_when_its_last_row_is_complete(tmp_path):
+    """A writer that omits the final line end (phyphox does) with fixed decimals: its last row is read;
+    the same file cut in its last number, or with varying decimals (no way to tell), is one clear error."""
+    t = np.arange(300) / 100.0
+    rows = [f"{a:.3f},{0.1 * np.sin(a):.5f},0.20000,{9.8 + 0.1 * np.sin(3 * a):.5f}" for a in t]
+    ref = tmp_path / "ref.csv"
+    ref.write_text("t,ax,ay,az\n" + "\n".join(rows) + "\n")
+    nonl = tmp_path / "nonl.csv"
+    nonl.write_text("t,ax,ay,az\n" + "\n".join(rows))
+    a, b = read_csv(ref), read_csv(nonl)
+    np.testing.assert_array_equal(a.acc, b.acc)
+    cut = tmp_path / "cut.csv"
+    cut.write_text("t,ax,ay,az\n" + "\n".join(rows)[:-3])
+    with pytest.raises(DataError, match=r"truncated last line 301 \(column 4: '9\.\d\d' lacks the number format"):
+        read_csv(cut)
+    short = tmp_path / "short.csv"
+    short.write_text("t,ax,ay,az\n" + "\n".join(rows)[:-8])
+    with pytest.raises(DataError, match=r"truncated last line 301 \(3 of the 4 fields"):
+        read_csv(short)
+    var = tmp_path / "var.csv"
+    var.write_text("t,ax,ay,az\n" + "\n".join(f"{a:g},0.1,0.2,{9.8 + np.sin(a):g}" for a in t))
+    with pytest.raises(DataError, match=r"var\.csv: .*truncated last line 301 .*has no line end"):
+        read_csv(var)
+    one = tmp_path / "one.csv"                     # the only data row without a line end: too few rows, as before
+    one.write_text("t,ax,ay,az\n0.0,0.1,0.2,9.8")
+    with pytest.raises(DataError, match="only 1 data rows"):
+        read_csv(one)
+
+
+def test_blank_and_comment_lines_before_the_header_are_skipped(tmp_path):
+    """Before: '# exported by ...' above the header gave "line 2: value 'time' is not a number", a blank
+    first line "empty CSV file"."""
+    t = np.arange(500) / 100.0
+    body = "".join(f"{a:.3f},{0.1 * np.sin(a):.5f},0.20000,{9.8 + 0.1 * np.sin(3 * a):.5f}\n" for a in t)
+    plain = tmp_path / "plain.csv"
+    plain.write_text("time,ax,ay,az\n" + body)
+    ref = read_csv(plain)
+    for name, pre in (("comment.csv", "# exported by MyLogger v2\n"), ("blank.csv", "\n"),
+                      ("both.csv", "\n# exported\n  \n")):
+        p = tmp_path / name
+        p.write_text(pre + "time,ax,ay,az\n" + body)
+        rec = read_csv(p)
+        np.testing.assert_array_equal(rec.acc, ref.acc)
+        by_name = read_csv(p, CsvLayout(t="time", acc=("ax", "ay", "az")))   # the header's names are found
+        np.testing.assert_array_equal(by_name.acc, ref.acc)
+    nohdr = tmp_path / "nohdr.csv"
+    nohdr.write_text("# no header\n\n" + body)
+    np.testing.assert_array_equal(read_csv(nohdr).acc, ref.acc)
+    xio = write_xio(tmp_path / "x.csv", duration=2.0)
+    xc = tmp_path / "xc.csv"
+    xc.write_text("# x-io Fusion export\n" + xio.read_text())
+    assert detect_csv_preset(xc) == "xio"
+    np.testing.assert_array_equal(read_csv(xc).gyr, read_csv(xio).gyr)
+
+
+def test_a_commented_header_is_not_replaced_by_the_first_data_row(tmp_path):
+    """np.savetxt(header=...) writes the header as '# t,ax,ay,az': with an explicit header=True layout the
+    comment is the header; skipping it and taking the first data row for the header lost a sample silently."""
+    t = np.arange(300) / 100.0
+    data = np.c_[t, 0.1 * np.sin(t), np.full_like(t, 0.2), 9.8 + 0.1 * np.cos(t)]
+    p = tmp_path / "savetxt.csv"
+    np.savetxt(p, data, delimiter=",", header="t,ax,ay,az", fmt="%.6f")
+    rec = read_csv(p, CsvLayout(t=0, acc=(1, 2, 3), header=True))
+    assert len(rec.t) == len(t)
+    np.testing.assert_allclose(rec.acc[0], data[0, 1:4])

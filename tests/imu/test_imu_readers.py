@@ -237,3 +237,68 @@ def test_a_units_key_that_is_no_sensor_is_an_error(tmp_path):
     with pytest.raises(DataError, match="'accel', 'gyro'"):
         read_csv(files[2], units={"gyro": "deg/s", "accel": "g", "acc": "m/s^2"})
     assert load_recording(files[0], units={"gyr": "rad/s"}).meta["units_in"]["gyr"] == "rad/s"
+
+
+def _strip_final_newline(folder):
+    """phyphox writes no line end after the last row."""
+    for f in ("Accelerometer.csv", "Gyroscope.csv", "Magnetometer.csv"):
+        (folder / f).write_bytes((folder / f).read_bytes().rstrip(b"\n"))
+
+
+def test_phyphox_file_cut_in_its_last_line_is_rejected(tmp_path):
+    """Before: Gyroscope.csv that lost 3 bytes (``-5.550370365E-2`` -> ``-5.550370365``) loaded with a
+    last value 100x too large."""
+    d = write_phyphox(tmp_path / "w")
+    ref = read_phyphox(d)
+    _strip_final_newline(d)
+    rec = read_phyphox(d)                           # as phyphox writes it: read exactly as before
+    for s in ("acc", "gyr", "mag"):
+        np.testing.assert_array_equal(getattr(rec, s), getattr(ref, s))
+    g = (d / "Gyroscope.csv").read_bytes()
+    e = g.rfind(b"E")                               # the last number's exponent
+    for end, match in ((e, r"column 4: '-?\d\.\d{9}' lacks the number format of the other rows, e\.g\. '"),
+                       (e + 1, r"column 4: '-?\d\.\d{9}E' lacks"), (e - 3, r"column 4: '-?\d\.\d{6}' lacks"),
+                       (g.rfind(b",") - 2, r"3 of the 4 fields")):
+        (d / "Gyroscope.csv").write_bytes(g[:end])
+        with pytest.raises(DataError, match=r"Gyroscope\.csv: the file ends in the middle of a line: "
+                                            r"truncated last line \d+ \(" + match):
+            read_phyphox(d)
+
+
+def test_phyphox_header_only_and_truncated_compressed_are_one_line(tmp_path):
+    """Before: a header-only export printed a numpy UserWarning before the error; a cut .csv.gz said
+    '...csv.gz: malformed numeric data: ...csv.gz: corrupt or truncated compressed file'."""
+    import gzip
+    import warnings
+
+    d = write_phyphox(tmp_path / "hdr")
+    for f in ("Accelerometer.csv", "Gyroscope.csv", "Magnetometer.csv"):
+        (d / f).write_text((d / f).read_text(encoding="utf-8").splitlines()[0] + "\n", encoding="utf-8")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(DataError, match=r"Accelerometer\.csv: no data rows \(the file has a header only\)"):
+            read_phyphox(d)
+    z = write_phyphox(tmp_path / "gz")
+    acc = z / "Accelerometer.csv"
+    blob = gzip.compress(acc.read_bytes())
+    acc.unlink()
+    (z / "Accelerometer.csv.gz").write_bytes(blob[: len(blob) // 2])
+    with pytest.raises(DataError) as ei:
+        read_phyphox(z)
+    msg = str(ei.value)
+    assert msg.startswith(f"{z / 'Accelerometer.csv.gz'}: corrupt or truncated compressed file")
+    assert msg.count("Accelerometer.csv.gz") == 1 and "malformed" not in msg
+
+
+def test_folder_or_file_given_with_the_wrong_format_says_so(tmp_path):
+    """Before: a folder with format=csv / ipin / ilc was reported as 'file not found'."""
+    d = write_phyphox(tmp_path / "walk")
+    for fmt, what in (("csv", "a CSV file"), ("ipin", "an IPIN GetSensorData logfile"),
+                      ("ilc", "an ILC 2.0 path file")):
+        with pytest.raises(DataError, match=f"walk: is a folder, not {what}$"):
+            load_recording(d, format=fmt)
+    f = write_ipin(tmp_path / "i.txt")
+    with pytest.raises(DataError, match=r"i\.txt: is a file, not a phyphox export folder$"):
+        load_recording(f, format="phyphox")
+    with pytest.raises(DataError, match="not found"):
+        load_recording(tmp_path / "nope.csv", format="csv")
