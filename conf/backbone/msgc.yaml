@@ -1,5 +1,6 @@
-# MSGC-Net backbone (this paper). 1.11 M params / ~180 M MACs with NetVLAD(K=64) at 3x224x224
-# under the paper's thop convention (python -m src.complexity).
+# MSGC-Net backbone (this paper). 1.11 M params / 180.21 M MACs with NetVLAD(K=64) at 3x224x224
+# under the paper's thop convention (backbone + the soft-assignment conv), 181.44 M with the
+# NetVLAD aggregation (python -m src.complexity).
 _target_: src.models.backbones.msgc.MSGCBackbone
 name: msgc                 # a label (logs, checkpoint checks); the _target_ builds the backbone
 pretrained: false          # no ImageNet weights exist for MSGC; use init_from (Places365 pretraining)

@@ -138,6 +138,22 @@ def _field_scalar(v, path: Path, field: str) -> float:
     return float(a.ravel()[0])
 
 
+def _field_positive(v, path: Path, field: str) -> float:
+    """A distance threshold: one finite number > 0 (NaN/0/negative would match nothing, silently)."""
+    x = _field_scalar(v, path, field)
+    if not np.isfinite(x) or x <= 0:
+        raise DataError(path, f"field {field} must be a positive number, got {x:g}")
+    return x
+
+
+def _field_count(v, path: Path, field: str) -> int:
+    """A count: one finite whole number >= 0 (2.7 is not cut to 2)."""
+    x = _field_scalar(v, path, field)
+    if not np.isfinite(x) or x < 0 or x != int(x):
+        raise DataError(path, f"field {field} must be a whole number >= 0, got {x:g}")
+    return int(x)
+
+
 def _field_vector(v, path: Path, field: str, n: int) -> np.ndarray:
     a = np.asarray(v)
     if a.dtype.kind not in "iuf" or a.size != n:
@@ -182,9 +198,9 @@ def load_dbstruct(path: str | Path) -> DbStruct:
             utm_db=_utm(fields["utmDb"], len(db_names), path, "utmDb"),
             q_image_fns=q_names,
             utm_q=_utm(fields["utmQ"], len(q_names), path, "utmQ"),
-            pos_dist_thr=_field_scalar(fields["posDistThr"], path, "posDistThr"),
-            pos_dist_sq_thr=_field_scalar(fields["posDistSqThr"], path, "posDistSqThr"),
-            non_triv_pos_dist_sq_thr=_field_scalar(fields["nonTrivPosDistSqThr"], path, "nonTrivPosDistSqThr"),
+            pos_dist_thr=_field_positive(fields["posDistThr"], path, "posDistThr"),
+            pos_dist_sq_thr=_field_positive(fields["posDistSqThr"], path, "posDistSqThr"),
+            non_triv_pos_dist_sq_thr=_field_positive(fields["nonTrivPosDistSqThr"], path, "nonTrivPosDistSqThr"),
             db_time_stamp=dbts,
             q_time_stamp=qts,
         )
@@ -192,9 +208,8 @@ def load_dbstruct(path: str | Path) -> DbStruct:
         if isinstance(exc, DataError):
             raise
         raise DataError(path, f"malformed dbStruct: {exc}") from None
-    _ni = _field_scalar(fields["numImages"], path, "numImages")
-    _nq = _field_scalar(fields["numQueries"], path, "numQueries")
-    n_img, n_q = int(_ni), int(_nq)
+    n_img = _field_count(fields["numImages"], path, "numImages")
+    n_q = _field_count(fields["numQueries"], path, "numQueries")
     if n_img != db.num_images or n_q != db.num_queries:
         raise DataError(path, f"numImages/numQueries = {n_img}/{n_q} but the lists hold "
                               f"{db.num_images}/{db.num_queries} names")

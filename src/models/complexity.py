@@ -5,14 +5,20 @@ FLOPS (M) and parameters (M) as the paper reports them, next to the real totals;
 ``output=PATH`` writes JSON (per backbone: ``macs_224``, ``params_paper``, ``params_total``,
 ``params_trainable``, ``descriptor_dim`` plus the extra fields below).
 
+``input_size=[H,W]`` counts at another input size: the ``macs_224*`` fields then hold the MACs at
+that size (the record's ``input_size``; the key names stay for the JSON's readers), and the
+paper's figures (``paper_*``, ``*_rel_err``, the table's paper column), which are for 224x224,
+are left out.
+
 The paper's convention (established by measurement)
 ---------------------------------------------------
 thop (``thop.profile``) on the whole model at 1x3x224x224:
 
 * **MACs** ("FLOPS" in the paper) = multiply-accumulates of the network's ``nn`` modules as
-  thop counts them: convolutions (no bias term), BatchNorm (2 per element), adaptive average
-  pooling, linear layers; ReLU/pooling/functional ops (``torch.cat``, residual ``+``, the
-  NetVLAD softmax and aggregation matmul) count zero. The NetVLAD soft-assignment 1x1
+  thop counts them: convolutions (no bias term), BatchNorm (4 per element when affine, as all
+  here are: 2 to normalise, 2 for the scale and shift), adaptive average pooling, linear
+  layers; ReLU/pooling/functional ops (``torch.cat``, residual ``+``, the NetVLAD softmax and
+  aggregation matmul) count zero. The NetVLAD soft-assignment 1x1
   convolution *is* included (it is an ``nn.Conv2d``).
 * **Params** = parameters of the leaf modules that thop has a rule for, which leaves out the
   NetVLAD centroids (a parameter of the non-leaf NetVLAD module) and keeps the soft-assignment
@@ -25,10 +31,9 @@ paper's 156.31 / 2.73 (-0.44 %). The GhostNet gap is a thop blind spot in timm's
 ``x.mean((2, 3))`` where the original (Huawei) implementation has an ``nn.AdaptiveAvgPool2d``
 that thop counts ((H*W + 1) * C per SE block: +0.507 M); (2) timm's final ``ConvBnAct`` uses
 ``BatchNormAct2d``, an ``nn.BatchNorm2d`` subclass that thop's exact-type lookup skips
-(+0.094 M MACs, +1,920 params). Counted as the original implementation would be
-(``macs_224_ref_impl`` / ``params_paper_ref_impl``, see :func:`timm_reference_rules`):
-156.22 M / 2.73 M, -0.06 % from the paper; the last ~0.09 M we cannot attribute without the
-authors' exact code.
+(+0.188 M MACs at 4 per element, +1,920 params). Counted as the original implementation would
+be (``macs_224_ref_impl`` / ``params_paper_ref_impl``, see :func:`timm_reference_rules`):
+156.31 M / 2.73 M, the paper's figures.
 
 Real totals (reported next to it)
 ---------------------------------
@@ -114,7 +119,8 @@ def timm_reference_rules() -> dict[type, Any]:
       ``nn.AdaptiveAvgPool2d``, which thop counts as ``(H*W + 1) * C``.
     * ``BatchNormAct2d`` (timm's BN+activation of the final 1x1 ``ConvBnAct``): thop matches
       module types exactly, so this ``nn.BatchNorm2d`` subclass (with a child activation) is
-      silently skipped (ops *and* its 2*C parameters); the original uses ``nn.BatchNorm2d``.
+      silently skipped (ops *and* its 2*C parameters); the original uses ``nn.BatchNorm2d``, which
+      thop counts as 4 MACs per element (affine).
     """
     from timm.layers import BatchNormAct2d
     from timm.models._efficientnet_blocks import SqueezeExcite
@@ -127,14 +133,18 @@ def timm_reference_rules() -> dict[type, Any]:
         m.total_ops += torch.DoubleTensor([ops])
 
     def count_bn_act(m: nn.Module, x: tuple[torch.Tensor], y: torch.Tensor) -> None:
-        m.total_ops += torch.DoubleTensor([2 * x[0].numel()])  # thop's affine BatchNorm rule
+        m.total_ops += torch.DoubleTensor([4 * x[0].numel()])  # thop's affine BatchNorm rule (2 x 2 per element)
 
     return {SqueezeExcite: count_se, BatchNormAct2d: count_bn_act}
 
 
 def model_complexity(model: nn.Module, name: str | None = None,
                      input_size: tuple[int, int] = (224, 224)) -> dict[str, Any]:
-    """Complexity record of a :class:`~src.models.place_model.PlaceModel`."""
+    """Complexity record of a :class:`~src.models.place_model.PlaceModel`.
+
+    The ``macs_224*`` fields are the MACs at ``input_size`` (recorded as ``input_size``); the
+    paper's Table 1 figures and the relative errors are added only at 224x224, their size.
+    """
     macs, params = thop_counts(model, input_size)
     aten, fshape = aten_macs(model, input_size)
     rec: dict[str, Any] = {
@@ -151,7 +161,7 @@ def model_complexity(model: nn.Module, name: str | None = None,
     if name == "ghostnet":
         ref_macs, ref_params = thop_counts(model, input_size, timm_reference_rules())
         rec["macs_224_ref_impl"], rec["params_paper_ref_impl"] = ref_macs / 1e6, ref_params / 1e6
-    if name in PAPER_TABLE1:
+    if name in PAPER_TABLE1 and tuple(input_size) == (224, 224):
         pm, pp = PAPER_TABLE1[name]
         rec["paper_macs"], rec["paper_params"] = pm, pp
         rec["macs_rel_err"] = rec["macs_224"] / pm - 1.0
@@ -163,12 +173,19 @@ def complexity_table(models: Mapping[str, Mapping], aggregator: Mapping,
                      input_size: tuple[int, int] = (224, 224)) -> dict[str, dict[str, Any]]:
     """Build every ``name -> backbone cfg`` with the aggregator cfg and count it."""
     from src.models.place_model import build_place_model
+    from src.utils.errors import DataError
 
     out: dict[str, dict[str, Any]] = {}
     for name, bcfg in models.items():
         bcfg = dict(bcfg)
         bcfg["pretrained"] = False  # counting needs no weights
-        model = build_place_model(bcfg, aggregator)
+        try:
+            model = build_place_model(bcfg, aggregator)
+        except (ValueError, KeyError) as exc:  # a bad architecture option: one line naming the model's key
+            if isinstance(exc, DataError):
+                raise
+            msg = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)  # no KeyError quotes
+            raise DataError(None, f"models.{name}: {msg}") from None
         out[name] = model_complexity(model, str(bcfg.get("name", name)).lower(), input_size)
     return out
 
@@ -215,6 +232,9 @@ def run_complexity(cfg: Any) -> dict[str, dict[str, Any]]:
     print(markdown_table(results), end="")
     print("FLOPS/Params: paper convention (thop MACs of the nn modules; params without NetVLAD centroids). "
           "total MACs: that plus the NetVLAD aggregation matmul; params total includes the centroids.")
+    if tuple(cfg.input_size) != (224, 224):
+        print(f"MACs at {cfg.input_size[0]}x{cfg.input_size[1]} input (JSON keys macs_224* kept); the paper's "
+              f"figures are for 224x224 and are not compared.")
     if cfg.get("output"):
         atomic_write_json(Path(cfg.output), results)
         print(f"wrote {cfg.output}")

@@ -39,8 +39,15 @@ def _topk_torch(q: torch.Tensor, db: torch.Tensor, k: int, q_block: int, db_bloc
     m, n = q.shape[0], db.shape[0]
     out_d = torch.empty((m, k), dtype=torch.float32, device=q.device)
     out_i = torch.empty((m, k), dtype=torch.int64, device=q.device)
-    # squared norms without a database-sized temporary ((db * db).sum(1) would allocate one)
-    db_sq = torch.linalg.vector_norm(db, dim=1).square_()
+    # squared norms summed directly (a norm's sqrt, squared back, is off by rounding: a self-distance
+    # of 5e-7, not 0, and ties that are no longer ties), in row chunks of <= 2 MB: no database-sized
+    # temporary as a whole (db * db) would be, and cache-sized (as fast as the norm; 4096-row chunks
+    # were 7x slower, measured on one core)
+    db_sq = torch.empty(n, dtype=torch.float32, device=db.device)
+    step = max(1, min(q_block * db_block, 1 << 19) // max(1, db.shape[1]))
+    for ds in range(0, n, step):
+        dbb = db[ds:ds + step]
+        torch.sum(dbb * dbb, dim=1, out=db_sq[ds:ds + step])
     for qs in range(0, m, q_block):
         qb = q[qs:qs + q_block]
         qb_sq = (qb * qb).sum(1, keepdim=True)

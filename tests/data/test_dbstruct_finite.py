@@ -87,3 +87,41 @@ def test_positions_built_in_code_must_be_finite():
     assert np.isnan(as_positions(q, finite=False)).sum() == 1
     hit = correct_by_distance(np.array([[0], [2]]), DB, q, 25.0)
     assert hit.tolist() == [[True], [False]]
+
+
+def _write_fields(path, **over):
+    dbn, qn = [f"d{i}.jpg" for i in range(len(DB))], [f"q{i}.jpg" for i in range(len(Q))]
+    base = dict(whichSet="test", dbImageFns=_cell(dbn), utmDb=DB.T.copy(), qImageFns=_cell(qn), utmQ=Q.T.copy(),
+                numImages=float(len(dbn)), numQueries=float(len(qn)), posDistThr=25.0, posDistSqThr=625.0,
+                nonTrivPosDistSqThr=100.0)
+    base.update(over)
+    scipy.io.savemat(path, {"dbStruct": {k: base[k] for k in FIELDS_10}})
+
+
+@pytest.mark.parametrize("field", ["posDistThr", "posDistSqThr", "nonTrivPosDistSqThr"])
+@pytest.mark.parametrize("value, shown", [(np.nan, "nan"), (-25.0, "-25"), (0.0, "0"), (np.inf, "inf")])
+def test_load_dbstruct_rejects_threshold_not_finite_positive(tmp_path, field, value, shown):
+    """A NaN/0/negative radius matched nothing (Recall 0 for every model, NaN training radius), silently."""
+    mat = tmp_path / "thr_test.mat"
+    _write_fields(mat, **{field: value})
+    with pytest.raises(DataError) as e:
+        load_dbstruct(mat)
+    msg = str(e.value)
+    assert str(mat) in msg and f"field {field} must be a positive number, got {shown}" in msg
+    assert "\n" not in msg
+
+
+@pytest.mark.parametrize("field, value", [("numImages", 2.7), ("numQueries", 2.5), ("numImages", -3.0),
+                                          ("numQueries", np.nan)])
+def test_load_dbstruct_rejects_counts_that_are_not_whole_numbers(tmp_path, field, value):
+    mat = tmp_path / "count_test.mat"
+    _write_fields(mat, **{field: value})
+    with pytest.raises(DataError, match=f"field {field} must be a whole number >= 0, got {value:g}"):
+        load_dbstruct(mat)
+
+
+def test_load_dbstruct_accepts_valid_thresholds_and_integer_counts(tmp_path):
+    mat = tmp_path / "ok_test.mat"
+    _write_fields(mat, numImages=np.int32(3), numQueries=2.0, posDistThr=10.5)
+    db = load_dbstruct(mat)
+    assert (db.num_images, db.num_queries, db.pos_dist_thr, db.pos_dist_sq_thr) == (3, 2, 10.5, 625.0)

@@ -93,7 +93,7 @@ def test_convention_excludes_only_centroids_and_reports_real_totals(results):
     # the reference GhostNet implementation's SE pool and BN close most of the gap to the paper
     g = results["ghostnet"]
     assert abs(g["macs_224_ref_impl"] - 156.31) < abs(g["macs_224"] - 156.31)
-    assert g["macs_224_ref_impl"] == pytest.approx(156.31, rel=1e-3)
+    assert round(g["macs_224_ref_impl"], 2) == 156.31  # BatchNormAct2d at thop's 4 MACs per element
     assert g["params_paper_ref_impl"] - g["params_paper"] == pytest.approx(2 * 960 / 1e6)  # BatchNormAct2d
 
 
@@ -108,3 +108,59 @@ def test_cli_prints_markdown_table(tmp_path):
     assert set(data) == {"msgc"}
     assert {"macs_224", "params_paper", "params_total", "params_trainable", "descriptor_dim"} <= set(data["msgc"])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.json"]  # no Hydra run dirs left behind
+
+
+def _msgc_cfgs(**over):
+    from omegaconf import OmegaConf
+
+    cfg = _compose()
+    bcfg = OmegaConf.to_container(cfg.models.msgc)
+    bcfg.update(over)
+    return {"msgc": bcfg}, OmegaConf.to_container(cfg.aggregator)
+
+
+@pytest.mark.parametrize("over, problem", [({"groups": 5}, "groups=5 must divide"),
+                                           ({"trainable_from": "block9"}, "trainable_from")])
+def test_bad_backbone_option_is_one_line_naming_the_models_key(over, problem):
+    """A bad architecture option is a DataError (the CLI's one line, exit 2), not a traceback."""
+    from src.utils.errors import DataError
+
+    models, agg = _msgc_cfgs(**over)
+    with pytest.raises(DataError) as e:
+        complexity_table(models, agg, (64, 64))
+    msg = str(e.value)
+    assert msg.startswith("models.msgc: ") and problem in msg and "\n" not in msg
+
+
+def test_other_input_size_is_not_compared_with_the_papers_224_figures():
+    from src.models.complexity import markdown_table
+
+    models, agg = _msgc_cfgs()
+    r = complexity_table(models, agg, (96, 128))["msgc"]
+    assert r["input_size"] == [96, 128]
+    assert not {"paper_macs", "paper_params", "macs_rel_err", "params_rel_err"} & set(r)
+    assert r["macs_224"] < PAPER_TABLE1["msgc"][0] / 3  # the MACs at 96x128, not at 224x224
+    row = markdown_table({"msgc": r}).splitlines()[-1]
+    assert row.split("|")[4].strip() == "-"  # no paper column at this size
+
+
+def test_reference_rule_counts_batchnormact_as_thop_counts_an_affine_batchnorm():
+    """thop: 4 MACs per element for an affine BatchNorm (2 to normalise, 2 for scale and shift)."""
+    import torch.nn as nn
+    from timm.layers import BatchNormAct2d
+
+    from src.models.complexity import thop_counts, timm_reference_rules
+
+    class Net(nn.Module):
+        def __init__(self, bn):
+            super().__init__()
+            self.conv, self.bn = nn.Conv2d(3, 8, 1, bias=False), bn
+
+        def forward(self, x):
+            return self.bn(self.conv(x))
+
+    conv_macs = 8 * 3 * 10 * 12
+    plain, _ = thop_counts(Net(nn.BatchNorm2d(8)), (10, 12))
+    assert plain == conv_macs + 4 * 8 * 10 * 12
+    timm_bn, _ = thop_counts(Net(BatchNormAct2d(8)), (10, 12), timm_reference_rules())
+    assert timm_bn == plain

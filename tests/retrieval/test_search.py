@@ -62,3 +62,28 @@ def test_build_index_kinds(data):
     assert (i[:, 0] == wi[:, 0]).mean() > 0.9  # approximate, but nearly always right on 701 points
     with pytest.raises(ValueError):
         build_index(db, kind="lsh")
+
+
+@pytest.mark.parametrize("backend", ["torch", "numpy", "faiss"])
+def test_exact_topk_small_integer_descriptors_give_exact_distances_and_index_ordered_ties(backend):
+    """Squared norms are summed, not sqrt'ed and squared back: exact distances, self-distance 0, and
+    equal distances tie (ordered by database index) as in numpy/faiss."""
+    rng = np.random.default_rng(276)
+    q = rng.integers(0, 3, (40, 3)).astype(np.float32)
+    db = rng.integers(0, 3, (30, 3)).astype(np.float32)  # many exact ties
+    exact = ((q[:, None, :].astype(np.float64) - db[None]) ** 2).sum(-1)
+    d, i = exact_topk(q, db, 8, backend=backend, q_block=16, db_block=7)
+    np.testing.assert_array_equal(d, np.sort(exact, axis=1)[:, :8].astype(np.float32))
+    np.testing.assert_array_equal(np.take_along_axis(exact, i, 1), d)
+    if backend != "faiss":  # faiss's own tie order is not documented
+        # returned items by distance, then by database index (which of the items tied at the k-th
+        # distance come back depends on the blocks, as documented)
+        assert ((np.diff(d, axis=1) > 0) | ((np.diff(d, axis=1) == 0) & (np.diff(i, axis=1) > 0))).all()
+        # all of a small database returned: the full order is fixed (the reviewer's case)
+        q1 = np.array([[2.0, 0, 1]], np.float32)
+        db1 = np.array([[0, 2, 2], [2, 1, 1], [1, 0, 1], [2, 0, 0], [1, 1, 1], [2, 1, 1], [0, 1, 1], [0, 0, 0]],
+                       np.float32)
+        d1, i1 = exact_topk(q1, db1, 8, backend=backend)
+        assert i1[0].tolist() == [1, 2, 3, 5, 4, 6, 7, 0] and d1[0].tolist() == [1, 1, 1, 1, 2, 5, 5, 9]
+    x = np.array([[1.0] * 6, [3.0, 0, 0, 4, 0, 0]], np.float32)
+    np.testing.assert_array_equal(exact_topk(x, x, 1, backend=backend)[0], np.zeros((2, 1), np.float32))
