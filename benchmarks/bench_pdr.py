@@ -3,10 +3,13 @@
     .venv/bin/python benchmarks/bench_pdr.py [--samples 180000] [--no-real] [--sweep]
 
 Speed: a 30-minute, 100 Hz, 9-axis walk (180 000 samples; the aymdi-loop recording tiled, or a
-synthetic walk when ../shared is absent). numba functions are compiled (or loaded from the
-cache, ``cache=True``) by a warm-up call before timing; every figure is the best of 5 runs on
-one core, in CPU time of the process (``time.process_time``). Compared with imufusion (x-io's C AHRS, driven sample by sample from Python, as its
-API requires) and ahrs' pure-Python Madgwick.
+synthetic walk when ../shared is absent; ``--samples`` sets the length). numba functions are
+compiled (or loaded from the cache, ``cache=True``) by a warm-up call before timing; every figure
+is the best of several runs on one core, in CPU time of the process (``time.process_time``): 5
+runs per stage, 3 for the two StreamingPDR rows (one sample per push: the first 20 000 samples,
+scaled to the whole walk), 2 for the reference AHRS; every rate divides the samples actually run
+by that time. Compared with imufusion (x-io's C AHRS, driven sample by sample from Python, as its
+API requires; the first 30 000 samples) and ahrs' pure-Python Madgwick (the first 3 000).
 
 Real recordings (../shared/data/imu): aymdi-loop (steps, distance, loop closure), oxford
 step-counter (step counts), IPIN 2023 (75th-percentile error at the POSI points, with and without
@@ -74,7 +77,8 @@ def long_walk(n: int) -> tuple[Recording, str]:
 def speed(n: int) -> None:
     rec, what = long_walk(n)
     cfg = PDRConfig()
-    print(f"## Throughput: {n} samples of 100 Hz 9-axis data ({n / 100 / 60:.0f} min; {what}), one core\n")
+    minutes = n / rec.fs / 60
+    print(f"## Throughput: {n} samples of 100 Hz 9-axis data ({minutes:.1f} min; {what}), one core\n")
     # warm-up (compile or load the numba cache)
     run_pdr(rec.slice_time(0, 30), cfg)
     madgwick_filter(rec.gyr[:100], rec.acc[:100], rec.mag[:100], 100.0)
@@ -107,36 +111,37 @@ def speed(n: int) -> None:
         sp.finish()
     rows.append(("StreamingPDR, 100-sample chunks", best_of(lambda: stream_chunks(100), reps=3)))
     m = min(20000, n)
-    sp = StreamingPDR(cfg, rec.fs, reference=ref)
-    t0 = time.perf_counter()
-    for k in range(m):
-        sp.push(rec.t[k], rec.acc[k], rec.gyr[k], rec.mag[k])
-    rows.append((f"StreamingPDR, one sample per push ({m} samples)", (time.perf_counter() - t0) * n / m))
+
+    def stream_samples():
+        sp = StreamingPDR(cfg, rec.fs, reference=ref)
+        for k in range(m):
+            sp.push(rec.t[k], rec.acc[k], rec.gyr[k], rec.mag[k])
+    rows.append((f"StreamingPDR, one sample per push (first {m} samples, scaled)",
+                 best_of(stream_samples, reps=3) * n / m))
     print("| stage | time for all samples (s) | samples/s |\n|---|---:|---:|")
     for name, dt in rows:
         print(f"| {name} | {dt:.4f} | {n / dt:,.0f} |")
     res = run_pdr(rec, cfg)
-    print(f"\n({res.n_steps} steps; run_pdr on a 30-minute walk: {rows[5][1]:.3f} s, target < 0.2 s)\n")
+    print(f"\n({res.n_steps} steps; run_pdr on a {minutes:.1f}-minute walk: {rows[5][1]:.3f} s"
+          f"{', target < 0.2 s for 30 minutes' if n >= 180_000 else ''})\n")
 
     print("## Reference AHRS implementations (same data)\n")
     try:
         import imufusion  # noqa: F401
         from benchmarks.pdr_compare import imufusion_run
 
-        k = 30000
-        part = rec.slice_time(0, (k - 1) / 100.0)
+        part = rec.slice_time(0, (min(30000, n) - 1) / rec.fs)
         dt = best_of(lambda: imufusion_run(part), reps=2)
         print(f"- imufusion Ahrs (C, magnetic rejection on; one Python call per sample as its API requires): "
-              f"{k / dt:,.0f} samples/s")
+              f"{part.n / dt:,.0f} samples/s ({part.n} samples)")
     except ImportError:
         print("- imufusion not installed")
     try:
         from benchmarks.pdr_compare import ahrs_madgwick
 
-        k = 3000
-        part = rec.slice_time(0, (k - 1) / 100.0)
+        part = rec.slice_time(0, (min(3000, n) - 1) / rec.fs)
         dt = best_of(lambda: ahrs_madgwick(part, 0.05, q0), reps=2)
-        print(f"- ahrs.filters.Madgwick.updateMARG (pure Python): {k / dt:,.0f} samples/s")
+        print(f"- ahrs.filters.Madgwick.updateMARG (pure Python): {part.n / dt:,.0f} samples/s ({part.n} samples)")
     except ImportError:
         print("- ahrs not installed")
     print(f"- ours, Madgwick alone: {n / rows[1][1]:,.0f} samples/s; whole MDR-PDR: {n / rows[5][1]:,.0f} samples/s\n")
@@ -173,11 +178,12 @@ def real() -> None:
           f"K fitted to aymdi would be {k_ay:.4f}")
     print("\n| IPIN 2023 T3 trial 01 | heading | p75 error (m) | mean (m) | max (m) | magnetometer used |\n|---|---|---:|---:|---:|---:|")
     for hm in ("absolute", "gt_segment"):
-        for name, c in (("PDR without MDR (Madgwick)", replace(cfg, use_mdr=False, mdr_mode="band")),
-                        ("PDR without MDR (kf filter)", replace(cfg, use_mdr=False)),
+        # each row is a preset as `python -m src.pdr pdr=<name>` composes it (conf/pdr/<name>.yaml)
+        for name, c in (("PDR without MDR (Madgwick)", PDRConfig.preset("madgwick_no_mdr")),
+                        ("PDR without MDR (kf filter)", PDRConfig.preset("no_mdr")),
                         ("MDR-PDR (kf, default)", cfg),
-                        ("MDR-PDR (band, previous default)", replace(cfg, mdr_mode="band", mdr_hold_s=2.0)),
-                        ("MDR-PDR (paper, one-sided)", replace(cfg, mdr_mode="paper", mdr_hold_s=2.0))):
+                        ("MDR-PDR (band, previous default)", PDRConfig.preset("band")),
+                        ("MDR-PDR (paper, one-sided)", PDRConfig.preset("paper"))):
             r = run_pdr(ip, replace(c, heading_mode=hm, declination_deg=3.5))
             e = evaluate_pdr(r, ip)
             label = "absolute (mag + 3.5 deg)" if hm == "absolute" else "aligned on 1st segment"
@@ -191,7 +197,7 @@ def real() -> None:
         from benchmarks.pdr_compare import compare_disturbance_flags, flag_overlap, imufusion_run
 
         x = load_recording(xio_file)
-        res = run_pdr(x, replace(cfg, mdr_mode="band", mdr_hold_s=2.0))  # the band detector (pdr=band)
+        res = run_pdr(x, PDRConfig.preset("band"))  # the band detector (pdr=band)
         print("\n## xio-fusion: MDR detector vs imufusion's magnetometer_ignored\n")
         for to in (5.0, 30.0):
             ifu = imufusion_run(x, magnetic_rejection=10.0, rejection_timeout_s=to)
@@ -212,7 +218,7 @@ def sweep() -> None:
     ip = load_recording(IPIN)
     # the band detector (pdr=band) is the one whose hold and T_m / T_I these are; the default Kalman
     # offset filter (mdr_mode=kf) reads none of them, so a grid over it would vary nothing
-    base = PDRConfig(mdr_mode="band")
+    base = PDRConfig.preset("band")
 
     def ev(c):
         a = evaluate_pdr(run_pdr(ip, replace(c, heading_mode="absolute", declination_deg=3.5)), ip)["p75_error_m"]

@@ -1,9 +1,10 @@
 """Render speed of the synthetic city (prints ms/image; not a test).
 
 Target: one 224x168 image in <= 20 ms on one core. The machine may be shared, so each figure
-is the minimum over ``--repeats`` passes of the mean over ``--poses`` random street poses
-(the median pass is printed too). Also times city generation and a grown city (more district
-columns) to show that the cost per image does not depend on the city size.
+is the minimum over ``--repeats`` passes (half as many, at least 1, at 640x480; the count is
+printed) of the mean over ``--poses`` random street poses (the median pass is printed too). Also
+times city generation and a grown city (more district columns) to show that the cost per image
+does not depend on the city size.
 
     .venv/bin/python benchmarks/bench_render.py [--repeats 5] [--poses 40] [--preset small]
 """
@@ -57,8 +58,9 @@ def main() -> None:
     poses = _poses(city, args.poses)
     for w, h in ((224, 168), (160, 120), (640, 480)):
         for cond in ("day", "night"):
-            best, med = _time(city, poses, cond, w, h, args.repeats if w < 640 else max(1, args.repeats // 2))
-            print(f"render {w}x{h} {cond:6s}: {best:6.2f} ms/image (min of {args.repeats} passes; median {med:.2f})")
+            passes = args.repeats if w < 640 else max(1, args.repeats // 2)  # half the passes at 640x480
+            best, med = _time(city, poses, cond, w, h, passes)
+            print(f"render {w}x{h} {cond:6s}: {best:6.2f} ms/image (min of {passes} passes; median {med:.2f})")
     eff = Effects(exposure=1.2, blur_sigma=1.0)
     best, med = _time(city, poses, "sunset", 224, 168, args.repeats, eff)
     print(f"render 224x168 sunset+blur: {best:6.2f} ms/image (median {med:.2f})")

@@ -4,6 +4,7 @@ an IndexError / KeyError / ``min() arg is an empty sequence`` / "inf ms" after t
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -52,3 +53,143 @@ def test_measure_imu_noise_reads_the_given_folder(tmp_path):
     lines = p.stdout.splitlines()
     assert len(lines) == 6 and all(ln.endswith(": absent") for ln in lines)
     assert _bench("measure_imu_noise.py", "--bogus").returncode == 2
+
+
+# ------------------------------------------------------------------ src.bench: speed.* checked ----
+
+def _speed_cfg(**speed):
+    from omegaconf import OmegaConf
+
+    base = {"models": ["msgc"], "sizes": [[224, 224]], "batches": [1], "formats": ["nchw"], "dtypes": ["fp32"],
+            "threads": 1, "repeats": 1, "min_time": 0.0}
+    return OmegaConf.create({"speed": {**base, **speed}, "output": None})
+
+
+@pytest.mark.parametrize("sizes, msg", [
+    ([], "speed.sizes=[]: expected a non-empty list of [H, W]"),
+    ([[-5, 64]], "speed.sizes[0]=[-5, 64]: expected [H, W] with both sides at least 32 pixels"),
+    ([[0, 64]], "speed.sizes[0]=[0, 64]: expected [H, W] with both sides at least 32 pixels"),
+    ([[224, 224], [1, 1]], "speed.sizes[1]=[1, 1]: expected [H, W] with both sides at least 32 pixels"),
+    ([[224, 224], [64]], "speed.sizes[1]=[64]: expected [H, W], two integers"),
+    (5, "speed.sizes=5: expected a non-empty list of [H, W]"),
+])
+def test_speed_sizes_are_checked_before_the_run(monkeypatch, sizes, msg):
+    from src.models import speed
+    from src.utils.errors import DataError
+
+    monkeypatch.setattr(speed, "run_benchmark", lambda *a, **k: pytest.fail("benchmark ran on bad sizes"))
+    with pytest.raises(DataError, match=re.escape(msg)):
+        speed.run_speed(_speed_cfg(sizes=sizes))
+
+
+def test_speed_a_plain_string_is_a_one_item_list(monkeypatch):
+    from src.models import speed
+
+    seen = {}
+
+    def fake(names, sizes, batches, formats, dtypes, *rest):
+        seen.update(names=names, sizes=sizes, formats=formats, dtypes=dtypes)
+        return []
+    monkeypatch.setattr(speed, "run_benchmark", fake)
+    speed.run_speed(_speed_cfg(models="msgc", formats="channels_last", dtypes="bf16", sizes=[[48, 64]]))
+    assert seen == {"names": ["msgc"], "sizes": [(48, 64)], "formats": ["channels_last"], "dtypes": ["bf16"]}
+
+
+# -------------------------------------------------------------- bench_pdr / bench_render labels ----
+
+def _load(script: str):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(script.replace(".py", "_under_test"), REPO / "benchmarks" / script)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_bench_pdr_speed_rates_use_the_samples_run(monkeypatch, capsys):
+    """Every figure is a best-of in CPU time (no wall-clock row) and every rate divides the samples
+    actually run: with best_of fixed at 1 s, each rate is a sample count."""
+    bp = _load("bench_pdr.py")
+    calls = []
+
+    def best_of(fn, reps=5):
+        calls.append(reps)
+        return 1.0
+    monkeypatch.setattr(bp, "best_of", best_of)
+    monkeypatch.setattr(bp.time, "perf_counter", lambda: pytest.fail("a row timed in wall-clock time"))
+    # what runs outside best_of (warm-up, the kernel once, the step count): not timed, stubbed for speed
+    from types import SimpleNamespace
+
+    monkeypatch.setattr(bp, "run_pdr", lambda *a: SimpleNamespace(n_steps=0))
+    monkeypatch.setattr(bp, "madgwick_filter", lambda *a, **k: None)
+    monkeypatch.setattr(bp, "learn_mdr_reference", lambda *a, **k: None)
+    monkeypatch.setattr(bp, "PDRCore", lambda *a, **k: SimpleNamespace(process=lambda *a: (None, None)))
+    n = 1500
+    bp.speed(n)
+    out = capsys.readouterr().out
+    assert "(0.2 min;" in out and "run_pdr on a 0.2-minute walk" in out and "30-minute" not in out
+    assert f"| StreamingPDR, one sample per push (first {n} samples, scaled) | 1.0000 | 1,500 |" in out
+    rows = [ln for ln in out.splitlines() if ln.startswith("| ") and not ln.startswith("| stage")]
+    assert len(rows) == 9 and all(ln.endswith("| 1.0000 | 1,500 |") for ln in rows), rows
+    refs = [ln for ln in out.splitlines() if ln.startswith("- imufusion Ahrs") or ln.startswith("- ahrs.")]
+    assert len(calls) == 9 + len(refs)
+    for ln in refs:
+        assert ln.endswith(": 1,500 samples/s (1500 samples)"), ln
+
+
+def test_bench_pdr_band_rows_are_the_band_preset(monkeypatch, tmp_path, capsys):
+    """The IPIN table's band row and the xio detector run `pdr=band` as conf/pdr/band.yaml composes it
+    (gyro-bias learning and the adaptive step threshold off), not default + mdr_mode=band."""
+    from dataclasses import replace
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    import benchmarks.pdr_compare as pc
+    from src.pdr.config import PDRConfig
+
+    bp = _load("bench_pdr.py")
+    (tmp_path / "xio-fusion").mkdir()
+    (tmp_path / "xio-fusion" / "sensor_data.csv").write_text("")
+    monkeypatch.setattr(bp, "DATA", tmp_path)
+    runs = []
+
+    class Zero(dict):
+        def __missing__(self, key):
+            return 0
+
+    rec = SimpleNamespace(gt_points=None, gt_distance=1.0)
+    monkeypatch.setattr(bp, "load_recording", lambda *a, **k: rec)
+    monkeypatch.setattr(bp, "run_pdr", lambda r, c: runs.append(c) or SimpleNamespace(alpha=np.ones(4)))
+    monkeypatch.setattr(bp, "evaluate_pdr", lambda *a: Zero())
+    monkeypatch.setattr(bp, "calibrate_weinberg_k", lambda *a: 0.45)
+    monkeypatch.setattr(bp, "calibrate_weinberg_k_segments", lambda *a: 0.45)
+    monkeypatch.setattr(pc, "imufusion_run", lambda *a, **k: SimpleNamespace(magnetometer_ignored=np.zeros(4, bool)))
+    monkeypatch.setattr(pc, "compare_disturbance_flags", lambda *a: Zero(imufusion_intervals_s=[], mdr_intervals_s=[]))
+    monkeypatch.setattr(pc, "flag_overlap", lambda *a: Zero())
+    bp.real()
+    assert "MDR-PDR (band, previous default)" in capsys.readouterr().out
+    band = PDRConfig.preset("band")
+    assert band.gyro_bias_tau_s == 0.0 and band.step_rel_threshold == 0.0  # what differs from the default
+    for hm in ("absolute", "gt_segment"):
+        assert replace(band, heading_mode=hm, declination_deg=3.5) in runs
+    assert runs[-1] == band  # xio: the band detector
+    assert replace(PDRConfig(), mdr_mode="band", mdr_hold_s=2.0, heading_mode="absolute", declination_deg=3.5) \
+        not in runs
+
+
+def test_bench_render_prints_the_passes_it_runs(monkeypatch, capsys):
+    br = _load("bench_render.py")
+    passes = []
+    fake_city = type("FakeCity", (), {"seg_a": [], "spr_xy": []})
+    monkeypatch.setattr(br.SyntheticCity, "generate", staticmethod(lambda **k: fake_city()))
+    monkeypatch.setattr(br, "_poses", lambda c, n: [])
+    monkeypatch.setattr(br, "_time", lambda c, p, cond, w, h, repeats, effects=None:
+                        passes.append((w, repeats)) or (1.0, 1.0))
+    monkeypatch.setattr(sys, "argv", ["bench_render.py", "--repeats", "4", "--poses", "1"])
+    br.main()
+    out = capsys.readouterr().out
+    printed = [(int(m.group(1)), int(m.group(2)))
+               for m in re.finditer(r"render (\d+)x\d+ \w+ *: .*min of (\d+) passes", out)]
+    assert len(printed) == 6 and printed == passes[:6], (printed, passes)
+    assert (640, 2) in printed and (224, 4) in printed

@@ -129,18 +129,27 @@ def markdown(results: list[dict[str, Any]]) -> str:
 def run_speed(cfg: Any) -> list[dict[str, Any]]:
     """Run from a (Hydra) config: ``speed`` (models, sizes, batches, formats, dtypes, threads, repeats,
     min_time) and ``output`` (JSON of the records, or null); prints the table and MSGC vs MobileNetV3."""
+    from omegaconf import ListConfig
+
     from src.utils.errors import DataError
-    from src.utils.validate import check_float, check_int, check_int_list, check_writable
+    from src.utils.validate import check_float, check_int, check_int_list, check_size, check_writable
 
     s = cfg.speed
+    names: dict[str, list] = {}
     for key, allowed in (("models", MODEL_NAMES), ("formats", ("nchw", "channels_last")), ("dtypes", ("fp32", "bf16"))):
-        bad = [v for v in s[key] if v not in allowed] or ([] if len(s[key]) else ["(empty)"])
+        v = s[key]
+        # a plain string is a one-item list (speed.models=msgc), not its letters
+        vals = [v] if isinstance(v, str) else list(v) if isinstance(v, (list, tuple, ListConfig)) else None
+        if vals is None:
+            raise DataError(None, f"speed.{key}={v!r}: expected a list of {', '.join(allowed)}")
+        bad = [x for x in vals if x not in allowed] or ([] if vals else ["(empty)"])
         if bad:
             raise DataError(None, f"speed.{key}: {bad[0]!r} is not one of {', '.join(allowed)}")
-    try:
-        sizes = [(int(h), int(w)) for h, w in s.sizes]
-    except (TypeError, ValueError):
-        raise DataError(None, f"speed.sizes: expected a list of [H, W], got {list(s.sizes)}") from None
+        names[key] = vals
+    if not isinstance(s.sizes, (list, tuple, ListConfig)) or not len(s.sizes):
+        v = list(s.sizes) if isinstance(s.sizes, ListConfig) else s.sizes
+        raise DataError(None, f"speed.sizes={v!r}: expected a non-empty list of [H, W]")
+    sizes = [check_size(cfg, f"speed.sizes[{i}]") for i in range(len(s.sizes))]  # [H, W], both >= 32 px
     batches = check_int_list(cfg, "speed.batches", lo=1)
     for key in ("threads", "repeats"):
         check_int(cfg, f"speed.{key}", lo=1)
@@ -148,7 +157,7 @@ def run_speed(cfg: Any) -> list[dict[str, Any]]:
     if cfg.get("output"):
         check_writable(cfg.output, "output")
     load0 = os.getloadavg()
-    res = run_benchmark(list(s.models), sizes, batches, list(s.formats), list(s.dtypes),
+    res = run_benchmark(names["models"], sizes, batches, names["formats"], names["dtypes"],
                         int(s.threads), int(s.repeats), float(s.min_time))
     load1 = os.getloadavg()
     print(f"\nload average (1 min) before/after: {load0[0]:.2f} / {load1[0]:.2f} on {os.cpu_count()} CPUs; "
