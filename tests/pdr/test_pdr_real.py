@@ -64,8 +64,7 @@ def test_ipin_mdr_not_worse_than_plain_pdr(ipin, heading_mode):
     # The band detector (pdr=band, the previous default) was tuned on this log, and it holds here; it
     # does NOT carry over to the other routes (see test_pdr_crossval.py for the cross-validated
     # figures of the current default on ipin2023/more/).
-    cfg = PDRConfig(heading_mode=heading_mode, declination_deg=NUREMBERG_DECLINATION, mdr_mode="band",
-                    mdr_hold_s=2.0)
+    cfg = PDRConfig.preset("band", heading_mode=heading_mode, declination_deg=NUREMBERG_DECLINATION)
     mdr = evaluate_pdr(run_pdr(ipin, cfg), ipin)
     plain = evaluate_pdr(run_pdr(ipin, replace(cfg, use_mdr=False)), ipin)
     assert len(mdr["point_errors_m"]) == 14
@@ -76,7 +75,7 @@ def test_ipin_mdr_not_worse_than_plain_pdr(ipin, heading_mode):
 
 def test_xio_disturbance_flags_vs_imufusion():
     rec = load_recording(_need(DATA / "xio-fusion" / "sensor_data.csv"))
-    res = run_pdr(rec, PDRConfig(heading_mode="absolute", mdr_mode="band", mdr_hold_s=2.0))   # pdr=band
+    res = run_pdr(rec, PDRConfig.preset("band", heading_mode="absolute"))   # pdr=band
     # the detector fires on the stretch where the field weakens (|m| 43.6 -> ~38 uT, ~101-116 s)
     long = [(a, b) for a, b in compare_disturbance_flags(rec, res, imufusion_run(rec))["mdr_intervals_s"] if b - a > 2]
     assert len(long) == 1 and 100 < long[0][0] < 103 and 114 < long[0][1] < 118
