@@ -45,7 +45,8 @@ def _network(cfg: DictConfig, build: Callable):
     except (ValueError, KeyError) as exc:
         if isinstance(exc, DataError):
             raise
-        raise DataError(None, f"backbone={cfg.backbone.name}: {str(exc).strip(chr(39))}") from None
+        msg = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)  # no KeyError quotes
+        raise DataError(None, f"backbone={cfg.backbone.name}: {msg}") from None
 
 
 def build_finetune(cfg: DictConfig, sources: dict[str, Any]):
@@ -135,6 +136,9 @@ def _cpu_sync_batchnorm_off(cfg: DictConfig) -> None:
 def make_trainer(cfg: DictConfig, extra_callbacks: Iterable[L.Callback] = ()) -> tuple[L.Trainer, list]:
     """The run's trainer with its callbacks (the config's, then ``extra_callbacks``) and loggers
     (the config logged as hyperparameters)."""
+    from hydra.errors import InstantiationException
+    from lightning.fabric.utilities.exceptions import MisconfigurationException
+
     from src.utils.runtime import flatten
 
     _cpu_sync_batchnorm_off(cfg)
@@ -142,7 +146,15 @@ def make_trainer(cfg: DictConfig, extra_callbacks: Iterable[L.Callback] = ()) ->
     loggers = [instantiate(lg) for lg in (cfg.get("logger") or {}).values() if lg is not None]
     callbacks = [instantiate(cb) for cb in (cfg.get("callbacks") or {}).values() if cb is not None]
     callbacks += list(extra_callbacks)
-    trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+    try:
+        trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+    except InstantiationException as exc:
+        # a flag Lightning rejects (trainer.gradient_clip_algorithm=foo) is one line; precision,
+        # accelerator and strategy are checked before any work (validation.validate_train)
+        cause = exc.__cause__
+        if isinstance(cause, (ValueError, MisconfigurationException)) and not isinstance(cause, DataError):
+            raise DataError(None, f"trainer: {' '.join(str(cause).split())}") from None
+        raise
     for lg in loggers:
         lg.log_hyperparams(flatten(to_dict(cfg)))
     return trainer, loggers

@@ -7,8 +7,8 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from src.utils.errors import DataError
-from src.utils.validate import (check_checkpoint, check_choice, check_float, check_int, check_int_list, check_limit,
-                                check_size, check_writable)
+from src.utils.validate import (check_bool, check_checkpoint, check_choice, check_float, check_int, check_int_list,
+                                check_limit, check_size, check_writable)
 
 
 def validate_train(cfg: DictConfig) -> None:
@@ -30,14 +30,17 @@ def validate_train(cfg: DictConfig) -> None:
     fdr = OmegaConf.select(cfg, f"{t}.fast_dev_run")
     if not (isinstance(fdr, bool) or (isinstance(fdr, int) and fdr >= 0)):
         raise DataError(None, f"trainer.fast_dev_run={fdr!r}: expected true, false or a number of batches")
+    _check_lightning_flags(cfg, t)
+    for key in ("test", "test_before_fit"):  # the string "no" would count as true
+        if key in cfg:
+            check_bool(cfg, key)
+    _check_input_norm(cfg)
 
     task = cfg.task.name
     if task == "finetune":
         _check_finetune_splits(cfg)
-    check_size(cfg, "task.image_size", min_side=32)
+    _check_task_options(cfg, "task")
     dm, mod = "task.datamodule", "task.module"
-    check_int(cfg, f"{dm}.batch_size", lo=1)
-    check_int(cfg, f"{dm}.num_workers", lo=0)
     if task == "finetune":
         if OmegaConf.select(cfg, f"{dm}.colour_norm") is not None:
             from src.data.datamodules import COLOUR_NORM_REMOVED
@@ -67,18 +70,14 @@ def validate_train(cfg: DictConfig) -> None:
         if cfg.task.get("netvlad_init") is not None:
             check_int(cfg, "task.netvlad_init.num_descriptors", lo=1)
             check_int(cfg, "task.netvlad_init.num_images", lo=1)
-    if OmegaConf.select(cfg, f"{mod}.optimizer.lr") is not None:
-        check_float(cfg, f"{mod}.optimizer.lr", lo=0.0, lo_open=True)
-    if OmegaConf.select(cfg, f"{mod}.optimizer.weight_decay") is not None:
-        check_float(cfg, f"{mod}.optimizer.weight_decay", lo=0.0)
-    if OmegaConf.select(cfg, f"{mod}.optimizer.momentum") is not None:
-        check_float(cfg, f"{mod}.optimizer.momentum", lo=0.0, hi=1.0)
-    if OmegaConf.select(cfg, f"{mod}.aggregator_lr_mult") is not None:
-        check_float(cfg, f"{mod}.aggregator_lr_mult", lo=0.0, lo_open=True)
-    if OmegaConf.select(cfg, f"{mod}.scheduler.step_size") is not None:
-        check_int(cfg, f"{mod}.scheduler.step_size", lo=1)
-    if OmegaConf.select(cfg, f"{mod}.scheduler.gamma") is not None:
-        check_float(cfg, f"{mod}.scheduler.gamma", lo=0.0, lo_open=True)
+        from src.data.augment import AUGMENT_TARGETS
+
+        check_choice(cfg, f"{dm}.augment_target", AUGMENT_TARGETS)
+        if (OmegaConf.select(cfg, "pretrain_stage.task.module") is not None and not cfg.get("ckpt_path")
+                and not cfg.backbone.get("init_from")):  # the stage runs (pipeline._pretrain_first): check it now
+            _check_task_options(cfg, "pretrain_stage.task")
+            if OmegaConf.select(cfg, "pretrain_stage.trainer") is not None:
+                _check_lightning_flags(cfg, "pretrain_stage.trainer")
     if OmegaConf.select(cfg, "callbacks.last_checkpoint") is not None:
         check_int(cfg, "callbacks.last_checkpoint.every_n_train_steps", lo=0, allow_none=True)
 
@@ -94,6 +93,126 @@ def validate_train(cfg: DictConfig) -> None:
     if init_from:
         check_checkpoint(init_from, "backbone.init_from", kinds=("pretrain", "finetune", "plain"), backbone=backbone)
     _check_frozen_layers_are_loaded(cfg)
+
+
+def _check_task_options(cfg: DictConfig, prefix: str) -> None:
+    """The options of a task config (``task``, or ``pretrain_stage.task`` for the stage before
+    fine-tuning) that both tasks share: image size, batches, optimiser, schedule, augmentation."""
+    check_size(cfg, f"{prefix}.image_size", min_side=32)
+    dm, mod = f"{prefix}.datamodule", f"{prefix}.module"
+    check_int(cfg, f"{dm}.batch_size", lo=1)
+    check_int(cfg, f"{dm}.num_workers", lo=0)
+    _check_optimizer_name(cfg, f"{mod}.optimizer")
+    if OmegaConf.select(cfg, f"{mod}.optimizer.lr") is not None:
+        check_float(cfg, f"{mod}.optimizer.lr", lo=0.0, lo_open=True)
+    if OmegaConf.select(cfg, f"{mod}.optimizer.weight_decay") is not None:
+        check_float(cfg, f"{mod}.optimizer.weight_decay", lo=0.0)
+    if OmegaConf.select(cfg, f"{mod}.optimizer.momentum") is not None:
+        check_float(cfg, f"{mod}.optimizer.momentum", lo=0.0, hi=1.0)
+    if OmegaConf.select(cfg, f"{mod}.aggregator_lr_mult") is not None:
+        check_float(cfg, f"{mod}.aggregator_lr_mult", lo=0.0, lo_open=True)
+    if OmegaConf.select(cfg, f"{mod}.scheduler.step_size") is not None:
+        check_int(cfg, f"{mod}.scheduler.step_size", lo=1)
+    if OmegaConf.select(cfg, f"{mod}.scheduler.gamma") is not None:
+        check_float(cfg, f"{mod}.scheduler.gamma", lo=0.0, lo_open=True)
+    _check_augment(cfg, f"{dm}.augment", f"{prefix}.image_size")
+
+
+def _check_optimizer_name(cfg: DictConfig, key: str) -> None:
+    """``name`` of :func:`~src.training.optim.make_optimizer` is a key of its ``OPTIMIZERS`` (any case)."""
+    from src.training.optim import OPTIMIZERS, make_optimizer
+
+    if OmegaConf.select(cfg, f"{key}._target_") != f"{make_optimizer.__module__}.{make_optimizer.__name__}":
+        return  # another optimiser factory: its own arguments
+    name = OmegaConf.select(cfg, f"{key}.name")
+    if name is None:
+        return  # make_optimizer's default
+    if not isinstance(name, str) or name.lower() not in OPTIMIZERS:
+        raise DataError(None, f"{key}.name={name!r}: expected one of {', '.join(sorted(OPTIMIZERS))}")
+
+
+def _check_augment(cfg: DictConfig, key: str, size_key: str) -> None:
+    """``augment``: null or a mapping of :func:`~src.data.augment.make_train_transform` options, i.e.
+    :class:`~src.data.augment.ConditionAugment`'s keywords and ``GEOMETRIC_KEYS``, with values it takes
+    (the transform is built once here, so a bad value is named before any work)."""
+    aug = OmegaConf.select(cfg, key)
+    if aug is None:
+        return
+    if not isinstance(aug, DictConfig):
+        raise DataError(None, f"{key}={_plain(aug)!r}: expected null or a mapping of augmentation options "
+                              f"(e.g. {key}={{}} for the defaults)")
+    import inspect
+
+    from src.data.augment import GEOMETRIC_KEYS, ConditionAugment, make_train_transform
+
+    allowed = set(inspect.signature(ConditionAugment.__init__).parameters) - {"self", "generator"}
+    allowed |= set(GEOMETRIC_KEYS)
+    unknown = sorted(set(aug) - allowed)
+    if unknown:
+        raise DataError(None, f"{key}: unknown option(s) {', '.join(map(str, unknown))} "
+                              f"(valid: {', '.join(sorted(allowed))})")
+    try:
+        make_train_transform(tuple(OmegaConf.select(cfg, size_key)), OmegaConf.to_container(aug, resolve=True))
+    except (ValueError, TypeError) as exc:
+        raise DataError(None, f"{key}={_plain(aug)}: {exc}") from None
+
+
+def _check_input_norm(cfg: DictConfig) -> None:
+    """``input_norm``: null or a mapping of :class:`~src.data.augment.InstanceColourNorm`'s keywords
+    ({} = its defaults), with values it takes."""
+    norm = cfg.get("input_norm")
+    if norm is None:
+        return
+    if not isinstance(norm, DictConfig):
+        raise DataError(None, f"input_norm={_plain(norm)!r}: expected null or a mapping of InstanceColourNorm "
+                              f"options (input_norm={{}} for its defaults)")
+    import inspect
+
+    from src.data.augment import InstanceColourNorm
+
+    allowed = set(inspect.signature(InstanceColourNorm.__init__).parameters) - {"self"}
+    unknown = sorted(set(norm) - allowed)
+    if unknown:
+        raise DataError(None, f"input_norm: unknown option(s) {', '.join(map(str, unknown))} "
+                              f"(valid: {', '.join(sorted(allowed))})")
+    try:
+        InstanceColourNorm(**OmegaConf.to_container(norm, resolve=True))
+    except (ValueError, TypeError) as exc:
+        raise DataError(None, f"input_norm={_plain(norm)}: {exc}") from None
+
+
+def _plain(v):
+    return OmegaConf.to_container(v, resolve=True) if OmegaConf.is_config(v) else v
+
+
+def _check_lightning_flags(cfg: DictConfig, t: str) -> None:
+    """``precision``, ``accelerator`` and ``strategy`` of the trainer ``t`` against what Lightning
+    accepts (its own lists): else the Trainer would fail only once the data is prepared and the
+    network initialised. Whether the accelerator's device is on this machine is not checked here
+    (the paper's configs validate on any machine); the Trainer says it (stages.make_trainer)."""
+    from typing import get_args
+
+    from lightning.pytorch.accelerators import AcceleratorRegistry
+    from lightning.pytorch.strategies import StrategyRegistry
+
+    precision = OmegaConf.select(cfg, f"{t}.precision")
+    if precision is not None:
+        try:  # the values Lightning's Trainer checks precision against
+            from lightning.fabric.connector import _PRECISION_INPUT_INT, _PRECISION_INPUT_STR, _PRECISION_INPUT_STR_ALIAS
+
+            allowed = get_args(_PRECISION_INPUT_STR) + get_args(_PRECISION_INPUT_INT) + get_args(_PRECISION_INPUT_STR_ALIAS)
+        except ImportError:  # another Lightning: its Trainer says it (stages.make_trainer)
+            allowed = None
+        if allowed is not None and (isinstance(precision, bool) or precision not in allowed):
+            raise DataError(None, f"{t}.precision={precision!r}: expected one of "
+                                  f"{', '.join(dict.fromkeys(str(a) for a in allowed))}")
+    accel = OmegaConf.select(cfg, f"{t}.accelerator")
+    if accel is not None:
+        names = sorted(AcceleratorRegistry.available_accelerators())
+        check_choice(cfg, f"{t}.accelerator", ["auto", "gpu", *names])
+    strategy = OmegaConf.select(cfg, f"{t}.strategy")
+    if isinstance(strategy, str):
+        check_choice(cfg, f"{t}.strategy", ["auto", *StrategyRegistry.available_strategies()])
 
 
 def _check_frozen_layers_are_loaded(cfg: DictConfig) -> None:

@@ -1,6 +1,7 @@
 """The pretraining stage trains every layer and sees the run's input_norm; layers frozen at random
 init, bad optimiser settings and eval limits that cover no query are one-line errors; the untrained
-test runs in the run's precision."""
+test runs in the run's precision; task, trainer and switch options (optimiser name, augmentation,
+input_norm, precision, accelerator, test / test_before_fit) are checked before any work."""
 from __future__ import annotations
 
 import lightning as L
@@ -11,7 +12,7 @@ from src.training import stages
 from src.training.validation import validate_train
 from src.utils.errors import DataError
 from tests.conftest import compose_cfg
-from tests.training.test_train_e2e import TINY, _cfg
+from tests.training.test_train_e2e import COMMON, TINY, _cfg
 
 
 def _quiet(**kw) -> L.Trainer:
@@ -109,3 +110,58 @@ def test_untrained_test_runs_in_the_runs_precision(tmp_path):
     cfg = compose_cfg("train", TINY + ["trainer.precision=bf16-mixed"], tmp_path)
     assert stages.quiet_trainer(cfg).precision == "bf16-mixed"
     assert stages.quiet_trainer(compose_cfg("train", TINY, tmp_path)).precision == "32-true"
+
+
+@pytest.mark.parametrize("overrides,message", [
+    (["task.module.optimizer.name=foo"], "task.module.optimizer.name='foo': expected one of adam, adamw, sgd"),
+    (["task=pretrain", "task.module.optimizer.name=foo"], "task.module.optimizer.name='foo': expected one of adam"),
+    (["task.datamodule.augment={}", "task.datamodule.augment_target=foo"],
+     "task.datamodule.augment_target='foo': expected one of all, queries"),
+    (["task.datamodule.augment={bogus:1}"], r"task.datamodule.augment: unknown option\(s\) bogus \(valid: blur_prob, "
+                                            r"blur_sigma_max, crop_ratio, crop_scale, exposure_std"),
+    (["task.datamodule.augment={p_night:2}"], r"task.datamodule.augment=\{'p_night': 2\}: augment.p_night must lie "
+                                              r"in \[0, 1\]"),
+    (["task.datamodule.augment=foo"], "task.datamodule.augment='foo': expected null or a mapping"),
+    (["task=pretrain", "task.datamodule.augment={bogus:1}"], r"task.datamodule.augment: unknown option\(s\) bogus"),
+    (["input_norm=foo"], "input_norm='foo': expected null or a mapping of InstanceColourNorm options"),
+    (["input_norm={bogus:1}"], r"input_norm: unknown option\(s\) bogus \(valid: eps, mean, norm_mean, norm_std, std\)"),
+    (["input_norm={eps:0}"], r"input_norm=\{'eps': 0\}: .*eps > 0"),
+    (["trainer.precision=abc"], "trainer.precision='abc': expected one of .*16-mixed.*bf16-mixed.*32-true"),
+    (["trainer.accelerator=foo"], "trainer.accelerator='foo': expected one of auto, gpu, cpu"),
+    (["+trainer.strategy=foo"], "trainer.strategy='foo': expected one of auto, ddp"),
+    (["test=no"], "test='no': expected true or false"),
+    (["test_before_fit=no"], "test_before_fit='no': expected true or false"),
+    (["test_before_fit=1"], "test_before_fit=1: expected true or false"),
+    # the pretraining stage's own options, named as such (they were checked only when the stage started)
+    (["pretrain_stage=scenes", "pretrain_stage.task.module.optimizer.name=foo"],
+     "pretrain_stage.task.module.optimizer.name='foo': expected one of adam, adamw, sgd"),
+    (["pretrain_stage=scenes", "pretrain_stage.task.datamodule.augment={bogus:1}"],
+     r"pretrain_stage.task.datamodule.augment: unknown option\(s\) bogus"),
+    (["pretrain_stage=scenes", "pretrain_stage.trainer.max_epochs=1", "+pretrain_stage.trainer.precision=abc"],
+     "pretrain_stage.trainer.precision='abc': expected one of"),
+])
+def test_task_trainer_and_switch_options_are_checked_before_any_work(overrides, message, tmp_path):
+    """Each failed with a Hydra traceback once the work had begun (the optimiser only inside fit),
+    or (test=no) counted as true."""
+    base = COMMON if "task=pretrain" in overrides else TINY
+    with pytest.raises(DataError, match=message) as err:
+        validate_train(compose_cfg("train", base + overrides, tmp_path))
+    assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("overrides", [
+    ["task.module.optimizer.name=Adam"], ["task.datamodule.augment={}", "task.datamodule.augment_target=queries"],
+    ["task.datamodule.augment={crop_scale:null,p_night:0.5}"], ["input_norm={}"], ["input_norm={eps:0.05}"],
+    ["trainer.precision=16"], ["trainer.precision=bf16-mixed"], ["trainer.accelerator=auto"], ["test=false"],
+    ["test_before_fit=false"], ["task=pretrain", "task.datamodule.augment={}"], ["pretrain_stage=scenes"],
+    ["trainer=ddp", "trainer.accelerator=cpu", "trainer.strategy=ddp_spawn"],
+])
+def test_valid_task_and_trainer_options_pass(overrides, tmp_path):
+    validate_train(compose_cfg("train", (COMMON if "task=pretrain" in overrides else TINY) + overrides, tmp_path))
+
+
+def test_a_trainer_flag_lightning_rejects_is_one_line(tmp_path):
+    cfg = compose_cfg("train", TINY + ["+trainer.gradient_clip_algorithm=foo"], tmp_path)
+    with pytest.raises(DataError, match=r"^trainer: `gradient_clip_algorithm` foo is invalid. Allowed algorithms: "
+                                        r"\['value', 'norm'\].$"):
+        stages.make_trainer(cfg)
