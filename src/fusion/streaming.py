@@ -20,19 +20,9 @@ from typing import Any, Sequence
 import numpy as np
 
 from src.fusion.kalman import RANK_NONE, FusionConfig, FusionResult, make_filter
+from src.utils.validate import finite_number
 
 __all__ = ["StreamingLocalizer", "LocalizedStep"]
-
-
-def _finite(name: str, value: Any) -> float:
-    """``float(value)``, or a ValueError naming the argument when it is not a finite number."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"StreamingLocalizer: {name} must be a finite number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise ValueError(f"StreamingLocalizer: {name} must be a finite number, got {value!r}")
-    return v
 
 
 @dataclass
@@ -72,11 +62,11 @@ class StreamingLocalizer:
                  start_cov: np.ndarray | None = None, start_t: float | None = None, observer: Any = None,
                  **pdr_kwargs: Any):
         self.fusion_cfg = fusion_cfg
-        self.fs = _finite("fs", fs)
+        self.fs = finite_number("StreamingLocalizer", "fs", fs)
         if self.fs <= 0:
             raise ValueError(f"StreamingLocalizer: fs must be a positive sampling rate (Hz), got {fs!r}")
         if start_t is not None:
-            start_t = _finite("start_t", start_t)
+            start_t = finite_number("StreamingLocalizer", "start_t", start_t)
         self._filter = make_filter(fusion_cfg, start_xy, start_cov)  # causal: no RTS smoothing online
         self._pdr = None
         self._pdr_alt = None
@@ -111,7 +101,7 @@ class StreamingLocalizer:
 
         # checked now (shape, finite), so that a bad list never reaches a half-advanced step
         pos = _check_candidates(positions, "StreamingLocalizer.push_candidates")
-        t = _finite("push_candidates time t", t)
+        t = finite_number("StreamingLocalizer", "push_candidates time t", t)
         self._pending.append((self._num_obs, t, pos.copy()))
         self._used_rank.append(RANK_NONE)
         self._obs_step.append(-1)

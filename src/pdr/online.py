@@ -26,19 +26,9 @@ from src.imu.recording import grid_tolerance
 from src.pdr.config import MDRReference, PDRConfig
 from src.pdr.core import PDRCore, StepArrays, learn_mdr_reference, reference_ready
 from src.pdr.kernel import integrate_steps
+from src.utils.validate import finite_number
 
 __all__ = ["Step", "StreamingPDR"]
-
-
-def _finite(name: str, value: object) -> float:
-    """``float(value)``, or a ValueError naming the argument when it is not a finite number."""
-    try:
-        v = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise ValueError(f"StreamingPDR: {name} must be a finite number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise ValueError(f"StreamingPDR: {name} must be a finite number, got {value!r}")
-    return v
 
 
 @dataclass(frozen=True)
@@ -88,13 +78,13 @@ class StreamingPDR:
             raise ValueError("PDRConfig.mdr_kf_smooth is an offline (backward) pass: batch run_pdr only, not streaming")
         if (self.cfg.mdr_blend_nomdr > 0 or self.cfg.mdr_blend_std_deg > 0) and self.cfg.use_mdr:
             raise ValueError("PDRConfig.mdr_blend_nomdr is an offline two-track blend: batch run_pdr only, not streaming")
-        self.fs = _finite("fs", fs)
+        self.fs = finite_number("StreamingPDR", "fs", fs)
         if self.fs <= 0:
             raise ValueError(f"StreamingPDR: fs must be a positive sampling rate (Hz), got {fs!r}")
         if start_t is not None:
-            start_t = _finite("start_t", start_t)
+            start_t = finite_number("StreamingPDR", "start_t", start_t)
         if heading_offset is not None:
-            heading_offset = _finite("heading_offset", heading_offset)
+            heading_offset = finite_number("StreamingPDR", "heading_offset", heading_offset)
         try:
             x0, y0 = (float(v) for v in start_xy)
         except (TypeError, ValueError):

@@ -39,6 +39,18 @@ def _is_int(v: Any) -> bool:
     return isinstance(v, int) and not isinstance(v, bool)
 
 
+def finite_number(where: str, name: str, value: Any) -> float:
+    """``float(value)`` for a Python API argument, or a ValueError ``"<where>: <name> must be a finite
+    number, got ..."`` (the streaming classes' constructor and push checks)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{where}: {name} must be a finite number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise ValueError(f"{where}: {name} must be a finite number, got {value!r}")
+    return v
+
+
 def check_int(cfg: DictConfig, key: str, lo: int | None = None, hi: int | None = None,
               allow_none: bool = False) -> int | None:
     v = _get(cfg, key, None if allow_none else _MISSING)
