@@ -23,3 +23,8 @@ pca_dim: null
 search: auto                # exact search backend: auto (blocked torch) | torch | numpy | faiss
 on_error: raise             # corrupt image: raise | skip
 log_tensorboard: true
+
+hydra:
+  callbacks:
+    combine_results:      # a multirun (-m backbone=msgc,vgg16 / ckpt_path=A,B) -> one combined.md of the jobs' results.json
+      _target_: src.utils.hydra_callbacks.CombineResults

@@ -36,3 +36,8 @@ input_norm: null
 # is selected (pretrain_stage=none drops it, leftover pretrain_stage.* settings included).
 # write metrics.json (final val/test figures and timings) into the run directory
 metrics_file: metrics.json
+
+hydra:
+  callbacks:
+    combine_results:      # a multirun (-m backbone=msgc,vgg16 / ckpt_path=A,B) -> one combined.md of the jobs' metrics.json
+      _target_: src.utils.hydra_callbacks.CombineResults

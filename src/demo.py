@@ -1,6 +1,7 @@
 """``python -m src.demo`` (``make demo``): the main job on the embedded default.
 
-Generates the `small` synthetic city (cached after the first run), initialises MSGC-NetVLAD
+Generates the `demo` synthetic city (the `small` city with Pitts30k-like queries; cached after the
+first run), initialises MSGC-NetVLAD
 (k-means; ``backbone=...`` another, named so in the report), reports test-split Recall@N of the
 untrained model, trains it with the NetVLAD triplet protocol, reports Recall@N of the trained model
 side by side, the time of each stage and where the TensorBoard logs are. Any ``python -m src.train``

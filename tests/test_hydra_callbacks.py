@@ -1,6 +1,8 @@
 """A multirun's jobs are gathered into one combined table."""
 import json
 
+import pytest
+
 from omegaconf import OmegaConf
 
 from src.utils.hydra_callbacks import CombineResults
@@ -67,3 +69,20 @@ def test_path_valued_overrides_stay_out_of_the_job_folder_name():
             return_hydra_config=True)
     name = cfg.hydra.job.override_dirname
     assert "/" not in name and name == "backbone=alexnet,pretrain_stage=places365"
+
+
+
+@pytest.mark.parametrize("app, overrides, callbacks", [
+    ("train", [], ["combine_results"]), ("eval", [], ["combine_results"]),
+    ("localize", [], ["combine_localize"]), ("pdr", ["recording=x"], []), ("retrieve", [], []),
+    ("crossval", [], [])])
+def test_each_app_combines_only_what_its_jobs_write(app, overrides, callbacks):
+    """A localize multirun also ran CombineResults (from hydra/default), which warned that every job had
+    failed and no combined.md was written, right before CombineLocalize wrote it."""
+    from hydra import compose, initialize_config_dir
+
+    from tests.conftest import CONF
+
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose(app, overrides=overrides, return_hydra_config=True)
+    assert sorted((cfg.hydra.get("callbacks") or {}).keys()) == callbacks

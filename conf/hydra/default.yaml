@@ -14,6 +14,3 @@ job:
       exclude_keys: [ckpt_path, paths.root_dir, paths.log_dir, paths.data_dir, paths.cache_dir, data.root,
                      places365_root, pretrain_stage.data.root, backbone.init_from, backbone.weights,
                      output]
-callbacks:
-  combine_results:
-    _target_: src.utils.hydra_callbacks.CombineResults

@@ -161,7 +161,8 @@ def write_outputs(rep: dict[str, Any], out: str | Path, city: Any, db_xy: np.nda
     if plots:
         errs = {k: v for k, v in rep["pooled_step_errors"].items() if k in CDF_METHODS}
         files["cdf_png"] = str(plot_error_cdf(errs, out / "error_cdf.png",
-                                              title=f"Errors at every step ({len(rep['seeds'])} walks pooled)"))
+                                              title=f"Errors at every step ({len(rep['seeds'])} walks pooled)",
+                                              pooled=len(rep["seeds"]) > 1))
         first = rep.get("_first")
         if first is not None:
             w = first["walk"]

@@ -46,10 +46,12 @@ def run_walks(cfg: DictConfig) -> dict[str, Any]:
     from src.localization.observer import build_observer
     from src.localization.walk import WalkConfig
 
-    from src.utils.validate import check_output_dir
+    from src.utils.validate import check_int, check_output_dir
 
     t0 = time.perf_counter()
     out = check_output_dir(cfg)
+    check_int(cfg, "walks", lo=1)     # before the city and database load (walks=1.5 was cut to 1)
+    check_int(cfg, "walk.seed")
     vpr = OmegaConf.to_container(cfg.vpr, resolve=True)
     if vpr.get("kind") == "model" and not vpr.get("ckpt_path"):
         raise DataError(None, "vpr=model needs ckpt_path=<checkpoint> (or vpr=oracle / vpr=simulated)")
@@ -72,8 +74,6 @@ def run_walks(cfg: DictConfig) -> dict[str, Any]:
         note += f"; not used: fusion=paper keeps its own fix std {fusion.obs_std:g} m"
     t_setup = time.perf_counter() - t0
     seeds = [int(walk_cfg.seed) + i for i in range(int(cfg.walks))]
-    if not seeds:
-        raise DataError(None, "walks must be >= 1")
     rep = run_ablation(city, observer, walk_cfg, seeds, pdr, fusion, fused, db_xy=db.xy,
                        needs_images=vpr.get("kind") == "model")
     rep["timings_s"]["setup_s"] = t_setup

@@ -60,7 +60,7 @@ def finish_plan_view(fig, ax, path: str | Path, title: str, legend_fontsize: int
 
 
 def plot_error_cdf(errors_by_method: Mapping[str, np.ndarray], path: str | Path, title: str = "Error CDF",
-                   mark_percentile: float | None = 75.0) -> Path:
+                   mark_percentile: float | None = 75.0, pooled: bool = False) -> Path:
     """Write a step plot of the empirical error CDF of each method (PNG or any matplotlib format).
 
     Parameters
@@ -70,13 +70,16 @@ def plot_error_cdf(errors_by_method: Mapping[str, np.ndarray], path: str | Path,
     title : figure title.
     mark_percentile : draw a horizontal line at this percentile and put each method's value in
         the legend (None: no marker).
+    pooled : the errors pool several walks / seeds: the legend says "pooled p75" (the p75 of all the
+        errors together, not the tables' mean of each walk's p75).
     """
     plt = _figure()
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
     try:
         for name, err in errors_by_method.items():
             x, f = empirical_cdf(err)
-            label = name if mark_percentile is None else f"{name} (p{mark_percentile:g} = {percentile(err, mark_percentile):.2f} m)"
+            stat = f"{'pooled ' if pooled else ''}p{mark_percentile:g}"
+            label = name if mark_percentile is None else f"{name} ({stat} = {percentile(err, mark_percentile):.2f} m)"
             ax.step(np.concatenate([[0.0], x]), np.concatenate([[0.0], f]), where="post", label=label)
         if mark_percentile is not None:
             ax.axhline(mark_percentile / 100.0, color="0.6", lw=0.8, ls="--")

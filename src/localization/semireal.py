@@ -455,7 +455,8 @@ def run_recording(recording: str | Path, output: str | Path | None, fusion: Fusi
             errs = {n: np.asarray(m["errors"]) for n, m in main["methods"].items() if n in CDF_METHODS}
             report["cdf_png"] = str(plot_error_cdf(
                 errs, out / "error_cdf.png",
-                title=f"Errors at held-out points (p = {sim.p:g}, {len(seed_list)} seeds pooled)"))
+                title=f"Errors at held-out points (p = {sim.p:g}, {len(seed_list)} seeds pooled)",
+                pooled=len(seed_list) > 1))
             report["trajectory_png"] = str(plot_trajectories(
                 {n: xy for n, xy in main["trajectories"].items() if n in CDF_METHODS}, out / "trajectories.png", gt_xy=gt[:, 1:3],
                 observations_xy=gt[main["obs_points"], 1:3], title=f"{rec.name[:40]} (seed {seed_list[0]})"))

@@ -390,3 +390,16 @@ def test_measured_passes_ext_base_and_compare_white_and_keeps_same_named_logs(tm
     # the paper's rows fuse the MDR-PDR either way; the one-track EKF fuses ext_base (PDR vs the default MDR-PDR)
     assert row["PDR-VPR (GES)"] == pytest.approx(other["PDR-VPR (GES)"])
     assert row["PDR-VPR (EKF, one track)"] != pytest.approx(other["PDR-VPR (EKF, one track)"])
+
+
+@pytest.mark.parametrize("extra, key", [(["walks=1.5"], "walks"), (["walks=abc"], "walks"), (["walks=0"], "walks"),
+                                        (["walk.seed=abc"], "walk.seed")])
+def test_walks_and_walk_seed_are_checked_before_the_city_loads(tmp_path, extra, key):
+    """walks=1.5 was cut to one walk, walks=abc / walk.seed=abc a traceback after the city and database
+    had loaded: now one line naming the key, before any work (the city folder here does not exist)."""
+    from src.localization.cli import run_walks
+
+    missing = tmp_path / "no_city_here"
+    with pytest.raises(DataError, match=rf"^{key}="):
+        run_walks(compose_cfg("localize", WALK + [f"data.root={missing}", "vpr=oracle"] + extra, tmp_path))
+    assert not missing.exists()
