@@ -14,7 +14,8 @@ defaults:
 task_name: pdr
 recording: ???          # GetSensorData .txt, ILC 2.0 path file, phyphox export folder, or CSV file
 format: auto            # auto | ipin | ilc | phyphox | csv
-output: null            # JSON path (null: <hydra run dir>/pdr.json)
+output: null            # JSON path (null: <hydra run dir>/pdr.json); folder mode: the folder of pdr_folder.* when
+                        # output is a folder or ends in /, else the folder this path is in
 plot: true
 # reader options
 fs: 100.0               # common output rate, Hz (linear interpolation)

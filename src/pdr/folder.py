@@ -169,7 +169,12 @@ def run_folder(folder: str | Path, cfg: PDRConfig, out_dir: str | Path, plot: bo
     truth (:data:`PER_RECORDING_OPTIONS`: ``gt_steps``, ``gt_distance``) is refused with a one-line
     :class:`DataError`: each file keeps its own. ``gt_closed_loop=True`` (``closed_loop=true``) is a
     flag for all files (every walk ends where it began): no format records it, so it replaces nothing;
-    it adds the loop closure to each row (``loop_closure_m``, a table column)."""
+    it adds the loop closure to each row (``loop_closure_m``, a table column).
+
+    ``pdr_folder_cdf.png`` is written when ``plot`` and some file has ground-truth points; otherwise a
+    previous run's is removed (``rep["no_plot"]`` says why when ``plot`` asked for one)."""
+    from src.localization.plots import remove_previous_outputs
+
     for k in PER_RECORDING_OPTIONS:
         if load_kw.get(k) is not None:
             raise DataError(folder, f"{k}: one recording's ground truth, not applied to every file of a folder "
@@ -196,8 +201,13 @@ def run_folder(folder: str | Path, cfg: PDRConfig, out_dir: str | Path, plot: bo
     warnings = list(dict.fromkeys(w for r in rows for w in r["warnings"]))
     rep: dict[str, Any] = {"warnings": warnings, "rows": rows, "mean": summary, "step_count": counts, "table": table, "markdown": str(out_dir / "pdr_folder.md"),
                            "json": str(out_dir / "pdr_folder.json")}
-    if plot:
-        rep["plot"] = str(_plot_cdf(rows, out_dir / "pdr_folder_cdf.png", summary))
+    cdf = out_dir / "pdr_folder_cdf.png"
+    if plot and any(len(r["errors_m"]) for r in rows):
+        rep["plot"] = str(_plot_cdf(rows, cdf, summary))
+    else:  # no figure this run: a previous run's CDF must not sit beside the new tables
+        remove_previous_outputs(out_dir, [cdf.name])
+        if plot:
+            rep["no_plot"] = "no recording has ground-truth points: no error CDF written"
     return rep
 
 

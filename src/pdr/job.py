@@ -1,6 +1,7 @@
 """The job of ``python -m src.pdr`` (conf/pdr.yaml): load a recording (or a folder), run PDR, write the outputs."""
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -12,7 +13,7 @@ from src.imu.phyphox import is_phyphox_dir
 from src.imu.streams import check_unit_keys
 from src.utils.errors import DataError
 from src.utils.runtime import require_values
-from src.utils.validate import check_writable
+from src.utils.validate import check_sweep_output, check_writable
 
 __all__ = ["run"]
 
@@ -25,6 +26,17 @@ def _number(key: str, value: Any, kind: type) -> Any:
         raise DataError(None, f"{key}={value!r} is not a{'n integer' if kind is int else ' number'}") from None
 
 
+def folder_output_dir(cfg: DictConfig) -> Path:
+    """Folder mode: the folder of ``pdr_folder.{json,md}`` and ``pdr_folder_cdf.png``. ``output=`` an
+    existing folder, or a path ending in ``/``, is that folder; any other path (the JSON path of
+    single-file mode) names the folder it is in; null: the run folder (``paths.output_dir``)."""
+    if not cfg.get("output"):
+        return Path(str(cfg.paths.output_dir))
+    raw = str(cfg.output)
+    out = Path(raw).expanduser()
+    return out if out.is_dir() or raw.endswith(("/", os.sep)) else out.parent
+
+
 def run(cfg: DictConfig) -> dict[str, Any]:
     """Load, run PDR, write outputs; returns the report.
 
@@ -33,8 +45,12 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     DataError, since they would replace every file's own; ``closed_loop=true`` is kept as a flag for
     all files (no format records it, so it replaces nothing: it adds the loop closure per row).
     Sensors required: accelerometer and gyroscope (CSV: accelerometer), see :func:`src.pdr.folder.load_for_pdr`;
-    the magnetometer is used when present. The output files are checked writable before any work
-    (:func:`src.utils.validate.check_writable`: a one-line DataError, not a traceback after the run)."""
+    the magnetometer is used when present. ``output`` is the JSON path of one recording; in folder mode
+    the folder of the tables (:func:`folder_output_dir`: an existing folder or a path ending in ``/`` is
+    that folder, a file path the folder it is in). In a multirun (``-m``) an ``output`` outside the
+    job's own folder is refused (every job would write the same files). The output files are checked
+    writable before any work (:func:`src.utils.validate.check_writable`: a one-line DataError, not a
+    traceback after the run)."""
     from src.pdr.folder import load_for_pdr
     from src.pdr.pipeline import run_pdr
     from src.pdr.report import summary_line, write_outputs
@@ -73,7 +89,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     if folder_mode:
         from src.pdr.folder import run_folder
 
-        out_dir = Path(str(cfg.output)).parent if cfg.get("output") else Path(str(cfg.paths.output_dir))
+        out_dir = folder_output_dir(cfg)
+        check_sweep_output(cfg, out_dir)
         for name in ("pdr_folder.json", "pdr_folder.md") + (("pdr_folder_cdf.png",) if bool(cfg.plot) else ()):
             check_writable(out_dir / name, "output")
         rep = run_folder(path, pdr_cfg, out_dir, plot=bool(cfg.plot), **kw)
@@ -83,8 +100,11 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         print(f"table: {rep['markdown']}")
         if "plot" in rep:
             print(f"plot: {rep['plot']}")
+        elif "no_plot" in rep:
+            print(f"plot: none ({rep['no_plot']})")
         return rep
     out = Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir)) / "pdr.json"
+    check_sweep_output(cfg, out)
     check_writable(out, "output")
     if bool(cfg.plot):
         check_writable(out.with_name(out.stem + "_trajectory.png"), "output")

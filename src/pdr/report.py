@@ -83,12 +83,19 @@ def plot_pdr(rec: Recording, res: PDRResult, path: str | Path) -> Path:
 
 
 def write_outputs(rec: Recording, res: PDRResult, json_path: str | Path, plot: bool = True) -> dict[str, Any]:
-    """Write the JSON report (atomic) and, next to it, ``<stem>_trajectory.png``; return the report."""
+    """Write the JSON report (atomic) and, next to it, ``<stem>_trajectory.png``; return the report.
+
+    ``plot=False`` removes a previous run's ``<stem>_trajectory.png`` (so that no old figure sits
+    beside the new report)."""
+    from src.localization.plots import remove_previous_outputs
+
     json_path = Path(json_path)
     rep = pdr_report(rec, res)
+    png = json_path.with_name(json_path.stem + "_trajectory.png")
     if plot:
-        png = json_path.with_name(json_path.stem + "_trajectory.png")
         rep["plot"] = str(plot_pdr(rec, res, png))
+    else:
+        remove_previous_outputs(png.parent, [png.name])
     atomic_write_json(json_path, rep)
     rep["json"] = str(json_path)
     return rep

@@ -10,7 +10,8 @@ extract the query descriptors, search the top-k, and write
 * ``retrieval.json`` -- the same per query, plus the settings, the index information and Recall@N;
 * ``grids/<query>.png`` (sub-folders joined by ``__``; distinct per query, each result names its ``grid``) -- the query and its top-5, framed green / red (within / beyond
   ``pos_thr`` of the query) when the query has a position, blue otherwise, grey where the database
-  image has no position.
+  image has no position. A rerun into the same folder removes the previous run's grids that this run
+  does not write (all of them with ``grids=False``).
 
 Recall@N is computed over the queries that have a position (database images without one are
 never correct).
@@ -160,6 +161,21 @@ def _write_png(path: Path, rgb: np.ndarray) -> None:
             raise DataError(path, "cannot write the image")
 
 
+def _remove_grids(gdir: Path) -> None:
+    """A previous run's ``grids/*.png`` in a reused output folder (a run with ``grids=False`` writes none,
+    so none may sit beside its ``retrieval.json``); the folder too when that leaves it empty."""
+    import contextlib
+
+    if not gdir.is_dir():
+        return
+    for old in gdir.glob("*.png"):
+        if old.is_file():
+            with contextlib.suppress(FileNotFoundError):
+                old.unlink()
+    with contextlib.suppress(OSError):
+        gdir.rmdir()
+
+
 def _fmt(v: float) -> str:
     return "" if not np.isfinite(v) else f"{v:.6g}"
 
@@ -272,6 +288,8 @@ def retrieve_folders(model: torch.nn.Module, database: str | Path, queries: str 
                 old.unlink()
         timings["grids_s"] = round(time.perf_counter() - t4, 3)
         report["grids"] = str(gdir)
+    else:
+        _remove_grids(out / "grids")
     report["timings_s"] = timings
     report["csv"], report["json"] = str(out / "retrieval.csv"), str(out / "retrieval.json")
     atomic_write_text(out / "retrieval.csv", buf.getvalue())

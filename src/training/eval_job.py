@@ -19,6 +19,7 @@ from omegaconf import DictConfig, OmegaConf
 from src.data.images import reset_skipped, skipped_report
 from src.training.stages import place_sources, prepare_dataset
 from src.training.validation import validate_eval
+from src.utils.validate import check_sweep_output
 from src.utils.errors import DataError
 from src.utils.io import atomic_write_text
 from src.utils.runtime import require_values, stage
@@ -76,11 +77,14 @@ def _positives_warnings(result: dict[str, Any], pos_dist_thr: float) -> list[str
 
 
 def evaluate(cfg: DictConfig) -> dict[str, Any]:
-    """Evaluate ``cfg.ckpt_path`` on ``cfg.data``'s split ``cfg.split``; returns the written result."""
+    """Evaluate ``cfg.ckpt_path`` on ``cfg.data``'s split ``cfg.split``; returns the written result.
+
+    In a multirun (``-m``) a fixed ``output=`` is refused (:func:`src.utils.validate.check_sweep_output`)."""
     from src.models.place_model import load_place_model
     from src.retrieval.evaluation import evaluate_source, recall_table_markdown, save_results_json
 
     require_values(cfg)
+    check_sweep_output(cfg)
     out_path, info = validate_eval(cfg)
     reset_skipped()  # the report covers this evaluation only (not earlier work in the process)
     timings: dict[str, float] = {}

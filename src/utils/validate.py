@@ -166,9 +166,37 @@ def check_writable_dir(path: str | Path, key: str) -> Path:
 
 
 
+def in_multirun() -> bool:
+    """True inside one job of a Hydra multirun (``-m``); False in a single run or outside Hydra."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+        from hydra.types import RunMode
+
+        return HydraConfig.get().mode == RunMode.MULTIRUN
+    except Exception:  # HydraConfig not set: called from Python, not by a Hydra app
+        return False
+
+
+def check_sweep_output(cfg: DictConfig, target: str | Path | None = None) -> None:
+    """In a multirun, an ``output=`` outside the job's own folder (``paths.output_dir``) is the same
+    path for every job, each overwriting the previous job's results (and the sweep's combined table
+    finds none): a one-line DataError before any work. ``target``: the path the app derives from
+    ``output`` (default: ``output`` itself)."""
+    if not cfg.get("output") or not in_multirun():
+        return
+    out = Path(str(target if target is not None else cfg.output)).expanduser().resolve()
+    job_dir = Path(str(cfg.paths.output_dir)).expanduser().resolve()
+    if job_dir == out or job_dir in out.parents:
+        return
+    raise DataError(None, f"output={cfg.output}: in a multirun (-m) every job would write this same output, "
+                          "each overwriting the previous job's results; leave output= out: each job writes "
+                          "into its own folder, and the sweep folder gets combined.md")
+
+
 def check_output_dir(cfg: DictConfig) -> Path:
     """The app's output folder (``output=``, else the run folder ``paths.output_dir``), checked by
-    :func:`check_writable_dir` before the run."""
+    :func:`check_writable_dir` (and, in a multirun, :func:`check_sweep_output`) before the run."""
+    check_sweep_output(cfg)
     return check_writable_dir(Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir)),
                               "output")
 

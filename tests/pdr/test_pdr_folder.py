@@ -120,3 +120,23 @@ def test_no_steps_warning():
     res = run_pdr(rec, PDRConfig(peak_threshold=30.0))
     assert res.n_steps == 0 and any("no steps detected" in w for w in res.meta["warnings"])
     assert run_pdr(rec, PDRConfig()).meta["warnings"] == []
+
+
+def test_folder_mode_writes_no_cdf_without_ground_truth_points_and_removes_an_old_one(tmp_path):
+    """No file with ground-truth points: no (empty) CDF figure, said in the report; plot=false or nothing to
+    plot removes a previous run's pdr_folder_cdf.png (before: it stayed beside the new tables)."""
+    from src.pdr.folder import run_folder
+
+    walk = synthetic_walk(duration_s=12.0, step_freq=1.8, amp=2.5, seed=5)
+    folder = tmp_path / "traces"
+    folder.mkdir()
+    rows = [f"{int(1e12 + t * 1e9)},{a[0]:.6f},{a[1]:.6f},{a[2]:.6f},0,0,0" for t, a in zip(walk.t, walk.acc)]
+    (folder / "user9_hand_1.csv").write_text("\n".join(rows) + "\n")
+    out = tmp_path / "out"
+    out.mkdir()
+    cdf = out / "pdr_folder_cdf.png"
+    for plot in (True, False):
+        cdf.write_bytes(b"\x89PNG old run")
+        rep = run_folder(folder, PDRConfig(), out, plot=plot)
+        assert not cdf.exists() and "plot" not in rep and (out / "pdr_folder.json").is_file()
+        assert ("no_plot" in rep) == plot and "no error CDF" in rep.get("no_plot", "no error CDF")

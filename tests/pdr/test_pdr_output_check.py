@@ -64,3 +64,66 @@ def test_report_without_magnetometer_gives_no_used_fraction():
     rep = pdr_report(rec, run_pdr(rec))
     assert rep["magnetometer_used_fraction"] is None
     assert "magnetometer used" not in summary_line(rep)
+
+
+def _pdr_cfg(monkeypatch, tmp_path: Path, *overrides: str, mode: str = "RUN"):
+    """``src.pdr``'s config as the CLI composes it, HydraConfig set for ``mode`` (restored after the test)."""
+    from hydra.core.hydra_config import HydraConfig
+
+    from tests.conftest import compose_cfg
+
+    monkeypatch.setattr(HydraConfig.instance(), "cfg", HydraConfig.instance().cfg)  # undone at teardown
+    return compose_cfg("pdr", [*overrides, f"hydra.mode={mode}"], tmp_path)
+
+
+def test_folder_mode_output_that_is_a_folder_gets_the_tables(monkeypatch, tmp_path, capsys):
+    """output=<an existing folder> (or a path ending in /) is the folder of the tables (before: its parent,
+    silently); a file path keeps naming the folder it is in."""
+    from src.pdr.job import run
+
+    d = _phyphox_walk(tmp_path / "walks" / "w")
+    (tmp_path / "res").mkdir()
+    tables = ("pdr_folder.json", "pdr_folder.md")
+    for output, where in ((tmp_path / "res", tmp_path / "res"), (f"{tmp_path / 'new'}/", tmp_path / "new"),
+                          (tmp_path / "f" / "x.json", tmp_path / "f")):
+        rep = run(_pdr_cfg(monkeypatch, tmp_path, f"recording={d.parent}", f"output={output}", "plot=false"))
+        assert rep["json"] == str(where / "pdr_folder.json")
+        assert all((where / n).is_file() for n in tables), list(where.iterdir())
+    assert not any((tmp_path / n).exists() for n in tables)   # nothing in the parent of res/ or new/
+    assert not (tmp_path / "f" / "x.json").exists()
+
+
+def test_a_fixed_pdr_output_in_a_multirun_is_refused_before_the_run(monkeypatch, tmp_path, capsys):
+    """``-m recording=A,B output=PATH``: every job would overwrite the same report; one line naming output."""
+    import pytest
+
+    from src.pdr.job import run
+    from src.utils.errors import DataError
+
+    d = _phyphox_walk(tmp_path / "walks" / "w")
+    for rec, out in ((d, tmp_path / "o.json"), (d.parent, tmp_path / "res")):
+        cfg = _pdr_cfg(monkeypatch, tmp_path, f"recording={rec}", f"output={out}", mode="MULTIRUN")
+        with pytest.raises(DataError, match=r"^output=.*: in a multirun \(-m\) every job would write this same output"):
+            run(cfg)
+    assert not (tmp_path / "o.json").exists() and not (tmp_path / "res").exists()
+    assert "steps" not in capsys.readouterr().out                  # refused before the PDR ran
+    inside = _pdr_cfg(monkeypatch, tmp_path, f"recording={d}", f"output={tmp_path / 'out' / 'o.json'}", "plot=false",
+                      mode="MULTIRUN")                              # in the job's own folder (paths.output_dir)
+    assert run(inside)["steps"] == 15
+
+
+def test_plot_false_removes_the_previous_trajectory_png(tmp_path):
+    """A rerun into the same output= with plot=false leaves no old <stem>_trajectory.png beside the new JSON."""
+    from src.pdr.pipeline import run_pdr
+    from src.pdr.report import write_outputs
+    from tests.pdr.synthetic_walk import synthetic_walk
+
+    rec = synthetic_walk(duration_s=8.0)
+    res = run_pdr(rec)
+    out = tmp_path / "out.json"
+    png = tmp_path / "out_trajectory.png"
+    assert write_outputs(rec, res, out, plot=True)["plot"] == str(png) and png.is_file()
+    (tmp_path / "other_trajectory.png").write_bytes(b"x")         # another report's figure: left alone
+    rep = write_outputs(rec, res, out, plot=False)
+    assert "plot" not in rep and out.is_file() and not png.exists()
+    assert (tmp_path / "other_trajectory.png").is_file()

@@ -2,6 +2,7 @@
 a corrupt cache file, atomic single-file writes."""
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import cv2
@@ -177,3 +178,21 @@ def test_positions_csv_names_one_image_once_and_may_start_with_a_blank_line(tmp_
     (d / "positions.csv").write_text("\nname,lat,lon\nb.png,35.6,139.7\na.png,35.6001,139.7\n")
     f = load_folder(d)
     assert int(f.has_position.sum()) == 2
+
+
+def test_a_rerun_into_the_same_output_leaves_no_grid_of_the_previous_run(tmp_path):
+    """grids=false: the previous run's grids/*.png are removed (before: they sat beside the new
+    retrieval.json); grids=true: only this run's queries have a grid."""
+    d, out = _db(tmp_path), tmp_path / "out"
+    q1, q2 = tmp_path / "q1", tmp_path / "q2"
+    for n in ("a.png", "b.png"):
+        _img(q1 / n, PLACE_BGR[0])
+    _img(q2 / "c.png", PLACE_BGR[1])
+    kw = dict(k=3, output_dir=out, image_size=(12, 16), progress=False, log=lambda s: None)
+    retrieve_folders(ScaledColour(), d, q1, **kw)
+    assert sorted(p.name for p in (out / "grids").glob("*.png")) == ["a.png", "b.png"]
+    retrieve_folders(ScaledColour(), d, q2, **kw)
+    assert sorted(p.name for p in (out / "grids").glob("*.png")) == ["c.png"]
+    rep = retrieve_folders(ScaledColour(), d, q1, grids=False, **kw)
+    assert "grids" not in rep and not (out / "grids").exists()
+    assert [r["query"] for r in json.loads((out / "retrieval.json").read_text())["results"]] == ["a.png", "b.png"]

@@ -165,3 +165,33 @@ def test_a_trainer_flag_lightning_rejects_is_one_line(tmp_path):
     with pytest.raises(DataError, match=r"^trainer: `gradient_clip_algorithm` foo is invalid. Allowed algorithms: "
                                         r"\['value', 'norm'\].$"):
         stages.make_trainer(cfg)
+
+
+def _eval_cfg_in_mode(monkeypatch, tmp_path, mode: str, overrides: list[str]):
+    """``src.evaluate``'s config with HydraConfig set for ``mode`` (restored after the test)."""
+    from hydra.core.hydra_config import HydraConfig
+
+    monkeypatch.setattr(HydraConfig.instance(), "cfg", HydraConfig.instance().cfg)  # undone at teardown
+    return compose_cfg("eval", [f"ckpt_path={tmp_path / 'no.ckpt'}", f"hydra.mode={mode}"] + overrides, tmp_path)
+
+
+def test_a_fixed_eval_output_in_a_multirun_is_refused_before_any_work(monkeypatch, tmp_path):
+    """``-m ckpt_path=A,B output=PATH``: every job would overwrite the same file (and combined.md would
+    find no job's results.json); one line naming output, before the (here missing) checkpoint is read."""
+    from src.training.eval_job import evaluate
+    from src.utils.validate import check_sweep_output as _check_sweep_output, in_multirun as _in_multirun
+
+    cfg = _eval_cfg_in_mode(monkeypatch, tmp_path, "MULTIRUN", [f"output={tmp_path / 'r.json'}"])
+    assert _in_multirun()
+    with pytest.raises(DataError, match=r"^output=.*r\.json: in a multirun \(-m\) every job would write this same "
+                                        r"output.*each job writes into its own folder"):
+        evaluate(cfg)
+    assert not (tmp_path / "r.json").exists()
+    inside = _eval_cfg_in_mode(monkeypatch, tmp_path, "MULTIRUN", [])
+    inside.output = str(tmp_path / "out" / "r.json")   # in the job's own folder: distinct per job
+    _check_sweep_output(inside)
+    single = _eval_cfg_in_mode(monkeypatch, tmp_path, "RUN", [f"output={tmp_path / 'r.json'}"])
+    assert not _in_multirun()
+    _check_sweep_output(single)                         # a single run may write anywhere
+    with pytest.raises(DataError, match="checkpoint not found"):
+        evaluate(single)
