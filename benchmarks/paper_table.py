@@ -66,12 +66,17 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+def _num(v) -> float:
+    """A figure of metrics.json: null (a NaN / infinite value, written as strict JSON) is NaN."""
+    return float("nan") if v is None else float(v)
+
+
 def job_test_figures(metrics: dict[str, Any]) -> dict[str, Any] | None:
     """The job's own test figures (``test/R@N``, ``test/<condition>/R@N``) in :func:`evaluate`'s shape."""
     if not all(f"test/R@{n}" in metrics for n in NS):
         return None
-    rec = {f"R@{n}": float(metrics[f"test/R@{n}"]) for n in NS}
-    bc = {c: {f"R@{n}": float(metrics[f"test/{c}/R@{n}"]) for n in NS if f"test/{c}/R@{n}" in metrics}
+    rec = {f"R@{n}": _num(metrics[f"test/R@{n}"]) for n in NS}
+    bc = {c: {f"R@{n}": _num(metrics[f"test/{c}/R@{n}"]) for n in NS if f"test/{c}/R@{n}" in metrics}
           for c in CONDS}
     return {"recall": rec, "by_condition": {c: v for c, v in bc.items() if v} or None, "source": "metrics.json"}
 

@@ -74,7 +74,8 @@ def calibrate_model(ckpt_path: str | Path, data_root: str | Path, split: str = "
     cache = Path(cache_dir) / f"fix_std_{key}.json" if cache_dir else None
     if cache is not None and cache.is_file():
         d = json.loads(cache.read_text())
-        return float(d["fix_std"]), int(d["right"]), int(d["queries"])
+        std = d["fix_std"]   # null in the JSON when no retrieval was right (strict JSON: NaN is written as null)
+        return (float("nan") if std is None else float(std)), int(d["right"]), int(d["queries"])
     m = measure_retrievals(ckpt, data_root, k=1, image_size=image_size, cache_dir=cache_dir, split=split, database=db)
     std, n = fix_std_from_offsets(m.offsets, radius)
     if cache is not None:

@@ -7,7 +7,9 @@ paper's comparison of five backbones as one table.
 """
 from __future__ import annotations
 
+import contextlib
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -44,20 +46,36 @@ def job_dirs(sweep_dir: Path) -> list[Path]:
     return sorted(jobs, key=lambda d: _job_num(d.relative_to(sweep_dir)))
 
 
-def _rows(sweep_dir: Path, names: tuple[str, ...] = RESULT_FILES) -> list[dict[str, Any]]:
+def _stamps(job_dir: Path, names: tuple[str, ...]) -> dict[str, tuple[int, int]]:
+    """What a job rewrites in its folder: Hydra's ``.hydra/config.yaml`` (when it starts) and its result
+    files ``names`` (when it ends) -> ``(mtime_ns, inode)`` of each that exists."""
+    out = {}
+    for rel in (".hydra/config.yaml", *names):
+        with contextlib.suppress(OSError):
+            st = (job_dir / rel).stat()
+            out[rel] = (st.st_mtime_ns, st.st_ino)
+    return out
+
+
+def job_rows(sweep_dir: Path, names: tuple[str, ...] = RESULT_FILES, jobs: list[Path] | None = None,
+             stale: frozenset[Path] = frozenset()) -> list[dict[str, Any]]:
     """Each job's first of ``names`` (``results.json``, else ``metrics.json``); a job without one, or
-    with an unreadable one, is named in a warning (stderr) and left out."""
+    with an unreadable one, is named in a warning (stderr) and left out. ``jobs``: the job folders
+    (default :func:`job_dirs`); ``stale``: result files an earlier multirun into the same folder left,
+    not this multirun's (:class:`CombineJobs`)."""
     rows = []
-    for job_dir in job_dirs(sweep_dir):
+    for job_dir in job_dirs(sweep_dir) if jobs is None else jobs:
         rel = job_dir.relative_to(sweep_dir).as_posix()
-        found = next((job_dir / n for n in names if (job_dir / n).is_file()), None)
+        found = next((job_dir / n for n in names if (job_dir / n).is_file() and job_dir / n not in stale), None)
         if found is None:
-            print(f"[warn] multirun job {rel}: no {' or '.join(names)} (failed or interrupted?); "
-                  "left out of combined.md", file=sys.stderr)
+            old = [n for n in names if job_dir / n in stale]
+            print(f"[warn] multirun job {rel}: no {' or '.join(names)} (failed or interrupted?)"
+                  + (f"; the {old[0]} there is an earlier multirun's" if old else "")
+                  + "; left out of combined.md", file=sys.stderr)
             continue
         try:
             data = json.loads(found.read_text())
-        except json.JSONDecodeError:
+        except (json.JSONDecodeError, UnicodeDecodeError):
             print(f"[warn] multirun job {rel}: {found.name} is not valid JSON; left out of combined.md",
                   file=sys.stderr)
             continue
@@ -70,42 +88,90 @@ def _rows(sweep_dir: Path, names: tuple[str, ...] = RESULT_FILES) -> list[dict[s
     return rows
 
 
-def _recall_of(row: dict[str, Any]) -> dict[str, float]:
+def _number(v: Any) -> float | None:
+    """A recall figure as a float; None for ``null`` (how the JSON writers store NaN) or a non-finite one."""
+    if v is None or isinstance(v, bool):
+        return None
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def _recall_of(row: dict[str, Any]) -> dict[str, float | None]:
     if "recall" in row:  # evaluation results
-        return {k: float(v) for k, v in row["recall"].items()}
-    m = row.get("metrics", {})
-    return {k.split("/", 1)[1]: float(v) for k, v in m.items() if k.startswith("test/R@")}
+        return {k: _number(v) for k, v in (row["recall"] or {}).items()}
+    m = row.get("metrics") or {}
+    return {k.split("/", 1)[1]: _number(v) for k, v in m.items() if k.startswith("test/R@")}
 
 
 def combined_table(rows: list[dict[str, Any]]) -> str:
+    """One line per job; ``-`` where a job has no such figure (or it is null / NaN: not scored)."""
     keys = [k for k in RECALL_KEYS if any(k in _recall_of(r) for r in rows)]
     lines = ["| " + " | ".join(["job", "model", "data", *keys]) + " |", "|" + "---|" * (3 + len(keys))]
     for r in rows:
         rec = _recall_of(r)
         model = r.get("model") or r.get("backbone", "?")
         cells = [str(r["job"]), str(model), str(r.get("data", "?")),
-                 *(f"{rec[k]:.1f}" if k in rec else "-" for k in keys)]
+                 *(f"{rec[k]:.1f}" if rec.get(k) is not None else "-" for k in keys)]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
 class CombineJobs(Callback):
-    """End of a multirun: the jobs' records (:meth:`rows`) -> ``combined.json`` and the markdown table
-    (:meth:`table`) ``combined.md`` in the sweep directory, printed too. Subclasses say which records."""
+    """End of a multirun: the jobs' records (:meth:`rows`: each job's first of :attr:`names`) ->
+    ``combined.json`` and the markdown table (:meth:`table`) ``combined.md`` in the sweep directory,
+    printed too. Subclasses say which records and which table.
+
+    Only this multirun's jobs: a rerun into the same ``hydra.sweep.dir`` leaves the earlier run's job
+    folders there. :meth:`on_multirun_start` notes every job folder already present with its
+    ``.hydra/config.yaml`` and result files (modification time and inode, no clock compared); at the
+    end a folder none of this multirun's jobs started in (all unchanged) is left out with a warning,
+    and so is a result file a job of this run did not rewrite (it failed in a reused folder).
+    """
 
     what = "results"
+    names: tuple[str, ...] = RESULT_FILES
 
-    def rows(self, sweep_dir: Path) -> list[dict[str, Any]]:  # pragma: no cover - abstract
-        raise NotImplementedError
+    def __init__(self) -> None:
+        self._before: dict[Path, dict[str, tuple[int, int]]] | None = None  # None: no on_multirun_start
+
+    def rows(self, sweep_dir: Path, jobs: list[Path] | None = None,
+             stale: frozenset[Path] = frozenset()) -> list[dict[str, Any]]:
+        return job_rows(sweep_dir, self.names, jobs, stale)
 
     def table(self, rows: list[dict[str, Any]]) -> str:  # pragma: no cover - abstract
         raise NotImplementedError
+
+    def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        sweep_dir = Path(config.hydra.sweep.dir)
+        self._before = ({d: _stamps(d, self.names) for d in job_dirs(sweep_dir)} if sweep_dir.is_dir() else {})
+
+    def _this_runs(self, sweep_dir: Path) -> tuple[list[Path], frozenset[Path]]:
+        """This multirun's job folders and the stale result files in them (see the class docstring)."""
+        jobs = job_dirs(sweep_dir)
+        if self._before is None:
+            return jobs, frozenset()
+        mine, left, stale = [], [], set()
+        for d in jobs:
+            old = self._before.get(d)
+            if old is None:
+                mine.append(d)
+                continue
+            now = _stamps(d, self.names)
+            if now == old:
+                left.append(d.relative_to(sweep_dir).as_posix())
+                continue
+            mine.append(d)
+            stale.update(d / n for n in self.names if n in old and now.get(n) == old[n])
+        if left:
+            print(f"[warn] multirun: {len(left)} job folder(s) in {sweep_dir} are from an earlier multirun into "
+                  f"the same folder, not this one's ({', '.join(left)}); left out of combined.md", file=sys.stderr)
+        return mine, frozenset(stale)
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
         sweep_dir = Path(config.hydra.sweep.dir)
         if not sweep_dir.is_dir():
             return
-        rows = self.rows(sweep_dir)
+        rows = self.rows(sweep_dir, *self._this_runs(sweep_dir))
         if not rows:
             print(f"[warn] multirun: no job in {sweep_dir} wrote its {self.what}; no combined.md written",
                   file=sys.stderr)
@@ -118,9 +184,6 @@ class CombineJobs(Callback):
 
 class CombineResults(CombineJobs):
     """Each job's ``results.json`` (``src.evaluate``) or ``metrics.json`` (``src.train``)."""
-
-    def rows(self, sweep_dir: Path) -> list[dict[str, Any]]:
-        return _rows(sweep_dir)
 
     def table(self, rows: list[dict[str, Any]]) -> str:
         return combined_table(rows)

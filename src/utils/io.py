@@ -8,6 +8,7 @@ from __future__ import annotations
 import contextlib
 import glob
 import json
+import math
 import os
 import stat
 import tempfile
@@ -106,14 +107,39 @@ def atomic_write_text(path: str | Path, text: str) -> None:
         tmp.write_text(text, encoding="utf-8")
 
 
-def atomic_write_json(path: str | Path, obj: Any, indent: int = 2) -> None:
-    atomic_write_text(path, json.dumps(obj, indent=indent, sort_keys=False, default=_json_default) + "\n")
+def atomic_write_json(path: str | Path, obj: Any, indent: int = 2, *, allow_nan: bool = False) -> None:
+    """``obj`` as strict JSON: a non-finite float (NaN, +-inf; numpy scalars and arrays included, at any
+    depth) is written as ``null``, as JSON has no such numbers (``json.dumps`` would write the tokens
+    ``NaN`` / ``Infinity``, which strict readers refuse). numpy scalars / arrays become numbers / lists,
+    paths strings. ``allow_nan=True``: those tokens instead, for a file only this project reads back
+    and that must round-trip NaN."""
+    if not allow_nan:
+        obj = _strict(obj)
+    atomic_write_text(path, json.dumps(obj, indent=indent, sort_keys=False, allow_nan=allow_nan,
+                                       default=_strict_default if not allow_nan else _json_default) + "\n")
 
 
 def atomic_write_with(path: str | Path, writer: Callable[[Path], None]) -> None:
     """Call ``writer(tmp_path)`` and rename the result onto ``path``."""
     with atomic_path(path) as tmp:
         writer(tmp)
+
+
+def _strict(o: Any) -> Any:
+    """``o`` with every non-finite float (also in numpy scalars and arrays) replaced by None."""
+    if isinstance(o, float):
+        return o if math.isfinite(o) else None
+    if isinstance(o, dict):
+        return {k: _strict(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_strict(v) for v in o]
+    if type(o).__module__ == "numpy":  # np.generic / np.ndarray: without importing numpy for plain data
+        return _strict(_json_default(o))
+    return o
+
+
+def _strict_default(o: Any) -> Any:
+    return _strict(_json_default(o))
 
 
 def _json_default(o: Any) -> Any:

@@ -128,6 +128,24 @@ def test_crossval_cli_with_one_route_stops_before_scoring(tmp_path):
                                          "routes, found 1: T27 (2 files)"]
 
 
+def test_crossval_cli_unwritable_out_stops_before_scoring(tmp_path):
+    import subprocess
+
+    folder = tmp_path / "two"
+    folder.mkdir()
+    for t in (1, 2):
+        shutil.copy(FIX / "ipin_excerpt.txt", folder / f"IPIN2023_T3_TrainingTrial0{t}_repetition01.txt")
+    (tmp_path / "a_file.json").write_text("{}\n")
+    out = tmp_path / "a_file.json" / "cv.json"  # its parent is a file
+    p = subprocess.run([sys.executable, "-m", "src.pdr.crossval", f"folder={folder}", "grid=none", f"out={out}",
+                        f"hydra.run.dir={tmp_path / 'h'}"], cwd=REPO, capture_output=True, text=True, timeout=120)
+    err = [x for x in p.stderr.splitlines() if x.strip()]
+    assert p.returncode == 2 and err == [f"error: {out}: out: cannot create it, {tmp_path / 'a_file.json'} is a "
+                                         "file, not a folder"], p.stderr
+    assert "| " not in p.stdout  # no table: nothing was scored
+    assert (tmp_path / "a_file.json").read_text() == "{}\n"
+
+
 # --- 4. the phone column's mean over fewer files ------------------------------------------------------------
 
 def test_partial_mean_cell_says_over_how_many_files():

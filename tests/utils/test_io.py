@@ -77,3 +77,34 @@ def test_a_writer_that_appends_its_own_extension_is_an_error_not_an_empty_file(t
     assert q.read_bytes() == b"old" and [p.name for p in tmp_path.iterdir()] == ["desc"]
     atomic_write_with(tmp_path / "d.npy", lambda tmp: np.save(tmp, np.arange(5)))  # with the suffix: fine
     assert np.load(tmp_path / "d.npy").tolist() == [0, 1, 2, 3, 4]
+
+
+def test_json_is_strict_non_finite_floats_become_null(tmp_path):
+    """A diverging run's metrics.json had ``"train/loss": NaN``: not JSON; strict readers refuse it."""
+    import json
+
+    from src.utils.io import atomic_write_json
+
+    p = tmp_path / "metrics.json"
+    atomic_write_json(p, {"train/loss": float("nan"), "val/R@1": np.float32(12.5), "lr": float("inf"),
+                          "nested": [{"p75": np.float64("nan")}, (-float("inf"), np.int64(3))],
+                          "arr": np.array([1.0, np.nan, np.inf]), "scalar0d": np.array(np.nan),
+                          "ok": np.bool_(True), "path": tmp_path})
+
+    def refuse(token):
+        raise AssertionError(f"non-strict JSON token {token}")
+
+    d = json.loads(p.read_text(), parse_constant=refuse)
+    assert d == {"train/loss": None, "val/R@1": 12.5, "lr": None, "nested": [{"p75": None}, [None, 3]],
+                 "arr": [1.0, None, None], "scalar0d": None, "ok": True, "path": str(tmp_path)}
+
+
+def test_json_allow_nan_keeps_the_tokens_for_a_file_that_must_round_trip_nan(tmp_path):
+    import json
+    import math
+
+    from src.utils.io import atomic_write_json
+
+    atomic_write_json(tmp_path / "c.json", {"std": float("nan"), "a": [np.float64("inf")]}, allow_nan=True)
+    d = json.loads((tmp_path / "c.json").read_text())
+    assert math.isnan(d["std"]) and d["a"] == [math.inf]
