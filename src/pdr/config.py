@@ -1,6 +1,8 @@
 """PDRConfig: every threshold of the MDR-PDR pipeline, with where its default comes from."""
 from __future__ import annotations
 
+import math
+import numbers
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
@@ -289,7 +291,7 @@ class PDRConfig:
         self.validate()
 
     def validate(self) -> None:
-        """Raise ``ValueError`` for out-of-range or unknown options."""
+        """Raise ``ValueError`` for out-of-range, non-finite or unknown options (one line naming the field)."""
         def pos(name: str) -> None:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
@@ -345,8 +347,35 @@ class PDRConfig:
             raise ValueError(f"PDRConfig.hde_axis_deg must be degrees CCW from east or null (estimated from the walk), got {v!r}")
         if self.mdr_ref == "given" and (self.mdr_m_ref is None or self.mdr_i_ref_deg is None):
             raise ValueError("PDRConfig.mdr_ref='given' needs mdr_m_ref and mdr_i_ref_deg")
-        if len(self.forward_axis) != 3 or not np.linalg.norm(self.forward_axis) > 0:
-            raise ValueError(f"PDRConfig.forward_axis must be a non-zero 3-vector, got {self.forward_axis}")
+        if (len(self.forward_axis) != 3 or not np.all(np.isfinite(self.forward_axis))
+                or not np.linalg.norm(self.forward_axis) > 0):
+            raise ValueError(f"PDRConfig.forward_axis must be a finite non-zero 3-vector, got {self.forward_axis}")
+        # every float option (``float`` or ``float | None`` fields): a finite number (None where optional).
+        # NaN went through silently as NaN positions, +-inf hung the angle wrapping
+        for f in fields(self):
+            if f.type not in ("float", "float | None"):
+                continue
+            v = getattr(self, f.name)
+            if v is None and f.type == "float | None":
+                continue
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real) or not math.isfinite(v):
+                what = "a finite number or null" if f.type == "float | None" else "a finite number"
+                raise ValueError(f"PDRConfig.{f.name} must be {what}, got {v!r}")
+        for name in ("step_length_rel_std", "beta_init", "init_s", "mdr_hold_s", "mdr_ref_search_s", "mdr_static_gyr",
+                     "gyro_noise", "gyro_bias_std", "gyro_bias_rw", "mag_noise", "acc_noise", "mag_heading_floor_deg",
+                     "align_heading_std_deg"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"PDRConfig.{name} must be >= 0, got {getattr(self, name)!r}")
+        for name in ("mdr_paper_t_m", "mdr_m_ref"):
+            v = getattr(self, name)
+            if v is not None and not v > 0:
+                raise ValueError(f"PDRConfig.{name} must be > 0 uT or null, got {v!r}")
+        if self.mdr_i_ref_deg is not None and not -90.0 <= self.mdr_i_ref_deg <= 90.0:
+            raise ValueError(f"PDRConfig.mdr_i_ref_deg must be an inclination in [-90, 90] degrees or null, "
+                             f"got {self.mdr_i_ref_deg!r}")
+        for name in ("use_mdr", "heading_average"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"PDRConfig.{name} must be true or false, got {getattr(self, name)!r}")
 
     def mdr_strategies(self) -> tuple[str, ...]:
         """The offset-filter tests named by ``mdr_mode`` (empty for ``band``/``paper``)."""

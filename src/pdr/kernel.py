@@ -81,9 +81,19 @@ RESUM_EVERY = 4096  # running window sums are recomputed from the ring buffers t
 G_KERNEL = 9.80665  # standard gravity: the baseline of the smoothed |a| for the adaptive peak threshold
 
 
+WRAP_STEP_MAX = 16.0 * math.pi  # |angle| up to which _wrap steps by whole turns (the pipeline's angles stay far below)
+
+
 @nb.njit(cache=True, inline="always")
 def _wrap(a):  # pragma: no cover - numba
-    """Angle wrapped to (-pi, pi] (inputs within a few turns)."""
+    """Angle wrapped to (-pi, pi].
+
+    Within ``WRAP_STEP_MAX`` (every angle of the pipeline: sums and differences of a few wrapped
+    angles) by whole turns, as always; beyond it first reduced modulo 2 pi, so the loops run at most
+    once more and a huge angle cannot keep them going; +-inf and NaN give NaN.
+    """
+    if not (-WRAP_STEP_MAX < a < WRAP_STEP_MAX):
+        a = a % (2.0 * math.pi) if math.isfinite(a) else math.nan
     while a > math.pi:
         a -= 2.0 * math.pi
     while a <= -math.pi:

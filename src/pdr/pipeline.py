@@ -243,13 +243,38 @@ def run_pdr(rec: Recording, cfg: PDRConfig | None = None, *, reference: MDRRefer
     return res
 
 
+#: Per-axis standard deviation (uT) below which a magnetometer counts as constant (a stuck sensor): a
+#: nanotesla, below any phone magnetometer's resolution. The real recordings of data/imu (aymdi-loop,
+#: xio, the IPIN and ILC logs) spread by at least 1.8 uT per axis over a recording, 0.2 uT over any 10 s.
+MAG_STUCK_STD_UT = 1e-3
+#: RMS rotation rate (rad/s, ``sqrt(mean |w|^2)``) from which the phone counts as turning, so that its
+#: field cannot stay constant: above a still phone's gyro bias and noise (phone biases reach ~0.01 rad/s;
+#: xio at rest: 0.002 rad/s noise) and far below the walks of data/imu (0.25 rad/s and more). A noise-free
+#: simulated phone that does not turn keeps a constant field rightly.
+GYR_TURNING_RAD_S = 0.05
+
+
 def input_warnings(rec: Recording, cfg: PDRConfig, res: "PDRResult") -> list[str]:
-    """Problems that do not stop the run but make its figures doubtful (short recordings, no steps)."""
+    """Problems that do not stop the run but make its figures doubtful (short recordings, a constant
+    magnetometer, no steps)."""
     w = []
     src = rec.source or rec.name
-    if rec.mag is not None and cfg.mdr_ref != "given" and rec.duration < cfg.mdr_ref_window_s:
-        w.append(f"{src}: recording is {rec.duration:.1f} s long, shorter than the {cfg.mdr_ref_window_s:g} s "
-                 "needed for a magnetic reference (mdr_ref_window_s); the reference is taken from all samples")
+    # the reference window holds round(mdr_ref_window_s * fs) samples (at least 2), as learn_mdr_reference cuts it
+    n_win = max(2, int(round(cfg.mdr_ref_window_s * rec.fs)))
+    if rec.mag is not None and cfg.mdr_ref != "given" and rec.n < n_win:
+        w.append(f"{src}: recording has {rec.n} samples ({rec.duration:.2f} s), fewer than the {n_win} of the "
+                 f"{cfg.mdr_ref_window_s:g} s needed for a magnetic reference (mdr_ref_window_s); the reference is "
+                 "taken from all samples")
+    # (one column at a time, the first varying one ends it: a tenth of np.std(axis=0) on a long walk)
+    if rec.mag is not None and rec.n > 1 and all(np.std(rec.mag[:, k]) < MAG_STUCK_STD_UT for k in range(3)):
+        turning = rec.gyr is not None and math.sqrt(3.0 * float(np.mean(np.square(rec.gyr)))) >= GYR_TURNING_RAD_S
+        if rec.gyr is None or turning:
+            # batch keeps the field, as the streaming PDR (which cannot know it ahead) does: a warning only
+            std = max(float(np.std(rec.mag[:, k])) for k in range(3))
+            w.append(f"{src}: magnetometer is constant (stuck sensor?)"
+                     + (" although the gyroscope shows the phone turning" if turning else "")
+                     + f": per-axis std {std:.2g} uT over {rec.n} samples; the headings follow a fixed field, "
+                     "not the walk: run without it")
     if res.n_steps == 0:
         w.append(f"{src}: no steps detected in {rec.duration:.1f} s (peak_threshold={cfg.peak_threshold:g} m/s^2)")
     return w
