@@ -27,14 +27,9 @@ def remove_previous_outputs(out: str | Path, names: Sequence[str] = (), tensorbo
         with contextlib.suppress(FileNotFoundError):
             (out / name).unlink()
     if tensorboard:
-        tb = out / tensorboard
-        if tb.is_dir():
-            for f in tb.glob("events.out.tfevents.*"):
-                if f.is_file():
-                    with contextlib.suppress(FileNotFoundError):
-                        f.unlink()
-            with contextlib.suppress(OSError):
-                tb.rmdir()
+        from src.utils.io import remove_files
+
+        remove_files(out / tensorboard, "events.out.tfevents.*")
 
 
 def _figure():

@@ -164,16 +164,9 @@ def _write_png(path: Path, rgb: np.ndarray) -> None:
 def _remove_grids(gdir: Path) -> None:
     """A previous run's ``grids/*.png`` in a reused output folder (a run with ``grids=False`` writes none,
     so none may sit beside its ``retrieval.json``); the folder too when that leaves it empty."""
-    import contextlib
+    from src.utils.io import remove_files
 
-    if not gdir.is_dir():
-        return
-    for old in gdir.glob("*.png"):
-        if old.is_file():
-            with contextlib.suppress(FileNotFoundError):
-                old.unlink()
-    with contextlib.suppress(OSError):
-        gdir.rmdir()
+    remove_files(gdir, "*.png")
 
 
 def _fmt(v: float) -> str:

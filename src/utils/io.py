@@ -155,3 +155,17 @@ def _json_default(o: Any) -> Any:
     if isinstance(o, Path):
         return str(o)
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def remove_files(folder: str | Path, pattern: str) -> None:
+    """Remove the files of ``folder`` matching ``pattern`` (a previous run's figures / event files in a
+    reused output folder), then the folder itself when that leaves it empty; nothing else is touched."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return
+    for old in folder.glob(pattern):
+        if old.is_file():
+            with contextlib.suppress(FileNotFoundError):
+                old.unlink()
+    with contextlib.suppress(OSError):
+        folder.rmdir()
