@@ -5,31 +5,14 @@ Uses matplotlib's non-interactive Agg backend; files are written atomically.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Mapping
 
 import numpy as np
 
 from src.localization.metrics import empirical_cdf, percentile
-from src.utils.io import atomic_write_with
+from src.utils.io import atomic_write_with, remove_previous_outputs  # the latter re-exported (file management)
 
 __all__ = ["plot_error_cdf", "plot_trajectories", "plot_city_walk", "remove_previous_outputs"]
-
-
-def remove_previous_outputs(out: str | Path, names: Sequence[str] = (), tensorboard: str | None = None) -> None:
-    """Remove a previous run's outputs from a reused folder before a new run writes there, so that old
-    figures or event files never sit beside new tables: the files ``names`` (the tool's own file names)
-    and, in the folder ``tensorboard``, TensorBoard's event files (``events.out.tfevents.*``; the folder
-    itself when that leaves it empty). Nothing else is touched."""
-    import contextlib
-
-    out = Path(out)
-    for name in names:
-        with contextlib.suppress(FileNotFoundError):
-            (out / name).unlink()
-    if tensorboard:
-        from src.utils.io import remove_files
-
-        remove_files(out / tensorboard, "events.out.tfevents.*")
 
 
 def _figure():

@@ -309,7 +309,7 @@ def localize_recorded(recording: str | Path, photos: str | Path, database: str |
     if output is not None:
         from src.utils.io import atomic_write_json, atomic_write_text
 
-        from src.localization.plots import remove_previous_outputs
+        from src.utils.io import remove_previous_outputs
 
         out = Path(output)
         # a reused folder: no figure or table of a previous run stays beside this run's

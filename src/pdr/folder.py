@@ -173,7 +173,7 @@ def run_folder(folder: str | Path, cfg: PDRConfig, out_dir: str | Path, plot: bo
 
     ``pdr_folder_cdf.png`` is written when ``plot`` and some file has ground-truth points; otherwise a
     previous run's is removed (``rep["no_plot"]`` says why when ``plot`` asked for one)."""
-    from src.localization.plots import remove_previous_outputs
+    from src.utils.io import remove_previous_outputs
 
     for k in PER_RECORDING_OPTIONS:
         if load_kw.get(k) is not None:

@@ -87,7 +87,7 @@ def write_outputs(rec: Recording, res: PDRResult, json_path: str | Path, plot: b
 
     ``plot=False`` removes a previous run's ``<stem>_trajectory.png`` (so that no old figure sits
     beside the new report)."""
-    from src.localization.plots import remove_previous_outputs
+    from src.utils.io import remove_previous_outputs
 
     json_path = Path(json_path)
     rep = pdr_report(rec, res)

@@ -13,7 +13,7 @@ import os
 import stat
 import tempfile
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, Callable, Iterator, Sequence
 
 
 #: Temporary files of :func:`atomic_path` are ``.tmp-XXXXXXXX<suffix>`` (8 random characters from
@@ -169,3 +169,16 @@ def remove_files(folder: str | Path, pattern: str) -> None:
                 old.unlink()
     with contextlib.suppress(OSError):
         folder.rmdir()
+
+
+def remove_previous_outputs(out: str | Path, names: Sequence[str] = (), tensorboard: str | None = None) -> None:
+    """Remove a previous run's outputs from a reused folder before a new run writes there, so that old
+    figures or event files never sit beside new tables: the files ``names`` (the tool's own file names)
+    and, in the folder ``tensorboard``, TensorBoard's event files (``events.out.tfevents.*``; the folder
+    itself when that leaves it empty). Nothing else is touched."""
+    out = Path(out)
+    for name in names:
+        with contextlib.suppress(FileNotFoundError):
+            (out / name).unlink()
+    if tensorboard:
+        remove_files(out / tensorboard, "events.out.tfevents.*")
