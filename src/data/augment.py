@@ -229,6 +229,13 @@ class RandomResizedCrop(v2.RandomResizedCrop):
 GEOMETRIC_KEYS = ("crop_scale", "crop_ratio")
 
 
+def augment_option_names() -> set[str]:
+    """The keys ``augment`` may hold: :class:`ConditionAugment`'s keywords and :data:`GEOMETRIC_KEYS`."""
+    import inspect
+
+    return (set(inspect.signature(ConditionAugment.__init__).parameters) - {"self", "generator"}) | set(GEOMETRIC_KEYS)
+
+
 def make_train_transform(image_size: Sequence[int] | int, augment: Mapping[str, Any] | None = None,
                          mean: Sequence[float] = IMAGENET_MEAN, std: Sequence[float] = IMAGENET_STD,
                          generator: torch.Generator | None = None, hflip: bool = False,
@@ -247,12 +254,10 @@ def make_train_transform(image_size: Sequence[int] | int, augment: Mapping[str, 
     if image_size is None:
         raise ValueError("augmentation needs a fixed image_size (H, W)")
     cfg = dict(augment or {})
-    import inspect
-
-    allowed = set(inspect.signature(ConditionAugment.__init__).parameters) - {"self", "generator"}
-    unknown = sorted(set(cfg) - allowed - set(GEOMETRIC_KEYS))
+    allowed = augment_option_names()
+    unknown = sorted(set(cfg) - allowed)
     if unknown:
-        raise ValueError(f"unknown augment option(s) {unknown}; valid: {sorted(allowed | set(GEOMETRIC_KEYS))}")
+        raise ValueError(f"unknown augment option(s) {unknown}; valid: {sorted(allowed)}")
     size = [int(image_size[0]), int(image_size[1])]
     scale = cfg.pop("crop_scale", (0.7, 1.0))
     ratio = cfg.pop("crop_ratio", (0.9, 1.1))

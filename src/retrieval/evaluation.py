@@ -358,19 +358,13 @@ def recall_table_markdown(results: Mapping[str, Mapping[str, Any]], ns: Sequence
 
 
 def _jsonable(res: Any, include_arrays: bool) -> Any:
+    """``res`` without the per-query arrays (unless ``include_arrays``); :func:`atomic_write_json` does the
+    rest (numpy to numbers, NaN / inf to null, paths to strings)."""
     if isinstance(res, Mapping):
         return {str(k): _jsonable(v, include_arrays) for k, v in res.items()
                 if include_arrays or k not in ARRAY_KEYS}
     if isinstance(res, (list, tuple)):
         return [_jsonable(v, include_arrays) for v in res]
-    if isinstance(res, np.ndarray):
-        return np.where(np.isfinite(res), res, None).tolist() if res.dtype.kind == "f" else res.tolist()
-    if isinstance(res, np.generic):
-        res = res.item()  # then as the Python scalar (a NaN/inf np.float64 becomes null too)
-    if isinstance(res, float) and not np.isfinite(res):
-        return None
-    if isinstance(res, Path):
-        return str(res)
     return res
 
 

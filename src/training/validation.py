@@ -131,54 +131,43 @@ def _check_optimizer_name(cfg: DictConfig, key: str) -> None:
         raise DataError(None, f"{key}.name={name!r}: expected one of {', '.join(sorted(OPTIMIZERS))}")
 
 
-def _check_augment(cfg: DictConfig, key: str, size_key: str) -> None:
-    """``augment``: null or a mapping of :func:`~src.data.augment.make_train_transform` options, i.e.
-    :class:`~src.data.augment.ConditionAugment`'s keywords and ``GEOMETRIC_KEYS``, with values it takes
-    (the transform is built once here, so a bad value is named before any work)."""
-    aug = OmegaConf.select(cfg, key)
-    if aug is None:
+def _check_mapping(key: str, value, what: str, allowed: set[str], build) -> None:
+    """``value`` of ``key``: null, or a mapping of the ``allowed`` options that ``build(options)`` takes
+    (built once here, so a bad value is named before any work); ``what`` names them in the error."""
+    if value is None:
         return
-    if not isinstance(aug, DictConfig):
-        raise DataError(None, f"{key}={_plain(aug)!r}: expected null or a mapping of augmentation options "
-                              f"(e.g. {key}={{}} for the defaults)")
-    import inspect
-
-    from src.data.augment import GEOMETRIC_KEYS, ConditionAugment, make_train_transform
-
-    allowed = set(inspect.signature(ConditionAugment.__init__).parameters) - {"self", "generator"}
-    allowed |= set(GEOMETRIC_KEYS)
-    unknown = sorted(set(aug) - allowed)
+    if not isinstance(value, DictConfig):
+        raise DataError(None, f"{key}={_plain(value)!r}: expected null or a mapping of {what}")
+    unknown = sorted(set(value) - allowed)
     if unknown:
         raise DataError(None, f"{key}: unknown option(s) {', '.join(map(str, unknown))} "
                               f"(valid: {', '.join(sorted(allowed))})")
     try:
-        make_train_transform(tuple(OmegaConf.select(cfg, size_key)), OmegaConf.to_container(aug, resolve=True))
+        build(OmegaConf.to_container(value, resolve=True))
     except (ValueError, TypeError) as exc:
-        raise DataError(None, f"{key}={_plain(aug)}: {exc}") from None
+        raise DataError(None, f"{key}={_plain(value)}: {exc}") from None
+
+
+def _check_augment(cfg: DictConfig, key: str, size_key: str) -> None:
+    """``augment``: null or a mapping of :func:`~src.data.augment.make_train_transform` options
+    (:func:`~src.data.augment.augment_option_names`) with values it takes."""
+    from src.data.augment import augment_option_names, make_train_transform
+
+    size = OmegaConf.select(cfg, size_key)
+    _check_mapping(key, OmegaConf.select(cfg, key), f"augmentation options (e.g. {key}={{}} for the defaults)",
+                   augment_option_names(), lambda opts: make_train_transform(tuple(size), opts))
 
 
 def _check_input_norm(cfg: DictConfig) -> None:
     """``input_norm``: null or a mapping of :class:`~src.data.augment.InstanceColourNorm`'s keywords
     ({} = its defaults), with values it takes."""
-    norm = cfg.get("input_norm")
-    if norm is None:
-        return
-    if not isinstance(norm, DictConfig):
-        raise DataError(None, f"input_norm={_plain(norm)!r}: expected null or a mapping of InstanceColourNorm "
-                              f"options (input_norm={{}} for its defaults)")
     import inspect
 
     from src.data.augment import InstanceColourNorm
 
     allowed = set(inspect.signature(InstanceColourNorm.__init__).parameters) - {"self"}
-    unknown = sorted(set(norm) - allowed)
-    if unknown:
-        raise DataError(None, f"input_norm: unknown option(s) {', '.join(map(str, unknown))} "
-                              f"(valid: {', '.join(sorted(allowed))})")
-    try:
-        InstanceColourNorm(**OmegaConf.to_container(norm, resolve=True))
-    except (ValueError, TypeError) as exc:
-        raise DataError(None, f"input_norm={_plain(norm)}: {exc}") from None
+    _check_mapping("input_norm", cfg.get("input_norm"), "InstanceColourNorm options (input_norm={} for its defaults)",
+                   allowed, lambda opts: InstanceColourNorm(**opts))
 
 
 def _plain(v):
