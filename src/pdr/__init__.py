@@ -8,6 +8,13 @@ Public API::
 Frames: positions in metres, x = east, y = north; headings in radians counter-clockwise from east
 (``psi = pi/2 - compass_azimuth``).
 """
+from pathlib import Path as _Path
+
+from src.utils.numba_cache import drop_if_stale as _drop_if_stale
+
+# the jitted modules of this package call each other's helpers, which numba's cache does not track
+_drop_if_stale(_Path(__file__).parent, ("fastmath", "madgwick", "kernel", "hde", "smooth"))
+
 from src.pdr.config import DEFAULT_WEINBERG_K, MDRReference, PDRConfig
 from src.pdr.evaluate import evaluate_pdr, point_errors
 from src.pdr.online import Step, StreamingPDR

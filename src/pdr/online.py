@@ -23,9 +23,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from src.imu.recording import grid_tolerance
+from src.imu.streams import check_units
 from src.pdr.config import MDRReference, PDRConfig
 from src.pdr.core import PDRCore, StepArrays, learn_mdr_reference, reference_ready
 from src.pdr.kernel import integrate_steps
+from src.utils.errors import DataError
 from src.utils.validate import finite_number
 
 __all__ = ["Step", "StreamingPDR"]
@@ -117,6 +119,8 @@ class StreamingPDR:
         self._checked = 0
         self._t_last: float | None = None      # last pushed time stamp (grid check across chunks)
         self._pushed = 0
+        self._units_buf: list[tuple[np.ndarray | None, ...]] | None = []   # None once checked
+        self._units_error = ""
         self.keep_samples = keep_samples
         self.samples: list[dict[str, np.ndarray]] = []
         self.steps: list[Step] = []
@@ -142,9 +146,15 @@ class StreamingPDR:
             raise ValueError("gyroscope samples required (has_gyr=True)")
         if self.has_mag and (mag is None or mag.shape != acc.shape):
             raise ValueError("magnetometer samples required (has_mag=True)")
+        if self._units_error:
+            raise ValueError(self._units_error)
         self._check_chunk(t, acc, gyr if self.has_gyr else None, mag if self.has_mag else None)
         if t.shape[0] == 0:  # no new samples (e.g. an empty sensor callback): nothing to do
             return []
+        if self._units_buf is not None:
+            self._units_buf.append((acc, gyr if self.has_gyr else None, mag if self.has_mag else None))
+            if sum(b[0].shape[0] for b in self._units_buf) >= max(1, int(round(self.UNITS_CHECK_S * self.fs))):
+                self._check_units()
         if self.core is None:
             self._buf.append((t, acc, gyr, mag))
             return self._try_start()
@@ -153,6 +163,10 @@ class StreamingPDR:
     def finish(self) -> list[Step]:
         """End of data: start if still buffering, then flush the pending step."""
         out: list[Step] = []
+        if self._units_error:
+            raise ValueError(self._units_error)
+        if self._units_buf:
+            self._check_units()
         if self.core is None:
             if not self._buf:
                 return out
@@ -172,6 +186,24 @@ class StreamingPDR:
         return self._xy
 
     # ------------------------------------------------------------ internals
+    #: seconds of samples whose units are checked, as the batch readers check a whole recording
+    #: (acceleration in g pushed as m/s^2 gave 0 steps without a word); processing does not wait for it
+    UNITS_CHECK_S = 1.0
+
+    def _check_units(self) -> None:
+        """:func:`src.imu.streams.check_units` on the first :attr:`UNITS_CHECK_S` of samples; a failure makes
+        this stream unusable (every later ``push`` / ``finish`` raises the same one-line error)."""
+        buf, self._units_buf = self._units_buf or [], None
+        for j, sensor in enumerate(("acc", "gyr", "mag")):
+            if buf and buf[0][j] is not None:
+                x = np.concatenate([b[j] for b in buf])
+                try:
+                    check_units(x, sensor)
+                except DataError as e:
+                    self._units_error = (f"StreamingPDR.push: the first {len(x)} samples: {e}; convert to m/s^2, "
+                                         f"rad/s and uT and start a new StreamingPDR")
+                    raise ValueError(self._units_error) from None
+
     def _check_chunk(self, t: np.ndarray, acc: np.ndarray, gyr: np.ndarray | None, mag: np.ndarray | None) -> None:
         """As :meth:`Recording.validate` does for batch: finite samples on the uniform grid at ``fs``,
         continuing the previous chunk (a NaN froze the heading or lost steps; a gap was integrated as

@@ -226,3 +226,32 @@ def test_push_refuses_a_non_1d_time_array(walk):
     sp = StreamingPDR(PDRConfig(), walk.fs)
     with pytest.raises(ValueError, match="1-D"):
         sp.push(walk.t[:10, None], walk.acc[:10], walk.gyr[:10], walk.mag[:10])
+
+
+@pytest.mark.parametrize("chunk", [1, 37, 10_000])
+def test_stream_refuses_acceleration_in_g(walk, chunk):
+    """Acceleration in g pushed as m/s^2 gave 0 steps without a word; the batch readers refuse it. The
+    first second of samples is checked (processing does not wait), and the stream then stays refused."""
+    sp = StreamingPDR(PDRConfig(), walk.fs)
+    g = walk.acc / 9.80665
+    with pytest.raises(ValueError, match=r"look like g, not m/s\^2.*start a new StreamingPDR"):
+        for a in range(0, walk.n, chunk):
+            sl = slice(a, a + chunk)
+            sp.push(walk.t[sl], g[sl], walk.gyr[sl], walk.mag[sl])
+    with pytest.raises(ValueError, match="look like g"):
+        sp.push(walk.t[-1] + 1 / walk.fs, g[0], walk.gyr[0], walk.mag[0])
+
+
+def test_stream_units_checked_at_finish_of_a_short_stream(walk):
+    sp = StreamingPDR(PDRConfig(), walk.fs)
+    n = int(walk.fs // 2)   # half a second: below the check window, checked when the stream ends
+    sp.push(walk.t[:n], walk.acc[:n], walk.gyr[:n], walk.mag[:n] * 1000.0)   # nT pushed as uT
+    with pytest.raises(ValueError, match="look like nT"):
+        sp.finish()
+
+
+def test_stream_units_check_keeps_results(walk):
+    """The check is only a check: the right units give the batch table bit for bit (as above)."""
+    cfg = PDRConfig()
+    sp = StreamingPDR(cfg, walk.fs)
+    assert np.array_equal(_stream_table(_feed(sp, walk, [7] * (walk.n // 7 + 1))), _batch_table(run_pdr(walk, cfg)))
