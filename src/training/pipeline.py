@@ -29,7 +29,7 @@ from omegaconf import DictConfig, open_dict
 
 from src.data.images import reset_skipped, skipped_report
 from src.training import stages
-from src.training.validation import validate_train
+from src.training.validation import check_devices_present, validate_train
 from src.utils.io import atomic_write_json
 from src.utils.runtime import require_values, stage
 
@@ -98,6 +98,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     """Fit (and test) the configured task; returns the final metrics (also written to metrics.json)."""
     require_values(cfg)
     validate_train(cfg)
+    check_devices_present(cfg)
     timings: dict[str, float] = {}
     t_start = time.perf_counter()
     reset_skipped()

@@ -204,6 +204,29 @@ def _check_lightning_flags(cfg: DictConfig, t: str) -> None:
         check_choice(cfg, f"{t}.strategy", ["auto", *StrategyRegistry.available_strategies()])
 
 
+def check_devices_present(cfg: DictConfig) -> None:
+    """One line, before any work, when a trainer's ``accelerator`` names a device this machine does not
+    have (``trainer=gpu`` on a CPU machine failed only once the city was prepared and the network built).
+    Separate from :func:`validate_train`, which the paper's GPU configs pass on any machine."""
+    from lightning.pytorch.accelerators import AcceleratorRegistry
+
+    for t in ("trainer", "pretrain_stage.trainer"):
+        accel = OmegaConf.select(cfg, f"{t}.accelerator")
+        if not isinstance(accel, str) or accel in ("auto", "cpu"):
+            continue
+        names = ["cuda", "mps"] if accel == "gpu" else [accel]
+        ok = False
+        for name in names:
+            if name in AcceleratorRegistry:
+                try:
+                    ok = ok or bool(AcceleratorRegistry[name]["accelerator"].is_available())
+                except Exception:  # an accelerator plugin that cannot say: leave it to the Trainer
+                    ok = True
+        if not ok:
+            raise DataError(None, f"{t}.accelerator={accel}: no such device on this machine "
+                                  f"(use trainer=cpu, or trainer.accelerator=auto)")
+
+
 def _check_frozen_layers_are_loaded(cfg: DictConfig) -> None:
     """``backbone.trainable_from`` may only freeze layers that get weights: ImageNet ones
     (``pretrained``, ``weights``), a checkpoint's (``init_from``, resuming with ``ckpt_path``) or,

@@ -195,3 +195,18 @@ def test_a_fixed_eval_output_in_a_multirun_is_refused_before_any_work(monkeypatc
     _check_sweep_output(single)                         # a single run may write anywhere
     with pytest.raises(DataError, match="checkpoint not found"):
         evaluate(single)
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="checks a machine without a CUDA device")
+@pytest.mark.parametrize("overrides", [["trainer=gpu"], ["trainer.accelerator=cuda"],
+                                       ["pretrain_stage=scenes", "+pretrain_stage.trainer.accelerator=cuda"]])
+def test_a_missing_device_is_one_line_before_any_work(overrides, tmp_path):
+    """``trainer=gpu`` on a CPU machine failed only once the city was prepared and the network built;
+    the paper's GPU configs still pass :func:`validate_train` on any machine."""
+    from src.training.validation import check_devices_present
+
+    cfg = compose_cfg("train", TINY + overrides, tmp_path)
+    validate_train(cfg)
+    with pytest.raises(DataError, match=r"accelerator=(gpu|cuda): no such device on this machine \(use trainer=cpu"):
+        check_devices_present(cfg)
+    check_devices_present(compose_cfg("train", TINY + ["trainer.accelerator=auto"], tmp_path))
