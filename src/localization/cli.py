@@ -17,14 +17,28 @@ from src.utils.runtime import require_values
 __all__ = ["ensure_city", "load_city_and_database", "run_walks", "demo_stage", "semireal"]
 
 
+#: The end of prepare()'s error for a city generated with other settings at ``data.root`` (conf/localize.yaml
+#: has no ``data.prepare.force``).
+OTHER_SETTINGS_HINT = ("choose another data.root (the default one is named after data.overrides) or drop "
+                       "data.overrides to use that city as it was generated")
+
+
 def ensure_city(data: Any) -> Path:
-    """``data.root``, with the synthetic city generated there first (``data.preset/seed/overrides``) if absent."""
-    from src.data.synthetic import prepare, read_manifest
+    """``data.root``, always through :func:`src.data.synthetic.prepare` (``data.preset/seed/overrides``), as
+    ``src.train`` / ``src.evaluate`` do: a no-op when the city there has these settings; generated when absent
+    or of an older generator with the same settings; a city of other settings is used as it was generated when
+    no ``data.overrides`` are asked for (one line on stderr), else refused with one line naming the knobs."""
+    from src.data.synthetic import prepare
 
     root = Path(str(data.root))
-    if read_manifest(root) is None:
-        overrides = OmegaConf.to_container(data.overrides, resolve=True) if data.get("overrides") else {}
-        prepare(root, preset=str(data.preset), seed=int(data.seed), overrides=overrides)
+    overrides = OmegaConf.to_container(data.overrides, resolve=True) if data.get("overrides") else {}
+    try:
+        prepare(root, preset=str(data.preset), seed=int(data.seed), overrides=overrides,
+                other_settings_hint=OTHER_SETTINGS_HINT)
+    except DataError:
+        raise
+    except ValueError as exc:  # an unknown preset or knob, a knob out of range: one line naming it
+        raise DataError(None, f"data: {exc}") from None
     return root
 
 

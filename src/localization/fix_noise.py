@@ -73,9 +73,10 @@ def calibrate_model(ckpt_path: str | Path, data_root: str | Path, split: str = "
                        f"{tuple(image_size) if image_size else None}:{radius}".encode()).hexdigest()[:20]
     cache = Path(cache_dir) / f"fix_std_{key}.json" if cache_dir else None
     if cache is not None and cache.is_file():
-        d = json.loads(cache.read_text())
-        std = d["fix_std"]   # null in the JSON when no retrieval was right (strict JSON: NaN is written as null)
-        return (float("nan") if std is None else float(std)), int(d["right"]), int(d["queries"])
+        cached = _read_cached(cache)
+        if cached is not None:
+            return cached
+        # a truncated, empty or foreign file at the cache path: recomputed and overwritten below
     m = measure_retrievals(ckpt, data_root, k=1, image_size=image_size, cache_dir=cache_dir, split=split, database=db)
     std, n = fix_std_from_offsets(m.offsets, radius)
     if cache is not None:
@@ -84,6 +85,18 @@ def calibrate_model(ckpt_path: str | Path, data_root: str | Path, split: str = "
         atomic_write_json(cache, {"fix_std": std, "right": n, "queries": int(len(m.offsets)), "split": split,
                                   "ckpt": str(ckpt)})
     return std, n, int(len(m.offsets))
+
+
+def _read_cached(cache: Path) -> tuple[float, int, int] | None:
+    """``(fix std, right, queries)`` of a cache file of :func:`calibrate_model`; None when it cannot be
+    read or parsed or lacks a field (it is then recomputed)."""
+    try:
+        d = json.loads(cache.read_text())
+        std = d["fix_std"]   # null in the JSON when no retrieval was right (strict JSON: NaN is written as null)
+        out = (float("nan") if std is None else float(std)), int(d["right"]), int(d["queries"])
+    except (OSError, UnicodeDecodeError, ValueError, TypeError, KeyError):
+        return None
+    return out if out[1] >= 0 and out[2] >= out[1] else None
 
 
 def vpr_image_size(vpr: Any) -> tuple[int, int] | None:

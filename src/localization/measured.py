@@ -25,10 +25,12 @@ __all__ = ["MeasuredRetrievals", "measure_retrievals", "MeasuredCandidates", "ru
 
 @dataclass
 class MeasuredRetrievals:
-    """Per test query: top-K offsets (Q, K, 2) in metres (retrieved minus true position)."""
+    """Per test query: top-K offsets (Q, K, 2) in metres (retrieved minus true position); ``path``: the file
+    it was loaded from ("" when measured in this run; not saved)."""
 
     offsets: np.ndarray
     model: str = ""
+    path: str = ""
 
     @property
     def recall_at_1(self) -> float:
@@ -73,7 +75,18 @@ class MeasuredRetrievals:
             raise DataError(p, f"offsets have shape {off.shape}, not (queries >= 1, K >= 1, 2)", what)
         if not np.isfinite(off).all():
             raise DataError(p, f"offsets hold {int((~np.isfinite(off)).sum())} non-finite values (NaN/inf)", what)
-        return cls(off, model)
+        return cls(off, model, str(p))
+
+    def check_k(self, k: int) -> None:
+        """A :class:`DataError` naming the file when lists loaded from one are shorter than ``k`` (``sim.k``):
+        they would silently cap every candidate list at their K."""
+        from src.utils.errors import DataError
+
+        have = int(self.offsets.shape[1])
+        if self.path and have < int(k):
+            raise DataError(self.path, f"measured_retrievals hold top-{have} lists, fewer than sim.k={int(k)}; "
+                                       f"measure longer ones (candidates=measured ckpt_path=CKPT sim.k={int(k)}, "
+                                       f"without measured_retrievals=) or pass sim.k={have}")
 
 
 def measure_retrievals(ckpt_path: str | Path, data_root: str | Path, k: int = 25, image_size=(120, 160),
@@ -105,12 +118,15 @@ class MeasuredCandidates:
     """
 
     def __init__(self, measured: MeasuredRetrievals, radius: float = 25.0):
+        self._check_k = getattr(measured, "check_k", None)
         self.offsets = np.asarray(measured.offsets, dtype=np.float64)
         self.radius = float(radius)
 
     def __call__(self, gt_points: np.ndarray, sim: Any, seed: int) -> tuple[list[Observation], np.ndarray]:
         from src.localization.semireal import _split
 
+        if self._check_k is not None:   # saved lists shorter than sim.k: an error, not a silent cap
+            self._check_k(int(sim.k))
         gt = np.asarray(gt_points, dtype=np.float64)
         obs_idx, _ = _split(len(gt), sim)
         rng = np.random.default_rng(np.random.SeedSequence([int(seed), 2323]))
@@ -167,6 +183,7 @@ def run_measured(cfg: Any) -> dict[str, Any]:
                                       cache_dir=Path(str(cfg.paths.cache_dir)) / "localize_db")
         measured.save(out / "measured.npz")
     sim = _build(cfg, "sim")
+    measured.check_k(int(sim.k))   # before any PDR work
     fusion = _build(cfg, "fusion")
     from src.localization.fix_noise import apply_fix_std, extended_rows_fusion, resolve_fix_std
 

@@ -73,6 +73,24 @@ def load_database(data_root: str | Path, split: str = "test") -> Database:
     return Database(list(src.db_paths), src.utm_db - np.asarray(UTM_OFFSET), name=src.name)
 
 
+def _load_descriptors(path: Path, rows: int, dim: int | None = None) -> np.ndarray | None:
+    """The cached ``(rows, dim)`` float database descriptors at ``path``; None when the file is missing,
+    cannot be read as a plain ``.npy`` array (truncated, garbage, pickled objects) or has another shape."""
+    if not path.is_file():
+        return None
+    try:
+        a = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError):
+        return None
+    if not isinstance(a, np.ndarray):  # an .npz archive under the .npy name
+        getattr(a, "close", lambda: None)()
+        return None
+    if a.ndim != 2 or a.shape[0] != rows or a.shape[1] == 0 \
+            or (dim is not None and a.shape[1] != dim) or not np.issubdtype(a.dtype, np.floating):
+        return None
+    return a
+
+
 class ModelVPR:
     """Top-K retrieval of beacon frames with a trained checkpoint.
 
@@ -107,10 +125,12 @@ class ModelVPR:
         st = ckpt.stat()
         key = hashlib.sha1(f"{ckpt.resolve()}:{st.st_size}:{st.st_mtime_ns}:{database.key()}:{image_size}".encode())
         cache = Path(cache_dir) / f"{key.hexdigest()[:20]}.npy" if cache_dir else None
-        if cache is not None and cache.is_file():
-            self.db_desc = np.load(cache)
+        dim = getattr(self.model, "descriptor_dim", None)
+        cached = _load_descriptors(cache, len(database.paths), dim) if cache is not None else None
+        if cached is not None:
+            self.db_desc = cached
             touch(cache)
-        else:
+        else:  # no cache, or an unreadable / truncated / foreign one: computed and (re)written atomically
             from src.retrieval.evaluation import extract_descriptors
 
             self.db_desc = extract_descriptors(self.model, database.paths, self.transform, batch_size=self.batch_size,

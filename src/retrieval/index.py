@@ -8,8 +8,8 @@ half-written cache behind.
 
 On a later call (:func:`load_or_build`):
 
-* the same model (SHA-1 of its state dict), image size, index settings and image contents: the
-  cache is loaded, nothing is extracted;
+* the same model (SHA-1 of its state dict and architecture), image size, index settings and image
+  contents: the cache is loaded, nothing is extracted;
 * images added, removed or changed (content hash): only the new / changed images are extracted,
   the descriptors of the others are reused, and the index is rebuilt and saved;
 * another model or image size: another cache file (the old one stays for that model).
@@ -35,17 +35,30 @@ from src.utils.cache import prune, touch
 from src.utils.errors import DataError
 from src.utils.io import atomic_path
 
-__all__ = ["DatabaseIndex", "load_or_build", "model_fingerprint", "content_hashes", "INDEX_KINDS",
-           "CACHE_DIRNAME", "CACHE_VERSION"]
+__all__ = ["DatabaseIndex", "load_or_build", "model_fingerprint", "architecture_fingerprint", "content_hashes",
+           "INDEX_KINDS", "CACHE_DIRNAME", "CACHE_VERSION"]
 
 INDEX_KINDS = ("exact", "ivf", "hnsw", "auto")
 CACHE_DIRNAME = ".pdr_vpr_index"
 CACHE_VERSION = 2   #: 2: images decoded upright (EXIF Orientation applied), so caches of version 1 are rebuilt
 
 
-def model_fingerprint(model: torch.nn.Module) -> str:
-    """SHA-1 (16 hex) of a model's state dict (names, dtypes, shapes and values)."""
+def architecture_fingerprint(model: torch.nn.Module) -> str:
+    """SHA-1 (16 hex) of a model's structure: every sub-module's name, class and ``extra_repr`` (kernel sizes,
+    strides, dilations, groups, ...). Architecture options that leave every weight's shape unchanged (MSGC
+    ``strides`` / ``dilations``) change it; weights, ``requires_grad`` (``trainable_from``) and where the
+    weights came from (``pretrained``, ``weights``, ``init_from``) do not."""
     h = hashlib.sha1()
+    for name, m in model.named_modules():
+        h.update(f"{name}|{type(m).__module__}.{type(m).__qualname__}|{m.extra_repr()}\n".encode())
+    return h.hexdigest()[:16]
+
+
+def model_fingerprint(model: torch.nn.Module) -> str:
+    """SHA-1 (16 hex) of a model's state dict (names, dtypes, shapes and values) and its architecture
+    (:func:`architecture_fingerprint`: the same weights in another architecture give other descriptors)."""
+    h = hashlib.sha1()
+    h.update(f"arch|{architecture_fingerprint(model)}|".encode())
     for name, t in sorted(model.state_dict().items()):
         t = t.detach().cpu().contiguous()
         h.update(f"{name}|{t.dtype}|{tuple(t.shape)}".encode())

@@ -2,9 +2,10 @@
 
 k-means (faiss) on L2-normalised local descriptors sampled from the training database sets the
 cluster centres and alpha (:func:`src.models.netvlad_init.cached_init` does the work). The result
-depends on the backbone's weights, so the cache key hashes the backbone state dict together with
-the dataset, the sampled images, the image size and the sampling settings; a second run with the
-same inputs loads the cache.
+depends on the backbone's weights and architecture, so the cache key hashes the backbone state dict
+and its structure (:func:`src.retrieval.index.architecture_fingerprint`: MSGC strides / dilations change
+the features but no weight's shape) together with the dataset, the sampled images, the image size and
+the sampling settings; a second run with the same inputs loads the cache.
 """
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ from torch.utils.data import DataLoader
 
 from src.data.images import collate_skip_none
 from src.models import netvlad_init
+from src.retrieval.index import architecture_fingerprint
 
 
 def weights_fingerprint(module: torch.nn.Module) -> str:
@@ -44,6 +46,7 @@ def init_netvlad(model: torch.nn.Module, dm, num_descriptors: int = 50000, num_i
         st = p.stat() if p.exists() else None
         files.update(f"{p}|{st.st_size if st else -1}|{st.st_mtime_ns if st else -1}".encode())
     key = {"backbone": backbone_name, "images": files.hexdigest()[:16], "weights": weights_fingerprint(model.backbone),
+           "architecture": architecture_fingerprint(model.backbone),
            "dataset": dataset_name, "num_db": len(src.db_paths), "image_size": list(dm.image_size or []),
            "num_clusters": int(model.aggregator.num_clusters), "num_descriptors": int(num_descriptors),
            "num_images": n_img, "seed": int(seed)}
