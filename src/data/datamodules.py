@@ -211,6 +211,8 @@ class VPRDataModule(L.LightningDataModule):
         return self.split_dataloader("test")
 
     def state_dict(self) -> dict:
+        # under DDP every process holds the whole negative cache (FinetuneModule.mine all-gathers the
+        # rows each step updated), so the rank-0 copy a checkpoint saves is complete
         return {"miner": self.miner.state_dict()} if "train" in self.sources else {}
 
     def load_state_dict(self, state_dict: dict) -> None:

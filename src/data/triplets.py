@@ -14,6 +14,11 @@ For a training query ``q``:
 
 Distances come from a descriptor cache refreshed every ``refresh_every`` queries by the training
 module; the miner itself is pure numpy and deterministic given its seed, the epoch and the query.
+
+Under DDP every process holds a miner and mines only its share of the queries (which moves between
+processes from epoch to epoch); :func:`sync_negative_cache` all-gathers the rows each step updated,
+so that every process -- and the checkpoint rank 0 writes -- holds the whole negative cache, as a
+single process would.
 """
 from __future__ import annotations
 
@@ -64,6 +69,18 @@ class TripletMiner:
             raise ValueError(f"negative cache shape {cache.shape} does not match {self.neg_cache.shape}")
         self.neg_cache = cache.astype(np.int64).copy()
 
+    def merge_cache_rows(self, queries: np.ndarray, rows: np.ndarray) -> None:
+        """Write negative-cache ``rows`` ``(n, neg_cache_size)`` of ``queries`` ``(n,)`` (e.g. mined
+        by other processes); a query listed twice gets its last row."""
+        queries = np.asarray(queries, dtype=np.int64).reshape(-1)
+        rows = np.asarray(rows, dtype=np.int64)
+        if rows.shape != (len(queries), self.neg_cache.shape[1]):
+            raise ValueError(f"negative cache rows of shape {rows.shape} for {len(queries)} queries do not "
+                             f"match the cache's width {self.neg_cache.shape[1]}")
+        if len(queries) and (queries.min() < 0 or queries.max() >= len(self.neg_cache)):
+            raise ValueError(f"negative cache rows for queries outside [0, {len(self.neg_cache)})")
+        self.neg_cache[queries] = rows
+
     # ----------------------------------------------------------------- mining
     def rng_for(self, epoch: int, query: int) -> np.random.Generator:
         """Per-(epoch, query) generator: the same draw whatever the batch order or process."""
@@ -103,3 +120,56 @@ class TripletMiner:
             row[:k] = chosen[:k]
             self.neg_cache[query] = row
         return Triplet(query=int(query), positive=best, negatives=chosen.astype(np.int64))
+
+
+# --------------------------------------------------------------------- DDP
+def distributed_world_size() -> int:
+    """Processes in the default ``torch.distributed`` group (1 when it is not initialised)."""
+    import torch.distributed as dist
+
+    return dist.get_world_size() if dist.is_available() and dist.is_initialized() else 1
+
+
+def all_gather_cache_rows(queries: np.ndarray, rows: np.ndarray, device=None) -> tuple[np.ndarray, np.ndarray]:
+    """``(queries, rows)`` of every process of the default ``torch.distributed`` group, in rank
+    order (each process's rows padded to the longest for the collective, padding dropped).
+
+    ``device``: where the collective's tensors live (default: the current CUDA device under NCCL,
+    else the CPU). Without an initialised group (or a single process), the inputs themselves.
+    """
+    import torch
+    import torch.distributed as dist
+
+    queries = np.asarray(queries, dtype=np.int64).reshape(-1)
+    rows = np.asarray(rows, dtype=np.int64)
+    if rows.ndim != 2 or len(rows) != len(queries):
+        raise ValueError(f"all_gather_cache_rows: rows of shape {rows.shape} for {len(queries)} queries")
+    world = distributed_world_size()
+    if world == 1:
+        return queries, rows
+    if device is None:
+        device = torch.device("cuda", torch.cuda.current_device()) if dist.get_backend() == "nccl" else "cpu"
+    packed = torch.from_numpy(np.concatenate([queries[:, None], rows], axis=1)).to(device)
+    n = torch.tensor([len(queries)], dtype=torch.int64, device=device)
+    counts = [torch.zeros_like(n) for _ in range(world)]
+    dist.all_gather(counts, n)
+    counts = [int(c.item()) for c in counts]
+    longest = max(counts)
+    if longest == 0:
+        return queries[:0], rows[:0]
+    padded = torch.full((longest, packed.shape[1]), -1, dtype=torch.int64, device=device)
+    padded[: len(queries)] = packed
+    parts = [torch.empty_like(padded) for _ in range(world)]
+    dist.all_gather(parts, padded)
+    merged = torch.cat([p[:c] for p, c in zip(parts, counts)]).cpu().numpy()
+    return merged[:, 0].copy(), merged[:, 1:].copy()
+
+
+def sync_negative_cache(miner: TripletMiner, queries, device=None) -> None:
+    """After each process mined its ``queries`` (a collective: every process calls it, with its own
+    queries of the step), give every process the rows all of them updated. No-op without DDP."""
+    if distributed_world_size() == 1:
+        return
+    queries = np.asarray(queries, dtype=np.int64).reshape(-1)
+    q_all, rows_all = all_gather_cache_rows(queries, miner.neg_cache[queries], device=device)
+    miner.merge_cache_rows(q_all, rows_all)

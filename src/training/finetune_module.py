@@ -6,7 +6,8 @@ its images are loaded by a thread pool, and the paper's eq. 7 loss (margin 0.1 o
 distances) is applied. The cache (descriptors of every training database image and query) is
 recomputed by batched no-grad inference at the start of each epoch and then every
 ``refresh_every`` queries, exactly at those counts (mining happens inside the step, so no loader
-can run ahead of a refresh).
+can run ahead of a refresh). Under DDP the count is over all processes' queries and the miner's
+negative cache is all-gathered after each step's mining (:func:`src.data.triplets.sync_negative_cache`).
 
 BatchNorm: a triplet batch is far from i.i.d. (a query, its positive and its negatives all come
 from one neighbourhood), so batch statistics leak which images belong together and the loss can
@@ -39,7 +40,7 @@ import lightning as L
 import numpy as np
 import torch
 
-from src.data.triplets import Triplet
+from src.data.triplets import Triplet, distributed_world_size, sync_negative_cache
 from src.retrieval.evaluation import evaluate_descriptors, extract_descriptors
 from src.training.batchnorm import recalibrate_batchnorm
 from src.training.image_loader import ThreadedImageLoader
@@ -200,6 +201,9 @@ class FinetuneModule(L.LightningModule):
             t = self.miner.mine(int(q), q_desc[int(q)], db_desc, epoch=self.current_epoch)
             if t is not None:
                 out.append(t)
+        # DDP: every process mined its own queries; share the updated negative-cache rows so that each
+        # holds the whole cache (queries change process between epochs; rank 0 checkpoints it)
+        sync_negative_cache(self.miner, [int(q) for q in queries])
         return out
 
     # ------------------------------------------------------------------ training
@@ -216,7 +220,8 @@ class FinetuneModule(L.LightningModule):
                      batch_size=len(batch))
         self._bn_inference_mode()
         queries = batch.tolist()
-        self._since_refresh += len(queries)
+        # the refresh counts the queries of all processes (DDP: every process has a batch this step)
+        self._since_refresh += len(queries) * distributed_world_size()
         triplets = self.mine(queries)
         self.log("train/mined_frac", len(triplets) / max(1, len(queries)), on_step=True, on_epoch=True,
                  batch_size=len(queries))
