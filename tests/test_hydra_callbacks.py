@@ -26,6 +26,19 @@ def test_combined_table_from_train_and_eval_jobs(tmp_path):
     assert len(json.loads((tmp_path / "combined.json").read_text())) == 2
 
 
+def test_eval_jobs_of_other_checkpoints_name_them(tmp_path):
+    """``src.evaluate -m ckpt_path=A,B``: the job names leave the checkpoint out, so both rows read
+    ``0_`` / ``1_`` with the same model; the checkpoint column tells them apart."""
+    for i, ck in enumerate(["/ck/a.ckpt", "/ck/b.ckpt"]):
+        (tmp_path / f"{i}_data=x").mkdir()
+        (tmp_path / f"{i}_data=x" / "results.json").write_text(json.dumps(
+            {"model": "msgc", "checkpoint": ck, "data": "x", "recall": {"R@1": 10.0 + i}}))
+    CombineResults().on_multirun_end(OmegaConf.create({"hydra": {"sweep": {"dir": str(tmp_path)}}}))
+    table = (tmp_path / "combined.md").read_text().splitlines()
+    assert table[0] == "| job | model | checkpoint | data | R@1 |"
+    assert table[2:] == ["| 0_data=x | msgc | /ck/a.ckpt | x | 10.0 |", "| 1_data=x | msgc | /ck/b.ckpt | x | 11.0 |"]
+
+
 def _job(root, rel, files=None):
     d = root / rel
     (d / ".hydra").mkdir(parents=True)

@@ -106,12 +106,17 @@ def _recall_of(row: dict[str, Any]) -> dict[str, float | None]:
 def combined_table(rows: list[dict[str, Any]]) -> str:
     """One line per job; ``-`` where a job has no such figure (or it is null / NaN: not scored)."""
     keys = [k for k in RECALL_KEYS if any(k in _recall_of(r) for r in rows)]
-    lines = ["| " + " | ".join(["job", "model", "data", *keys]) + " |", "|" + "---|" * (3 + len(keys))]
+    # src.evaluate -m ckpt_path=A,B: the job names leave the (path-valued) checkpoint out, so the rows
+    # would read alike; the checkpoint gets a column when the jobs' checkpoints differ
+    ckpts = [r.get("checkpoint") for r in rows]
+    ckpt_col = len({c for c in ckpts if c}) > 1
+    head = ["job", "model", *(["checkpoint"] if ckpt_col else []), "data", *keys]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         rec = _recall_of(r)
         model = r.get("model") or r.get("backbone", "?")
-        cells = [str(r["job"]), str(model), str(r.get("data", "?")),
-                 *(f"{rec[k]:.1f}" if rec.get(k) is not None else "-" for k in keys)]
+        cells = [str(r["job"]), str(model), *([str(r.get("checkpoint") or "-")] if ckpt_col else []),
+                 str(r.get("data", "?")), *(f"{rec[k]:.1f}" if rec.get(k) is not None else "-" for k in keys)]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
