@@ -86,11 +86,18 @@ def test_interleaved_csv_lines_sharing_a_time_stamp_are_no_conflict(tmp_path):
 def test_short_nan_run_interpolated_long_run_rejected():
     t, s = _streams()
     x = s["gyr"].x.copy()
+    x[:, 2] = 0.2 + 0.5 * t        # a ramp: a held or nearest sample is not the interpolated value
+    truth = x.copy()
     x[100:105] = np.nan            # 5 samples: 0.06 s between the surrounding valid samples
     notes: list[str] = []
     rec = build_recording({"acc": s["acc"], "gyr": Stream(t, x, FILE)}, source=FILE)
     assert np.all(np.isfinite(rec.gyr))
-    assert np.allclose(rec.gyr[100:105, 2], 0.2)     # linear interpolation across the run
+    np.testing.assert_allclose(rec.gyr[100:105, 2], 0.2 + 0.5 * t[100:105], rtol=0, atol=1e-9)  # linear across the run
+    np.testing.assert_allclose(rec.gyr[95:110, :2], truth[95:110, :2], rtol=0, atol=2e-4)      # sin / cos: chord error only
+    # off the source grid too (50 Hz output between the 100 Hz samples): the ramp, not the previous sample
+    rec50 = build_recording({"acc": s["acc"], "gyr": Stream(t - 0.005, truth, FILE)}, fs=50.0, source=FILE)
+    assert rec50.t[0] == 0.0 and rec50.n > 200        # the grid lies half-way between the gyro samples
+    np.testing.assert_allclose(rec50.gyr[:, 2], 0.2 + 0.5 * (rec50.t + 0.005), rtol=0, atol=1e-9)
     x[200:230] = np.nan            # 0.31 s > 0.1 s
     with pytest.raises(DataError, match="NaN") as ei:
         clean_stream(Stream(t, x, FILE), "gyr", notes=notes)

@@ -18,7 +18,7 @@ def test_flag_overlap_scores():
     assert s["precision"] == pytest.approx(2 / 3) and s["recall"] == pytest.approx(2 / 3)
     assert s["f1"] == pytest.approx(2 / 3) and s["agreement"] == pytest.approx(4 / 6)
     assert np.isnan(flag_overlap(np.zeros(3, bool), np.zeros(3, bool))["jaccard"])
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"^mask shapes differ: \(6,\) vs \(3,\)$"):
         flag_overlap(a, b[:3])
 
 

@@ -65,8 +65,13 @@ def test_ipin_mdr_not_worse_than_plain_pdr(ipin, heading_mode):
     # does NOT carry over to the other routes (see test_pdr_crossval.py for the cross-validated
     # figures of the current default on ipin2023/more/).
     cfg = PDRConfig.preset("band", heading_mode=heading_mode, declination_deg=NUREMBERG_DECLINATION)
-    mdr = evaluate_pdr(run_pdr(ipin, cfg), ipin)
-    plain = evaluate_pdr(run_pdr(ipin, replace(cfg, use_mdr=False)), ipin)
+    res_mdr, res_plain = run_pdr(ipin, cfg), run_pdr(ipin, replace(cfg, use_mdr=False))
+    mdr, plain = evaluate_pdr(res_mdr, ipin), evaluate_pdr(res_plain, ipin)
+    # use_mdr is not a no-op in either direction: the magnetometer rejection turns the headings (median
+    # 6.9 deg absolute, 18.9 deg gt_segment), so "<=" below cannot pass with two identical runs
+    assert len(res_mdr.heading) == len(res_plain.heading)
+    turn = np.abs(np.angle(np.exp(1j * (res_mdr.heading - res_plain.heading))))
+    assert np.degrees(np.median(turn)) > 2.0
     assert len(mdr["point_errors_m"]) == 14
     assert mdr["point_errors_m"][0] == pytest.approx(0.0, abs=1e-9)   # starts at the first POSI point
     assert mdr["p75_error_m"] <= plain["p75_error_m"], (mdr["p75_error_m"], plain["p75_error_m"])

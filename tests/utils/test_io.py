@@ -79,6 +79,34 @@ def test_a_writer_that_appends_its_own_extension_is_an_error_not_an_empty_file(t
     assert np.load(tmp_path / "d.npy").tolist() == [0, 1, 2, 3, 4]
 
 
+def test_a_writer_that_raises_half_way_leaves_the_old_file_and_no_temporary(tmp_path):
+    """A crash mid-write must not commit the half-written temporary: the old bytes stay, nothing else is left."""
+    p = tmp_path / "metrics.json"
+    p.write_text('{"old": 1}')
+    with pytest.raises(RuntimeError, match="crash mid-write"):
+        with atomic_path(p) as tmp:
+            tmp.write_text('{"new": ')
+            raise RuntimeError("crash mid-write")
+    assert p.read_text() == '{"old": 1}' and [q.name for q in tmp_path.iterdir()] == ["metrics.json"]
+
+    def half(tmp):
+        with open(tmp, "wb") as f:
+            f.write(b"\x93NUMPY half")
+        raise KeyboardInterrupt           # any BaseException: interrupted, not only failed
+    d = tmp_path / "d.npy"
+    np.save(d, np.arange(3))
+    old = d.read_bytes()
+    with pytest.raises(KeyboardInterrupt):
+        atomic_write_with(d, half)
+    assert d.read_bytes() == old and sorted(q.name for q in tmp_path.iterdir()) == ["d.npy", "metrics.json"]
+    new = tmp_path / "new.txt"            # no old file: none is created
+    with pytest.raises(RuntimeError):
+        with atomic_path(new) as tmp:
+            tmp.write_text("half")
+            raise RuntimeError("crash")
+    assert not new.exists() and sorted(q.name for q in tmp_path.iterdir()) == ["d.npy", "metrics.json"]
+
+
 def test_json_is_strict_non_finite_floats_become_null(tmp_path):
     """A diverging run's metrics.json had ``"train/loss": NaN``: not JSON; strict readers refuse it."""
     import json
