@@ -13,8 +13,9 @@ ckpt_path: null             # required: a checkpoint of `python -m src.train` (n
 k: 25                       # top-k per query
 output: null                # folder for retrieval.csv / retrieval.json / grids/ (null: the Hydra run dir)
 # positions: CSV beside the images (name,east,north or name,lat,lon) > @UTM names > EXIF GPS
-database_csv: null          # null: the single *.csv at the top of the database folder, if any
-queries_csv: null           # null: the single *.csv at the top of the query folder, if any
+database_csv: null          # null: the single *.csv at the top of the database folder, if any (skipped with a note
+                            # when its header names no position column); none: no CSV
+queries_csv: null           # null: the single *.csv at the top of the query folder, if any (as database_csv); none: no CSV
 origin_wgs84: null          # [lat, lon] of the local frame for lat/lon positions (null: first database image)
 pos_thr: 25.0               # a retrieved image within this many metres of the query is correct
 recall_ns: [1, 5, 10, 20, 25]

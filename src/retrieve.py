@@ -4,7 +4,8 @@ Top-k database images for each query image of a user's own folders. Database pos
 CSV beside the images, ``@UTM`` file names or EXIF GPS (:mod:`src.data.folders`); descriptors and
 the search index are cached next to the database and reused (:mod:`src.retrieval.index`). Writes
 ``retrieval.csv``, ``retrieval.json`` and ``grids/`` (see :mod:`src.retrieval.folder_search`);
-prints Recall@N when the queries have positions. ``ckpt_path`` is required (one clear line if not).
+prints Recall@N when the queries have positions. ``ckpt_path`` is required (one clear line if not);
+every other option is checked first too (:func:`validate_retrieve`), one line naming it.
 """
 from __future__ import annotations
 
@@ -25,12 +26,44 @@ def recall_line(rep: dict) -> str:
             + "  ".join(f"{n} {v:.1f}" for n, v in rep["recall"].items()))
 
 
+def validate_retrieve(cfg: DictConfig) -> None:
+    """The options of ``src.retrieve``, before any work (as ``src.evaluate`` checks its own): one
+    :class:`~src.utils.errors.DataError` line naming the key (``pos_thr=-25``, ``recall_ns=[0,1]``,
+    ``image_size=[120]``, ``batch_size=0``, ``origin_wgs84=[95,0]`` ...)."""
+    import torch
+
+    from src.data.folders import check_origin
+    from src.retrieval.index import INDEX_KINDS
+    from src.utils.errors import DataError
+    from src.utils.validate import (check_bool, check_choice, check_float, check_int, check_int_list,
+                                    check_size)
+
+    check_int(cfg, "k", lo=1)
+    check_float(cfg, "pos_thr", lo=0.0, lo_open=True)   # metres; squared inside, so a negative one is no radius
+    check_int_list(cfg, "recall_ns", lo=1)
+    check_size(cfg, "image_size", allow_none=True)
+    check_int(cfg, "batch_size", lo=1)
+    check_int(cfg, "num_workers", lo=0)
+    check_int(cfg, "grid_k", lo=1)
+    check_int(cfg, "max_grids", lo=0)
+    check_choice(cfg, "device", ("auto", "cpu", "cuda"))
+    if cfg.device == "cuda" and not torch.cuda.is_available():
+        raise DataError(None, "device=cuda: no CUDA device is available (use device=auto or cpu)")
+    check_choice(cfg, "index", INDEX_KINDS)
+    check_choice(cfg, "on_error", ("raise", "skip"))
+    for key in ("rebuild", "grids", "progress"):
+        check_bool(cfg, key)
+    origin = cfg.get("origin_wgs84")
+    check_origin(OmegaConf.to_container(origin) if OmegaConf.is_config(origin) else origin)
+
+
 def retrieve(cfg: DictConfig) -> dict:
     from src.retrieval.folder_search import device_of, load_model, retrieve_folders
 
     from src.utils.validate import check_output_dir
 
     require_values(cfg)
+    validate_retrieve(cfg)
     out = check_output_dir(cfg)
     device = device_of(str(cfg.device))
     model = load_model(cfg.get("ckpt_path"), device)

@@ -4,8 +4,10 @@ Positions of an image, in this order of preference:
 
 1. a **CSV beside the images** -- ``name, east, north`` (metres, any metric frame, e.g. UTM) or
    ``name, lat, lon`` (WGS84 degrees); ``name`` is the path relative to the folder or the bare
-   file name. By default the one ``*.csv`` at the top of the folder is used (several: pass the
-   file explicitly);
+   file name (as written; else with its surrounding spaces stripped). By default the one ``*.csv``
+   at the top of the folder is used (several: pass the file explicitly; ``none``: no CSV); a CSV
+   found this way whose header has no position columns (e.g. the ``name,t`` photo-times CSV of
+   ``src.localize``) is skipped with a note. CSVs must be UTF-8 text;
 2. an **``@UTM`` file name** ``@east@north@...@.jpg`` (deep-visual-geo-localization-benchmark
    convention, :func:`src.data.sources.parse_utm_name`);
 3. **EXIF GPS** (``GPSLatitude`` / ``GPSLongitude``, read with Pillow).
@@ -14,8 +16,10 @@ Images without any position are kept (retrievable, never scored). Inside, positi
 in a local east/north frame: metric positions are used as given; latitude/longitude are mapped
 with :func:`src.utils.geo.wgs84_to_en` around one origin shared by the database and the queries
 (the database's first geotagged image unless given). A folder that mixes metric and
-latitude/longitude positions, or a query folder in another kind of frame than its database, is an
-error (one line naming the folder).
+latitude/longitude positions is an error (one line naming the folder); a query folder in another
+kind of frame than its database (e.g. EXIF GPS phone photos against ``@UTM`` names) is searched
+unscored, with a note saying why. Sub-folders reached through symbolic links are followed (each
+real folder once).
 
 Times (:func:`exif_datetime`): EXIF ``DateTimeOriginal`` (+ ``SubSecTimeOriginal``; with
 ``OffsetTimeOriginal`` the time is converted to UTC, without it the wall-clock time is read as
@@ -26,6 +30,8 @@ from __future__ import annotations
 
 import csv
 import datetime as _dt
+import io
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,7 +42,7 @@ import numpy as np
 from src.utils.errors import DataError
 
 __all__ = ["ImageFolder", "list_images", "read_name_table", "read_positions_csv", "exif_gps", "exif_datetime",
-           "load_folder", "to_local", "IMAGE_SUFFIXES", "POSITIONS_LAYOUT"]
+           "load_folder", "to_local", "check_origin", "read_text", "IMAGE_SUFFIXES", "POSITIONS_LAYOUT"]
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
 POSITIONS_LAYOUT = "CSV header 'name,east,north' or 'name,lat,lon'"
@@ -84,7 +90,8 @@ class ImageFolder:
         return np.array([k != "" for k in self.kind], dtype=bool)
 
     def summary(self, what: str) -> str:
-        """One line: how many images, how many with a position and from where."""
+        """One line: how many images, how many with a position and from where (then one line per note:
+        a CSV skipped, query positions left unscored)."""
         n, pos = len(self), int(self.has_position.sum())
         by = {s: self.source.count(s) for s in ("csv", "utm", "exif") if self.source.count(s)}
         src = ", ".join(f"{v} from {k}" for k, v in by.items())
@@ -93,19 +100,58 @@ class ImageFolder:
             line += f"; {n - pos} without a position (retrievable, not scored)"
         if self.unmatched_csv_rows:
             line += f"; {self.unmatched_csv_rows} rows of {self.csv_path} name no image"
-        return line
+        return "\n".join([line, *(f"note: {n}" for n in self.notes)])
 
 
 def list_images(folder: str | Path) -> list[Path]:
-    """Image files under ``folder`` (recursively, sorted; hidden files and folders skipped)."""
+    """Image files under ``folder`` (recursively, sorted; hidden files and folders skipped).
+
+    Folder links are followed (paths keep the link's name); a real folder reached twice (a link
+    loop, or two links to one folder) is listed once."""
     folder = Path(folder)
     out = []
-    for dirpath, dirnames, filenames in os.walk(folder):
+    seen: set[str] = set()
+    for dirpath, dirnames, filenames in os.walk(folder, followlinks=True):
+        real = os.path.realpath(dirpath)
+        if real in seen:
+            dirnames[:] = []
+            continue
+        seen.add(real)
         dirnames[:] = sorted(d for d in dirnames if not d.startswith("."))
         for f in filenames:
             if not f.startswith(".") and Path(f).suffix.lower() in IMAGE_SUFFIXES:
                 out.append(Path(dirpath) / f)
     return sorted(out, key=lambda p: p.relative_to(folder).as_posix())
+
+
+def read_text(path: str | Path, layout: str | None = None) -> str:
+    """The text of a UTF-8 file (a leading byte-order mark dropped); one :class:`DataError` line naming
+    the file when it cannot be read or is not UTF-8 (``not UTF-8 text (byte 0xe9 at offset 19); save
+    it as UTF-8``)."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise DataError(path, f"cannot read ({exc.strerror or exc})", layout) from None
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:   # exc.object: the bytes after a byte-order mark
+        offset = exc.start + len(data) - len(exc.object)
+        raise DataError(path, f"not UTF-8 text (byte 0x{data[offset]:02x} at offset {offset}); "
+                              "save it as UTF-8", layout) from None
+
+
+def _csv_rows(path: Path, layout: str) -> list[tuple[int, list[str]]]:
+    """(line number in the file where the row starts, row) of every row of a UTF-8 CSV."""
+    reader = csv.reader(io.StringIO(read_text(path, layout), newline=""))
+    numbered, last = [], 0
+    try:
+        for r in reader:
+            numbered.append((last + 1, r))
+            last = reader.line_num
+    except csv.Error as exc:
+        raise DataError(path, f"line {last + 1}: not readable as CSV ({exc})", layout) from None
+    return numbered
 
 
 def read_name_table(path: str | Path, columns: dict[str, Sequence[str]], layout: str) -> dict[str, list]:
@@ -120,21 +166,13 @@ def read_name_table(path: str | Path, columns: dict[str, Sequence[str]], layout:
 
 
 def _read_name_table(path: str | Path, columns: dict[str, Sequence[str]],
-                     layout: str) -> tuple[dict[str, list], list[int]]:
-    """:func:`read_name_table` plus the file line number of each data row."""
+                     layout: str, strip_names: bool = True) -> tuple[dict[str, list], list[int]]:
+    """:func:`read_name_table` plus the file line number of each data row (``strip_names=False``:
+    the names as written, spaces kept)."""
     path = Path(path)
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as fh:
-            reader = csv.reader(fh)
-            # (line number in the file where the row starts, row), counted before blank rows are dropped
-            numbered, last = [], 0
-            for r in reader:
-                numbered.append((last + 1, r))
-                last = reader.line_num
-            numbered = [(n, r) for n, r in numbered if r and any(c.strip() for c in r)]
-            rows = [r for _, r in numbered]
-    except OSError as exc:
-        raise DataError(path, f"cannot read ({exc.strerror or exc})") from None
+    # line numbers are counted before blank rows are dropped
+    numbered = [(n, r) for n, r in _csv_rows(path, layout) if r and any(c.strip() for c in r)]
+    rows = [r for _, r in numbered]
     if not rows:
         raise DataError(path, "empty CSV", layout)
     header = [h.strip().lower() for h in rows[0]]
@@ -159,7 +197,7 @@ def _read_name_table(path: str | Path, columns: dict[str, Sequence[str]],
     for lineno, r in numbered[1:]:
         if len(r) <= max([name_i, *idx.values()]):
             raise DataError(path, f"line {lineno} has {len(r)} fields, expected {len(header)}", layout)
-        out["name"].append(r[name_i].strip().replace("\\", "/"))
+        out["name"].append((r[name_i].strip() if strip_names else r[name_i]).replace("\\", "/"))
         for k, i in idx.items():
             try:
                 v = float(r[i])
@@ -171,21 +209,36 @@ def _read_name_table(path: str | Path, columns: dict[str, Sequence[str]],
     return out, lines
 
 
-def read_positions_csv(path: str | Path) -> tuple[str, dict[str, tuple[float, float]]]:
-    """``("en" | "ll", {name: (a, b)})`` from a ``name,east,north`` or ``name,lat,lon`` CSV."""
+def _csv_header(path: Path) -> list[str]:
+    """The header of a CSV, lower-case: its first non-blank row, as :func:`read_name_table` reads it."""
+    first = next((r for _, r in _csv_rows(path, POSITIONS_LAYOUT) if any(c.strip() for c in r)), [])
+    return [h.strip().lower() for h in first]
+
+
+def _names_position_columns(header: Sequence[str]) -> bool:
+    """The header names at least one east/north or lat/lon column (also inside one cell of a CSV written
+    with another delimiter, ``name;east;north``): meant as a positions CSV, even if malformed."""
+    import re
+
+    words = set(re.split(r"[\s,;|]+", " ".join(header)))
+    return any(w in words for w in (*_EAST_COLS, *_NORTH_COLS, *_LAT_COLS, *_LON_COLS))
+
+
+def read_positions_csv(path: str | Path, strip_names: bool = True) -> tuple[str, dict[str, tuple[float, float]]]:
+    """``("en" | "ll", {name: (a, b)})`` from a ``name,east,north`` or ``name,lat,lon`` CSV
+    (``strip_names=False``: the names as written, surrounding spaces kept)."""
     path = Path(path)
-    with open(path, newline="", encoding="utf-8-sig") as fh:  # the header: the first non-blank row, as read_name_table
-        first = next((r for r in csv.reader(fh) if any(c.strip() for c in r)), [])
-    header = [h.strip().lower() for h in first]
+    header = _csv_header(path)
     if any(c in header for c in _LAT_COLS) and any(c in header for c in _LON_COLS):
-        kind, (table, lines) = "ll", _read_name_table(path, {"lat": _LAT_COLS, "lon": _LON_COLS}, POSITIONS_LAYOUT)
+        kind, (table, lines) = "ll", _read_name_table(path, {"lat": _LAT_COLS, "lon": _LON_COLS}, POSITIONS_LAYOUT,
+                                                      strip_names)
         a, b = table["lat"], table["lon"]
         for lineno, la, lo in zip(lines, a, b):
             if not (-90 <= la <= 90 and -180 <= lo <= 180):
                 raise DataError(path, f"line {lineno}: lat/lon ({la}, {lo}) out of range", POSITIONS_LAYOUT)
     else:
         kind, (table, lines) = "en", _read_name_table(path, {"east": _EAST_COLS, "north": _NORTH_COLS},
-                                                      POSITIONS_LAYOUT)
+                                                      POSITIONS_LAYOUT, strip_names)
         a, b = table["east"], table["north"]
     pos: dict[str, tuple[float, float]] = {}
     for lineno, n, a, b in zip(lines, table["name"], a, b):
@@ -295,7 +348,8 @@ def load_folder(path: str | Path, csv_path: str | Path | None = None, use_exif: 
     Parameters
     ----------
     path : folder (searched recursively) or a single image file.
-    csv_path : positions CSV; default the single ``*.csv`` at the top of the folder (none: no CSV).
+    csv_path : positions CSV; default (None) the single ``*.csv`` at the top of the folder, skipped with a
+        note when its header has no position columns; ``"none"``: no CSV.
     use_exif : read EXIF GPS for images with neither a CSV row nor an ``@UTM`` name.
     what : name used in error messages ("database", "queries").
     positions : False lists the images only (no CSV, ``@UTM`` or EXIF positions are read).
@@ -320,22 +374,39 @@ def load_folder(path: str | Path, csv_path: str | Path | None = None, use_exif: 
     kind, source = [""] * n, [""] * n
     if not positions:
         return ImageFolder(root, [str(f) for f in files], names, raw, kind, source)
-    csv_file = Path(csv_path).expanduser() if csv_path else (_find_csv(root) if p.is_dir() else None)
+    notes: list[str] = []
+    no_csv = isinstance(csv_path, str) and csv_path.strip().lower() == "none"
+    csv_file = None if no_csv else (Path(csv_path).expanduser() if csv_path else
+                                    (_find_csv(root) if p.is_dir() else None))
+    if csv_file is not None and not csv_path:     # found, not given: another CSV may sit beside the images
+        header = _csv_header(csv_file)
+        if not _names_position_columns(header):  # e.g. the name,t photo-times CSV of src.localize
+            notes.append(f"{what}: skipped {csv_file.name}, not a positions CSV (" +
+                         (f"its header {','.join(header)} has no" if header else "empty, no") +
+                         " east/north or lat/lon column)")
+            csv_file = None
     unmatched = 0
     if csv_file is not None:
         if not csv_file.is_file():
             raise DataError(csv_file, f"{what}: positions CSV not found", POSITIONS_LAYOUT)
-        k, table = read_positions_csv(csv_file)
+        k, table = read_positions_csv(csv_file, strip_names=False)
         by_base: dict[str, list[int]] = {}
         for i, nm in enumerate(names):
             by_base.setdefault(nm.rsplit("/", 1)[-1], []).append(i)
         index = {nm: i for i, nm in enumerate(names)}
-        row_of: dict[int, str] = {}
-        for nm0, ab in table.items():
-            nm = nm0[2:] if nm0.startswith("./") else nm0
+
+        def lookup(nm: str) -> int | None:
+            nm = nm[2:] if nm.startswith("./") else nm
             i = index.get(nm)
             if i is None and len(by_base.get(nm, [])) == 1:
                 i = by_base[nm][0]
+            return i
+
+        row_of: dict[int, str] = {}
+        for nm0, ab in table.items():
+            i = lookup(nm0)                   # the name as written (" my photo.jpg" is a file name) ...
+            if i is None and nm0.strip() != nm0:
+                i = lookup(nm0.strip())       # ... else without the spaces around it ("a.jpg, 1, 2")
             if i is None:
                 unmatched += 1
                 continue
@@ -360,13 +431,37 @@ def load_folder(path: str | Path, csv_path: str | Path | None = None, use_exif: 
             if ll is not None:
                 raw[i], kind[i], source[i] = ll, "ll", "exif"
     folder = ImageFolder(root, [str(f) for f in files], names, raw, kind, source, csv_path=csv_file,
-                         unmatched_csv_rows=unmatched)
+                         unmatched_csv_rows=unmatched, notes=notes)
     kinds = {k for k in kind if k}
     if len(kinds) > 1:
         n_ll = kind.count("ll")
         raise DataError(root, f"{what}: {n_ll} images have latitude/longitude positions and "
                               f"{kind.count('en')} metric ones (east/north or @UTM names); use one kind")
     return folder
+
+
+def check_origin(origin_wgs84, key: str = "origin_wgs84") -> tuple[float, float] | None:
+    """``(lat, lon)`` of a ``[lat, lon]`` origin in degrees (None stays None); one :class:`DataError`
+    line naming ``key`` for anything else (one value, NaN, latitude beyond +-90, longitude beyond +-180)."""
+    if origin_wgs84 is None:
+        return None
+    expected = "[lat, lon] in degrees, lat in [-90, 90] and lon in [-180, 180]"
+    from collections.abc import Sequence as _Seq
+
+    seq = isinstance(origin_wgs84, (_Seq, np.ndarray)) and not isinstance(origin_wgs84, (str, bytes))
+    vals = list(origin_wgs84) if seq else None   # a list, tuple, array or OmegaConf ListConfig
+    try:
+        ok = vals is not None and len(vals) == 2 and not any(isinstance(v, (bool, str)) for v in vals)
+        lat, lon = (float(vals[0]), float(vals[1])) if ok else (math.nan, math.nan)
+    except (TypeError, ValueError):
+        ok, lat, lon = False, math.nan, math.nan
+    if not (ok and math.isfinite(lat) and math.isfinite(lon) and -90 <= lat <= 90 and -180 <= lon <= 180):
+        shown = "[" + ", ".join(str(v) for v in vals) + "]" if vals is not None else repr(origin_wgs84)
+        raise DataError(None, f"{key}={shown}: expected {expected}")
+    return lat, lon
+
+
+_FRAME_WORDS = {"en": "metres (east/north or @UTM)", "ll": "latitude/longitude"}
 
 
 def to_local(database: ImageFolder, queries: ImageFolder | None = None,
@@ -376,20 +471,30 @@ def to_local(database: ImageFolder, queries: ImageFolder | None = None,
     Metric positions are kept as they are; latitude/longitude go through
     :func:`src.utils.geo.wgs84_to_en` around ``origin_wgs84`` (default: the database's first
     geotagged image, else the queries' first). Returns the origin used (None for metric frames).
+    Queries whose positions are in another kind of frame than the database's (latitude/longitude
+    against metres: no exact conversion without the projection) lose them -- retrieval needs
+    none; they are not scored -- and ``queries.notes`` says why.
     """
     from src.utils.geo import wgs84_to_en
 
+    origin_wgs84 = check_origin(origin_wgs84)
     folders = [f for f in (database, queries) if f is not None]
     kinds = [next((k for k in f.kind if k), "") for f in folders]
     db_kind = kinds[0]
     if queries is not None and db_kind and kinds[1] and kinds[1] != db_kind:
-        names = {"en": "metres (east/north or @UTM)", "ll": "latitude/longitude"}
-        raise DataError(queries.root, f"query positions are {names[kinds[1]]} but the database's are "
-                                      f"{names[db_kind]}; give both in one kind of frame")
+        n_pos = int(queries.has_position.sum())
+        srcs = sorted({s for s in queries.source if s})
+        queries.notes.append(
+            f"queries: their positions ({n_pos}, from {'/'.join(srcs)}) are {_FRAME_WORDS[kinds[1]]} but the "
+            f"database's are {_FRAME_WORDS[db_kind]}; searched without them, not scored (give both in one "
+            "kind of frame, e.g. a name,east,north CSV beside the queries, to score them)")
+        queries.raw = np.full((len(queries), 2), np.nan)
+        queries.kind, queries.source = [""] * len(queries), [""] * len(queries)
+        kinds[1] = ""
     origin = None
     if "ll" in kinds:
         if origin_wgs84 is not None:
-            origin = (float(origin_wgs84[0]), float(origin_wgs84[1]))
+            origin = origin_wgs84
         else:
             ref = folders[kinds.index("ll")]
             origin = tuple(float(v) for v in ref.raw[ref.kind.index("ll")])

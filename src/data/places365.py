@@ -33,6 +33,7 @@ from typing import Callable
 
 from torch.utils.data import Dataset
 
+from src.data.folders import read_text
 from src.data.images import load_image
 from src.utils.errors import DataError
 
@@ -63,7 +64,7 @@ def _read_categories(path: Path) -> dict[str, int]:
     if not path.is_file():
         raise DataError(path, "Places365 categories file not found", TORCHVISION_LAYOUT)
     out: dict[str, int] = {}
-    for ln, line in enumerate(path.read_text().splitlines(), 1):
+    for ln, line in enumerate(read_text(path, TORCHVISION_LAYOUT).splitlines(), 1):
         if not line.strip():
             continue
         parts = line.split()
@@ -102,7 +103,7 @@ class Places365FileList(Dataset):
             raise DataError(dirs[0], "Places365 image folder not found", TORCHVISION_LAYOUT)
         self.images_dir = img_dir
         samples = []
-        for ln, line in enumerate(lst.read_text().splitlines(), 1):
+        for ln, line in enumerate(read_text(lst, TORCHVISION_LAYOUT).splitlines(), 1):
             if not line.strip():
                 continue
             parts = line.split()

@@ -319,11 +319,13 @@ def parse_utm_name(path: str | Path) -> tuple[float, float]:
 
 
 def _list_images(folder: Path) -> list[Path]:
-    """Image files under ``folder`` (recursively, sorted by path); hidden files and folders (a name
-    starting with ``.``, e.g. macOS ``._x.jpg`` AppleDouble files) are skipped, as in
-    :func:`src.data.folders.list_images`."""
-    return sorted(p for p in folder.rglob("*") if p.suffix in IMAGE_EXTS and p.is_file()
-                  and not any(part.startswith(".") for part in p.relative_to(folder).parts))
+    """Image files under ``folder`` (recursively, sorted by path) as :func:`src.data.folders.list_images`
+    finds them: every suffix of :data:`~src.data.folders.IMAGE_SUFFIXES` in any case (``.Jpg``,
+    ``.webp``, ``.tif``), folder links followed (each real folder once), hidden files and folders (a
+    name starting with ``.``, e.g. macOS ``._x.jpg`` AppleDouble files) skipped."""
+    from src.data.folders import list_images
+
+    return sorted(p for p in list_images(folder) if p.is_file())
 
 
 def load_utm_folders(root: str | Path, split: str, name: str | None = None,
@@ -347,7 +349,9 @@ def load_utm_folders(root: str | Path, split: str, name: str | None = None,
             raise DataError(folder, f"'{sub}' folder not found", UTM_LAYOUT)
         files = _list_images(folder)
         if not files:
-            raise DataError(folder, "no .jpg/.png images found", UTM_LAYOUT)
+            from src.data.folders import IMAGE_SUFFIXES
+
+            raise DataError(folder, f"no images found ({'/'.join(IMAGE_SUFFIXES)})", UTM_LAYOUT)
         utm = np.empty((len(files), 2))
         for i, f in enumerate(files):
             try:

@@ -166,7 +166,8 @@ def evaluate_descriptors(q_desc: np.ndarray, db_desc: np.ndarray, source: Any, n
     q_desc, db_desc : (M, D) / (N, D) float32 descriptors in the source's order.
     source : provides ``utm_db``, ``utm_q``, ``pos_dist_thr``, optional ``q_conditions`` and
         ``db_panorama``.
-    use_nms : with ``source.db_panorama``, retrieve ``12 * max(ns)`` and keep the best cutout per
+    use_nms : with ``source.db_panorama``, retrieve ``max(ns)`` times the largest panorama (at least
+        ``12 * max(ns)``, :func:`src.retrieval.tokyo.search_depth`) and keep the best cutout per
         panorama (Tokyo 24/7 protocol).
     q_valid, db_valid : masks of descriptors that exist (default: finite rows).
     k_keep : length of the stored prediction lists (default ``max(ns)``).

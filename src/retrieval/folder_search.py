@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 import time
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -196,6 +197,14 @@ def retrieve_folders(model: torch.nn.Module, database: str | Path, queries: str 
     if isinstance(k, bool) or int(k) != k or int(k) < 1:
         raise DataError(None, f"k must be a whole number >= 1 (candidates per query), got {k!r}")
     k = int(k)
+    try:
+        pos_thr = float(pos_thr)
+    except (TypeError, ValueError):
+        raise DataError(None, f"pos_thr must be a finite distance > 0 (m), got {pos_thr!r}") from None
+    if not (math.isfinite(pos_thr) and pos_thr > 0):  # a negative radius squared scored every query right
+        raise DataError(None, f"pos_thr must be a finite distance > 0 (m), got {pos_thr!r}")
+    if not recall_ns or any(isinstance(n, bool) or int(n) != n or int(n) < 1 for n in recall_ns):
+        raise DataError(None, f"recall_ns must be whole numbers >= 1, got {list(recall_ns)!r}")
     t0 = time.perf_counter()
     db = load_folder(database, database_csv, what="database")
     qf = load_folder(queries, queries_csv, what="queries")

@@ -18,7 +18,8 @@ def panorama_nms(pred_idx: np.ndarray, db_panorama: np.ndarray, k: int,
     Parameters
     ----------
     pred_idx : (M, K') int ranked database indices (best first); ``-1`` entries are ignored.
-        Retrieve more than ``k`` (e.g. ``12 * k``) so that the list can be re-filled to ``k``.
+        Retrieve more than ``k`` (:func:`search_depth`: ``k`` times the largest panorama, at least
+        ``12 * k``) so that the list can be re-filled to ``k``.
     db_panorama : (N,) int panorama id per database image.
     k : length of the returned lists.
     dist : optional (M, K') distances that are filtered alongside.
@@ -47,8 +48,17 @@ def panorama_nms(pred_idx: np.ndarray, db_panorama: np.ndarray, k: int,
 
 
 def search_depth(k: int, db_panorama: np.ndarray | None, cutouts_per_panorama: int = 12) -> int:
-    """How many neighbours to retrieve so that NMS can still return ``k`` panoramas."""
-    return k if db_panorama is None else k * cutouts_per_panorama
+    """How many neighbours to retrieve so that NMS can still return ``k`` panoramas.
+
+    ``k`` times the largest panorama (its number of database images), at least ``cutouts_per_panorama``
+    (Tokyo 24/7's 12 cutouts): panoramas grouped by identical position (names without the
+    ``_PPP_YYY`` tail) may hold more, e.g. 24 (2 pitches x 12 yaws, as Pittsburgh), and a list of
+    ``k`` such panoramas needs ``k`` times that many neighbours."""
+    if db_panorama is None:
+        return k
+    pano = np.asarray(db_panorama).ravel()
+    largest = int(np.unique(pano, return_counts=True)[1].max()) if pano.size else 0
+    return k * max(int(cutouts_per_panorama), largest)
 
 
 def query_transform(query_resize: int | Sequence[int] | str | None, image_size: Sequence[int] | None):

@@ -79,8 +79,8 @@ def test_csv_east_north_and_lat_lon(tmp_path):
     (tmp_path / "q" / "where.csv").write_text("file,Latitude,Longitude\nx.jpg,40.0,-80.0\n")
     q = load_folder(tmp_path / "q")
     assert q.kind == ["ll"]
-    with pytest.raises(DataError, match="latitude/longitude but the database"):
-        to_local(db, q)
+    to_local(db, q)   # searched, not scored: lat/lon queries against a metric database (one note says why)
+    assert q.kind == [""] and "latitude/longitude but the database's are metres" in q.notes[0]
 
 
 def test_utm_names_and_order_of_preference(tmp_path):
@@ -107,7 +107,8 @@ def test_bad_inputs_name_the_file(tmp_path):
         load_folder(d)
     (d / "p.csv").write_text("name,foo\na.jpg,1\n")
     with pytest.raises(DataError, match=r"p\.csv: header .* has no 'east' column"):
-        load_folder(d)
+        load_folder(d, csv_path=d / "p.csv")     # given: checked; found beside the images: skipped with a note
+    assert "not a positions CSV" in load_folder(d).notes[0]
     (d / "q.csv").write_text("name,east,north\n")
     with pytest.raises(DataError, match="2 CSV files"):
         load_folder(d)
