@@ -6,7 +6,9 @@
 Each entry point returns a :class:`src.models.place_model.PlaceModel` in eval mode: ``(B, 3, H, W)``
 ImageNet-normalised images -> ``(B, K*D)`` L2-normalised NetVLAD descriptors. ``ckpt`` is a
 checkpoint written by ``python -m src.train`` (a local path or an http(s) URL, downloaded once to
-the torch hub cache as ``<name>-<hash of the URL>.<ext>``); its backbone must be the entry point's.
+the torch hub cache as ``<name>-<hash of the URL>.<ext>``; a download that is no readable checkpoint is
+not cached); its backbone must be the entry point's. ``map_location`` (default ``"cpu"``): the device
+the returned model lives on (a device this machine lacks is a one-line error).
 Without ``ckpt`` the network is built from ``conf/backbone/<name>.yaml`` and
 ``conf/aggregator/netvlad.yaml`` with random weights (``pretrained=True``: torchvision/timm
 ImageNet weights for the four reference backbones).
@@ -38,33 +40,64 @@ def _url_cache_name(url: str) -> str:
     return f"{stem}-{hashlib.sha256(url.encode()).hexdigest()[:16]}.{suffix}"
 
 
+def _is_url(ckpt: str) -> bool:
+    return str(ckpt).startswith(("http://", "https://"))
+
+
 def _resolve_ckpt(ckpt: str) -> Path:
-    if str(ckpt).startswith(("http://", "https://")):
-        import torch
+    """``ckpt`` as a local path: a URL is downloaded once into the torch hub cache. A download that is no
+    readable checkpoint (an HTML error page served with status 200, a cut-off file) is deleted, not
+    cached, so a later load downloads again instead of failing on the cached junk for good."""
+    if not _is_url(ckpt):
+        return Path(ckpt)
+    import os
+    import tempfile
 
-        from src.utils.errors import DataError
+    import torch
 
-        dest = Path(torch.hub.get_dir()) / "checkpoints" / "pdr_vpr" / _url_cache_name(str(ckpt))
-        if not dest.is_file():
-            dest.parent.mkdir(parents=True, exist_ok=True)
-            try:  # downloads to a temporary file next to dest, renamed onto it when complete
-                torch.hub.download_url_to_file(str(ckpt), str(dest), progress=True)
-            except OSError as exc:  # URLError / HTTPError are OSErrors
-                raise DataError(ckpt, f"checkpoint cannot be downloaded ({exc})") from exc
+    from src.utils.errors import DataError
+    from src.utils.validate import checkpoint_info
+
+    dest = Path(torch.hub.get_dir()) / "checkpoints" / "pdr_vpr" / _url_cache_name(str(ckpt))
+    if dest.is_file():
         return dest
-    return Path(ckpt)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=dest.suffix, dir=dest.parent)
+    os.close(fd)
+    try:
+        try:  # torch downloads to a .partial file next to tmp, renamed onto it when complete
+            torch.hub.download_url_to_file(str(ckpt), tmp, progress=True)
+        except OSError as exc:  # URLError / HTTPError are OSErrors
+            raise DataError(ckpt, f"checkpoint cannot be downloaded ({exc})") from exc
+        try:
+            checkpoint_info(tmp, key="ckpt")
+        except DataError as exc:
+            problem = str(exc.problem or exc).removeprefix("ckpt: ")
+            raise DataError(ckpt, f"the downloaded file is {problem}; it was not cached (a server error page? "
+                                  "check the URL, or try again later)") from None
+        os.replace(tmp, dest)  # only a readable checkpoint reaches the cache
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+    return dest
 
 
 def _load(name: str, ckpt: str | None, pretrained: bool, map_location):
     from omegaconf import OmegaConf
 
-    from src.models.place_model import build_place_model, load_place_model
+    from src.models.place_model import _check_map_location, build_place_model, load_place_model
     from src.utils.errors import DataError
 
+    device = _check_map_location(map_location)  # before any download: one line for a missing device
     bcfg = OmegaConf.to_container(OmegaConf.load(_ROOT / "conf" / "backbone" / f"{name}.yaml"), resolve=True)
     if ckpt is not None:
         path = _resolve_ckpt(ckpt)
-        model = load_place_model(path, map_location=map_location)
+        try:
+            model = load_place_model(path, map_location=map_location)
+        except DataError as exc:
+            if _is_url(ckpt):  # the cached download of an older run of this code, or a changed file
+                raise DataError(None, f"{exc}; it is the cached download of {ckpt}: delete {path} to "
+                                      "re-download it") from None
+            raise
         cls = type(model.backbone)
         target = f"{cls.__module__}.{cls.__qualname__}"
         if target != bcfg["_target_"]:
@@ -75,7 +108,8 @@ def _load(name: str, ckpt: str | None, pretrained: bool, map_location):
         return model.eval()
     acfg = OmegaConf.to_container(OmegaConf.load(_ROOT / "conf" / "aggregator" / "netvlad.yaml"), resolve=True)
     bcfg.update(pretrained=bool(pretrained), weights=None, init_from=None)
-    return build_place_model(bcfg, acfg).eval()
+    model = build_place_model(bcfg, acfg)
+    return (model.to(device) if device is not None else model).eval()
 
 
 def _ckpt_backbone(path: Path, target: str) -> str:

@@ -26,5 +26,5 @@ log_tensorboard: true
 
 hydra:
   callbacks:
-    combine_results:      # a multirun (-m backbone=msgc,vgg16 / ckpt_path=A,B) -> one combined.md of the jobs' results.json
+    combine_results:      # a multirun (-m ckpt_path=A,B) -> one combined.md of the jobs' results.json
       _target_: src.utils.hydra_callbacks.CombineResults

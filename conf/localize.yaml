@@ -29,7 +29,8 @@ methods:                  # fused methods: name -> {base: paper | fusion, overri
   PDR-VPR (top1): {base: paper, mode: top1}    # paper: the paper's position-only KF (fusion=paper, or its defaults)
   PDR-VPR (voted): {base: paper, mode: voted}
   PDR-VPR (GES): {base: paper, mode: ges}
-  PDR-VPR (EKF): {base: fusion}                # the composed fusion= config (default filter); skipped if it is the KF
+  PDR-VPR (EKF): {base: fusion}                # the composed fusion= config (default filter); skipped if it is the KF;
+                                               # its row is named after the filter: "PDR-VPR (PF)" with fusion=pf
 tensorboard: true
 # fix std of the extended filters (sets fusion.obs_std; src.localization.fix_noise): auto = the VPR source's own
 # right-fix error (vpr=model: per-axis RMS of the checkpoint's rank-1 offsets within 25 m on the city's validation
@@ -69,6 +70,7 @@ oracle: true              # plus the oracle column (the right place at rank 1 of
 output: null              # output folder (null: run dir)
 plots: true
 compare_white: true       # also run top1 / GES with the paper's white-noise error accumulation
+ext_base: MDR-PDR         # the PDR the extended filters (EKF, PF, EKF + RTS) fuse: MDR-PDR | PDR (without MDR)
 sim:
   _target_: src.localization.semireal.SimConfig
   p: ${p}
@@ -87,5 +89,7 @@ sim:
   wrong_cluster_frac: 0.3 # rank 1 wrong: lower ranks that are further images of that wrong place
 hydra:
   callbacks:
-    combine_localize:     # a multirun (-m ckpt_path=A,B / walk.condition=day,night) -> one combined.md
+    combine_localize:     # a multirun (-m ckpt_path=A,B / walk.condition=day,night / recording=A,B seeds=5,20)
+                          # -> one combined.md, a row per job (localize.json, ablation[_all].json, measured.json
+                          # or recorded.json)
       _target_: src.localization.multirun.CombineLocalize

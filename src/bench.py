@@ -10,11 +10,15 @@ from omegaconf import DictConfig
 
 from src.models.speed import run_speed
 from src.utils.runtime import cli_errors
+from src.utils.validate import check_sweep_output
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="bench")
 @cli_errors
 def main(cfg: DictConfig) -> None:
+    # a multirun (-m speed=quick,full) with a fixed output= would keep only the last job's records
+    check_sweep_output(cfg, instead="each job prints its table (or give output='${hydra:runtime.output_dir}/"
+                                    "bench.json', the job's own folder)")
     run_speed(cfg)
 
 

@@ -10,11 +10,15 @@ from omegaconf import DictConfig
 
 from src.models.complexity import run_complexity
 from src.utils.runtime import cli_errors
+from src.utils.validate import check_sweep_output
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="complexity")
 @cli_errors
 def main(cfg: DictConfig) -> None:
+    # a multirun (-m only=[msgc],[alexnet]) with a fixed output= would keep only the last job's JSON
+    check_sweep_output(cfg, instead="each job prints its table (or give output='${hydra:runtime.output_dir}/"
+                                    "complexity.json', the job's own folder)")
     run_complexity(cfg)
 
 

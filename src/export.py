@@ -10,11 +10,14 @@ from omegaconf import DictConfig
 
 from src.models.export import run_export
 from src.utils.runtime import cli_errors
+from src.utils.validate import check_sweep_output
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="export")
 @cli_errors
 def main(cfg: DictConfig) -> None:
+    # a multirun (-m ckpt_path=A,B or format=onnx,torchscript) with a fixed output= would keep only the last model
+    check_sweep_output(cfg, instead="each job writes beside its checkpoint (ckpt_path with .onnx / .pt)")
     run_export(cfg)
 
 

@@ -11,6 +11,12 @@ job:
   chdir: false
   config:
     override_dirname:
-      exclude_keys: [ckpt_path, paths.root_dir, paths.log_dir, paths.data_dir, paths.cache_dir, data.root,
-                     places365_root, pretrain_stage.data.root, backbone.init_from, backbone.weights,
-                     output]
+      exclude_keys: [ckpt_path, vpr.ckpt_path, paths.root_dir, paths.log_dir, paths.data_dir, paths.cache_dir,
+                     paths.output_dir, data.root, places365_root, pretrain_stage.data.root, backbone.init_from,
+                     backbone.weights, output, out,
+                     # src.pdr / src.localize / src.fusion: the IMU recording (a file or a folder), the real
+                     # walk's photos, database and its files, a saved measured.npz
+                     recording, photos, database, measured_retrievals, recorded.truth, recorded.photo_times,
+                     recorded.database_csv, recorded.cache_dir,
+                     # src.retrieve: its image folders, CSVs and index cache; src.pdr.crossval: its logs
+                     queries, database_csv, queries_csv, cache_dir, folder]

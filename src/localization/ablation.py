@@ -21,13 +21,38 @@ from src.localization.methods import error_stats, ges_outcomes, run_methods
 from src.localization.observer import beacon_recall
 from src.localization.walk import WalkConfig, render_beacons, simulate_walk
 
-__all__ = ["run_ablation", "observer_for_seed", "markdown_table", "write_outputs", "GES_METHOD", "BASE_METHOD"]
+__all__ = ["run_ablation", "observer_for_seed", "fused_methods", "markdown_table", "write_outputs", "GES_METHOD",
+           "BASE_METHOD", "EXTENDED_METHOD"]
 
 GES_METHOD = "PDR-VPR (GES)"
 BASE_METHOD = "MDR-PDR"
 #: the files :func:`write_outputs` writes (besides ``tensorboard/``)
 OUTPUT_FILES = ("localize.json", "localize.md", "error_cdf.png", "trajectories.png")
-CDF_METHODS = ("PDR", "MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (GES)", "PDR-VPR (EKF)")
+#: the row of the composed fusion= config (``methods``' ``{base: fusion}``), named after its filter:
+#: "PDR-VPR (EKF)" for the default (imm, the two-track EKF bank) and ekf, "PDR-VPR (PF)" with fusion=pf
+EXTENDED_METHOD = "PDR-VPR (EKF)"
+FILTER_LABELS = {"imm": "EKF", "ekf": "EKF", "pf": "PF"}
+CDF_METHODS = ("PDR", "MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (GES)", "PDR-VPR (EKF)", "PDR-VPR (PF)")
+
+
+def fused_methods(fusion: Any, fused: Mapping[str, Mapping[str, Any]] | None) -> dict[str, Any]:
+    """``fused`` (None: :data:`src.localization.methods.DEFAULT_FUSED`) with the composed filter's row
+    (:data:`EXTENDED_METHOD`, ``{base: fusion}``) named after the filter it runs (``fusion.filter``, or the
+    row's own ``filter`` override): ``PDR-VPR (PF)`` for the particle filter, ``PDR-VPR (EKF)`` for
+    ekf / imm. A name another row already has is kept as it is."""
+    from src.localization.methods import DEFAULT_FUSED
+
+    specs = dict(fused if fused is not None else DEFAULT_FUSED)
+    out: dict[str, Any] = {}
+    for name, spec in specs.items():
+        label = name
+        if name == EXTENDED_METHOD and isinstance(spec, Mapping) and spec.get("base") == "fusion":
+            filt = str(spec.get("filter", getattr(fusion, "filter", "ekf")))
+            cand = f"PDR-VPR ({FILTER_LABELS.get(filt, filt.upper())})"
+            if cand not in specs:
+                label = cand
+        out[label] = spec
+    return out
 
 
 def _mean_std(v: Sequence[float]) -> tuple[float, float]:
@@ -59,6 +84,7 @@ def run_ablation(city: Any, observer: Any, walk_cfg: WalkConfig, seeds: Sequence
     pooled: dict[str, list[np.ndarray]] = {}
     timings = {"simulate_s": 0.0, "render_s": 0.0, "vpr_s": 0.0, "methods_s": 0.0}
     first = None
+    fused = fused_methods(fusion, fused)
     for seed in seeds:
         t0 = time.perf_counter()
         walk = simulate_walk(city, dataclasses.replace(walk_cfg, seed=int(seed)), db_xy=db_xy)
@@ -115,7 +141,7 @@ def run_ablation(city: Any, observer: Any, walk_cfg: WalkConfig, seeds: Sequence
         "ges": {k: int(sum(r.get("ges", {}).get(k, 0) for r in per_seed))
                 for k in ("accepted", "accepted_right", "rejected", "rejected_right")},
         "timings_s": timings, "observer": getattr(observer, "name", type(observer).__name__),
-        "condition": walk_cfg.condition,
+        "condition": walk_cfg.condition, "filter": getattr(fusion, "filter", None),
         "pooled_step_errors": {k: np.concatenate(v) for k, v in pooled.items()},
     }
     if first is not None:
@@ -136,7 +162,8 @@ def markdown_table(rep: Mapping[str, Any]) -> str:
     g = rep["ges"]
     d = np.mean([r["distance_m"] for r in rep["per_seed"]])
     lines.append(f"Errors at every step of {n} walk(s) of {d:.0f} m (mean ± std over seeds), "
-                 f"VPR: {rep['observer']}, condition: {rep['condition']}.")
+                 f"VPR: {rep['observer']}, condition: {rep['condition']}"
+                 + (f", fusion.filter: {rep['filter']}." if rep.get("filter") else "."))
     if imp is not None:
         lines.append(f"p75 improvement of {GES_METHOD} over {BASE_METHOD}: {imp['mean']:.1f} ± {imp['std']:.1f} % "
                      f"(paper: 46.86 %).")

@@ -14,10 +14,14 @@ identical convolution before export (see :meth:`src.models.backbones.msgc.MSGCMo
 """
 from __future__ import annotations
 
+import contextlib
 import json
+import os
+import sys
+import tempfile
 import warnings
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 import torch
@@ -29,6 +33,60 @@ from src.utils.io import atomic_path
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 FORMATS = {"onnx": ".onnx", "torchscript": ".pt"}
+
+
+def onnx_opset_range() -> tuple[int, int]:
+    """The ONNX opsets this torch's exporter accepts, ``(lowest, highest)`` (torch 2.14: 7 .. 23)."""
+    try:
+        from torch.onnx import _constants as c
+
+        return int(c.ONNX_MIN_OPSET), int(c.ONNX_MAX_OPSET)
+    except (ImportError, AttributeError):  # pragma: no cover - a torch without these private constants
+        return 7, 20
+
+
+def check_opset(opset: Any) -> int:
+    """``opset`` as an int in :func:`onnx_opset_range`, or a one-line DataError (before any export work:
+    torch's own refusal of ``opset=24`` is a ~380-line traceback)."""
+    lo, hi = onnx_opset_range()
+    if not isinstance(opset, int) or isinstance(opset, bool) or not lo <= opset <= hi:
+        raise DataError(None, f"opset={opset!r}: the ONNX exporter of torch {torch.__version__.split('+')[0]} "
+                              f"supports opsets {lo} to {hi} (default 17)")
+    return opset
+
+
+@contextlib.contextmanager
+def _native_output_on_success() -> Iterator[None]:
+    """Hold back what native code writes to file descriptors 1 and 2 meanwhile: passed on when the block
+    succeeds, dropped when it raises. torch's TorchScript-based ONNX exporter dumps its whole IR graph to
+    stdout (``Torch IR graph at exception: ...``, hundreds of lines: it enables its log for every export)
+    before raising, which would bury the one-line error."""
+    with contextlib.ExitStack() as stack:
+        held: list[tuple[int, int, Any]] = []  # (fd, saved copy, buffer)
+        for fd, stream in ((1, sys.stdout), (2, sys.stderr)):
+            try:
+                stream.flush()
+                saved = os.dup(fd)
+            except (OSError, ValueError, AttributeError):  # no usable fd: nothing to hold back there
+                continue
+            buf = stack.enter_context(tempfile.TemporaryFile())
+            os.dup2(buf.fileno(), fd)
+            held.append((fd, saved, buf))
+        ok = False
+        try:
+            yield
+            ok = True
+        finally:
+            for fd, saved, buf in held:
+                with contextlib.suppress(OSError, ValueError, AttributeError):
+                    (sys.stdout if fd == 1 else sys.stderr).flush()
+                os.dup2(saved, fd)
+                os.close(saved)
+                if ok:
+                    buf.seek(0)
+                    data = buf.read()
+                    if data:
+                        os.write(fd, data)
 
 
 def _export_onnx(model: nn.Module, dummy: torch.Tensor, path: Path, opset: int) -> None:
@@ -102,9 +160,19 @@ def export_model(model: nn.Module, output: str | Path, fmt: str = "onnx",
     meta = {"descriptor_dim": dim, "input": "images (B,3,H,W) float32 RGB, ImageNet-normalised",
             "mean": IMAGENET_MEAN, "std": IMAGENET_STD, "output": "descriptors (B,D) unit L2 norm"}
     info: dict[str, Any] = {"path": str(out), "format": fmt, "descriptor_dim": dim}
+    if fmt == "onnx":
+        check_opset(opset)
     with atomic_path(out) as tmp:
         if fmt == "onnx":
-            _export_onnx(model, dummy, tmp, opset)
+            try:
+                with _native_output_on_success():
+                    _export_onnx(model, dummy, tmp, opset)
+            except Exception as exc:  # noqa: BLE001 - e.g. an operator the opset lacks (expand_as at opset 7)
+                from src.utils.validate import torch_error_line
+
+                raise DataError(out, f"ONNX export with opset {opset} failed ({type(exc).__name__}: "
+                                     f"{torch_error_line(exc)}); try another opset= (default 17); "
+                                     "nothing written") from exc
             _add_metadata(tmp, meta)
         else:
             with warnings.catch_warnings(), torch.no_grad():
@@ -145,7 +213,10 @@ def run_export(cfg: Any) -> dict[str, Any]:
     check_checkpoint(cfg.ckpt_path, "ckpt_path", kinds=("finetune",),
                      hint=": export needs a place model (backbone + NetVLAD)")
     check_size(cfg, "image_size")
-    check_int(cfg, "opset", lo=7)
+    if fmt == "onnx":
+        check_opset(cfg.opset)
+    else:
+        check_int(cfg, "opset", lo=7)  # unused by torchscript
     check_float(cfg, "tolerance", lo=0.0)
     check_int(cfg, "num_threads", lo=1)
     output = str(cfg.get("output") or Path(cfg.ckpt_path).with_suffix(FORMATS[fmt]))

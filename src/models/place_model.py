@@ -152,6 +152,39 @@ def build_place_model(backbone_cfg: Mapping, aggregator_cfg: Mapping, pca_dim: i
     return PlaceModel(backbone, aggregator, pca, input_norm=norm)
 
 
+def _check_map_location(map_location: Any) -> torch.device | None:
+    """``map_location`` as the device the model goes to (None for a dict / callable, which go to
+    ``torch.load`` as they are), or a one-line DataError when it names no device of this machine
+    (``map_location=cuda: no CUDA device on this machine``) -- checked before the checkpoint is read, so a
+    valid checkpoint is never reported as unreadable for it."""
+    if map_location is None or isinstance(map_location, Mapping) or callable(map_location):
+        return None
+    try:
+        dev = torch.device(map_location)
+    except (RuntimeError, TypeError, ValueError):
+        raise DataError(None, f"map_location={map_location!r}: not a device (cpu, cuda, cuda:0, mps, ...)") from None
+    if dev.type == "cpu" or dev.type == "meta":
+        return dev
+    if dev.type == "cuda":
+        n = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if n == 0:
+            raise DataError(None, f"map_location={map_location}: no CUDA device on this machine")
+        if dev.index is not None and dev.index >= n:
+            raise DataError(None, f"map_location={map_location}: this machine has {n} CUDA device(s) "
+                                  f"(cuda:0{f' .. cuda:{n - 1}' if n > 1 else ''})")
+        return dev
+    if dev.type == "mps":
+        mps = getattr(torch.backends, "mps", None)
+        if mps is None or not mps.is_available():
+            raise DataError(None, f"map_location={map_location}: no MPS device on this machine")
+        return dev
+    backend = getattr(torch, dev.type, None)  # xpu, ... (torch.<type>.is_available())
+    available = getattr(backend, "is_available", None)
+    if callable(available) and not available():
+        raise DataError(None, f"map_location={map_location}: no {dev.type.upper()} device on this machine")
+    return dev
+
+
 def load_place_model(ckpt_path: str | Path, map_location: str | torch.device = "cpu",
                      loaded: Mapping | None = None) -> PlaceModel:
     """Rebuild the fine-tuned model of a Lightning checkpoint and load its weights (eval mode).
@@ -159,29 +192,40 @@ def load_place_model(ckpt_path: str | Path, map_location: str | torch.device = "
     The backbone is rebuilt with ``pretrained=False, weights=None, init_from=None`` (the
     checkpoint holds all weights). A ``model.pca.*`` block in the state dict attaches a
     PCA-whitening layer of the stored size. ``loaded``: the checkpoint's dict when the caller has
-    already read ``ckpt_path`` (e.g. to validate it), so the file is read once.
+    already read ``ckpt_path`` (e.g. to validate it), so the file is read once. ``map_location``: a
+    device (``"cpu"``, ``"cuda:0"``, ``torch.device``) the returned model lives on -- checked first, a
+    device this machine lacks is a one-line DataError --, or a dict / callable passed to ``torch.load``.
     """
+    from src.utils.validate import load_checkpoint, torch_error_line
+
+    device = _check_map_location(map_location)
     path = Path(ckpt_path)
     if loaded is not None:
         ckpt = loaded
     elif not path.is_file():
         raise DataError(path, "checkpoint not found")
     else:
-        try:
-            ckpt = torch.load(path, map_location=map_location, weights_only=True)
-        except Exception:  # noqa: BLE001
-            try:
-                # this project's own (trusted) checkpoint pickling e.g. omegaconf containers
-                ckpt = torch.load(path, map_location=map_location, weights_only=False)
-            except Exception as exc:  # noqa: BLE001
-                raise DataError(path, f"cannot be read as a torch checkpoint ({type(exc).__name__})") from exc
+        try:  # weights_only=True, else (this project's own, trusted, checkpoints) weights_only=False
+            ckpt = load_checkpoint(path, map_location="cpu" if device is not None else map_location)
+        except Exception as exc:  # noqa: BLE001
+            raise DataError(path, f"cannot be read as a torch checkpoint ({type(exc).__name__}: "
+                                  f"{torch_error_line(exc)})") from None
     if not isinstance(ckpt, Mapping) or "state_dict" not in ckpt:
         raise DataError(path, "not a Lightning checkpoint", "dict with 'state_dict' and 'hyper_parameters'")
     hp = ckpt.get("hyper_parameters") or {}
     model_cfg = hp.get("model_cfg") if isinstance(hp, Mapping) else None
-    if model_cfg is None or "backbone" not in model_cfg or "aggregator" not in model_cfg:
+    if not isinstance(model_cfg, Mapping) or "backbone" not in model_cfg or "aggregator" not in model_cfg:
         raise DataError(path, "hyper_parameters lack model_cfg",
                         "hyper_parameters['model_cfg'] = {'backbone': {...}, 'aggregator': {...}}")
+    for part in ("backbone", "aggregator"):
+        if not isinstance(model_cfg[part], Mapping):
+            raise DataError(path, f"hyper_parameters['model_cfg']['{part}'] is "
+                                  f"{'null' if model_cfg[part] is None else 'a ' + type(model_cfg[part]).__name__}",
+                            f"a {part} config with _target_")
+    norm_cfg = model_cfg.get("input_norm")
+    if norm_cfg is not None and not isinstance(norm_cfg, Mapping):
+        raise DataError(path, f"hyper_parameters['model_cfg']['input_norm'] is a {type(norm_cfg).__name__}",
+                        "null or a mapping of InstanceColourNorm options")
     sd = {k[len("model."):]: v for k, v in ckpt["state_dict"].items() if k.startswith("model.")}
     if not sd:
         raise DataError(path, "state_dict has no 'model.*' keys (not a fine-tuning checkpoint?)")
@@ -189,10 +233,12 @@ def load_place_model(ckpt_path: str | Path, map_location: str | torch.device = "
     bcfg.update(pretrained=False, weights=None, init_from=None)
     pca_dim = int(sd["pca.proj"].shape[0]) if "pca.proj" in sd else None
     try:
-        model = build_place_model(bcfg, model_cfg["aggregator"], pca_dim=pca_dim, input_norm=model_cfg.get("input_norm"))
+        model = build_place_model(bcfg, model_cfg["aggregator"], pca_dim=pca_dim, input_norm=norm_cfg)
         # fused MSGC kernels (inference-only) are derived, not stored
         sd = {k: v for k, v in sd.items() if ".fused." not in k}
         model.load_state_dict(sd, strict=True)
     except (RuntimeError, ValueError, TypeError) as exc:
         raise DataError(path, f"weights do not fit model_cfg ({str(exc).splitlines()[0]})") from exc
+    if device is not None:
+        model = model.to(device)
     return model.eval()

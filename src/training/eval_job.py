@@ -33,7 +33,7 @@ def _device(name: str) -> torch.device:
 
 def _no_silent_results(cfg: DictConfig, model, source, pca_source) -> list[str]:
     """Ground truth and PCA size checked before the evaluation: an error when no query can be
-    right (recall would be a meaningless 0), PCA warnings (printed, and kept in the JSON). Queries
+    right (recall would be a meaningless 0), PCA and query-scale warnings (printed, and kept in the JSON). Queries
     without positives are warned about after the evaluation (:func:`_positives_warnings`), counted
     over the queries actually evaluated."""
     from src.retrieval.evaluation import count_with_positives
@@ -54,9 +54,26 @@ def _no_silent_results(cfg: DictConfig, model, source, pca_source) -> list[str]:
         if used < int(cfg.pca_dim):
             warnings.append(f"pca_dim={cfg.pca_dim} clipped to {used} (descriptor dim {model.descriptor_dim}, "
                             f"{n_fit} training database images fit the PCA)")
+    scale = _query_scale_warning(cfg.get("query_resize"), cfg.get("image_size"))
+    if scale:
+        warnings.append(scale)
     for w in warnings:
         print(f"[warn] {w}", file=sys.stderr)
     return warnings
+
+
+def _query_scale_warning(query_resize: Any, image_size: Any) -> str | None:
+    """An integer ``query_resize`` (queries resized to that long side, :func:`src.retrieval.tokyo.query_transform`)
+    with an ``image_size`` whose long side differs: queries and database images are compared at different
+    scales (Tokyo 24/7: ``query_resize=640`` is meant for the native 640x480 database cutouts)."""
+    if not isinstance(query_resize, int) or isinstance(query_resize, bool) or not image_size:
+        return None
+    long_side = max(int(v) for v in image_size)
+    if long_side == query_resize:
+        return None
+    return (f"query_resize={query_resize} gives queries a long side of {query_resize} px but image_size="
+            f"{[int(v) for v in image_size]} gives database images {long_side} px ({query_resize / long_side:.2g}x "
+            f"the scale): pass image_size=null (native database size) or query_resize={long_side}")
 
 
 def _positives_warnings(result: dict[str, Any], pos_dist_thr: float) -> list[str]:
@@ -109,7 +126,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     name = str(info.get("backbone") or "model")
     predictions, correct = result.pop("predictions", None), result.pop("correct", None)
     out = {"model": name, "checkpoint": str(ckpt), "data": str(cfg.data.name), "split": str(cfg.split),
-           **result, "timings_s": {**timings, **result.get("timing", {})}, "skipped_images": skipped_report(),
+           **result, "pca_dim": int(cfg.pca_dim) if cfg.get("pca_dim") else None, "timings_s": {**timings, **result.get("timing", {})}, "skipped_images": skipped_report(),
            "warnings": warnings}
     if out["skipped_images"]["count"]:
         print(f"[warn] {out['skipped_images']['count']} unreadable image(s) skipped (on_error=skip), e.g. "

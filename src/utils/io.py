@@ -23,6 +23,38 @@ TMP_PREFIX = ".tmp-"
 _MAX_SUFFIX = 64  # a longer "suffix" is no format extension (``a.<200 chars>``): the temp goes without it
 
 
+def special_file_kind(path: str | Path, follow: bool = True) -> str | None:
+    """What ``path`` is when it exists and is not a regular file: ``"a folder"``, ``"a character device"``,
+    ``"a block device"``, ``"a FIFO"``, ``"a socket"`` (``"a special file"`` otherwise); None for a regular
+    file or a path that does not exist. ``follow``: look through a symlink at its target."""
+    try:
+        mode = (os.stat if follow else os.lstat)(path).st_mode
+    except (FileNotFoundError, NotADirectoryError):
+        return None
+    if stat.S_ISREG(mode):
+        return None
+    for test, word in ((stat.S_ISDIR, "a folder"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return word
+    return "a special file"
+
+
+def check_regular_target(path: str | Path, key: str | None = None) -> None:
+    """An output ``path`` that exists must be a regular file: renaming a new file onto a device or FIFO
+    (``/dev/null``, a named pipe) would replace that node with a regular file. A one-line DataError naming
+    ``path`` (and the option ``key``) otherwise."""
+    from src.utils.errors import DataError
+
+    kind = special_file_kind(path)
+    if kind is None:
+        return
+    where = f"{key}: " if key else ""
+    if kind == "a folder":
+        raise DataError(path, f"{where}is a folder, expected a file path")
+    raise DataError(path, f"{where}not a regular file ({kind}): give a file path")
+
+
 def temp_glob(suffix: str = "*") -> str:
     """Glob of :func:`atomic_path`'s temporary files for targets ending in ``suffix`` (e.g. ``.npy``)."""
     return TMP_PREFIX + "?" * 8 + suffix
@@ -37,11 +69,14 @@ def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
     is written through (its target is replaced, the link stays); the output keeps an existing
     file's permission bits, a new file gets 0666 minus the umask. A writer that wrote to
     ``tmp + its own extension`` instead of ``tmp`` (``np.save`` to a name without ``.npy``) is an
-    error, not an empty output.
+    error, not an empty output. An existing ``path`` (or link target) that is not a regular file -- a
+    folder, a device such as ``/dev/null``, a FIFO -- is refused with a DataError before anything is
+    written (:func:`check_regular_target`): the rename would replace the node with a regular file.
     """
     path = Path(path)
     if path.is_symlink():
         path = Path(os.path.realpath(path))  # write through to the link's target, keep the link
+    check_regular_target(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     sfx = suffix if suffix is not None else path.suffix
     if len(os.fsencode(sfx)) > _MAX_SUFFIX:
@@ -52,6 +87,7 @@ def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
     try:
         yield tmp_path
         _check_not_redirected(tmp_path, path)
+        check_regular_target(path)  # again: a node may have been created there meanwhile
         try:
             mode = stat.S_IMODE(os.stat(path).st_mode)  # keep an existing file's mode (0600 stays 0600)
         except FileNotFoundError:

@@ -14,6 +14,22 @@ from omegaconf.errors import MissingMandatoryValue
 from src.utils.errors import DataError
 
 
+def example_value(key: str) -> str:
+    """An example value of a mandatory config key for the "is required but not set" hint: a checkpoint for
+    ``ckpt_path``, an IMU recording for ``recording``, an image folder for ``database`` / ``queries`` /
+    ``photos``, a dataset folder for a ``root`` (``data.root``, ``places365_root``)."""
+    last = key.rsplit(".", 1)[-1]
+    if last == "ckpt_path" or last.endswith("ckpt"):
+        return "/path/to/checkpoint.ckpt"
+    if last == "recording":
+        return "/path/to/recording.txt"
+    if last in ("database", "queries", "photos"):
+        return f"/path/to/{last}"
+    if last.endswith("_csv"):
+        return "/path/to/positions.csv"
+    return "/path/to/dataset"
+
+
 def cli_errors(fn: Callable) -> Callable:
     """Turn data/config errors into one clear line on stderr and exit code 2 (no traceback).
 
@@ -32,7 +48,7 @@ def cli_errors(fn: Callable) -> Callable:
         except MissingMandatoryValue as exc:
             key = getattr(exc, "full_key", None) or str(exc)
             print(f"error: config value '{key}' is required but not set; pass it on the command line, "
-                  f"e.g. {key}=/path/to/dataset", file=sys.stderr)
+                  f"e.g. {key}={example_value(key)}", file=sys.stderr)
             _drop_empty_run_dir()
             sys.exit(2)
         except Exception as exc:  # noqa: BLE001 - e.g. Hydra's InstantiationException around a DataError
@@ -136,7 +152,7 @@ def require_values(cfg: DictConfig) -> None:
     if key.startswith("data.") and cfg.get("data") is not None and cfg.data.get("expected_layout"):
         hint = f" (expected layout: {cfg.data.expected_layout})"
     raise DataError(None, f"config value '{key}' is required but not set; pass it on the command line, "
-                          f"e.g. {key}=/path/to/dataset{hint}")
+                          f"e.g. {key}={example_value(key)}{hint}")
 
 
 def to_dict(cfg: DictConfig | dict | None) -> dict:

@@ -5,8 +5,9 @@
   not as a bare AssertionError deep inside Lightning);
 * outputs: :func:`check_writable` (the parent is a folder we may write to; checked before an
   evaluation, not after it);
-* checkpoints: :func:`checkpoint_info` / :func:`check_checkpoint` read a checkpoint once with
-  ``weights_only=True`` and tell its kind -- ``finetune`` (a place model: ``model_cfg`` + ``model.*``
+* checkpoints: :func:`checkpoint_info` / :func:`check_checkpoint` read a checkpoint once
+  (:func:`load_checkpoint`: ``weights_only=True``, else -- an older checkpoint of this project with
+  pickled objects -- ``weights_only=False``) and tell its kind -- ``finetune`` (a place model: ``model_cfg`` + ``model.*``
   weights), ``pretrain`` (scene classifier: ``backbone_cfg`` + ``num_classes``) or ``plain`` (a bare
   state dict) -- and its backbone, so the wrong kind or backbone is named before loading.
 """
@@ -14,6 +15,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
@@ -147,10 +149,17 @@ def _check_creatable(p: Path, start: Path, key: str) -> None:
 
 
 def check_writable(path: str | Path, key: str) -> Path:
-    """``path`` can be created: not a folder, and its first existing ancestor is a writable folder."""
+    """``path`` can be created: not a folder, not an existing device / FIFO / socket (writing there would
+    replace that node with a regular file: ``output=/dev/null``), and its first existing ancestor is a
+    writable folder."""
+    from src.utils.io import special_file_kind
+
     p = Path(path)
-    if p.is_dir():
+    kind = special_file_kind(p)
+    if kind == "a folder":
         raise DataError(p, f"{key} is a folder, expected a file path")
+    if kind is not None:
+        raise DataError(p, f"{key}: not a regular file ({kind}): give a file path")
     _check_creatable(p, p.parent, key)
     return p
 
@@ -158,9 +167,12 @@ def check_writable(path: str | Path, key: str) -> Path:
 def check_writable_dir(path: str | Path, key: str) -> Path:
     """``path`` is an output folder that exists or can be created: not a file, and its first existing
     ancestor is a writable folder (checked before a run, so a run never ends on an unwritable output)."""
+    from src.utils.io import special_file_kind
+
     p = Path(path)
     if p.exists() and not p.is_dir():
-        raise DataError(p, f"{key} is a file, expected a folder")
+        kind = special_file_kind(p)
+        raise DataError(p, f"{key} is {kind or 'a file'}, expected a folder")
     _check_creatable(p, p, key)
     return p
 
@@ -177,20 +189,52 @@ def in_multirun() -> bool:
         return False
 
 
-def check_sweep_output(cfg: DictConfig, target: str | Path | None = None) -> None:
-    """In a multirun, an ``output=`` outside the job's own folder (``paths.output_dir``) is the same
-    path for every job, each overwriting the previous job's results (and the sweep's combined table
-    finds none): a one-line DataError before any work. ``target``: the path the app derives from
-    ``output`` (default: ``output`` itself)."""
-    if not cfg.get("output") or not in_multirun():
+def _job_dir(cfg: DictConfig) -> Path | None:
+    """The multirun job's own folder: ``paths.output_dir``, else Hydra's ``runtime.output_dir`` (apps without
+    a ``paths`` group: src.complexity, src.bench, src.export); None when neither is known."""
+    d = OmegaConf.select(cfg, "paths.output_dir", default=None, throw_on_missing=False)
+    if d is None:
+        try:
+            from hydra.core.hydra_config import HydraConfig
+
+            d = HydraConfig.get().runtime.output_dir
+        except Exception:  # HydraConfig not set
+            d = None
+    return Path(str(d)).expanduser().resolve() if d else None
+
+
+def _sweep_combines() -> bool:
+    """True when the running app has a Hydra callback (CombineResults / CombineLocalize) that writes the
+    sweep folder's combined.md at the end of a multirun."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        cbs = HydraConfig.get().callbacks or {}
+        return any("Combine" in str((cb or {}).get("_target_", "")) for cb in cbs.values())
+    except Exception:  # HydraConfig not set
+        return False
+
+
+def check_sweep_output(cfg: DictConfig, target: str | Path | None = None, key: str = "output",
+                       instead: str | None = None) -> None:
+    """In a multirun, an ``output=`` (``key``) outside the job's own folder (``paths.output_dir``, or Hydra's
+    ``runtime.output_dir``) is the same path for every job, each overwriting the previous job's results
+    (and the sweep's combined table finds none): a one-line DataError before any work. ``target``: the
+    path the app derives from ``output`` (default: ``output`` itself); ``instead``: what the app does
+    without ``key`` (default: each job writes into its own folder, and -- for an app with a combine
+    callback -- the sweep folder gets combined.md)."""
+    if not cfg.get(key) or not in_multirun():
         return
-    out = Path(str(target if target is not None else cfg.output)).expanduser().resolve()
-    job_dir = Path(str(cfg.paths.output_dir)).expanduser().resolve()
-    if job_dir == out or job_dir in out.parents:
+    out = Path(str(target if target is not None else cfg.get(key))).expanduser().resolve()
+    job_dir = _job_dir(cfg)
+    if job_dir is not None and (job_dir == out or job_dir in out.parents):
         return
-    raise DataError(None, f"output={cfg.output}: in a multirun (-m) every job would write this same output, "
-                          "each overwriting the previous job's results; leave output= out: each job writes "
-                          "into its own folder, and the sweep folder gets combined.md")
+    if instead is None:
+        instead = "each job writes into its own folder" + (", and the sweep folder gets combined.md"
+                                                           if _sweep_combines() else "")
+    raise DataError(None, f"{key}={cfg.get(key)}: in a multirun (-m) every job would write this same output, "
+                          f"each overwriting the previous job's results; leave {key}= "
+                          f"{'unset' if key == 'out' else 'out'}: {instead}")
 
 
 def check_output_dir(cfg: DictConfig) -> Path:
@@ -202,6 +246,43 @@ def check_output_dir(cfg: DictConfig) -> Path:
 
 # ------------------------------------------------------------------------------- checkpoints ----
 
+_ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
+
+
+def torch_error_line(exc: BaseException, limit: int = 160) -> str:
+    """A short one-line summary of a (torch) exception's message: ANSI escapes removed (torch.load's
+    "Weights only load failed" text has bold escapes), for a weights-only refusal its ``WeightsUnpickler
+    error`` (e.g. ``Unsupported global: GLOBAL functools.partial``), else the first sentence of the first
+    line, at most ``limit`` characters ("..." when cut)."""
+    text = _ANSI.sub("", str(exc)).strip()
+    m = re.search(r"WeightsUnpickler error:\s*(.+?)(?: was not an allowed global|\s+Please |\n\n|$)", text, re.S)
+    if m and m.group(1).strip():
+        line = "weights-only load refused: " + " ".join(m.group(1).split())
+    else:
+        first = text.splitlines()[0].strip() if text else ""
+        cut = re.search(r"(?<=[.!?])\s", first)
+        line = first[:cut.start()] if cut else first
+    line = line.rstrip()
+    return line if len(line) <= limit else line[:limit - 3].rstrip() + "..."
+
+
+def load_checkpoint(path: str | Path, map_location: Any = "cpu") -> Any:
+    """``torch.load`` of one of this project's checkpoints: ``weights_only=True`` first, and -- when that
+    refuses the file's pickled objects (checkpoints written before 7d4ddc6 hold ``functools.partial``
+    optimiser / scheduler factories in ``hyper_parameters``; others omegaconf containers) -- again with
+    ``weights_only=False``, as :func:`src.models.place_model.load_place_model` does: for trusted
+    checkpoints only (a pickle can run code). Raises the load's own exception (the second one when the
+    fallback fails too); :func:`torch_error_line` shortens it for a message."""
+    import pickle
+
+    import torch
+
+    try:
+        return torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError:  # weights-only refusal (or not a pickle at all: the retry says which)
+        return torch.load(path, map_location=map_location, weights_only=False)
+
+
 def checkpoint_info(path: str | Path, key: str = "ckpt_path") -> dict[str, Any]:
     """``{"kind": finetune|pretrain|plain, "backbone": name|None, "ckpt": the loaded dict}``."""
     import torch
@@ -210,23 +291,27 @@ def checkpoint_info(path: str | Path, key: str = "ckpt_path") -> dict[str, Any]:
     if not p.is_file():
         raise DataError(p, f"checkpoint not found ({key})")
     try:
-        ckpt = torch.load(p, map_location="cpu", weights_only=True)
-    except Exception as exc:  # noqa: BLE001 - garbage, truncated, or pickled objects we do not load
-        first = str(exc).strip().splitlines()[0][:120] if str(exc).strip() else ""
-        raise DataError(p, f"{key}: not a readable checkpoint ({type(exc).__name__}"
-                           f"{': ' + first if first and 'weights_only' not in first else ''})") from None
+        ckpt = load_checkpoint(p, map_location="cpu")
+    except Exception as exc:  # noqa: BLE001 - garbage, truncated, or not a torch file
+        raise DataError(p, f"{key}: not a readable checkpoint ({type(exc).__name__}: "
+                           f"{torch_error_line(exc)})") from None
     if not isinstance(ckpt, Mapping):
         raise DataError(p, f"{key}: not a checkpoint (a {type(ckpt).__name__}, expected a dict)")
     hp = ckpt.get("hyper_parameters") or {}
-    if "state_dict" in ckpt and isinstance(hp, Mapping) and hp.get("model_cfg"):
-        bb = (hp["model_cfg"].get("backbone") or {}).get("name")
-        return {"kind": "finetune", "backbone": bb, "ckpt": ckpt}
+    if "state_dict" in ckpt and isinstance(hp, Mapping) and isinstance(hp.get("model_cfg"), Mapping) \
+            and hp.get("model_cfg"):
+        return {"kind": "finetune", "backbone": _name_of(hp["model_cfg"].get("backbone")), "ckpt": ckpt}
     if "state_dict" in ckpt and isinstance(hp, Mapping) and hp.get("backbone_cfg") is not None:
-        return {"kind": "pretrain", "backbone": (hp.get("backbone_cfg") or {}).get("name"), "ckpt": ckpt}
+        return {"kind": "pretrain", "backbone": _name_of(hp.get("backbone_cfg")), "ckpt": ckpt}
     sd = ckpt.get("state_dict", ckpt)
     if isinstance(sd, Mapping) and sd and all(isinstance(v, torch.Tensor) for v in sd.values()):
         return {"kind": "plain", "backbone": None, "ckpt": ckpt}
     raise DataError(p, f"{key}: not a checkpoint of this project (keys {sorted(ckpt)[:6]})")
+
+
+def _name_of(cfg: Any) -> Any:
+    """A backbone config's ``name`` label (None when the config is no mapping, e.g. null)."""
+    return cfg.get("name") if isinstance(cfg, Mapping) else None
 
 
 _KIND_WORDS = {"finetune": "a fine-tuning checkpoint (python -m src.train)",

@@ -373,7 +373,7 @@ def test_measured_passes_ext_base_and_compare_white_and_keeps_same_named_logs(tm
     npz = tmp_path / "m.npz"
     MeasuredRetrievals(np.random.default_rng(0).normal(0.0, 3.0, (20, 25, 2)), model="m").save(npz)
     base = ["candidates=measured", f"measured_retrievals={npz}", "seeds=1"]
-    one = run_measured(compose_cfg("localize", base + [f"recording={IPIN_T01}", "+ext_base=PDR",
+    one = run_measured(compose_cfg("localize", base + [f"recording={IPIN_T01}", "ext_base=PDR",
                                                        f"output={tmp_path / 'one'}"], tmp_path))
     logs = tmp_path / "logs"
     for sub in ("phoneA", "phoneB"):
