@@ -20,26 +20,14 @@ def _refuse(*a, **kw):
 
 
 # ------------------------------------------------------------------------------ ModelVPR descriptor cache
-@pytest.fixture(scope="module")
-def db_and_ckpt(tmp_path_factory):
-    from src.localization.observer import Database
-    from tests._own_data import write_tiny_checkpoint
-
-    d = tmp_path_factory.mktemp("db")
-    rng = np.random.default_rng(0)
-    paths = []
-    for i in range(6):
-        p = d / f"img{i}.png"
-        Image.fromarray(rng.integers(0, 255, (48, 64, 3), dtype=np.uint8)).save(p)
-        paths.append(str(p))
-    return Database(paths, np.arange(12, dtype=np.float64).reshape(6, 2)), write_tiny_checkpoint(d / "t.ckpt", paths)
+# (the small_db_and_ckpt fixture: tests/localization/conftest.py)
 
 
-def test_model_vpr_reads_the_descriptor_cache(db_and_ckpt, tmp_path, monkeypatch):
+def test_model_vpr_reads_the_descriptor_cache(small_db_and_ckpt, tmp_path, monkeypatch):
     import src.retrieval.evaluation as evaluation
     from src.localization.observer import ModelVPR
 
-    db, ckpt = db_and_ckpt
+    db, ckpt = small_db_and_ckpt
     first = ModelVPR(ckpt, db, k=3, image_size=(48, 64), cache_dir=tmp_path)
     (f,) = tmp_path.glob("*.npy")
     np.testing.assert_array_equal(np.load(f), first.db_desc)

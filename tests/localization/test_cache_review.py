@@ -8,27 +8,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from PIL import Image
 
 from src.utils.errors import DataError
 from tests.conftest import compose_cfg
 
 
 # ------------------------------------------------------------------------------ ModelVPR descriptor cache
-@pytest.fixture(scope="module")
-def small_db_and_ckpt(tmp_path_factory):
-    from src.localization.observer import Database
-    from tests._own_data import write_tiny_checkpoint
-
-    d = tmp_path_factory.mktemp("db")
-    rng = np.random.default_rng(0)
-    paths = []
-    for i in range(6):
-        p = d / f"img{i}.png"
-        Image.fromarray(rng.integers(0, 255, (48, 64, 3), dtype=np.uint8)).save(p)
-        paths.append(str(p))
-    db = Database(paths, np.arange(12, dtype=np.float64).reshape(6, 2))
-    return db, write_tiny_checkpoint(d / "tiny.ckpt", paths)
+# (the small_db_and_ckpt fixture: tests/localization/conftest.py)
 
 
 @pytest.mark.parametrize("corrupt", ["truncate", "garbage", "rows", "pickled", "ints"])
