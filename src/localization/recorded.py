@@ -259,7 +259,9 @@ def localize_recorded(recording: str | Path, photos: str | Path, database: str |
     step_t = trimmed["MDR-PDR"].step_t
     applied = np.searchsorted(step_t, [o.t for o in obs], side="left") < len(step_t)
     used: dict[str, list[int]] = {}
-    for name, spec in (methods if methods is not None else DEFAULT_METHODS).items():
+    from src.localization.ablation import fused_methods   # the {base: fusion} row named after its filter (PF)
+
+    for name, spec in fused_methods(fusion, methods if methods is not None else DEFAULT_METHODS).items():
         fcfg = _method_config(fusion, spec, str(name))
         if fcfg is None:
             continue

@@ -257,3 +257,12 @@ def test_photo_times_from_csv_or_exif(tmp_path):
         photo_times(ph.names, ph.paths, RecordedConfig(photo_times=str(d / "t.csv")))
     with pytest.raises(DataError, match="recorded.bogus is not a setting"):
         RecordedConfig.from_cfg({"bogus": 1})
+
+
+def test_particle_filter_row_is_named_pf(example, tmp_path):
+    """fusion=pf: the {base: fusion} row ran the particle filter under the name "PDR-VPR (EKF)"."""
+    from src.localization.recorded import run
+
+    s = example["start"]
+    rep = run(_cfg(example, tmp_path, [f"++recorded.start_xy=[{s[0]},{s[1]}]", "fusion=pf"]))
+    assert "PDR-VPR (PF)" in rep["methods"] and "PDR-VPR (EKF)" not in rep["methods"]
