@@ -20,7 +20,10 @@ from src.utils.runtime import cli_errors
 
 
 def localize(cfg: DictConfig) -> dict:
-    if cfg.get("photos") or cfg.get("database"):
+    from src.localization.cli import mode_of
+
+    mode = mode_of(cfg)
+    if mode == "recorded":
         if not (cfg.get("recording") and cfg.get("photos") and cfg.get("database")):
             raise DataError(None, "a real walk needs recording=, photos= and database= together")
         try:
@@ -29,11 +32,11 @@ def localize(cfg: DictConfig) -> dict:
             raise DataError(None, "real walks with photos (src.localization.recorded) are not available in "
                                   "this version") from None
         return run(cfg)
-    if cfg.get("recording") and cfg.get("candidates", "simulated") == "measured":
+    if mode == "measured":
         from src.localization.measured import run_measured
 
         return run_measured(cfg)
-    if cfg.get("recording"):
+    if mode == "semireal":
         if cfg.get("candidates", "simulated") != "simulated":
             raise DataError(None, f"candidates must be simulated or measured, got {cfg.candidates!r}")
         from src.localization.cli import semireal

@@ -44,10 +44,11 @@ def objective(cfg: DictConfig, rep: dict) -> float:
 def main(cfg: DictConfig) -> float:
     """An alias of ``python -m src.localize recording=...``: the same dispatch (:func:`src.localize.localize`),
     so ``candidates=``, ``photos=`` / ``database=`` and every other option behave as there."""
+    from src.localization.cli import mode_of
     from src.localize import localize
     from src.utils.errors import DataError
 
-    if not (cfg.get("recording") or cfg.get("photos") or cfg.get("database")):  # not the simulated walks
+    if mode_of(cfg) == "walks":  # an alias for recordings, not the simulated walks
         raise DataError(None, "recording is required: python -m src.fusion recording=PATH (an IMU recording "
                               "with ground-truth points; python -m src.localize runs the simulated walks)")
     return objective(cfg, localize(cfg))

@@ -14,7 +14,23 @@ from omegaconf import DictConfig, OmegaConf
 from src.utils.errors import DataError
 from src.utils.runtime import require_values
 
-__all__ = ["ensure_city", "load_city_and_database", "run_walks", "demo_stage", "semireal"]
+__all__ = ["ensure_city", "load_city_and_database", "run_walks", "demo_stage", "semireal", "mode_of", "MODES"]
+
+#: ``src.localize``'s modes: a real walk with photos, measured candidates on a recording, the semi-real
+#: ablation of a recording (or folder), the simulated city walks
+MODES = ("recorded", "measured", "semireal", "walks")
+
+
+def mode_of(cfg: Any) -> str:
+    """Which of :data:`MODES` a ``src.localize`` config runs (a DictConfig or a plain dict of one):
+    ``photos=`` / ``database=`` -> recorded, else ``recording=`` with ``candidates=measured`` -> measured,
+    ``recording=`` -> semireal, nothing -> walks. :func:`src.localize.localize` dispatches on it and the
+    multirun combiner reads it back from a job's saved config."""
+    if cfg.get("photos") or cfg.get("database"):
+        return "recorded"
+    if cfg.get("recording"):
+        return "measured" if cfg.get("candidates", "simulated") == "measured" else "semireal"
+    return "walks"
 
 
 #: The end of prepare()'s error for a city generated with other settings at ``data.root`` (conf/localize.yaml

@@ -30,22 +30,20 @@ NAMES = ("localize.json", "ablation.json", "ablation_all.json", "measured.json",
 
 
 def expected_report(job_dir: Path) -> str:
-    """The report the job's mode writes, from its ``.hydra/config.yaml`` (as :func:`src.localize.localize`
-    dispatches); ``localize.json`` when that cannot be told."""
+    """The report the job's mode writes, from its ``.hydra/config.yaml`` (:func:`src.localization.cli.mode_of`,
+    what :func:`src.localize.localize` dispatches on); ``localize.json`` when that cannot be told."""
     try:
         cfg = OmegaConf.to_container(OmegaConf.load(Path(job_dir) / ".hydra" / "config.yaml"), resolve=False)
     except Exception:  # noqa: BLE001 - no or an unreadable record: the default mode
         return NAMES[0]
     if not isinstance(cfg, dict):
         return NAMES[0]
-    rec = cfg.get("recording")
-    if cfg.get("photos") or cfg.get("database"):
-        return "recorded.json"
-    if not rec:
-        return "localize.json"
-    if cfg.get("candidates", "simulated") == "measured":
-        return "measured.json"
-    return "ablation_all.json" if Path(str(rec)).expanduser().is_dir() else "ablation.json"
+    from src.localization.cli import mode_of
+
+    mode = mode_of(cfg)
+    if mode == "semireal":
+        return "ablation_all.json" if Path(str(cfg["recording"])).expanduser().is_dir() else "ablation.json"
+    return {"recorded": "recorded.json", "measured": "measured.json"}.get(mode, "localize.json")
 
 
 def rows(sweep_dir: Path, jobs: list[Path] | None = None, stale: frozenset[Path] = frozenset()) -> list[dict[str, Any]]:
