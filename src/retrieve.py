@@ -30,12 +30,9 @@ def validate_retrieve(cfg: DictConfig) -> None:
     """The options of ``src.retrieve``, before any work (as ``src.evaluate`` checks its own): one
     :class:`~src.utils.errors.DataError` line naming the key (``pos_thr=-25``, ``recall_ns=[0,1]``,
     ``image_size=[120]``, ``batch_size=0``, ``origin_wgs84=[95,0]`` ...)."""
-    import torch
-
     from src.data.folders import check_origin
     from src.retrieval.index import INDEX_KINDS
-    from src.utils.errors import DataError
-    from src.utils.validate import (check_bool, check_choice, check_float, check_int, check_int_list,
+    from src.utils.validate import (check_bool, check_choice, check_device, check_float, check_int, check_int_list,
                                     check_size)
 
     check_int(cfg, "k", lo=1)
@@ -46,9 +43,7 @@ def validate_retrieve(cfg: DictConfig) -> None:
     check_int(cfg, "num_workers", lo=0)
     check_int(cfg, "grid_k", lo=1)
     check_int(cfg, "max_grids", lo=0)
-    check_choice(cfg, "device", ("auto", "cpu", "cuda"))
-    if cfg.device == "cuda" and not torch.cuda.is_available():
-        raise DataError(None, "device=cuda: no CUDA device is available (use device=auto or cpu)")
+    check_device(cfg)
     check_choice(cfg, "index", INDEX_KINDS)
     check_choice(cfg, "on_error", ("raise", "skip"))
     for key in ("rebuild", "grids", "progress"):

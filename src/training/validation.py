@@ -7,8 +7,8 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from src.utils.errors import DataError
-from src.utils.validate import (check_bool, check_checkpoint, check_choice, check_float, check_int, check_int_list,
-                                check_limit, check_size, check_writable)
+from src.utils.validate import (check_bool, check_checkpoint, check_choice, check_device, check_float, check_int,
+                                check_int_list, check_limit, check_size, check_writable)
 
 
 def validate_train(cfg: DictConfig) -> None:
@@ -292,8 +292,6 @@ def validate_eval(cfg: DictConfig) -> tuple[Path, dict]:
 
     Returns the JSON output path and the checkpoint's :func:`~src.utils.validate.checkpoint_info`.
     """
-    import torch
-
     info = check_checkpoint(cfg.ckpt_path, "ckpt_path", kinds=("finetune",),
                             hint=": evaluation needs a place model (fine-tune a pretraining checkpoint first with "
                                  "python -m src.train backbone.init_from=CKPT)")
@@ -303,9 +301,7 @@ def validate_eval(cfg: DictConfig) -> tuple[Path, dict]:
     check_int(cfg, "num_workers", lo=0)
     check_int(cfg, "pca_dim", lo=1, allow_none=True)
     check_int_list(cfg, "recall_ns", lo=1)
-    check_choice(cfg, "device", ("auto", "cpu", "cuda"))
-    if cfg.device == "cuda" and not torch.cuda.is_available():
-        raise DataError(None, "device=cuda: no CUDA device is available (use device=auto or cpu)")
+    check_device(cfg)
     check_choice(cfg, "search", ("auto", "torch", "numpy", "faiss"))
     check_choice(cfg, "on_error", ("raise", "skip"))
     splits = cfg.data.get("splits") or {}

@@ -98,6 +98,17 @@ def check_choice(cfg: DictConfig, key: str, choices: Iterable[Any]) -> Any:
     return v
 
 
+def check_device(cfg: DictConfig, key: str = "device") -> str:
+    """``auto``, ``cpu`` or ``cuda``; ``cuda`` only where a CUDA device is available (one line otherwise)."""
+    v = check_choice(cfg, key, ("auto", "cpu", "cuda"))
+    if v == "cuda":
+        import torch
+
+        if not torch.cuda.is_available():
+            raise DataError(None, f"{key}=cuda: no CUDA device is available (use {key}=auto or cpu)")
+    return v
+
+
 def check_size(cfg: DictConfig, key: str, min_side: int = 32, allow_none: bool = False,
                allow_int: bool = False) -> tuple[int, int] | int | None:
     """``[H, W]`` of positive integers, each at least ``min_side`` (the backbones downsample by 16-32)."""
