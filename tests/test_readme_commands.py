@@ -81,6 +81,8 @@ OVERRIDES: dict[str, list[str]] = {
     "src.bench": ["speed.models=[msgc]", "speed.sizes=[[48,64]]", "speed.batches=[1]", "speed.formats=[nchw]",
                   "speed.dtypes=[fp32]", "speed.repeats=1", "speed.min_time=0.01"],
     "src.pdr": ["@shared"],
+    # the nested leave-one-route-out of the Measured section, on the shared IPIN logs (~20 s)
+    "src.pdr.crossval": [f"folder={SHARED / 'data/imu/ipin2023/more'}", "@shared"],
     # L: the simulated city walk; walk=short is the test-size walk
     "src.localize p=0.7": ["@shared"],
     "src.localize recording=path/to/ipin2023": ["seeds=1", "ps=[0.7]", "oracle=false", "compare_white=false", "@shared"],
@@ -346,6 +348,8 @@ def test_readme_command_runs_as_written(cmd, workdir, checkpoints, fixtures):
     extra = overrides_for(cmd)
     flags = {e for e in extra if e.startswith("@")}
     extra = [e for e in extra if not e.startswith("@")]
+    if "@shared" in flags and not (SHARED / "data").is_dir():
+        pytest.skip("reads ../shared/data, which is absent")
     full = substitute(cmd, checkpoints, fixtures) + "".join(f" {shlex.quote(e)}" for e in extra)
     is_multirun = " -m " in f" {' '.join(entry_of(cmd)[1])} "
     rc, out, err = run_command(full, workdir, timeout=900,
