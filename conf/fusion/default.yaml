@@ -9,7 +9,11 @@
 # Trials 22, 23, 26, 27 and walk seeds 0-2 (README, fusion). sigma_l_frac and the per-step yaw variance are the PDR's own.
 # F4: filter imm, imm_output map and obs_std 2.5 chosen on the same training side (Trials 01-04, 10 seeds; walk seeds
 # 10-12 with the demo checkpoint's real retrievals): the largest obs_std that keeps the training logs' p = 0.7 ratio
-# <= 0.6 (1.5: 2.91 m / walks 14.4 m; 2.5: 2.96 / 8.0; 3.0: 3.07 / 7.6).
+# <= 0.6 (1.5: 2.91 m / walks 14.4 m; 2.5: 2.96 / 8.0; 3.0: 3.07 / 7.6; measured at F4, commit 067b159). On today's
+# code (after the session-16 two-fix confirmation fix) 2.5 gives 3.04 m, a ratio of 0.601, at the rule's edge; the
+# shipped runs do not use it: fix_std: auto (conf/localize.yaml) sets obs_std from the VPR source (F5), and the
+# semi-real ablation then runs at the simulator's 1 m (training side 2.92 m, 0.58x). 2.5 is the value for a source
+# whose error is unknown (fix_std=null, a real walk with photos).
 _target_: src.fusion.kalman.FusionConfig
 filter: imm            # imm (two-track EKF bank, needs both PDR tracks) | ekf (one track) | pf | kf (the paper's filter, fusion=paper)
 mode: ges              # ges (gated) | top1 | voted | none

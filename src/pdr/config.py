@@ -99,8 +99,8 @@ class PDRConfig:
             *Madgwick MARG with a weight* -- ``"band"``: the field is trusted iff |mean|m| - m_ref| < mdr_t_m and
             |mean I - I_ref| < mdr_t_i; ``"paper"`` -- the paper's one-sided form, trusted iff
             mean|m| < T_m and mean I < T_I with T_m = mdr_paper_t_m, T_I = mdr_paper_t_i_deg, or, when
-            those are None, the upper edges of the band (m_ref + mdr_t_m, I_ref + mdr_t_i). The band is
-            the default because a disturbance can lower the field as well as raise it (steel
+            those are None, the upper edges of the band (m_ref + mdr_t_m, I_ref + mdr_t_i). The band (the
+            previous default, ``pdr=band``) is preferred over ``paper`` because a disturbance can lower the field as well as raise it (steel
             structures shield; the IPIN museum reads 20-45 uT against ~49 uT from the IGRF); the
             one-sided test accepts any weakened field.
             ``I`` is the inclination (dip below the horizon) between the field and the filter's
