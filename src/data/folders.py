@@ -9,7 +9,9 @@ Positions of an image, in this order of preference:
    found this way whose header has no position columns (e.g. the ``name,t`` photo-times CSV of
    ``src.localize``) is skipped with a note. CSVs must be UTF-8 text;
 2. an **``@UTM`` file name** ``@east@north@...@.jpg`` (deep-visual-geo-localization-benchmark
-   convention, :func:`src.data.sources.parse_utm_name`);
+   convention, :func:`src.data.sources.parse_utm_name`); names that carry a zone and band letter
+   (``@east@north@17@T@...``) must all be in one UTM zone and hemisphere, the database and the
+   queries together (else one error line naming both zones);
 3. **EXIF GPS** (``GPSLatitude`` / ``GPSLongitude``, read with Pillow).
 
 Images without any position are kept (retrievable, never scored). Inside, positions are metres
@@ -354,7 +356,7 @@ def load_folder(path: str | Path, csv_path: str | Path | None = None, use_exif: 
     what : name used in error messages ("database", "queries").
     positions : False lists the images only (no CSV, ``@UTM`` or EXIF positions are read).
     """
-    from src.data.sources import parse_utm_name
+    from src.data.sources import check_utm_zones, parse_utm_name
 
     p = Path(path).expanduser()
     if p.is_file():
@@ -437,6 +439,8 @@ def load_folder(path: str | Path, csv_path: str | Path | None = None, use_exif: 
         n_ll = kind.count("ll")
         raise DataError(root, f"{what}: {n_ll} images have latitude/longitude positions and "
                               f"{kind.count('en')} metric ones (east/north or @UTM names); use one kind")
+    check_utm_zones(root, what, [f for f, s in zip(files, source) if s == "utm"],
+                    show=lambda f: f.relative_to(root).as_posix())
     return folder
 
 
@@ -473,8 +477,10 @@ def to_local(database: ImageFolder, queries: ImageFolder | None = None,
     geotagged image, else the queries' first). Returns the origin used (None for metric frames).
     Queries whose positions are in another kind of frame than the database's (latitude/longitude
     against metres: no exact conversion without the projection) lose them -- retrieval needs
-    none; they are not scored -- and ``queries.notes`` says why.
+    none; they are not scored -- and ``queries.notes`` says why. ``@UTM`` names of the database and
+    the queries in different UTM zones or hemispheres raise one :class:`DataError` line.
     """
+    from src.data.sources import check_utm_zones
     from src.utils.geo import wgs84_to_en
 
     origin_wgs84 = check_origin(origin_wgs84)
@@ -491,6 +497,9 @@ def to_local(database: ImageFolder, queries: ImageFolder | None = None,
         queries.raw = np.full((len(queries), 2), np.nan)
         queries.kind, queries.source = [""] * len(queries), [""] * len(queries)
         kinds[1] = ""
+    if queries is not None:   # each folder alone was checked by load_folder; here the pair
+        check_utm_zones(None, f"{database.root} (database) and {queries.root} (queries)",
+                        [p for f in folders for p, s in zip(f.paths, f.source) if s == "utm"])
     origin = None
     if "ll" in kinds:
         if origin_wgs84 is not None:

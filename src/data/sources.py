@@ -307,7 +307,8 @@ def parse_utm_name(path: str | Path) -> tuple[float, float]:
     """(easting, northing) from a ``@east@north@zone@letter@lat@lon@...@.jpg`` file name.
 
     A name without two numeric fields raises ``ValueError``; numeric but non-finite ones
-    (``@nan@inf@``) raise :class:`DataError` naming the file.
+    (``@nan@inf@``) raise :class:`DataError` naming the file. The zone and the band letter are read
+    by :func:`parse_utm_zone`.
     """
     parts = os.path.basename(str(path)).split("@")
     if len(parts) < 3:
@@ -316,6 +317,47 @@ def parse_utm_name(path: str | Path) -> tuple[float, float]:
     if not (np.isfinite(east) and np.isfinite(north)):
         raise DataError(path, f"@UTM file name: easting/northing ({parts[1]}, {parts[2]}) are not finite")
     return east, north
+
+
+_UTM_ZONE = re.compile(r"^\s*(\d{1,2})\s*([A-Za-z]?)\s*$")
+_SOUTH_BANDS, _NORTH_BANDS = "CDEFGHJKLM", "NPQRSTUVWX"
+
+
+def parse_utm_zone(path: str | Path) -> tuple[int | None, str | None]:
+    """(zone 1..60, hemisphere ``"N"``/``"S"``) from the third and fourth fields of an ``@UTM`` name
+    (``@east@north@32@U@...``, also ``@east@north@32U@...``); the hemisphere follows the latitude band
+    letter (``N`` .. ``X`` north, ``C`` .. ``M`` south). A field that is absent or not a zone / band gives
+    None (``@east@north@.jpg`` is ``(None, None)``)."""
+    parts = os.path.basename(str(path)).split("@")
+    m = _UTM_ZONE.match(parts[3]) if len(parts) > 3 else None
+    zone = int(m.group(1)) if m and 1 <= int(m.group(1)) <= 60 else None
+    band = (m.group(2) if m and m.group(2) else parts[4].strip() if len(parts) > 4 else "").upper()
+    hemi = "N" if len(band) == 1 and band in _NORTH_BANDS else "S" if len(band) == 1 and band in _SOUTH_BANDS else None
+    return zone, hemi
+
+
+def _zone_label(zone: int | None, hemi: str | None) -> str:
+    return f"{'?' if zone is None else zone}{hemi or ''}"
+
+
+def check_utm_zones(where: str | Path | None, what: str, paths: Sequence[str | Path], show=os.path.basename) -> None:
+    """One :class:`DataError` line (``where: what: ...``, the two images shown with ``show``) when the
+    ``@UTM`` names ``paths`` carry more than one UTM zone or hemisphere: eastings/northings of different
+    zones are not one metric frame. Names without a zone / band letter are not compared."""
+    ref_zone = ref_hemi = None   # the first image with a zone, with a hemisphere: (path, zone, hemi)
+    for path in paths:
+        zone, hemi = parse_utm_zone(path)
+        other = None
+        if zone is not None:
+            ref_zone = ref_zone or (path, zone, hemi)
+            other = ref_zone if zone != ref_zone[1] else None
+        if hemi is not None and other is None:
+            ref_hemi = ref_hemi or (path, zone, hemi)
+            other = ref_hemi if hemi != ref_hemi[2] else None
+        if other is not None:
+            raise DataError(where, f"{what}: @UTM names span UTM zones {_zone_label(*other[1:])} ({show(other[0])}) "
+                                   f"and {_zone_label(zone, hemi)} ({show(path)}); distances across zones are not "
+                                   "metric -- use one zone (re-project) or a CSV of positions")
 
 
 def _list_images(folder: Path) -> list[Path]:
@@ -333,7 +375,9 @@ def load_utm_folders(root: str | Path, split: str, name: str | None = None,
     """A split of the deep-visual-geo-localization-benchmark layout.
 
     ``root/images/<split>/{database,queries}/`` (searched recursively, sorted by path); positions
-    come from the file names ``@UTM_east@UTM_north@...`` (only the first two fields are needed).
+    come from the file names ``@UTM_east@UTM_north@...`` (only the first two fields are needed; names that
+    carry a zone and band letter, ``@east@north@17@T@...``, must all be in one zone and hemisphere --
+    database and queries together -- else one :class:`DataError` line).
     ``root`` may also be the ``images`` folder itself.
     """
     root = _check_root(root, UTM_LAYOUT)
@@ -361,6 +405,8 @@ def load_utm_folders(root: str | Path, split: str, name: str | None = None,
             except ValueError:
                 raise DataError(f, "file name does not carry @easting@northing@ UTM fields", UTM_LAYOUT) from None
         out[sub] = ([str(f) for f in files], utm)
+    check_utm_zones(base, "database and queries", out["database"][0] + out["queries"][0],
+                    show=lambda f: Path(os.path.relpath(f, base)).as_posix())
     return PlaceSource(
         name=name or f"{root.name}_{split}", db_paths=out["database"][0], q_paths=out["queries"][0],
         utm_db=out["database"][1], utm_q=out["queries"][1], pos_dist_thr=pos_dist_thr,

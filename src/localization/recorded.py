@@ -5,7 +5,13 @@ Chain (every part is the project's own code, as for the simulated walk)
 1. **IMU** -- any reader (:func:`src.imu.loader.load_recording`: IPIN, phyphox, CSV, ILC).
 2. **PDR** -- :func:`src.pdr.run_pdr` without (``PDR``) and with (``MDR-PDR``) magnetic disturbance
    rejection; headings are absolute (magnetometer + ``pdr.declination_deg``), so the track lives
-   in the database's east/north frame once the start position is known.
+   in the database's east/north frame once the start position is known. In a UTM frame (a
+   ``name,east,north`` CSV in UTM, or ``@UTM`` names) north is grid north, not true north: set
+   ``pdr.declination_deg`` to ``D - gamma``, where D is the magnetic declination and gamma the grid
+   convergence at the site, positive east of the zone's central meridian lon0 in the northern
+   hemisphere, ``gamma ~ atan(tan(lon - lon0) * sin(lat))`` (lon0 = 6 * zone - 183 deg; up to 2-3 deg
+   near a zone edge, 17 m sideways over a 466 m walk). Latitude/longitude positions (CSV, EXIF GPS)
+   give a true-north frame: ``D`` alone.
 3. **Photo times** on the recording's clock: ``t = photo_time + clock_offset_s``, where
    ``photo_time`` is ``t`` of a CSV ``name, t`` (``recorded.photo_times``) or, by default, the
    EXIF ``DateTimeOriginal`` (Unix seconds, :func:`src.data.folders.exif_datetime`) minus
