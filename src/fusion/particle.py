@@ -99,7 +99,10 @@ class ParticleFusionFilter(BlockRunFilter):
         u = 1.0 / max(float(np.prod(hi - lo)), 100.0)
         inl = comp.sum(1)
         lik = cfg.outlier_prob * u + (1.0 - cfg.outlier_prob) * inl
-        p_in = float(self.w @ ((1.0 - cfg.outlier_prob) * inl / lik))
+        # P(not outlier | particle); where lik underflowed to 0 (outlier_prob=0, a particle far from every
+        # candidate) it is 1, as for any particle then (0/0 gave NaN: the list updated the weights but
+        # was reported as not used)
+        p_in = float(self.w @ np.divide((1.0 - cfg.outlier_prob) * inl, lik, out=np.ones_like(lik), where=lik > 0))
         rank = int(np.argmax(self.w @ comp))
         return lik, rank, p_in
 

@@ -177,8 +177,9 @@ class StreamingLocalizer:
             self._used_rank[j] = r
             self._obs_step[j] = idx
         self._t.append(t)
-        self._xy.append(res.xy)
-        self._cov.append(res.cov)
+        # copies: the caller owns the returned arrays (an in-place ``out.xy -= origin`` rewrote the stored track)
+        self._xy.append(np.array(res.xy, dtype=np.float64))
+        self._cov.append(np.array(res.cov, dtype=np.float64))
         self._accepted.append(res.accepted)
         self._thr.append(res.threshold)
         if self._state is not None:

@@ -16,7 +16,8 @@ from src.pdr.config import MDRReference, PDRConfig
 from src.pdr.madgwick import ecompass_quaternion
 from src.utils.errors import DataError
 
-__all__ = ["PDRCore", "StepArrays", "sample_outputs", "learn_mdr_reference", "reference_ready", "odd_window", "G_STD"]
+__all__ = ["PDRCore", "StepArrays", "sample_outputs", "learn_mdr_reference", "reference_ready", "reference_waits_for_t0",
+           "odd_window", "G_STD"]
 
 G_STD = 9.80665
 
@@ -78,6 +79,17 @@ def reference_ready(t: np.ndarray, gyr: np.ndarray | None, cfg: PDRConfig, fs: f
     # none: the fallback window (at mdr_ref_t0) must be covered too
     i0 = 0 if cfg.mdr_ref_t0 is None else int(np.searchsorted(t, cfg.mdr_ref_t0, side="left"))
     return t.shape[0] >= i0 + n_win
+
+
+def reference_waits_for_t0(t: np.ndarray, gyr: np.ndarray | None, cfg: PDRConfig, fs: float) -> bool:
+    """Whether a reference that is not :func:`reference_ready` yet can now only come from the window at
+    ``mdr_ref_t0`` (set): ``mdr_ref="window"``, no gyroscope, or the static search over without a still stretch."""
+    if cfg.mdr_ref == "given" or cfg.mdr_ref_t0 is None:
+        return False
+    if cfg.mdr_ref == "window" or gyr is None:
+        return True
+    n_win = max(2, int(round(cfg.mdr_ref_window_s * fs)))
+    return t.shape[0] >= int(round(cfg.mdr_ref_search_s * fs)) + n_win  # as reference_ready
 
 
 def _first_static(gyr: np.ndarray, n_win: int, thr: float, n_search: int) -> int | None:

@@ -7,7 +7,8 @@ floats): indices, times, lengths, headings, heading variances and positions.
 Latency: a step is emitted ``h + T_time`` samples after its peak (``h`` = half the
 sliding-mean window; 7 + 35 samples = 0.42 s with the defaults at 100 Hz). At the very start, when the MDR
 reference is learned from the data (``mdr_ref="static"``/``"window"``), samples are buffered
-until the reference is determined (the first stationary 2 s, at most ``mdr_ref_search_s``), then
+until the reference is determined (the first stationary 2 s, at most ``mdr_ref_search_s``; or the
+window at ``mdr_ref_t0``, at most :attr:`StreamingPDR.REF_WAIT_S` past the first sample), then
 processed at once; pass ``reference=`` to avoid that. Call :meth:`StreamingPDR.finish` at the end
 of the data to flush the last pending step (batch does the same).
 
@@ -25,7 +26,7 @@ import numpy as np
 from src.imu.recording import grid_tolerance
 from src.imu.streams import check_units
 from src.pdr.config import MDRReference, PDRConfig
-from src.pdr.core import PDRCore, StepArrays, learn_mdr_reference, reference_ready
+from src.pdr.core import PDRCore, StepArrays, learn_mdr_reference, reference_ready, reference_waits_for_t0
 from src.pdr.kernel import integrate_steps
 from src.utils.errors import DataError
 from src.utils.validate import finite_number
@@ -121,9 +122,9 @@ class StreamingPDR:
         self._pushed = 0
         self._units_buf: list[tuple[np.ndarray | None, ...]] | None = []   # None once checked
         self._units_error = ""
+        self._ref_error = ""                   # the MDR reference window cannot be had: the stream is refused
         self.keep_samples = keep_samples
         self.samples: list[dict[str, np.ndarray]] = []
-        self.steps: list[Step] = []
         self._hde = None
         if self.cfg.hde:
             from src.pdr.hde import DriftEliminator
@@ -148,6 +149,8 @@ class StreamingPDR:
             raise ValueError("magnetometer samples required (has_mag=True)")
         if self._units_error:
             raise ValueError(self._units_error)
+        if self._ref_error:
+            raise DataError(None, self._ref_error)
         self._check_chunk(t, acc, gyr if self.has_gyr else None, mag if self.has_mag else None)
         if t.shape[0] == 0:  # no new samples (e.g. an empty sensor callback): nothing to do
             return []
@@ -165,6 +168,8 @@ class StreamingPDR:
         out: list[Step] = []
         if self._units_error:
             raise ValueError(self._units_error)
+        if self._ref_error:
+            raise DataError(None, self._ref_error)
         if self._units_buf:
             self._check_units()
         if self.core is None:
@@ -189,6 +194,10 @@ class StreamingPDR:
     #: seconds of samples whose units are checked, as the batch readers check a whole recording
     #: (acceleration in g pushed as m/s^2 gave 0 steps without a word); processing does not wait for it
     UNITS_CHECK_S = 1.0
+    #: seconds past the first sample that a stream waits, buffering every sample, for the MDR reference window
+    #: at ``mdr_ref_t0``; a later one is refused (batch takes any t0 inside the recording; a stream has no end
+    #: to check it against, and one on another clock buffered forever without a word)
+    REF_WAIT_S = 600.0
 
     def _check_units(self) -> None:
         """:func:`src.imu.streams.check_units` on the first :attr:`UNITS_CHECK_S` of samples; a failure makes
@@ -249,6 +258,15 @@ class StreamingPDR:
             t, acc, gyr, mag = self._concat_buf()
             self._buf = [(t, acc, gyr, mag)]
             if not reference_ready(t, gyr, self.cfg, self.fs):
+                t0 = self.cfg.mdr_ref_t0
+                if reference_waits_for_t0(t, gyr, self.cfg, self.fs) and t0 - t[0] > self.REF_WAIT_S:
+                    self._buf = []
+                    self._ref_error = (f"StreamingPDR.push: pdr.mdr_ref_t0={t0:g} s is outside the recording's "
+                                       f"first {self.REF_WAIT_S:g} s ({t[0]:g} .. {t[0] + self.REF_WAIT_S:g} s): a "
+                                       f"stream waits at most StreamingPDR.REF_WAIT_S for its magnetic reference "
+                                       f"window, buffering every sample (is mdr_ref_t0 on the stream's clock? or "
+                                       f"pass reference=)")
+                    raise DataError(None, self._ref_error)
                 return []
         return self._start_now()
 
@@ -256,7 +274,11 @@ class StreamingPDR:
         t, acc, gyr, mag = self._concat_buf()
         self._buf = []
         if self.has_mag and self.reference is None:
-            self.reference = learn_mdr_reference(t, acc, gyr, mag, self.cfg, self.fs)
+            try:
+                self.reference = learn_mdr_reference(t, acc, gyr, mag, self.cfg, self.fs)
+            except DataError as e:  # mdr_ref_t0 outside the samples: refused for good, as batch refuses it
+                self._ref_error = f"StreamingPDR: pdr.{e}"
+                raise DataError(None, self._ref_error) from None
         self.core = PDRCore(self.cfg, self.fs, self.has_gyr, self.has_mag, self.reference if self.has_mag else None,
                             acc[0], None if mag is None else mag[0], aligned=(self.mode != "absolute"))
         if self.start_t is None:
@@ -308,5 +330,4 @@ class StreamingPDR:
         new = [Step(t=float(st[i]), idx=int(idx[i]), length=float(length[i]), heading=float(psi[i]),
                     heading_var=float(var[i]), x=float(xy[i + 1, 0]), y=float(xy[i + 1, 1]),
                     step_length_var=float((rel * length[i]) ** 2)) for i in range(length.shape[0])]
-        self.steps += new
         return new
