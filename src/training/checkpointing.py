@@ -4,7 +4,11 @@ Lightning's ``ModelCheckpoint(save_last=True)`` refreshes ``last.ckpt`` only whe
 checkpoint (with a monitored metric: when a new best arrives), so after an epoch that does not
 improve, resuming from it silently retrains epochs. :class:`LastCheckpoint` writes it at the end
 of every training epoch (after validation) and every ``every_n_train_steps`` optimiser steps,
-always to a temporary name first (a run killed mid-write keeps the previous ``last.ckpt``).
+always to a temporary name first (a run killed mid-write keeps the previous ``last.ckpt``). It is a
+Lightning :class:`~lightning.pytorch.callbacks.Checkpoint`, so that Lightning runs it after the
+``ModelCheckpoint`` (the trainer puts checkpoint callbacks last, in their order, and calls their
+``on_train_epoch_end`` after the LightningModule's): the ``ModelCheckpoint`` state in ``last.ckpt``
+then holds that epoch's best, not the one before (which ``save_top_k=1`` may have deleted).
 
 Exact continuation also needs (i) the position inside the epoch -- the training loader of
 :class:`~src.data.datamodules.VPRDataModule` is resumable (Lightning saves and restores its
@@ -16,12 +20,14 @@ from __future__ import annotations
 
 import os
 import random
+import sys
 from pathlib import Path
 from typing import Any
 
 import lightning as L
 import numpy as np
 import torch
+from lightning.pytorch.callbacks import Checkpoint, ModelCheckpoint
 
 
 def rng_state() -> dict[str, Any]:
@@ -48,10 +54,30 @@ def set_rng_state(state: dict[str, Any]) -> None:
         torch.cuda.set_rng_state_all(state["cuda"])
 
 
-class LastCheckpoint(L.Callback):
+def forget_missing_best(trainer: L.Trainer) -> None:
+    """After a resume: a ``ModelCheckpoint`` best checkpoint that ``ckpt_path`` names but that is not on
+    disk (deleted, or a ``last.ckpt`` written before the ``ModelCheckpoint`` of its epoch had run) is
+    forgotten, with one warning, so that the epochs from here on save a new best checkpoint (the test
+    at the end would otherwise fail on the missing file, or no later epoch beat its score)."""
+    for cb in trainer.checkpoint_callbacks:
+        if not isinstance(cb, ModelCheckpoint) or not cb.best_model_path or Path(cb.best_model_path).is_file():
+            continue
+        if trainer.is_global_zero:
+            print(f"[warn] ckpt_path={trainer.ckpt_path}: the best checkpoint it names, {cb.best_model_path}, is "
+                  f"missing; the best checkpoint is chosen among the epochs from here on", file=sys.stderr)
+        kept = {p: s for p, s in cb.best_k_models.items() if Path(p).is_file()}
+        better, worse = (min, max) if cb.mode == "min" else (max, min)
+        cb.best_k_models = kept
+        cb.best_model_path = better(kept, key=kept.get) if kept else ""
+        cb.best_model_score = kept[cb.best_model_path] if kept else None
+        cb.kth_best_model_path = worse(kept, key=kept.get) if kept else ""
+
+
+class LastCheckpoint(Checkpoint):
     """Write ``<dirpath>/<filename>.ckpt`` at each epoch end and every ``every_n_train_steps`` steps.
 
-    ``every_n_train_steps=0`` (or null): epoch ends only.
+    ``every_n_train_steps=0`` (or null): epoch ends only. As a ``Checkpoint`` it runs after the
+    ``ModelCheckpoint`` callbacks listed before it (:func:`src.training.stages.make_trainer` lists it last).
     """
 
     def __init__(self, dirpath: str | Path, filename: str = "last", every_n_train_steps: int | None = 0):
@@ -78,6 +104,10 @@ class LastCheckpoint(L.Callback):
             os.replace(tmp, self.path)
         trainer.strategy.barrier("last_checkpoint")
         self._last_step_saved = trainer.global_step
+
+    def on_train_start(self, trainer, pl_module) -> None:
+        if trainer.ckpt_path:
+            forget_missing_best(trainer)
 
     def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
         n = self.every_n_train_steps

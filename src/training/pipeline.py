@@ -24,7 +24,7 @@ from typing import Any
 
 import lightning as L
 import torch
-from lightning.pytorch.callbacks import Callback
+from lightning.pytorch.callbacks import Callback, ModelCheckpoint
 from omegaconf import DictConfig, open_dict
 
 from src.data.images import reset_skipped, skipped_report
@@ -136,9 +136,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
                       "not available: the checkpoint (ckpt_path) does not hold the interrupted run's before-fit "
                       "figures; see that run's metrics.json")
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if v.numel() == 1}
-    best = None
-    if trainer.checkpoint_callback is not None and getattr(trainer.checkpoint_callback, "best_model_path", ""):
-        best = trainer.checkpoint_callback.best_model_path
+    best = _best_checkpoint(trainer)
     if finetune and cfg.get("test") and "test" in dm.sources:
         with stage("test", timings):
             metrics.update(stages.run_test(trainer, module, dm,
@@ -153,6 +151,23 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         atomic_write_json(Path(cfg.paths.output_dir) / cfg.metrics_file, result)
     _log_final_hparams(cfg, loggers, metrics)
     return result
+
+
+def _model_checkpoint(trainer: L.Trainer) -> ModelCheckpoint | None:
+    """The run's best-checkpoint callback (``trainer.checkpoint_callback`` may be ``last.ckpt``'s)."""
+    return next((cb for cb in trainer.checkpoint_callbacks if isinstance(cb, ModelCheckpoint)), None)
+
+
+def _best_checkpoint(trainer: L.Trainer) -> str | None:
+    """The best checkpoint to test and report; None without one, or (one warning) when it is not on disk."""
+    cb = _model_checkpoint(trainer)
+    best = cb.best_model_path if cb is not None and cb.best_model_path else None
+    if best and not Path(best).is_file():
+        if trainer.is_global_zero:
+            print(f"[warn] the best checkpoint {best} is missing (deleted?); the test scores the final weights "
+                  f"and best_checkpoint is null", file=sys.stderr)
+        return None
+    return best
 
 
 def _result(cfg, trainer, metrics, before, best, timings, pretrain_result) -> dict[str, Any]:
@@ -170,10 +185,10 @@ def _result(cfg, trainer, metrics, before, best, timings, pretrain_result) -> di
     # the best checkpoint's own score (``metrics`` holds the last epoch's figures, not the best's)
     import math
 
-    cb = trainer.checkpoint_callback
-    score = getattr(cb, "best_model_score", None) if cb is not None and best else None
+    cb = _model_checkpoint(trainer)
+    score = cb.best_model_score if cb is not None and best else None
     score = float(score) if score is not None else None
-    result["monitor"] = str(cb.monitor) if cb is not None and getattr(cb, "monitor", None) else None
+    result["monitor"] = str(cb.monitor) if cb is not None and cb.monitor else None
     result["best_model_score"] = score if score is not None and math.isfinite(score) else None
     if pretrain_result is not None:
         result["pretrain"] = {k: pretrain_result.get(k) for k in ("metrics", "best_checkpoint", "backbone_weights",

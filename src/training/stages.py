@@ -134,11 +134,15 @@ def _cpu_sync_batchnorm_off(cfg: DictConfig) -> None:
 
 
 def make_trainer(cfg: DictConfig, extra_callbacks: Iterable[L.Callback] = ()) -> tuple[L.Trainer, list]:
-    """The run's trainer with its callbacks (the config's, then ``extra_callbacks``) and loggers
-    (the config logged as hyperparameters)."""
+    """The run's trainer with its callbacks (the config's, then ``extra_callbacks``; ``last.ckpt``'s
+    :class:`~src.training.checkpointing.LastCheckpoint` last, so that it saves the state after the
+    epoch's ``ModelCheckpoint``) and loggers (the config logged as hyperparameters). Without a
+    checkpoint callback (``callbacks=none``) no checkpoint is written: not Lightning's default one."""
     from hydra.errors import InstantiationException
     from lightning.fabric.utilities.exceptions import MisconfigurationException
+    from lightning.pytorch.callbacks import Checkpoint
 
+    from src.training.checkpointing import LastCheckpoint
     from src.utils.runtime import flatten
 
     _cpu_sync_batchnorm_off(cfg)
@@ -146,8 +150,12 @@ def make_trainer(cfg: DictConfig, extra_callbacks: Iterable[L.Callback] = ()) ->
     loggers = [instantiate(lg) for lg in (cfg.get("logger") or {}).values() if lg is not None]
     callbacks = [instantiate(cb) for cb in (cfg.get("callbacks") or {}).values() if cb is not None]
     callbacks += list(extra_callbacks)
+    callbacks.sort(key=lambda cb: isinstance(cb, LastCheckpoint))  # stable: the others keep their order
+    kwargs = {}
+    if "enable_checkpointing" not in cfg.trainer and not any(isinstance(cb, Checkpoint) for cb in callbacks):
+        kwargs["enable_checkpointing"] = False
     try:
-        trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+        trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False, **kwargs)
     except InstantiationException as exc:
         # a flag Lightning rejects (trainer.gradient_clip_algorithm=foo) is one line; precision,
         # accelerator and strategy are checked before any work (validation.validate_train)
