@@ -343,6 +343,8 @@ def real_eval(ckpt: str, key: str, root: str | None, out: Path, job: str = "") -
     ckpt, root, out = (os.path.abspath(v) for v in (ckpt, root, out))
     cmd = [sys.executable, "-m", "src.evaluate", f"ckpt_path={_q(ckpt)}", f"data={key}", f"data.root={_q(root)}",
            f"output={_q(out)}", "image_size=[480,640]"] + (["query_resize=640"] if key == "tokyo247" else [])
+    # its Hydra run folder beside the JSON (by default it went into the repository's logs/eval/runs/)
+    cmd.append(f"hydra.run.dir={_q(str(Path(out).parent / 'eval_runs' / Path(out).stem))}")
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     rc = subprocess.run(cmd, cwd=ROOT).returncode
     if rc != 0:

@@ -258,10 +258,15 @@ def test_runs_from_anywhere_with_relative_paths(sweep, tmp_path):
     shutil.copytree(sweep, tmp_path / "sweep", ignore=shutil.ignore_patterns("paper_table.*", "*.png", "1_alexnet"))
     (tmp_path / "sweep" / "multirun.yaml").unlink()  # one job only: not "missing" here
     (tmp_path / ".venv").symlink_to(REPO / ".venv")
+    repo_runs = REPO / "logs" / "eval" / "runs"
+    before = set(repo_runs.iterdir()) if repo_runs.is_dir() else set()
     p = _run([str(REPO / "benchmarks" / "paper_table.py"), "sweep", "--no-speed", "--reevaluate",
               "--pitts-root", "pitts", "--output", "out"], tmp_path)
     assert p.returncode == 0, p.stderr[-4000:]
     assert (tmp_path / "out" / "0_msgc_pitts30k.json").is_file()
+    # the evaluation's Hydra run folder lies beside its JSON, not in the repository's logs/
+    assert (tmp_path / "out" / "eval_runs" / "0_msgc_pitts30k" / ".hydra" / "config.yaml").is_file()
+    assert (set(repo_runs.iterdir()) if repo_runs.is_dir() else set()) == before
     (row,) = json.loads((tmp_path / "out" / "paper_table.json").read_text())["rows"]
     assert row["pitts30k"]["num_queries"] == 2
     job = json.loads((sweep / "0_msgc" / "metrics.json").read_text())
