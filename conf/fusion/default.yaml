@@ -1,6 +1,7 @@
 # Default fusion (issue 11, F4): a bank of two extended Kalman filters over [x, y, heading offset, step-length
-# scale] (src.fusion.ekf), one on the MDR-PDR and one on the PDR without MDR (both come from the same steps,
-# src.pdr.pipeline.run_pdr_pair), reporting the one the fixes make more probable (src.fusion.imm, filter: imm);
+# scale] (src.fusion.ekf), one on the MDR-PDR and one on the PDR without MDR (both have the same step times,
+# src.pdr.pipeline.run_pdr_pair; each filter uses its own track's lengths and headings), reporting the one the fixes
+# make more probable (src.fusion.imm, filter: imm);
 # candidate clusters gated by a chi-square innovation test -> src.fusion.kalman.FusionConfig
 # fusion=paper: the paper's position-only KF + GES; fusion=pf: particle filter over the same state.
 # Parameters (F3): heading_std0, heading_rw, scale_std0, scale_rw, gate_prob, min_support and confirm_support chosen

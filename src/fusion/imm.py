@@ -1,7 +1,9 @@
 """Two-track multiple-model fusion: an EKF on each PDR track, weighted by its fix likelihood.
 
 Both PDR variants are available at fusion time (:func:`src.pdr.pipeline.run_pdr_pair`): the same
-steps (times and lengths), two headings -- with and without magnetic disturbance rejection. Which one
+step times, two headings -- with and without magnetic disturbance rejection (the step lengths agree with
+the default heading filter; with the Madgwick modes they differ by millimetres, the vertical acceleration
+depending on the attitude). Each filter propagates with its own track's lengths and headings. Which one
 drifts less differs from walk to walk (and within a walk), and the visual fixes tell: a track whose
 prediction lands near the retrieved places is the one to believe. :class:`MultiModelFusionFilter`
 runs one :class:`~src.fusion.ekf.ExtendedFusionFilter` per track (each with its own gate, clusters
@@ -110,24 +112,26 @@ class MultiModelFusionFilter:
         return s
 
     def step(self, length: float, heading: float, heading_var: float, candidate_lists: Any = (),
-             alt: Sequence[tuple[float, float]] = ()):
-        """One step of every track (streaming): ``heading, heading_var`` of the first track, ``alt`` the
-        ``(heading, heading_var)`` of each further track (same step length). Returns a ``StepOutcome``."""
+             alt: Sequence[tuple[float, ...]] = ()):
+        """One step of every track (streaming): ``length, heading, heading_var`` of the first track, ``alt`` the
+        ``(heading, heading_var)`` (that track's step length = ``length``) or ``(length, heading, heading_var)``
+        of each further track. Returns a ``StepOutcome``."""
         from src.fusion.kalman import StepOutcome
 
-        if len(alt) != len(self.filters) - 1:
+        if len(alt) != len(self.filters) - 1 or any(len(a) not in (2, 3) for a in alt):
             raise ValueError(f"MultiModelFusionFilter.step: {len(self.filters)} tracks need {len(self.filters) - 1} "
-                             f"alt (heading, heading_var) pairs, got {len(alt)}")
+                             f"alt ([length,] heading, heading_var) tuples, got {list(alt)!r}")
         lists = list(candidate_lists)
-        tracks = [(np.array([length], dtype=np.float64), np.array([h], dtype=np.float64),
-                   np.array([v], dtype=np.float64)) for h, v in [(heading, heading_var), *alt]]
+        steps = [(length, heading, heading_var)] + [tuple(a) if len(a) == 3 else (length, *a) for a in alt]
+        tracks = [tuple(np.array([v], dtype=np.float64) for v in st) for st in steps]
         r = self.run(tracks, {0: lists} if lists else {})
         return StepOutcome(r["xy"][0].copy(), r["cov"][0].copy(), float(r["thresholds"][0]), bool(r["accepted"][0]),
                            r["ranks"].get(0, []))
 
     def run(self, tracks: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]],
             lists_by_step: dict[int, list[np.ndarray]]) -> dict[str, Any]:
-        """Fuse ``m`` steps of every track (``tracks[j] = (length, heading, heading_var)``, equal lengths).
+        """Fuse ``m`` steps of every track (``tracks[j] = (length, heading, heading_var)``, the same number of
+        steps; each filter predicts with its own track's lengths and headings).
 
         Returns the EKF's ``run`` layout (``xy``, ``cov``, ``state``, ``accepted``, ``thresholds``,
         ``ranks``) plus ``mu`` (m, M): the model probabilities after each step. At a beacon step accepted,

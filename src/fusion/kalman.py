@@ -483,8 +483,8 @@ def fuse(pdr: Any, observations: Iterable[Any], cfg: FusionConfig, start_xy: Seq
     start_cov : start covariance, default ``cfg.init_std^2 I``.
     start_t : time of the start position (``t[0]``), default ``pdr.start_t`` (a PDRResult's: the time
         ``xy[0]`` holds at) if present, else ``pdr.t_samples[0]`` if present, else the first step time.
-    alt : the other PDR track (same steps, other headings: ``run_pdr_pair``'s ``"PDR"`` when ``pdr``
-        is the MDR-PDR); required by ``filter="imm"`` (:mod:`src.fusion.imm`), ignored otherwise.
+    alt : the other PDR track (same step times, its own lengths and headings: ``run_pdr_pair``'s ``"PDR"``
+        when ``pdr`` is the MDR-PDR); required by ``filter="imm"`` (:mod:`src.fusion.imm`), ignored otherwise.
 
     Returns
     -------
@@ -514,8 +514,11 @@ def fuse(pdr: Any, observations: Iterable[Any], cfg: FusionConfig, start_xy: Seq
         if alt is None:
             raise ValueError("fuse: filter='imm' needs the other PDR track (alt=, e.g. run_pdr_pair(...)['PDR'])")
         a_len, a_head, a_hv, a_t, _ = _steps_of(alt)
-        if len(a_len) != n or not (np.allclose(a_t, step_t) and np.allclose(a_len, length)):
-            raise ValueError("fuse: filter='imm': the alt PDR track must have the same steps (times and lengths)")
+        # the same step times; each filter runs on its own track's lengths and headings (the Madgwick heading
+        # modes give lengths a few mm apart: the vertical acceleration depends on the attitude filter)
+        if len(a_len) != n or not np.allclose(a_t, step_t):
+            why = f"{len(a_len)} steps vs {n}" if len(a_len) != n else "the step times differ"
+            raise ValueError(f"fuse: filter='imm': the alt PDR track must have the same steps ({why})")
         tracks = [(length, heading, heading_var), (a_len, a_head, a_hv)]
     filt = make_filter(cfg, xy[0] if start_xy is None else start_xy, start_cov, record=cfg.smoother == "rts")
     out_state = np.empty((n + 1, 4)) if cfg.filter != "kf" else None

@@ -144,7 +144,7 @@ class StreamingLocalizer:
 
     def push_step(self, step: Any, alt_step: Any = None) -> LocalizedStep:
         """Fuse one PDR step (an object with ``t, length, heading, heading_var``); ``fusion.filter=imm`` also
-        needs ``alt_step``, the same step of the other PDR track (its ``heading, heading_var``).
+        needs ``alt_step``, the same step of the other PDR track (its ``length, heading, heading_var``).
         A refused step (bad time, length, heading, ...) consumes nothing: the queued candidate lists
         stay queued."""
         idx = self._filter.num_steps
@@ -164,7 +164,7 @@ class StreamingLocalizer:
             if alt_step is None:
                 raise ValueError("StreamingLocalizer.push_step: fusion.filter=imm needs alt_step (the same step of "
                                  "the other PDR track)")
-            alt = [(float(alt_step.heading), float(alt_step.heading_var))]
+            alt = [(float(alt_step.length), float(alt_step.heading), float(alt_step.heading_var))]  # its own length
         due = [p for p in self._pending if p[1] <= t]
         try:
             args = (float(step.length), float(step.heading), float(step.heading_var), [p[2] for p in due])

@@ -193,6 +193,9 @@ def run_measured(cfg: Any) -> dict[str, Any]:
     print(note)
     pdr = {k: v for k, v in (OmegaConf.to_container(cfg.pdr, resolve=True) or {}).items() if k != "_target_"}
     base = PDRConfig(**pdr)
+    from src.localization.methods import note_both_tracks
+
+    note_both_tracks(base)   # use_mdr=false: both tracks run anyway (one line on stderr)
     files = find_recordings(rec_path) if rec_path.is_dir() else [rec_path]
     if not files:
         raise DataError(rec_path, "no IMU logs (*.txt / *.csv, plain or compressed) in this folder")

@@ -11,6 +11,7 @@ Errors are taken at every true step (the walker's step times) and at the checkpo
 from __future__ import annotations
 
 import dataclasses
+import sys
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -19,8 +20,8 @@ from src.fusion.kalman import FusionConfig, Observation, fuse
 from src.utils.trajectory import position_errors
 from src.localization.walk import Beacon, Walk
 
-__all__ = ["DEFAULT_FUSED", "METHOD_BASES", "method_config", "check_methods", "walk_pdr_settings", "run_methods",
-           "error_stats", "ges_outcomes"]
+__all__ = ["DEFAULT_FUSED", "METHOD_BASES", "method_config", "check_methods", "walk_pdr_settings", "note_both_tracks",
+           "run_methods", "error_stats", "ges_outcomes"]
 
 #: fused methods: name -> {"base": "paper" | "fusion", **FusionConfig overrides}. ``paper`` = the
 #: paper's position-only KF + GES (the composed config itself when it is one, e.g. ``fusion=paper``,
@@ -98,10 +99,34 @@ def _same(a: Any, b: Any) -> bool:
     return a == b
 
 
+#: one line on stderr when the composed ``pdr.use_mdr`` is false (:func:`note_both_tracks`)
+BOTH_TRACKS_NOTE = ("note: pdr.use_mdr=false changes nothing in src.localize / src.fusion: they always run both PDR "
+                    "tracks (rows PDR and MDR-PDR) and fuse the MDR-PDR; ext_base=PDR (semi-real ablation, "
+                    "recording=...) makes the extended filters fuse the track without MDR")
+
+
+def note_both_tracks(pdr: Any) -> str | None:
+    """Print :data:`BOTH_TRACKS_NOTE` on stderr (and return it) when ``pdr`` (PDRConfig or its mapping)
+    sets ``use_mdr`` false: the localisation apps run :func:`src.pdr.pipeline.run_pdr_pair` (both tracks, each
+    with its own ``use_mdr``), so the setting would otherwise be ignored without a word. None otherwise."""
+    use = pdr.get("use_mdr", True) if isinstance(pdr, Mapping) else getattr(pdr, "use_mdr", True)
+    if use is not False:
+        return None
+    print(BOTH_TRACKS_NOTE, file=sys.stderr)
+    return BOTH_TRACKS_NOTE
+
+
 def walk_pdr_settings(base: Any, walk_overrides: Mapping[str, Any]) -> dict[str, Any]:
     """``base`` (PDRConfig or its mapping) with the settings the walk's simulated phone defines
     (``walk_overrides``: forward axis, declination, heading mode). A value the user set to something
-    other than the walk's (i.e. not PDRConfig's default) is a :class:`DataError` naming ``pdr.<key>``."""
+    other than the walk's (i.e. not PDRConfig's default) is a :class:`DataError` naming ``pdr.<key>``.
+    ``use_mdr`` false: one note on stderr (:func:`note_both_tracks`; every walk runs both tracks)."""
+    d = _walk_settings(base, walk_overrides)
+    note_both_tracks(base)
+    return d
+
+
+def _walk_settings(base: Any, walk_overrides: Mapping[str, Any]) -> dict[str, Any]:
     from src.pdr.config import PDRConfig
     from src.utils.errors import DataError
 
@@ -120,7 +145,7 @@ def walk_pdr_settings(base: Any, walk_overrides: Mapping[str, Any]) -> dict[str,
 def _pdr_config(base: Any, walk: Walk, use_mdr: bool):
     from src.pdr.config import PDRConfig
 
-    d = walk_pdr_settings(base, walk.pdr_overrides())
+    d = _walk_settings(base, walk.pdr_overrides())   # (the use_mdr note: once, up front, walk_pdr_settings)
     d["use_mdr"] = use_mdr
     return PDRConfig.from_dict(d)
 

@@ -210,6 +210,9 @@ def localize_recorded(recording: str | Path, photos: str | Path, database: str |
         from src.localization.methods import check_methods
 
         check_methods(fusion, methods)
+    from src.localization.methods import note_both_tracks
+
+    note_both_tracks(pdr)   # use_mdr=false: both tracks run anyway (one line on stderr)
     truth_all = _read_truth(cfg.truth) if cfg.truth else None
     db = load_folder(database, cfg.database_csv, what="database")
     to_local(db)

@@ -414,9 +414,11 @@ def run_recording(recording: str | Path, output: str | Path | None, fusion: Fusi
     Returns the JSON-able report (also containing the markdown table under ``"table"``).
     """
     from src.imu.loader import load_recording
+    from src.localization.methods import note_both_tracks
     from src.pdr.pipeline import PDRConfig, run_pdr_pair
     from src.utils.errors import DataError
 
+    note_both_tracks(pdr_overrides)   # use_mdr=false: both tracks run anyway (one line on stderr)
     rec = load_recording(recording)
     if rec.gt_points is None or len(rec.gt_points) < 3:
         raise DataError(recording, "no ground-truth points (need >= 3 for the semi-real ablation)")
@@ -519,11 +521,14 @@ def run_folder(folder: str | Path, output: str | Path | None, fusion: FusionConf
     logs}}, "table", "per_log_table", "checks"}`` and writes ``ablation_all.json`` (plus each log's
     ``<name>/ablation.json``, ``name`` from :func:`log_names`) to ``output``.
     """
+    from src.localization.methods import note_both_tracks
     from src.utils.errors import DataError
 
     files = find_recordings(folder)
     if not files:
         raise DataError(folder, "no IMU logs (*.txt / *.csv, plain or compressed) in this folder")
+    if note_both_tracks(pdr_overrides):   # once for the folder; run_pdr_pair sets use_mdr per track anyway
+        pdr_overrides = {k: v for k, v in pdr_overrides.items() if k != "use_mdr"}
     logs: dict[str, dict[str, dict[str, float]]] = {}
     for f, name in zip(files, log_names(folder, files)):
         rep = run_recording(f, None if output is None else Path(output) / name, fusion, sim,

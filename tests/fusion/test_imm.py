@@ -154,3 +154,25 @@ def test_a_wrong_fix_far_outside_both_gates_changes_nothing():
     assert not res.accepted[115] and res.used_rank[4] == -1
     for f in ("xy", "cov", "state"):
         np.testing.assert_allclose(getattr(res, f), getattr(base, f), rtol=0, atol=1e-12, err_msg=f)
+
+
+def test_imm_streaming_equals_batch_when_the_tracks_lengths_differ():
+    """The Madgwick heading modes give the two tracks step lengths millimetres apart; each filter
+    propagates with its own track's lengths, streaming (push_step with the alt step) as batch (before,
+    streaming ran the alt filter on the base track's lengths)."""
+    truth, good, _ = _two_tracks(n=120, seed=2)
+    bad = make_pdr(good.length * 1.03, good.heading + 0.004 * np.arange(120), 0.003)
+    rng = np.random.default_rng(3)
+    obs = [(float(good.step_t[i]), truth.xy[i + 1] + rng.normal(0, 1.0, (25, 2))) for i in range(5, 120, 11)]
+    cfg = FusionConfig(filter="imm", imm_output="mean")
+    batch = fuse(good, obs, cfg, alt=bad, start_t=0.0)
+    loc = StreamingLocalizer(None, cfg, fs=100.0, start_xy=good.xy[0], start_t=0.0)
+    k = 0
+    for i in range(len(good.length)):
+        mk = lambda p: Step(float(p.step_t[i]), i, float(p.length[i]), float(p.heading[i]), float(p.heading_var[i]),
+                            *p.xy[i + 1])
+        while k < len(obs) and obs[k][0] <= good.step_t[i]:
+            loc.push_candidates(*obs[k])
+            k += 1
+        loc.push_step(mk(good), mk(bad))
+    np.testing.assert_allclose(loc.result().xy, batch.xy, rtol=0, atol=1e-9)
