@@ -11,4 +11,7 @@ scale_std0: 0.05
 scale_rw: 0.01
 particles: 1000
 outlier_prob: 0.1
-obs_std: 1.5           # the particle filter keeps the fix std it was chosen with (the default's is 2.5)
+obs_std: 1.5           # the particle filter keeps the fix std it was chosen with (the default's is 2.5): the
+                       # semi-real ablations' PF row keeps it under fix_std=auto / null whichever fusion= is
+                       # composed, fix_std=<m> sets it (src.localization.semireal._pf_row); a walk run with
+                       # fusion=pf (python -m src.localize walk...) takes fix_std as every extended filter

@@ -29,17 +29,21 @@ BASE_METHOD = "MDR-PDR"
 #: the files :func:`write_outputs` writes (besides ``tensorboard/``)
 OUTPUT_FILES = ("localize.json", "localize.md", "error_cdf.png", "trajectories.png")
 #: the row of the composed fusion= config (``methods``' ``{base: fusion}``), named after its filter:
-#: "PDR-VPR (EKF)" for the default (imm, the two-track EKF bank) and ekf, "PDR-VPR (PF)" with fusion=pf
+#: "PDR-VPR (EKF)" for the default (imm, the two-track EKF bank) and ekf, "PDR-VPR (PF)" with fusion=pf,
+#: "PDR-VPR (EKF + RTS, offline)" with fusion.filter=ekf fusion.smoother=rts (as the semi-real row)
 EXTENDED_METHOD = "PDR-VPR (EKF)"
 FILTER_LABELS = {"imm": "EKF", "ekf": "EKF", "pf": "PF"}
-CDF_METHODS = ("PDR", "MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (GES)", "PDR-VPR (EKF)", "PDR-VPR (PF)")
+SMOOTHER_LABELS = {"rts": " + RTS, offline"}   #: appended to the filter's label (smoother "none": nothing)
+CDF_METHODS = ("PDR", "MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (GES)", "PDR-VPR (EKF)", "PDR-VPR (PF)",
+               "PDR-VPR (EKF + RTS, offline)")
 
 
 def fused_methods(fusion: Any, fused: Mapping[str, Mapping[str, Any]] | None) -> dict[str, Any]:
     """``fused`` (None: :data:`src.localization.methods.DEFAULT_FUSED`) with the composed filter's row
-    (:data:`EXTENDED_METHOD`, ``{base: fusion}``) named after the filter it runs (``fusion.filter``, or the
-    row's own ``filter`` override): ``PDR-VPR (PF)`` for the particle filter, ``PDR-VPR (EKF)`` for
-    ekf / imm. A name another row already has is kept as it is."""
+    (:data:`EXTENDED_METHOD`, ``{base: fusion}``) named after the filter and smoother it runs (``fusion.filter`` /
+    ``fusion.smoother``, or the row's own overrides): ``PDR-VPR (PF)`` for the particle filter, ``PDR-VPR (EKF)``
+    for ekf / imm, ``PDR-VPR (EKF + RTS, offline)`` for ekf smoothed by RTS. A name another row already has is
+    kept as it is."""
     from src.localization.methods import DEFAULT_FUSED
 
     specs = dict(fused if fused is not None else DEFAULT_FUSED)
@@ -48,7 +52,8 @@ def fused_methods(fusion: Any, fused: Mapping[str, Mapping[str, Any]] | None) ->
         label = name
         if name == EXTENDED_METHOD and isinstance(spec, Mapping) and spec.get("base") == "fusion":
             filt = str(spec.get("filter", getattr(fusion, "filter", "ekf")))
-            cand = f"PDR-VPR ({FILTER_LABELS.get(filt, filt.upper())})"
+            smoother = str(spec.get("smoother", getattr(fusion, "smoother", "none")))
+            cand = f"PDR-VPR ({FILTER_LABELS.get(filt, filt.upper())}{SMOOTHER_LABELS.get(smoother, '')})"
             if cand not in specs:
                 label = cand
         out[label] = spec
@@ -142,6 +147,7 @@ def run_ablation(city: Any, observer: Any, walk_cfg: WalkConfig, seeds: Sequence
                 for k in ("accepted", "accepted_right", "rejected", "rejected_right")},
         "timings_s": timings, "observer": getattr(observer, "name", type(observer).__name__),
         "condition": walk_cfg.condition, "filter": getattr(fusion, "filter", None),
+        "smoother": getattr(fusion, "smoother", None),
         "pooled_step_errors": {k: np.concatenate(v) for k, v in pooled.items()},
     }
     if first is not None:
@@ -163,7 +169,9 @@ def markdown_table(rep: Mapping[str, Any]) -> str:
     d = np.mean([r["distance_m"] for r in rep["per_seed"]])
     lines.append(f"Errors at every step of {n} walk(s) of {d:.0f} m (mean ± std over seeds), "
                  f"VPR: {rep['observer']}, condition: {rep['condition']}"
-                 + (f", fusion.filter: {rep['filter']}." if rep.get("filter") else "."))
+                 + (f", fusion.filter: {rep['filter']}" if rep.get("filter") else "")
+                 + (f", fusion.smoother: {rep['smoother']}" if rep.get("smoother") not in (None, "none") else "")
+                 + ".")
     if imp is not None:
         lines.append(f"p75 improvement of {GES_METHOD} over {BASE_METHOD}: {imp['mean']:.1f} ± {imp['std']:.1f} % "
                      f"(paper: 46.86 %).")

@@ -21,7 +21,10 @@ real walk with photos              no validation split: ``fusion.obs_std`` as co
 =================================  ==============================================================
 
 A number sets that std; ``null`` keeps ``fusion.obs_std`` as composed. The paper's position-only filter
-(``fusion=paper``, and the GES rows of every table) keeps its own fix std: it is the paper's method.
+(``fusion=paper``, and the GES rows of every table) keeps its own fix std: it is the paper's method. The
+"PDR-VPR (PF)" row of the semi-real ablations (semi-real, ``candidates=measured``) keeps the fix std it was
+chosen with (conf/fusion/pf.yaml, 1.5 m) under ``fix_std: auto`` and ``null``, whichever ``fusion=`` is composed;
+a number sets it as every other extended row's (:class:`FixStd` tells the two apart).
 """
 from __future__ import annotations
 
@@ -36,10 +39,24 @@ import numpy as np
 
 from src.utils.errors import DataError
 
-__all__ = ["fix_std_from_offsets", "calibrate_model", "resolve_fix_std", "apply_fix_std", "extended_rows_fusion",
+__all__ = ["FixStd", "fix_std_from_offsets", "calibrate_model", "resolve_fix_std", "apply_fix_std", "extended_rows_fusion",
            "vpr_image_size", "MIN_RIGHT"]
 
 MIN_RIGHT = 10   #: fewer right rank-1 retrievals than this: too few to estimate a std (the composed one is kept)
+
+
+class FixStd(float):
+    """A fix std :func:`resolve_fix_std` resolved (a float): ``given`` True for ``fix_std=<m>``, False for
+    ``auto``; ``composed``: the ``fusion.obs_std`` it replaced (set by :func:`apply_fix_std`). The semi-real
+    ablation's particle-filter row reads them (:func:`src.localization.semireal.run_semireal`)."""
+
+    def __new__(cls, value: float, given: bool = False, composed: float | None = None) -> "FixStd":
+        self = super().__new__(cls, value)
+        self.given, self.composed = bool(given), composed
+        return self
+
+    def __reduce__(self):
+        return FixStd, (float(self), self.given, self.composed)
 
 
 def fix_std_from_offsets(offsets: np.ndarray, radius: float = 25.0) -> tuple[float, int]:
@@ -119,7 +136,15 @@ def resolve_fix_std(value: Any, source: str, *, vpr: dict | None = None, sim: An
             raise DataError(None, f"fix_std must be auto, null or a std in metres > 0, got {value!r}") from None
         if not (v > 0 and math.isfinite(v)):
             raise DataError(None, f"fix_std must be auto, null or a std in metres > 0, got {value!r}")
-        return v, f"fix std {v:g} m (fix_std={value})"
+        return FixStd(v, given=True), f"fix std {v:g} m (fix_std={value})"
+    std, note = _resolve_auto(source, vpr=vpr, sim=sim, offsets=offsets, ckpt_path=ckpt_path, data_root=data_root,
+                              cache_dir=cache_dir)
+    return (None if std is None else FixStd(std)), note
+
+
+def _resolve_auto(source: str, *, vpr: dict | None, sim: Any, offsets: Any, ckpt_path: str | None,
+                  data_root: str | Path | None, cache_dir: str | Path | None) -> tuple[float | None, str]:
+    """:func:`resolve_fix_std` for ``fix_std: auto``."""
     if source == "oracle":
         v = float((vpr or {}).get("noise", 1.0))
         return (v, f"fix std {v:g} m (auto: the oracle's noise)") if v > 0 else (None, "fix std: fusion.obs_std "
@@ -160,7 +185,10 @@ def extended_rows_fusion(fusion: Any, std: float | None) -> Any:
 
 def apply_fix_std(fusion: Any, std: float | None) -> Any:
     """``fusion`` with ``obs_std = std`` for the extended filters (ekf / imm / pf); the paper's position-only
-    KF (``filter="kf"``) and ``std=None`` leave it as it is."""
+    KF (``filter="kf"``) and ``std=None`` leave it as it is. A :class:`FixStd` is kept as one, with the
+    composed ``obs_std`` it replaces."""
     if std is None or getattr(fusion, "filter", "kf") == "kf":
         return fusion
+    if isinstance(std, FixStd):
+        return dataclasses.replace(fusion, obs_std=FixStd(std, std.given, float(fusion.obs_std)))
     return dataclasses.replace(fusion, obs_std=float(std))

@@ -62,7 +62,8 @@ _FUSED = (("PDR-VPR (top1)", {"mode": "top1"}), ("PDR-VPR (voted)", {"mode": "vo
 _FUSED_WHITE = (("PDR-VPR (top1, white model)", {"mode": "top1", "heading_error": "white"}),
                 ("PDR-VPR (GES, white model)", {"mode": "ges", "heading_error": "white"}))
 #: the extended filters (fusion=default / pf) on ``ext_base``: (name, overrides of the extended config;
-#: the particle filter's row takes conf/fusion/pf.yaml's own heading random walk, PF_OVERRIDES)
+#: the particle filter's row takes conf/fusion/pf.yaml's own heading random walk and fix std, PF_OVERRIDES; a
+#: fix_std=<m> sets its fix std too: see _pf_row)
 #: (the default row is the composed filter when it is "imm" or "ekf", else fusion=default's: see run_semireal)
 _EXTENDED = ((DEFAULT_METHOD, {"smoother": "none"}),
              (ONE_TRACK_METHOD, {"filter": "ekf", "smoother": "none"}),
@@ -306,7 +307,7 @@ def run_semireal(pdr_by_name: Mapping[str, Any], gt_points: np.ndarray, sim: Sim
     trimmed = {name: trim_pdr(r, t0, start) for name, r in pdr_by_name.items()}
     errs: dict[str, list[np.ndarray]] = {name: [] for name in trimmed}
     # the paper's rows take the composed filter when it is the paper's (fusion=paper); the extended rows take
-    # it when it is an EKF (imm / ekf), else the defaults (fusion=default); the PF row a composed pf itself
+    # it when it is an EKF (imm / ekf), else the defaults (fusion=default); the PF row a composed pf itself (_pf_row)
     paper = fusion if fusion.filter == "kf" else paper_config()
     ext = fusion if fusion.filter in ("imm", "ekf") else (ext_fusion or default_config())
     if ext_base not in trimmed:
@@ -316,8 +317,8 @@ def run_semireal(pdr_by_name: Mapping[str, Any], gt_points: np.ndarray, sim: Sim
         fused += [(m, paper, over, fused_base) for m, over in _FUSED_WHITE]
     if extended:
         for m, over in _EXTENDED:
-            if m == "PDR-VPR (PF)" and fusion.filter == "pf":
-                fused.append((m, fusion, {"smoother": "none"}, ext_base))
+            if m == "PDR-VPR (PF)":
+                fused.append((m, *_pf_row(fusion, ext, over), ext_base))
             else:
                 fused.append((m, ext, over, ext_base))
     # the two-track bank (filter=imm) runs on its base and the other PDR track
@@ -367,6 +368,21 @@ def run_semireal(pdr_by_name: Mapping[str, Any], gt_points: np.ndarray, sim: Sim
     if keep_trajectories:
         out["trajectories"] = trajectories
     return out
+
+
+def _pf_row(fusion: FusionConfig, ext: FusionConfig, over: Mapping[str, Any]) -> tuple[FusionConfig, dict]:
+    """The particle filter row's ``(config, overrides)``: a composed pf itself, else ``ext`` with ``PF_OVERRIDES``.
+    Its fix std is its own (the composed pf's, else ``PF_OVERRIDES``'s 1.5 m) unless ``fix_std=<m>`` set one
+    (a :class:`src.localization.fix_noise.FixStd` with ``given``), whichever ``fusion=`` is composed."""
+    from src.localization.fix_noise import FixStd
+
+    base, over = (fusion, {"smoother": "none"}) if fusion.filter == "pf" else (ext, dict(over))
+    std = base.obs_std
+    if isinstance(std, FixStd) and std.given:
+        over["obs_std"] = std                      # fix_std=<m>: as every extended row
+    elif fusion.filter == "pf" and isinstance(std, FixStd) and std.composed is not None:
+        over["obs_std"] = std.composed             # fix_std=auto: the pf's own, as composed
+    return base, over
 
 
 def sweep_p(pdr_by_name: Mapping[str, Any], gt_points: np.ndarray, sim: SimConfig, fusion: FusionConfig,
