@@ -25,7 +25,8 @@ batch_size: 32
 num_workers: 0
 device: auto                # auto | cpu | cuda
 index: exact                # exact (blocked torch search) | ivf | hnsw (faiss, for very large databases) | auto
-index_params: {}            # kwargs of src.retrieval.search.build_index (nlist, nprobe, hnsw_m, ef_search ...)
+index_params: {}            # kwargs of src.retrieval.search.build_index: ivf nlist (null: default), nprobe,
+                            # max_train, seed; hnsw hnsw_m (>= 2), ef_search, ef_construction; auto exact_limit
 cache_dir: null             # null: <database>/.pdr_vpr_index/
 rebuild: false              # ignore the cache
 grids: true                 # grids/<query>.png: query + top grid_k

@@ -29,9 +29,10 @@ def recall_line(rep: dict) -> str:
 def validate_retrieve(cfg: DictConfig) -> None:
     """The options of ``src.retrieve``, before any work (as ``src.evaluate`` checks its own): one
     :class:`~src.utils.errors.DataError` line naming the key (``pos_thr=-25``, ``recall_ns=[0,1]``,
-    ``image_size=[120]``, ``batch_size=0``, ``origin_wgs84=[95,0]`` ...)."""
+    ``image_size=[120]``, ``batch_size=0``, ``origin_wgs84=[95,0]``, ``index_params.nprobe=0`` ...)."""
     from src.data.folders import check_origin
     from src.retrieval.index import INDEX_KINDS
+    from src.retrieval.search import check_index_params
     from src.utils.validate import (check_bool, check_choice, check_device, check_float, check_int, check_int_list,
                                     check_size)
 
@@ -45,6 +46,8 @@ def validate_retrieve(cfg: DictConfig) -> None:
     check_int(cfg, "max_grids", lo=0)
     check_device(cfg)
     check_choice(cfg, "index", INDEX_KINDS)
+    params = cfg.get("index_params")
+    check_index_params(OmegaConf.to_container(params, resolve=True) if OmegaConf.is_config(params) else params)
     check_choice(cfg, "on_error", ("raise", "skip"))
     for key in ("rebuild", "grids", "progress"):
         check_bool(cfg, key)

@@ -188,12 +188,17 @@ def load_or_build(model: torch.nn.Module, paths: Sequence[str], names: Sequence[
     extract : ``paths -> (descriptors (n, D) float32, valid (n,) bool)`` for the images to (re)compute.
     settings : everything else that changes descriptors (image size, ...): part of the cache key.
     kind : ``"exact"`` (default), ``"ivf"``, ``"hnsw"`` or ``"auto"`` (exact up to 2e9 floats).
-    index_params : keyword arguments of :func:`src.retrieval.search.build_index`.
+    index_params : keyword arguments of :func:`src.retrieval.search.build_index` (checked first, one
+        line naming a wrong one: :func:`~src.retrieval.search.check_index_params`).
     rebuild : ignore the cache.
     """
+    from src.retrieval.search import check_index_params, ivf_lists
+
     if kind not in INDEX_KINDS:
         raise DataError(None, f"index={kind!r} is not one of {INDEX_KINDS}")
-    params = dict(index_params or {})
+    params = check_index_params(index_params)
+    if kind == "ivf":   # more lists than images: said before any image is extracted
+        ivf_lists(params.get("nlist"), len(paths))
     t0 = time.perf_counter()
     fp = model_fingerprint(model)
     key = {"model": fp, "settings": settings, "kind": kind, "params": params}

@@ -1,26 +1,34 @@
 """Nearest-neighbour search over global descriptors (squared L2).
 
 Exact search (:func:`exact_topk`) is a blocked matmul + top-k in torch: memory is bounded by
-``q_block x db_block`` float32 distances (64 MB by default), never a full distance matrix and
-never float64. Measured on this project's 2-core Xeon with 4096-D descriptors
-(benchmarks/bench_retrieval.py, best of 3, 2 threads, machine shared): Pitts30k-test scale
-6,816 x 10,000: torch 2.1 s, numpy 3.1 s, faiss ``IndexFlatL2`` 4.0 s; Tokyo 24/7 scale
-315 x 75,984: torch 0.8 s, numpy 1.05 s, faiss 2.1 s (faiss also copies the 1.2 GB database).
-So ``backend="auto"`` means torch; ``"faiss"`` and ``"numpy"`` remain selectable for comparison.
-faiss stays in use for approximate indexes (:func:`build_index` with ``kind="ivf"`` / ``"hnsw"``)
-when a database is too large for exact search (and for k-means elsewhere).
+``q_block x db_block`` float32 distances (64 MB by default; the numpy backend adds a quarter of that
+for its argpartition indices), never a full distance matrix and never float64. Measured on this
+project's 2-core Xeon with 4096-D descriptors (benchmarks/bench_retrieval.py, best of 3, 2 threads,
+machine shared): Pitts30k-test scale 6,816 x 10,000: torch 2.1 s, numpy 3.1 s, faiss ``IndexFlatL2``
+4.0 s; Tokyo 24/7 scale 315 x 75,984: torch 0.8 s, numpy 1.05 s, faiss 2.1 s (faiss also copies the
+1.2 GB database). So ``backend="auto"`` means torch; ``"faiss"`` and ``"numpy"`` remain selectable
+for comparison. faiss stays in use for approximate indexes (:func:`build_index` with ``kind="ivf"`` /
+``"hnsw"``) when a database is too large for exact search (and for k-means elsewhere).
 
 Distances are ``||q||^2 + ||d||^2 - 2 q.d`` in float32 clamped at 0, as faiss computes them.
 """
 from __future__ import annotations
 
 import math
-from typing import Any
+import numbers
+from typing import Any, Mapping
 
 import numpy as np
 import torch
 
+from src.utils.errors import DataError
+
 BACKENDS = ("auto", "torch", "faiss", "numpy")
+#: the settings of ``index_params`` (keyword arguments of :func:`build_index`) and the least value of each
+#: (``hnsw_m=1`` crashes faiss); ``nlist`` may also be null (the default number of lists)
+INDEX_PARAMS = {"nlist": 1, "nprobe": 1, "hnsw_m": 2, "ef_search": 1, "ef_construction": 1, "max_train": 1,
+                "seed": 0, "exact_limit": 1}
+_FAISS_INT = ("hnsw_m", "ef_search", "ef_construction")   # C ints inside faiss
 
 
 def _as_f32(x: Any) -> np.ndarray | torch.Tensor:
@@ -93,10 +101,18 @@ def _topk_numpy(q: np.ndarray, db: np.ndarray, k: int, q_block: int, db_block: i
             d += db_sq[None, ds:ds + db_block]
             np.maximum(d, 0.0, out=d)
             kk = min(k, d.shape[1])
-            part = np.argpartition(d, kk - 1, axis=1)[:, :kk] if kk < d.shape[1] else \
-                np.broadcast_to(np.arange(d.shape[1]), d.shape).copy()
+            if kk < d.shape[1]:
+                # in 8 row chunks: argpartition's int64 indices of a whole block would be twice the size
+                # of ``d``, a chunk's are a quarter of it (each row's result is the same either way)
+                part = np.empty((d.shape[0], kk), np.int64)
+                step = -(-d.shape[0] // 8)
+                for r in range(0, d.shape[0], step):
+                    part[r:r + step] = np.argpartition(d[r:r + step], kk - 1, axis=1)[:, :kk]
+            else:
+                part = np.broadcast_to(np.arange(d.shape[1]), d.shape).copy()
             cand_d.append(np.take_along_axis(d, part, 1))
             cand_i.append(part + ds)
+            del d, part   # before the next block's ``d`` is allocated
         cd, ci = np.concatenate(cand_d, 1), np.concatenate(cand_i, 1)
         order = np.lexsort((ci, cd), axis=1)[:, :k] if cd.shape[1] else np.zeros((len(qb), 0), np.int64)
         out_d[qs:qs + q_block] = np.take_along_axis(cd, order, 1)
@@ -124,8 +140,9 @@ def exact_topk(q: Any, db: Any, k: int, backend: str = "auto", q_block: int = 10
     db : (N, D) database.
     k : neighbours per query; clipped to N.
     backend : ``"auto"`` (= torch, measured fastest here), ``"torch"``, ``"numpy"`` or ``"faiss"``.
-    q_block, db_block : block sizes; peak extra memory ~ ``q_block * db_block * 4`` bytes (+ the
-        float32 copies of inputs that are not float32 already).
+    q_block, db_block : block sizes; peak extra memory ~ ``q_block * db_block * 4`` bytes (numpy
+        backend: ~ ``q_block * db_block * 5`` bytes, with its argpartition indices; faiss: a copy of the
+        database) + the float32 copies of inputs that are not float32 already.
     device : torch device for the torch backend (default: the device of ``q`` if it is a tensor,
         else CPU).
 
@@ -198,6 +215,46 @@ class FaissIndex:
         return d.astype(np.float32, copy=False), i.astype(np.int64, copy=False)
 
 
+def check_index_params(params: Any) -> dict[str, Any]:
+    """``index_params`` (a mapping or None) as a dict, or one :class:`DataError` line naming the setting:
+    only the keys of :data:`INDEX_PARAMS`, each a whole number at least its least value (``nlist`` may be
+    None). ``backend`` is not one: it only applies to exact search, which takes no index."""
+    if params is None:
+        return {}
+    if not isinstance(params, Mapping):
+        raise DataError(None, f"index_params={params!r}: expected a mapping of index settings "
+                              f"({', '.join(INDEX_PARAMS)}) or null")
+    out = dict(params)
+    for key, v in out.items():
+        if key not in INDEX_PARAMS:
+            raise DataError(None, f"index_params.{key}={v!r}: not an index setting; expected one of "
+                                  + ", ".join(INDEX_PARAMS))
+        if key == "nlist" and v is None:
+            continue
+        lo = INDEX_PARAMS[key]
+        hi = 2**31 - 1 if key in _FAISS_INT else None
+        if not isinstance(v, numbers.Integral) or isinstance(v, bool) or v < lo or (hi is not None and v > hi):
+            rng = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
+            raise DataError(None, f"index_params.{key}={v!r}: expected an integer {rng}"
+                                  + (" or null (the default)" if key == "nlist" else ""))
+    if out.get("nlist") is not None and "max_train" in out and out["nlist"] > out["max_train"]:
+        raise DataError(None, f"index_params.max_train={out['max_train']}: fewer training vectors than the "
+                              f"{out['nlist']} lists (index_params.nlist); give max_train >= {out['nlist']}")
+    return out
+
+
+def ivf_lists(nlist: int | None, n: int) -> int:
+    """The number of IVF lists for ``n`` database vectors: ``nlist``, or (None) the default ``4 sqrt(n)``
+    but at most ``n / 39`` and at least 1; an ``nlist`` above ``n`` is one :class:`DataError` line."""
+    default = max(1, min(n // 39, round(4 * math.sqrt(n))))
+    if nlist is None:
+        return default
+    if nlist > n:
+        raise DataError(None, f"index_params.nlist={nlist}: more lists than the {n} database descriptors; "
+                              f"give at most {n}, or leave it unset (here {default})")
+    return int(nlist)
+
+
 def build_index(db: Any, kind: str = "exact", nlist: int | None = None, nprobe: int = 16,
                 hnsw_m: int = 32, ef_search: int = 128, ef_construction: int = 80,
                 max_train: int = 100_000, seed: int = 0, backend: str = "auto",
@@ -208,11 +265,17 @@ def build_index(db: Any, kind: str = "exact", nlist: int | None = None, nprobe: 
     ----------
     db : (N, D) float32 descriptors.
     kind : ``"exact"`` (blocked exact search, :func:`exact_topk`), ``"flat"`` (faiss IndexFlatL2),
-        ``"ivf"`` (faiss IndexIVFFlat, ``nlist`` lists, default ``4 sqrt(N)``; ``nprobe`` probed),
-        ``"hnsw"`` (faiss IndexHNSWFlat with ``hnsw_m`` links) or ``"auto"`` (exact while
-        ``N * D <= exact_limit`` float32 values (8 GB), else IVF).
+        ``"ivf"`` (faiss IndexIVFFlat, ``nlist`` lists, default (None) ``4 sqrt(N)`` but at most ``N / 39``
+        and at least 1; ``nprobe`` probed), ``"hnsw"`` (faiss IndexHNSWFlat with ``hnsw_m`` links) or
+        ``"auto"`` (exact while ``N * D <= exact_limit`` float32 values (8 GB), else IVF).
     max_train : vectors used to train the IVF coarse quantizer (random subset, ``seed``).
+
+    The settings are checked as ``index_params`` (:func:`check_index_params`), and an ``nlist`` of more
+    lists than there are vectors to train on (``N``, or ``max_train``) is one :class:`DataError` line.
     """
+    check_index_params({"nlist": nlist, "nprobe": nprobe, "hnsw_m": hnsw_m, "ef_search": ef_search,
+                        "ef_construction": ef_construction, "max_train": max_train, "seed": seed,
+                        "exact_limit": exact_limit})
     db = np.ascontiguousarray(np.asarray(db, dtype=np.float32))
     if db.ndim != 2:
         raise ValueError(f"database must be (N, D), got {db.shape}")
@@ -227,7 +290,12 @@ def build_index(db: Any, kind: str = "exact", nlist: int | None = None, nprobe: 
     if kind == "flat":
         index = faiss.IndexFlatL2(dim)
     elif kind == "ivf":
-        nlist = int(nlist or max(1, min(n // 39, round(4 * math.sqrt(n)))))
+        given = nlist is not None
+        nlist = ivf_lists(nlist, n)
+        if nlist > max_train:
+            raise DataError(None, f"index_params.max_train={max_train}: fewer training vectors than the {nlist} "
+                                  f"lists (index_params.nlist{'' if given else ', the default'}); "
+                                  f"give max_train >= {nlist}")
         quantizer = faiss.IndexFlatL2(dim)
         index = faiss.IndexIVFFlat(quantizer, dim, nlist, faiss.METRIC_L2)
         rng = np.random.default_rng(seed)
