@@ -201,7 +201,14 @@ def checkpoints(workdir, tiny_city) -> dict[str, str]:
     pre = _run("pretrain", ["task=pretrain", "task.image_size=[32,32]", "trainer.max_epochs=1"])
     last = Path(fine["output_dir"]) / "checkpoints" / "last.ckpt"
     assert fine["best_checkpoint"] and last.is_file() and pre["best_checkpoint"]
-    return {"ckpt": fine["best_checkpoint"], "last": str(last), "pretrain": pre["best_checkpoint"]}
+    # the README's resume command continues a copy of the run: resuming keeps writing into the run's own
+    # checkpoints/ and, as save_top_k=1 should, replaces its best checkpoint, which the other commands read
+    import shutil
+
+    resume = workdir / "fixture" / "finetune_resume"
+    shutil.copytree(fine["output_dir"], resume)
+    return {"ckpt": fine["best_checkpoint"], "last": str(resume / "checkpoints" / "last.ckpt"),
+            "pretrain": pre["best_checkpoint"]}
 
 
 @pytest.fixture(scope="session")

@@ -4,6 +4,8 @@
 # widen it), and those hold only database images: no val/R@N is logged. So early stopping and the
 # best checkpoint on the monitored val/R@N are off; last.ckpt is kept and the test at the end
 # scores the final weights. Watch train/loss fall.
+# For task=finetune (max_train_queries caps its training queries); task=pretrain's data module has no
+# such option: add ~task.datamodule.max_train_queries there.
 task_name: debug
 trainer:
   max_epochs: 20

@@ -144,7 +144,8 @@ def cached_init(aggregator: nn.Module, backbone: nn.Module, dataloader: Iterable
 
     The cache is an ``.npz`` with ``centroids (K, D)``, ``alpha`` and the sampling settings,
     written atomically (``cache_path=None``: computed, not cached). A cache whose shape does not fit
-    the layer raises :class:`DataError` (delete it to recompute). Returns the ``alpha`` used.
+    the layer raises :class:`DataError` (delete it to recompute), and so do fewer sampled descriptors
+    than clusters. Returns the ``alpha`` used.
     """
     path = None if cache_path is None else Path(cache_path)
     k, d = int(aggregator.num_clusters), int(aggregator.dim)
@@ -160,6 +161,13 @@ def cached_init(aggregator: nn.Module, backbone: nn.Module, dataloader: Iterable
                                   f"delete the cache to recompute")
         return aggregator.init_from_centroids(centroids, alpha=alpha)
     desc = sample_local_descriptors(backbone, dataloader, num_descriptors, num_images, seed)
+    if len(desc) < k:  # too few asked for, or few images with few feature-map positions each (image size)
+        fix = (f"raise task.netvlad_init.num_descriptors to >= {k}" if num_descriptors < k else
+               "raise task.netvlad_init.num_images, or task.image_size for more positions per image")
+        raise DataError(None, f"NetVLAD init: {len(desc)} local descriptors (task.netvlad_init.num_descriptors="
+                              f"{num_descriptors} from at most {num_images} training image(s), each giving at most "
+                              f"its feature map's positions) are fewer than the {k} clusters of "
+                              f"aggregator.num_clusters that k-means needs; {fix}")
     centroids = kmeans_centroids(desc, k, seed=seed, niter=niter)
     alpha = aggregator.init_from_centroids(centroids, desc)
     if path is None:

@@ -332,14 +332,11 @@ class FinetuneModule(L.LightningModule):
             from src.utils.errors import DataError
 
             what = "query" if seen[:n_db].any() else "database image"
-            key = f"limit_{split}_batches"
-            limit = getattr(tr, key)
+            limit = getattr(tr, f"limit_{split}_batches")
             if limit == 1.0 and not isinstance(limit, int):
                 raise DataError(None, f"the {split} pass saw no {what} of the {split} split (all unreadable and "
                                       f"skipped?): no {split}/R@N")
-            raise DataError(None, f"trainer.{key}={limit} covers no {what} of the {split} split (its loader yields "
-                                  f"{n_db} database images, then {len(src.q_paths)} queries, in batches of "
-                                  f"{self.dm.eval_batch_size}): no {split}/R@N; raise it or use 1.0")
+            raise self._limit_error(split, what, limit, n_db, len(src.q_paths))
         res = evaluate_descriptors(desc[n_db:], desc[:n_db], src, ns=self.recall_ns, q_valid=seen[n_db:],
                                    db_valid=seen[:n_db])
         recall = res["recall"]
@@ -352,6 +349,44 @@ class FinetuneModule(L.LightningModule):
             qi = np.flatnonzero(seen[n_db:])
             self._log_test_figures(src, res["predictions"][qi], res["correct"][qi], recall, qi)
         return recall
+
+    def _limit_error(self, split: str, what: str, limit, n_db: int, n_q: int) -> Exception:
+        from src.utils.errors import DataError
+
+        return DataError(None, f"trainer.limit_{split}_batches={limit} covers no {what} of the {split} split (its "
+                               f"loader yields {n_db} database images, then {n_q} queries, in batches of "
+                               f"{self.dm.eval_batch_size}): no {split}/R@N; raise it or use 1.0")
+
+    def _check_eval_limit(self, split: str) -> None:
+        """Before the first batch: a ``trainer.limit_{split}_batches`` whose batches hold only database
+        images (the split's loader yields them first) is refused now, not after an epoch of training
+        (:meth:`_eval_end` checks what a pass actually saw). Under DDP every process takes every
+        ``world_size``-th image, so the first ``k`` batches of all processes are images ``< k * batch * world_size``."""
+        import math
+
+        tr = self.trainer
+        if tr.fast_dev_run or tr.overfit_batches:
+            return
+        try:
+            src = self.dm.source(split)
+        except KeyError:  # no such split: no pass
+            return
+        limit = getattr(tr, f"limit_{split}_batches")
+        n_db, n_q = len(src.db_paths), len(src.q_paths)
+        bs, world = int(self.dm.eval_batch_size), max(int(tr.world_size), 1)
+        n_batches = math.ceil(math.ceil((n_db + n_q) / world) / bs)  # per process
+        k = min(int(limit), n_batches) if isinstance(limit, int) else int(n_batches * float(limit))
+        if k <= 0 or n_db == 0 or n_q == 0:
+            return  # no pass (limit 0), or nothing to cover: Lightning / _eval_end say it
+        if k * bs * world <= n_db:
+            raise self._limit_error(split, "query", limit, n_db, n_q)
+
+    def on_fit_start(self) -> None:
+        if self.trainer.enable_validation:
+            self._check_eval_limit("val")
+
+    def on_test_start(self) -> None:
+        self._check_eval_limit("test")
 
     def on_validation_epoch_end(self) -> None:
         self._eval_end("val")

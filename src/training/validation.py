@@ -68,8 +68,14 @@ def validate_train(cfg: DictConfig) -> None:
         check_int_list(cfg, f"{mod}.recall_ns", lo=1)
         _check_monitored_recall(cfg)
         if cfg.task.get("netvlad_init") is not None:
-            check_int(cfg, "task.netvlad_init.num_descriptors", lo=1)
+            nd = check_int(cfg, "task.netvlad_init.num_descriptors", lo=1)
             check_int(cfg, "task.netvlad_init.num_images", lo=1)
+            k = OmegaConf.select(cfg, "aggregator.num_clusters")
+            if (cfg.task.netvlad_init.get("enabled", True) and isinstance(k, int) and not isinstance(k, bool)
+                    and nd < k):
+                raise DataError(None, f"task.netvlad_init.num_descriptors={nd} is below aggregator.num_clusters={k}:"
+                                      f" the k-means init needs at least one local descriptor per cluster (raise "
+                                      f"it to >= {k})")
         from src.data.augment import AUGMENT_TARGETS
 
         check_choice(cfg, f"{dm}.augment_target", AUGMENT_TARGETS)
@@ -100,6 +106,7 @@ def _check_task_options(cfg: DictConfig, prefix: str) -> None:
     fine-tuning) that both tasks share: image size, batches, optimiser, schedule, augmentation."""
     check_size(cfg, f"{prefix}.image_size", min_side=32)
     dm, mod = f"{prefix}.datamodule", f"{prefix}.module"
+    _check_datamodule_options(cfg, prefix)
     check_int(cfg, f"{dm}.batch_size", lo=1)
     check_int(cfg, f"{dm}.num_workers", lo=0)
     _check_optimizer_name(cfg, f"{mod}.optimizer")
@@ -116,6 +123,48 @@ def _check_task_options(cfg: DictConfig, prefix: str) -> None:
     if OmegaConf.select(cfg, f"{mod}.scheduler.gamma") is not None:
         check_float(cfg, f"{mod}.scheduler.gamma", lo=0.0, lo_open=True)
     _check_augment(cfg, f"{dm}.augment", f"{prefix}.image_size")
+
+
+def _check_datamodule_options(cfg: DictConfig, prefix: str) -> None:
+    """Every option of ``{prefix}.datamodule`` is a keyword of its ``_target_`` (else a TypeError
+    traceback once the dataset is prepared): ``debug=overfit`` caps ``max_train_queries``, which only
+    fine-tuning's data module has."""
+    import inspect
+
+    from hydra.utils import get_object
+
+    key = f"{prefix}.datamodule"
+    node = OmegaConf.select(cfg, key)
+    target = node.get("_target_") if isinstance(node, DictConfig) else None
+    if not isinstance(target, str):
+        return
+    try:
+        params = inspect.signature(get_object(target)).parameters
+    except Exception:  # noqa: BLE001 - a target that cannot be imported or inspected: instantiating it says why
+        return
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+        return
+    unknown = sorted(str(k) for k in node if not str(k).startswith("_") and str(k) not in params)
+    if not unknown:
+        return
+    cls = target.rsplit(".", 1)[-1]
+    if prefix == "task" and "max_train_queries" in unknown and _debug_choice() == "overfit":
+        raise DataError(None, f"debug=overfit is for task=finetune: it sets {key}.max_train_queries, which "
+                              f"task={cfg.task.name}'s data module ({cls}) does not take; for task={cfg.task.name} "
+                              f"add ~{key}.max_train_queries to the command line")
+    valid = sorted(k for k, p in params.items()  # those without a default come from the code (sources, ...)
+                   if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY) and p.default is not p.empty)
+    raise DataError(None, f"{key}: unknown option(s) {', '.join(unknown)} of {cls} (valid: {', '.join(valid)})")
+
+
+def _debug_choice() -> str | None:
+    """The selected ``debug=`` config of this Hydra run (None outside one)."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        return HydraConfig.get().runtime.choices.get("debug")
+    except Exception:  # noqa: BLE001 - not inside a Hydra run
+        return None
 
 
 def _check_optimizer_name(cfg: DictConfig, key: str) -> None:

@@ -39,24 +39,25 @@ def cli_errors(fn: Callable) -> Callable:
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any):
+        started = time.time()
         try:
             return fn(*args, **kwargs)
         except DataError as exc:
             print(f"error: {_one_line(exc)}", file=sys.stderr)
-            _drop_empty_run_dir()
+            _drop_empty_run_dir(started)
             sys.exit(2)
         except MissingMandatoryValue as exc:
             key = getattr(exc, "full_key", None) or str(exc)
             print(f"error: config value '{key}' is required but not set; pass it on the command line, "
                   f"e.g. {key}={example_value(key)}", file=sys.stderr)
-            _drop_empty_run_dir()
+            _drop_empty_run_dir(started)
             sys.exit(2)
         except Exception as exc:  # noqa: BLE001 - e.g. Hydra's InstantiationException around a DataError
             cause = _data_error_in(exc)
             if cause is None:
                 raise
             print(f"error: {_one_line(cause)}", file=sys.stderr)
-            _drop_empty_run_dir()
+            _drop_empty_run_dir(started)
             sys.exit(2)
 
     return wrapper
@@ -91,8 +92,28 @@ def _data_error_in(exc: BaseException) -> BaseException | None:
     return None
 
 
-def _drop_empty_run_dir() -> None:
-    """A run that failed before writing anything leaves no folder holding only ``.hydra`` (and its log)."""
+# what a logger writes into the run folder (conf/logger/: TensorBoard events, the CSV logger's table, both
+# loggers' hparams.yaml): a failed run that wrote only these wrote no result
+_LOGGER_DIRS = ("tensorboard", "csv")
+_LOGGER_FILE = re.compile(r"^(?:events\.out\.tfevents\..+|hparams\.yaml|metrics\.csv)$")
+
+
+def _only_this_runs_logs(folder, since: float | None) -> bool:
+    """``folder`` (a logger's) holds nothing but logger files, none older than this run (``since``, with
+    a second's slack for the file system's clock): no checkpoint, no result, no earlier run's logs."""
+    if since is None or folder.is_symlink() or not folder.is_dir():
+        return False
+    for p in folder.iterdir():
+        if p.is_symlink() or not p.is_file() or not _LOGGER_FILE.match(p.name) or p.stat().st_mtime < since - 1.0:
+            return False
+    return True
+
+
+def _drop_empty_run_dir(since: float | None = None) -> None:
+    """A run that failed before writing anything leaves no folder holding only ``.hydra`` (and its log),
+    nor one that holds besides them only a logger's output written since ``since`` (the failed run's
+    start, ``time.time()``): TensorBoard events, the CSV logger's metrics, ``hparams.yaml``. A folder with
+    anything else (checkpoints, metrics.json, backbone.pt, a pretraining stage's run) is kept."""
     import shutil
     from pathlib import Path
 
@@ -106,7 +127,8 @@ def _drop_empty_run_dir() -> None:
         log_name = f"{hc.job.name}.log"
     except Exception:  # not inside a Hydra run
         return
-    if out.is_dir() and all(p.name in (".hydra", log_name) for p in out.iterdir()):
+    if out.is_dir() and all(p.name in (".hydra", log_name)
+                            or (p.name in _LOGGER_DIRS and _only_this_runs_logs(p, since)) for p in out.iterdir()):
         shutil.rmtree(out, ignore_errors=True)
 
 
