@@ -62,16 +62,20 @@ def _dip(acc: np.ndarray, mag: np.ndarray) -> np.ndarray:
     return np.arcsin(np.clip(s, -1.0, 1.0))
 
 
+def _ref_samples(cfg: PDRConfig, fs: float) -> tuple[int, int]:
+    """Samples of the MDR reference window (at least 2) and of its static search span."""
+    return max(2, int(round(cfg.mdr_ref_window_s * fs))), int(round(cfg.mdr_ref_search_s * fs))
+
+
 def reference_ready(t: np.ndarray, gyr: np.ndarray | None, cfg: PDRConfig, fs: float) -> bool:
     """Whether the samples so far (a prefix of the recording) determine the MDR reference."""
     if cfg.mdr_ref == "given":
         return True
-    n_win = max(2, int(round(cfg.mdr_ref_window_s * fs)))
+    n_win, n_search = _ref_samples(cfg, fs)
     if cfg.mdr_ref == "window" or gyr is None:
         t0 = t[0] if cfg.mdr_ref_t0 is None else cfg.mdr_ref_t0
         i0 = int(np.searchsorted(t, t0, side="left"))
         return t.shape[0] >= i0 + n_win
-    n_search = int(round(cfg.mdr_ref_search_s * fs))
     if _first_static(gyr, n_win, cfg.mdr_static_gyr, n_search) is not None:
         return True
     if t.shape[0] < n_search + n_win:  # a still stretch may yet start within mdr_ref_search_s
@@ -88,8 +92,8 @@ def reference_waits_for_t0(t: np.ndarray, gyr: np.ndarray | None, cfg: PDRConfig
         return False
     if cfg.mdr_ref == "window" or gyr is None:
         return True
-    n_win = max(2, int(round(cfg.mdr_ref_window_s * fs)))
-    return t.shape[0] >= int(round(cfg.mdr_ref_search_s * fs)) + n_win  # as reference_ready
+    n_win, n_search = _ref_samples(cfg, fs)
+    return t.shape[0] >= n_search + n_win  # as reference_ready
 
 
 def _first_static(gyr: np.ndarray, n_win: int, thr: float, n_search: int) -> int | None:
@@ -119,11 +123,11 @@ def learn_mdr_reference(t: np.ndarray, acc: np.ndarray, gyr: np.ndarray | None, 
     """
     if cfg.mdr_ref == "given":
         return MDRReference(float(cfg.mdr_m_ref), math.radians(float(cfg.mdr_i_ref_deg)), source="given")
-    n_win = max(2, int(round(cfg.mdr_ref_window_s * fs)))
+    n_win, n_search = _ref_samples(cfg, fs)
     i0 = None
     source = "window"
     if cfg.mdr_ref == "static" and gyr is not None:
-        i0 = _first_static(gyr, n_win, cfg.mdr_static_gyr, int(round(cfg.mdr_ref_search_s * fs)))
+        i0 = _first_static(gyr, n_win, cfg.mdr_static_gyr, n_search)
         if i0 is not None:
             source = "static"
     if i0 is None:
