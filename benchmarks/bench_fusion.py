@@ -24,9 +24,10 @@ from src.fusion.streaming import StreamingLocalizer
 TARGET_S = {"ekf": 0.050, "pf": 1.0}
 
 
-def make_walk(minutes: float, fixes: int, seed: int = 0):
+def make_walk(minutes: float, fixes: int, seed: int = 0, steps: int | None = None):
+    """A walk of ``steps`` steps (default: ``minutes`` at one step every 0.55 s) and its fixes."""
     rng = np.random.default_rng(seed)
-    n = int(minutes * 60 / 0.55)
+    n = int(minutes * 60 / 0.55) if steps is None else int(steps)
     L = rng.uniform(0.5, 0.9, n)
     h = np.cumsum(rng.normal(0, 0.05, n))
     xy = np.vstack([[0, 0], np.cumsum(L[:, None] * np.c_[np.cos(h), np.sin(h)], axis=0)])
@@ -84,7 +85,7 @@ def main() -> None:
     if args.steps is not None:
         args.minutes = args.steps * 0.55 / 60.0
         args.fixes = min(args.fixes, max(1, args.steps // 10))
-    pdr, obs = make_walk(args.minutes, args.fixes)
+    pdr, obs = make_walk(args.minutes, args.fixes, steps=args.steps)
     alt = make_walk.alt
     n = len(pdr.length)
     warm, warm_obs = make_walk(0.5, 3, seed=1)   # imports and caches (scipy's chi-square quantile) outside the timing

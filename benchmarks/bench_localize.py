@@ -4,7 +4,8 @@
 
 Measured (rendering and the walk simulation excluded; both are data generation): PDR without and
 with MDR over all samples, VPR of every beacon frame (MSGC-NetVLAD descriptors + exact top-25 search
-over the test database), and the fused methods (paper KF top1 / voted / GES and the default filter).
+over the test database), and the fused methods (paper KF top1 / voted / GES and the default filter:
+``fusion=default`` as composed from conf/fusion/default.yaml, the two-track EKF bank on both PDR tracks).
 The database descriptors are computed once per checkpoint and cached (reported separately). Without
 ``--ckpt`` an untrained MSGC-NetVLAD of the default architecture is used (same cost); without the
 city's database the search runs over random descriptors of the same size.
@@ -30,10 +31,17 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--samples", type=int, default=120_000)
     a = ap.parse_args()
+    for key in ("threads", "samples"):
+        if getattr(a, key) < 1:
+            ap.error(f"--{key} must be >= 1, got {getattr(a, key)}")
+    if a.ckpt is not None and not Path(a.ckpt).is_file():
+        ap.error(f"--ckpt {a.ckpt}: no such file")
+    if a.ckpt is not None and not (Path(a.data_root) / "datasets" / "synthetic_test.mat").is_file():
+        ap.error(f"--ckpt needs the city's database: no {Path(a.data_root) / 'datasets' / 'synthetic_test.mat'}")
     torch.set_num_threads(a.threads)
 
     from src.data.synthetic import SyntheticCity, load_city, read_manifest
-    from src.fusion.kalman import FusionConfig
+    from benchmarks.bench_fusion import default_config
     from src.localization.methods import run_methods
     from src.localization.walk import WalkConfig, render_beacons, simulate_walk
 
@@ -63,6 +71,7 @@ def main() -> None:
     else:
         vpr = _untrained(db, len(db.paths) if db else 1572)
     t_db = time.perf_counter() - t0
+    fusion = default_config()   # fusion=default (conf/fusion/default.yaml); run_methods gives it both PDR tracks
 
     def run() -> dict:
         t = {}
@@ -70,7 +79,7 @@ def main() -> None:
         cands = vpr(walk.beacons, images)
         t["vpr_s"] = time.perf_counter() - s
         s = time.perf_counter()
-        run_methods(walk, cands, {}, FusionConfig())
+        run_methods(walk, cands, {}, fusion)
         t["pdr_and_fusion_s"] = time.perf_counter() - s
         return t
 
@@ -82,6 +91,7 @@ def main() -> None:
           f"beacon frames, {len(walk.step_t)} steps; database {len(vpr.db_desc)} images")
     what = "database descriptors (cached per checkpoint)" if a.ckpt else "model set-up (random database descriptors)"
     print(f"not timed: walk simulation {t_sim:.1f} s, rendering {t_render:.1f} s, {what} {t_db:.1f} s")
+    print(f"fused: paper KF top1 / voted / GES and fusion=default (filter: {fusion.filter}, conf/fusion/default.yaml)")
     print(f"end to end (best of 3, {a.threads} threads): VPR {best['vpr_s']:.2f} s + PDR x2 and fusion "
           f"{best['pdr_and_fusion_s']:.2f} s = {total:.2f} s  ->  {dur / total:.0f}x real time "
           f"({'OK' if total <= 10.0 else 'SLOWER THAN'} the 10 s target)")

@@ -243,6 +243,8 @@ def main() -> None:
     ap.add_argument("--no-real", action="store_true")
     ap.add_argument("--sweep", action="store_true")
     a = ap.parse_args()
+    if a.samples < 2:
+        ap.error(f"--samples must be >= 2, got {a.samples}")
     speed(a.samples)
     if not a.no_real:
         real()

@@ -19,6 +19,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from src.data.synthetic import Effects, Pose, SyntheticCity  # noqa: E402
+from src.data.synthetic.config import preset_names  # noqa: E402
 
 
 def _poses(city: SyntheticCity, n: int, seed: int = 0) -> list[Pose]:
@@ -45,7 +46,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--poses", type=int, default=40)
-    ap.add_argument("--preset", default="small")
+    ap.add_argument("--preset", default="small", choices=preset_names())
     args = ap.parse_args()
     for key in ("repeats", "poses"):
         if getattr(args, key) < 1:

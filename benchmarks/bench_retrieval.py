@@ -141,7 +141,7 @@ def main() -> None:
     ap.add_argument("--k", type=int, default=25)
     ap.add_argument("--scales", nargs="+", default=list(SCALES), choices=list(SCALES))
     ap.add_argument("--backends", nargs="+", default=["torch", "faiss", "numpy"], choices=["torch", "faiss", "numpy"])
-    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     ap.add_argument("--skip-gt", action="store_true")
     args = ap.parse_args()
     for key in ("threads", "repeats", "dim", "k"):
@@ -151,6 +151,8 @@ def main() -> None:
     import faiss
     import torch
 
+    if args.device == "cuda" and not torch.cuda.is_available():
+        ap.error("--device cuda: no CUDA device is available (torch.cuda.is_available() is false)")
     torch.set_num_threads(args.threads)
     faiss.omp_set_num_threads(args.threads)
     print(f"torch {torch.__version__}, faiss {faiss.__version__}, numpy {np.__version__}, "

@@ -26,6 +26,17 @@ def main() -> None:
     ap.add_argument("--size", default="120x160", help="HxW the images are resized to")
     ap.add_argument("--threads", type=int, default=2)
     a = ap.parse_args()
+    if a.images < 4:  # the "one image changed" row rewrites 00003.jpg
+        ap.error(f"--images must be >= 4, got {a.images}")
+    for key in ("queries", "threads"):
+        if getattr(a, key) < 1:
+            ap.error(f"--{key} must be >= 1, got {getattr(a, key)}")
+    try:
+        size = tuple(int(v) for v in a.size.lower().split("x"))
+    except ValueError:
+        size = ()
+    if len(size) != 2 or min(size) < 32:
+        ap.error(f"--size must be HxW with both sides at least 32 pixels (e.g. 120x160), got {a.size!r}")
     torch.set_num_threads(a.threads)
     import cv2
     from omegaconf import OmegaConf
@@ -35,7 +46,6 @@ def main() -> None:
     from src.models.place_model import build_place_model
     from src.retrieval.folder_search import open_database, retrieve_folders
 
-    size = tuple(int(v) for v in a.size.split("x"))
     city = SyntheticCity.generate(seed=0, preset="tiny")
     xy, head = city.street_points(3.0)
     rng = np.random.default_rng(0)

@@ -33,6 +33,7 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = ("vgg16", "alexnet", "mobilenetv3", "ghostnet", "msgc")
+MIN_SIDE = 32  # the smallest image side every backbone takes (src.utils.validate.check_size's default)
 
 
 def has_amx() -> bool:
@@ -169,6 +170,11 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
                     help="train every layer (experiment=paper_synthetic) instead of the backbone config's trainable_from")
     ap.add_argument("--output", default=None)
     args = ap.parse_args(argv)
+    for key in ("queries", "negs", "repeats", "threads"):
+        if getattr(args, key) < 1:
+            ap.error(f"--{key} must be >= 1, got {getattr(args, key)}")
+    if min(args.size) < MIN_SIDE:  # the backbones downsample by 16-32 (AlexNet fails below 31)
+        ap.error(f"--size must be H W with both sides at least {MIN_SIDE} pixels, got {args.size[0]} {args.size[1]}")
     torch.set_num_threads(args.threads)
     amx = has_amx()
     settings = ["fp32", "cl"] + (["bf16", "cl+bf16"] if amx else [])

@@ -4,12 +4,14 @@ Run once (``.venv/bin/python benchmarks/measure_imu_noise.py [--data ../shared/d
 numbers it prints are copied into ``conf/walk/*.yaml`` (comments name this script and the files), so
 the simulated walk never reads ``../shared`` at run time.
 
-A stationary segment is a stretch of at least ``min_s`` seconds where the gyroscope norm stays
-below 0.05 rad/s and |acc| within 0.15 m/s^2 of its median. On each segment (first and last 0.5 s
-dropped) the per-axis standard deviation after removing a linear trend is white noise at the
-recording's rate (values are quoted at 100 Hz, the rate the readers resample to); the per-axis
-gyro mean is the turn-on bias; the gyro means of different segments of one recording give the
-bias drift.
+The stationary segments are the quietest 1-s windows (``segments()``): the recording is cut into
+consecutive 1-s windows, those whose mean gyroscope norm is below 0.1 rad/s are kept, and of these
+the 10 % (rounded up) with the lowest spread (std) of |acc| -- a hand-held phone is never
+perfectly still, so these are the windows where sensor noise, not hand tremor, dominates. On each
+window the per-axis standard deviation after removing a linear trend is the white noise at 100 Hz
+(the rate the readers resample to); the printed figures are the medians over the windows. The
+per-axis gyro mean of a window is the turn-on bias; the spread of the window means of one
+recording gives the bias drift.
 """
 from __future__ import annotations
 
@@ -62,14 +64,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         if not p.exists():
             print(f"{f}: absent")
             continue
-        if p.suffix == ".xz":  # the readers take plain files: decompress to a temporary file
-            import lzma
-            import tempfile
-
-            tmp = Path(tempfile.mkdtemp()) / p.stem
-            tmp.write_bytes(lzma.open(p).read())
-            p = tmp
-        rec = load_recording(p)
+        rec = load_recording(p)  # .xz recordings are read as they are (the readers decompress)
         segs = segments(rec)
         if not segs:
             print(f"{f}: no stationary segment")

@@ -46,6 +46,8 @@ def read_stats(path: Path) -> list[tuple[str, str, int]]:
                 steps = int(row[6].strip())
             except ValueError:
                 raise ValueError(f"{path}: line {i + 1}: steps {row[6].strip()!r} is not a whole number") from None
+            if steps <= 0:  # the count error is a percentage of it
+                raise ValueError(f"{path}: line {i + 1}: steps must be > 0, got {steps}")
             out.append((row[0].strip(), row[3].strip().lower(), steps))
     if not out:
         raise ValueError(f"{path}: no traces listed")
