@@ -364,14 +364,15 @@ def _resolve(col: Col, names: list[str] | None, path: Path) -> int:
     return low.index(str(col).lower())
 
 
-def _check_assumed_time_unit(path: Path, t: np.ndarray, layout: CsvLayout) -> None:
+def _check_assumed_time_unit(path: Path, t: np.ndarray, layout: CsvLayout, max_gap_s: float = 0.5) -> None:
     """With no layout given and no preset matched, the time column is assumed to be in seconds:
-    say so, and which unit would fit, when its spacing is no sensor's (over 1 s between rows)."""
+    say so, and which unit would fit, when its spacing is no sensor's (a median spacing over
+    ``max_gap_s``, every row a gap, or over 1 s: a 1 kHz log in ms has 1 "s" between rows)."""
     d = np.diff(t[np.isfinite(t)])
     if d.size == 0:
         return
     step = float(np.median(d))
-    if step <= 1.0:
+    if step <= min(1.0, max_gap_s):
         return
     fits = [u for u in ("ms", "us", "ns") if 1e-4 <= step * TIME_UNITS[u] <= 1.0]
     hint = f"pass time_unit={fits[0]!r}" if fits else "pass time_unit= and the column map"
@@ -453,7 +454,7 @@ def read_csv(path: str | Path, layout: CsvLayout | str | None = None, *, fs: flo
 
     t = take([layout.t])[:, 0] * TIME_UNITS[layout.time_unit]
     if assumed:
-        _check_assumed_time_unit(path, t, layout)
+        _check_assumed_time_unit(path, t, layout, max_gap_s)
     streams: dict[str, Stream | None] = {}
     for sensor in ("acc", "gyr", "mag"):
         cols = getattr(layout, sensor)

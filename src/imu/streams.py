@@ -19,29 +19,40 @@ Errors (:class:`~src.utils.errors.DataError`, naming the file)
     * interior missing-value runs longer than ``max_nan_s``;
     * gaps between consecutive samples longer than ``max_gap_s`` (default 0.5 s) unless
       ``allow_gaps=True`` (then the gap is interpolated linearly and listed in ``meta["gaps"]``);
-    * units that do not look like the declared ones (acceleration in g where m/s^2 is declared,
-      angular rate in deg/s where rad/s is declared, magnetic field in nT or gauss where uT is
-      declared). Declare the unit (``acc_unit="g"``, ``gyr_unit="deg/s"``, ``mag_unit="nT"``)
-      to have it converted.
+    * a sensor that starts more than ``max_gap_s`` after the others or ends more than ``max_gap_s``
+      before them (the recording is the span all sensors cover: the others' data outside it would be
+      lost) unless ``allow_gaps=True`` (then the cut is listed in ``meta["repairs"]`` and warned about);
+    * units that do not look like canonical ones when no unit is declared (acceleration in g,
+      angular rate in deg/s, magnetic field in nT, gauss or mG). Declare the unit (``acc_unit="g"``,
+      ``gyr_unit="deg/s"``, ``mag_unit="nT"``) to have it converted. A declared gyroscope or
+      magnetometer unit (an option or the file's header) is trusted: implausible values are a warning,
+      impossible ones (a gyroscope beyond 40 rad/s, a field median outside 1..1000 uT) still an error.
+
+Warnings (``Recording.meta["warnings"]``, also logged): a declared unit whose data look implausible,
+a sensor's start or end cut under ``allow_gaps``.
 
 Resampling
     All sensors are linearly interpolated (``numpy.interp`` per axis) onto one uniform grid
     ``t[k] = t0 + k / fs`` covering the interval where every present sensor has data
-    (``t0`` = latest first sample, end = earliest last sample). The default rate is 100 Hz.
+    (``t0`` = latest first sample, end = earliest last sample; sensors that start or end more than
+    ``max_gap_s`` apart are refused, see above). The default rate is 100 Hz.
     Linear interpolation is exact for the piecewise-linear signal between samples, does not
     overshoot, and is what "time alignment" of asynchronous phone sensors usually means; it
     mildly low-passes when upsampling (e.g. 50 Hz ACCE/MAGN -> 100 Hz in the IPIN logs).
 """
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
 from src.imu.recording import Recording
 from src.utils.errors import DataError
+
+log = logging.getLogger(__name__)
 
 __all__ = [
     "G0", "Stream", "clean_stream", "convert_units", "check_units", "check_unit_keys", "resample_linear", "build_recording",
@@ -191,43 +202,127 @@ def check_unit_keys(units: dict[str, Any] | None, path: str | Path | None = None
         raise DataError(path, f"units: unknown sensor key {', '.join(map(repr, bad))}", "keys acc, gyr, mag")
 
 
-def check_units(x: np.ndarray, sensor: str, path: str | None = None) -> None:
+#: 99.5th percentile of |w| (rad/s) above which gyroscope data are refused (~1000 deg/s; phones saturate at
+#: ~35 rad/s and people do not spin their phone at that rate for long)
+GYR_P995_MAX = 17.5
+#: median |w| (rad/s) of a moving phone at least: a still phone's noise is ~0.005 rad/s, the walks of data/imu
+#: have medians of 0.22 rad/s and more (the x-io board, mostly at rest: 0.018). Data are said to look like
+#: deg/s only when, read as deg/s, their median is above it (rad/s data x1.6 read as deg/s: 0.007 rad/s)
+GYR_MEDIAN_MIN = 0.01
+#: median |m| (uT) above which magnetometer data are refused: Earth's field is 22..66 uT; indoor disturbances
+#: reach a few hundred uT but not for a whole walk (the medians of data/imu's IPIN, ILC, phyphox and x-io
+#: recordings: 28..58 uT); data in mG have medians of 220..660
+MAG_MEDIAN_MAX = 150.0
+#: median |m| (uT) below which magnetometer data are refused (gauss data: 0.22..0.66)
+MAG_MEDIAN_MIN = 5.0
+#: hard limits kept for a DECLARED unit too (no phone sensor reads beyond them, so a declared unit is wrong):
+#: gyroscope 99.5th percentile |w| (rad/s; phone gyroscopes saturate at ~35 rad/s), magnetometer median |m| (uT)
+GYR_DECLARED_MAX = 40.0
+MAG_DECLARED_RANGE = (1.0, 1000.0)
+
+_CANONICAL = {"acc": "m/s^2", "gyr": "rad/s", "mag": "uT"}
+
+
+def _loader_hint(sensor: str, unit: str | None) -> str:
+    """A reader's advice for data in ``unit`` (None: no unit fits; say how to keep them)."""
+    if unit is None:
+        return f"if they are {_CANONICAL[sensor]}, pass {sensor}_unit={_CANONICAL[sensor]!r} to keep them"
+    return f"pass {sensor}_unit={unit!r} to convert"
+
+
+def check_units(x: np.ndarray, sensor: str, path: str | None = None, *, declared: str | None = None,
+                hint: Callable[[str, str | None], str] | None = None,
+                mag_max_ut: float = MAG_MEDIAN_MAX) -> str | None:
     """Raise :class:`DataError` if canonical-unit data do not look like canonical units.
 
     Heuristics (documented limits):
 
     * accelerometer: the median norm must be 5..15 m/s^2 (gravity dominates any phone
-      recording). A median near 1 means the data are in g.
+      recording). A median near 1 means the data are in g. Checked for a declared unit too: no
+      unit makes a phone on Earth read 1 m/s^2.
     * gyroscope: the 99.5th percentile of the norm must be below 17.5 rad/s (~1000 deg/s; phones
       saturate at 35 rad/s and people do not spin their phone at that rate for long). Larger
-      values mean the data are in deg/s. Slow deg/s data can pass undetected -- declare the unit.
-    * magnetometer: the median norm must be 5..500 uT (Earth ~25-65 uT, indoor disturbances a few
-      hundred). Values ~20 000+ mean nT, ~0.2-0.7 mean gauss.
+      values are said to mean deg/s only when, read as deg/s, they are a moving phone's (99.5th
+      percentile at most 17.5 rad/s, median at least :data:`GYR_MEDIAN_MIN`); otherwise no unit is
+      offered. Slow deg/s data can pass undetected -- declare the unit.
+    * magnetometer: the median norm must be 5..``mag_max_ut`` uT (default 150: Earth 22-66 uT,
+      indoor disturbances a few hundred, not for a whole walk). Values ~20 000+ mean nT, ~0.2-0.7
+      gauss, ~220-660 mG (each offered only when the conversion gives a plausible field).
+
+    Parameters
+    ----------
+    x : (n, 3) ndarray
+        Data already converted to the canonical unit.
+    sensor : {"acc", "gyr", "mag"}
+    path : str, optional
+        Named in the error.
+    declared : str, optional
+        The unit the user or the file's header declared for the data. The gyroscope and magnetometer
+        guesses are then skipped: what they would refuse is returned as a warning.
+    hint : callable, optional
+        ``hint(sensor, unit)`` -> the advice for data that look like ``unit`` (``None``: no unit fits);
+        default the readers' options (``pass gyr_unit='deg/s' to convert``).
+    mag_max_ut : float
+        Largest plausible median field, uT.
+
+    Returns
+    -------
+    str or None
+        The warning for a declared unit whose data look implausible, else None.
     """
-    label = _SENSOR_LABEL[sensor]
+    hint = hint or _loader_hint
+    canon = _CANONICAL[sensor]
     norm = np.linalg.norm(x, axis=1)
+
+    def expected(unit: str | None) -> str:
+        return f"{canon} ({hint(sensor, unit)})"
+
     if sensor == "acc":
         med = float(np.median(norm))
         if 0.5 <= med <= 2.0:
-            raise DataError(path, f"accelerometer median |a| = {med:.3f}: data look like g, not m/s^2",
-                            "m/s^2 (pass acc_unit='g' to convert)")
+            raise DataError(path, f"accelerometer median |a| = {med:.3f}: data look like g, not m/s^2", expected("g"))
         if not 5.0 <= med <= 15.0:
             raise DataError(path, f"accelerometer median |a| = {med:.3f} m/s^2 is not near gravity (9.81)")
-    elif sensor == "gyr":
+        return None
+    problem, unit = "", None
+    if sensor == "gyr":
         p = float(np.percentile(norm, 99.5))
-        if p > 17.5:
-            raise DataError(path, f"gyroscope 99.5th percentile |w| = {p:.1f}: data look like deg/s, not rad/s",
-                            "rad/s (pass gyr_unit='deg/s' to convert)")
+        if p > GYR_P995_MAX:
+            p_deg, med_deg = np.radians(p), np.radians(float(np.median(norm)))
+            if declared is None and p_deg <= GYR_P995_MAX and med_deg >= GYR_MEDIAN_MIN:
+                problem, unit = f"gyroscope 99.5th percentile |w| = {p:.1f}: data look like deg/s, not rad/s", "deg/s"
+            elif declared is None:
+                problem = (f"gyroscope 99.5th percentile |w| = {p:.1f} rad/s is above {GYR_P995_MAX:g} rad/s, and read "
+                           f"as deg/s the data would be a phone " + ("at rest" if med_deg < GYR_MEDIAN_MIN else
+                                                                      "spinning faster still")
+                           + f" (median {med_deg:.2g} rad/s, 99.5th percentile {p_deg:.3g} rad/s): no unit fits")
+            else:
+                problem = f"gyroscope 99.5th percentile |w| = {p:.1f} rad/s is above {GYR_P995_MAX:g} rad/s (~1000 deg/s)"
+                if p > GYR_DECLARED_MAX:   # beyond any phone gyroscope's range: the declared unit is wrong
+                    raise DataError(path, f"{problem} and above {GYR_DECLARED_MAX:g} rad/s, beyond any phone "
+                                          f"gyroscope's range, though the unit {declared!r} was declared",
+                                    "check the declared gyroscope unit")
     elif sensor == "mag":
         med = float(np.median(norm))
-        if med > 5000:
-            raise DataError(path, f"magnetometer median |m| = {med:.0f}: data look like nT, not uT",
-                            "uT (pass mag_unit='nT' to convert)")
-        if med < 2.0:
-            raise DataError(path, f"magnetometer median |m| = {med:.3f}: data look like gauss, not uT",
-                            "uT (pass mag_unit='G' to convert)")
-        if not 5.0 <= med <= 500.0:
-            raise DataError(path, f"magnetometer median |m| = {med:.1f} uT is implausible", "5..500 uT")
+        m_s = f"{med:.0f}" if med >= 100 else f"{med:.3g}"
+        if not MAG_MEDIAN_MIN <= med <= mag_max_ut:
+            problem = (f"magnetometer median |m| = {m_s} uT is implausible (Earth's field: 22..66 uT, a whole "
+                       f"recording's median at most {mag_max_ut:g})")
+            if declared is None:
+                for u, what in (("nT", "nT"), ("G", "gauss"), ("mG", "mG")):
+                    if MAG_MEDIAN_MIN <= med * MAG_UNITS[u] <= mag_max_ut:
+                        problem, unit = f"magnetometer median |m| = {m_s}: data look like {what}, not uT", u
+                        break
+        if declared is not None and not MAG_DECLARED_RANGE[0] <= med <= MAG_DECLARED_RANGE[1]:
+            raise DataError(path, f"magnetometer median |m| = {m_s} uT is outside {MAG_DECLARED_RANGE[0]:g}.."
+                                  f"{MAG_DECLARED_RANGE[1]:g} uT, though the unit {declared!r} was declared",
+                            "check the declared magnetometer unit")
+    if not problem:
+        return None
+    if declared is not None:
+        return (f"{path + ': ' if path else ''}{problem}; kept, as the {_SENSOR_LABEL[sensor]} unit {declared!r} "
+                "was declared")
+    raise DataError(path, problem, expected(unit))
 
 
 def resample_linear(t_src: np.ndarray, x_src: np.ndarray, t_dst: np.ndarray) -> np.ndarray:
@@ -236,6 +331,37 @@ def resample_linear(t_src: np.ndarray, x_src: np.ndarray, t_dst: np.ndarray) -> 
     for j in range(x_src.shape[1]):
         out[:, j] = np.interp(t_dst, t_src, x_src[:, j])
     return out
+
+
+def _check_common_span(clean: dict[str, Stream], source: str, max_gap_s: float, allow_gaps: bool,
+                       t_start: float | None, t_end: float | None, notes: list[str], warns: list[str]) -> None:
+    """Refuse (or, with ``allow_gaps``, note and warn about) a sensor that starts later or ends earlier
+    than the others by more than ``max_gap_s``: the recording is the span every sensor covers, so the
+    others' data outside it would be lost without a word (a magnetometer that stopped half-way halved
+    the walk). The same bound as an interior gap."""
+    if len(clean) < 2:
+        return
+    lo = -np.inf if t_start is None else float(t_start)
+    hi = np.inf if t_end is None else float(t_end)
+    first = {k: float(s.t[0]) for k, s in clean.items()}
+    last = {k: float(s.t[-1]) for k, s in clean.items()}
+    late = max(first, key=first.__getitem__)
+    early = min(last, key=last.__getitem__)
+    cuts = ((late, "first", min(first[late], hi) - max(min(first.values()), lo),
+             f"starts at t={first[late]:.3f} s, {first[late] - min(first.values()):.2f} s after the other sensors"),
+            (early, "last", min(max(last.values()), hi) - max(last[early], lo),
+             f"ends at t={last[early]:.3f} s, {max(last.values()) - last[early]:.2f} s before the other sensors"))
+    for sensor, part, lost, problem in cuts:
+        if not lost > max_gap_s:
+            continue
+        problem = f"{_SENSOR_LABEL[sensor]} {problem}"
+        path = clean[sensor].path or source or None
+        if not allow_gaps:
+            raise DataError(path, f"{problem}: the recording would lose its {part} {lost:.2f} s (max {max_gap_s} s; "
+                                  "pass allow_gaps=True to keep the span all sensors cover)")
+        notes.append(f"{problem}: cut the recording's {part} {lost:.2f} s (allow_gaps)")
+        warns.append(f"{path + ': ' if path else ''}{problem}: the recording's {part} {lost:.2f} s are cut "
+                     "(allow_gaps keeps the span all sensors cover)")
 
 
 def build_recording(streams: dict[str, Stream | None], *, fs: float = 100.0, name: str = "", source: str = "",
@@ -270,6 +396,7 @@ def build_recording(streams: dict[str, Stream | None], *, fs: float = 100.0, nam
     check_unit_keys(units, source or None)
     units = dict(units or {})
     notes: list[str] = []
+    warns: list[str] = []
     gaps: list[tuple[float, float]] = []
     clean: dict[str, Stream] = {}
     rates: dict[str, float] = {}
@@ -281,13 +408,16 @@ def build_recording(streams: dict[str, Stream | None], *, fs: float = 100.0, nam
             continue
         c = clean_stream(s, sensor, max_nan_s=max_nan_s, max_gap_s=max_gap_s, allow_gaps=allow_gaps,
                          notes=notes, gaps=gaps)
-        unit = units.get(sensor, {"acc": "m/s^2", "gyr": "rad/s", "mag": "uT"}[sensor])
+        unit = units.get(sensor, _CANONICAL[sensor])
         x = convert_units(c.x, sensor, unit, c.path or None)
-        check_units(x, sensor, c.path or source or None)
+        w = check_units(x, sensor, c.path or source or None, declared=units.get(sensor))
+        if w:
+            warns.append(w)
         clean[sensor] = Stream(t=c.t, x=x, path=c.path)
         rates[sensor] = float(1.0 / np.median(np.diff(c.t)))
     if not fs > 0:
         raise DataError(source or None, f"invalid output rate fs={fs}")
+    _check_common_span(clean, source, max_gap_s, allow_gaps, t_start, t_end, notes, warns)
     t0 = max(s.t[0] for s in clean.values())
     t1 = min(s.t[-1] for s in clean.values())
     if t_start is not None:
@@ -303,6 +433,10 @@ def build_recording(streams: dict[str, Stream | None], *, fs: float = 100.0, nam
                          "interpolation": "linear", "units_in": {k: units.get(k, "canonical") for k in clean}}
     if meta:
         m.update(meta)
+    if warns:
+        m["warnings"] = list(m.get("warnings", [])) + warns
+        for w in warns:
+            log.warning(w)
     return Recording(t=grid, fs=fs, acc=out["acc"], gyr=out.get("gyr"), mag=out.get("mag"), name=name,
                      source=source, meta=m, **gt)
 

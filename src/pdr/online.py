@@ -24,14 +24,25 @@ from dataclasses import dataclass
 import numpy as np
 
 from src.imu.recording import grid_tolerance
-from src.imu.streams import check_units
+from src.imu.streams import ACC_UNITS, GYR_UNITS, MAG_UNITS, check_units
 from src.pdr.config import MDRReference, PDRConfig
 from src.pdr.core import PDRCore, StepArrays, learn_mdr_reference, reference_ready, reference_waits_for_t0
-from src.pdr.kernel import integrate_steps
+from src.pdr.kernel import integrate_steps, offset_wrapped
 from src.utils.errors import DataError
 from src.utils.validate import finite_number
 
 __all__ = ["Step", "StreamingPDR"]
+
+_UNITS = {"acc": ("accelerometer", "m/s^2", ACC_UNITS), "gyr": ("gyroscope", "rad/s", GYR_UNITS),
+          "mag": ("magnetometer", "uT", MAG_UNITS)}
+
+
+def _push_hint(sensor: str, unit: str | None) -> str:
+    """What a :class:`StreamingPDR` user does about samples that look like ``unit`` (it takes no unit options)."""
+    label, canon, table = _UNITS[sensor]
+    if unit is None:
+        return f"push {label} samples in {canon}"
+    return f"multiply the {label} samples by {table[unit]:.6g} to convert {unit} to {canon} before pushing them"
 
 
 @dataclass(frozen=True)
@@ -69,7 +80,10 @@ class StreamingPDR:
         Rotation added to the raw magnetic heading; default from ``cfg.heading_mode``
         (absolute: -declination; initial: set at the first step).
     keep_samples : bool
-        Keep per-sample outputs (alpha, heading, ...) in :attr:`samples`.
+        Keep per-sample outputs (alpha, heading, ...) in :attr:`samples`, one dict of arrays per processed
+        piece. ``heading`` is the aligned heading (batch ``heading_samples``: raw heading + offset, wrapped);
+        NaN until the offset is known (``initial`` mode: the first emitted step, which fills the samples
+        kept before it).
     """
 
     def __init__(self, cfg: PDRConfig | None, fs: float, *, has_gyr: bool = True, has_mag: bool = True,
@@ -198,6 +212,9 @@ class StreamingPDR:
     #: at ``mdr_ref_t0``; a later one is refused (batch takes any t0 inside the recording; a stream has no end
     #: to check it against, and one on another clock buffered forever without a word)
     REF_WAIT_S = 600.0
+    #: largest median field (uT) of the checked first second (batch: 150 over a whole recording; a phone may
+    #: start next to a disturbance)
+    UNITS_MAG_MAX_UT = 500.0
 
     def _check_units(self) -> None:
         """:func:`src.imu.streams.check_units` on the first :attr:`UNITS_CHECK_S` of samples; a failure makes
@@ -207,10 +224,9 @@ class StreamingPDR:
             if buf and buf[0][j] is not None:
                 x = np.concatenate([b[j] for b in buf])
                 try:
-                    check_units(x, sensor)
+                    check_units(x, sensor, hint=_push_hint, mag_max_ut=self.UNITS_MAG_MAX_UT)
                 except DataError as e:
-                    self._units_error = (f"StreamingPDR.push: the first {len(x)} samples: {e}; convert to m/s^2, "
-                                         f"rad/s and uT and start a new StreamingPDR")
+                    self._units_error = f"StreamingPDR.push: the first {len(x)} samples: {e}; start a new StreamingPDR"
                     raise ValueError(self._units_error) from None
 
     def _check_chunk(self, t: np.ndarray, acc: np.ndarray, gyr: np.ndarray | None, mag: np.ndarray | None) -> None:
@@ -299,9 +315,12 @@ class StreamingPDR:
             out, steps = self.core.process(acc[a:b], None if gyr is None else gyr[a:b],
                                            None if mag is None else mag[a:b])
             self._n += b - a
-            if self.keep_samples:
+            if self.keep_samples:  # the kernel leaves "heading" unwritten: NaN until the offset is known
+                out["heading"].fill(np.nan)
                 self.samples.append(out)
             out_all += self._emit(steps)
+            if self.keep_samples and self._offset is not None:
+                offset_wrapped(out["psi_raw"], float(self._offset), out["heading"])
         return out_all
 
     def _emit(self, s: StepArrays) -> list[Step]:
@@ -319,6 +338,8 @@ class StreamingPDR:
         if self._offset is None:  # initial mode: fix the rotation at the first step
             target = 0.0 if self.cfg.initial_heading is None else float(self.cfg.initial_heading)
             self._offset = target - float(psi_raw[0])
+            for d in self.samples:  # the samples kept before the offset was known
+                offset_wrapped(d["psi_raw"], float(self._offset), d["heading"])
         psi = np.empty_like(psi_raw)
         xy = np.empty((length.shape[0] + 1, 2))
         integrate_steps(length, psi_raw, float(self._offset), self._xy[0], self._xy[1], psi, xy)
