@@ -18,9 +18,10 @@ description -- it is a reference, never part of ``src/`` -- and read from the sa
   ``correct_positions`` snaps every segment onto the next waypoint; it uses the ground truth and is
   not a PDR).
 
-Both are scored the same way: the position at each waypoint time is interpolated between step
-positions (:meth:`src.pdr.pipeline.PDRResult.position_at` semantics), 75th percentile per file,
-then the mean over files. Ours: default ``PDRConfig`` (parameters chosen on the IPIN logs, never on
+Both are scored the same way: the position at the time of each waypoint after the start (the
+first waypoint, where both tracks start, is not scored: :func:`src.pdr.evaluate.point_errors`) is
+interpolated between step positions (:meth:`src.pdr.pipeline.PDRResult.position_at` semantics),
+75th percentile per file, then the mean over files. Ours: default ``PDRConfig`` (parameters chosen on the IPIN logs, never on
 ILC), absolute heading with declination 0 (the same north-up floor-plan assumption), and aligned on
 the first waypoint segment (``gt_segment``).
 """
@@ -150,8 +151,11 @@ def baseline_track(raw: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
 
 
 def p75_at_waypoints(t_steps: np.ndarray, xy: np.ndarray, way_t: np.ndarray, way_xy: np.ndarray) -> float:
-    """p75 of |position - waypoint| with positions interpolated between steps (start at waypoint 0)."""
+    """p75 of |position - waypoint| at the waypoints after the start (``way_*[1:]``; the track starts at
+    waypoint 0, whose error is 0 by construction: the points :func:`src.pdr.evaluate.point_errors`
+    scores), positions interpolated between steps."""
     tk = np.concatenate([[0.0], t_steps])
+    way_t, way_xy = np.asarray(way_t)[1:], np.asarray(way_xy)[1:]
     p = np.column_stack([np.interp(way_t, tk, xy[:, 0]), np.interp(way_t, tk, xy[:, 1])])
     return float(np.percentile(np.hypot(*(p - way_xy).T), 75))
 

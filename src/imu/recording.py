@@ -25,7 +25,14 @@ import numpy as np
 
 from src.utils.errors import DataError
 
-__all__ = ["Recording", "grid_tolerance"]
+__all__ = ["Recording", "grid_tolerance", "GT_SPAN_TOLERANCE_S"]
+
+#: Seconds a ground-truth point may lie before the first or after the last IMU sample and still be scored
+#: (against the position at the nearest end; at walking pace about 1.4 m per second outside): real logs put
+#: a point a little outside the samples (the twelve ILC logs of data/imu start their first waypoint up to
+#: 0.123 s before the first sample, the ILC excerpt of tests/fixtures/imu, cut from one of them, 1.011 s;
+#: the IPIN logs keep every POSI point inside); beyond it the point is outside the recording.
+GT_SPAN_TOLERANCE_S = 1.5
 
 
 def grid_tolerance(fs: float, t: np.ndarray) -> float:
@@ -126,6 +133,26 @@ class Recording:
                 raise DataError(src, f"{name} has shape {x.shape}, expected ({n}, 3)")
             if not np.all(np.isfinite(x)):
                 raise DataError(src, f"{name} contains NaN or infinite values after resampling")
+        if self.gt_points is not None and len(self.gt_points):
+            self._validate_gt_span(src)
+
+    def _validate_gt_span(self, src: str | None) -> None:
+        """Ground-truth points must be finite and lie within the IMU samples' span (``t[0]`` .. ``t[-1]``,
+        up to :data:`GT_SPAN_TOLERANCE_S`): a point after the last sample would be scored against the
+        frozen end position, a first point before the first sample would start the PDR before its data."""
+        g = self.gt_points
+        if not np.all(np.isfinite(g)):
+            raise DataError(src, f"gt_points contains NaN or infinite values ({int(np.sum(~np.all(np.isfinite(g), axis=1)))} "
+                                 f"of {len(g)} points)")
+        t0, t1 = float(self.t[0]), float(self.t[-1])
+        early, late = t0 - g[:, 0], g[:, 0] - t1
+        out = (early > GT_SPAN_TOLERANCE_S) | (late > GT_SPAN_TOLERANCE_S)
+        if np.any(out):
+            n_b, n_a = int(np.sum(early > GT_SPAN_TOLERANCE_S)), int(np.sum(late > GT_SPAN_TOLERANCE_S))
+            side = ", ".join(s for s in (f"{n_b} before its start" if n_b else "", f"{n_a} after its end" if n_a else "") if s)
+            raise DataError(src, f"{int(np.sum(out))} of {len(g)} ground-truth points lie outside the IMU span "
+                                 f"{t0:.3f} .. {t1:.3f} s ({side}, by up to {float(np.max(np.maximum(early, late))):.3f} s; "
+                                 f"tolerance {GT_SPAN_TOLERANCE_S:g} s): no IMU data to score them against")
 
     # -------------------------------------------------------------- helpers
     @property
@@ -139,15 +166,19 @@ class Recording:
         return float(self.t[-1] - self.t[0])
 
     def slice_time(self, t0: float | None = None, t1: float | None = None) -> "Recording":
-        """Return the samples with ``t0 <= t <= t1`` (ground truth kept unchanged)."""
+        """Return the samples with ``t0 <= t <= t1``; the ground-truth points within the slice's span (up to
+        :data:`GT_SPAN_TOLERANCE_S`) are kept, the other ground truth unchanged."""
         lo = 0 if t0 is None else int(np.searchsorted(self.t, t0, side="left"))
         hi = self.n if t1 is None else int(np.searchsorted(self.t, t1, side="right"))
         sl = slice(lo, hi)
+        gt = self.gt_points
+        if gt is not None and hi > lo:
+            gt = gt[(gt[:, 0] >= self.t[lo] - GT_SPAN_TOLERANCE_S) & (gt[:, 0] <= self.t[hi - 1] + GT_SPAN_TOLERANCE_S)]
         return Recording(
             t=self.t[sl], fs=self.fs, acc=self.acc[sl],
             gyr=None if self.gyr is None else self.gyr[sl],
             mag=None if self.mag is None else self.mag[sl],
-            name=self.name, source=self.source, gt_points=self.gt_points, gt_steps=self.gt_steps,
+            name=self.name, source=self.source, gt_points=gt, gt_steps=self.gt_steps,
             gt_distance=self.gt_distance, origin_wgs84=self.origin_wgs84,
             gt_closed_loop=self.gt_closed_loop, meta=dict(self.meta), phone_orientation=self.phone_orientation,
         )

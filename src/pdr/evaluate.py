@@ -13,12 +13,18 @@ __all__ = ["point_errors", "evaluate_pdr"]
 
 
 def point_errors(res: PDRResult, gt_points: np.ndarray) -> np.ndarray:
-    """Horizontal error (m) at each ground-truth point ``[t, east, north]``.
+    """Horizontal error (m) at the ground-truth points AFTER THE START, ``gt_points[1:]`` (rows
+    ``[t, east, north]``): (P - 1,), empty for a single point.
 
-    The PDR position at the point's time is interpolated linearly between step positions
-    (:meth:`PDRResult.position_at`, :func:`src.utils.trajectory.position_errors`).
+    The first point is the start: the PDR starts there (``PDRConfig.start='auto'``/``'gt'``), so its
+    error is 0 by construction and is never scored. This is the one definition of "the error at the
+    ground-truth points" across the framework: the walk metric
+    (:func:`src.localization.methods.error_stats`, its checkpoints) and the ILC baseline
+    (``benchmarks/ilc_baseline.py``) score the same points. The PDR position at a point's time is
+    interpolated linearly between step positions (:meth:`PDRResult.position_at`,
+    :func:`src.utils.trajectory.position_errors`).
     """
-    gt = np.asarray(gt_points, dtype=np.float64).reshape(-1, 3)
+    gt = np.asarray(gt_points, dtype=np.float64).reshape(-1, 3)[1:]
     return position_errors(np.concatenate([[res.start_t], res.step_t]), res.xy, gt[:, 0], gt[:, 1:3])
 
 
@@ -30,7 +36,8 @@ def evaluate_pdr(res: PDRResult, rec: Recording) -> dict[str, Any]:
     ``distance_error_pct`` (signed, vs the walked distance; for surveyed points the PDR distance
     between the first and the last point's times); ``loop_closure_m`` and
     ``loop_closure_pct`` (closed loops: |end - start| / PDR distance); ``point_errors_m``
-    (per point), ``mean_error_m``, ``p75_error_m``, ``max_error_m``.
+    (per point after the start: :func:`point_errors`, the first point is never scored), and their
+    ``mean_error_m``, ``p75_error_m``, ``max_error_m`` (these four only with at least 2 points).
     """
     out: dict[str, Any] = {"steps": res.n_steps, "distance_m": res.distance}
     if rec.gt_steps is not None:
@@ -39,9 +46,10 @@ def evaluate_pdr(res: PDRResult, rec: Recording) -> dict[str, Any]:
                    step_count_error_pct=100.0 * err / max(1, int(rec.gt_steps)))
     if rec.gt_points is not None and len(rec.gt_points):
         gt = rec.gt_points
-        e = point_errors(res, gt)
-        out.update(point_errors_m=e.tolist(), mean_error_m=float(np.mean(e)),
-                   p75_error_m=float(np.percentile(e, 75)), max_error_m=float(np.max(e)))
+        e = point_errors(res, gt)  # the points after the start
+        if e.size:
+            out.update(point_errors_m=e.tolist(), mean_error_m=float(np.mean(e)),
+                       p75_error_m=float(np.percentile(e, 75)), max_error_m=float(np.max(e)))
         sel = (res.step_t > gt[0, 0]) & (res.step_t <= gt[-1, 0])
         d_pdr = float(np.sum(res.length[sel]))
         out["distance_between_gt_m"] = d_pdr

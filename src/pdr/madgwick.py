@@ -9,7 +9,10 @@ Conventions
 * Quaternion ``q = [w, x, y, z]`` rotates sensor-frame vectors into the earth frame:
   ``v_earth = q (x) v_sensor (x) q*``; ``R(q)`` is the matching rotation matrix.
 * Device frame: Android/iOS (x right, y top, z out of the screen); the accelerometer reads
-  ``+g`` on an axis pointing up.
+  ``+g`` on an axis pointing up (Android's convention, the specific force). iOS CoreMotion reports
+  acceleration in g with the opposite sign (``-1`` on an axis pointing up): convert it by negating the
+  accelerometer (and multiplying by g); unconverted, the filter turns the wrong way and the track comes
+  out mirrored (:func:`src.pdr.pipeline.input_warnings` warns when the learned magnetic dip is negative).
 
 Update (one sample, rate ``1/dt``)::
 

@@ -256,8 +256,9 @@ GYR_TURNING_RAD_S = 0.05
 
 def input_warnings(rec: Recording, cfg: PDRConfig, res: "PDRResult") -> list[str]:
     """Problems that do not stop the run but make its figures doubtful (short recordings, a constant
-    magnetometer, no steps)."""
-    w = []
+    magnetometer, a negative learned magnetic dip, no steps), after the reader's own (``rec.meta["warnings"]``:
+    a declared unit whose data look implausible, a sensor's start or end cut under ``allow_gaps``)."""
+    w = [str(x) for x in (rec.meta or {}).get("warnings", [])]
     src = rec.source or rec.name
     # the reference window holds round(mdr_ref_window_s * fs) samples (at least 2), as learn_mdr_reference cuts it
     n_win = max(2, int(round(cfg.mdr_ref_window_s * rec.fs)))
@@ -275,6 +276,12 @@ def input_warnings(rec: Recording, cfg: PDRConfig, res: "PDRResult") -> list[str
                      + (" although the gyroscope shows the phone turning" if turning else "")
                      + f": per-axis std {std:.2g} uT over {rec.n} samples; the headings follow a fixed field, "
                      "not the walk: run without it")
+    ref = res.mdr_reference
+    if ref is not None and ref.source != "given" and ref.i_ref < 0:
+        # the dip learned from acc . mag: below the horizon (> 0) in the northern hemisphere; a negative one is
+        # an accelerometer reading -g up (iOS CoreMotion), which mirrors the track, or a southern-hemisphere site
+        w.append(f"{src}: the magnetic dip is negative ({math.degrees(ref.i_ref):.1f} deg): the accelerometer sign "
+                 "may be flipped (iOS convention), or the site is in the southern hemisphere")
     if res.n_steps == 0:
         w.append(f"{src}: no steps detected in {rec.duration:.1f} s (peak_threshold={cfg.peak_threshold:g} m/s^2)")
     return w

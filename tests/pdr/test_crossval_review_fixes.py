@@ -19,6 +19,15 @@ REPO = Path(__file__).resolve().parents[2]
 FIX = REPO / "tests" / "fixtures" / "imu"
 DATA = REPO / ".." / "shared" / "data" / "imu"
 
+
+def _ipin_excerpt_to(dst: Path) -> None:
+    """The IPIN excerpt with a second POSI point (1.1 m north, inside its IMU span): the excerpt's one POSI
+    point is the start, which is never scored, so a log needs a second one to be scored."""
+    shutil.copy(FIX / "ipin_excerpt.txt", dst)
+    with open(dst, "a") as f:
+        f.write("POSI;62.3000;2;49.461326433032;11.110964442580;0;100\n")
+
+
 #: the file names of ../shared/data/imu (ipin2023/more and ilc2020), with the routes they had before the fix
 REAL_ROUTES = {
     **{f"IPIN2023_T3_TrainingTrial{t:02d}_repetition{r:02d}.txt.xz": f"T{t:02d}"
@@ -84,7 +93,7 @@ def test_headroom_benchmark_without_ground_truth_points_is_a_one_line_error(tmp_
     # the script: one line on stderr, exit 2, no table started
     folder = tmp_path / "f"
     folder.mkdir()
-    shutil.copy(FIX / "ipin_excerpt.txt", folder / "IPIN2023_T3_TrainingTrial01_repetition01.txt")
+    _ipin_excerpt_to(folder / "IPIN2023_T3_TrainingTrial01_repetition01.txt")
     t = np.arange(0, 5, 0.01)
     (folder / "walk.csv").write_text("".join(f"{x:.2f},0.1,0.2,9.8\n" for x in t))
     with pytest.raises(SystemExit) as e:
@@ -120,7 +129,7 @@ def test_crossval_cli_with_one_route_stops_before_scoring(tmp_path):
     folder = tmp_path / "one"
     folder.mkdir()
     for r in (1, 2):
-        shutil.copy(FIX / "ipin_excerpt.txt", folder / f"IPIN2023_T3_TrainingTrial27_repetition{r:02d}.txt")
+        _ipin_excerpt_to(folder / f"IPIN2023_T3_TrainingTrial27_repetition{r:02d}.txt")
     p = subprocess.run([sys.executable, "-m", "src.pdr.crossval", f"folder={folder}", f"hydra.run.dir={tmp_path / 'h'}"],
                        cwd=REPO, capture_output=True, text=True, timeout=120)
     err = [x for x in p.stderr.splitlines() if x.strip()]

@@ -72,8 +72,8 @@ def test_ipin_mdr_not_worse_than_plain_pdr(ipin, heading_mode):
     assert len(res_mdr.heading) == len(res_plain.heading)
     turn = np.abs(np.angle(np.exp(1j * (res_mdr.heading - res_plain.heading))))
     assert np.degrees(np.median(turn)) > 2.0
-    assert len(mdr["point_errors_m"]) == 14
-    assert mdr["point_errors_m"][0] == pytest.approx(0.0, abs=1e-9)   # starts at the first POSI point
+    # 14 POSI points: the first is the start (error 0 by construction, never scored), 13 after it
+    assert len(mdr["point_errors_m"]) == 13 and min(mdr["point_errors_m"]) > 0.0
     assert mdr["p75_error_m"] <= plain["p75_error_m"], (mdr["p75_error_m"], plain["p75_error_m"])
     assert mdr["p75_error_m"] < 8.0
 

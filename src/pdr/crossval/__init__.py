@@ -326,10 +326,14 @@ def families_of(candidates: Sequence[dict[str, Any]]) -> dict[str, list[int]]:
 
 
 def require_ground_truth(recs: Sequence[Recording]) -> None:
-    """One-line :class:`DataError` naming the first recording without ground-truth points (nothing to score)."""
+    """One-line :class:`DataError` naming the first recording without ground-truth points after the start
+    (nothing to score: :func:`src.pdr.evaluate.point_errors` never scores the first point)."""
     for r in recs:
         if r.gt_points is None or not len(r.gt_points):
             raise DataError(r.source or r.name, "no ground-truth points (POSI / waypoints): cannot be scored")
+        if len(r.gt_points) < 2:
+            raise DataError(r.source or r.name, "only 1 ground-truth point (POSI / waypoints), the start: "
+                                                "no point after it to score")
 
 
 def score_matrix(recs: Sequence[Recording], candidates: Sequence[dict[str, Any]], base: PDRConfig,
