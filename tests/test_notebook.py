@@ -48,3 +48,78 @@ def test_load_runs_reads_src_trains_condition_figures(tmp_path):
     (run,) = ns["load_runs"](tmp_path)
     assert run["recall"] == {"R@1": 10.0, "R@5": 50.0}
     assert run["by_condition"] == {"day": {"R@1": 51.0, "R@5": 55.0}, "night": {"R@1": 6.0, "R@5": 10.0}}
+
+
+def _run_in_process(cwd: Path, monkeypatch, nb_path: Path = REPO / "notebooks" / "results.ipynb") -> dict:
+    """Execute the notebook's code cells in this process (kernel cwd = ``cwd``); its namespace."""
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    monkeypatch.chdir(cwd)
+    shown: list = []
+    ns = {"display": shown.append, "__name__": "__main__"}
+    nb = nbformat.read(nb_path, as_version=4)
+    for c in nb.cells:
+        if c.cell_type == "code":
+            exec(c.source, ns)
+    ns["_shown"] = shown
+    return ns
+
+
+def _two_runs_of_one_backbone(root: Path) -> None:
+    for run, r1 in (("a_run", 10.0), ("b_run", 30.0)):
+        (root / run).mkdir(parents=True)
+        (root / run / "metrics.json").write_text(json.dumps(
+            {"backbone": "msgc", "data": "synthetic", "metrics": {"test/R@1": r1, "test/R@5": r1 + 20.0,
+                                                                   "test/day/R@1": r1}}))
+
+
+def test_missing_results_or_complexity_path_is_an_error(tmp_path, monkeypatch):
+    """Before: a missing folder gave '0 runs', a missing PDR_VPR_COMPLEXITY 'no complexity JSON given'."""
+    for var in ("PDR_VPR_COMPLEXITY", "PDR_VPR_LOCALIZE", "PDR_VPR_FIGURE"):
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.setenv("PDR_VPR_RESULTS", str(tmp_path / "no_such_sweep"))
+    with pytest.raises(FileNotFoundError, match="no_such_sweep"):
+        _run_in_process(tmp_path, monkeypatch)
+    _two_runs_of_one_backbone(tmp_path / "sweep")
+    monkeypatch.setenv("PDR_VPR_RESULTS", str(tmp_path / "sweep"))
+    monkeypatch.setenv("PDR_VPR_COMPLEXITY", str(tmp_path / "no_such_complexity.json"))
+    with pytest.raises(FileNotFoundError, match="no_such_complexity.json"):
+        _run_in_process(tmp_path, monkeypatch)
+    monkeypatch.delenv("PDR_VPR_COMPLEXITY")
+    monkeypatch.setenv("PDR_VPR_LOCALIZE", str(tmp_path / "no_such_localize"))
+    with pytest.raises(FileNotFoundError, match="no_such_localize"):
+        _run_in_process(tmp_path, monkeypatch)
+
+
+@pytest.mark.parametrize("cwd", ["repo", "repo/notebooks"])
+def test_default_results_folder_is_the_repositorys_logs(tmp_path, monkeypatch, cwd):
+    """Before: the default Path('logs') resolved against the kernel's cwd (notebooks/ under Jupyter)."""
+    for var in ("PDR_VPR_RESULTS", "PDR_VPR_COMPLEXITY", "PDR_VPR_LOCALIZE", "PDR_VPR_FIGURE"):
+        monkeypatch.delenv(var, raising=False)
+    repo = tmp_path / "repo"
+    (repo / "notebooks").mkdir(parents=True)
+    (repo / "src").mkdir()
+    nb_path = repo / "notebooks" / "results.ipynb"
+    nb_path.write_text((REPO / "notebooks" / "results.ipynb").read_text())
+    with pytest.raises(FileNotFoundError, match=f"{repo / 'logs'}'"):  # no logs/ yet: named, not '0 runs'
+        _run_in_process(tmp_path / cwd, monkeypatch, nb_path)
+    _two_runs_of_one_backbone(repo / "logs")
+    ns = _run_in_process(tmp_path / cwd, monkeypatch, nb_path)
+    assert ns["RESULTS"].resolve() == (repo / "logs").resolve() and len(ns["runs"]) == 2
+
+
+def test_two_runs_of_one_backbone_are_told_apart(tmp_path, monkeypatch):
+    """Before: the tables' index was (data, model) and the legend 'model (data)': two msgc runs looked alike."""
+    _two_runs_of_one_backbone(tmp_path / "sweep")
+    monkeypatch.setenv("PDR_VPR_RESULTS", str(tmp_path / "sweep"))
+    for var in ("PDR_VPR_COMPLEXITY", "PDR_VPR_LOCALIZE", "PDR_VPR_FIGURE"):
+        monkeypatch.delenv(var, raising=False)
+    ns = _run_in_process(tmp_path, monkeypatch)
+    table = ns["recall_table"]
+    assert list(table.index) == [("synthetic", "msgc", "a_run"), ("synthetic", "msgc", "b_run")]
+    assert list(table["R@1"]) == [10.0, 30.0]
+    cond = next(d for d in ns["_shown"] if hasattr(d, "index") and "condition" in (d.index.names or []))
+    assert sorted(cond.index) == [("day", "msgc", "a_run"), ("day", "msgc", "b_run")]
+    labels = ns["ax"].get_legend_handles_labels()[1]
+    assert labels == ["msgc (synthetic, a_run)", "msgc (synthetic, b_run)"]
+    import matplotlib.pyplot as plt
+    plt.close("all")

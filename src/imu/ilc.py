@@ -107,13 +107,22 @@ def read_ilc(path: str | Path, *, fs: float = 100.0, required: tuple[str, ...] =
                     cal[_TYPES[kind]].append([float(p[0]), float(p[2]), float(p[3]), float(p[4])])
                 elif kind.endswith("_UNCALIBRATED") and kind[: -len("_UNCALIBRATED")] in _TYPES:
                     s = _TYPES[kind[: -len("_UNCALIBRATED")]]
+                    if len(p) < 8:  # a missing bias must not be read as zero (raw values pass as calibrated)
+                        raise DataError(path, f"line {lineno}: {kind}: uncalibrated line has {len(p) - 2} of the 6 "
+                                              "values x, y, z, bias x, y, z")
                     v = [float(x) for x in p[2:8]]
-                    bias = v[3:6] if len(v) >= 6 else [0.0, 0.0, 0.0]
-                    unc[s].append([float(p[0])] + [v[i] - bias[i] for i in range(3)])
+                    unc[s].append([float(p[0])] + [v[i] - v[3 + i] for i in range(3)])
                 elif kind == "TYPE_ROTATION_VECTOR":
                     rot.append([float(p[0]), float(p[2]), float(p[3]), float(p[4])])
                 elif kind == "TYPE_WAYPOINT":
-                    way.append([float(p[0]), float(p[2]), float(p[3])])
+                    w = [float(p[0]), float(p[2]), float(p[3])]
+                    for field, i, x in zip(("time", "x", "y"), (0, 2, 3), w):
+                        if not np.isfinite(x):  # NaN would pass the time sort and poison the GT errors
+                            raise DataError(path, f"line {lineno}: malformed {kind} line: {field} is "
+                                                  f"{p[i].strip()!r}, not a finite number")
+                    way.append(w)
+            except DataError:
+                raise
             except (ValueError, IndexError):
                 raise DataError(path, f"line {lineno}: malformed {kind} line {line.strip()[:60]!r}")
     if not last.endswith("\n"):
@@ -129,10 +138,10 @@ def read_ilc(path: str | Path, *, fs: float = 100.0, required: tuple[str, ...] =
     streams: dict[str, Stream | None] = {}
     for s in ("acc", "gyr", "mag"):
         rows = unc[s] if (uncalibrated and unc[s]) or not cal[s] else cal[s]
-        used[s] = "uncalibrated" if rows is unc[s] and rows else "calibrated"
-        if not rows:
+        if not rows:  # sensor absent from the file: no streams_used entry
             streams[s] = None
             continue
+        used[s] = "uncalibrated" if rows is unc[s] else "calibrated"
         a = np.asarray(rows, dtype=np.float64)
         streams[s] = Stream(t=(a[:, 0] - t0_ms) / 1000.0, x=a[:, 1:4], path=str(path))
     gt: dict[str, Any] = {}

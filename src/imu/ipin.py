@@ -139,9 +139,10 @@ def read_ipin(path: str | Path, *, fs: float = 100.0, max_clock_disagreement_s: 
         raise DataError(path, "file not found")
     header: list[str] = []
     rows: dict[str, list[list[str]]] = {"ACCE": [], "GYRO": [], "MAGN": [], "POSI": [], "AHRS": []}
+    posi_lines: list[int] = []  # file line number of each POSI row (for error messages)
     last = "\n"
     with open_text(path) as f:
-        for line in f:
+        for lineno, line in enumerate(f, 1):
             last = line
             if line.startswith("%"):
                 header.append(line)
@@ -154,6 +155,8 @@ def read_ipin(path: str | Path, *, fs: float = 100.0, max_clock_disagreement_s: 
                 while v and not v[-1].strip():
                     v.pop()
                 rows[kind].append(v)
+                if kind == "POSI":
+                    posi_lines.append(lineno)
     if not last.endswith("\n"):
         raise DataError(path, f"the file ends in the middle of a line ({last[:40].strip()!r}...): truncated; "
                               "re-copy the complete logfile")
@@ -196,10 +199,17 @@ def read_ipin(path: str | Path, *, fs: float = 100.0, max_clock_disagreement_s: 
     if rows["POSI"]:
         sp = spec["POSI"]
         it, ilat, ilon = _col(sp, "Timestamp"), _col(sp, "Latitude"), _col(sp, "Longitude")
-        try:
-            posi = np.array([[float(v[it]), float(v[ilat]), float(v[ilon])] for v in rows["POSI"]])
-        except (ValueError, IndexError) as e:
-            raise DataError(path, f"malformed POSI line: {e}")
+        posi = np.empty((len(rows["POSI"]), 3))
+        for k, (v, lineno) in enumerate(zip(rows["POSI"], posi_lines)):
+            for j, (i, field) in enumerate(((it, sp[it]), (ilat, sp[ilat]), (ilon, sp[ilon]))):
+                val = v[i].strip() if i < len(v) else ""
+                try:
+                    posi[k, j] = float(val)
+                except ValueError:
+                    raise DataError(path, f"line {lineno}: malformed POSI line: {field} is {val!r}, not a number")
+                if not np.isfinite(posi[k, j]):  # NaN would slip past the monotonic check (NaN < x is False)
+                    raise DataError(path, f"line {lineno}: malformed POSI line: {field} is {val!r}, "
+                                          "not a finite number")
         if np.any(np.diff(posi[:, 0]) < 0):
             raise DataError(path, "POSI time stamps are not monotonic")
         lat0, lon0 = float(posi[0, 1]), float(posi[0, 2])

@@ -74,10 +74,14 @@ def _file_sha1(path: str) -> str:
     return h.hexdigest()
 
 
-def content_hashes(paths: Sequence[str], previous: dict[str, tuple[int, int, str]] | None = None
-                   ) -> tuple[list[str], list[tuple[int, int]], int]:
-    """SHA-1 of each file; a file whose (size, mtime_ns) equal ``previous[path][:2]`` reuses its
-    stored hash. Returns (hashes, stats, number of files actually read)."""
+def content_hashes(paths: Sequence[str], previous: dict[str, tuple] | None = None
+                   ) -> tuple[list[str], list[tuple[int, int, int, int]], int]:
+    """SHA-1 of each file; a file whose stat key equals ``previous[path][:-1]`` reuses the stored hash
+    ``previous[path][-1]``. Returns (hashes, stats, number of files actually read).
+
+    The stat key is (size, mtime_ns, inode, ctime_ns): size and mtime alone miss a file replaced by
+    ``cp -p`` / ``rsync -a`` / ``tar x`` (same size, mtime restored), which has a new inode or ctime. A
+    stored key of an older cache (size, mtime_ns) never matches: such files are hashed again, once."""
     previous = previous or {}
     hashes, stats, n_read = [], [], 0
     for p in paths:
@@ -85,10 +89,10 @@ def content_hashes(paths: Sequence[str], previous: dict[str, tuple[int, int, str
             st = Path(p).stat()
         except OSError:
             raise DataError(p, "database image disappeared while indexing") from None
-        stat = (int(st.st_size), int(st.st_mtime_ns))
+        stat = (int(st.st_size), int(st.st_mtime_ns), int(st.st_ino), int(st.st_ctime_ns))
         old = previous.get(p)
-        if old is not None and (old[0], old[1]) == stat:
-            hashes.append(old[2])
+        if old is not None and tuple(old[:-1]) == stat:
+            hashes.append(old[-1])
         else:
             hashes.append(_file_sha1(p))
             n_read += 1
@@ -209,7 +213,7 @@ def load_or_build(model: torch.nn.Module, paths: Sequence[str], names: Sequence[
     prev = {}
     if old is not None and old["meta"].get("key") == key:
         m = old["meta"]
-        prev = {p: (s[0], s[1], h) for p, s, h in zip(m["paths"], m["stats"], m["hashes"])}
+        prev = {p: (*s, h) for p, s, h in zip(m["paths"], m["stats"], m["hashes"])}
     else:
         old = None
     hashes, stats, n_hashed = content_hashes(list(paths), prev)

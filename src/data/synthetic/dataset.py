@@ -416,17 +416,59 @@ def _complete(root: Path, manifest: Mapping[str, Any]) -> bool:
 
 
 @contextlib.contextmanager
-def _lock(root: Path) -> Iterator[None]:
+def _lock(root: Path, blocking: bool = True) -> Iterator[bool]:
+    """Hold ``.<root>.lock`` (beside ``root``); yields False if ``blocking=False`` and another process holds it."""
     import fcntl
 
     root.parent.mkdir(parents=True, exist_ok=True)
     lock_path = root.parent / f".{root.name}.lock"
     with open(lock_path, "a+") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
         try:
-            yield
+            fcntl.flock(fh, fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
+        except BlockingIOError:
+            yield False
+            return
+        try:
+            yield True
         finally:
             fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def _leftovers(root: Path) -> list[Path]:
+    """``.<root>.tmp-<pid>-<hex>`` / ``.<root>.old-<pid>-<hex>`` folders of a (possibly killed) regeneration."""
+    name = glob.escape(root.name)
+    return sorted(p for kind in ("tmp", "old") for p in root.parent.glob(f".{name}.{kind}-*"))
+
+
+def _leftover_pid_alive(p: Path) -> bool:
+    """Whether the process that wrote the leftover ``p`` (the pid in its name) is still running.
+
+    A name without a pid (``.old-<hex>``, written by older versions under the lock) counts as not running."""
+    parts = p.name.rsplit(".", 1)[-1].split("-")
+    if len(parts) != 3 or not parts[1].isdigit():
+        return False
+    try:
+        os.kill(int(parts[1]), 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # e.g. PermissionError: another user's live process
+        return True
+    return True
+
+
+def _remove_dead_leftovers(root: Path, locked: bool) -> None:
+    """Remove the leftovers of killed regenerations on the reuse path (``locked``: the caller holds the lock;
+    else only if the lock is free right now, never waiting). A live process's folder is never removed."""
+    if not any(not _leftover_pid_alive(p) for p in _leftovers(root)):
+        return
+    try:
+        with (contextlib.nullcontext(True) if locked else _lock(root, blocking=False)) as free:
+            if free:
+                for stale in _leftovers(root):   # again, under the lock
+                    if not _leftover_pid_alive(stale):
+                        shutil.rmtree(stale, ignore_errors=True)
+    except OSError:  # a read-only parent folder (no lock file possible): leave them
+        pass
 
 
 def prepare(root: str | Path, preset: str = "small", seed: int = 0, overrides: Mapping[str, Any] | None = None,
@@ -445,7 +487,9 @@ def prepare(root: str | Path, preset: str = "small", seed: int = 0, overrides: M
     after the preset, seed and overrides, so cities with different settings live side by side.
     Otherwise (no city yet, an older generator version with the same settings, ``force``) the
     data are generated into a temporary sibling folder which then replaces ``root`` (a
-    non-empty folder without a manifest is refused). ``workers`` processes render in parallel
+    non-empty folder without a manifest is refused); the ``.<root>.tmp-*`` / ``.<root>.old-*`` folders a
+    killed run left are removed under the lock, on the reuse path too (only if the lock is free and the
+    process named in the folder is gone). ``workers`` processes render in parallel
     (output does not depend on it). A ``root`` that cannot be created is a :class:`DataError` before any work.
     """
     from src.utils.validate import check_writable_dir
@@ -459,25 +503,27 @@ def prepare(root: str | Path, preset: str = "small", seed: int = 0, overrides: M
                 and (m.get("hash") == h or _keep_other(root, m, cfg, overrides or kw, other_settings_hint)))
 
     if reusable(read_manifest(root)):
+        _remove_dead_leftovers(root, locked=False)
         return root
     check_writable_dir(root, "root")
     with _lock(root):
         m = read_manifest(root)  # again: another process may have written it meanwhile
         if reusable(m):
+            _remove_dead_leftovers(root, locked=True)
             return root
         if root.exists() and not root.is_dir():
             raise DataError(root, "exists and is not a folder; cannot write the synthetic city there")
         if root.is_dir() and any(root.iterdir()) and m is None:
             raise DataError(root, "folder is not empty and holds no synthetic-city manifest.json; "
                                   "refusing to overwrite it (choose another root)")
-        for stale in root.parent.glob(f".{glob.escape(root.name)}.tmp-*"):
+        for stale in _leftovers(root):
             shutil.rmtree(stale, ignore_errors=True)   # left by a killed run (we hold the lock)
         tmp = root.parent / f".{root.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
         try:
             generate(cfg, tmp, workers=workers, progress=progress)
             old = None
             if root.exists():
-                old = root.parent / f".{root.name}.old-{uuid.uuid4().hex[:8]}"
+                old = root.parent / f".{root.name}.old-{os.getpid()}-{uuid.uuid4().hex[:8]}"
                 os.rename(root, old)
             os.rename(tmp, root)
             if old is not None:
