@@ -43,7 +43,7 @@ from src.pdr.evaluate import evaluate_pdr
 from src.pdr.phone import run_phone_pdr
 from src.pdr.pipeline import run_pdr
 from src.utils.errors import DataError
-from src.utils.io import atomic_write_json, atomic_write_text, atomic_write_with
+from src.utils.io import atomic_write_json, atomic_write_text, atomic_write_with, output_set
 
 __all__ = ["recording_format", "recording_paths", "recordings_in", "load_for_pdr", "run_folder", "METHODS",
            "PER_RECORDING_OPTIONS", "PDR_REQUIRED"]
@@ -172,9 +172,9 @@ def run_folder(folder: str | Path, cfg: PDRConfig, out_dir: str | Path, plot: bo
     it adds the loop closure to each row (``loop_closure_m``, a table column).
 
     ``pdr_folder_cdf.png`` is written when ``plot`` and some file has ground-truth points; otherwise a
-    previous run's is removed (``rep["no_plot"]`` says why when ``plot`` asked for one)."""
-    from src.utils.io import remove_previous_outputs
-
+    previous run's is removed (``rep["no_plot"]`` says why when ``plot`` asked for one). The three are
+    replaced as one set (:func:`src.utils.io.output_set`): a run that fails or is interrupted while writing
+    them leaves the previous run's files as they were."""
     for k in PER_RECORDING_OPTIONS:
         if load_kw.get(k) is not None:
             raise DataError(folder, f"{k}: one recording's ground truth, not applied to every file of a folder "
@@ -195,18 +195,19 @@ def run_folder(folder: str | Path, cfg: PDRConfig, out_dir: str | Path, plot: bo
     out_dir.mkdir(parents=True, exist_ok=True)
     summary, counts = _summary(rows), _step_counts(rows)
     table = _markdown(rows, summary, counts)
-    atomic_write_text(out_dir / "pdr_folder.md", table)
-    atomic_write_json(out_dir / "pdr_folder.json", {"folder": str(folder), "config": cfg.to_dict(), "rows": rows,
-                                                    "mean": summary, "step_count": counts})
     warnings = list(dict.fromkeys(w for r in rows for w in r["warnings"]))
     rep: dict[str, Any] = {"warnings": warnings, "rows": rows, "mean": summary, "step_count": counts, "table": table, "markdown": str(out_dir / "pdr_folder.md"),
                            "json": str(out_dir / "pdr_folder.json")}
     cdf = out_dir / "pdr_folder_cdf.png"
-    if plot and any(len(r["errors_m"]) for r in rows):
-        rep["plot"] = str(_plot_cdf(rows, cdf, summary))
-    else:  # no figure this run: a previous run's CDF must not sit beside the new tables
-        remove_previous_outputs(out_dir, [cdf.name])
-        if plot:
+    # one set: a failure or Ctrl-C part-way keeps the previous run's table, JSON and CDF as they were; with no
+    # figure this run, a previous run's CDF is removed at the end (it must not sit beside the new tables)
+    with output_set(stale=[cdf] if not cdf.is_dir() else []) as stage:  # a folder of that name is not ours
+        atomic_write_text(stage(out_dir / "pdr_folder.md"), table)
+        atomic_write_json(stage(out_dir / "pdr_folder.json"), {"folder": str(folder), "config": cfg.to_dict(),
+                                                               "rows": rows, "mean": summary, "step_count": counts})
+        if plot and any(len(r["errors_m"]) for r in rows):
+            rep["plot"] = str(_plot_cdf(rows, cdf, summary, write_to=stage(cdf)))
+        elif plot:
             rep["no_plot"] = "no recording has ground-truth points: no error CDF written"
     return rep
 
@@ -275,8 +276,11 @@ def _cdf_label(method: str, mode: str, errors: np.ndarray, summary: dict[str, di
     return label
 
 
-def _plot_cdf(rows: list[dict[str, Any]], path: Path, summary: dict[str, dict[str, float]] | None = None) -> Path:
-    """Error CDF of every method (all ground-truth points of all files pooled); legend: :func:`_cdf_label`."""
+def _plot_cdf(rows: list[dict[str, Any]], path: Path, summary: dict[str, dict[str, float]] | None = None,
+              write_to: Path | None = None) -> Path:
+    """Error CDF of every method (all ground-truth points of all files pooled); legend: :func:`_cdf_label`.
+    Written to ``write_to`` (a staged name, :func:`src.utils.io.output_set`) when given, else ``path``;
+    returns ``path``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -292,7 +296,9 @@ def _plot_cdf(rows: list[dict[str, Any]], path: Path, summary: dict[str, dict[st
     ax.set_ylabel("fraction of points")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
-    atomic_write_with(path, lambda p: fig.savefig(p, dpi=110))
-    plt.close(fig)
+    try:
+        fig.tight_layout()
+        atomic_write_with(write_to or path, lambda p: fig.savefig(p, dpi=110))
+    finally:
+        plt.close(fig)
     return path

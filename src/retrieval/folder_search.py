@@ -13,11 +13,15 @@ extract the query descriptors, search the top-k, and write
   image has no position. A rerun into the same folder removes the previous run's grids that this run
   does not write (all of them with ``grids=False``).
 
+The outputs are replaced as one set (:func:`src.utils.io.output_set`): a run that fails or is interrupted
+while writing them leaves the previous run's files as they were.
+
 Recall@N is computed over the queries that have a position (database images without one are
 never correct).
 """
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import math
@@ -31,7 +35,7 @@ import torch
 from src.data.folders import ImageFolder, load_folder, to_local
 from src.retrieval.index import CACHE_DIRNAME, DatabaseIndex, load_or_build
 from src.utils.errors import DataError
-from src.utils.io import atomic_path, atomic_write_json, atomic_write_text
+from src.utils.io import atomic_path, atomic_write_json, atomic_write_text, output_set
 
 __all__ = ["load_model", "open_database", "extract", "search_topk", "retrieve_folders", "query_grid"]
 
@@ -154,20 +158,13 @@ def _grid_names(names: Sequence[str]) -> list[str]:
     return out
 
 
-def _write_png(path: Path, rgb: np.ndarray) -> None:
+def _write_png(path: Path, rgb: np.ndarray, shown: Path | None = None) -> None:
+    """``rgb`` as a PNG at ``path`` (atomically); an error names ``shown`` (the final name of a staged path)."""
     import cv2
 
     with atomic_path(path) as tmp:
         if not cv2.imwrite(str(tmp), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
-            raise DataError(path, "cannot write the image")
-
-
-def _remove_grids(gdir: Path) -> None:
-    """A previous run's ``grids/*.png`` in a reused output folder (a run with ``grids=False`` writes none,
-    so none may sit beside its ``retrieval.json``); the folder too when that leaves it empty."""
-    from src.utils.io import remove_files
-
-    remove_files(gdir, "*.png")
+            raise DataError(shown or path, "cannot write the image")
 
 
 def _fmt(v: float) -> str:
@@ -275,26 +272,27 @@ def retrieve_folders(model: torch.nn.Module, database: str | Path, queries: str 
         "frame": "local east/north metres" + (" around origin_wgs84" if origin else " (as given)"),
         "index": {**dbi.info, "kind": dbi.kind}, "recall": recall, "results": results,
     }
-    if grids:  # first, so that a grid that cannot be written leaves the text outputs of one run, not of two
-        t4 = time.perf_counter()
-        gdir = out / "grids"
-        n_grid = min(len(qf), int(max_grids))
-        gnames = _grid_names(qf.names[:n_grid])
-        for qi in range(n_grid):
-            img = query_grid(qf.paths[qi], db.paths, pred[qi], correct[qi] if q_has[qi] else None, db_has, grid_k)
-            _write_png(gdir / gnames[qi], img)
-            results[qi]["grid"] = gnames[qi]
-        keep = set(gnames)
-        for old in gdir.glob("*.png"):  # a previous run's grids in the same output folder
-            if old.name not in keep:
-                old.unlink()
-        timings["grids_s"] = round(time.perf_counter() - t4, 3)
-        report["grids"] = str(gdir)
-    else:
-        _remove_grids(out / "grids")
-    report["timings_s"] = timings
-    report["csv"], report["json"] = str(out / "retrieval.csv"), str(out / "retrieval.json")
-    atomic_write_text(out / "retrieval.csv", buf.getvalue())
-    atomic_write_json(out / "retrieval.json", report)
+    gdir = out / "grids"
+    old_grids = sorted(p for p in gdir.glob("*.png") if p.is_file()) if gdir.is_dir() else []  # a previous run's
+    # one set: a failure or Ctrl-C part-way keeps the previous run's grids, CSV and JSON as they were
+    with output_set(stale=old_grids) as stage:  # the old grids this run does not write are removed at the end
+        if grids:
+            t4 = time.perf_counter()
+            n_grid = min(len(qf), int(max_grids))
+            gnames = _grid_names(qf.names[:n_grid])
+            for qi in range(n_grid):
+                img = query_grid(qf.paths[qi], db.paths, pred[qi], correct[qi] if q_has[qi] else None, db_has,
+                                 grid_k)
+                _write_png(stage(gdir / gnames[qi]), img, shown=gdir / gnames[qi])
+                results[qi]["grid"] = gnames[qi]
+            timings["grids_s"] = round(time.perf_counter() - t4, 3)
+            report["grids"] = str(gdir)
+        report["timings_s"] = timings
+        report["csv"], report["json"] = str(out / "retrieval.csv"), str(out / "retrieval.json")
+        atomic_write_text(stage(out / "retrieval.csv"), buf.getvalue())
+        atomic_write_json(stage(out / "retrieval.json"), report)
+    if not grids:
+        with contextlib.suppress(OSError):
+            gdir.rmdir()  # the grids folder too when the old grids were all it held
     report["predictions"], report["distances"], report["db_folder"], report["query_folder"] = pred, dist, db, qf
     return report

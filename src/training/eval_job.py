@@ -21,7 +21,7 @@ from src.training.stages import place_sources, prepare_dataset
 from src.training.validation import validate_eval
 from src.utils.validate import check_sweep_output
 from src.utils.errors import DataError
-from src.utils.io import atomic_write_text
+from src.utils.io import atomic_write_text, output_set
 from src.utils.runtime import require_values, stage
 
 
@@ -131,9 +131,10 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     if out["skipped_images"]["count"]:
         print(f"[warn] {out['skipped_images']['count']} unreadable image(s) skipped (on_error=skip), e.g. "
               f"{out['skipped_images']['files'][0]}", file=sys.stderr)
-    save_results_json(out_path, out)
     table = recall_table_markdown({name: out})
-    atomic_write_text(out_path.with_suffix(".md"), table + "\n")
+    with output_set() as put:  # one set: a failed or interrupted write keeps the previous run's JSON and table
+        save_results_json(put(out_path), out)
+        atomic_write_text(put(out_path.with_suffix(".md")), table + "\n")
     if cfg.get("log_tensorboard"):
         _log_tensorboard(Path(cfg.paths.output_dir) / "tensorboard", source, out, predictions, correct)
     print(table)

@@ -10,10 +10,17 @@ import glob
 import json
 import math
 import os
+import secrets
+import shutil
+import signal
 import stat
+import string
 import tempfile
+import threading
 from pathlib import Path
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any, Callable, Iterable, Iterator, Sequence
+
+from src.utils.errors import DataError
 
 
 #: Temporary files of :func:`atomic_path` are ``.tmp-XXXXXXXX<suffix>`` (8 random characters from
@@ -21,6 +28,34 @@ from typing import Any, Callable, Iterator, Sequence
 #: still works, and hidden. :func:`src.utils.cache.prune` recognises them by :func:`temp_glob`.
 TMP_PREFIX = ".tmp-"
 _MAX_SUFFIX = 64  # a longer "suffix" is no format extension (``a.<200 chars>``): the temp goes without it
+
+
+class OutputWriteError(DataError, OSError):
+    """An output file could not be written (no space left, the file-size limit, no permission): a one-line
+    DataError naming the output, ``<path>: cannot write (<reason>)``. Also an OSError (with the
+    original ``errno`` / ``strerror``), so that a caller that catches OSError around a write still does."""
+
+    def __init__(self, path: str | Path | None, problem: str | None = None, expected: str | None = None, *,
+                 errno: int | None = None, strerror: str | None = None):
+        super().__init__(path, problem, expected)
+        self.errno, self.strerror = errno, strerror
+
+    __str__ = BaseException.__str__  # the one-line message, not OSError's "[Errno N] ..."
+
+    @classmethod
+    def of(cls, path: str | Path, exc: OSError) -> "OutputWriteError":
+        reason = exc.strerror or str(exc) or type(exc).__name__
+        return cls(path, f"cannot write ({reason})", errno=exc.errno, strerror=exc.strerror)
+
+
+def _about_other_file(exc: OSError, tmp: Path) -> bool:
+    """``exc`` names a file that is neither ``tmp`` nor one of its variants (``tmp<ext>``): an error reading
+    some input inside the writer, to pass on unchanged rather than report as this output's."""
+    names = [os.fsdecode(os.fspath(n)) for n in (exc.filename, exc.filename2)
+             if isinstance(n, (str, bytes, os.PathLike))]
+    if not names:
+        return False  # write(2) / close(2) errors (EFBIG, ENOSPC) name no file: this output's
+    return not any(n.startswith(str(tmp)) for n in names)
 
 
 def special_file_kind(path: str | Path, follow: bool = True) -> str | None:
@@ -44,8 +79,6 @@ def check_regular_target(path: str | Path, key: str | None = None) -> None:
     """An output ``path`` that exists must be a regular file: renaming a new file onto a device or FIFO
     (``/dev/null``, a named pipe) would replace that node with a regular file. A one-line DataError naming
     ``path`` (and the option ``key``) otherwise."""
-    from src.utils.errors import DataError
-
     kind = special_file_kind(path)
     if kind is None:
         return
@@ -72,29 +105,43 @@ def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
     error, not an empty output. An existing ``path`` (or link target) that is not a regular file -- a
     folder, a device such as ``/dev/null``, a FIFO -- is refused with a DataError before anything is
     written (:func:`check_regular_target`): the rename would replace the node with a regular file.
+    A write that fails (an OSError from the writer, the chmod or the rename: the file-size limit, no
+    space, no permission) raises :class:`OutputWriteError` naming ``path``; the temporary is removed and
+    ``path`` is left as it was.
     """
     path = Path(path)
     if path.is_symlink():
         path = Path(os.path.realpath(path))  # write through to the link's target, keep the link
     check_regular_target(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     sfx = suffix if suffix is not None else path.suffix
     if len(os.fsencode(sfx)) > _MAX_SUFFIX:
         sfx = ""
-    fd, tmp = tempfile.mkstemp(prefix=TMP_PREFIX, suffix=sfx, dir=path.parent)
-    os.close(fd)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=TMP_PREFIX, suffix=sfx, dir=path.parent)
+        os.close(fd)
+    except OSError as exc:  # a read-only folder, no space (inodes) left
+        raise OutputWriteError.of(path, exc) from exc
     tmp_path = Path(tmp)
     try:
-        yield tmp_path
+        try:
+            yield tmp_path
+        except OSError as exc:  # the writer's: EFBIG (ulimit -f), ENOSPC, EACCES, EIO
+            if _about_other_file(exc, tmp_path):
+                raise
+            raise OutputWriteError.of(path, exc) from exc
         _check_not_redirected(tmp_path, path)
         check_regular_target(path)  # again: a node may have been created there meanwhile
         try:
-            mode = stat.S_IMODE(os.stat(path).st_mode)  # keep an existing file's mode (0600 stays 0600)
-        except FileNotFoundError:
-            mode = 0o666 & ~_umask()  # mkstemp creates 0600; a new output gets any new file's mode
-        with contextlib.suppress(FileNotFoundError):
-            os.chmod(tmp_path, mode)
-        os.replace(tmp_path, path)
+            try:
+                mode = stat.S_IMODE(os.stat(path).st_mode)  # keep an existing file's mode (0600 stays 0600)
+            except FileNotFoundError:
+                mode = 0o666 & ~_umask()  # mkstemp creates 0600; a new output gets any new file's mode
+            with contextlib.suppress(FileNotFoundError):
+                os.chmod(tmp_path, mode)
+            os.replace(tmp_path, path)
+        except OSError as exc:
+            raise OutputWriteError.of(path, exc) from exc
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             tmp_path.unlink()
@@ -159,6 +206,165 @@ def atomic_write_with(path: str | Path, writer: Callable[[Path], None]) -> None:
     """Call ``writer(tmp_path)`` and rename the result onto ``path``."""
     with atomic_path(path) as tmp:
         writer(tmp)
+
+
+_NAME_CHARS = string.ascii_lowercase + string.digits + "_"
+
+
+def _fresh_temp_name(parent: Path, suffix: str) -> Path:
+    """A name in ``parent`` matched by :func:`temp_glob` that nothing holds yet (nothing is created)."""
+    if len(os.fsencode(suffix)) > _MAX_SUFFIX:
+        suffix = ""
+    while True:
+        p = parent / f"{TMP_PREFIX}{''.join(secrets.choice(_NAME_CHARS) for _ in range(8))}{suffix}"
+        if not os.path.lexists(p):
+            return p
+
+
+def _remove_path(p: Path) -> None:
+    """Remove a file, a link (not its target) or a folder tree; nothing when it does not exist."""
+    if p.is_dir() and not p.is_symlink():
+        shutil.rmtree(p, ignore_errors=True)
+    else:
+        with contextlib.suppress(FileNotFoundError):
+            p.unlink()
+
+
+def _remove_temp(tmp: Path) -> None:
+    """A staged temporary and the variants a writer appending its own extension made (``tmp<ext>``)."""
+    _remove_path(tmp)
+    for stray in tmp.parent.glob(glob.escape(tmp.name) + ".*"):
+        _remove_path(stray)
+
+
+@contextlib.contextmanager
+def _signals_deferred() -> Iterator[None]:
+    """Hold SIGINT / SIGTERM back for the few renames of :func:`output_set`'s commit (main thread only;
+    elsewhere nothing changes): a Ctrl-C then lands after the set is complete, not between two files."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got: list[int] = []
+    old = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(ValueError, OSError):
+            old[sig] = signal.signal(sig, lambda s, _f: got.append(s))
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+        for sig in dict.fromkeys(got):
+            signal.raise_signal(sig)  # now handled as it would have been (KeyboardInterrupt, termination)
+
+
+def _translate(exc: BaseException, staged: dict[Path, Path]) -> BaseException | None:
+    """An error about a staged temporary (or a file inside a staged folder), re-said about the final path."""
+    if isinstance(exc, OutputWriteError) and exc.path is not None:
+        name = exc.path
+    elif isinstance(exc, OSError) and isinstance(exc.filename, (str, bytes, os.PathLike)):
+        name = os.fsdecode(os.fspath(exc.filename))
+    else:
+        return None
+    for final, tmp in staged.items():
+        t = str(tmp)
+        if name == t or name.startswith(t + os.sep):
+            shown = str(final) + name[len(t):]
+            if isinstance(exc, OutputWriteError):
+                return OutputWriteError(shown, exc.problem, exc.expected, errno=exc.errno, strerror=exc.strerror)
+            return OutputWriteError.of(shown, exc)
+    return None
+
+
+@contextlib.contextmanager
+def output_set(stale: Iterable[str | Path] = ()) -> Iterator[Callable[[str | Path], Path]]:
+    """Replace a run's output files as one set. Inside the block, ``stage(final_path)`` returns a temporary
+    path beside final_path (same folder, a name matched by :func:`temp_glob`) for the caller to write to
+    with the atomic writers or any writer. On normal exit every staged file is renamed onto its final
+    path, then the ``stale`` paths that are not among the finals are removed (files, or folders). On an
+    exception the staged temporaries are removed and nothing in place changes, and the exception
+    propagates.
+
+    Nothing is created at the staged path: the caller writes a file there (``atomic_write_json(tmp,
+    ...)``, ``fig.savefig(tmp)``; the name keeps the final's suffix, for writers that infer the format)
+    or creates a folder there and fills it (an output folder such as ``grids/``: the old folder is moved
+    aside and removed only once the new one is in place). A final that is a symlink is written through
+    (its target is replaced); an existing file's permission bits are kept. An error about a staged
+    temporary (:class:`OutputWriteError`, an OSError naming it) is re-raised naming the final path. A
+    staged path the block left unwritten is an error (RuntimeError) and nothing is replaced. SIGINT /
+    SIGTERM during the renames are held back until they are done."""
+    staged: dict[Path, Path] = {}  # final -> temporary, in staging order
+
+    def stage(final: str | Path) -> Path:
+        final = Path(final)
+        if final.is_symlink():
+            final = Path(os.path.realpath(final))
+        final = Path(os.path.abspath(final))
+        if final in staged:
+            return staged[final]
+        try:
+            final.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise OutputWriteError.of(final, exc) from exc
+        tmp = _fresh_temp_name(final.parent, final.suffix)
+        staged[final] = tmp
+        return tmp
+
+    try:
+        yield stage
+        _commit(staged, stale)
+    except BaseException as exc:
+        for tmp in staged.values():
+            _remove_temp(tmp)
+        said = _translate(exc, staged)
+        if said is not None:
+            raise said from exc
+        raise
+
+
+def _commit(staged: dict[Path, Path], stale: Iterable[str | Path]) -> None:
+    """:func:`output_set`'s normal exit: check every staged output, rename them all, remove the stale."""
+    for final, tmp in staged.items():
+        if not os.path.lexists(tmp):
+            strays = sorted(tmp.parent.glob(glob.escape(tmp.name) + ".*"))
+            how = (f" (the writer wrote '<temporary>{strays[0].name[len(tmp.name):]}': it appends its own "
+                   f"extension)") if strays else ""
+            raise RuntimeError(f"{final}: staged output was not written{how}")
+        if not tmp.is_dir():
+            _check_not_redirected(tmp, final)
+            check_regular_target(final)  # a file onto a folder / device / FIFO: refused, nothing replaced
+    new_mode = 0o666 & ~_umask()
+    aside: list[Path] = []
+    with _signals_deferred():
+        for final, tmp in staged.items():
+            old = None
+            try:
+                if tmp.is_dir():
+                    if os.path.lexists(final):
+                        old = _fresh_temp_name(final.parent, final.suffix)
+                        os.rename(final, old)  # moved aside, removed once the whole set is in place
+                else:
+                    try:
+                        mode = stat.S_IMODE(os.stat(final).st_mode)
+                    except FileNotFoundError:
+                        mode = new_mode
+                    os.chmod(tmp, mode)
+                os.replace(tmp, final)
+            except OSError as exc:
+                if old is not None and not os.path.lexists(final):
+                    with contextlib.suppress(OSError):
+                        os.rename(old, final)  # the old folder back in place
+                raise OutputWriteError.of(final, exc) from exc
+            if old is not None:
+                aside.append(old)
+        finals = set(staged)
+        for p in stale:
+            p = Path(os.path.abspath(p))
+            if p in finals or (p.is_symlink() and Path(os.path.realpath(p)) in finals):
+                continue
+            _remove_path(p)
+        for old in aside:
+            _remove_path(old)
 
 
 def _strict(o: Any) -> Any:
