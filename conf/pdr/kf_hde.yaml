@@ -7,8 +7,8 @@
 # GRIDS["nested_mdr_hde"] (the 59 nested_mdr candidates with and without 9 HDE points; python -m
 # src.pdr.crossval nested=true grid=nested_mdr_hde): kf + HDE, magnetometer base std 15 deg, 3 deg/uT,
 # field-direction term 3, gain 0.5, gaps up to 20 deg. Nested leave-one-route-out on those logs with the
-# axis 21.1: mean p75 2.00 m against 2.40 m for PDR without MDR with HDE (0.83x; worst log +0.22 m)
-# and 3.83 m without either; every fold picks kf + HDE.
+# axis 21.1: mean p75 (points after the start, session 22) 2.06 m against 2.44 m for PDR without MDR with
+# HDE (0.85x; worst log +0.21 m) and 3.90 m without either; every fold picks kf + HDE.
 defaults:
   - default
 mdr_mode: kf

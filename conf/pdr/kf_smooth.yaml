@@ -3,8 +3,8 @@
 # localizer refuse it). Parameters: the choice of the nested procedure on all fifteen IPIN logs of
 # ipin2023/more/ over the fixed grid GRIDS["nested_mdr_smooth"]
 # (python -m src.pdr.crossval nested=true grid=nested_mdr_smooth; kf family, drift 0.1 deg/sqrt(s),
-# 10 deg/uT, no gyro-bias learning). Nested leave-one-route-out on those logs: mean p75 3.40 m
-# against 3.83 m for PDR without MDR (the causal default's MDR: 6.31 m).
+# 10 deg/uT, no gyro-bias learning). Nested leave-one-route-out on those logs: mean p75 (points after the start,
+# session 22) 3.49 m against 3.90 m for PDR without MDR (the causal default's MDR: 4.45 m).
 defaults:
   - default
 mdr_mode: kf

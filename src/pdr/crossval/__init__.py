@@ -24,8 +24,11 @@ strategy (``mdr_mode``: kf, band, paper, qsf, xio, magdip; for the no-MDR baseli
 MARG or the offset filter) is chosen by an inner leave-one-route-out on the other routes only,
 then its parameters on those routes, from grids fixed before the run (``nested_mdr``: every MDR
 candidate ever run on these logs, 59; ``nested_nomdr``: 12). On the fifteen logs of
-``ipin2023/more/``: MDR-PDR 6.31 m, PDR without MDR 3.83 m (every fold: Madgwick MARG, beta 0.05,
-gyro bias learned), phone 4.58 m. The single-level figures below are optimistic (their grids were
+``ipin2023/more/``, scored at the points after the start (session 22; the figures of sessions 13-21
+below scored the start point too, whose error is 0): MDR-PDR 4.45 m, PDR without MDR 3.90 m (every fold:
+Madgwick MARG, beta 0.05, gyro bias learned), phone 4.66 m; ``nested_mdr_smooth`` 3.49 m, ``nested_mdr_blend``
+3.27 m (0.84x), ``nested_mdr_hde`` 2.06 m against 2.44 m (0.85x; worst log +0.21 m), ``nested_mdr_blend_hde``
+2.23 m (0.92x). Session 21's figures (start point scored): MDR-PDR 6.31 m, PDR without MDR 3.83 m, phone 4.58 m. The single-level figures below are optimistic (their grids were
 drawn up after looking at the same logs): ``grid=mdr`` 3.32 m, ``grid=mdr_wide`` 3.79 m; the
 fixed 59-point grid, single-level: 3.79 m. With the offline RTS smoother of the offset filter
 (``grid=nested_mdr_smooth``: the same 59 plus 12 smoothed Kalman points, fixed before its first
