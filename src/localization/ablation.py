@@ -4,13 +4,15 @@ For each walk seed: simulate the walk through the test district (:mod:`.walk`), 
 frames (``vpr=model`` only), turn them into candidate lists (:mod:`.observer`), run PDR, MDR-PDR
 and the fused methods (:mod:`.methods`), score them at every step and at the checkpoints. Report
 per method the mean +/- std over seeds of p50/p75/p95, the p75 improvement of PDR-VPR (GES) over
-MDR-PDR, beacon recall (rank 1 within 25 m) and the GES decisions. Outputs (``out``):
+MDR-PDR, beacon recall (rank 1 within 25 m, pooled over the walks) and the GES decisions. Outputs (``out``):
 ``localize.json``, ``localize.md``, ``trajectories.png`` (city map, first seed; beacons
 recognised red, unrecognised green), ``error_cdf.png`` (errors at every step, seeds pooled) and
 ``tensorboard/``.
 """
 from __future__ import annotations
 
+import contextlib
+import os
 import time
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -28,6 +30,7 @@ GES_METHOD = "PDR-VPR (GES)"
 BASE_METHOD = "MDR-PDR"
 #: the files :func:`write_outputs` writes (besides ``tensorboard/``)
 OUTPUT_FILES = ("localize.json", "localize.md", "error_cdf.png", "trajectories.png")
+_EVENTS = "events.out.tfevents.*"   #: TensorBoard's event files in ``tensorboard/``
 #: the row of the composed fusion= config (``methods``' ``{base: fusion}``), named after its filter:
 #: "PDR-VPR (EKF)" for the default (imm, the two-track EKF bank) and ekf, "PDR-VPR (PF)" with fusion=pf,
 #: "PDR-VPR (EKF + RTS, offline)" with fusion.filter=ekf fusion.smoother=rts (as the semi-real row)
@@ -63,6 +66,25 @@ def fused_methods(fusion: Any, fused: Mapping[str, Mapping[str, Any]] | None) ->
 def _mean_std(v: Sequence[float]) -> tuple[float, float]:
     a = np.asarray(v, dtype=np.float64)
     return float(a.mean()), float(a.std(ddof=1)) if len(a) > 1 else 0.0
+
+
+def _count(recall: Mapping[str, Any], key: str) -> int:
+    """``beacon_recall``'s count ``key`` ("beacons" / "covered"); 0 where it has none."""
+    return int(recall.get(key, 0) or 0)
+
+
+def _recall_counts(per_seed: Sequence[Mapping[str, Any]]) -> dict[str, int]:
+    """The beacon counts of all walks together: beacons, covered ones, and those with rank 1 within 25 m
+    (``right``; ``right_covered`` among the covered), from each walk's :func:`beacon_recall` (rate x count)."""
+    out = {"beacons": 0, "covered": 0, "right": 0, "right_covered": 0}
+    for r in per_seed:
+        rc = r["recall"]
+        for n_key, rate_key, right_key in (("beacons", "recall_all", "right"),
+                                           ("covered", "recall_covered", "right_covered")):
+            n = _count(rc, n_key)
+            out[n_key] += n
+            out[right_key] += int(round(float(rc[rate_key]) * n)) if n else 0
+    return out
 
 
 def observer_for_seed(observer: Any, seed: int) -> Any:
@@ -137,12 +159,17 @@ def run_ablation(city: Any, observer: Any, walk_cfg: WalkConfig, seeds: Sequence
                for r in per_seed]
         m, sd = _mean_std(imp)
         improvement = {"per_seed": imp, "mean": m, "std": sd}
-    rec = [r["recall"]["recall_covered"] for r in per_seed]
+    counts = _recall_counts(per_seed)
+    walk_rates = [r["recall"]["recall_covered"] for r in per_seed if _count(r["recall"], "covered") > 0]
     report: dict[str, Any] = {
         "seeds": [int(s) for s in seeds], "methods": summary, "per_seed": per_seed,
         "p75_improvement_ges_over_mdr_pct": improvement,
-        "beacon_recall_covered": _mean_std(rec)[0], "beacon_recall_all": _mean_std([r["recall"]["recall_all"]
-                                                                                   for r in per_seed])[0],
+        # pooled over the walks: right / covered beacons of all walks together (NaN: no covered beacon at all)
+        "beacon_recall_covered": (counts["right_covered"] / counts["covered"] if counts["covered"] else float("nan")),
+        "beacon_recall_all": counts["right"] / counts["beacons"] if counts["beacons"] else float("nan"),
+        "beacon_counts": counts,
+        # the mean of the per-walk rates, over the walks with a covered beacon (None: none has one)
+        "beacon_recall_covered_mean_of_walks": float(np.mean(walk_rates)) if walk_rates else None,
         "ges": {k: int(sum(r.get("ges", {}).get(k, 0) for r in per_seed))
                 for k in ("accepted", "accepted_right", "rejected", "rejected_right")},
         "timings_s": timings, "observer": getattr(observer, "name", type(observer).__name__),
@@ -175,59 +202,85 @@ def markdown_table(rep: Mapping[str, Any]) -> str:
     if imp is not None:
         lines.append(f"p75 improvement of {GES_METHOD} over {BASE_METHOD}: {imp['mean']:.1f} ± {imp['std']:.1f} % "
                      f"(paper: 46.86 %).")
-    lines.append(f"Beacon recall (rank 1 within 25 m): {100 * rep['beacon_recall_covered']:.1f} % of the covered "
-                 f"beacons, {100 * rep['beacon_recall_all']:.1f} % of all; GES accepted {g['accepted']} "
+    c = rep.get("beacon_counts")
+
+    def pct(v: Any, right: str, n: str) -> str:
+        v = float("nan") if v is None else float(v)
+        cell = "n/a" if not np.isfinite(v) else f"{100 * v:.1f} %"
+        return cell + (f" ({c[right]} of {c[n]})" if c else "")
+
+    lines.append(f"Beacon recall (rank 1 within 25 m, pooled over the walks): "
+                 f"{pct(rep['beacon_recall_covered'], 'right_covered', 'covered')} of the covered beacons, "
+                 f"{pct(rep['beacon_recall_all'], 'right', 'beacons')} of all; GES accepted {g['accepted']} "
                  f"({g['accepted_right']} right), rejected {g['rejected']} ({g['rejected_right']} right: rank 1 wrong).")
     return "\n".join(lines)
 
 
 def write_outputs(rep: dict[str, Any], out: str | Path, city: Any, db_xy: np.ndarray | None = None,
                   plots: bool = True, tensorboard: bool = True) -> dict[str, str]:
-    """Write localize.json / localize.md / trajectories.png / error_cdf.png / tensorboard/ into ``out``."""
-    from src.localization.plots import plot_city_walk, plot_error_cdf, remove_previous_outputs
-    from src.utils.io import atomic_write_json, atomic_write_text
+    """Write localize.json / localize.md / trajectories.png / error_cdf.png / tensorboard/ into ``out``.
+
+    They replace a previous run's as one set (:func:`src.utils.io.output_set`): a failed or interrupted run
+    leaves the previous set whole; a file this run skips (``plots=false``, ``tensorboard=false``) and the
+    previous run's TensorBoard event files are removed once the new set is in place (nothing else in ``out``,
+    nor in ``tensorboard/``, is touched)."""
+    import tempfile
+
+    from src.localization.plots import plot_city_walk, plot_error_cdf
+    from src.utils.io import TMP_PREFIX, atomic_write_json, atomic_write_text, output_set
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    # a reused folder: nothing of the previous run (its table, a figure or event file this run skips) stays
-    remove_previous_outputs(out, OUTPUT_FILES, tensorboard="tensorboard")
+    tb_dir = out / "tensorboard"
+    old_events = sorted(p for p in tb_dir.glob(_EVENTS) if p.is_file()) if tb_dir.is_dir() else []
     table = markdown_table(rep)
     files = {"json": str(out / "localize.json"), "table": str(out / "localize.md")}
-    if plots:
-        errs = {k: v for k, v in rep["pooled_step_errors"].items() if k in CDF_METHODS}
-        files["cdf_png"] = str(plot_error_cdf(errs, out / "error_cdf.png",
-                                              title=f"Errors at every step ({len(rep['seeds'])} walks pooled)",
-                                              pooled=len(rep["seeds"]) > 1))
-        first = rep.get("_first")
-        if first is not None:
-            w = first["walk"]
-            ok = [bool(np.linalg.norm(c[0] - b.xy) <= 25.0) for b, c in zip(w.beacons, first["candidates"])]
-            trajs = {k: v["xy"] for k, v in first["trajectories"].items() if k in CDF_METHODS}
-            files["trajectory_png"] = str(plot_city_walk(city, w, trajs, ok, out / "trajectories.png", db_xy=db_xy,
-                                                         title=f"Walk seed {rep['seeds'][0]}: {w.distance:.0f} m"))
-    if tensorboard:
-        try:
-            from torch.utils.tensorboard import SummaryWriter
+    staged: dict[str, Path] = {}   # key -> the staged file (the figures, read back for TensorBoard)
+    with output_set(stale=[out / n for n in OUTPUT_FILES] + old_events) as stage:
+        if plots:
+            errs = {k: v for k, v in rep["pooled_step_errors"].items() if k in CDF_METHODS}
+            staged["cdf_png"] = plot_error_cdf(errs, stage(out / "error_cdf.png"),
+                                               title=f"Errors at every step ({len(rep['seeds'])} walks pooled)",
+                                               pooled=len(rep["seeds"]) > 1)
+            files["cdf_png"] = str(out / "error_cdf.png")
+            first = rep.get("_first")
+            if first is not None:
+                w = first["walk"]
+                ok = [bool(np.linalg.norm(c[0] - b.xy) <= 25.0) for b, c in zip(w.beacons, first["candidates"])]
+                trajs = {k: v["xy"] for k, v in first["trajectories"].items() if k in CDF_METHODS}
+                staged["trajectory_png"] = plot_city_walk(city, w, trajs, ok, stage(out / "trajectories.png"),
+                                                          db_xy=db_xy,
+                                                          title=f"Walk seed {rep['seeds'][0]}: {w.distance:.0f} m")
+                files["trajectory_png"] = str(out / "trajectories.png")
+        if tensorboard:
+            # the event files go to a scratch folder first, then into tensorboard/ with the set
+            with tempfile.TemporaryDirectory(prefix=TMP_PREFIX, dir=out) as scratch:
+                try:
+                    from torch.utils.tensorboard import SummaryWriter
 
-            wr = SummaryWriter(str(out / "tensorboard"))
-            for i, r in enumerate(rep["per_seed"]):
-                for name, m in r["methods"].items():
-                    for p, v in m["steps"].items():
-                        wr.add_scalar(f"localize/{name}/{p}", v, i)
-                wr.add_scalar("localize/beacon_recall_covered", r["recall"]["recall_covered"], i)
-            for key in ("cdf_png", "trajectory_png"):
-                if key in files:
-                    from PIL import Image
+                    wr = SummaryWriter(scratch)
+                    for i, r in enumerate(rep["per_seed"]):
+                        for name, m in r["methods"].items():
+                            for p, v in m["steps"].items():
+                                wr.add_scalar(f"localize/{name}/{p}", v, i)
+                        wr.add_scalar("localize/beacon_recall_covered", r["recall"]["recall_covered"], i)
+                    for key, png in staged.items():
+                        from PIL import Image
 
-                    wr.add_image(f"localize/{key}", np.asarray(Image.open(files[key]).convert("RGB")), 0,
-                                 dataformats="HWC")
-            wr.close()
-            files["tensorboard"] = str(out / "tensorboard")
-        except Exception as exc:  # a convenience; never fail a run for it
-            print(f"[warn] TensorBoard logging skipped: {exc}")
-    jsonable = {k: v for k, v in rep.items() if not k.startswith("_") and k != "pooled_step_errors"}
-    jsonable["table"] = table
-    jsonable["files"] = files
-    atomic_write_json(out / "localize.json", jsonable)
-    atomic_write_text(out / "localize.md", table + "\n")
+                        wr.add_image(f"localize/{key}", np.asarray(Image.open(png).convert("RGB")), 0,
+                                     dataformats="HWC")
+                    wr.close()
+                    for ev in sorted(Path(scratch).iterdir()):
+                        os.replace(ev, stage(tb_dir / ev.name))
+                    files["tensorboard"] = str(tb_dir)
+                except Exception as exc:  # a convenience; never fail a run for it
+                    print(f"[warn] TensorBoard logging skipped: {exc}")
+        jsonable = {k: v for k, v in rep.items() if not k.startswith("_") and k != "pooled_step_errors"}
+        jsonable["table"] = table
+        jsonable["files"] = files
+        atomic_write_json(stage(out / "localize.json"), jsonable)
+        atomic_write_text(stage(out / "localize.md"), table + "\n")
+    if not tensorboard or "tensorboard" not in files:
+        with contextlib.suppress(OSError):   # the previous run's events gone: tensorboard/ itself when empty
+            tb_dir.rmdir()
     return files

@@ -14,13 +14,13 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
 from src.fusion.kalman import Observation
 
-__all__ = ["MeasuredRetrievals", "measure_retrievals", "MeasuredCandidates", "run_measured"]
+__all__ = ["MeasuredRetrievals", "measure_retrievals", "MeasuredCandidates", "run_measured", "row_names"]
 
 
 @dataclass
@@ -140,6 +140,23 @@ class MeasuredCandidates:
         return out, np.asarray(ranks, dtype=np.int64)
 
 
+_NAME_SEPARATORS = "_-/."
+
+
+def row_names(names: Sequence[str]) -> tuple[str, list[str]]:
+    """``(prefix, rows)``: the table rows of logs ``names`` without their common prefix, cut only where that
+    prefix ends at a separator (``_ - / .``: ``T1`` / ``T10`` stay whole, ``X_rep01`` / ``X_rep02`` become
+    ``rep01`` / ``rep02`` with ``prefix`` ``X_``, named in the table's header). Nothing is cut ("" and the names)
+    for a single log or where a row would be empty or two rows alike."""
+    names = [str(n) for n in names]
+    common = os.path.commonprefix(names) if len(names) > 1 else ""
+    cut = max((i + 1 for i, c in enumerate(common) if c in _NAME_SEPARATORS), default=0)
+    rows = [n[cut:] for n in names]
+    if not cut or not all(rows) or len(set(rows)) < len(rows):
+        return "", names
+    return names[0][:cut], rows
+
+
 def run_measured(cfg: Any) -> dict[str, Any]:
     """``python -m src.localize recording=IMU candidates=measured ckpt_path=CKPT``: the semi-real ablation
     with the candidate lists drawn from ``ckpt_path``'s measured retrievals on the city's test queries.
@@ -217,9 +234,9 @@ def run_measured(cfg: Any) -> dict[str, Any]:
         rank1.append(res["rank1_correct_rate"])
     names = list(next(iter(logs.values())))
     mean = {m: float(np.mean([v[m] for v in logs.values()])) for m in names}
-    cut = len(os.path.commonprefix(list(logs))) if len(logs) > 1 else 0
-    rows = ["| log | " + " | ".join(names) + " |", "|---|" + "---:|" * len(names)]
-    rows += [f"| {n[cut:] or n} | " + " | ".join(f"{v[m]:.2f}" for m in names) + " |" for n, v in logs.items()]
+    prefix, short = row_names(list(logs))
+    rows = [f"| log{f' ({prefix}…)' if prefix else ''} | " + " | ".join(names) + " |", "|---|" + "---:|" * len(names)]
+    rows += [f"| {r} | " + " | ".join(f"{v[m]:.2f}" for m in names) + " |" for r, v in zip(short, logs.values())]
     if len(logs) > 1:
         rows.append(f"| **mean of {len(logs)}** | " + " | ".join(f"**{mean[m]:.2f}**" for m in names) + " |")
     table = "\n".join(rows)

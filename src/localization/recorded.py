@@ -121,11 +121,17 @@ def _parse_time(text: str, key: str) -> float:
 def photo_times(names: Sequence[str], paths: Sequence[str], cfg: RecordedConfig) -> np.ndarray:
     """Time of every photo on the recording's clock (s); see the module docstring. A CSV row names a photo by
     its path in the photo folder, or by its file name alone where that is unique among the rows and the photos."""
-    from src.data.folders import exif_datetime, read_name_table
+    from src.data.folders import _read_name_table, exif_datetime
 
     if cfg.photo_times:
-        table = read_name_table(cfg.photo_times, {"t": ("t", "time", "timestamp")}, TIMES_LAYOUT)
-        by_name = dict(zip(table["name"], table["t"]))
+        table, lines = _read_name_table(cfg.photo_times, {"t": ("t", "time", "timestamp")}, TIMES_LAYOUT)
+        by_name: dict[str, float] = {}
+        line_of: dict[str, int] = {}
+        for lineno, n, t in zip(lines, table["name"], table["t"]):
+            if n in by_name:   # never silently the last row's time
+                raise DataError(cfg.photo_times, f"photo {n!r} has two rows (lines {line_of[n]} and {lineno}); keep "
+                                                 "one", TIMES_LAYOUT)
+            by_name[n], line_of[n] = t, lineno
         by_base: dict[str, list[float]] = {}
         for n, t in by_name.items():
             by_base.setdefault(n.rsplit("/", 1)[-1], []).append(t)
@@ -318,21 +324,21 @@ def localize_recorded(recording: str | Path, photos: str | Path, database: str |
     }
     report["table"] = _table(report, truth is not None)
     if output is not None:
-        from src.utils.io import atomic_write_json, atomic_write_text
-
-        from src.utils.io import remove_previous_outputs
+        from src.utils.io import atomic_write_json, atomic_write_text, output_set
 
         out = Path(output)
-        # a reused folder: no figure or table of a previous run stays beside this run's
-        remove_previous_outputs(out, OUTPUT_FILES)
-        if plots:
-            report["trajectory_png"] = str(_plot(out / "trajectory.png", traj, db.xy[has_pos],
-                                                 np.array([cands[j][0] for j in obs_j]).reshape(-1, 2),
-                                                 None if truth is None else truth[:, 1:3], start_xy,
-                                                 f"{Path(str(recording)).name}: {len(obs)} photo fixes"))
-        report["json"], report["md"] = str(out / "recorded.json"), str(out / "recorded.md")
-        atomic_write_json(out / "recorded.json", report)
-        atomic_write_text(out / "recorded.md", report["table"] + "\n")
+        # one set: the figure, JSON and table replace a previous run's together (a failed or interrupted run
+        # keeps that set whole); a figure this run skips is removed (never an old one beside new tables)
+        with output_set(stale=[out / n for n in OUTPUT_FILES]) as stage:
+            if plots:
+                _plot(stage(out / "trajectory.png"), traj, db.xy[has_pos],
+                      np.array([cands[j][0] for j in obs_j]).reshape(-1, 2),
+                      None if truth is None else truth[:, 1:3], start_xy,
+                      f"{Path(str(recording)).name}: {len(obs)} photo fixes")
+                report["trajectory_png"] = str(out / "trajectory.png")
+            report["json"], report["md"] = str(out / "recorded.json"), str(out / "recorded.md")
+            atomic_write_json(stage(out / "recorded.json"), report)
+            atomic_write_text(stage(out / "recorded.md"), report["table"] + "\n")
     report["_traj"] = traj
     return report
 

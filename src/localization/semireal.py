@@ -4,7 +4,7 @@ Protocol (one seed)
 -------------------
 * The ground-truth points ``gt (P, 3) [t, east, north]`` of a recording are split: every
   ``obs_every``-th point (from ``obs_offset``) gets a simulated visual observation; the remaining
-  points are held out and scored.
+  points but the first (the start, below) are held out and scored.
 * At an observation point with true position ``g`` a ranked list of ``k`` (25) candidate
   positions is drawn (:func:`simulate_candidates`): with probability ``p`` rank 1 is the right
   place (``g`` plus the offset of the nearest reference image, ``N(0, true_noise^2)``);
@@ -80,7 +80,7 @@ class SimConfig:
     p : probability that rank 1 is the right place.
     k : candidates per list.
     obs_every, obs_offset : ground-truth points ``obs_offset, obs_offset + obs_every, ...`` get
-        an observation; the others are scored.
+        an observation; the others are scored, except point 0 (the start of every track).
     true_noise : std of the right place around the truth (reference image offset).
     near_miss_frac : probability that a lower-rank candidate is a near miss.
     near_miss_min, near_miss_max : distance range of near misses from the truth.
@@ -188,7 +188,8 @@ def simulate_candidates(rng: np.random.Generator, truth: np.ndarray, places: np.
 
 def _split(n_points: int, cfg: SimConfig) -> tuple[np.ndarray, np.ndarray]:
     obs = np.arange(cfg.obs_offset, n_points, cfg.obs_every)
-    held = np.setdiff1d(np.arange(n_points), obs)
+    # point 0 is the start (every method starts there, error 0 by construction): never scored
+    held = np.setdiff1d(np.arange(1, n_points), obs)
     if len(obs) == 0 or len(held) == 0:
         raise ValueError(f"semi-real split of {n_points} ground-truth points leaves no observation or no "
                          f"held-out point (obs_every={cfg.obs_every}, obs_offset={cfg.obs_offset})")
@@ -464,25 +465,31 @@ def run_recording(recording: str | Path, output: str | Path | None, fusion: Fusi
         "gt_steps": rec.gt_steps, "gt_distance_m": rec.gt_distance,
     }
     if output is not None:
-        from src.localization.plots import plot_error_cdf, plot_trajectories, remove_previous_outputs
-        from src.utils.io import atomic_write_json
+        from src.localization.plots import plot_error_cdf, plot_trajectories
+        from src.utils.io import atomic_write_json, output_set
 
         out = Path(output)
-        remove_previous_outputs(out, ("error_cdf.png", "trajectories.png"))   # never an old figure beside new tables
-        if plots:
-            errs = {n: np.asarray(m["errors"]) for n, m in main["methods"].items() if n in CDF_METHODS}
-            report["cdf_png"] = str(plot_error_cdf(
-                errs, out / "error_cdf.png",
-                title=f"Errors at held-out points (p = {sim.p:g}, {len(seed_list)} seeds pooled)",
-                pooled=len(seed_list) > 1))
-            report["trajectory_png"] = str(plot_trajectories(
-                {n: xy for n, xy in main["trajectories"].items() if n in CDF_METHODS}, out / "trajectories.png", gt_xy=gt[:, 1:3],
-                observations_xy=gt[main["obs_points"], 1:3], title=f"{rec.name[:40]} (seed {seed_list[0]})"))
-        report["json"] = str(out / "ablation.json")
-        atomic_write_json(out / "ablation.json", report)
+        # one set: the figures and the JSON naming them replace the previous run's together (a failed or
+        # interrupted run keeps that set whole); a figure this run skips is removed (never an old one beside it)
+        with output_set(stale=[out / n for n in OUTPUT_FILES]) as stage:
+            if plots:
+                errs = {n: np.asarray(m["errors"]) for n, m in main["methods"].items() if n in CDF_METHODS}
+                plot_error_cdf(errs, stage(out / "error_cdf.png"),
+                               title=f"Errors at held-out points (p = {sim.p:g}, {len(seed_list)} seeds pooled)",
+                               pooled=len(seed_list) > 1)
+                report["cdf_png"] = str(out / "error_cdf.png")
+                plot_trajectories({n: xy for n, xy in main["trajectories"].items() if n in CDF_METHODS},
+                                  stage(out / "trajectories.png"), gt_xy=gt[:, 1:3],
+                                  observations_xy=gt[main["obs_points"], 1:3],
+                                  title=f"{rec.name[:40]} (seed {seed_list[0]})")
+                report["trajectory_png"] = str(out / "trajectories.png")
+            report["json"] = str(out / "ablation.json")
+            atomic_write_json(stage(out / "ablation.json"), report)
     return report
 
 
+#: the files :func:`run_recording` writes into its output folder
+OUTPUT_FILES = ("ablation.json", "error_cdf.png", "trajectories.png")
 _LOG_SUFFIXES = (".txt", ".csv")
 SUMMARY_METHODS = ("PDR", "MDR-PDR", "PDR-VPR (GES)", DEFAULT_METHOD, ONE_TRACK_METHOD, "PDR-VPR (PF)",
                    "PDR-VPR (EKF + RTS, offline)")
