@@ -94,6 +94,9 @@ def _load(name: str, ckpt: str | None, pretrained: bool, map_location):
         try:
             model = load_place_model(path, map_location=map_location)
         except DataError as exc:
+            if _is_pretrain(path):  # readable, but the scene-classification backbone without a NetVLAD head
+                raise DataError(path, "a scene-pretraining checkpoint (task=pretrain): a backbone without the "
+                                      "NetVLAD head; give a fine-tuning checkpoint (python -m src.train)") from None
             if _is_url(ckpt):  # the cached download of an older run of this code, or a changed file
                 raise DataError(None, f"{exc}; it is the cached download of {ckpt}: delete {path} to "
                                       "re-download it") from None
@@ -110,6 +113,19 @@ def _load(name: str, ckpt: str | None, pretrained: bool, map_location):
     bcfg.update(pretrained=bool(pretrained), weights=None, init_from=None)
     model = build_place_model(bcfg, acfg)
     return (model.to(device) if device is not None else model).eval()
+
+
+def _is_pretrain(path: Path) -> bool:
+    """Whether ``path`` is a scene-pretraining checkpoint: the Lightning checkpoint of ``task=pretrain``
+    (``hyper_parameters.backbone_cfg``) or the ``backbone.pt`` it exports (``backbone_cfg`` + ``state_dict``)."""
+    from src.utils.errors import DataError
+    from src.utils.validate import checkpoint_info
+
+    try:
+        info = checkpoint_info(path, key="ckpt")
+    except DataError:  # not readable: load_place_model's own message says so
+        return False
+    return info["kind"] == "pretrain" or (info["kind"] == "plain" and "backbone_cfg" in info["ckpt"])
 
 
 def _ckpt_backbone(path: Path, target: str) -> str:

@@ -46,7 +46,8 @@ filterpy pitfall: ``batch_filter`` breaks on 1-D ``z`` in filterpy 2.0.0, so the
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+import numbers
+from dataclasses import dataclass, field, fields
 from typing import Any, Iterable, Sequence
 
 import numpy as np
@@ -66,6 +67,7 @@ GATES = ("chi2", "paper")
 SMOOTHERS = ("none", "rts")
 RANK_NONE = -1    #: no update from this observation (rejected by GES, mode "none", or never reached)
 RANK_VOTED = -2   #: updated with the voted reference position (mode "voted")
+SEED_MAX = 2**32 - 1   #: the largest FusionConfig.seed (numpy's RandomState takes [0, 2**32 - 1])
 
 
 @dataclass
@@ -176,6 +178,15 @@ class FusionConfig:
     obs_adapt_max: float = 10.0
 
     def __post_init__(self) -> None:
+        for f in fields(self):  # the type first: '2', None or true is no number (the checks below would raise raw)
+            v = getattr(self, f.name)
+            if f.type in ("float", "float | None", "int") and not (v is None and f.type == "float | None") \
+                    and (not isinstance(v, numbers.Real) or isinstance(v, (bool, np.bool_))):
+                raise ValueError(f"FusionConfig.{f.name} must be a number{' or null' if f.type == 'float | None' else ''}"
+                                 f", got {v!r}")
+        if not isinstance(self.seed, numbers.Integral) or not 0 <= self.seed <= SEED_MAX:
+            raise ValueError(f"FusionConfig.seed must be an integer in [0, {SEED_MAX}], got {self.seed!r}")
+        self.seed = int(self.seed)
         if self.filter not in FILTERS:
             raise ValueError(f"FusionConfig.filter must be one of {FILTERS}, got {self.filter!r}")
         if self.gate not in GATES:

@@ -39,6 +39,17 @@ class LocalizedStep:
     step: Any = None         #: the PDR step object this came from
 
 
+def _number(step: Any, name: str, idx: int, what: str) -> float:
+    """``float(step.<name>)``, or one ValueError line naming the step and the field (missing, None, text)."""
+    try:
+        return float(getattr(step, name))
+    except AttributeError as e:
+        raise ValueError(f"StreamingLocalizer.push_step: {what} {idx} lacks a field ({e})") from None
+    except (TypeError, ValueError):
+        raise ValueError(f"StreamingLocalizer.push_step: {what} {idx} {name} must be a number, "
+                         f"got {getattr(step, name)!r}") from None
+
+
 class StreamingLocalizer:
     """Online PDR + VPR fusion.
 
@@ -164,12 +175,9 @@ class StreamingLocalizer:
             if alt_step is None:
                 raise ValueError("StreamingLocalizer.push_step: fusion.filter=imm needs alt_step (the same step of "
                                  "the other PDR track)")
-            alt = [(float(alt_step.length), float(alt_step.heading), float(alt_step.heading_var))]  # its own length
+            alt = [tuple(_number(alt_step, f, idx, "alt_step") for f in ("length", "heading", "heading_var"))]
         due = [p for p in self._pending if p[1] <= t]
-        try:
-            args = (float(step.length), float(step.heading), float(step.heading_var), [p[2] for p in due])
-        except AttributeError as e:
-            raise ValueError(f"StreamingLocalizer.push_step: step {idx} lacks a field ({e})") from None
+        args = (*(_number(step, f, idx, "step") for f in ("length", "heading", "heading_var")), [p[2] for p in due])
         res = self._filter.step(*args, alt=alt) if alt else self._filter.step(*args)
         if due:  # dequeued only once the filter took the step (a refused step consumes nothing)
             self._pending = [p for p in self._pending if p[1] > t]

@@ -144,9 +144,14 @@ class ModelVPR:
         self.name = ckpt.name
 
     def describe(self, images: Sequence[np.ndarray]) -> np.ndarray:
-        """(n, D) descriptors of RGB uint8 frames."""
+        """(n, D) descriptors of RGB uint8 frames (H, W, 3); any other frame is one ``ValueError`` line."""
         import torch
 
+        for j, im in enumerate(images):  # a float or 4-channel frame would be a wrong descriptor or a torch error
+            a = np.asarray(im)
+            if a.dtype != np.uint8 or a.ndim != 3 or a.shape[2] != 3 or 0 in a.shape:
+                raise ValueError(f"ModelVPR: frame {j} must be an RGB uint8 image (H, W, 3), got a {a.dtype} "
+                                 f"array of shape {a.shape}")
         out = []
         with torch.inference_mode():
             for i in range(0, len(images), self.batch_size):

@@ -24,6 +24,11 @@ DEFAULT_WEINBERG_K = 0.45
 MDR_STRATEGIES = ("qsf", "xio", "magdip", "kf")
 
 
+def _is_num(v: Any) -> bool:
+    """A real number of any type (Python or numpy), not a bool."""
+    return isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_))
+
+
 @dataclass(frozen=True)
 class MDRReference:
     """Reference field for the band-mode disturbance test.
@@ -288,13 +293,23 @@ class PDRConfig:
 
     def __post_init__(self) -> None:
         self.forward_axis = tuple(float(v) for v in self.forward_axis)  # type: ignore[assignment]
+        for f in fields(self):  # numpy scalars (np.float32(0.43), np.int64(11), np.bool_) as Python numbers
+            v = getattr(self, f.name)
+            if isinstance(v, np.generic):
+                setattr(self, f.name, v.item())
         self.validate()
 
     def validate(self) -> None:
         """Raise ``ValueError`` for out-of-range, non-finite or unknown options (one line naming the field)."""
+        for f in fields(self):  # the type first: a string or a bool is no number (any real number type is)
+            v = getattr(self, f.name)
+            if f.type in ("float", "float | None") and not (_is_num(v) or (v is None and f.type == "float | None")):
+                raise ValueError(f"PDRConfig.{f.name} must be a finite number"
+                                 f"{' or null' if f.type == 'float | None' else ''}, got {v!r}")
+
         def pos(name: str) -> None:
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
+            if not (_is_num(v) and np.isfinite(v) and v > 0):
                 raise ValueError(f"PDRConfig.{name} must be > 0, got {v!r}")
         for name in ("step_window_s", "peak_threshold", "step_peak_avg_steps", "min_step_interval_s", "max_stride_s", "weinberg_k",
                      "beta", "mdr_window_s", "mdr_t_m", "mdr_t_i_deg", "mdr_ref_window_s", "mag_tau_s"):
@@ -307,7 +322,7 @@ class PDRConfig:
                      "mdr_kf_deg_per_dip_deg", "mdr_kf_gate", "mdr_kf_qsf_gain", "mdr_kf_rate_rw_dps", "mdr_kf_adapt_tau_s",
                      "step_rel_threshold", "heading_std_floor_deg"):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
+            if not (_is_num(v) and np.isfinite(v) and v >= 0):
                 raise ValueError(f"PDRConfig.{name} must be >= 0 (0 = off), got {v!r}")
         choices = {"vertical": ("auto", "attitude", "magnitude"),
                    "mdr_ref": ("static", "window", "given"),
@@ -323,10 +338,10 @@ class PDRConfig:
                              f"without the drift-rate state (mdr_kf_rate_rw_dps=0); got mdr_mode={self.mdr_mode!r}, "
                              f"mdr_kf_rate_rw_dps={self.mdr_kf_rate_rw_dps!r}")
         v = self.mdr_blend_nomdr
-        if isinstance(v, bool) or not (isinstance(v, (int, float)) and np.isfinite(v) and 0.0 <= v <= 1.0):
+        if isinstance(v, bool) or not (_is_num(v) and np.isfinite(v) and 0.0 <= v <= 1.0):
             raise ValueError(f"PDRConfig.mdr_blend_nomdr must be a weight in [0, 1] (0 = off), got {v!r}")
         v = self.mdr_blend_std_deg
-        if isinstance(v, bool) or not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
+        if isinstance(v, bool) or not (_is_num(v) and np.isfinite(v) and v >= 0):
             raise ValueError(f"PDRConfig.mdr_blend_std_deg must be >= 0 degrees (0 = off), got {v!r}")
         if v > 0 and self.mdr_blend_nomdr > 0:
             raise ValueError("PDRConfig.mdr_blend_std_deg (variance-weighted blend) and mdr_blend_nomdr (fixed "
@@ -340,10 +355,10 @@ class PDRConfig:
         if isinstance(self.hde_window, bool) or not isinstance(self.hde_window, (int, np.integer)) or self.hde_window < 1:
             raise ValueError(f"PDRConfig.hde_window must be a whole number of steps >= 1, got {self.hde_window!r}")
         v = self.hde_min_length_m
-        if isinstance(v, bool) or not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
+        if isinstance(v, bool) or not (_is_num(v) and np.isfinite(v) and v >= 0):
             raise ValueError(f"PDRConfig.hde_min_length_m must be >= 0 m, got {v!r}")
         v = self.hde_axis_deg
-        if v is not None and (isinstance(v, bool) or not (isinstance(v, (int, float)) and np.isfinite(v))):
+        if v is not None and (isinstance(v, bool) or not (_is_num(v) and np.isfinite(v))):
             raise ValueError(f"PDRConfig.hde_axis_deg must be degrees CCW from east or null (estimated from the walk), got {v!r}")
         if self.mdr_ref == "given" and (self.mdr_m_ref is None or self.mdr_i_ref_deg is None):
             raise ValueError("PDRConfig.mdr_ref='given' needs mdr_m_ref and mdr_i_ref_deg")

@@ -190,7 +190,12 @@ class ExactIndex:
         return sum(len(b) for b in self._db)
 
     def add(self, db: Any) -> None:
-        self._db.append(np.ascontiguousarray(np.asarray(db, dtype=np.float32)))
+        """Append (N, D) descriptors, held as a copy (as faiss does): changing the caller's array afterwards
+        does not change the index."""
+        a = np.ascontiguousarray(np.asarray(db, dtype=np.float32))
+        if a is db or not a.flags.owndata:  # the caller's own buffer (or a view of it): not converted, so copy
+            a = a.copy()
+        self._db.append(a)
 
     def search(self, q: Any, k: int) -> tuple[np.ndarray, np.ndarray]:
         db = self._db[0] if len(self._db) == 1 else np.concatenate(self._db)

@@ -40,7 +40,11 @@ class VoteResult:
 def vote_details(candidate_positions: np.ndarray, ranks: np.ndarray | None = None,
                  radius: float = DEFAULT_RADIUS, top: int = DEFAULT_TOP, mode: str = "best") -> VoteResult:
     """Full voting result (see the module docstring for the rule)."""
-    pos = np.asarray(candidate_positions, dtype=np.float64).reshape(-1, 2)
+    pos = np.asarray(candidate_positions, dtype=np.float64)
+    if pos.shape in ((2,), (0,)):  # a single candidate, or none (-> "no finite candidate positions" below)
+        pos = pos.reshape(-1, 2)
+    if pos.ndim != 2 or pos.shape[1] != 2:
+        raise ValueError(f"candidate positions must be (K, 2) (x, y per candidate, best first), got shape {pos.shape}")
     k = len(pos)
     if mode not in ("best", "mean"):
         raise ValueError(f"mode must be 'best' or 'mean', got {mode!r}")
