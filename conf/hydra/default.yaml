@@ -2,11 +2,13 @@
 # timestamp carries microseconds, so two runs started in the same second (two terminals, a script) never share a folder
 # A job folder is <job number>_<overrides>; path-valued overrides are left out of the name (their
 # '/' would nest the folder; the job number keeps jobs apart and .hydra/overrides.yaml lists them).
+# The overrides part is cut at 120 bytes with a hash of the whole (${short_dirname:...},
+# src/utils/resolvers.py): many overrides would exceed the file-name limit (255 bytes).
 run:
   dir: ${paths.log_dir}/${task_name}/runs/${now:%Y-%m-%d_%H-%M-%S_%f}
 sweep:
   dir: ${paths.log_dir}/${task_name}/multiruns/${now:%Y-%m-%d_%H-%M-%S_%f}
-  subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+  subdir: ${hydra.job.num}_${short_dirname:${hydra.job.override_dirname}}
 job:
   chdir: false
   config:

@@ -127,8 +127,9 @@ class FinetuneModule(L.LightningModule):
         return [m for m in self.model.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
 
     def recalibrate_batchnorm(self) -> None:
-        """Re-estimate BatchNorm running statistics on random training images (database and queries)."""
-        seed = [self.current_epoch, self._n_refresh]
+        """Re-estimate BatchNorm running statistics on random training images (database and queries),
+        drawn from the run's seed (the data module's, ``seed=``), the epoch and the refresh count."""
+        seed = [int(getattr(self.dm, "seed", 0)), self.current_epoch, self._n_refresh]
         recalibrate_batchnorm(self.model, self.dm, int(self.hparams.bn_images), seed, self.device,
                               channels_last=bool(self.hparams.channels_last),
                               query_frac=float(self.hparams.bn_query_frac))
@@ -216,8 +217,12 @@ class FinetuneModule(L.LightningModule):
         if self._cache is None or self._since_refresh >= self.refresh_every:
             self.refresh_cache()
         if self._refresh_seconds:
-            self.log("train/cache_refresh_s", self._refresh_seconds.pop(), on_step=True, on_epoch=False,
-                     batch_size=len(batch))
+            # one point per refresh, at its step, straight to the loggers: through self.log Lightning would
+            # re-emit the last value at every logged step (and keep it in callback_metrics / metrics.json)
+            seconds = self._refresh_seconds.pop()
+            self._refresh_seconds.clear()
+            for lg in self.loggers:
+                lg.log_metrics({"train/cache_refresh_s": seconds}, step=self.global_step)
         self._bn_inference_mode()
         queries = batch.tolist()
         # the refresh counts the queries of all processes (DDP: every process has a batch this step)

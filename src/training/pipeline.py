@@ -149,7 +149,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         result["backbone_weights"] = _backbone_weights(cfg, trainer, module)
     if trainer.is_global_zero and cfg.get("metrics_file"):
         atomic_write_json(Path(cfg.paths.output_dir) / cfg.metrics_file, result)
-    _log_final_hparams(cfg, loggers, metrics)
+    _log_final_hparams(cfg, loggers, result)
     return result
 
 
@@ -215,13 +215,24 @@ def _backbone_weights(cfg: DictConfig, trainer: L.Trainer, module) -> str | None
     return str(path)
 
 
-def _log_final_hparams(cfg: DictConfig, loggers: list, metrics: dict[str, float]) -> None:
-    """TensorBoard's HPARAMS tab: the config next to the final figures."""
+def _log_final_hparams(cfg: DictConfig, loggers: list, result: dict[str, Any]) -> None:
+    """TensorBoard's HPARAMS tab: the config next to the final figures, under tags of their own
+    (``hparams/val/R@1``, ``hparams/test/R@1``, ...) at the run's last step, so that the ``val/*`` /
+    ``test/*`` curves get no extra point. The val figure is the best checkpoint's score (the monitor's),
+    the checkpoint the test figures are of; without a best checkpoint (the test scored the final weights)
+    the last epoch's val figures."""
     from lightning.pytorch.loggers import TensorBoardLogger
 
     from src.utils.runtime import flatten, to_dict
 
+    metrics = result["metrics"]
+    best_score, monitor = result.get("best_model_score"), result.get("monitor")
+    if result.get("best_checkpoint") and monitor and best_score is not None:
+        val = {str(monitor): float(best_score)}
+    else:
+        val = {k: v for k, v in metrics.items() if k.startswith("val/")}
+    test = {k: v for k, v in metrics.items() if k.startswith("test/")}
+    hp = {f"hparams/{k}": v for k, v in {**val, **test}.items()}
     for lg in loggers:
         if isinstance(lg, TensorBoardLogger):
-            lg.log_hyperparams(flatten(to_dict(cfg)), metrics={k: v for k, v in metrics.items()
-                                                                if k.startswith(("val/", "test/"))})
+            lg.log_hyperparams(flatten(to_dict(cfg)), metrics=hp, step=int(result["global_step"]))

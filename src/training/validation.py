@@ -12,7 +12,7 @@ from src.utils.validate import (check_bool, check_checkpoint, check_choice, chec
 
 
 def validate_train(cfg: DictConfig) -> None:
-    check_int(cfg, "seed")
+    check_int(cfg, "seed", lo=0, hi=2**32 - 1)  # numpy's / Lightning's seed range (seed_everything)
     t = "trainer"
     check_int(cfg, f"{t}.max_epochs", lo=-1)
     check_int(cfg, f"{t}.min_epochs", lo=0, allow_none=True)

@@ -1,21 +1,26 @@
 """Hydra callbacks.
 
-:class:`CombineResults` runs at the end of a multirun (``-m``) and gathers each job's
+:class:`CombineResults` runs after every job of a multirun (``-m``) and gathers each finished job's
 ``results.json`` (``src.evaluate``) or ``metrics.json`` (``src.train``) into one
 ``combined.json`` and one markdown table ``combined.md`` in the sweep directory -- e.g. the
 paper's comparison of five backbones as one table.
 """
 from __future__ import annotations
 
+import atexit
 import contextlib
+import io
 import json
 import math
+import os
 import sys
 from pathlib import Path
 from typing import Any
 
+from hydra.core.utils import JobStatus
 from hydra.experimental.callback import Callback
-from omegaconf import DictConfig
+from hydra.types import RunMode
+from omegaconf import DictConfig, OmegaConf
 
 from src.utils.io import atomic_write_json, atomic_write_text
 
@@ -122,9 +127,14 @@ def combined_table(rows: list[dict[str, Any]]) -> str:
 
 
 class CombineJobs(Callback):
-    """End of a multirun: the jobs' records (:meth:`rows`: each job's first of :attr:`names`) ->
-    ``combined.json`` and the markdown table (:meth:`table`) ``combined.md`` in the sweep directory,
-    printed too. Subclasses say which records and which table.
+    """A multirun's jobs' records (:meth:`rows`: each job's first of :attr:`names`) -> ``combined.json`` and
+    the markdown table (:meth:`table`) ``combined.md`` in the sweep directory, printed at the end.
+    Subclasses say which records and which table.
+
+    Both files are rewritten after every job (:meth:`on_job_end`), so a sweep that a later job stops
+    (Hydra runs no further batch after a failed job and skips ``on_multirun_end``), or a kill, leaves the
+    table of the jobs finished so far. A failed job is named in a warning when it ends and again with the
+    table at the end of the sweep -- printed at exit when Hydra ends the sweep on the failure.
 
     Only this multirun's jobs: a rerun into the same ``hydra.sweep.dir`` leaves the earlier run's job
     folders there. :meth:`on_multirun_start` notes every job folder already present with its
@@ -138,6 +148,10 @@ class CombineJobs(Callback):
 
     def __init__(self) -> None:
         self._before: dict[Path, dict[str, tuple[int, int]]] | None = None  # None: no on_multirun_start
+        self._failed: list[str] = []          # the failed jobs (their folder names), in job order
+        self._last: tuple[str, str] | None = None  # the last rewrite's (warnings, summary) for the exit
+        self._at_exit = False                 # the end-of-sweep summary is registered to print at exit
+        self._summarised = False              # ... or was printed (on_multirun_end)
 
     def rows(self, sweep_dir: Path, jobs: list[Path] | None = None,
              stale: frozenset[Path] = frozenset()) -> list[dict[str, Any]]:
@@ -172,19 +186,65 @@ class CombineJobs(Callback):
                   f"the same folder, not this one's ({', '.join(left)}); left out of combined.md", file=sys.stderr)
         return mine, frozenset(stale)
 
-    def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
-        sweep_dir = Path(config.hydra.sweep.dir)
-        if not sweep_dir.is_dir():
-            return
+    def _combine(self, sweep_dir: Path) -> str | None:
+        """Rewrite combined.json / combined.md of this multirun's finished jobs; returns the summary to
+        print (None: no job wrote its records, nothing written). The rows' warnings go to stderr."""
         rows = self.rows(sweep_dir, *self._this_runs(sweep_dir))
+        failed = (f"[warn] multirun: {len(self._failed)} job(s) failed ({', '.join(self._failed)}); "
+                  f"left out of combined.md\n") if self._failed else ""
         if not rows:
-            print(f"[warn] multirun: no job in {sweep_dir} wrote its {self.what}; no combined.md written",
+            print(f"{failed}[warn] multirun: no job in {sweep_dir} wrote its {self.what}; no combined.md written",
                   file=sys.stderr)
-            return
+            return None
         atomic_write_json(sweep_dir / "combined.json", rows)
         table = self.table(rows)
         atomic_write_text(sweep_dir / "combined.md", table + "\n")
-        print(f"\nCombined {self.what} of {len(rows)} jobs ({sweep_dir / 'combined.md'}):\n{table}")
+        if failed:
+            print(failed, end="", file=sys.stderr)
+        return f"\nCombined {self.what} of {len(rows)} jobs ({sweep_dir / 'combined.md'}):\n{table}"
+
+    def on_job_end(self, config: DictConfig, job_return: Any = None, **kwargs: Any) -> None:
+        """After each job of a multirun: a failed one named (stderr), combined.* rewritten (the rows'
+        warnings are kept for the end of the sweep, not printed after every job)."""
+        hc = config.get("hydra") if isinstance(config, DictConfig) else None
+        mode = OmegaConf.select(hc, "mode") if hc is not None else None
+        if getattr(mode, "name", mode) != RunMode.MULTIRUN.name:  # a single run: no sweep to combine
+            return
+        sweep_dir = Path(str(hc.sweep.dir))
+        if job_return is not None and getattr(job_return, "status", None) == JobStatus.FAILED:
+            out = OmegaConf.select(hc, "runtime.output_dir", default=None)
+            name = (os.path.relpath(os.path.abspath(str(out)), os.path.abspath(sweep_dir)) if out
+                    else f"#{OmegaConf.select(hc, 'job.num', default='?')}")
+            self._failed.append(name)
+            print(f"[warn] multirun job {name} failed; left out of combined.md", file=sys.stderr)
+            if not self._at_exit:  # Hydra ends the sweep on this failure: on_multirun_end will not run
+                self._at_exit = True
+                atexit.register(self._summary_at_exit)
+        if not sweep_dir.is_dir():
+            return
+        err = io.StringIO()
+        with contextlib.redirect_stderr(err):
+            summary = self._combine(sweep_dir)
+        self._last = (err.getvalue(), summary or "")
+
+    def _summary_at_exit(self) -> None:
+        if self._summarised or self._last is None:
+            return
+        self._summarised = True
+        warnings, summary = self._last
+        sys.stderr.write(warnings)
+        sys.stderr.flush()
+        if summary:
+            print(summary, flush=True)
+
+    def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
+        self._summarised = True
+        sweep_dir = Path(config.hydra.sweep.dir)
+        if not sweep_dir.is_dir():
+            return
+        summary = self._combine(sweep_dir)
+        if summary:
+            print(summary)
 
 
 class CombineResults(CombineJobs):

@@ -8,6 +8,7 @@ import time
 from contextlib import contextmanager
 from typing import Any, Callable, Iterator
 
+from hydra.errors import CompactHydraException
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import MissingMandatoryValue
 
@@ -35,7 +36,11 @@ def cli_errors(fn: Callable) -> Callable:
 
     A DataError raised in a DataLoader worker (``num_workers > 0``) reaches here re-raised by torch
     ("Caught DataError in DataLoader worker process N. Original Traceback ..."); the line printed is
-    the original error's message."""
+    the original error's message.
+
+    In one job of a multirun (``-m``) the exit is a :class:`JobInputError` instead: Hydra counts the job as
+    failed and runs the next ones (a plain ``sys.exit`` would end the sweep); the sweep then ends non-zero
+    (Hydra's exit code 1), naming the failed job's overrides and this line again."""
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any):
@@ -43,24 +48,43 @@ def cli_errors(fn: Callable) -> Callable:
         try:
             return fn(*args, **kwargs)
         except DataError as exc:
-            print(f"error: {_one_line(exc)}", file=sys.stderr)
-            _drop_empty_run_dir(started)
-            sys.exit(2)
+            line = f"error: {_one_line(exc)}"
         except MissingMandatoryValue as exc:
             key = getattr(exc, "full_key", None) or str(exc)
-            print(f"error: config value '{key}' is required but not set; pass it on the command line, "
-                  f"e.g. {key}={example_value(key)}", file=sys.stderr)
-            _drop_empty_run_dir(started)
-            sys.exit(2)
+            line = (f"error: config value '{key}' is required but not set; pass it on the command line, "
+                    f"e.g. {key}={example_value(key)}")
         except Exception as exc:  # noqa: BLE001 - e.g. Hydra's InstantiationException around a DataError
             cause = _data_error_in(exc)
             if cause is None:
                 raise
-            print(f"error: {_one_line(cause)}", file=sys.stderr)
-            _drop_empty_run_dir(started)
-            sys.exit(2)
+            line = f"error: {_one_line(cause)}"
+        print(line, file=sys.stderr)
+        _drop_empty_run_dir(started)
+        if _in_multirun():
+            raise JobInputError(line)
+        sys.exit(2)
 
     return wrapper
+
+
+def _in_multirun() -> bool:
+    from src.utils.validate import in_multirun
+
+    return in_multirun()
+
+
+class JobInputError(SystemExit, CompactHydraException):
+    """Bad input in one job of a multirun: :func:`cli_errors`' exit (code 2) that is also an ``Exception``,
+    so that Hydra's launcher records the job as failed and goes on with the sweep's next jobs (it lets a
+    plain ``SystemExit`` end the whole sweep); a ``CompactHydraException``, so that Hydra, ending the sweep on
+    it, prints ``str()`` -- the one-line ``error: ...`` message -- and no traceback."""
+
+    def __init__(self, line: str):
+        super().__init__(2)
+        self.line = line
+
+    def __str__(self) -> str:
+        return self.line
 
 
 _WORKER_PREFIX = "Caught DataError"  # torch.utils.data: "Caught DataError in DataLoader worker process 0. ..."
