@@ -86,17 +86,18 @@ def write_outputs(rec: Recording, res: PDRResult, json_path: str | Path, plot: b
     """Write the JSON report (atomic) and, next to it, ``<stem>_trajectory.png``; return the report.
 
     ``plot=False`` removes a previous run's ``<stem>_trajectory.png`` (so that no old figure sits
-    beside the new report)."""
-    from src.utils.io import remove_previous_outputs
+    beside the new report). The two are replaced as one set (:func:`src.utils.io.output_set`): a run
+    that fails while writing leaves the previous report and figure as they were."""
+    from src.utils.io import output_set
 
     json_path = Path(json_path)
     rep = pdr_report(rec, res)
     png = json_path.with_name(json_path.stem + "_trajectory.png")
-    if plot:
-        rep["plot"] = str(plot_pdr(rec, res, png))
-    else:
-        remove_previous_outputs(png.parent, [png.name])
-    atomic_write_json(json_path, rep)
+    with output_set(stale=[] if plot or png.is_dir() else [png]) as stage:
+        if plot:
+            plot_pdr(rec, res, stage(png))
+            rep["plot"] = str(png)
+        atomic_write_json(stage(json_path), rep)
     rep["json"] = str(json_path)
     return rep
 
