@@ -215,8 +215,8 @@ class FusionConfig:
             raise ValueError(f"FusionConfig.imm_clutter_area must be > 0, got {self.imm_clutter_area!r}")
         if not 0.0 <= self.outlier_prob < 1.0:
             raise ValueError(f"FusionConfig.outlier_prob must be in [0, 1), got {self.outlier_prob!r}")
-        if int(self.particles) < 1:
-            raise ValueError(f"FusionConfig.particles must be >= 1, got {self.particles!r}")
+        if self.particles != int(self.particles) or int(self.particles) < 1:   # 1000.7 is no particle count
+            raise ValueError(f"FusionConfig.particles must be an integer >= 1, got {self.particles!r}")
         self.particles = int(self.particles)
         if self.heading_std0 is not None and not (self.heading_std0 >= 0 and math.isfinite(self.heading_std0)):
             raise ValueError(f"FusionConfig.heading_std0 must be finite and >= 0 (or null), got {self.heading_std0!r}")
@@ -244,8 +244,8 @@ class FusionConfig:
             raise ValueError(f"FusionConfig.obs_std must be > 0, got {self.obs_std!r}")
         if not 0.0 < self.smoothing <= 1.0:
             raise ValueError(f"FusionConfig.smoothing must be in (0, 1], got {self.smoothing!r}")
-        if int(self.top_k) < 1:
-            raise ValueError(f"FusionConfig.top_k must be >= 1, got {self.top_k!r}")
+        if self.top_k != int(self.top_k) or int(self.top_k) < 1:
+            raise ValueError(f"FusionConfig.top_k must be an integer >= 1, got {self.top_k!r}")
         self.top_k = int(self.top_k)
         self.voting = dict(self.voting or {})
 

@@ -198,6 +198,8 @@ class ExactIndex:
         self._db.append(a)
 
     def search(self, q: Any, k: int) -> tuple[np.ndarray, np.ndarray]:
+        if not self._db:
+            raise ValueError("ExactIndex.search: the index is empty (add database descriptors first)")
         db = self._db[0] if len(self._db) == 1 else np.concatenate(self._db)
         return exact_topk(q, db, k, backend=self.backend, **self.kw)
 

@@ -70,3 +70,11 @@ def test_localize_checks_fusion_seed_before_the_city_loads(tmp_path, seed):
     with pytest.raises(DataError, match=r"^fusion: FusionConfig\.seed must be"):
         run_walks(cfg)
     assert not missing.exists()
+
+
+@pytest.mark.parametrize("field", ["particles", "top_k"])
+def test_fusion_config_counts_must_be_whole(field):
+    """A count given as 1000.7 was cut to 1000 without a word."""
+    with pytest.raises(ValueError, match=f"FusionConfig.{field} must be an integer >= 1"):
+        FusionConfig(**{field: 10.7})
+    assert getattr(FusionConfig(**{field: 10.0}), field) == 10

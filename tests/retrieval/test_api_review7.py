@@ -85,3 +85,10 @@ def test_hub_keeps_its_message_for_other_checkpoints(tmp_path):
     torch.save({"x": torch.zeros(1)}, path)
     with pytest.raises(DataError, match="not a Lightning checkpoint"):
         torch.hub.load(str(REPO), "msgc_netvlad", source="local", ckpt=str(path))
+
+
+def test_empty_exact_index_search_says_so():
+    from src.retrieval.search import ExactIndex
+
+    with pytest.raises(ValueError, match="the index is empty"):
+        ExactIndex().search(np.zeros((1, 4), np.float32), 1)
