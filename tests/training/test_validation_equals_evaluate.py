@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hydra.utils import instantiate
 from omegaconf import OmegaConf, open_dict
@@ -70,12 +71,15 @@ def test_training_recall_is_src_evaluate_recall(tmp_path, tiny_city):
     assert _logged(logged, "test") == pytest.approx(ev["recall"], abs=1e-4)
     for cond, rec in ev["recall_by_condition"].items():
         assert _logged(logged, f"test/{cond}") == pytest.approx(rec, abs=1e-4)
-    # the NMS makes a difference on this split, so the equality above would catch its absence
+    # the NMS changes the ranked lists on this split (12 cutouts per panorama), and src.evaluate's recall is
+    # the NMS one (whether the two recalls differ as well depends on the trained weights)
     source = instantiate(compose_cfg("eval", [f"ckpt_path={ckpt}", "data=tokyo247", f"data.root={tokyo}"],
                                      tmp_path / "x").data.splits.test)
-    plain = evaluate_source(load_place_model(ckpt), source, image_size=(48, 64), ns=NS, use_nms=False,
-                            progress=False)
-    assert plain["recall"] != pytest.approx(ev["recall"], abs=1e-4)
+    model = load_place_model(ckpt)
+    plain, nms = (evaluate_source(model, source, image_size=(48, 64), ns=NS, use_nms=u, progress=False)
+                  for u in (False, True))
+    assert not np.array_equal(plain["predictions"], nms["predictions"])
+    assert nms["recall"] == pytest.approx(ev["recall"], abs=1e-4)
 
     # the city's val split (validation during fit, on the same checkpoint: one epoch, best = it)
     ev = _eval(tmp_path, "val", [f"ckpt_path={ckpt}", "split=val", f"data.root={tiny_city}",
