@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import time
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -254,6 +255,7 @@ def write_outputs(rep: dict[str, Any], out: str | Path, city: Any, db_xy: np.nda
                 files["trajectory_png"] = str(out / "trajectories.png")
         if tensorboard:
             # the event files go to a scratch folder first, then into tensorboard/ with the set
+            tb_staged: list[Path] = []
             with tempfile.TemporaryDirectory(prefix=TMP_PREFIX, dir=out) as scratch:
                 try:
                     from torch.utils.tensorboard import SummaryWriter
@@ -271,9 +273,12 @@ def write_outputs(rep: dict[str, Any], out: str | Path, city: Any, db_xy: np.nda
                                      dataformats="HWC")
                     wr.close()
                     for ev in sorted(Path(scratch).iterdir()):
-                        os.replace(ev, stage(tb_dir / ev.name))
+                        tb_staged.append(tb_dir / ev.name)
+                        shutil.move(ev, stage(tb_staged[-1]))  # a copy where tensorboard/ is on another filesystem
                     files["tensorboard"] = str(tb_dir)
                 except Exception as exc:  # a convenience; never fail a run for it
+                    for ev in tb_staged:   # nothing of it goes into the set
+                        stage.discard(ev)
                     print(f"[warn] TensorBoard logging skipped: {exc}")
         jsonable = {k: v for k, v in rep.items() if not k.startswith("_") and k != "pooled_step_errors"}
         jsonable["table"] = table

@@ -281,7 +281,8 @@ def output_set(stale: Iterable[str | Path] = ()) -> Iterator[Callable[[str | Pat
     """Replace a run's output files as one set. Inside the block, ``stage(final_path)`` returns a temporary
     path beside final_path (same folder, a name matched by :func:`temp_glob`) for the caller to write to
     with the atomic writers or any writer. On normal exit every staged file is renamed onto its final
-    path, then the ``stale`` paths that are not among the finals are removed (files, or folders). On an
+    path, then the ``stale`` paths that are not among the finals are removed (files and links; a folder of
+    such a name is left alone: it is the user's, not an output of this run). On an
     exception the staged temporaries are removed and nothing in place changes, and the exception
     propagates.
 
@@ -310,6 +311,17 @@ def output_set(stale: Iterable[str | Path] = ()) -> Iterator[Callable[[str | Pat
         staged[final] = tmp
         return tmp
 
+    def discard(final: str | Path) -> None:
+        """Drop a staged output the block gave up on (an optional output whose writer failed and was
+        caught): its temporary is removed and the final path is left as it was."""
+        final = Path(final)
+        if final.is_symlink():
+            final = Path(os.path.realpath(final))
+        tmp = staged.pop(Path(os.path.abspath(final)), None)
+        if tmp is not None:
+            _remove_temp(tmp)
+
+    stage.discard = discard  # type: ignore[attr-defined]
     try:
         yield stage
         _commit(staged, stale)
@@ -362,6 +374,8 @@ def _commit(staged: dict[Path, Path], stale: Iterable[str | Path]) -> None:
             p = Path(os.path.abspath(p))
             if p in finals or (p.is_symlink() and Path(os.path.realpath(p)) in finals):
                 continue
+            if p.is_dir() and not p.is_symlink():
+                continue  # a folder of an output's name is the user's: never removed as a stale output
             _remove_path(p)
         for old in aside:
             _remove_path(old)

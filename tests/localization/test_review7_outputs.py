@@ -129,3 +129,36 @@ def test_walk_outputs_replace_the_events_and_keep_other_files(walk_report, tmp_p
     write_outputs(rep, out, city, db_xy=db.xy, plots=False, tensorboard=False)
     assert not (out / "tensorboard").exists() and (out / "mine.txt").is_file()
     assert not list(out.glob(".tmp-*"))
+
+
+def test_a_users_folder_named_like_an_output_is_kept(walk_report, tmp_path):
+    """A folder of the user's that bears the name of an output this run does not write is not a stale
+    output: it was removed with its contents (rmtree) when the run skipped that figure."""
+    from src.localization.ablation import write_outputs
+
+    rep, city, db = walk_report
+    out = tmp_path / "out"
+    (out / "trajectories.png").mkdir(parents=True)
+    (out / "trajectories.png" / "mine.txt").write_text("keep")
+    write_outputs(rep, out, city, db_xy=db.xy, plots=False, tensorboard=False)
+    assert (out / "trajectories.png" / "mine.txt").read_text() == "keep"
+    assert (out / "localize.json").is_file()
+
+
+def test_tensorboard_failure_never_fails_the_run(walk_report, tmp_path, monkeypatch, capsys):
+    """Moving the event files into tensorboard/ fails (e.g. tensorboard/ on another filesystem and no space
+    there): a warning, and every other output written -- the staged event file had made the whole set fail."""
+    import src.localization.ablation as ab
+
+    rep, city, db = walk_report
+    out = tmp_path / "out"
+
+    def no_move(src, dst):
+        raise OSError(28, "No space left on device", str(dst))
+
+    monkeypatch.setattr(ab.shutil, "move", no_move)
+    files = ab.write_outputs(rep, out, city, db_xy=db.xy)
+    assert "TensorBoard logging skipped" in capsys.readouterr().out
+    assert "tensorboard" not in files
+    assert {"localize.json", "localize.md", "error_cdf.png", "trajectories.png"} <= set(snapshot(out))
+    assert not list(out.rglob(".tmp-*"))

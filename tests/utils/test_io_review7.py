@@ -110,7 +110,8 @@ def test_output_set_replaces_the_files_and_removes_the_stale(tmp_path):
         assert (tmp_path / "a.json").read_text() == "old a"  # nothing in place changes before the end
     assert (tmp_path / "a.json").read_text().strip() == '{\n  "a": 1\n}'
     assert (tmp_path / "b.md").read_text() == "new b"
-    assert _names(tmp_path) == ["a.json", "b.md"]  # the stale file and folder removed, a final kept
+    # the stale file removed, a final kept; a folder among the stale names is the user's and stays
+    assert _names(tmp_path) == ["a.json", "b.md", "olddir"] and (tmp_path / "olddir" / "x").is_file()
 
 
 @pytest.mark.parametrize("exc", [KeyboardInterrupt, RuntimeError])
