@@ -70,7 +70,7 @@ def load_city_and_database(data: Any):
 
 def run_walks(cfg: DictConfig) -> dict[str, Any]:
     """Run the simulated-walk ablation described by ``cfg`` (conf/localize.yaml); prints the table."""
-    from src.fusion.kalman import SEED_MAX, FusionConfig
+    from src.fusion.kalman import FusionConfig
     from src.localization.ablation import markdown_table, run_ablation, write_outputs
     from src.localization.methods import check_methods
     from src.localization.observer import build_observer
@@ -81,7 +81,7 @@ def run_walks(cfg: DictConfig) -> dict[str, Any]:
     t0 = time.perf_counter()
     out = check_output_dir(cfg)
     check_int(cfg, "walks", lo=1)     # before the city and database load (walks=1.5 was cut to 1)
-    check_int(cfg, "walk.seed", lo=0, hi=SEED_MAX)  # -1 crashed in the walk simulation, leaving a run folder
+    check_int(cfg, "walk.seed", lo=0)  # -1 crashed in the walk simulation, leaving a run folder (any seed >= 0 feeds SeedSequence)
     vpr = OmegaConf.to_container(cfg.vpr, resolve=True)
     if vpr.get("kind") == "model" and not vpr.get("ckpt_path"):
         raise DataError(None, "vpr=model needs ckpt_path=<checkpoint> (or vpr=oracle / vpr=simulated)")

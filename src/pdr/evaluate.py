@@ -9,23 +9,36 @@ from src.imu.recording import Recording
 from src.pdr.pipeline import PDRResult
 from src.utils.trajectory import position_errors
 
-__all__ = ["point_errors", "evaluate_pdr"]
+__all__ = ["point_errors", "evaluate_pdr", "started_at_first_point"]
 
 
 def point_errors(res: PDRResult, gt_points: np.ndarray) -> np.ndarray:
     """Horizontal error (m) at the ground-truth points AFTER THE START, ``gt_points[1:]`` (rows
-    ``[t, east, north]``): (P - 1,), empty for a single point.
+    ``[t, east, north]``): (P - 1,), empty for a single point, when the track starts at the first point.
 
-    The first point is the start: the PDR starts there (``PDRConfig.start='auto'``/``'gt'``), so its
-    error is 0 by construction and is never scored. This is the one definition of "the error at the
+    The first point is the start when the PDR starts there (``PDRConfig.start='auto'``/``'gt'``,
+    :func:`started_at_first_point`): its error is 0 by construction and it is not scored (a track started
+    elsewhere, ``start='recording'``, is scored at every point). This is the one definition of "the error at the
     ground-truth points" across the framework: the walk metric
     (:func:`src.localization.methods.error_stats`, its checkpoints) and the ILC baseline
     (``benchmarks/ilc_baseline.py``) score the same points. The PDR position at a point's time is
     interpolated linearly between step positions (:meth:`PDRResult.position_at`,
     :func:`src.utils.trajectory.position_errors`).
     """
-    gt = np.asarray(gt_points, dtype=np.float64).reshape(-1, 3)[1:]
+    gt = np.asarray(gt_points, dtype=np.float64).reshape(-1, 3)
+    if started_at_first_point(res, gt):
+        gt = gt[1:]
     return position_errors(np.concatenate([[res.start_t], res.step_t]), res.xy, gt[:, 0], gt[:, 1:3])
+
+
+def started_at_first_point(res: PDRResult, gt_points: np.ndarray) -> bool:
+    """The track starts at the first ground-truth point (its time and position): ``PDRConfig.start``
+    ``'auto'`` / ``'gt'`` with surveyed points. Only then is that point left out of the scoring; a track
+    started elsewhere (``start='recording'``: the first sample, at the origin) is scored there too."""
+    gt = np.asarray(gt_points, dtype=np.float64).reshape(-1, 3)
+    if not len(gt) or res.xy is None or not len(res.xy):
+        return False
+    return bool(abs(float(res.start_t) - gt[0, 0]) <= 1e-6 and np.allclose(res.xy[0], gt[0, 1:3], rtol=0, atol=1e-6))
 
 
 def evaluate_pdr(res: PDRResult, rec: Recording) -> dict[str, Any]:

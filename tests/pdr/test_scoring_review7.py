@@ -132,3 +132,21 @@ def test_reader_warnings_reach_the_report(tmp_path):
     cfg = PDRConfig(heading_mode="initial")
     w = input_warnings(rec, cfg, run_pdr(rec, cfg))
     assert any("was declared" in x for x in w)
+
+
+def test_a_track_started_elsewhere_is_scored_at_every_point():
+    """start='recording' starts the PDR at the first sample, at the origin: the first surveyed point then
+    carries a real error and is scored (it was dropped whatever the start)."""
+    from src.imu.loader import load_recording
+    from src.pdr.config import PDRConfig
+    from src.pdr.evaluate import point_errors, started_at_first_point
+    from src.pdr.pipeline import run_pdr
+
+    rec = load_recording(Path(__file__).resolve().parents[1] / "fixtures" / "imu" / "ipin_excerpt.txt")
+    gt = rec.gt_points
+    at_gt = run_pdr(rec, PDRConfig())
+    elsewhere = run_pdr(rec, PDRConfig(start="recording"))
+    assert started_at_first_point(at_gt, gt) and not started_at_first_point(elsewhere, gt)
+    assert point_errors(at_gt, gt).shape == (len(gt) - 1,)
+    e = point_errors(elsewhere, gt)
+    assert e.shape == (len(gt),) and e[0] > 0.0
