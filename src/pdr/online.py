@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from src.imu.recording import grid_tolerance
-from src.imu.streams import ACC_UNITS, GYR_UNITS, MAG_UNITS, check_units
+from src.imu.streams import _CANONICAL, _SENSOR_LABEL, ACC_UNITS, GYR_UNITS, MAG_UNITS, check_units
 from src.pdr.config import MDRReference, PDRConfig
 from src.pdr.core import PDRCore, StepArrays, learn_mdr_reference, reference_ready, reference_waits_for_t0
 from src.pdr.kernel import integrate_steps, offset_wrapped
@@ -33,13 +33,12 @@ from src.utils.validate import finite_number
 
 __all__ = ["Step", "StreamingPDR"]
 
-_UNITS = {"acc": ("accelerometer", "m/s^2", ACC_UNITS), "gyr": ("gyroscope", "rad/s", GYR_UNITS),
-          "mag": ("magnetometer", "uT", MAG_UNITS)}
+_UNITS = {"acc": ACC_UNITS, "gyr": GYR_UNITS, "mag": MAG_UNITS}
 
 
 def _push_hint(sensor: str, unit: str | None) -> str:
     """What a :class:`StreamingPDR` user does about samples that look like ``unit`` (it takes no unit options)."""
-    label, canon, table = _UNITS[sensor]
+    label, canon, table = _SENSOR_LABEL[sensor], _CANONICAL[sensor], _UNITS[sensor]
     if unit is None:
         return f"push {label} samples in {canon}"
     return f"multiply the {label} samples by {table[unit]:.6g} to convert {unit} to {canon} before pushing them"

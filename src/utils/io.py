@@ -296,11 +296,13 @@ def output_set(stale: Iterable[str | Path] = ()) -> Iterator[Callable[[str | Pat
     SIGTERM during the renames are held back until they are done."""
     staged: dict[Path, Path] = {}  # final -> temporary, in staging order
 
-    def stage(final: str | Path) -> Path:
+    def key(final: str | Path) -> Path:
+        """The path a final is kept under: a link's target (written through), absolute."""
         final = Path(final)
-        if final.is_symlink():
-            final = Path(os.path.realpath(final))
-        final = Path(os.path.abspath(final))
+        return Path(os.path.abspath(os.path.realpath(final) if final.is_symlink() else final))
+
+    def stage(final: str | Path) -> Path:
+        final = key(final)
         if final in staged:
             return staged[final]
         try:
@@ -314,10 +316,7 @@ def output_set(stale: Iterable[str | Path] = ()) -> Iterator[Callable[[str | Pat
     def discard(final: str | Path) -> None:
         """Drop a staged output the block gave up on (an optional output whose writer failed and was
         caught): its temporary is removed and the final path is left as it was."""
-        final = Path(final)
-        if final.is_symlink():
-            final = Path(os.path.realpath(final))
-        tmp = staged.pop(Path(os.path.abspath(final)), None)
+        tmp = staged.pop(key(final), None)
         if tmp is not None:
             _remove_temp(tmp)
 

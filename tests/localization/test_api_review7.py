@@ -1,5 +1,5 @@
 """Review 7 (api): ModelVPR takes RGB uint8 frames only (an RGBA frame was a raw torch error, a float 0..255
-frame a wrong descriptor); walk.seed is an integer in [0, 2**32 - 1], checked before any work."""
+frame a wrong descriptor); walk.seed is an integer >= 0, checked before any work."""
 from __future__ import annotations
 
 import numpy as np
@@ -10,27 +10,12 @@ from tests.conftest import compose_cfg
 
 
 @pytest.fixture(scope="module")
-def vpr(tmp_path_factory):
-    """A three-image database and a checkpoint of the tiny test network (random weights: only shapes matter)."""
-    import torch
-    from PIL import Image
+def vpr(small_db_and_ckpt):
+    """ModelVPR over the shared six-image database and tiny checkpoint (tests/localization/conftest.py)."""
+    from src.localization.observer import ModelVPR
 
-    from src.localization.observer import Database, ModelVPR
-    from src.models.place_model import build_place_model
-    from tests._own_data import AGGREGATOR, BACKBONE
-
-    d = tmp_path_factory.mktemp("vpr")
-    rng = np.random.default_rng(0)
-    paths = []
-    for i in range(3):
-        paths.append(str(d / f"img{i}.png"))
-        Image.fromarray(rng.integers(0, 255, (48, 64, 3), dtype=np.uint8)).save(paths[-1])
-    torch.manual_seed(0)
-    model = build_place_model(BACKBONE, AGGREGATOR)
-    torch.save({"state_dict": {f"model.{k}": v for k, v in model.state_dict().items()},
-                "hyper_parameters": {"model_cfg": {"backbone": BACKBONE, "aggregator": AGGREGATOR}}}, d / "tiny.ckpt")
-    return ModelVPR(d / "tiny.ckpt", Database(paths, np.arange(6, dtype=np.float64).reshape(3, 2)), k=3,
-                    image_size=(48, 64))
+    db, ckpt = small_db_and_ckpt
+    return ModelVPR(ckpt, db, k=3, image_size=(48, 64), cache_dir=None)
 
 
 def _frame():
