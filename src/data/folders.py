@@ -12,13 +12,16 @@ Positions of an image, in this order of preference:
    convention, :func:`src.data.sources.parse_utm_name`); names that carry a zone and band letter
    (``@east@north@17@T@...``) must all be in one UTM zone and hemisphere, the database and the
    queries together (else one error line naming both zones);
-3. **EXIF GPS** (``GPSLatitude`` / ``GPSLongitude``, read with Pillow).
+3. **EXIF GPS** (``GPSLatitude`` / ``GPSLongitude``, read with Pillow). A block that says it has no
+   fix -- ``GPSStatus`` ``V`` (measurement void), or exactly 0N 0E, as cameras and apps write before
+   a fix -- gives no position (the image is kept like one without GPS; the folder summary counts them).
 
 Images without any position are kept (retrievable, never scored). Inside, positions are metres
 in a local east/north frame: metric positions are used as given; latitude/longitude are mapped
 with :func:`src.utils.geo.wgs84_to_en` around one origin shared by the database and the queries
-(the database's first geotagged image unless given). A folder that mixes metric and
-latitude/longitude positions is an error (one line naming the folder); a query folder in another
+(the database's first geotagged image unless given; a given one more than
+:data:`MAX_ORIGIN_DISTANCE_M` from every image position is refused, e.g. ``[lon, lat]`` swapped). A
+folder that mixes metric and latitude/longitude positions is an error (one line naming the folder); a query folder in another
 kind of frame than its database (e.g. EXIF GPS phone photos against ``@UTM`` names) is searched
 unscored, with a note saying why. Sub-folders reached through symbolic links are followed (each
 real folder once).
@@ -53,6 +56,11 @@ _EAST_COLS = ("east", "easting", "x", "utm_east")
 _NORTH_COLS = ("north", "northing", "y", "utm_north")
 _LAT_COLS = ("lat", "latitude")
 _LON_COLS = ("lon", "lng", "long", "longitude")
+#: a given ``origin_wgs84`` must lie within this distance (m) of the nearest latitude/longitude image
+#: position. The local frame is the tangent plane at the origin: at a distance d from it distances are
+#: foreshortened by about (d/R)^2/2 -- 1.2e-4 (3 mm in 25 m) at 100 km, 24 % at 4500 km (a [lon, lat]
+#: swap in Europe) -- so a farther origin is a mistake, not a choice of frame.
+MAX_ORIGIN_DISTANCE_M = 100_000.0
 
 
 @dataclass
@@ -69,6 +77,8 @@ class ImageFolder:
     source : per image where the position came from: ``"csv"``, ``"utm"``, ``"exif"`` or ``""``.
     xy : (N, 2) local east/north metres after :func:`to_local` (NaN when unknown).
     csv_path : the positions CSV used, if any.
+    void_gps : images whose EXIF GPS block says it has no fix (``GPSStatus`` V or 0N 0E), kept without
+        a position.
     """
 
     root: Path
@@ -82,6 +92,7 @@ class ImageFolder:
     unmatched_csv_rows: int = 0
     origin_wgs84: tuple[float, float] | None = None
     notes: list[str] = field(default_factory=list)
+    void_gps: int = 0
 
     def __len__(self) -> int:
         return len(self.paths)
@@ -100,6 +111,9 @@ class ImageFolder:
         line = f"{what}: {n} images in {self.root}, {pos} with a position" + (f" ({src})" if src else "")
         if pos < n:
             line += f"; {n - pos} without a position (retrievable, not scored)"
+        if self.void_gps:
+            line += (f"; {self.void_gps} of them with an EXIF GPS block that has no fix (GPSStatus V or 0N 0E), "
+                     "read as no position")
         if self.unmatched_csv_rows:
             line += f"; {self.unmatched_csv_rows} rows of {self.csv_path} name no image"
         return "\n".join([line, *(f"note: {n}" for n in self.notes)])
@@ -280,10 +294,24 @@ def _exif_ifd(path: str | Path, tag: int):
 
 
 def exif_gps(path: str | Path) -> tuple[float, float] | None:
-    """(lat, lon) in degrees from the EXIF GPS block of an image, or None."""
+    """(lat, lon) in degrees from the EXIF GPS block of an image, or None (also for a block without a
+    fix: ``GPSStatus`` V, or exactly 0N 0E)."""
+    ll = _exif_gps(path)
+    return None if ll == "void" else ll
+
+
+def _exif_gps(path: str | Path) -> tuple[float, float] | str | None:
+    """:func:`exif_gps`, but ``"void"`` for a GPS block that says it has no fix: ``GPSStatus`` (tag 9)
+    ``V`` (measurement void), or latitude and longitude both exactly 0 (what cameras and apps write
+    before a fix)."""
     _, gps = _exif_ifd(path, 0x8825)
     if not gps or 2 not in gps or 4 not in gps:
         return None
+    status = gps.get(9)
+    if isinstance(status, bytes):
+        status = status.decode("ascii", "replace")
+    if str(status or "").strip().strip("\x00").upper().startswith("V"):
+        return "void"
     try:
         lat = sum(_ratio(x) / 60 ** i for i, x in enumerate(gps[2]))
         lon = sum(_ratio(x) / 60 ** i for i, x in enumerate(gps[4]))
@@ -295,6 +323,8 @@ def exif_gps(path: str | Path) -> tuple[float, float] | None:
         lon = -lon
     if not (np.isfinite(lat) and np.isfinite(lon) and -90 <= lat <= 90 and -180 <= lon <= 180):
         return None
+    if lat == 0 and lon == 0:
+        return "void"
     return float(lat), float(lon)
 
 
@@ -387,7 +417,7 @@ def load_folder(path: str | Path, csv_path: str | Path | None = None, use_exif: 
                          (f"its header {','.join(header)} has no" if header else "empty, no") +
                          " east/north or lat/lon column)")
             csv_file = None
-    unmatched = 0
+    unmatched = void = 0
     if csv_file is not None:
         if not csv_file.is_file():
             raise DataError(csv_file, f"{what}: positions CSV not found", POSITIONS_LAYOUT)
@@ -429,11 +459,13 @@ def load_folder(path: str | Path, csv_path: str | Path | None = None, use_exif: 
             except ValueError:
                 pass
         if use_exif:
-            ll = exif_gps(f)
-            if ll is not None:
+            ll = _exif_gps(f)
+            if ll == "void":      # no fix: an image without a position, counted in the summary
+                void += 1
+            elif ll is not None:
                 raw[i], kind[i], source[i] = ll, "ll", "exif"
     folder = ImageFolder(root, [str(f) for f in files], names, raw, kind, source, csv_path=csv_file,
-                         unmatched_csv_rows=unmatched, notes=notes)
+                         unmatched_csv_rows=unmatched, notes=notes, void_gps=void)
     kinds = {k for k in kind if k}
     if len(kinds) > 1:
         n_ll = kind.count("ll")
@@ -475,13 +507,16 @@ def to_local(database: ImageFolder, queries: ImageFolder | None = None,
     Metric positions are kept as they are; latitude/longitude go through
     :func:`src.utils.geo.wgs84_to_en` around ``origin_wgs84`` (default: the database's first
     geotagged image, else the queries' first). Returns the origin used (None for metric frames).
+    A given origin farther than :data:`MAX_ORIGIN_DISTANCE_M` from every latitude/longitude position
+    of the two folders raises one :class:`DataError` line naming ``origin_wgs84`` (a ``[lon, lat]``
+    swap, as a rule).
     Queries whose positions are in another kind of frame than the database's (latitude/longitude
     against metres: no exact conversion without the projection) lose them -- retrieval needs
     none; they are not scored -- and ``queries.notes`` says why. ``@UTM`` names of the database and
     the queries in different UTM zones or hemispheres raise one :class:`DataError` line.
     """
     from src.data.sources import check_utm_zones
-    from src.utils.geo import wgs84_to_en
+    from src.utils.geo import great_circle_m, wgs84_to_en
 
     origin_wgs84 = check_origin(origin_wgs84)
     folders = [f for f in (database, queries) if f is not None]
@@ -504,6 +539,13 @@ def to_local(database: ImageFolder, queries: ImageFolder | None = None,
     if "ll" in kinds:
         if origin_wgs84 is not None:
             origin = origin_wgs84
+            ll = np.concatenate([f.raw[np.array(f.kind) == "ll"] for f in folders])
+            d = great_circle_m(ll[:, 0], ll[:, 1], origin[0], origin[1])
+            j = int(np.argmin(d))
+            if d[j] > MAX_ORIGIN_DISTANCE_M:
+                raise DataError(None, f"origin_wgs84=[{origin[0]:g}, {origin[1]:g}] is {d[j] / 1000:,.1f} km from the "
+                                      f"nearest image position ({ll[j, 0]:.6f}, {ll[j, 1]:.6f}); expected [lat, lon] "
+                                      f"within {MAX_ORIGIN_DISTANCE_M / 1000:g} km of the images (is it [lon, lat]?)")
         else:
             ref = folders[kinds.index("ll")]
             origin = tuple(float(v) for v in ref.raw[ref.kind.index("ll")])

@@ -6,7 +6,9 @@ extract the query descriptors, search the top-k, and write
 
 * ``retrieval.csv`` -- one row per (query, rank): ``query, rank, name, distance, east, north``
   (+ ``lat, lon`` when the positions came as latitude/longitude, + ``correct`` when the query has
-  a position);
+  a position); east/north in metres to the millimetre, lat/lon as in ``retrieval.json`` (every digit);
+  lat/lon are each database image's own, as read (CSV or EXIF GPS), never converted back from the
+  local east/north plane;
 * ``retrieval.json`` -- the same per query, plus the settings, the index information and Recall@N;
 * ``grids/<query>.png`` (sub-folders joined by ``__``; distinct per query, each result names its ``grid``) -- the query and its top-5, framed green / red (within / beyond
   ``pos_thr`` of the query) when the query has a position, blue otherwise, grey where the database
@@ -167,8 +169,14 @@ def _write_png(path: Path, rgb: np.ndarray, shown: Path | None = None) -> None:
             raise DataError(shown or path, "cannot write the image")
 
 
-def _fmt(v: float) -> str:
-    return "" if not np.isfinite(v) else f"{v:.6g}"
+def _fmt_m(v: float) -> str:
+    """Metres to the millimetre (a UTM northing keeps its metres; ``-0.000`` is written ``0.000``)."""
+    return "" if not np.isfinite(v) else f"{round(float(v), 3) + 0.0:.3f}"
+
+
+def _fmt_deg(v: float) -> str:
+    """Degrees with every digit, as ``retrieval.json`` has them (``repr`` of the float)."""
+    return "" if not np.isfinite(v) else repr(float(v))
 
 
 def retrieve_folders(model: torch.nn.Module, database: str | Path, queries: str | Path, k: int = 25,
@@ -232,11 +240,8 @@ def retrieve_folders(model: torch.nn.Module, database: str | Path, queries: str 
         ns = [n for n in recall_ns if n <= k] or [k]
         recall = recall_from_correct(correct[scored], ns)
     latlon = None
-    if origin is not None:
-        import pymap3d
-
-        lat, lon, _ = pymap3d.enu2geodetic(db.xy[:, 0], db.xy[:, 1], 0.0, origin[0], origin[1], 0.0)
-        latlon = np.column_stack([np.atleast_1d(lat), np.atleast_1d(lon)])
+    if origin is not None:   # each database image's own lat/lon as read (not back from the plane); NaN: none
+        latlon = np.where((np.array(db.kind) == "ll")[:, None], db.raw, np.nan)
     out = Path(output_dir)
     results = []
     buf = io.StringIO()
@@ -253,12 +258,12 @@ def retrieve_folders(model: torch.nn.Module, database: str | Path, queries: str 
             item = {"rank": r + 1, "name": db.names[i], "distance": float(dist[qi, r]),
                     "position": None if not db_has[i] else [float(xy[0]), float(xy[1])],
                     "correct": bool(correct[qi, r]) if q_has[qi] and db_has[i] else None}
-            if latlon is not None and db_has[i]:
+            if latlon is not None and np.isfinite(latlon[i]).all():
                 item["lat_lon"] = [float(latlon[i, 0]), float(latlon[i, 1])]
             top.append(item)
-            row = [qname, r + 1, db.names[i], f"{dist[qi, r]:.6g}", _fmt(xy[0]), _fmt(xy[1])]
+            row = [qname, r + 1, db.names[i], f"{dist[qi, r]:.6g}", _fmt_m(xy[0]), _fmt_m(xy[1])]
             if latlon is not None:
-                row += [_fmt(latlon[i, 0]), _fmt(latlon[i, 1])]
+                row += [_fmt_deg(latlon[i, 0]), _fmt_deg(latlon[i, 1])]
             row.append("" if item["correct"] is None else int(item["correct"]))
             w.writerow(row)
         qpos = None if not q_has[qi] else [float(qf.xy[qi, 0]), float(qf.xy[qi, 1])]
