@@ -88,7 +88,7 @@ class ParticleFusionFilter(BlockRunFilter):
 
     # -- one step ------------------------------------------------------------------------
     def _likelihood(self, cands: np.ndarray) -> tuple[np.ndarray, int, float]:
-        """Per-particle mixture likelihood, the most responsible rank and P(not outlier)."""
+        """Per-particle mixture likelihood, the most responsible rank and P(not outlier | list)."""
         cfg = self.cfg
         c = cands[: cfg.top_k]
         pi = self._rw[: len(c)] / self._rw[: len(c)].sum()
@@ -99,10 +99,12 @@ class ParticleFusionFilter(BlockRunFilter):
         u = 1.0 / max(float(np.prod(hi - lo)), 100.0)
         inl = comp.sum(1)
         lik = cfg.outlier_prob * u + (1.0 - cfg.outlier_prob) * inl
-        # P(not outlier | particle); where lik underflowed to 0 (outlier_prob=0, a particle far from every
-        # candidate) it is 1, as for any particle then (0/0 gave NaN: the list updated the weights but
-        # was reported as not used)
-        p_in = float(self.w @ np.divide((1.0 - cfg.outlier_prob) * inl, lik, out=np.ones_like(lik), where=lik > 0))
+        # P(not outlier | list): the posterior (1 - eps) sum w inl / sum w lik under the prior weights, as
+        # ``rank`` is chosen (averaging each particle's own P(not outlier | particle) instead reported a list
+        # that decisively moved a wide cloud as not used). Where every lik underflowed to 0 the list does
+        # not update the weights (``_observe`` skips it), so the value is then unused
+        tot = float(self.w @ lik)
+        p_in = (1.0 - cfg.outlier_prob) * float(self.w @ inl) / tot if tot > 0 else 0.0
         rank = int(np.argmax(self.w @ comp))
         return lik, rank, p_in
 

@@ -32,6 +32,7 @@ are both on the app clock.
 """
 from __future__ import annotations
 
+from array import array
 from pathlib import Path
 from typing import Any
 
@@ -105,6 +106,86 @@ def _col(spec: list[str], *candidates: str) -> int:
     raise KeyError(candidates)
 
 
+def _fields(kind: str, sp: list[str]) -> tuple[int, ...] | None:
+    """Positions of the five fields read from a ``kind`` line under header ``sp``: AppTimestamp,
+    SensorTimestamp and X/Y/Z (AHRS: ``Quat(2..4)``); None when the header does not name them."""
+    try:
+        ia, iss = _col(sp, "AppTimestamp"), _col(sp, "SensorTimestamp")
+        rest = ([_col(sp, f"Quat({k})") for k in (2, 3, 4)] if kind == "AHRS"
+                else [i for i, n in enumerate(sp) if n.lower().endswith(("_x", "_y", "_z"))][:3])
+    except KeyError:
+        return None
+    return (ia, iss, *rest) if len(rest) == 3 else None
+
+
+class _SensorLines:
+    """The ACCE/GYRO/MAGN/AHRS lines of one type, parsed as they are read: the five fields of
+    :func:`_fields` as floats, 40 B a line (keeping every line's fields as strings until the end of the
+    file took ~630 B a line). Refusals wait for the end of the file, so that they come in the same
+    order as before: the first malformed value, else the count of lines with too few fields."""
+
+    __slots__ = ("idx", "need", "vals", "short", "error")
+
+    def __init__(self, kind: str, sp: list[str]) -> None:
+        self.idx = _fields(kind, sp)
+        self.need = max(self.idx) + 1 if self.idx is not None else 0
+        self.vals = array("d")
+        self.short = 0
+        self.error = ""   # the first malformed value's message
+
+    def add(self, v: list[str]) -> None:
+        if self.idx is None or self.error:   # refused (or unused: AHRS) at the end anyway
+            return
+        if len(v) < self.need:
+            self.short += 1
+            return
+        try:
+            row = [float(v[i]) for i in self.idx]
+        except ValueError as e:
+            self.error = str(e)
+            return
+        self.vals.extend(row)
+
+    def array(self) -> np.ndarray:
+        """(n, 5) float64 rows (a view of the parsed values)."""
+        return np.frombuffer(self.vals, dtype=np.float64).reshape(-1, 5)
+
+
+def _scan(path: Path, spec: dict[str, list[str]] | None
+          ) -> tuple[list[str], dict[str, _SensorLines], list[list[str]], list[int], str]:
+    """One pass over the file: header lines, the parsed sensor lines, POSI fields and line numbers, last line.
+
+    ``spec=None``: each line type is parsed with the header read before its first data line (the
+    caller reads the file again with the whole header when a later ``%`` line changed a mapping)."""
+    header: list[str] = []
+    sensors: dict[str, _SensorLines] = {}
+    posi: list[list[str]] = []
+    posi_lines: list[int] = []  # file line number of each POSI row (for error messages)
+    last = "\n"
+    with open_text(path) as f:
+        for lineno, line in enumerate(f, 1):
+            last = line
+            if line.startswith("%"):
+                header.append(line)
+                continue
+            kind = line[:4]
+            if kind in _DEFAULT_SPEC and len(line) > 5 and line[4] == ";":
+                # fields keep their positions: an empty field in the middle must not shift the values
+                # after it one column left (only trailing empty fields, from a final ';', are dropped)
+                v = line.rstrip("\r\n").split(";")[1:]
+                while v and not v[-1].strip():
+                    v.pop()
+                if kind == "POSI":
+                    posi.append(v)
+                    posi_lines.append(lineno)
+                    continue
+                lines = sensors.get(kind)
+                if lines is None:
+                    lines = sensors[kind] = _SensorLines(kind, (spec or parse_ipin_header(header))[kind])
+                lines.add(v)
+    return header, sensors, posi, posi_lines, last
+
+
 def read_ipin(path: str | Path, *, fs: float = 100.0, max_clock_disagreement_s: float = 0.05,
               required: tuple[str, ...] = ("acc", "gyr", "mag"), max_gap_s: float = 0.5,
               allow_gaps: bool = False, max_nan_s: float = 0.1, name: str | None = None,
@@ -137,54 +218,31 @@ def read_ipin(path: str | Path, *, fs: float = 100.0, max_clock_disagreement_s: 
         raise DataError(path, "is a folder, not an IPIN GetSensorData logfile")
     if not path.is_file():
         raise DataError(path, "file not found")
-    header: list[str] = []
-    rows: dict[str, list[list[str]]] = {"ACCE": [], "GYRO": [], "MAGN": [], "POSI": [], "AHRS": []}
-    posi_lines: list[int] = []  # file line number of each POSI row (for error messages)
-    last = "\n"
-    with open_text(path) as f:
-        for lineno, line in enumerate(f, 1):
-            last = line
-            if line.startswith("%"):
-                header.append(line)
-                continue
-            kind = line[:4]
-            if kind in rows and len(line) > 5 and line[4] == ";":
-                # fields keep their positions: an empty field in the middle must not shift the values
-                # after it one column left (only trailing empty fields, from a final ';', are dropped)
-                v = line.rstrip("\r\n").split(";")[1:]
-                while v and not v[-1].strip():
-                    v.pop()
-                rows[kind].append(v)
-                if kind == "POSI":
-                    posi_lines.append(lineno)
+    header, sensors, posi_rows, posi_lines, last = _scan(path, None)
     if not last.endswith("\n"):
         raise DataError(path, f"the file ends in the middle of a line ({last[:40].strip()!r}...): truncated; "
                               "re-copy the complete logfile")
     spec = parse_ipin_header(header)
-    if not any(rows[k] for k in ("ACCE", "GYRO", "MAGN")):
+    if any(lines.idx != _fields(kind, spec[kind]) for kind, lines in sensors.items()):
+        # a header line after the data moved a field: read again with the whole header
+        header, sensors, posi_rows, posi_lines, last = _scan(path, spec)
+    if not any(k in sensors for k in ("ACCE", "GYRO", "MAGN")):
         raise DataError(path, "no ACCE/GYRO/MAGN lines found", "a GetSensorData logfile")
     raw: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
     for kind, sensor in _SENSOR_OF.items():
-        r = rows[kind]
-        if not r:
+        lines = sensors.get(kind)
+        if lines is None:
             continue
         sp = spec[kind]
-        try:
-            ia, iss = _col(sp, "AppTimestamp"), _col(sp, "SensorTimestamp")
-        except KeyError:
+        if not {"apptimestamp", "sensortimestamp"} <= {n.lower() for n in sp}:
             raise DataError(path, f"{kind} header has no AppTimestamp/SensorTimestamp fields")
-        ix = [i for i, n in enumerate(sp) if n.lower().endswith(("_x", "_y", "_z"))][:3]
-        if len(ix) != 3:
+        if lines.idx is None:
             raise DataError(path, f"{kind} header does not name X/Y/Z fields: {sp}")
-        need = max([ia, iss] + ix) + 1
-        try:
-            arr = np.array([[float(v[ia]), float(v[iss]), float(v[ix[0]]), float(v[ix[1]]), float(v[ix[2]])]
-                            for v in r if len(v) >= need], dtype=np.float64)
-        except ValueError as e:
-            raise DataError(path, f"malformed {kind} line: {e}")
-        short = sum(1 for v in r if len(v) < need)
-        if short:
-            raise DataError(path, f"{short} {kind} lines have fewer than {need} fields", ";".join(sp))
+        if lines.error:
+            raise DataError(path, f"malformed {kind} line: {lines.error}")
+        if lines.short:
+            raise DataError(path, f"{lines.short} {kind} lines have fewer than {lines.need} fields", ";".join(sp))
+        arr = lines.array()
         raw[sensor] = (arr[:, 0], arr[:, 1], arr[:, 2:5])
     # one clock offset: app = sensor + offset
     offs = {s: float(np.median(a - b)) for s, (a, b, _) in raw.items()}
@@ -196,11 +254,11 @@ def read_ipin(path: str | Path, *, fs: float = 100.0, max_clock_disagreement_s: 
                               f"(offsets {offs}); cannot map them onto one app clock")
     streams = {s: Stream(t=b + offset, x=x, path=str(path)) for s, (a, b, x) in raw.items()}
     gt: dict[str, Any] = {}
-    if rows["POSI"]:
+    if posi_rows:
         sp = spec["POSI"]
         it, ilat, ilon = _col(sp, "Timestamp"), _col(sp, "Latitude"), _col(sp, "Longitude")
-        posi = np.empty((len(rows["POSI"]), 3))
-        for k, (v, lineno) in enumerate(zip(rows["POSI"], posi_lines)):
+        posi = np.empty((len(posi_rows), 3))
+        for k, (v, lineno) in enumerate(zip(posi_rows, posi_lines)):
             for j, (i, field) in enumerate(((it, sp[it]), (ilat, sp[ilat]), (ilon, sp[ilon]))):
                 val = v[i].strip() if i < len(v) else ""
                 try:
@@ -221,7 +279,7 @@ def read_ipin(path: str | Path, *, fs: float = 100.0, max_clock_disagreement_s: 
         gt["gt_distance"] = float(gt_distance)
     if gt_steps is not None:
         gt["gt_steps"] = int(gt_steps)
-    phone = _phone_orientation(rows["AHRS"], spec["AHRS"], offset, path)
+    phone = _phone_orientation(sensors.get("AHRS"), offset, path)
     meta = {"reader": "ipin", "clock_offset_s": offset, "clock_offsets_per_sensor_s": offs,
             "header_fields": {k: spec[k] for k in ("ACCE", "GYRO", "MAGN", "POSI")}}
     rec = build_recording(streams, fs=fs, name=name or strip_compression_suffix(path).stem, source=str(path),
@@ -231,20 +289,14 @@ def read_ipin(path: str | Path, *, fs: float = 100.0, max_clock_disagreement_s: 
     return rec
 
 
-def _phone_orientation(rows: list[list[str]], sp: list[str], offset: float, path: Path) -> np.ndarray | None:
-    """``[t, w, x, y, z]`` rows from AHRS lines (SensorTimestamp + offset; app clock if that is off)."""
-    if not rows:
+def _phone_orientation(lines: _SensorLines | None, offset: float, path: Path) -> np.ndarray | None:
+    """``[t, w, x, y, z]`` rows from AHRS lines (SensorTimestamp + offset; app clock if that is off);
+    lines with too few fields are skipped, and a header without the fields means no orientation."""
+    if lines is None or lines.idx is None:
         return None
-    try:
-        ia, iss = _col(sp, "AppTimestamp"), _col(sp, "SensorTimestamp")
-        iq = [_col(sp, f"Quat({k})") for k in (2, 3, 4)]
-    except KeyError:
-        return None
-    need = max([ia, iss] + iq) + 1
-    try:
-        a = np.array([[float(v[ia]), float(v[iss])] + [float(v[i]) for i in iq] for v in rows if len(v) >= need])
-    except ValueError as e:
-        raise DataError(path, f"malformed AHRS line: {e}")
+    if lines.error:
+        raise DataError(path, f"malformed AHRS line: {lines.error}")
+    a = lines.array()
     if a.shape[0] < 2:
         return None
     t = a[:, 1] + offset

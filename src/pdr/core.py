@@ -134,8 +134,9 @@ def learn_mdr_reference(t: np.ndarray, acc: np.ndarray, gyr: np.ndarray | None, 
         t0 = t[0] if cfg.mdr_ref_t0 is None else cfg.mdr_ref_t0
         i0 = int(np.searchsorted(t, t0, side="left"))
         if cfg.mdr_ref_t0 is not None and (i0 + 2 > t.shape[0] or t0 + cfg.mdr_ref_window_s < t[0]):
-            raise DataError(path, f"mdr_ref_t0={cfg.mdr_ref_t0:g} s is outside the recording "
-                                  f"({t[0]:g} .. {t[-1]:g} s): no magnetic reference window there")
+            # fixed point: on an epoch clock :g printed every time as 1.7e+09
+            raise DataError(path, f"mdr_ref_t0={cfg.mdr_ref_t0:.3f} s is outside the recording "
+                                  f"({t[0]:.3f} .. {t[-1]:.3f} s): no magnetic reference window there")
     i1 = min(i0 + n_win, t.shape[0])
     if i1 - i0 < 2:
         i0, i1 = 0, min(n_win, t.shape[0])

@@ -26,7 +26,8 @@ import numpy as np
 from src.imu.recording import grid_tolerance
 from src.imu.streams import _CANONICAL, _SENSOR_LABEL, ACC_UNITS, GYR_UNITS, MAG_UNITS, check_units
 from src.pdr.config import MDRReference, PDRConfig
-from src.pdr.core import PDRCore, StepArrays, learn_mdr_reference, reference_ready, reference_waits_for_t0
+from src.pdr.core import (PDRCore, StepArrays, learn_mdr_reference, reference_ready, reference_waits_for_t0,
+                          sample_outputs)
 from src.pdr.kernel import integrate_steps, offset_wrapped
 from src.utils.errors import DataError
 from src.utils.validate import finite_number
@@ -79,10 +80,10 @@ class StreamingPDR:
         Rotation added to the raw magnetic heading; default from ``cfg.heading_mode``
         (absolute: -declination; initial: set at the first step).
     keep_samples : bool
-        Keep per-sample outputs (alpha, heading, ...) in :attr:`samples`, one dict of arrays per processed
-        piece. ``heading`` is the aligned heading (batch ``heading_samples``: raw heading + offset, wrapped);
-        NaN until the offset is known (``initial`` mode: the first emitted step, which fills the samples
-        kept before it).
+        Keep per-sample outputs (alpha, heading, ...) of every processed sample, read through
+        :attr:`samples`. ``heading`` is the aligned heading (batch ``heading_samples``: raw heading + offset,
+        wrapped); NaN until the offset is known (``initial`` mode: the first emitted step, which fills the
+        samples kept before it).
     """
 
     def __init__(self, cfg: PDRConfig | None, fs: float, *, has_gyr: bool = True, has_mag: bool = True,
@@ -137,7 +138,10 @@ class StreamingPDR:
         self._units_error = ""
         self._ref_error = ""                   # the MDR reference window cannot be had: the stream is refused
         self.keep_samples = keep_samples
-        self.samples: list[dict[str, np.ndarray]] = []
+        # kept per-sample outputs: one sample_outputs() store grown by doubling, its first _n_kept samples used
+        # (a dict of views per piece cost ~1.5 KB a sample when pushed one sample at a time, 25x the outputs)
+        self._kept: dict[str, np.ndarray] | None = None
+        self._n_kept = 0
         self._hde = None
         if self.cfg.hde:
             from src.pdr.hde import DriftEliminator
@@ -192,6 +196,33 @@ class StreamingPDR:
         assert self.core is not None
         out += self._emit(self.core.flush())
         return out
+
+    @property
+    def samples(self) -> list[dict[str, np.ndarray]]:
+        """The kept per-sample outputs (``keep_samples=True``): a list of one dict of arrays over every sample
+        processed so far (keys as :func:`src.pdr.core.sample_outputs`, plus an empty ``doff``); ``[]`` before
+        any. The arrays are views of the store, valid until the next :meth:`push` (copy them to keep them)."""
+        if self._kept is None or not self._n_kept:
+            return []
+        n = self._n_kept
+        d = {k: v[:n] for k, v in self._kept.items()}
+        d["doff"] = np.empty(0)   # the offline smoother's per-sample offset: never written in streaming
+        return [d]
+
+    def _keep(self, out: dict[str, np.ndarray]) -> slice:
+        """Append one piece's per-sample outputs to the store (amortised doubling); its slice there."""
+        n0, m = self._n_kept, out["psi_raw"].shape[0]
+        cap = 0 if self._kept is None else self._kept["psi_raw"].shape[0]
+        if n0 + m > cap:
+            new = sample_outputs(max(2 * cap, n0 + m, 1024))
+            if self._kept is not None:
+                for k, v in new.items():
+                    v[:n0] = self._kept[k][:n0]
+            self._kept = new
+        for k, v in self._kept.items():
+            v[n0:n0 + m] = out[k]
+        self._n_kept = n0 + m
+        return slice(n0, n0 + m)
 
     @property
     def heading_offset(self) -> float | None:
@@ -276,8 +307,8 @@ class StreamingPDR:
                 t0 = self.cfg.mdr_ref_t0
                 if reference_waits_for_t0(t, gyr, self.cfg, self.fs) and t0 - t[0] > self.REF_WAIT_S:
                     self._buf = []
-                    self._ref_error = (f"StreamingPDR.push: pdr.mdr_ref_t0={t0:g} s is outside the recording's "
-                                       f"first {self.REF_WAIT_S:g} s ({t[0]:g} .. {t[0] + self.REF_WAIT_S:g} s): a "
+                    self._ref_error = (f"StreamingPDR.push: pdr.mdr_ref_t0={t0:.3f} s is outside the recording's "
+                                       f"first {self.REF_WAIT_S:g} s ({t[0]:.3f} .. {t[0] + self.REF_WAIT_S:.3f} s): a "
                                        f"stream waits at most StreamingPDR.REF_WAIT_S for its magnetic reference "
                                        f"window, buffering every sample (is mdr_ref_t0 on the stream's clock? or "
                                        f"pass reference=)")
@@ -316,10 +347,11 @@ class StreamingPDR:
             self._n += b - a
             if self.keep_samples:  # the kernel leaves "heading" unwritten: NaN until the offset is known
                 out["heading"].fill(np.nan)
-                self.samples.append(out)
+                piece = self._keep(out)
             out_all += self._emit(steps)
             if self.keep_samples and self._offset is not None:
-                offset_wrapped(out["psi_raw"], float(self._offset), out["heading"])
+                assert self._kept is not None
+                offset_wrapped(self._kept["psi_raw"][piece], float(self._offset), self._kept["heading"][piece])
         return out_all
 
     def _emit(self, s: StepArrays) -> list[Step]:
@@ -337,8 +369,9 @@ class StreamingPDR:
         if self._offset is None:  # initial mode: fix the rotation at the first step
             target = 0.0 if self.cfg.initial_heading is None else float(self.cfg.initial_heading)
             self._offset = target - float(psi_raw[0])
-            for d in self.samples:  # the samples kept before the offset was known
-                offset_wrapped(d["psi_raw"], float(self._offset), d["heading"])
+            if self._kept is not None:  # the samples kept before the offset was known
+                n = self._n_kept
+                offset_wrapped(self._kept["psi_raw"][:n], float(self._offset), self._kept["heading"][:n])
         psi = np.empty_like(psi_raw)
         xy = np.empty((length.shape[0] + 1, 2))
         integrate_steps(length, psi_raw, float(self._offset), self._xy[0], self._xy[1], psi, xy)

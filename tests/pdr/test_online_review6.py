@@ -41,7 +41,7 @@ def test_mdr_ref_t0_far_past_the_first_sample_is_refused_at_once_and_for_good(wa
         for k in range(0, walk.n, 50):
             _push(sp, walk, k, k + 50)
     msg = str(e.value)
-    assert "\n" not in msg and "pdr.mdr_ref_t0=1e+06 s is outside the recording" in msg
+    assert "\n" not in msg and "pdr.mdr_ref_t0=1000000.000 s is outside the recording" in msg
     assert walk.t[k] <= 3.0 + 0.5  # at the first check after the static search (1 s + 2 s window), not later
     assert sp._buf == []          # the buffered samples are let go
     with pytest.raises(DataError) as again:
@@ -92,8 +92,8 @@ def test_mdr_ref_t0_before_the_stream_stays_refused(walk):
         except DataError as e:
             msgs.append(str(e))
     assert len(msgs) == 7 and len(set(msgs)) == 1  # refused at the 2nd chunk (2 s window), then every time
-    assert msgs[0].startswith("StreamingPDR: pdr.mdr_ref_t0=5 s is outside the recording (1000 ")
-    with pytest.raises(DataError, match="mdr_ref_t0=5 s is outside"):
+    assert msgs[0].startswith("StreamingPDR: pdr.mdr_ref_t0=5.000 s is outside the recording (1000.000 .. ")
+    with pytest.raises(DataError, match=r"mdr_ref_t0=5\.000 s is outside"):
         sp.finish()
 
 
