@@ -13,7 +13,7 @@ API requires; the first 30 000 samples) and ahrs' pure-Python Madgwick (the firs
 
 Real recordings (../shared/data/imu): aymdi-loop (steps, distance, loop closure), oxford
 step-counter (step counts), IPIN 2023 (75th-percentile error at the POSI points, with and without
-MDR, absolute heading with +3.5 deg declination and heading aligned on the first segment), xio
+MDR, absolute heading with the venue's +4.0 deg declination and heading aligned on the first segment), xio
 (MDR detector vs imufusion's magnetometer rejection). ``--sweep`` adds the sensitivity grid of the
 band detector (``pdr=band``: hold, T_m, T_I; the grid that chose the band defaults before the nested
 cross-validation of ``python -m src.pdr.crossval`` chose today's).
@@ -36,6 +36,7 @@ sys.path.insert(0, str(REPO))
 import numpy as np  # noqa: E402
 
 from src.imu import Recording, load_recording  # noqa: E402
+from src.pdr.crossval import IPIN_DECLINATION_DEG  # noqa: E402
 from src.pdr.config import PDRConfig  # noqa: E402
 from src.pdr.core import PDRCore, learn_mdr_reference  # noqa: E402
 from src.pdr.evaluate import evaluate_pdr  # noqa: E402
@@ -184,9 +185,9 @@ def real() -> None:
                         ("MDR-PDR (kf, default)", cfg),
                         ("MDR-PDR (band, previous default)", PDRConfig.preset("band")),
                         ("MDR-PDR (paper, one-sided)", PDRConfig.preset("paper"))):
-            r = run_pdr(ip, replace(c, heading_mode=hm, declination_deg=3.5))
+            r = run_pdr(ip, replace(c, heading_mode=hm, declination_deg=IPIN_DECLINATION_DEG))
             e = evaluate_pdr(r, ip)
-            label = "absolute (mag + 3.5 deg)" if hm == "absolute" else "aligned on 1st segment"
+            label = f"absolute (mag + {IPIN_DECLINATION_DEG} deg)" if hm == "absolute" else "aligned on 1st segment"
             print(f"| {name} | {label} | {e['p75_error_m']:.2f} | {e['mean_error_m']:.2f} | {e['max_error_m']:.2f} | "
                   f"{100 * r.alpha.mean():.0f} % |")
     print(f"\n(IPIN: {evaluate_pdr(run_pdr(ip, cfg), ip)['steps']} steps after the first POSI point, PDR distance "
@@ -221,7 +222,7 @@ def sweep() -> None:
     base = PDRConfig.preset("band")
 
     def ev(c):
-        a = evaluate_pdr(run_pdr(ip, replace(c, heading_mode="absolute", declination_deg=3.5)), ip)["p75_error_m"]
+        a = evaluate_pdr(run_pdr(ip, replace(c, heading_mode="absolute", declination_deg=IPIN_DECLINATION_DEG)), ip)["p75_error_m"]
         b = evaluate_pdr(run_pdr(ip, replace(c, heading_mode="gt_segment")), ip)["p75_error_m"]
         return a, b, evaluate_pdr(run_pdr(ay, c), ay)["loop_closure_pct"]
 

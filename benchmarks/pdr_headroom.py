@@ -8,7 +8,7 @@ replaced (scored like the competition: p75 of the horizontal error at the POSI p
 the first POSI point):
 
 * ``no_mdr`` / ``mdr`` -- the headings of ``pdr=madgwick_no_mdr`` / the default MDR-PDR (absolute,
-  declination 3.5 deg): the figures being improved;
+  declination 4.0 deg): the figures being improved;
 * ``gt_heading`` -- every step takes the direction of the surveyed segment it lies in (POSI point
   i -> i+1, by time): a PDR whose heading is perfect (up to the walker's deviations from the
   straight segment) with today's steps. Its p75 is the floor heading work alone can reach;

@@ -16,7 +16,7 @@ defaults:
 task_name: crossval
 folder: ../shared/data/imu/ipin2023/more   # the IPIN 2023 logs (plain or .xz); routes from the file names
 grid: mdr                 # a key of src.pdr.crossval.GRIDS (nested: mdr means nested_mdr)
-declination: 3.5          # degrees east; IPIN 2023 venue (NOAA WMM)
+declination: 4.0          # degrees east; IPIN 2023 venue, June 2023 (WMM2020 +4.01, IGRF-13 +3.92)
 hde_axis: 21.1            # building axis for the HDE candidates (*_hde grids), deg CCW from east: the IPIN 2023
                           # venue's, from the dev log Trial01 rep01's POSI polyline (src.pdr.hde.axis_of_points;
                           # that file is not in ipin2023/more/); null = each walk estimates its own

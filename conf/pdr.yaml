@@ -3,7 +3,7 @@
 #   python -m src.pdr recording=PATH [format=auto|ipin|ilc|phyphox|csv] [output=out.json]
 # Writes the JSON report (steps, distance, per-step t/x/y/heading/length, ground-truth errors) and
 # <output stem>_trajectory.png next to it; prints a one-line summary. Any PDRConfig field can be
-# overridden as pdr.<field>=..., e.g. pdr.use_mdr=false pdr.declination_deg=3.5
+# overridden as pdr.<field>=..., e.g. pdr.use_mdr=false pdr.declination_deg=4.0
 # pdr.heading_mode=gt_segment; presets: pdr=no_mdr | pdr=paper.
 defaults:
   - _self_

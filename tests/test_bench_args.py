@@ -147,6 +147,7 @@ def test_bench_pdr_band_rows_are_the_band_preset(monkeypatch, tmp_path, capsys):
 
     import benchmarks.pdr_compare as pc
     from src.pdr.config import PDRConfig
+    from src.pdr.crossval import IPIN_DECLINATION_DEG
 
     bp = _load("bench_pdr.py")
     (tmp_path / "xio-fusion").mkdir()
@@ -172,10 +173,10 @@ def test_bench_pdr_band_rows_are_the_band_preset(monkeypatch, tmp_path, capsys):
     band = PDRConfig.preset("band")
     assert band.gyro_bias_tau_s == 0.0 and band.step_rel_threshold == 0.0  # what differs from the default
     for hm in ("absolute", "gt_segment"):
-        assert replace(band, heading_mode=hm, declination_deg=3.5) in runs
+        assert replace(band, heading_mode=hm, declination_deg=IPIN_DECLINATION_DEG) in runs
     assert runs[-1] == band  # xio: the band detector
-    assert replace(PDRConfig(), mdr_mode="band", mdr_hold_s=2.0, heading_mode="absolute", declination_deg=3.5) \
-        not in runs
+    assert replace(PDRConfig(), mdr_mode="band", mdr_hold_s=2.0, heading_mode="absolute",
+                   declination_deg=IPIN_DECLINATION_DEG) not in runs
 
 
 def test_bench_render_prints_the_passes_it_runs(monkeypatch, capsys):

@@ -27,9 +27,9 @@ forward_axis: [0.0, 1.0, 0.0]
 # magnetic disturbance rejection. The MDR defaults below are the choice of the nested procedure of
 # python -m src.pdr.crossval nested=true (strategy by leave-one-route-out, then its parameters; fixed
 # grid GRIDS["nested_mdr"]) run on all fifteen IPIN 2023 logs of ../shared/data/imu/ipin2023/more/
-# (absolute heading, declination +3.5 deg). Reported figures for those logs are the nested
-# cross-validated ones (mean p75 at the points after the start 4.45 m, PDR without MDR 3.90 m: on unseen
-# routes the MDR does not pay; session 22); aymdi-loop, oxford, xio and ILC were never used to choose the MDR. Presets: pdr=band (previous default), pdr=paper, pdr=no_mdr,
+# (absolute heading, declination +4.0 deg). Reported figures for those logs are the nested
+# cross-validated ones (mean p75 at the points after the start 4.42 m, PDR without MDR 3.84 m: on unseen
+# routes the MDR does not pay; session 23); aymdi-loop, oxford, xio and ILC were never used to choose the MDR. Presets: pdr=band (previous default), pdr=paper, pdr=no_mdr,
 # pdr=madgwick_no_mdr.
 use_mdr: true
 mdr_mode: kf                # kf | qsf | xio | magdip ('+'-joined, offset filter) | band | paper (Madgwick MARG)
@@ -89,8 +89,8 @@ align_heading_std_deg: 3.0
 # the reported ones): sqrt(5.0^2 + 0.6^2) ~ 5 deg
 heading_std_floor_deg: 5.0
 # heuristic drift elimination (src/pdr/hde.py; pdr=kf_hde, pdr=kf_blend_hde): off by default -- it needs the
-# building's axis to pay (hde_axis_deg, deg CCW from east; with the IPIN venue's, nested 2.06 m against the
-# causal default's 4.45 m; null = estimated from the walk, which gains nothing there)
+# building's axis to pay (hde_axis_deg, deg CCW from east; with the IPIN venue's, nested 2.50 m against the
+# causal default's 4.42 m; null = estimated from the walk, which gains nothing there)
 hde: false
 hde_axis_deg: null
 hde_gain: 0.2

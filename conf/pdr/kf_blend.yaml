@@ -4,8 +4,8 @@
 # nested procedure on all fifteen IPIN logs of ipin2023/more/ over the fixed grid
 # GRIDS["nested_mdr_blend"] (python -m src.pdr.crossval nested=true grid=nested_mdr_blend; blend
 # family, drift 0.1 deg/sqrt(s), 10 deg/uT, gyro bias learned 20 s, weight 0.25). Nested
-# leave-one-route-out on those logs: mean p75 (points after the start, session 22) 3.27 m against 3.90 m for PDR
-# without MDR (0.84x; worst log +1.23 m).
+# leave-one-route-out on those logs: mean p75 (points after the start, session 23, declination 4.0) 3.31 m against 3.84 m
+# for PDR without MDR (0.86x; worst log +1.88 m).
 defaults:
   - default
 mdr_mode: kf

@@ -7,8 +7,8 @@
 # of ipin2023/more/ over the grid GRIDS["nested_mdr_blend_hde"] (every nested_mdr_blend candidate with
 # and without 9 HDE points; python -m src.pdr.crossval nested=true grid=nested_mdr_blend_hde): blend
 # family + HDE, gain 0.2, gaps up to 15 deg, no gyro-bias learning, 3 deg/uT. Nested leave-one-route-out
-# on those logs with the axis 21.1: mean p75 (points after the start, session 22) 2.23 m against 2.44 m for PDR
-# without MDR with HDE (0.92x; worst log +0.66 m) and 3.90 m without either. Batch run_pdr only (the blend is offline).
+# on those logs with the axis 21.1: mean p75 (points after the start, session 23, declination 4.0) 2.19 m against 2.36 m
+# for PDR without MDR with HDE (0.93x; worst log +0.65 m) and 3.84 m without either. Batch run_pdr only (the blend is offline).
 defaults:
   - kf_blend
 hde: true

@@ -3,7 +3,7 @@
 Public API::
 
     from src.pdr import PDRConfig, PDRResult, run_pdr, StreamingPDR, Step
-    res = run_pdr(recording, PDRConfig(declination_deg=3.5))
+    res = run_pdr(recording, PDRConfig(declination_deg=4.0))
 
 Frames: positions in metres, x = east, y = north; headings in radians counter-clockwise from east
 (``psi = pi/2 - compass_azimuth``).

@@ -92,10 +92,10 @@ class PDRConfig:
         src.pdr.crossval nested=true`` (:func:`src.pdr.crossval.choose_nested_on_all`: the heading
         filter by leave-one-route-out, then its parameters, lowest mean p75 at the POSI points, fixed
         grid ``GRIDS["nested_mdr"]``) run on all fifteen IPIN 2023 logs of ``ipin2023/more/``
-        (absolute heading, declination +3.5 deg): ``kf`` with drift 0.3 deg/sqrt(s), 5 deg base,
+        (absolute heading, declination +4.0 deg): ``kf`` with drift 0.3 deg/sqrt(s), 5 deg base,
         10 deg/uT, 1 deg per deg of QSF change over 0.5 s, gyro bias learned (20 s), no adaptive
         variance. The figures reported for those logs are the nested cross-validated ones (mean p75
-        6.31 m against 3.83 m for ``pdr=madgwick_no_mdr`` chosen the same way: on unseen routes the
+        4.42 m against 3.84 m (session 23) for ``pdr=madgwick_no_mdr`` chosen the same way: on unseen routes the
         MDR does not pay); aymdi-loop, oxford, xio, ILC and IPIN trial 01
         repetition 01 (same route as a dev log: not independent) never took part in the choice.
         use_mdr : False = ablation (alpha always 1; in ``kf`` mode the magnetometer variance stays

@@ -106,14 +106,14 @@ def test_cross_validated_figures_on_the_fifteen_logs():
     assert fam == "kf" and replace(PDRConfig(), **best) == PDRConfig()
     assert choose_nested_on_all(m0, names, nomdr_cands)[1] == {"mdr_mode": "band", "use_mdr": False, "beta": 0.05,
                                                                  "gyro_bias_tau_s": 20.0}
-    # honest figures when written (nested): MDR-PDR 6.31 m, PDR without MDR 3.83 m, phone 4.58 m,
-    # previous default 6.83 m. The MDR claim does NOT hold on unseen routes: the inner level picks
-    # a one-candidate strategy (paper, magdip, band) for three of the eight routes, and band
-    # collapses on T27 (17-18 m). PDR without MDR beats the phone.
-    assert nomdr.mean < np.mean(phone) < mdr.mean
+    # honest figures (nested, session 23, declination 4.0): MDR-PDR 4.42 m, PDR without MDR 3.84 m,
+    # phone 4.58 m. The MDR claim does NOT hold on unseen routes without the building's axis: the inner
+    # level picks a one-candidate strategy (magdip, paper) for two of the eight routes. PDR without MDR
+    # beats the phone.
+    assert nomdr.mean < mdr.mean < np.mean(phone)
     assert mdr.mean < np.mean(old_default)
-    assert 3.5 < nomdr.mean < 4.0 and 5.5 < mdr.mean < 7.0
-    assert sorted(set(mdr.family)) == ["band", "kf", "magdip", "paper"]
+    assert 3.6 < nomdr.mean < 4.1 and 4.1 < mdr.mean < 4.8
+    assert sorted(set(mdr.family)) == ["kf", "magdip", "paper"]
     assert set(nomdr.family) == {"madgwick_no_mdr"}
     # single-level leave-one-route-out on the same fixed grid (the strategy never chosen on the
     # inner level): 3.79 m, no better than without MDR
@@ -244,8 +244,8 @@ def test_nested_cli_table_and_json(capsys, tmp_path):
 @pytest.mark.skipif(not MORE.is_dir(), reason="../shared/data/imu/ipin2023/more not present")
 def test_nested_figures_with_the_offline_smoother():
     """Regression guard for the smoother (python -m src.pdr.crossval nested=true grid=nested_mdr_smooth):
-    nested MDR-PDR 3.40 m against 3.83 m without MDR when written; every fold picks kf; the
-    all-logs choice is the pdr=kf_smooth preset."""
+    nested MDR-PDR 3.52 m against 3.84 m without MDR (session 23, declination 4.0); every fold picks kf;
+    the all-logs choice is the pdr=kf_smooth preset."""
     from dataclasses import replace
 
     from omegaconf import OmegaConf
@@ -262,7 +262,7 @@ def test_nested_figures_with_the_offline_smoother():
     mdr = nested_crossvalidate(m, names, cands)
     nomdr = nested_crossvalidate(score_matrix(recs, GRIDS["nested_nomdr"], base), names, GRIDS["nested_nomdr"])
     assert set(mdr.family) == {"kf"} and all(c.get("mdr_kf_smooth") for c in mdr.chosen)
-    assert 3.2 < mdr.mean < 3.6 and mdr.mean < 0.95 * nomdr.mean
+    assert 3.3 < mdr.mean < 3.7 and mdr.mean < 0.95 * nomdr.mean
     fam, best = choose_nested_on_all(m, names, cands)
     preset = OmegaConf.load(Path(__file__).resolve().parents[2] / "conf" / "pdr" / "kf_smooth.yaml")
     want = {k: v for k, v in OmegaConf.to_container(preset).items() if k != "defaults"}
@@ -327,8 +327,10 @@ def _nested_with_hde(grid: str):
 @pytest.mark.skipif(not MORE.is_dir(), reason="../shared/data/imu/ipin2023/more not present")
 def test_nested_figures_of_the_causal_filter_with_heuristic_drift_elimination():
     """python -m src.pdr.crossval nested=true grid=nested_mdr_hde (axis 21.1 deg): the causal grid with HDE on
-    both sides. When written: MDR-PDR 2.00 m against 2.40 m without MDR (0.83x), worst log +0.22 m, every
-    fold kf + HDE; the all-logs choice is the pdr=kf_hde preset."""
+    both sides. Session 23 (declination 4.0): MDR-PDR 2.50 m against 2.36 m without MDR (1.06x), worst log
+    +5.95 m (T03 repetition 2: its fold picks 10 deg/uT, which coasts into a wrong snap), every fold kf + HDE;
+    the all-logs choice is the pdr=kf_hde preset. (With the wrong declination 3.5 used until session 22:
+    2.06 against 2.44 m, worst log +0.21 m: the folds' choices are that fragile.)"""
     from dataclasses import replace
 
     from src.pdr.config import PDRConfig
@@ -336,7 +338,9 @@ def test_nested_figures_of_the_causal_filter_with_heuristic_drift_elimination():
 
     m, names, cands, mdr, nomdr = _nested_with_hde("nested_mdr_hde")
     assert set(mdr.family) == {"kf+hde"}
-    assert mdr.mean < 0.9 * nomdr.mean and mdr.mean < 2.2 and np.max(mdr.p75 - nomdr.p75) <= 0.5
+    assert 2.2 < mdr.mean < 2.8 and 2.1 < nomdr.mean < 2.6
+    worst = int(np.argmax(mdr.p75 - nomdr.p75))
+    assert "Trial03_repetition02" in names[worst] and mdr.p75[worst] - nomdr.p75[worst] > 4.0
     fam, best = choose_nested_on_all(m, names, cands)
     assert fam == "kf+hde"
     assert replace(PDRConfig.preset("kf_hde"), hde_axis_deg=None) == replace(PDRConfig(), **best)
@@ -346,8 +350,8 @@ def test_nested_figures_of_the_causal_filter_with_heuristic_drift_elimination():
 @pytest.mark.skipif(not MORE.is_dir(), reason="../shared/data/imu/ipin2023/more not present")
 def test_nested_figures_with_heuristic_drift_elimination():
     """python -m src.pdr.crossval nested=true grid=nested_mdr_blend_hde (axis 21.1 deg, conf/crossval.yaml):
-    HDE on both sides. When written: MDR-PDR 2.20 m against 2.40 m without MDR, worst log +0.78 m; the
-    all-logs choice is the pdr=kf_blend_hde preset."""
+    HDE on both sides. Session 23 (declination 4.0): MDR-PDR 2.19 m against 2.36 m without MDR (0.93x), worst
+    log +0.65 m; the all-logs choice is the pdr=kf_blend_hde preset."""
     from dataclasses import replace
 
     from src.pdr.config import PDRConfig
@@ -355,7 +359,7 @@ def test_nested_figures_with_heuristic_drift_elimination():
 
     m, names, cands, mdr, nomdr = _nested_with_hde("nested_mdr_blend_hde")
     assert all(f.endswith("+hde") for f in mdr.family + nomdr.family)   # every fold of both sides takes HDE
-    assert mdr.mean < 2.5 and mdr.mean < nomdr.mean < 2.8                # 3.20 / 3.83 m without HDE
+    assert mdr.mean < 2.5 and mdr.mean < nomdr.mean < 2.8                # 3.31 / 3.84 m without HDE
     assert np.max(mdr.p75 - nomdr.p75) <= 1.0
     fam, best = choose_nested_on_all(m, names, cands)
     assert fam == "blend+hde"

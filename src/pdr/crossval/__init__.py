@@ -72,8 +72,9 @@ __all__ = ["route_of", "route_key", "route_labels", "require_routes", "loro_spli
            "families_of", "score_matrix", "require_ground_truth", "crossvalidate", "nested_crossvalidate",
            "choose_nested_on_all", "choose_on_all", "CVResult", "NestedResult", "IPIN_DECLINATION_DEG"]
 
-#: Magnetic declination at the IPIN 2023 venue (Nuremberg, 2023), degrees east (NOAA WMM: +3.5).
-IPIN_DECLINATION_DEG = 3.5
+#: Magnetic declination at the IPIN 2023 venue (Nuremberg, 49.461 N 11.111 E, June 2023), degrees east: WMM2020
+#: gives +4.01, IGRF-13 +3.92. Until session 23 this was +3.5, attributed to the WMM by mistake.
+IPIN_DECLINATION_DEG = 4.0
 
 _TRIAL = re.compile(r"Trial(\d+)", re.IGNORECASE)
 #: ILC 2.0 path files: ``<site>_<floor>_<path id>``; the floor is any token (``F4``, ``1F``, ``LG1``, ``B1``).
