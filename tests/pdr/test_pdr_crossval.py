@@ -328,7 +328,7 @@ def _nested_with_hde(grid: str):
 def test_nested_figures_of_the_causal_filter_with_heuristic_drift_elimination():
     """python -m src.pdr.crossval nested=true grid=nested_mdr_hde (axis 21.1 deg): the causal grid with HDE on
     both sides. Session 23 (declination 4.0): MDR-PDR 2.50 m against 2.36 m without MDR (1.06x), worst log
-    +5.95 m (T03 repetition 2: its fold picks 10 deg/uT, which coasts into a wrong snap), every fold kf + HDE;
+    +5.95 m (T03 repetition 2: its fold picks 10 deg/uT, which coasts until HDE snaps a diagonal stretch), every fold kf + HDE;
     the all-logs choice is the pdr=kf_hde preset. (With the wrong declination 3.5 used until session 22:
     2.06 against 2.44 m, worst log +0.21 m: the folds' choices are that fragile.)"""
     from dataclasses import replace
