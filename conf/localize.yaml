@@ -57,6 +57,10 @@ recorded:                 # -> src.localization.recorded.RecordedConfig
   index: exact            # exact | ivf | hnsw | auto
   truth: null             # optional CSV t,east,north (database frame): errors per method in the table
   format: auto            # IMU reader: auto | ipin | phyphox | csv
+  csv_layout: null        # CSV column map: oxford | xio | {t: 0, acc: [1,2,3], gyr: [4,5,6], mag: [7,8,9]} (null: a
+                          # preset, else the header's names acc_x.. gyr_x.. mag_x.., else t + acc in columns 0-3)
+  time_unit: null         # CSV time column unit: s | ms | us | ns (null: the layout's, s)
+  origin_wgs84: null      # [lat, lon] of the database frame for lat/lon positions (null: first geotagged db image)
 # ---- semi-real ablation: real IMU walk + simulated VPR candidate lists at every other
 # ground-truth point, scored at the held-out points (75th-percentile error, mean ± std over seeds)
 recording: null           # IMU recording with ground-truth points, e.g. ../shared/data/imu/ipin2023

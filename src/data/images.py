@@ -5,7 +5,8 @@
     PIL / numpy RGB HxWx3 uint8  ->  tensor  ->  resize  ->  float32 in [0, 1]  ->  ImageNet normalisation
 
 ``ImageListDataset(paths, transform, on_error="raise"|"skip")`` decodes with PIL (cv2 as a
-fallback for files PIL rejects). With ``on_error="raise"`` a corrupt or missing file raises one
+fallback for files PIL cannot parse; a file cut short or with broken data is unreadable, not decoded
+by cv2 with its missing part filled in). With ``on_error="raise"`` a corrupt or missing file raises one
 :class:`~src.utils.errors.DataError` naming it; with ``"skip"`` the item is ``None``, the path is
 appended to ``dataset.skipped`` (only visible in the main process when ``num_workers=0``) and
 :func:`collate_skip_none` drops such items from a batch.
@@ -30,6 +31,10 @@ IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 
 
+#: PIL's errors for the data of a file it can parse being cut short or broken (``ImageFile.load``)
+_DAMAGED = ("image file is truncated", "broken data stream", "unrecognized data stream contents")
+
+
 def load_image(path: str | Path) -> Image.Image:
     """Decode ``path`` as an RGB PIL image; raise :class:`DataError` naming it if unreadable."""
     path = Path(path)
@@ -44,7 +49,12 @@ def load_image(path: str | Path) -> Image.Image:
             return _to_rgb8(im)
     except Exception as exc:  # PIL raises OSError, SyntaxError, ValueError, DecompressionBombError ...
         pil_err = f"{type(exc).__name__}: {exc}"
-    try:  # cv2 reads a few files PIL rejects (e.g. some truncated JPEGs)
+        if isinstance(exc, OSError) and str(exc).startswith(_DAMAGED):
+            # a format PIL reads, whose data end early or are broken: cv2 would decode what is there and fill
+            # the rest (libjpeg: grey rows), a wrong image described as a good one; unreadable, like any other
+            raise DataError(path, f"corrupt or unreadable image ({pil_err}); the file is cut short or damaged: "
+                                  "copy it again") from None
+    try:  # cv2 reads a few files PIL cannot parse at all (formats or variants PIL lacks), never damaged ones
         import cv2
 
         arr = cv2.imread(str(path), cv2.IMREAD_COLOR)

@@ -17,6 +17,14 @@ Presets (:data:`PRESETS`):
     The column order and the units are read from the header (``Gyroscope X (rad/s)`` is read as
     rad/s, wherever the column is); an unknown or missing unit is a :class:`DataError`.
 
+Without a layout or a preset, a header that names the sensor columns (``acc_x, acc_y, acc_z``,
+``gyr_x``/``gyro_x``/``gx``, ``mag_x``/``magn_x``/``mx``, ``accelerometer_x`` ...; any order, an optional
+unit in parentheses such as ``gyr_x (deg/s)``) gives the column map (:func:`_named_layout`); the time
+column is a ``t``/``time``/``timestamp`` column, else column 0, in seconds unless ``time_unit`` says
+otherwise. A header without such names, and a file without a header, are read as time in column 0 and
+the accelerometer in columns 1-3. A layout may also be given as a mapping of :class:`CsvLayout`
+fields (``{"t": 0, "acc": [1, 2, 3], "gyr": [4, 5, 6], "mag": [7, 8, 9]}``).
+
 Cells: a number, or an empty / ``nan`` cell (a missing value, bridged or trimmed by
 :func:`src.imu.streams.build_recording`, which reports it). Any other text is a
 :class:`DataError` naming the line.
@@ -24,7 +32,8 @@ Cells: a number, or an empty / ``nan`` cell (a missing value, bridged or trimmed
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, field, replace
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Sequence, Union
 
@@ -237,6 +246,80 @@ def _xio_layout(path: Path, toks: list[str]) -> CsvLayout:
                    time_unit=t_col[1], units=units)
 
 
+_NAMED = re.compile(r"^(acc|accel|accelerometer|a|gyr|gyro|gyroscope|g|mag|magn|magnetometer|m)[ _.-]?([xyz])"
+                    r"\s*(?:[(\[]([^)\]]*)[)\]])?$", re.IGNORECASE)
+_NAMED_SENSOR = {"a": "acc", "g": "gyr", "m": "mag"}
+_NAMED_TIME = re.compile(r"^(t|time|timestamp)(?:[ _(\[].*)?$", re.IGNORECASE)
+
+
+def _named_layout(path: Path, toks: list[str]) -> CsvLayout | None:
+    """The column map a header gives by its names (see the module docstring), or None when it names no
+    sensor column. Each named sensor needs its x, y and z columns (one unit for the three, canonical when
+    none is given); the accelerometer must be among them. Raises :class:`DataError` naming the columns."""
+    axes: dict[str, dict[str, tuple[int, str | None]]] = {}
+    t_col = None
+    for i, tok in enumerate(toks):
+        m = _NAMED.match(tok.strip())
+        if m is None:
+            if t_col is None and _NAMED_TIME.match(tok.strip()):
+                t_col = i
+            continue
+        sensor = _NAMED_SENSOR.get(m.group(1).lower(), m.group(1).lower()[:3])
+        axis = m.group(2).lower()
+        if axis in axes.setdefault(sensor, {}):
+            raise DataError(path, f"header has two {sensor} {axis} columns "
+                                  f"({toks[axes[sensor][axis][0]]!r}, {tok!r})")
+        axes[sensor][axis] = (i, m.group(3))
+    if not axes:
+        return None
+    names = "; ".join(f"{s}: {', '.join(repr(toks[c]) for c, _ in a.values())}" for s, a in axes.items())
+    for sensor, a in axes.items():
+        if len(a) != 3:
+            raise DataError(path, f"header names {sensor} columns {', '.join(repr(toks[c]) for c, _ in a.values())} "
+                                  f"but not all of x, y, z", "each named sensor with its x, y and z columns")
+    if "acc" not in axes:
+        raise DataError(path, f"header names sensor columns ({names}) but no accelerometer (acc_x, acc_y, acc_z)",
+                        "acc_x, acc_y, acc_z columns, or a layout")
+    units: dict[str, str] = {}
+    for sensor, a in axes.items():
+        given = {(u or "").strip() for _, u in a.values()}
+        if len(given) != 1:
+            raise DataError(path, f"{sensor} axes have different units "
+                                  f"({', '.join(repr(toks[a[k][0]]) for k in 'xyz')})")
+        raw = given.pop().replace("µ", "u").replace("μ", "u").replace("²", "^2")
+        if not raw:
+            continue
+        table = _XIO_UNITS[sensor]
+        unit = table.get(raw) or {k.lower(): v for k, v in table.items() if k not in ("G", "mG")}.get(raw.lower())
+        if unit is None:
+            raise DataError(path, f"column {toks[a['x'][0]]!r}: unknown unit {raw!r}", f"one of {sorted(set(table))}")
+        units[sensor] = unit
+    t = 0 if t_col is None else t_col
+    col = {s: tuple(a[k][0] for k in "xyz") for s, a in axes.items()}
+    if any(t in c for c in col.values()):
+        raise DataError(path, f"header names sensor columns ({names}) but no time column (t, time or timestamp)")
+    return replace(CsvLayout(), t=t, acc=col["acc"], gyr=col.get("gyr"), mag=col.get("mag"), units=units)
+
+
+def _mapped_layout(path: Path, layout: Mapping[str, Any]) -> CsvLayout:
+    """A :class:`CsvLayout` from a mapping of its fields (e.g. a config's ``csv_layout={t: 0, acc: [1, 2, 3],
+    gyr: [4, 5, 6], mag: [7, 8, 9]}``); one :class:`DataError` line for an unknown field or a sensor
+    that is not three columns."""
+    known = [f.name for f in fields(CsvLayout)]
+    unknown = sorted(str(k) for k in layout if k not in known)
+    if unknown:
+        raise DataError(path, f"CSV layout: unknown field {unknown[0]!r}", f"fields of {', '.join(known)}")
+    d = {str(k): (tuple(v) if isinstance(v, (list, tuple)) else v) for k, v in layout.items()}
+    for sensor in ("acc", "gyr", "mag"):
+        v = d.get(sensor)
+        if v is not None and (not isinstance(v, tuple) or len(v) != 3):
+            raise DataError(path, f"CSV layout: {sensor}={layout[sensor]!r} is not three columns",
+                            "three column indices or header names, or null")
+    if isinstance(d.get("units"), Mapping):
+        d["units"] = {str(k): str(v) for k, v in d["units"].items()}
+    return CsvLayout(**d)
+
+
 _MISSING = ("", "nan")  # the only non-numeric cells read as missing values (NaN)
 
 
@@ -375,7 +458,9 @@ def _check_assumed_time_unit(path: Path, t: np.ndarray, layout: CsvLayout, max_g
     if step <= min(1.0, max_gap_s):
         return
     fits = [u for u in ("ms", "us", "ns") if 1e-4 <= step * TIME_UNITS[u] <= 1.0]
-    hint = f"pass time_unit={fits[0]!r}" if fits else "pass time_unit= and the column map"
+    # the option of each entry point: python -m src.pdr time_unit=..., the walk with photos recorded.time_unit=...
+    hint = (f"pass time_unit={fits[0]!r}: time_unit={fits[0]} in src.pdr, recorded.time_unit={fits[0]} in "
+            "src.localize" if fits else "pass time_unit= and the column map")
     raise DataError(path, f"no CSV preset matched, so column {layout.t} was assumed to be time in s; its median "
                           f"spacing of {step:g} s is no sensor rate ({hint}, or a layout)")
 
@@ -391,9 +476,10 @@ def read_csv(path: str | Path, layout: CsvLayout | str | None = None, *, fs: flo
     ----------
     path : path
         The CSV file.
-    layout : CsvLayout or preset name or None
-        Column map. None = detect a preset (:func:`detect_csv_preset`), else the default layout
-        (time in s in column 0, accelerometer in columns 1-3).
+    layout : CsvLayout or preset name or mapping of CsvLayout fields or None
+        Column map. None = detect a preset (:func:`detect_csv_preset`), else the columns a header
+        names (:func:`_named_layout`), else the default layout (time in s in column 0, accelerometer
+        in columns 1-3).
     fs : float
         Output rate, Hz.
     required : tuple of str
@@ -412,16 +498,25 @@ def read_csv(path: str | Path, layout: CsvLayout | str | None = None, *, fs: flo
         raise DataError(path, "file not found")
     check_unit_keys(units, path)
     assumed = layout is None and not layout_overrides
+    named = False
     if layout is None:
         preset = detect_csv_preset(path)
         layout = PRESETS[preset] if preset else CsvLayout()
         assumed = assumed and preset is None
+        named = preset is None
     elif isinstance(layout, str):
         if layout not in PRESETS:
             raise DataError(path, f"unknown CSV preset {layout!r}", f"one of {sorted(PRESETS)}")
         layout = PRESETS[layout]
+    elif isinstance(layout, Mapping):
+        layout = _mapped_layout(path, layout)
+    elif not isinstance(layout, CsvLayout):
+        raise DataError(path, f"CSV layout {layout!r} is not a preset name, a column map or a CsvLayout",
+                        f"one of {sorted(PRESETS)} or {{t: 0, acc: [1, 2, 3], gyr: [4, 5, 6], mag: [7, 8, 9]}}")
     _not_another_format(path)
     delim, toks, is_header = _sniff(path)
+    if named and is_header:   # no layout, no preset: the sensor columns the header names (never left unread)
+        layout = _named_layout(path, toks) or layout
     if layout == PRESETS["xio"]:  # columns and units from the header; overrides still win
         layout = _xio_layout(path, toks)
     if layout_overrides:

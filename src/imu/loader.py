@@ -50,8 +50,9 @@ def load_recording(path: str | Path, format: str = "auto", **kwargs: Any) -> Rec
         Reader to use; ``auto`` calls :func:`detect_format`.
     **kwargs
         Passed to the reader (``fs``, ``required``, ``allow_gaps``, ``gt_steps``, ``gt_distance``,
-        ``units``; for CSV also ``layout`` and layout fields such as ``time_unit``, which the other
-        formats ignore). ``acc_unit``, ``gyr_unit`` and
+        ``units``; for CSV also ``layout`` -- a preset name, a :class:`~src.imu.csvfile.CsvLayout` or a
+        mapping of its fields; None reads the columns a header names -- and layout fields such as
+        ``time_unit``, which the other formats ignore). ``acc_unit``, ``gyr_unit`` and
         ``mag_unit`` are shorthands for ``units={"acc": ..., ...}`` (e.g. ``acc_unit="g"`` converts
         data in g instead of rejecting them).
     """

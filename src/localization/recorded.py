@@ -2,7 +2,12 @@
 
 Chain (every part is the project's own code, as for the simulated walk)
 ----------------------------------------------------------------------
-1. **IMU** -- any reader (:func:`src.imu.loader.load_recording`: IPIN, phyphox, CSV, ILC).
+1. **IMU** -- any reader (:func:`src.imu.loader.load_recording`: IPIN, phyphox, CSV, ILC), as
+   ``python -m src.pdr`` reads it; a CSV's columns by its header names (``acc_x``, ``gyr_x``,
+   ``mag_x`` ...) or ``recorded.csv_layout``, its time unit ``recorded.time_unit``. The gyroscope and
+   the magnetometer are required (one line naming the recording without them) unless
+   ``pdr.heading_mode`` is set to another mode than ``auto``, which would silently fall back to
+   ``initial`` headings in an arbitrary frame.
 2. **PDR** -- :func:`src.pdr.run_pdr` without (``PDR``) and with (``MDR-PDR``) magnetic disturbance
    rejection; headings are absolute (magnetometer + ``pdr.declination_deg``), so the track lives
    in the database's east/north frame once the start position is known. In a UTM frame (a
@@ -33,6 +38,12 @@ times, top-5 and the candidate each fused method used), ``recorded.md`` (one row
 ``trajectory.png`` (tracks over the database positions, photo fixes marked). With
 ``recorded.truth`` (CSV ``t, east, north`` in the database frame) errors at those points are added
 to the table.
+
+The database frame: the database's own metres (``name,east,north`` CSV or ``@UTM`` names), or for
+latitude/longitude positions (CSV, EXIF GPS) east/north metres around ``recorded.origin_wgs84``,
+by default the first geotagged database image by name (so one more image that sorts first moves it:
+set the origin when ``start_xy`` or ``truth`` are prepared for it). ``recorded.json`` records it
+(``origin_wgs84``, ``frame``).
 """
 from __future__ import annotations
 
@@ -78,6 +89,12 @@ class RecordedConfig:
     database_csv, cache_dir, index : as for ``python -m src.retrieve``.
     truth : optional CSV ``t, east, north`` (database frame) to score the methods.
     format : IMU reader (auto | ipin | phyphox | csv).
+    csv_layout : CSV column map (a CSV recording only): a preset name (``oxford`` | ``xio``) or a mapping of
+        :class:`src.imu.csvfile.CsvLayout` fields, e.g. ``{t: 0, acc: [1, 2, 3], gyr: [4, 5, 6], mag: [7, 8, 9]}``;
+        None = a preset, else the header's column names, else time + accelerometer in columns 0-3.
+    time_unit : unit of a CSV's time column (s | ms | us | ns); None = the layout's (s).
+    origin_wgs84 : ``[lat, lon]`` of the database frame for latitude/longitude positions (as
+        ``origin_wgs84`` of ``python -m src.retrieve``); None = the first geotagged database image.
     """
 
     photo_times: str | None = None
@@ -96,6 +113,9 @@ class RecordedConfig:
     index: str = "exact"
     truth: str | None = None
     format: str = "auto"
+    csv_layout: str | Mapping[str, Any] | None = None
+    time_unit: str | None = None
+    origin_wgs84: Sequence[float] | None = None
 
     @classmethod
     def from_cfg(cls, node: Mapping[str, Any] | None) -> "RecordedConfig":
@@ -159,6 +179,9 @@ def photo_times(names: Sequence[str], paths: Sequence[str], cfg: RecordedConfig)
     for n, p in zip(names, paths):
         t = exif_datetime(p)
         if t is None:
+            from src.data.images import load_image
+
+            load_image(p)   # an empty or broken file: its own line, not the advice for a photo without a date
             raise DataError(p, "photo has no EXIF DateTimeOriginal; give recorded.photo_times=CSV (name,t)")
         if t0 is None:
             raise DataError(None, "photo times come from EXIF (wall clock) but the recording's clock is relative: "
@@ -196,7 +219,7 @@ def localize_recorded(recording: str | Path, photos: str | Path, database: str |
                       methods: Mapping[str, Mapping[str, Any]] | None = None, output: str | Path | None = None,
                       plots: bool = True, device: Any = "cpu", progress: bool = True) -> dict[str, Any]:
     """Run the chain of the module docstring; returns the report (also written to ``output``)."""
-    from src.data.folders import load_folder, to_local
+    from src.data.folders import check_origin, load_folder, to_local
     from src.localization.semireal import trim_pdr
     from src.fusion.kalman import Observation, fuse
     from src.imu.loader import load_recording
@@ -209,7 +232,18 @@ def localize_recorded(recording: str | Path, photos: str | Path, database: str |
         raise DataError(None, f"recorded.start_t={cfg.start_t!r} needs recorded.start_xy (without it the walk "
                               "starts at the first confident fix, at that photo's time)")
     start_xy = None if cfg.start_xy is None else _start_xy(cfg.start_xy)
-    rec = load_recording(str(recording), format=cfg.format)
+    origin_wgs84 = check_origin(cfg.origin_wgs84, "recorded.origin_wgs84")
+    try:
+        base = pdr if isinstance(pdr, PDRConfig) else PDRConfig.from_dict(dict(pdr or {}))
+    except (TypeError, ValueError) as exc:
+        raise DataError(None, f"pdr: {exc}") from None
+    load_kw: dict[str, Any] = {}   # the CSV reader's options, as python -m src.pdr passes them
+    if cfg.csv_layout:
+        load_kw["layout"] = cfg.csv_layout if isinstance(cfg.csv_layout, Mapping) else str(cfg.csv_layout)
+    if cfg.time_unit:
+        load_kw["time_unit"] = str(cfg.time_unit)
+    rec = load_recording(str(recording), format=cfg.format, **load_kw)
+    _check_heading_sensors(rec, recording, base)
     if cfg.start_t is not None:
         _start_time(cfg.start_t, rec.t)   # checked before the retrieval
     if methods is not None:
@@ -221,12 +255,19 @@ def localize_recorded(recording: str | Path, photos: str | Path, database: str |
     note_both_tracks(pdr)   # use_mdr=false: both tracks run anyway (one line on stderr)
     truth_all = _read_truth(cfg.truth) if cfg.truth else None
     db = load_folder(database, cfg.database_csv, what="database")
-    to_local(db)
+    origin = to_local(db, None, origin_wgs84)
+    if origin_wgs84 is not None and origin is None:   # never a setting silently without effect
+        raise DataError(db.root, f"recorded.origin_wgs84={list(origin_wgs84)} sets the frame of latitude/longitude "
+                                 "positions, but the database's are metres (east/north or @UTM names), a frame of "
+                                 "their own; drop recorded.origin_wgs84")
+    frame = _frame(db, origin, origin_wgs84 is not None)
     has_pos = db.has_position
     if not has_pos.any():
         raise DataError(db.root, "no database image has a position (CSV name,east,north | name,lat,lon, "
                                  "@UTM names or EXIF GPS); a walk cannot be placed on it")
     print(db.summary("database"))
+    if origin is not None:
+        print(f"database frame: {frame}")
     ph = load_folder(photos, what="photos", positions=False)   # a times CSV may sit beside them
     t_photo = photo_times(ph.names, ph.paths, cfg)
     inside = (t_photo >= rec.t[0]) & (t_photo <= rec.t[-1])
@@ -244,10 +285,6 @@ def localize_recorded(recording: str | Path, photos: str | Path, database: str |
     order = np.argsort(t_photo, kind="stable")
     usable = [int(j) for j in order if inside[j] and q_ok[j] and len(cands[j])]
 
-    try:
-        base = pdr if isinstance(pdr, PDRConfig) else PDRConfig.from_dict(dict(pdr or {}))
-    except (TypeError, ValueError) as exc:
-        raise DataError(None, f"pdr: {exc}") from None
     pdrs = run_pdr_pair(rec, base)
     start_photo = None
     if start_xy is not None:
@@ -316,6 +353,7 @@ def localize_recorded(recording: str | Path, photos: str | Path, database: str |
     report: dict[str, Any] = {
         "recording": str(recording), "photos": str(ph.root), "database": str(db.root),
         "start": {"how": how, "xy": [float(v) for v in start_xy], "t": start_t},
+        "origin_wgs84": None if origin is None else [float(v) for v in origin], "frame": frame,
         "num_photos": len(ph), "num_observations": int(np.sum(applied)),
         "num_after_last_step": int(np.sum(~applied)), "index": {**dbi.info, "kind": dbi.kind},
         "fusion": dataclasses.asdict(fusion) if dataclasses.is_dataclass(fusion) else str(fusion),
@@ -351,6 +389,33 @@ def _method_config(fusion: Any, spec: Mapping[str, Any] | None, name: str | None
     return method_config(fusion, spec, name)
 
 
+def _check_heading_sensors(rec: Any, recording: Any, pdr: Any) -> None:
+    """The gyroscope and magnetometer the walk's absolute headings need: without one, ``heading_mode=auto``
+    would run ``initial`` headings (the first step due east, an arbitrary frame) or stop after the retrieval;
+    one line naming the recording instead (another ``pdr.heading_mode`` is the user's choice)."""
+    missing = [name for key, name in (("gyr", "gyroscope"), ("mag", "magnetometer")) if getattr(rec, key) is None]
+    if not missing or pdr.heading_mode != "auto":
+        return
+    how = ""
+    if (getattr(rec, "meta", None) or {}).get("reader") == "csv":
+        how = ("; a CSV's sensor columns come from its header names (acc_x, gyr_x, mag_x, ...), else time and "
+               "accelerometer in columns 0-3 are read: map the others with recorded.csv_layout={t: 0, acc: [1, 2, 3], "
+               "gyr: [4, 5, 6], mag: [7, 8, 9]}")
+    raise DataError(recording, f"the recording has no {' and no '.join(missing)}{how}; the walk needs absolute "
+                               "headings (gyroscope + magnetometer + pdr.declination_deg) to lie in the database's "
+                               "east/north frame (pdr.heading_mode=initial walks in an arbitrary frame)")
+
+
+def _frame(db: Any, origin: Sequence[float] | None, given: bool) -> str:
+    """The database frame in words (see the module docstring), for recorded.json."""
+    if origin is None:
+        return "the database's own metres (east/north as given)"
+    where = ("recorded.origin_wgs84" if given else
+             f"the first geotagged database image {db.names[list(db.kind).index('ll')]} (recorded.origin_wgs84 "
+             "sets it)")
+    return f"local east/north metres around {origin[0]:.7f}, {origin[1]:.7f} ({where})"
+
+
 def _start_time(value: Any, t: np.ndarray) -> float:
     """``recorded.start_t`` checked against the recording's time span ``t[0] <= start_t < t[-1]``."""
     try:
@@ -376,16 +441,12 @@ def _start_xy(value: Any) -> np.ndarray:
 
 
 def _read_truth(path: str) -> np.ndarray:
-    import csv
-
-    from src.data.folders import _EAST_COLS, _NORTH_COLS
+    from src.data.folders import _EAST_COLS, _NORTH_COLS, _csv_rows
 
     p = Path(path)
     if not p.is_file():
         raise DataError(p, "truth CSV not found", "CSV header 't,east,north'")
-    with open(p, newline="", encoding="utf-8-sig") as fh:
-        reader = csv.reader(fh)
-        rows = [(reader.line_num, r) for r in reader if r]
+    rows = [(line, r) for line, r in _csv_rows(p, "CSV header 't,east,north'") if r]   # UTF-8, one line if not
     head = [h.strip().lower() for h in rows[0][1]] if rows else []
     try:
         it, ie = head.index("t"), next(head.index(c) for c in _EAST_COLS if c in head)
