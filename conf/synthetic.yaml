@@ -1,12 +1,14 @@
 # python -m src.data.synthetic [root=DIR] preset=small seed=0 [workers=2] [force=true] [KNOB=VALUE ...]
 # Generates (or reuses, when the config is unchanged) the synthetic city (src/data/synthetic/job.py).
 defaults:
+  - _self_
+  - paths: default    # paths.data_dir: where root=null puts the city, as data=synthetic (PDR_VPR_ROOT moves both)
   - override hydra/job_logging: none
   - override hydra/hydra_logging: none
-  - _self_
 
 # the folder of this city; null: the one data=synthetic uses for these settings,
-# data/synthetic/<preset>_seed<seed>[_<hash of the knobs that differ from the preset>] (src/data/synthetic/naming.py)
+# ${paths.data_dir}/synthetic/<preset>_seed<seed>[_<hash of the knobs that differ from the preset>]
+# (paths.data_dir: $PDR_VPR_ROOT/data, else ./data; src/data/synthetic/naming.py)
 root: null
 preset: small         # tiny | small | demo (src/data/synthetic/config.py)
 seed: 0

@@ -21,6 +21,7 @@ from omegaconf import DictConfig
 
 from src.training.pipeline import run as train
 from src.utils.runtime import cli_errors
+from src.utils.validate import check_bool, check_int
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="demo")
@@ -29,10 +30,15 @@ def main(cfg: DictConfig) -> None:
     from src.localization.cli import demo_stage
     from src.training.report import report
 
+    # checked before the training, not after it: +localize_stage=no is an error (not a true string),
+    # +localize_walks=abc one line
+    localize_stage = check_bool(cfg, "localize_stage", default=True)
+    if "localize_walks" in cfg:
+        check_int(cfg, "localize_walks", lo=1)
     t0 = time.perf_counter()
     result = train(cfg)
     print(report(result, time.perf_counter() - t0), flush=True)
-    if cfg.get("localize_stage", True) and result.get("best_checkpoint"):
+    if localize_stage and result.get("best_checkpoint"):
         demo_stage(cfg, result["best_checkpoint"])
 
 

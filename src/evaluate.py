@@ -14,6 +14,7 @@ from omegaconf import DictConfig
 
 from src.training.eval_job import evaluate
 from src.utils.runtime import cli_errors
+from src.utils.validate import check_bool
 
 __all__ = ["evaluate", "main"]
 
@@ -21,6 +22,7 @@ __all__ = ["evaluate", "main"]
 @hydra.main(version_base="1.3", config_path="../conf", config_name="eval")
 @cli_errors
 def main(cfg: DictConfig) -> float:
+    check_bool(cfg, "log_tensorboard", default=False)   # before any work: log_tensorboard=no is an error, not true
     out = evaluate(cfg)
     return float(out["recall"].get("R@1", 0.0))
 

@@ -19,9 +19,19 @@ from src.utils.errors import DataError
 from src.utils.runtime import cli_errors
 
 
-def localize(cfg: DictConfig) -> dict:
-    from src.localization.cli import mode_of
+#: options the semi-real ablation with simulated candidates (``recording=`` alone) does not read -> who reads them
+UNUSED_IN_SEMIREAL = {"ckpt_path": "candidates=measured, the simulated walks (no recording=) and a real walk with photos",
+                      "measured_retrievals": "candidates=measured"}
 
+
+def localize(cfg: DictConfig) -> dict:
+    """Dispatch on :func:`src.localization.cli.mode_of`, after the checks every mode shares: the true/false
+    options (:func:`src.localization.cli.check_flags`), and a ``ckpt_path`` / ``measured_retrievals`` that the
+    semi-real ablation with simulated candidates would ignore (one line, not the simulator's table under the
+    name of a checkpoint that was never read)."""
+    from src.localization.cli import check_flags, mode_of
+
+    check_flags(cfg)
     mode = mode_of(cfg)
     if mode == "recorded":
         if not (cfg.get("recording") and cfg.get("photos") and cfg.get("database")):
@@ -39,6 +49,10 @@ def localize(cfg: DictConfig) -> dict:
     if mode == "semireal":
         if cfg.get("candidates", "simulated") != "simulated":
             raise DataError(None, f"candidates must be simulated or measured, got {cfg.candidates!r}")
+        for key, used_by in UNUSED_IN_SEMIREAL.items():
+            if cfg.get(key):
+                raise DataError(None, f"{key}={cfg.get(key)}: not used with recording= and candidates=simulated (it is "
+                                      f"read by {used_by}); add candidates=measured or drop {key}")
         from src.localization.cli import semireal
 
         return semireal(cfg)

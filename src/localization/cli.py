@@ -14,7 +14,8 @@ from omegaconf import DictConfig, OmegaConf
 from src.utils.errors import DataError
 from src.utils.runtime import require_values
 
-__all__ = ["ensure_city", "load_city_and_database", "run_walks", "demo_stage", "semireal", "mode_of", "MODES"]
+__all__ = ["ensure_city", "load_city_and_database", "run_walks", "demo_stage", "semireal", "mode_of", "MODES",
+           "FLAGS", "flag", "check_flags"]
 
 #: ``src.localize``'s modes: a real walk with photos, measured candidates on a recording, the semi-real
 #: ablation of a recording (or folder), the simulated city walks
@@ -31,6 +32,25 @@ def mode_of(cfg: Any) -> str:
     if cfg.get("recording"):
         return "measured" if cfg.get("candidates", "simulated") == "measured" else "semireal"
     return "walks"
+
+
+#: ``src.localize``'s true/false options, with their values when absent (a config of another app, e.g. a test's)
+FLAGS = {"plots": True, "tensorboard": True, "compare_white": True, "oracle": True}
+
+
+def flag(cfg: DictConfig, key: str) -> bool:
+    """The true/false option ``key`` of :data:`FLAGS` (:func:`src.utils.validate.check_bool`: ``plots=no`` is a
+    one-line DataError, not a non-empty, i.e. true, string)."""
+    from src.utils.validate import check_bool
+
+    return check_bool(cfg, key, default=FLAGS[key])
+
+
+def check_flags(cfg: DictConfig) -> None:
+    """Every :data:`FLAGS` option checked, whichever mode reads it (:func:`src.localize.localize` calls it before
+    dispatching, so a real walk's ``plots=no`` is refused too)."""
+    for key in FLAGS:
+        flag(cfg, key)
 
 
 #: The end of prepare()'s error for a city generated with other settings at ``data.root`` (conf/localize.yaml
@@ -79,6 +99,7 @@ def run_walks(cfg: DictConfig) -> dict[str, Any]:
     from src.utils.validate import check_int, check_output_dir
 
     t0 = time.perf_counter()
+    check_flags(cfg)
     out = check_output_dir(cfg)
     check_int(cfg, "walks", lo=1)     # before the city and database load (walks=1.5 was cut to 1)
     check_int(cfg, "walk.seed", lo=0)  # -1 crashed in the walk simulation, leaving a run folder (any seed >= 0 feeds SeedSequence)
@@ -111,8 +132,7 @@ def run_walks(cfg: DictConfig) -> dict[str, Any]:
     rep["ckpt_path"] = vpr.get("ckpt_path")
     rep["vpr"] = vpr.get("kind")
     rep["data_root"] = str(cfg.data.root)
-    files = write_outputs(rep, out, city, db_xy=db.xy, plots=bool(cfg.plots),
-                          tensorboard=bool(cfg.get("tensorboard", True)))
+    files = write_outputs(rep, out, city, db_xy=db.xy, plots=flag(cfg, "plots"), tensorboard=flag(cfg, "tensorboard"))
     rep["files"] = files
     rep["timings_s"]["total_s"] = time.perf_counter() - t0
     print(f"# End-to-end localisation: {len(seeds)} simulated walk(s) through the test district "
@@ -202,6 +222,7 @@ def semireal(cfg: DictConfig) -> dict:
         raise DataError(None, "recording is required: python -m src.localize recording=PATH (an IMU recording "
                               "with ground-truth points)")
     _check_options(cfg)
+    check_flags(cfg)
     from src.utils.validate import check_output_dir
 
     rec = Path(str(cfg.recording))
@@ -221,8 +242,8 @@ def semireal(cfg: DictConfig) -> dict:
     if rec.is_dir():
         return _folder(cfg, rec, out, fusion, sim, pdr, ext_fusion)
     rep = run_recording(rec, out, fusion, sim, seeds=int(cfg.seeds), ps=[float(p) for p in cfg.ps],
-                        pdr_overrides=pdr, plots=bool(cfg.plots), compare_white=bool(cfg.compare_white),
-                        oracle=bool(cfg.get("oracle", True)), ext_base=str(cfg.get("ext_base", "MDR-PDR")),
+                        pdr_overrides=pdr, plots=flag(cfg, "plots"), compare_white=flag(cfg, "compare_white"),
+                        oracle=flag(cfg, "oracle"), ext_base=str(cfg.get("ext_base", "MDR-PDR")),
                         ext_fusion=ext_fusion)
     main = rep["main"]
     print(f"# Semi-real fusion ablation: {rep['name']} ({rep['gt_points']} ground-truth points; observations at "
@@ -244,7 +265,7 @@ def _folder(cfg: DictConfig, rec: Path, out: Path, fusion, sim, pdr, ext_fusion=
     from src.localization.semireal import run_folder
 
     rep = run_folder(rec, out, fusion, sim, seeds=int(cfg.seeds), ps=[float(p) for p in cfg.ps], pdr_overrides=pdr,
-                     compare_white=bool(cfg.compare_white), oracle=bool(cfg.get("oracle", True)),
+                     compare_white=flag(cfg, "compare_white"), oracle=flag(cfg, "oracle"),
                      ext_base=str(cfg.get("ext_base", "MDR-PDR")), ext_fusion=ext_fusion)
     print(f"# Semi-real fusion ablation over {len(rep['logs'])} logs of {rec}")
     print(rep["table"])

@@ -173,12 +173,13 @@ def run_measured(cfg: Any) -> dict[str, Any]:
 
     from src.localization.semireal import check_split, find_recordings, log_names, run_semireal
     from src.imu.loader import load_recording
-    from src.localization.cli import _build, _check_options, ensure_city
+    from src.localization.cli import _build, _check_options, ensure_city, flag
     from src.pdr.pipeline import PDRConfig, run_pdr_pair
     from src.utils.errors import DataError
     from src.utils.io import atomic_write_json
 
     _check_options(cfg)   # seeds (and p, ps, ext_base) as in the simulated-candidates mode
+    compare_white = flag(cfg, "compare_white")
     rec_path = Path(str(cfg.recording))
     if not rec_path.exists():
         raise DataError(rec_path, "recording not found")
@@ -228,7 +229,7 @@ def run_measured(cfg: Any) -> dict[str, Any]:
         check_split(f, len(rec.gt_points), sim)
         pdrs = run_pdr_pair(rec, base)
         res = run_semireal(pdrs, np.asarray(rec.gt_points, dtype=np.float64), sim, fusion, seeds,
-                           compare_white=bool(cfg.get("compare_white", True)), ext_base=ext_base,
+                           compare_white=compare_white, ext_base=ext_base,
                            candidates=source, ext_fusion=ext_fusion)
         logs[name or rec.name] = {m: v["p75_mean"] for m, v in res["methods"].items()}
         rank1.append(res["rank1_correct_rate"])

@@ -206,10 +206,12 @@ def run_export(cfg: Any) -> dict[str, Any]:
     from src.models.place_model import load_place_model
 
     from src.utils.runtime import require_values
-    from src.utils.validate import check_checkpoint, check_choice, check_float, check_int, check_size, check_writable
+    from src.utils.validate import (check_bool, check_checkpoint, check_choice, check_float, check_int, check_size,
+                                    check_writable)
 
     require_values(cfg)
     fmt = str(check_choice(cfg, "format", sorted(FORMATS)))
+    check, fuse = check_bool(cfg, "check"), check_bool(cfg, "fuse_dilations", default=False)  # check=no: an error
     check_checkpoint(cfg.ckpt_path, "ckpt_path", kinds=("finetune",),
                      hint=": export needs a place model (backbone + NetVLAD)")
     check_size(cfg, "image_size")
@@ -225,9 +227,9 @@ def run_export(cfg: Any) -> dict[str, Any]:
         raise DataError(output, "output would overwrite the input checkpoint (ckpt_path); pass another output=PATH")
     torch.set_num_threads(int(cfg.get("num_threads", 2)))
     model = load_place_model(cfg.ckpt_path)
-    if cfg.get("fuse_dilations") and hasattr(model.backbone, "fuse_dilations"):
+    if fuse and hasattr(model.backbone, "fuse_dilations"):
         model.backbone.fuse_dilations()
-    info = export_model(model, output, fmt, tuple(cfg.image_size), int(cfg.opset), bool(cfg.check),
+    info = export_model(model, output, fmt, tuple(cfg.image_size), int(cfg.opset), check,
                         float(cfg.tolerance))
     msg = f"wrote {info['path']} ({fmt}, descriptor dim {info['descriptor_dim']})"
     if "max_cosine_distance" in info:

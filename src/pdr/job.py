@@ -13,7 +13,7 @@ from src.imu.phyphox import is_phyphox_dir
 from src.imu.streams import check_unit_keys
 from src.utils.errors import DataError
 from src.utils.runtime import require_values
-from src.utils.validate import check_sweep_output, check_writable
+from src.utils.validate import check_bool, check_float, check_sweep_output, check_writable
 
 __all__ = ["run"]
 
@@ -50,12 +50,16 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     that folder, a file path the folder it is in). In a multirun (``-m``) an ``output`` outside the
     job's own folder is refused (every job would write the same files). The output files are checked
     writable before any work (:func:`src.utils.validate.check_writable`: a one-line DataError, not a
-    traceback after the run)."""
+    traceback after the run). The reader options and the true/false ones (``fs``, ``max_gap_s``, ``allow_gaps``,
+    ``closed_loop``, ``plot``) are checked first: ``allow_gaps=no`` is an error, not a true value."""
     from src.pdr.folder import load_for_pdr
     from src.pdr.pipeline import run_pdr
     from src.pdr.report import summary_line, write_outputs
 
     require_values(cfg)
+    fs, max_gap_s = check_float(cfg, "fs", lo=0, lo_open=True), check_float(cfg, "max_gap_s", lo=0, lo_open=True)
+    allow_gaps, plot = check_bool(cfg, "allow_gaps"), check_bool(cfg, "plot")
+    closed_loop = check_bool(cfg, "closed_loop", default=False)
     path = Path(str(cfg.recording))
     folder_mode = path.is_dir() and not is_phyphox_dir(path)
     if folder_mode:
@@ -63,7 +67,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         if given:
             raise DataError(path, f"{' / '.join(given)}: one recording's ground truth, not applied to every file of "
                                   f"a folder (each keeps its own); run that file alone: recording=FILE {given[0]}=...")
-    kw: dict[str, Any] = {"fs": float(cfg.fs), "allow_gaps": bool(cfg.allow_gaps), "max_gap_s": float(cfg.max_gap_s)}
+    kw: dict[str, Any] = {"fs": fs, "allow_gaps": allow_gaps, "max_gap_s": max_gap_s}
     units = OmegaConf.to_container(cfg.units, resolve=True) if cfg.get("units") else {}
     check_unit_keys(units)  # a mistyped key ({gyro: deg/s}) would be ignored
     for sensor in ("acc", "gyr", "mag"):
@@ -75,7 +79,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         kw["gt_steps"] = _number("gt_steps", cfg.gt_steps, int)
     if cfg.get("gt_distance") is not None:
         kw["gt_distance"] = _number("gt_distance", cfg.gt_distance, float)
-    if cfg.get("closed_loop"):
+    if closed_loop:
         kw["gt_closed_loop"] = True
     if cfg.get("csv_layout"):
         kw["layout"] = str(cfg.csv_layout)
@@ -91,9 +95,9 @@ def run(cfg: DictConfig) -> dict[str, Any]:
 
         out_dir = folder_output_dir(cfg)
         check_sweep_output(cfg, out_dir)
-        for name in ("pdr_folder.json", "pdr_folder.md") + (("pdr_folder_cdf.png",) if bool(cfg.plot) else ()):
+        for name in ("pdr_folder.json", "pdr_folder.md") + (("pdr_folder_cdf.png",) if plot else ()):
             check_writable(out_dir / name, "output")
-        rep = run_folder(path, pdr_cfg, out_dir, plot=bool(cfg.plot), **kw)
+        rep = run_folder(path, pdr_cfg, out_dir, plot=plot, **kw)
         for w in rep["warnings"]:
             print(f"warning: {w}", file=sys.stderr)
         print(rep["table"], end="")
@@ -106,11 +110,11 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     out = Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir)) / "pdr.json"
     check_sweep_output(cfg, out)
     check_writable(out, "output")
-    if bool(cfg.plot):
+    if plot:
         check_writable(out.with_name(out.stem + "_trajectory.png"), "output")
     rec = load_for_pdr(str(cfg.recording), format=str(cfg.format), **kw)
     res = run_pdr(rec, pdr_cfg)
-    rep = write_outputs(rec, res, out, plot=bool(cfg.plot))
+    rep = write_outputs(rec, res, out, plot=plot)
     for w in rep.get("warnings", []):
         print(f"warning: {w}", file=sys.stderr)
     print(summary_line(rep))

@@ -3,7 +3,10 @@
 ``${cwd:}`` is the process's working directory. ``conf/paths/default.yaml`` roots every path at
 it instead of ``${hydra:runtime.cwd}``: Hydra's multirun sweeper resolves ``hydra.sweep.dir``
 (``${paths.log_dir}/...``) *before* it sets the HydraConfig, so ``hydra:`` interpolations fail
-there ("HydraConfig was not set"). Jobs run with ``hydra.job.chdir=false``, so both agree.
+there ("HydraConfig was not set"). Jobs run with ``hydra.job.chdir=false``, so both agree: a
+``hydra.job.chdir=true`` on the command line is refused with one line before the job
+(:func:`src.utils.runtime.refuse_chdir`; the interpolations resolve inside the job, where ``${cwd:}`` would be
+the run folder).
 
 ``${city_dir:...}`` (the default folder of a synthetic city) is :func:`src.data.synthetic.naming.city_dir`,
 registered by ``src/__init__.py`` (the city's settings live in the data layer, above this one).

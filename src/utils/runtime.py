@@ -40,12 +40,15 @@ def cli_errors(fn: Callable) -> Callable:
 
     In one job of a multirun (``-m``) the exit is a :class:`JobInputError` instead: Hydra counts the job as
     failed and runs the next ones (a plain ``sys.exit`` would end the sweep); the sweep then ends non-zero
-    (Hydra's exit code 1), naming the failed job's overrides and this line again."""
+    (Hydra's exit code 1), naming the failed job's overrides and this line again.
+
+    ``hydra.job.chdir=true`` is refused here, before the job (:func:`refuse_chdir`)."""
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any):
         started = time.time()
         try:
+            refuse_chdir()
             return fn(*args, **kwargs)
         except DataError as exc:
             line = f"error: {_one_line(exc)}"
@@ -65,6 +68,28 @@ def cli_errors(fn: Callable) -> Callable:
         sys.exit(2)
 
     return wrapper
+
+
+def refuse_chdir() -> None:
+    """``hydra.job.chdir=true`` -> one DataError line. The configs resolve lazily, inside the job: ``${cwd:}``
+    (``paths.root_dir``, conf/paths/default.yaml) would then be the run folder, so the city, the caches and the
+    logs would move into it (a full re-render of the city) and every relative input path (``recording=``,
+    ``folder=``, ...) would be read from there. The working directory goes back to the launch folder first, so
+    that :func:`_drop_empty_run_dir` removes the run folder the refused job made. No-op outside a Hydra run."""
+    import os
+
+    from hydra.core.hydra_config import HydraConfig
+
+    if not HydraConfig.initialized():
+        return
+    hc = HydraConfig.get()
+    if not hc.job.get("chdir"):
+        return
+    if hc.runtime.get("cwd"):
+        os.chdir(hc.runtime.cwd)
+    raise DataError(None, "hydra.job.chdir=true is not supported: the project's paths (paths.root_dir, the city, "
+                          "caches, logs) and relative inputs are read from the folder the command runs in; drop it "
+                          "(the run's outputs go to its run folder, paths.output_dir, anyway)")
 
 
 def _in_multirun() -> bool:

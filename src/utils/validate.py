@@ -82,9 +82,10 @@ def check_float(cfg: DictConfig, key: str, lo: float | None = None, hi: float | 
     return float(v)
 
 
-def check_bool(cfg: DictConfig, key: str) -> bool:
-    """``true`` / ``false`` only (a string such as ``no`` is an error, not a non-empty, i.e. true, value)."""
-    v = _get(cfg, key)
+def check_bool(cfg: DictConfig, key: str, default: Any = _MISSING) -> bool:
+    """``true`` / ``false`` only (a string such as ``no`` is an error, not a non-empty, i.e. true, value).
+    ``default``: the value of an absent key (without it, an absent key is an error)."""
+    v = _get(cfg, key, default)
     if not isinstance(v, bool):
         raise _bad(key, v, "true or false")
     return v

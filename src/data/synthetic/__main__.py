@@ -1,8 +1,8 @@
 """``python -m src.data.synthetic [root=DIR] preset=small seed=0 [workers=2] [force=true] [KNOB=VALUE ...]``
 
 Generates (or reuses, when the config is unchanged) the synthetic-city datasets under ``root``
-(default: ``data/synthetic/<preset>_seed<seed>[_<hash>]``, the folder ``data=synthetic`` uses for
-the same settings) and prints a summary (``conf/synthetic.yaml``). ``KNOB`` is any key of ``preset_config(preset)``,
+(default: ``${paths.data_dir}/synthetic/<preset>_seed<seed>[_<hash>]``, i.e. ``data/synthetic/...`` under
+``$PDR_VPR_ROOT`` or the working directory: the folder ``data=synthetic`` uses for the same settings) and prints a summary (``conf/synthetic.yaml``). ``KNOB`` is any key of ``preset_config(preset)``,
 in Hydra's override syntax (``db_spacing=20.0``, ``'condition_mix={day:1.0}'``); the job is
 :func:`src.data.synthetic.job.generate_city`.
 """

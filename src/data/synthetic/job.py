@@ -1,6 +1,7 @@
 """The job of ``python -m src.data.synthetic``: prepare the city from a (Hydra) config, print a summary."""
 from __future__ import annotations
 
+import os
 import time
 from typing import Any
 
@@ -8,10 +9,18 @@ from omegaconf import OmegaConf
 
 from src.utils.errors import DataError
 
-RUNNER_KEYS = ("root", "preset", "seed", "workers", "force", "progress")
+RUNNER_KEYS = ("root", "preset", "seed", "workers", "force", "progress", "paths")
 
-#: The folder of the default roots (``root=null``): ``data/synthetic/<preset>_seed<seed>[_<hash>]``.
-BASE = "data/synthetic"
+
+def default_base(cfg: Any) -> str:
+    """The folder of the default roots (``root=null``), ``<base>/<preset>_seed<seed>[_<hash>]``: the one
+    ``data=synthetic`` reads (conf/data/synthetic.yaml), ``${paths.data_dir}/synthetic`` -- under
+    ``$PDR_VPR_ROOT`` when it is set, else the working directory (conf/paths/default.yaml) -- and the same
+    for a config without the ``paths`` group."""
+    data_dir = OmegaConf.select(cfg, "paths.data_dir", default=None) if OmegaConf.is_config(cfg) else None
+    if data_dir is None:   # as conf/paths/default.yaml: ${oc.env:PDR_VPR_ROOT,${cwd:}}/data
+        data_dir = os.path.join(os.environ.get("PDR_VPR_ROOT", os.getcwd()), "data")
+    return os.path.join(str(data_dir), "synthetic")
 
 #: What to do about a city generated with other settings at ``root`` (the end of prepare()'s error).
 OTHER_SETTINGS_HINT = ("choose another root= (the default one is named after the settings) "
@@ -21,8 +30,9 @@ OTHER_SETTINGS_HINT = ("choose another root= (the default one is named after the
 def generate_city(cfg: Any) -> dict[str, Any]:
     """Generate (or reuse) the city under ``cfg.root``; every key but :data:`RUNNER_KEYS` is a knob of
     :func:`~src.data.synthetic.config.preset_config` (null: the preset's value). ``root=null`` is the
-    folder ``data=synthetic`` uses for these settings, ``data/synthetic/<preset>_seed<seed>[_<hash>]``
-    (:func:`~src.data.synthetic.naming.city_dir`). Returns the manifest."""
+    folder ``data=synthetic`` uses for these settings, ``${paths.data_dir}/synthetic/<preset>_seed<seed>[_<hash>]``
+    (:func:`default_base`, :func:`~src.data.synthetic.naming.city_dir`; ``$PDR_VPR_ROOT`` moves it as it moves
+    data=synthetic's). Returns the manifest."""
     from src.utils.validate import check_bool, check_int
 
     from .config import preset_config
@@ -36,7 +46,7 @@ def generate_city(cfg: Any) -> dict[str, Any]:
     progress, force = check_bool(cfg, "progress"), check_bool(cfg, "force")
     try:
         preset_config(str(cfg.preset))
-        root = city_dir(BASE, cfg.preset, cfg.seed, knobs) if cfg.root is None else str(cfg.root)
+        root = city_dir(default_base(cfg), cfg.preset, cfg.seed, knobs) if cfg.root is None else str(cfg.root)
         t0 = time.perf_counter()
         path = prepare(root, preset=str(cfg.preset), seed=int(cfg.seed), overrides=knobs,
                        workers=int(cfg.workers), progress=progress, force=force,
