@@ -81,8 +81,9 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         kw["gt_distance"] = _number("gt_distance", cfg.gt_distance, float)
     if closed_loop:
         kw["gt_closed_loop"] = True
-    if cfg.get("csv_layout"):
-        kw["layout"] = str(cfg.csv_layout)
+    if cfg.get("csv_layout"):   # a preset name, or a column map {t: 0, acc: [1, 2, 3], ...} (src.imu.csvfile)
+        lay = cfg.csv_layout
+        kw["layout"] = OmegaConf.to_container(lay) if isinstance(lay, DictConfig) else str(lay)
     if cfg.get("time_unit"):
         kw["time_unit"] = str(cfg.time_unit)
     try:

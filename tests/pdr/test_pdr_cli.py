@@ -97,3 +97,18 @@ def test_cli_time_unit_option_and_units_keys(tmp_path):
     lines = [l for l in p.stderr.strip().splitlines() if l.strip()]
     assert p.returncode == 2 and len(lines) == 1, p.stderr
     assert "unknown sensor key 'gyro'" in lines[0] and "acc, gyr, mag" in lines[0]
+
+
+def test_cli_csv_layout_column_map(tmp_path):
+    """csv_layout={t: 0, acc: [2, 3, 4]} on the command line reaches the reader as a column map (before: it
+    was turned into the string "{'t': 0, ...}" and refused as an unknown preset)."""
+    from tests.pdr.synthetic_walk import synthetic_walk
+
+    rec = synthetic_walk(duration_s=12.0, fs=100.0)
+    csv = tmp_path / "walk.csv"
+    csv.write_text("c0,c1,c2,c3,c4\n" + "\n".join(f"{t:.4f},7.0,{a:.6f},{b:.6f},{c:.6f}"
+                                                 for t, (a, b, c) in zip(rec.t, rec.acc)) + "\n")
+    p = _run(f"recording={csv}", f"output={tmp_path / 'x.json'}", "plot=false", "csv_layout={t: 0, acc: [2, 3, 4]}",
+             cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert json.loads((tmp_path / "x.json").read_text())["steps"] == 15
