@@ -46,17 +46,25 @@ class ResumableBatchSampler(Sampler):
     position inside the epoch is part of the state, so a run resumed from a mid-epoch checkpoint
     sees exactly the batches the interrupted run had not seen yet.
 
-    Lightning calls :meth:`set_epoch` before each epoch and saves/restores :meth:`state_dict`
-    through the loader (:class:`_ResumableLoader`).
+    Lightning calls :meth:`set_epoch` before each epoch (through :attr:`sampler`) and saves/restores
+    :meth:`state_dict` through the loader (:class:`_ResumableLoader`). A new epoch starts at its first
+    batch, also after a resume from a checkpoint written at the previous epoch's last batch.
     """
 
     def __init__(self, n: int, batch_size: int, seed: int = 0):
         self.n, self.batch_size, self.seed = int(n), int(batch_size), int(seed)
         self.epoch, self.done, self._start = 0, 0, 0
 
+    @property
+    def sampler(self) -> "ResumableBatchSampler":
+        """Itself: Lightning's epoch hook calls ``set_epoch`` on ``loader.sampler`` and on
+        ``loader.batch_sampler.sampler`` only (``lightning.fabric.utilities.data._set_sampler_epoch``),
+        never on the batch sampler; without this every epoch had epoch 0's order."""
+        return self
+
     def set_epoch(self, epoch: int) -> None:
         if int(epoch) != self.epoch:
-            self.epoch, self._start = int(epoch), 0
+            self.epoch, self._start, self.done = int(epoch), 0, 0
 
     def __len__(self) -> int:
         return (self.n + self.batch_size - 1) // self.batch_size

@@ -3,9 +3,11 @@
 Lightning's ``ModelCheckpoint(save_last=True)`` refreshes ``last.ckpt`` only when it saves a
 checkpoint (with a monitored metric: when a new best arrives), so after an epoch that does not
 improve, resuming from it silently retrains epochs. :class:`LastCheckpoint` writes it at the end
-of every training epoch (after validation) and every ``every_n_train_steps`` optimiser steps,
-always to a temporary name first (a run killed mid-write keeps the previous ``last.ckpt``). It is a
-Lightning :class:`~lightning.pytorch.callbacks.Checkpoint`, so that Lightning runs it after the
+of every training epoch (after validation) and every ``every_n_train_steps`` optimiser steps (after
+the validation Lightning runs at that step, ``val_check_interval``, so that a resumed run does not
+skip it; never inside a gradient-accumulation window), always to a temporary name first (a run
+killed mid-write keeps the previous ``last.ckpt``). It is a Lightning
+:class:`~lightning.pytorch.callbacks.Checkpoint`, so that Lightning runs it after the
 ``ModelCheckpoint`` (the trainer puts checkpoint callbacks last, in their order, and calls their
 ``on_train_epoch_end`` after the LightningModule's): the ``ModelCheckpoint`` state in ``last.ckpt``
 then holds that epoch's best, not the one before (which ``save_top_k=1`` may have deleted).
@@ -88,6 +90,8 @@ class LastCheckpoint(Checkpoint):
         if self.every_n_train_steps < 0:
             raise ValueError(f"every_n_train_steps must be >= 0, got {every_n_train_steps}")
         self._last_step_saved = -1
+        self._step_at_batch_start: int | None = None
+        self._save_after_validation = False
 
     @property
     def path(self) -> Path:
@@ -109,9 +113,27 @@ class LastCheckpoint(Checkpoint):
         if trainer.ckpt_path:
             forget_missing_best(trainer)
 
+    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx) -> None:
+        self._step_at_batch_start = trainer.global_step
+
     def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
-        n = self.every_n_train_steps
-        if n and trainer.global_step % n == 0 and trainer.global_step != self._last_step_saved:
+        n, step = self.every_n_train_steps, trainer.global_step
+        if not n or step % n or step == self._last_step_saved or step == self._step_at_batch_start:
+            return  # not a save step, or no optimiser step in this batch (inside an accumulation window)
+        loop = trainer.fit_loop.epoch_loop
+        if loop._num_ready_batches_reached():
+            return  # the epoch's last batch: on_train_epoch_end saves, after the epoch-end validation
+        if loop._should_check_val_fx(trainer.fit_loop._data_fetcher):
+            # Lightning validates after this hook (val_check_interval): a checkpoint written now would
+            # make a resumed run skip that validation (and the best checkpoint it chooses)
+            self._save_after_validation = True
+            return
+        self.save(trainer)
+
+    def on_validation_end(self, trainer, pl_module) -> None:
+        # after the ModelCheckpoint's / EarlyStopping's on_validation_end: their states include this validation
+        if self._save_after_validation and not trainer.sanity_checking:
+            self._save_after_validation = False
             self.save(trainer)
 
     def on_train_epoch_end(self, trainer, pl_module) -> None:

@@ -33,12 +33,14 @@ never reads ``trainer.datamodule``.
 from __future__ import annotations
 
 import inspect
+import math
 import time
 from typing import Any, Callable, Mapping, Protocol, Sequence
 
 import lightning as L
 import numpy as np
 import torch
+from lightning.pytorch.trainer.states import TrainerFn
 
 from src.data.triplets import Triplet, distributed_world_size, sync_negative_cache
 from src.retrieval.evaluation import evaluate_descriptors, extract_descriptors
@@ -65,7 +67,12 @@ class FinetuneModule(L.LightningModule):
     model : the network (PlaceModel: backbone + aggregator).
     model_cfg : {"backbone": cfg, "aggregator": cfg} of ``model`` -- saved in the checkpoint so that
         :func:`src.models.place_model.load_place_model` can rebuild the network.
-    optimizer, scheduler : partials (Hydra ``_partial_: true``) taking params / optimizer.
+    optimizer, scheduler : partials (Hydra ``_partial_: true``) taking params / optimizer. A scheduler
+        factory that takes ``total_steps`` (``make_scheduler(name="cosine")``, ``OneCycleLR``) gets the
+        run's optimiser-step count and is stepped per optimiser step.
+    scheduler_interval : ``"epoch"`` or ``"step"``: how Lightning steps the schedule; None (default):
+        the scheduler's own ``interval`` attribute (:func:`~src.training.optim.make_scheduler`), else
+        ``"step"`` for a schedule given ``total_steps``, else ``"epoch"``.
     loss : ``loss(q, p, negatives, neg_counts) -> scalar`` (eq. 7: margin on squared distances).
     miner : the training split's :class:`~src.data.triplets.TripletMiner` (``mine(q, q_desc, db_desc, epoch)``).
     data : the splits' images (:class:`PlaceData`).
@@ -81,11 +88,13 @@ class FinetuneModule(L.LightningModule):
                  miner: Any = None, data: PlaceData | None = None, scheduler: Callable | None = None,
                  refresh_every: int = 1000, loader_threads: int = 2,
                  recall_ns: Sequence[int] = (1, 5, 10, 20, 25), log_images: bool = True,
-                 channels_last: bool = False, scheduler_interval: str = "epoch", bn_mode: str = "recalibrate",
+                 channels_last: bool = False, scheduler_interval: str | None = None, bn_mode: str = "recalibrate",
                  bn_images: int = 256, bn_query_frac: float = 0.5, aggregator_lr_mult: float = 1.0):
         super().__init__()
         if bn_mode not in ("recalibrate", "train"):
             raise ValueError(f"bn_mode must be 'recalibrate' or 'train', got {bn_mode!r}")
+        if scheduler_interval not in (None, "epoch", "step"):
+            raise ValueError(f"scheduler_interval must be 'epoch', 'step' or null, got {scheduler_interval!r}")
         # objects are not saved (model_cfg describes the network): checkpoints stay loadable with weights_only=True
         self.save_hyperparameters(logger=False, ignore=["model", "optimizer", "loss", "miner", "data", "scheduler"])
         self.optimizer_factory, self.scheduler_factory = optimizer, scheduler
@@ -142,7 +151,14 @@ class FinetuneModule(L.LightningModule):
                 b.eval()
 
     def refresh_cache(self) -> None:
-        """Recompute descriptors of every training database image and query (no grad, eval mode)."""
+        """Recompute descriptors of every training database image and query (no grad, eval mode), in
+        full precision: the refresh inside a training step (and its replay after a resume) runs under the
+        precision plugin's autocast (``trainer.precision=bf16-mixed`` / ``16-mixed``), the one at an
+        epoch start does not, and both must give the same cache (and BatchNorm statistics)."""
+        with torch.autocast(self.device.type, enabled=False):
+            self._refresh_cache()
+
+    def _refresh_cache(self) -> None:
         dm = self.dm
         src = dm.source("train")
         t0 = time.perf_counter()
@@ -181,7 +197,10 @@ class FinetuneModule(L.LightningModule):
         # checkpoint must go on counting, or its next recalibration draws other images than the uninterrupted run
         checkpoint["n_refresh"] = int(self._n_refresh)
         trainer = self._trainer
-        if trainer is None or getattr(self, "_refresh_weights", None) is None or not trainer.training:
+        # a full checkpoint of the fit (last.ckpt, also when written after a mid-epoch validation); not the
+        # weights-only best checkpoints
+        if (trainer is None or getattr(self, "_refresh_weights", None) is None or trainer.state.fn != TrainerFn.FITTING
+                or "optimizer_states" not in checkpoint):
             return
         done = trainer.fit_loop.epoch_loop.batch_progress.current.processed
         if done < trainer.num_training_batches:  # mid-epoch: the next epoch start would not refresh
@@ -435,9 +454,25 @@ class FinetuneModule(L.LightningModule):
             opt = self.optimizer_factory(params=params)
         if self.scheduler_factory is None:
             return opt
+        from src.utils.errors import DataError
+
         kw = {}
-        if "total_steps" in inspect.signature(self.scheduler_factory).parameters:  # per-step schedules
+        per_step = "total_steps" in inspect.signature(self.scheduler_factory).parameters  # per-step schedules
+        if per_step and math.isfinite(self.trainer.estimated_stepping_batches):
             kw["total_steps"] = max(1, int(self.trainer.estimated_stepping_batches))
-        sched = self.scheduler_factory(optimizer=opt, **kw)
-        interval = getattr(sched, "interval", self.hparams.scheduler_interval)  # make_scheduler says which
+        try:
+            sched = self.scheduler_factory(optimizer=opt, **kw)
+        except (ValueError, TypeError) as exc:
+            if per_step and "total_steps" not in kw:  # trainer.max_epochs=-1 without max_steps: no step count
+                raise DataError(None, f"the learning-rate schedule needs the run's number of optimiser steps, but "
+                                      f"the run has no end (trainer.max_epochs=-1 and no trainer.max_steps): set "
+                                      f"one of them ({' '.join(str(exc).split())})") from None
+            raise
+        asked = self.hparams.get("scheduler_interval")
+        # make_scheduler says which; else a schedule over optimiser steps (OneCycleLR) is stepped per step
+        interval = getattr(sched, "interval", None) or asked or ("step" if per_step else "epoch")
+        if per_step and interval != "step" and getattr(sched, "interval", None) is None:
+            raise DataError(None, f"task.module.scheduler_interval={asked}: the learning-rate schedule takes "
+                                  "total_steps (the run's optimiser steps) and must be stepped per step "
+                                  "(scheduler_interval=step or null)")
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": interval}}

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +30,8 @@ from omegaconf import DictConfig, open_dict
 
 from src.data.images import reset_skipped, skipped_report
 from src.training import stages
-from src.training.validation import check_devices_present, validate_train
+from src.training.validation import check_batch_limits, check_devices_present, validate_train
+from src.utils.errors import DataError
 from src.utils.io import atomic_write_json
 from src.utils.runtime import require_values, stage
 
@@ -61,6 +63,18 @@ class BeforeFitMetrics(Callback):
             self.restored = True
 
 
+@contextmanager
+def lightning_errors():
+    """A flag Lightning rejects only once ``fit`` / ``test`` has started (``trainer.limit_train_batches``
+    below one batch under DDP, ...) is one line, as at the Trainer's construction (:func:`stages.make_trainer`)."""
+    from lightning.fabric.utilities.exceptions import MisconfigurationException
+
+    try:
+        yield
+    except MisconfigurationException as exc:
+        raise DataError(None, f"trainer: {' '.join(str(exc).split())}") from None
+
+
 def _pretrain_weights(result: dict[str, Any]) -> str:
     """What the pretraining stage hands to fine-tuning: its best checkpoint, else its final backbone
     weights (``debug=fast_dev_run`` and ``callbacks=none`` save no best checkpoint)."""
@@ -81,8 +95,10 @@ def _pretrain_first(cfg: DictConfig, sources: dict, timings: dict, before: dict)
         L.seed_everything(cfg.seed, workers=True)
         with stage("test untrained network", timings):
             dm, module = stages.build_finetune(cfg, sources)
+            check_batch_limits(cfg, dm)
             stages.init_finetune(cfg, dm, module, {})
-            before["untrained_metrics"] = stages.run_test(stages.quiet_trainer(cfg), module, dm)
+            with lightning_errors():
+                before["untrained_metrics"] = stages.run_test(stages.quiet_trainer(cfg), module, dm)
     with stage("pretrain (scene classification)", timings):
         result = run(stages.pretrain_stage_cfg(cfg))
     weights = _pretrain_weights(result)
@@ -111,6 +127,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     torch.set_float32_matmul_precision("high")
     if finetune:
         dm, module = stages.build_finetune(cfg, sources)
+        check_batch_limits(cfg, dm)  # before the k-means init
         stages.init_finetune(cfg, dm, module, timings)
     else:
         dm, module = stages.build_pretrain(cfg)
@@ -118,14 +135,14 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     carrier = BeforeFitMetrics()
     trainer, loggers = stages.make_trainer(cfg, extra_callbacks=[carrier] if finetune else ())
     if finetune and cfg.get("test_before_fit") and "test" in dm.sources and not resuming:
-        with stage("test before fine-tuning", timings):
+        with stage("test before fine-tuning", timings), lightning_errors():
             before[_before_fit(cfg)] = stages.run_test(trainer, module, dm)
     elif finetune and cfg.get("test_before_fit") and resuming:
         print("[resume] test_before_fit skipped: the network is not the checkpoint's until fit restores it; "
               "the interrupted run's before-fit figures are carried from the checkpoint")
     carrier.metrics = {k: dict(v) for k, v in before.items()}
 
-    with stage("fit", timings):
+    with stage("fit", timings), lightning_errors():
         trainer.fit(module, datamodule=dm, ckpt_path=cfg.get("ckpt_path"))
     before_fit = "tested in this run" if before else "not tested (test_before_fit=false or no test split)"
     if finetune and resuming:
@@ -138,7 +155,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if v.numel() == 1}
     best = _best_checkpoint(trainer)
     if finetune and cfg.get("test") and "test" in dm.sources:
-        with stage("test", timings):
+        with stage("test", timings), lightning_errors():
             metrics.update(stages.run_test(trainer, module, dm,
                                                ckpt_path=None if trainer.fast_dev_run else (best or None)))
     timings["total"] = round(time.perf_counter() - t_start, 3)

@@ -40,6 +40,7 @@ def validate_train(cfg: DictConfig) -> None:
     if task == "finetune":
         _check_finetune_splits(cfg)
     _check_task_options(cfg, "task")
+    _check_schedule_length(cfg, "task", "trainer")
     dm, mod = "task.datamodule", "task.module"
     if task == "finetune":
         if OmegaConf.select(cfg, f"{dm}.colour_norm") is not None:
@@ -84,6 +85,12 @@ def validate_train(cfg: DictConfig) -> None:
             _check_task_options(cfg, "pretrain_stage.task")
             if OmegaConf.select(cfg, "pretrain_stage.trainer") is not None:
                 _check_lightning_flags(cfg, "pretrain_stage.trainer")
+            # the stage's task and trainer as stages.pretrain_stage_cfg composes them: its interpolations
+            # (T_max: ${trainer.max_epochs}) resolve in the stage's own trainer
+            st = cfg.pretrain_stage
+            stage_cfg = OmegaConf.create({"task": OmegaConf.to_container(st.task, resolve=False),
+                                          "trainer": OmegaConf.merge(cfg.trainer, st.get("trainer") or {})})
+            _check_schedule_length(stage_cfg, "task", "trainer", shown="pretrain_stage.")
     if OmegaConf.select(cfg, "callbacks.last_checkpoint") is not None:
         check_int(cfg, "callbacks.last_checkpoint.every_n_train_steps", lo=0, allow_none=True)
 
@@ -123,6 +130,87 @@ def _check_task_options(cfg: DictConfig, prefix: str) -> None:
     if OmegaConf.select(cfg, f"{mod}.scheduler.gamma") is not None:
         check_float(cfg, f"{mod}.scheduler.gamma", lo=0.0, lo_open=True)
     _check_augment(cfg, f"{dm}.augment", f"{prefix}.image_size")
+
+
+def _schedule_takes_total_steps(node) -> str | None:
+    """The name of the schedule config ``node`` when it is given the run's optimiser-step count
+    (``total_steps``, injected by :meth:`~src.training.finetune_module.FinetuneModule.configure_optimizers`
+    into any factory that takes it): ``make_scheduler`` with ``name: cosine``, ``OneCycleLR``, ...; else None."""
+    import inspect
+
+    from hydra.utils import get_object
+
+    from src.training.optim import make_scheduler
+
+    target = node.get("_target_") if isinstance(node, DictConfig) else None
+    if not isinstance(target, str):
+        return None
+    if target == f"{make_scheduler.__module__}.{make_scheduler.__name__}":
+        name = node.get("name", "step")
+        return f"name={name}" if isinstance(name, str) and name.lower() == "cosine" else None
+    try:
+        params = inspect.signature(get_object(target)).parameters
+    except Exception:  # noqa: BLE001 - a target that cannot be imported or inspected: instantiating it says why
+        return None
+    return target.rsplit(".", 1)[-1] if "total_steps" in params else None
+
+
+def _check_schedule_length(cfg: DictConfig, task: str, t: str, shown: str = "") -> None:
+    """The learning-rate schedule has a length: a per-step schedule (``total_steps``, fine-tuning) needs
+    a bounded run (the step count of ``trainer.max_epochs=-1`` without ``max_steps`` is infinite), and an
+    epoch schedule's ``T_max`` (``CosineAnnealingLR``, task=pretrain: ``T_max: ${trainer.max_epochs}``)
+    must be >= 1 epoch (T_max=-1 alternates the lr between 0 and its base value every epoch).
+    ``shown`` prefixes the keys in the message (``pretrain_stage.`` for the stage's config)."""
+    key = f"{task}.module.scheduler"
+    node = OmegaConf.select(cfg, key)
+    if not isinstance(node, DictConfig):
+        return
+    max_epochs = OmegaConf.select(cfg, f"{t}.max_epochs")
+    max_steps = OmegaConf.select(cfg, f"{t}.max_steps")
+    unbounded = max_epochs == -1 and max_steps in (None, -1) and not OmegaConf.select(cfg, f"{t}.fast_dev_run")
+    name = _schedule_takes_total_steps(node) if cfg.task.name == "finetune" else None
+    if name is not None and unbounded:
+        raise DataError(None, f"{shown}{key} ({name}) is stepped over the run's optimiser steps, but "
+                              f"{shown}{t}.max_epochs=-1 without {shown}{t}.max_steps sets no end: set "
+                              f"{shown}{t}.max_epochs >= 0 or {shown}{t}.max_steps")
+    if "T_max" in node:
+        t_max = OmegaConf.select(cfg, f"{key}.T_max")
+        if isinstance(t_max, bool) or not isinstance(t_max, int):
+            raise DataError(None, f"{shown}{key}.T_max={t_max!r}: expected an integer number of epochs >= 1")
+        if t_max < 1 and max_epochs != 0:
+            raw = OmegaConf.to_container(node, resolve=False).get("T_max")
+            src = f" (from {raw})" if isinstance(raw, str) and raw.startswith("${") else ""
+            raise DataError(None, f"{shown}{key}.T_max={t_max}{src}: the cosine schedule needs a length of >= 1 "
+                                  f"epoch; a run bounded by {shown}{t}.max_steps alone ({shown}{t}.max_epochs=-1) "
+                                  f"must set {shown}{key}.T_max to its number of epochs")
+
+
+def check_batch_limits(cfg: DictConfig, dm) -> None:
+    """Before the k-means init and any training: a ``trainer.limit_{train,val,test}_batches`` fraction that
+    covers less than one batch of its loader (Lightning refuses it only inside ``fit``/``test``). One
+    process's batch counts (under DDP each process has fewer, and Lightning's refusal is one line too,
+    :func:`src.training.pipeline.run`)."""
+    import math
+
+    t = "trainer"
+    if OmegaConf.select(cfg, f"{t}.fast_dev_run") or OmegaConf.select(cfg, f"{t}.overfit_batches"):
+        return  # Lightning replaces the limits
+    counts = {}
+    if "train" in dm.sources:
+        n = len(dm.train_queries())
+        counts["train"] = (math.ceil(n / dm.batch_size), f"{n} training queries in batches of {dm.batch_size}")
+    for split in ("val", "test"):
+        if dm.sources.get(split) is not None and (split == "val" or cfg.get("test") or cfg.get("test_before_fit")):
+            src = dm.source(split)
+            n = len(src.db_paths) + len(src.q_paths)
+            counts[split] = (math.ceil(n / dm.eval_batch_size),
+                             f"{n} {split} images in batches of {dm.eval_batch_size}")
+    for split, (n_batches, what) in counts.items():
+        limit = OmegaConf.select(cfg, f"{t}.limit_{split}_batches")
+        if isinstance(limit, float) and 0.0 < limit and n_batches > 0 and int(n_batches * limit) == 0:
+            least = math.ceil(1e4 / n_batches) / 1e4
+            raise DataError(None, f"{t}.limit_{split}_batches={limit} covers less than one of the {n_batches} "
+                                  f"{split} batches ({what}): use at least {least:g}, or an integer number of batches")
 
 
 def _check_datamodule_options(cfg: DictConfig, prefix: str) -> None:
