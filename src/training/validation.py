@@ -441,6 +441,7 @@ def validate_eval(cfg: DictConfig) -> tuple[Path, dict]:
     check_device(cfg)
     check_choice(cfg, "search", ("auto", "torch", "numpy", "faiss"))
     check_choice(cfg, "on_error", ("raise", "skip"))
+    check_bool(cfg, "log_tensorboard", default=False)   # a string such as no is an error, not true
     splits = cfg.data.get("splits") or {}
     if cfg.split not in splits:
         raise DataError(None, f"split={cfg.split}: data={cfg.data.name} has no such split (available: {sorted(splits)})")
