@@ -524,7 +524,7 @@ def run(cfg: Any) -> dict[str, Any]:
     device = device_of(str(cfg.get("device", "auto") or "auto"))
     from src.localization.cli import flag
 
-    flag(cfg, "plots")   # checked before any work (a string such as no is an error, not true)
+    plots = flag(cfg, "plots")   # checked before any work (a string such as no is an error, not true)
     model = load_model(cfg.get("ckpt_path"), device)
     fusion = _build(cfg, "fusion")
     from src.localization.fix_noise import apply_fix_std, resolve_fix_std
@@ -535,7 +535,7 @@ def run(cfg: Any) -> dict[str, Any]:
     pdr = OmegaConf.to_container(cfg.pdr, resolve=True) if cfg.get("pdr") else {}
     methods = OmegaConf.to_container(cfg.methods, resolve=True) if cfg.get("methods") else None
     rep = localize_recorded(cfg.recording, cfg.photos, cfg.database, model, rcfg, fusion, pdr, methods, out,
-                            plots=flag(cfg, "plots"), device=device)
+                            plots=plots, device=device)
     print(rep["table"])
     for k in ("json", "md", "trajectory_png"):
         if k in rep:

@@ -17,6 +17,13 @@ from src.data.sources import _list_images, load_utm_folders
 from src.utils.errors import DataError
 
 
+def gps_dms(v: float) -> tuple[IFDRational, IFDRational, IFDRational]:
+    """|v| degrees as the EXIF GPS (degrees, minutes, seconds) rationals."""
+    v = abs(v)
+    d, m = int(v), int((v - int(v)) * 60)
+    return (IFDRational(d, 1), IFDRational(m, 1), IFDRational(round((v - d - m / 60) * 3600 * 10000), 10000))
+
+
 def _img(path: Path, value: int = 128, gps: tuple[float, float] | None = None, fmt: str | None = None) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     im = Image.fromarray(np.full((12, 16, 3), value, np.uint8))
@@ -25,13 +32,7 @@ def _img(path: Path, value: int = 128, gps: tuple[float, float] | None = None, f
         return path
     exif = Image.Exif()
     g = exif.get_ifd(ExifTags.IFD.GPSInfo)
-
-    def dms(v: float):
-        v = abs(v)
-        d, m = int(v), int((v - int(v)) * 60)
-        return (IFDRational(d, 1), IFDRational(m, 1), IFDRational(round((v - d - m / 60) * 3600 * 10000), 10000))
-
-    g[1], g[2], g[3], g[4] = "N", dms(gps[0]), "E", dms(gps[1])
+    g[1], g[2], g[3], g[4] = "N", gps_dms(gps[0]), "E", gps_dms(gps[1])
     im.save(path, format=fmt, exif=exif)
     return path
 

@@ -12,11 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 from PIL import ExifTags, Image
-from PIL.TiffImagePlugin import IFDRational
 
 from src.data.folders import MAX_ORIGIN_DISTANCE_M, exif_gps, load_folder, to_local
 from src.utils.errors import DataError
 from src.utils.geo import great_circle_m
+from tests.data.test_folders_review import gps_dms
 
 M_PER_DEG_LAT = 111_132.0     # at ~45 deg (within 0.1 %)
 
@@ -26,13 +26,7 @@ def _gps_img(path: Path, lat: float, lon: float, status: str | None = None, valu
     path.parent.mkdir(parents=True, exist_ok=True)
     exif = Image.Exif()
     g = exif.get_ifd(ExifTags.IFD.GPSInfo)
-
-    def dms(v: float):
-        v = abs(v)
-        d, m = int(v), int((v - int(v)) * 60)
-        return (IFDRational(d, 1), IFDRational(m, 1), IFDRational(round((v - d - m / 60) * 3600 * 10000), 10000))
-
-    g[1], g[2], g[3], g[4] = ("N" if lat >= 0 else "S"), dms(lat), ("E" if lon >= 0 else "W"), dms(lon)
+    g[1], g[2], g[3], g[4] = ("N" if lat >= 0 else "S"), gps_dms(lat), ("E" if lon >= 0 else "W"), gps_dms(lon)
     if status is not None:
         g[9] = status
     Image.fromarray(np.full((12, 16, 3), value, np.uint8)).save(path, exif=exif)
