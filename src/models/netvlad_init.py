@@ -8,6 +8,7 @@ database images, L2-normalise the local features along channels, sample
 """
 from __future__ import annotations
 
+import logging
 import math
 from pathlib import Path
 from typing import Iterable
@@ -19,6 +20,8 @@ import torch.nn.functional as F
 
 from src.utils.errors import DataError
 from src.utils.io import atomic_path
+
+log = logging.getLogger(__name__)
 
 
 def sample_image_indices(n: int, num_images: int, seed: int) -> np.ndarray:
@@ -168,6 +171,10 @@ def cached_init(aggregator: nn.Module, backbone: nn.Module, dataloader: Iterable
                               f"{num_descriptors} from at most {num_images} training image(s), each giving at most "
                               f"its feature map's positions) are fewer than the {k} clusters of "
                               f"aggregator.num_clusters that k-means needs; {fix}")
+    if len(desc) < num_descriptors:  # small feature maps: each image gives only its h*w positions
+        log.warning("NetVLAD init: k-means on %d local descriptors, not the %d of task.netvlad_init.num_descriptors "
+                    "(%d image(s), each giving at most its feature map's positions); raise "
+                    "task.netvlad_init.num_images to reach it", len(desc), num_descriptors, num_images)
     centroids = kmeans_centroids(desc, k, seed=seed, niter=niter)
     alpha = aggregator.init_from_centroids(centroids, desc)
     if path is None:

@@ -1,6 +1,7 @@
 """NetVLAD layer, vladv1 initialisation (sampling, k-means, alpha, cache) and PCA-whitening."""
 from __future__ import annotations
 
+import logging
 import math
 
 import numpy as np
@@ -187,3 +188,21 @@ def test_pca_projection_matches_svd_reference(n, d):
     proj = pca.proj.double().numpy()
     signs = np.sign((proj * ref).sum(1))
     assert np.allclose(proj * signs[:, None], ref, rtol=1e-3, atol=1e-5)
+
+
+def test_cached_init_warns_when_feature_maps_give_fewer_descriptors_than_asked(caplog):
+    """Review 9: with small feature maps (each image gives only its h*w positions) k-means ran on a
+    fraction of task.netvlad_init.num_descriptors without a word."""
+    bb = _backbone()
+    loader = DataLoader(_Images(), batch_size=4)
+    with torch.no_grad():
+        hw = int(np.prod(bb(torch.zeros(1, 3, 32, 32)).shape[2:]))  # positions per image
+    asked = 8 * hw * 4  # four times what 8 images can give
+    with caplog.at_level(logging.WARNING, logger="src.models.netvlad_init"):
+        netvlad_init.cached_init(NetVLAD(8, 16), bb, loader, None, num_descriptors=asked, num_images=8, niter=5)
+    msg = " ".join(r.getMessage() for r in caplog.records)
+    assert f"k-means on {8 * hw} local descriptors, not the {asked}" in msg
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="src.models.netvlad_init"):
+        netvlad_init.cached_init(NetVLAD(8, 16), bb, loader, None, num_descriptors=8 * hw // 2, num_images=8, niter=5)
+    assert not caplog.records
