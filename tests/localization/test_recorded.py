@@ -168,6 +168,19 @@ def test_fused_track_closer_to_the_route_than_mdr_pdr(example, tmp_path):
     saved = json.loads((out / "recorded.json").read_text())
     assert saved["methods"]["MDR-PDR"]["p75_m"] == pytest.approx(m["MDR-PDR"]["p75_m"])
     assert (out / "trajectory.png").stat().st_size > 0 and "| PDR-VPR (GES) |" in (out / "recorded.md").read_text()
+    # the README quotes this run's p75 figures; they went stale once (review 9): keep them in step. The IMU-only
+    # rows are float64 and exact to the printed digit; the fused ones follow an untrained network's ranks, which
+    # another CPU may order differently for near ties, so they get a tolerance
+    text = (REPO / "README.md").read_text(encoding="utf-8")
+    claim = re.search(r"Measured on that constructed example.*?PDR ([\d.]+) m,\s+MDR-PDR ([\d.]+) m, PDR-VPR without "
+                      r"GES \(top1\) ([\d.]+) m, voted ([\d.]+) m, with GES ([\d.]+) m, default filter \(EKF\) ([\d.]+) m",
+                      text, flags=re.S)
+    assert claim, "README: the constructed example's figures are not where this test reads them"
+    quoted = [float(v) for v in claim.groups()]
+    rows = ["PDR", "MDR-PDR", "PDR-VPR (top1)", "PDR-VPR (voted)", "PDR-VPR (GES)", "PDR-VPR (EKF)"]
+    got = [m[r]["p75_m"] for r in rows]
+    assert got[:2] == pytest.approx(quoted[:2], abs=0.006)
+    assert got[2:] == pytest.approx(quoted[2:], rel=0.15)
 
 
 def test_confident_fix_rule():
