@@ -115,7 +115,7 @@ EXEMPT: dict[str, str] = {
     ".venv/bin/python -m src.retrieve database=my_walk/database queries=my_walk/photos ckpt_path=my_walk/model.ckpt "
     "k=25": "run as written by tests/localization/test_recorded.py (constructed my_walk/ example)",
     ".venv/bin/python -m src.localize recording=path/to/aymdi-loop photos=my_walk/photos database=my_walk/database "
-    "ckpt_path=my_walk/model.ckpt recorded.recording_start=2024-05-01T10:00:00 pdr.declination_deg=-32.6":
+    "ckpt_path=my_walk/model.ckpt recorded.recording_start=2024-05-01T10:00:00 pdr.declination_deg=-32.7":
         "run as written by tests/localization/test_recorded.py (constructed my_walk/ example)",
     # needs a finished paper_synthetic sweep under logs/: run as written on a tiny one by tests/test_paper_table.py
     ".venv/bin/python benchmarks/paper_table.py logs/paper_synthetic/multiruns --figure docs/figures/recall_vs_cost.png":

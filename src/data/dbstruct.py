@@ -115,7 +115,10 @@ FIELDS_12 = ("whichSet", "dbImageFns", "utmDb", "dbTimeStamp", "qImageFns", "utm
 
 
 def _field_names(cell, path: Path, field: str) -> list[str]:
-    """A cell array of strings (or a char array), checked item by item."""
+    """A cell array of strings (or a char array), checked item by item. The rows of a char array
+    (what MATLAB ``char(...)`` and scipy's ``savemat`` of a list of names write) are right-padded with
+    spaces to one length: the pad is dropped, as MATLAB ``cellstr`` does."""
+    padded = np.asarray(cell).dtype.kind in "US"
     arr = np.asarray(cell, dtype=object)
     out = []
     for item in arr.ravel():
@@ -127,7 +130,7 @@ def _field_names(cell, path: Path, field: str) -> list[str]:
             item = item.ravel()[0] if item.size else ""
         if not isinstance(item, str):
             raise DataError(path, f"field {field} holds {type(item).__name__} values, expected image names (strings)")
-        out.append(item)
+        out.append(item.rstrip(" ") if padded else item)
     return out
 
 

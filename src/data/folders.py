@@ -123,13 +123,19 @@ def list_images(folder: str | Path) -> list[Path]:
     """Image files under ``folder`` (recursively, sorted; hidden files and folders skipped).
 
     Folder links are followed (paths keep the link's name); a real folder reached twice (a link
-    loop, or two links to one folder) is listed once."""
+    loop, or two links to one folder) is listed once: under its own path when it is also reached
+    without a link, else under the first link in sorted order."""
     folder = Path(folder)
     out = []
+    plain: set[str] = set()      # folders reached without following a link: listed by their own path
+    for dirpath, dirnames, _ in os.walk(folder):
+        plain.add(dirpath)
+        dirnames[:] = [d for d in dirnames if not d.startswith(".")]
+    plain_real = {os.path.realpath(d) for d in plain}
     seen: set[str] = set()
     for dirpath, dirnames, filenames in os.walk(folder, followlinks=True):
         real = os.path.realpath(dirpath)
-        if real in seen:
+        if real in seen or (dirpath not in plain and real in plain_real):
             dirnames[:] = []
             continue
         seen.add(real)
@@ -264,16 +270,6 @@ def read_positions_csv(path: str | Path, strip_names: bool = True) -> tuple[str,
     return kind, pos
 
 
-def _exif(path: str | Path):
-    from PIL import Image
-
-    try:
-        with Image.open(path) as im:
-            return im.getexif()
-    except Exception:  # noqa: BLE001 - unreadable files fail later, when decoded, with a clear line
-        return None
-
-
 def _ratio(v) -> float:
     try:
         return float(v)
@@ -283,14 +279,19 @@ def _ratio(v) -> float:
 
 
 def _exif_ifd(path: str | Path, tag: int):
-    """``(exif, its sub-IFD tag or {})`` of an image; ``(None, {})`` when it has no readable EXIF."""
-    exif = _exif(path)
-    if exif is None:
-        return None, {}
+    """``(exif, its sub-IFD tag or {})`` of an image; ``(None, {})`` when it has no readable EXIF.
+    The sub-IFD is read while the file is open: for a TIFF, get_ifd reads it from the file."""
+    from PIL import Image
+
     try:
-        return exif, exif.get_ifd(tag) or {}
-    except Exception:  # noqa: BLE001
-        return exif, {}
+        with Image.open(path) as im:
+            exif = im.getexif()
+            try:
+                return exif, exif.get_ifd(tag) or {}
+            except Exception:  # noqa: BLE001
+                return exif, {}
+    except Exception:  # noqa: BLE001 - unreadable files fail later, when decoded, with a clear line
+        return None, {}
 
 
 def exif_gps(path: str | Path) -> tuple[float, float] | None:
@@ -392,7 +393,8 @@ def load_folder(path: str | Path, csv_path: str | Path | None = None, use_exif: 
     if p.is_file():
         if p.suffix.lower() not in IMAGE_SUFFIXES:
             raise DataError(p, f"{what}: not an image file", f"one of {', '.join(IMAGE_SUFFIXES)} or a folder")
-        root, files = p.parent.resolve(), [p.resolve()]
+        root = p.parent.resolve()
+        files = [root / p.name]     # a link keeps its own name, as in a folder listing
     elif p.is_dir():
         root = p.resolve()
         files = list_images(root)
