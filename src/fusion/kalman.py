@@ -215,8 +215,11 @@ class FusionConfig:
             raise ValueError(f"FusionConfig.imm_clutter_area must be > 0, got {self.imm_clutter_area!r}")
         if not 0.0 <= self.outlier_prob < 1.0:
             raise ValueError(f"FusionConfig.outlier_prob must be in [0, 1), got {self.outlier_prob!r}")
-        if self.particles != int(self.particles) or int(self.particles) < 1:   # 1000.7 is no particle count
-            raise ValueError(f"FusionConfig.particles must be an integer >= 1, got {self.particles!r}")
+        # 1000.7 is no particle count; one particle is renormalised to weight 1 after every list, so no fix
+        # could move it while the result reported the fixes as used (review 9)
+        if self.particles != int(self.particles) or int(self.particles) < 2:
+            raise ValueError(f"FusionConfig.particles must be an integer >= 2 (one particle cannot weigh a fix), "
+                             f"got {self.particles!r}")
         self.particles = int(self.particles)
         if self.heading_std0 is not None and not (self.heading_std0 >= 0 and math.isfinite(self.heading_std0)):
             raise ValueError(f"FusionConfig.heading_std0 must be finite and >= 0 (or null), got {self.heading_std0!r}")

@@ -75,6 +75,14 @@ def test_localize_checks_fusion_seed_before_the_city_loads(tmp_path, seed):
 @pytest.mark.parametrize("field", ["particles", "top_k"])
 def test_fusion_config_counts_must_be_whole(field):
     """A count given as 1000.7 was cut to 1000 without a word."""
-    with pytest.raises(ValueError, match=f"FusionConfig.{field} must be an integer >= 1"):
+    with pytest.raises(ValueError, match=f"FusionConfig.{field} must be an integer >= {2 if field == 'particles' else 1}"):
         FusionConfig(**{field: 10.7})
     assert getattr(FusionConfig(**{field: 10.0}), field) == 10
+
+
+def test_particle_filter_needs_two_particles():
+    """Review 9: with one particle the weight is renormalised to 1 after every list, so no fix could move the
+    track, while the result reported the fixes as accepted (rank 0)."""
+    with pytest.raises(ValueError, match=r"FusionConfig.particles must be an integer >= 2"):
+        FusionConfig(filter="pf", particles=1)
+    assert FusionConfig(filter="pf", particles=2).particles == 2
