@@ -37,6 +37,14 @@ tensorboard: true
 # queries, cached; oracle: vpr.noise; simulated / semi-real: sim.true_noise; candidates=measured: the measured
 # offsets; a real walk with photos: fusion.obs_std as composed) | a std in metres | null (fusion.obs_std as composed)
 fix_std: auto
+# ---- IMU reader options of every mode that reads a recording (a real walk with photos, the semi-real ablation,
+# candidates=measured; each log of a folder), the same options as python -m src.pdr (conf/pdr.yaml)
+allow_gaps: false         # interpolate across gaps > max_gap_s (and keep the span all sensors cover) instead of failing
+max_gap_s: 0.5
+units: null               # source units, e.g. units={acc: g, gyr: deg/s, mag: uT} (null: canonical or the header's)
+acc_unit: null            # shorthands: acc_unit=g gyr_unit=deg/s mag_unit=nT
+gyr_unit: null
+mag_unit: null
 # ---- real walk with photos (Q's src.localization.recorded)
 photos: null
 database: null

@@ -26,12 +26,16 @@ UNUSED_IN_SEMIREAL = {"ckpt_path": "candidates=measured, the simulated walks (no
 
 def localize(cfg: DictConfig) -> dict:
     """Dispatch on :func:`src.localization.cli.mode_of`, after the checks every mode shares: the true/false
-    options (:func:`src.localization.cli.check_flags`), and a ``ckpt_path`` / ``measured_retrievals`` that the
-    semi-real ablation with simulated candidates would ignore (one line, not the simulator's table under the
-    name of a checkpoint that was never read)."""
+    options (:func:`src.localization.cli.check_flags`), the IMU reader options of ``python -m src.pdr``
+    (``allow_gaps``, ``max_gap_s``, ``units``, ``acc_unit`` / ``gyr_unit`` / ``mag_unit``:
+    :func:`src.imu.loader.reader_kwargs`, read by every mode with a recording), and a ``ckpt_path`` /
+    ``measured_retrievals`` that the semi-real ablation with simulated candidates would ignore (one line, not
+    the simulator's table under the name of a checkpoint that was never read)."""
+    from src.imu.loader import reader_kwargs
     from src.localization.cli import check_flags, mode_of
 
     check_flags(cfg)
+    reader_kwargs(cfg)   # allow_gaps=no: one line, whichever mode
     mode = mode_of(cfg)
     if mode == "recorded":
         if not (cfg.get("recording") and cfg.get("photos") and cfg.get("database")):

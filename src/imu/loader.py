@@ -12,9 +12,43 @@ from src.imu.phyphox import is_phyphox_dir, read_phyphox
 from src.imu.recording import Recording
 from src.utils.errors import DataError
 
-__all__ = ["load_recording", "detect_format", "FORMATS"]
+__all__ = ["load_recording", "detect_format", "reader_kwargs", "FORMATS"]
 
 FORMATS = ("auto", "ipin", "ilc", "phyphox", "csv")
+
+
+def reader_kwargs(cfg: Any) -> dict[str, Any]:
+    """The reader options of a command's config, checked before any work, as keyword arguments of
+    :func:`load_recording`: ``max_gap_s`` (a number > 0), ``allow_gaps`` (true / false: ``allow_gaps=no`` is
+    an error, not a true value), ``units`` (``{acc: g, gyr: deg/s}``; a key that is no sensor, ``{gyro: ...}``,
+    would be ignored, so it is an error) and the shorthands ``acc_unit`` / ``gyr_unit`` / ``mag_unit`` (over
+    ``units``), each a known unit. The top-level options of ``python -m src.pdr`` (conf/pdr.yaml) and
+    ``python -m src.localize`` (conf/localize.yaml), so the readers' hints (``pass allow_gaps=True ...``,
+    ``pass acc_unit='g' to convert``) name options of both."""
+    from omegaconf import DictConfig, OmegaConf
+
+    from src.imu.streams import ACC_UNITS, GYR_UNITS, MAG_UNITS, check_unit_keys
+    from src.utils.validate import check_bool, check_float
+
+    kw: dict[str, Any] = {"max_gap_s": check_float(cfg, "max_gap_s", lo=0, lo_open=True),
+                          "allow_gaps": check_bool(cfg, "allow_gaps")}
+    raw = cfg.get("units")
+    if raw and not isinstance(raw, (DictConfig, dict)):
+        raise DataError(None, f"units={raw!r}: expected a mapping such as units={{acc: g, gyr: deg/s}} "
+                              "(or acc_unit=g gyr_unit=deg/s)")
+    units = (OmegaConf.to_container(raw, resolve=True) if isinstance(raw, DictConfig) else dict(raw)) if raw else {}
+    check_unit_keys(units)  # a mistyped key ({gyro: deg/s}) would be ignored
+    for sensor in ("acc", "gyr", "mag"):
+        if cfg.get(f"{sensor}_unit"):
+            units[sensor] = cfg.get(f"{sensor}_unit")
+    tables = {"acc": ACC_UNITS, "gyr": GYR_UNITS, "mag": MAG_UNITS}
+    for sensor, unit in units.items():
+        if str(unit) not in tables[sensor]:
+            key = f"{sensor}_unit" if cfg.get(f"{sensor}_unit") else f"units.{sensor}"
+            raise DataError(None, f"{key}={unit!r}: unknown unit", f"one of {sorted(tables[sensor])}")
+    if units:
+        kw["units"] = {str(k): str(v) for k, v in units.items()}
+    return kw
 
 
 def detect_format(path: str | Path) -> str:

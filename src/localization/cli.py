@@ -223,7 +223,10 @@ def semireal(cfg: DictConfig) -> dict:
                               "with ground-truth points)")
     _check_options(cfg)
     check_flags(cfg)
+    from src.imu.loader import reader_kwargs
     from src.utils.validate import check_output_dir
+
+    reader = reader_kwargs(cfg)   # allow_gaps, max_gap_s, units / acc_unit ...: as python -m src.pdr
 
     rec = Path(str(cfg.recording))
     if not rec.exists():
@@ -240,11 +243,11 @@ def semireal(cfg: DictConfig) -> dict:
     pdr = OmegaConf.to_container(cfg.pdr, resolve=True) if cfg.get("pdr") else {}
     pdr = {k: v for k, v in pdr.items() if k != "_target_"}  # conf/pdr group (PDRConfig fields)
     if rec.is_dir():
-        return _folder(cfg, rec, out, fusion, sim, pdr, ext_fusion)
+        return _folder(cfg, rec, out, fusion, sim, pdr, ext_fusion, reader)
     rep = run_recording(rec, out, fusion, sim, seeds=int(cfg.seeds), ps=[float(p) for p in cfg.ps],
                         pdr_overrides=pdr, plots=flag(cfg, "plots"), compare_white=flag(cfg, "compare_white"),
                         oracle=flag(cfg, "oracle"), ext_base=str(cfg.get("ext_base", "MDR-PDR")),
-                        ext_fusion=ext_fusion)
+                        ext_fusion=ext_fusion, reader=reader)
     main = rep["main"]
     print(f"# Semi-real fusion ablation: {rep['name']} ({rep['gt_points']} ground-truth points; observations at "
           f"{main['obs_points']}, scored at {main['held_out']})")
@@ -261,12 +264,12 @@ def semireal(cfg: DictConfig) -> dict:
     return rep
 
 
-def _folder(cfg: DictConfig, rec: Path, out: Path, fusion, sim, pdr, ext_fusion=None) -> dict:
+def _folder(cfg: DictConfig, rec: Path, out: Path, fusion, sim, pdr, ext_fusion=None, reader=None) -> dict:
     from src.localization.semireal import run_folder
 
     rep = run_folder(rec, out, fusion, sim, seeds=int(cfg.seeds), ps=[float(p) for p in cfg.ps], pdr_overrides=pdr,
                      compare_white=flag(cfg, "compare_white"), oracle=flag(cfg, "oracle"),
-                     ext_base=str(cfg.get("ext_base", "MDR-PDR")), ext_fusion=ext_fusion)
+                     ext_base=str(cfg.get("ext_base", "MDR-PDR")), ext_fusion=ext_fusion, reader=reader)
     print(f"# Semi-real fusion ablation over {len(rep['logs'])} logs of {rec}")
     print(rep["table"])
     print()

@@ -161,10 +161,11 @@ def run_measured(cfg: Any) -> dict[str, Any]:
     """``python -m src.localize recording=IMU candidates=measured ckpt_path=CKPT``: the semi-real ablation
     with the candidate lists drawn from ``ckpt_path``'s measured retrievals on the city's test queries.
 
-    ``recording`` is one log or a folder of logs with ground-truth points (each run through PDR with
-    and without MDR, then :func:`src.localization.semireal.run_semireal` over ``seeds``). The retrievals are
-    measured once (``measured.npz`` in the output folder; ``measured_retrievals=PATH`` reuses a saved
-    one). ``ext_base`` and ``compare_white`` as in the simulated-candidates mode; a folder's logs are named
+    ``recording`` is one log or a folder of logs with ground-truth points (each read with the reader options
+    ``allow_gaps`` / ``max_gap_s`` / ``units`` / ``acc_unit`` ... of :func:`src.imu.loader.reader_kwargs`, run
+    through PDR with and without MDR, then :func:`src.localization.semireal.run_semireal` over ``seeds``). The
+    retrievals are measured once (``measured.npz`` in the output folder; ``measured_retrievals=PATH`` reuses a
+    saved one). ``ext_base`` and ``compare_white`` as in the simulated-candidates mode; a folder's logs are named
     as there (:func:`src.localization.semireal.log_names`). Prints one table (methods x logs, p75 mean over
     seeds, and the mean over the logs) and writes ``measured.json``.
     """
@@ -172,7 +173,7 @@ def run_measured(cfg: Any) -> dict[str, Any]:
     from omegaconf import OmegaConf
 
     from src.localization.semireal import check_split, find_recordings, log_names, run_semireal
-    from src.imu.loader import load_recording
+    from src.imu.loader import load_recording, reader_kwargs
     from src.localization.cli import _build, _check_options, ensure_city, flag
     from src.pdr.pipeline import PDRConfig, run_pdr_pair
     from src.utils.errors import DataError
@@ -180,6 +181,7 @@ def run_measured(cfg: Any) -> dict[str, Any]:
 
     _check_options(cfg)   # seeds (and p, ps, ext_base) as in the simulated-candidates mode
     compare_white = flag(cfg, "compare_white")
+    reader = reader_kwargs(cfg)   # allow_gaps, max_gap_s, units: checked before the retrievals are measured
     rec_path = Path(str(cfg.recording))
     if not rec_path.exists():
         raise DataError(rec_path, "recording not found")
@@ -223,7 +225,7 @@ def run_measured(cfg: Any) -> dict[str, Any]:
     logs: dict[str, dict[str, float]] = {}
     rank1 = []
     for f, name in zip(files, names):
-        rec = load_recording(f)
+        rec = load_recording(f, **reader)
         if rec.gt_points is None or len(rec.gt_points) < 3:
             raise DataError(f, "no ground-truth points (need >= 3 for the semi-real ablation)")
         check_split(f, len(rec.gt_points), sim)

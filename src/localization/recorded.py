@@ -4,7 +4,9 @@ Chain (every part is the project's own code, as for the simulated walk)
 ----------------------------------------------------------------------
 1. **IMU** -- any reader (:func:`src.imu.loader.load_recording`: IPIN, phyphox, CSV, ILC), as
    ``python -m src.pdr`` reads it; a CSV's columns by its header names (``acc_x``, ``gyr_x``,
-   ``mag_x`` ...) or ``recorded.csv_layout``, its time unit ``recorded.time_unit``. The gyroscope and
+   ``mag_x`` ...) or ``recorded.csv_layout``, its time unit ``recorded.time_unit``; gaps and source units
+   by the top-level options of ``python -m src.pdr`` (``allow_gaps``, ``max_gap_s``, ``units``,
+   ``acc_unit`` / ``gyr_unit`` / ``mag_unit``: :func:`src.imu.loader.reader_kwargs`). The gyroscope and
    the magnetometer are required (one line naming the recording without them) unless
    ``pdr.heading_mode`` is set to another mode than ``auto``, which would silently fall back to
    ``initial`` headings in an arbitrary frame.
@@ -217,8 +219,10 @@ def _errors(t: np.ndarray, xy: np.ndarray, truth: np.ndarray) -> np.ndarray:
 def localize_recorded(recording: str | Path, photos: str | Path, database: str | Path, model: Any,
                       cfg: RecordedConfig, fusion: Any, pdr: Any = None,
                       methods: Mapping[str, Mapping[str, Any]] | None = None, output: str | Path | None = None,
-                      plots: bool = True, device: Any = "cpu", progress: bool = True) -> dict[str, Any]:
-    """Run the chain of the module docstring; returns the report (also written to ``output``)."""
+                      plots: bool = True, device: Any = "cpu", progress: bool = True,
+                      reader: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Run the chain of the module docstring; returns the report (also written to ``output``). ``reader``: the
+    IMU reader's options (``allow_gaps``, ``max_gap_s``, ``units``; :func:`src.imu.loader.reader_kwargs`)."""
     from src.data.folders import check_origin, load_folder, to_local
     from src.localization.semireal import trim_pdr
     from src.fusion.kalman import Observation, fuse
@@ -237,7 +241,7 @@ def localize_recorded(recording: str | Path, photos: str | Path, database: str |
         base = pdr if isinstance(pdr, PDRConfig) else PDRConfig.from_dict(dict(pdr or {}))
     except (TypeError, ValueError) as exc:
         raise DataError(None, f"pdr: {exc}") from None
-    load_kw: dict[str, Any] = {}   # the CSV reader's options, as python -m src.pdr passes them
+    load_kw: dict[str, Any] = dict(reader or {})   # the reader's options, as python -m src.pdr passes them
     if cfg.csv_layout:
         load_kw["layout"] = cfg.csv_layout if isinstance(cfg.csv_layout, Mapping) else str(cfg.csv_layout)
     if cfg.time_unit:
@@ -525,6 +529,9 @@ def run(cfg: Any) -> dict[str, Any]:
     from src.localization.cli import flag
 
     plots = flag(cfg, "plots")   # checked before any work (a string such as no is an error, not true)
+    from src.imu.loader import reader_kwargs
+
+    reader = reader_kwargs(cfg)  # allow_gaps, max_gap_s, units / acc_unit ...: before the model loads
     model = load_model(cfg.get("ckpt_path"), device)
     fusion = _build(cfg, "fusion")
     from src.localization.fix_noise import apply_fix_std, resolve_fix_std
@@ -535,7 +542,7 @@ def run(cfg: Any) -> dict[str, Any]:
     pdr = OmegaConf.to_container(cfg.pdr, resolve=True) if cfg.get("pdr") else {}
     methods = OmegaConf.to_container(cfg.methods, resolve=True) if cfg.get("methods") else None
     rep = localize_recorded(cfg.recording, cfg.photos, cfg.database, model, rcfg, fusion, pdr, methods, out,
-                            plots=plots, device=device)
+                            plots=plots, device=device, reader=reader)
     print(rep["table"])
     for k in ("json", "md", "trajectory_png"):
         if k in rep:

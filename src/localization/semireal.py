@@ -420,10 +420,11 @@ def run_recording(recording: str | Path, output: str | Path | None, fusion: Fusi
                   seeds: int | Sequence[int] = 20, ps: Sequence[float] = (0.3, 0.5, 0.7, 0.9),
                   pdr_overrides: Mapping[str, Any] | None = None, plots: bool = True,
                   compare_white: bool = True, oracle: bool = True, ext_base: str = "MDR-PDR",
-                  ext_fusion: FusionConfig | None = None) -> dict[str, Any]:
+                  ext_fusion: FusionConfig | None = None, reader: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """End-to-end semi-real ablation on a recording with ground-truth points.
 
-    Loads the recording (``src.imu.loader.load_recording``), runs PDR with and without MDR
+    Loads the recording (``src.imu.loader.load_recording``, with the reader options ``reader``:
+    ``allow_gaps``, ``max_gap_s``, ``units``, see :func:`src.imu.loader.reader_kwargs`), runs PDR with and without MDR
     (``src.pdr.pipeline.run_pdr``), runs :func:`run_semireal` at ``sim.p`` and the sweep over
     ``ps`` (plus the oracle column, ``p = 1``, with ``oracle``), and (if ``output`` is given) writes ``ablation.json``, ``error_cdf.png`` and
     ``trajectories.png`` there.
@@ -436,7 +437,7 @@ def run_recording(recording: str | Path, output: str | Path | None, fusion: Fusi
     from src.utils.errors import DataError
 
     note_both_tracks(pdr_overrides)   # use_mdr=false: both tracks run anyway (one line on stderr)
-    rec = load_recording(recording)
+    rec = load_recording(recording, **dict(reader or {}))
     if rec.gt_points is None or len(rec.gt_points) < 3:
         raise DataError(recording, "no ground-truth points (need >= 3 for the semi-real ablation)")
     check_split(recording, len(rec.gt_points), sim)
@@ -537,8 +538,10 @@ def log_names(folder: str | Path, files: Sequence[str | Path]) -> list[str]:
 def run_folder(folder: str | Path, output: str | Path | None, fusion: FusionConfig, sim: SimConfig,
                seeds: int | Sequence[int] = 20, ps: Sequence[float] = (0.3, 0.5, 0.7, 0.9),
                pdr_overrides: Mapping[str, Any] | None = None, compare_white: bool = True, oracle: bool = True,
-               ext_base: str = "MDR-PDR", ext_fusion: FusionConfig | None = None) -> dict[str, Any]:
-    """:func:`run_recording` on every log of a folder, and the table of means over the logs.
+               ext_base: str = "MDR-PDR", ext_fusion: FusionConfig | None = None,
+               reader: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """:func:`run_recording` on every log of a folder (each read with the reader options ``reader``), and the
+    table of means over the logs.
 
     Returns ``{"logs": {name: {p: {method: p75 mean over seeds}}}, "mean": {p: {method: mean over
     logs}}, "table", "per_log_table", "checks"}`` and writes ``ablation_all.json`` (plus each log's
@@ -556,7 +559,7 @@ def run_folder(folder: str | Path, output: str | Path | None, fusion: FusionConf
     for f, name in zip(files, log_names(folder, files)):
         rep = run_recording(f, None if output is None else Path(output) / name, fusion, sim,
                             seeds=seeds, ps=ps, pdr_overrides=pdr_overrides, plots=False, compare_white=compare_white,
-                            oracle=oracle, ext_base=ext_base, ext_fusion=ext_fusion)
+                            oracle=oracle, ext_base=ext_base, ext_fusion=ext_fusion, reader=reader)
         logs[name] = {p: {m: v["p75_mean"] for m, v in r["methods"].items()} for p, r in rep["sweep"].items()}
     cols = list(next(iter(logs.values())))
     methods = list(next(iter(logs.values()))[cols[0]])

@@ -9,8 +9,8 @@ from typing import Any
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+from src.imu.loader import reader_kwargs
 from src.imu.phyphox import is_phyphox_dir
-from src.imu.streams import check_unit_keys
 from src.utils.errors import DataError
 from src.utils.runtime import require_values
 from src.utils.validate import check_bool, check_float, check_sweep_output, check_writable
@@ -50,15 +50,16 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     that folder, a file path the folder it is in). In a multirun (``-m``) an ``output`` outside the
     job's own folder is refused (every job would write the same files). The output files are checked
     writable before any work (:func:`src.utils.validate.check_writable`: a one-line DataError, not a
-    traceback after the run). The reader options and the true/false ones (``fs``, ``max_gap_s``, ``allow_gaps``,
-    ``closed_loop``, ``plot``) are checked first: ``allow_gaps=no`` is an error, not a true value."""
+    traceback after the run). The reader options and the true/false ones (``fs``; ``max_gap_s``, ``allow_gaps``,
+    ``units`` / ``acc_unit`` ...: :func:`src.imu.loader.reader_kwargs`; ``closed_loop``, ``plot``) are checked
+    first: ``allow_gaps=no`` is an error, not a true value."""
     from src.pdr.folder import load_for_pdr
     from src.pdr.pipeline import run_pdr
     from src.pdr.report import summary_line, write_outputs
 
     require_values(cfg)
-    fs, max_gap_s = check_float(cfg, "fs", lo=0, lo_open=True), check_float(cfg, "max_gap_s", lo=0, lo_open=True)
-    allow_gaps, plot = check_bool(cfg, "allow_gaps"), check_bool(cfg, "plot")
+    kw: dict[str, Any] = {"fs": check_float(cfg, "fs", lo=0, lo_open=True), **reader_kwargs(cfg)}
+    plot = check_bool(cfg, "plot")
     closed_loop = check_bool(cfg, "closed_loop", default=False)
     path = Path(str(cfg.recording))
     folder_mode = path.is_dir() and not is_phyphox_dir(path)
@@ -67,14 +68,6 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         if given:
             raise DataError(path, f"{' / '.join(given)}: one recording's ground truth, not applied to every file of "
                                   f"a folder (each keeps its own); run that file alone: recording=FILE {given[0]}=...")
-    kw: dict[str, Any] = {"fs": fs, "allow_gaps": allow_gaps, "max_gap_s": max_gap_s}
-    units = OmegaConf.to_container(cfg.units, resolve=True) if cfg.get("units") else {}
-    check_unit_keys(units)  # a mistyped key ({gyro: deg/s}) would be ignored
-    for sensor in ("acc", "gyr", "mag"):
-        if cfg.get(f"{sensor}_unit"):
-            units[sensor] = cfg.get(f"{sensor}_unit")
-    if units:
-        kw["units"] = {str(k): str(v) for k, v in units.items()}
     if cfg.get("gt_steps") is not None:
         kw["gt_steps"] = _number("gt_steps", cfg.gt_steps, int)
     if cfg.get("gt_distance") is not None:
