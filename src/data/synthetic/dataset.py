@@ -36,7 +36,7 @@ import numpy as np
 
 from src.data.dbstruct import DbStruct, save_dbstruct
 from src.utils.errors import DataError
-from src.utils.io import atomic_write_bytes, atomic_write_json, atomic_write_text
+from src.utils.io import TMP_PREFIX, atomic_write_bytes, atomic_write_json, atomic_write_text
 
 from . import styles as st
 from .city import SPLITS, Pose, SyntheticCity
@@ -409,6 +409,20 @@ def read_manifest(root: str | Path) -> dict[str, Any] | None:
         return None
 
 
+#: The top-level entries of a generated city (the ``.tmp-*`` files of an interrupted atomic write aside).
+CITY_ENTRIES = frozenset({MANIFEST, "datasets", "database", QUERIES_DIR, "meta", "places365"})
+
+
+def _is_city_manifest(m: Any) -> bool:
+    """``m`` (a parsed manifest.json) is one this generator wrote: a mapping with its ``hash`` and ``config``."""
+    return isinstance(m, Mapping) and isinstance(m.get("hash"), str) and isinstance(m.get("config"), Mapping)
+
+
+def _foreign_entries(root: Path) -> list[str]:
+    """Top-level names in ``root`` that no generated city holds (sorted)."""
+    return sorted(p.name for p in root.iterdir() if p.name not in CITY_ENTRIES and not p.name.startswith(TMP_PREFIX))
+
+
 def _complete(root: Path, manifest: Mapping[str, Any]) -> bool:
     need = [root / "datasets" / f"synthetic_{s}.mat" for s in SPLITS]
     need.append(root / "places365" / "categories_places365.txt")
@@ -486,11 +500,12 @@ def prepare(root: str | Path, preset: str = "small", seed: int = 0, overrides: M
     configs' default roots (``${city_dir:...}``, :mod:`src.data.synthetic.naming`) name the folder
     after the preset, seed and overrides, so cities with different settings live side by side.
     Otherwise (no city yet, an older generator version with the same settings, ``force``) the
-    data are generated into a temporary sibling folder which then replaces ``root`` (a
-    non-empty folder without a manifest is refused); the ``.<root>.tmp-*`` / ``.<root>.old-*`` folders a
-    killed run left are removed under the lock, on the reuse path too (only if the lock is free and the
-    process named in the folder is gone). ``workers`` processes render in parallel
-    (output does not depend on it). A ``root`` that cannot be created is a :class:`DataError` before any work.
+    data are generated into a temporary sibling folder which then replaces ``root`` (a non-empty
+    folder without this generator's manifest, or holding anything a city does not, is refused); the
+    ``.<root>.tmp-*`` / ``.<root>.old-*`` folders a killed run left are removed under the lock, on the
+    reuse path too (only if the lock is free and the process named in the folder is gone). ``workers``
+    processes render in parallel (output does not depend on it). A ``root`` that cannot be created is a
+    :class:`DataError` before any work.
     """
     from src.utils.validate import check_writable_dir
 
@@ -499,7 +514,7 @@ def prepare(root: str | Path, preset: str = "small", seed: int = 0, overrides: M
     h = config_hash(cfg)
 
     def reusable(m: Mapping[str, Any] | None) -> bool:   # checked before and again under the lock
-        return (not force and m is not None and _complete(root, m)
+        return (not force and _is_city_manifest(m) and _complete(root, m)
                 and (m.get("hash") == h or _keep_other(root, m, cfg, overrides or kw, other_settings_hint)))
 
     if reusable(read_manifest(root)):
@@ -513,9 +528,14 @@ def prepare(root: str | Path, preset: str = "small", seed: int = 0, overrides: M
             return root
         if root.exists() and not root.is_dir():
             raise DataError(root, "exists and is not a folder; cannot write the synthetic city there")
-        if root.is_dir() and any(root.iterdir()) and m is None:
-            raise DataError(root, "folder is not empty and holds no synthetic-city manifest.json; "
-                                  "refusing to overwrite it (choose another root)")
+        if root.is_dir() and any(root.iterdir()):
+            if not _is_city_manifest(m):
+                raise DataError(root, "folder is not empty and holds no synthetic-city manifest.json; "
+                                      "refusing to overwrite it (choose another root)")
+            foreign = _foreign_entries(root)
+            if foreign:
+                raise DataError(root, f"folder is not empty and holds {foreign[0]!r}, which is no part of a "
+                                      f"synthetic city; refusing to overwrite it (choose another root)")
         for stale in _leftovers(root):
             shutil.rmtree(stale, ignore_errors=True)   # left by a killed run (we hold the lock)
         tmp = root.parent / f".{root.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
