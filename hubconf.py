@@ -12,6 +12,11 @@ the returned model lives on (a device this machine lacks is a one-line error).
 Without ``ckpt`` the network is built from ``conf/backbone/<name>.yaml`` and
 ``conf/aggregator/netvlad.yaml`` with random weights (``pretrained=True``: torchvision/timm
 ImageNet weights for the four reference backbones).
+
+A checkpoint (local or downloaded) is read with ``weights_only=True``, allowing only the types of this
+project's own checkpoints, and may build only this project's backbone / aggregator classes; a file with
+any other pickled object is a one-line error, loaded anyway only when the user opts in with the
+environment variable ``PDR_VPR_TRUST_CHECKPOINTS=1`` (for a file you trust: unpickling can run code).
 """
 from __future__ import annotations
 
@@ -44,23 +49,24 @@ def _is_url(ckpt: str) -> bool:
     return str(ckpt).startswith(("http://", "https://"))
 
 
-def _resolve_ckpt(ckpt: str) -> Path:
-    """``ckpt`` as a local path: a URL is downloaded once into the torch hub cache. A download that is no
-    readable checkpoint (an HTML error page served with status 200, a cut-off file) is deleted, not
-    cached, so a later load downloads again instead of failing on the cached junk for good."""
+def _resolve_ckpt(ckpt: str) -> tuple[Path, dict | None]:
+    """``ckpt`` as a local path, and the checkpoint's dict (on the CPU) when this call read it: a URL is
+    downloaded once into the torch hub cache. A download that is no readable checkpoint (an HTML error page
+    served with status 200, a cut-off file), or one holding a pickled type the weights-only load refuses,
+    is deleted, not cached, so a later load downloads again instead of failing on the cached junk for good."""
     if not _is_url(ckpt):
-        return Path(ckpt)
+        return Path(ckpt), None
     import os
     import tempfile
 
     import torch
 
     from src.utils.errors import DataError
-    from src.utils.validate import checkpoint_info
+    from src.utils.validate import CheckpointRefused, checkpoint_info
 
     dest = Path(torch.hub.get_dir()) / "checkpoints" / "pdr_vpr" / _url_cache_name(str(ckpt))
     if dest.is_file():
-        return dest
+        return dest, None
     dest.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=dest.suffix, dir=dest.parent)
     os.close(fd)
@@ -70,7 +76,10 @@ def _resolve_ckpt(ckpt: str) -> Path:
         except OSError as exc:  # URLError / HTTPError are OSErrors
             raise DataError(ckpt, f"checkpoint cannot be downloaded ({exc})") from exc
         try:
-            checkpoint_info(tmp, key="ckpt")
+            loaded = checkpoint_info(tmp, key="ckpt")["ckpt"]
+        except CheckpointRefused as exc:  # a pickled type: never loaded unsafely unless the user opted in
+            raise CheckpointRefused(ckpt, f"the download is not cached: {exc.problem.removeprefix('ckpt: ')}") \
+                from None
         except DataError as exc:
             problem = str(exc.problem or exc).removeprefix("ckpt: ")
             raise DataError(ckpt, f"the downloaded file is {problem}; it was not cached (a server error page? "
@@ -78,7 +87,7 @@ def _resolve_ckpt(ckpt: str) -> Path:
         os.replace(tmp, dest)  # only a readable checkpoint reaches the cache
     finally:
         Path(tmp).unlink(missing_ok=True)
-    return dest
+    return dest, loaded
 
 
 def _load(name: str, ckpt: str | None, pretrained: bool, map_location):
@@ -86,13 +95,23 @@ def _load(name: str, ckpt: str | None, pretrained: bool, map_location):
 
     from src.models.place_model import _check_map_location, build_place_model, load_place_model
     from src.utils.errors import DataError
+    from src.utils.validate import load_checkpoint
 
     device = _check_map_location(map_location)  # before any download: one line for a missing device
     bcfg = OmegaConf.to_container(OmegaConf.load(_ROOT / "conf" / "backbone" / f"{name}.yaml"), resolve=True)
     if ckpt is not None:
-        path = _resolve_ckpt(ckpt)
+        path, loaded = _resolve_ckpt(ckpt)  # the file's dict, read once for load_place_model and _ckpt_backbone
+        if loaded is not None and device is None:  # map_location a dict / callable: torch.load applies it
+            loaded = None
+        if loaded is None and path.is_file():
+            try:
+                loaded = load_checkpoint(path, map_location="cpu" if device is not None else map_location)
+            except DataError:  # a pickled type the weights-only load refuses: its own line
+                raise
+            except Exception:  # noqa: BLE001 - unreadable: load_place_model names the problem
+                pass
         try:
-            model = load_place_model(path, map_location=map_location)
+            model = load_place_model(path, map_location=map_location, loaded=loaded)
         except DataError as exc:
             if _is_pretrain(path):  # readable, but the scene-classification backbone without a NetVLAD head
                 raise DataError(path, "a scene-pretraining checkpoint (task=pretrain): a backbone without the "
@@ -104,7 +123,7 @@ def _load(name: str, ckpt: str | None, pretrained: bool, map_location):
         cls = type(model.backbone)
         target = f"{cls.__module__}.{cls.__qualname__}"
         if target != bcfg["_target_"]:
-            got = _ckpt_backbone(path, target)
+            got = _ckpt_backbone(loaded, target)
             if got in _ENTRY_BACKBONES:
                 raise DataError(path, f"holds a {got} model, not {name} (use the {got}_netvlad entry point)")
             raise DataError(path, f"holds a {got} model, not {name} (no entry point of this hubconf builds it)")
@@ -128,13 +147,12 @@ def _is_pretrain(path: Path) -> bool:
     return info["kind"] == "pretrain" or (info["kind"] == "plain" and "backbone_cfg" in info["ckpt"])
 
 
-def _ckpt_backbone(path: Path, target: str) -> str:
+def _ckpt_backbone(ckpt: dict, target: str) -> str:
     """The checkpoint's backbone as an entry-point name: its optional ``name`` label, else the
-    conf/backbone/<name>.yaml whose ``_target_`` is the loaded backbone class ``target``, else ``target``."""
-    import torch
+    conf/backbone/<name>.yaml whose ``_target_`` is the loaded backbone class ``target``, else ``target``.
+    ``ckpt``: the checkpoint's dict as :func:`_load` read it (and load_place_model vetted it)."""
     from omegaconf import OmegaConf
 
-    ckpt = torch.load(path, map_location="cpu", weights_only=False)  # load_place_model has vetted it
     backbone = ckpt["hyper_parameters"]["model_cfg"]["backbone"]
     label = backbone.get("name") if hasattr(backbone, "get") else None
     if label:

@@ -8,7 +8,7 @@ Checkpoint contract (fine-tuning LightningModule of the training code):
 from __future__ import annotations
 
 import copy
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +27,66 @@ LEGACY_BACKBONE_TARGETS = {
     "ghostnet": "src.models.backbones.ghostnet.GhostNetBackbone",
     "msgc": "src.models.backbones.msgc.MSGCBackbone",
 }
+
+
+# Hydra's keys besides _target_: a checkpoint's backbone / aggregator config holds a class and its options only
+_HYDRA_KEYS = ("_args_", "_partial_", "_recursive_", "_convert_")
+_OWN_AGGREGATOR = "src.models.netvlad.NetVLAD"
+
+
+def _conf_targets(group: str) -> set[str]:
+    """The ``_target_`` of each ``conf/<group>/*.yaml`` of this checkout (a new backbone is one module and
+    one config)."""
+    from omegaconf import OmegaConf
+
+    targets = set()
+    for f in sorted((Path(__file__).resolve().parents[2] / "conf" / group).glob("*.yaml")):
+        try:
+            t = OmegaConf.load(f).get("_target_")
+        except Exception:  # noqa: BLE001 - an unreadable config names no class
+            continue
+        if isinstance(t, str):
+            targets.add(t)
+    return targets
+
+
+def _nested_target(value: Any, where: str) -> tuple[str, Any] | None:
+    """``(key path, target)`` of the first mapping below ``value`` that carries ``_target_``, else None."""
+    is_list = isinstance(value, Sequence) and not isinstance(value, (str, bytes))
+    items = value.items() if isinstance(value, Mapping) else enumerate(value) if is_list else ()
+    for k, v in items:
+        here = f"{where}[{k!r}]"
+        if isinstance(v, Mapping) and "_target_" in v:
+            return here, v["_target_"]
+        found = _nested_target(v, here)
+        if found is not None:
+            return found
+    return None
+
+
+def _check_checkpoint_targets(path: Path, part: str, cfg: Mapping) -> None:
+    """A checkpoint's ``model_cfg[part]`` may instantiate only this project's own classes: the backbones of
+    conf/backbone/*.yaml and of the old factory (:data:`LEGACY_BACKBONE_TARGETS`), the aggregators of
+    conf/aggregator/*.yaml (NetVLAD) -- never a nested ``_target_`` (Hydra would call it with the file's
+    arguments) nor Hydra's other keys. Else a one-line DataError naming the file and the target."""
+    where = f"hyper_parameters['model_cfg']['{part}']"
+    if part == "backbone":
+        allowed = _conf_targets("backbone") | set(LEGACY_BACKBONE_TARGETS.values()) | {LEGACY_BACKBONE_FACTORY}
+    else:
+        allowed = _conf_targets("aggregator") | {_OWN_AGGREGATOR}
+    target = cfg.get("_target_")
+    if target is not None and (not isinstance(target, str) or target not in allowed):
+        raise DataError(path, f"{where}['_target_'] = {target!r} is no {part} class of this project (one of "
+                              f"{', '.join(sorted(allowed))}); a checkpoint may build only these (a new {part}: "
+                              f"add conf/{part}/<name>.yaml naming its class)")
+    special = [k for k in _HYDRA_KEYS if k in cfg]
+    if special:
+        raise DataError(path, f"{where} has Hydra's {special[0]} key: a checkpoint's {part} config holds its "
+                              f"class (_target_) and options only")
+    nested = _nested_target({k: v for k, v in cfg.items() if k != "_target_"}, where)
+    if nested is not None:
+        raise DataError(path, f"{nested[0]} holds a nested _target_ ({nested[1]!r}): a checkpoint may build only "
+                              f"its {part} class, not call anything else")
 
 
 class PlaceModel(nn.Module):
@@ -195,6 +255,12 @@ def load_place_model(ckpt_path: str | Path, map_location: str | torch.device = "
     already read ``ckpt_path`` (e.g. to validate it), so the file is read once. ``map_location``: a
     device (``"cpu"``, ``"cuda:0"``, ``torch.device``) the returned model lives on -- checked first, a
     device this machine lacks is a one-line DataError --, or a dict / callable passed to ``torch.load``.
+
+    Trust: the file is read with :func:`src.utils.validate.load_checkpoint` (``weights_only=True`` with the
+    types of this project's own checkpoints; any other pickled object is a one-line DataError unless
+    ``PDR_VPR_TRUST_CHECKPOINTS=1``), and ``model_cfg`` may name only this project's own backbone and
+    aggregator classes (conf/backbone/*.yaml, :data:`LEGACY_BACKBONE_TARGETS`, conf/aggregator/*.yaml), with
+    no nested ``_target_`` -- always, the variable does not lift this.
     """
     from src.utils.validate import load_checkpoint, torch_error_line
 
@@ -205,8 +271,10 @@ def load_place_model(ckpt_path: str | Path, map_location: str | torch.device = "
     elif not path.is_file():
         raise DataError(path, "checkpoint not found")
     else:
-        try:  # weights_only=True, else (this project's own, trusted, checkpoints) weights_only=False
+        try:  # weights_only=True with this project's own types (else refused, unless PDR_VPR_TRUST_CHECKPOINTS=1)
             ckpt = load_checkpoint(path, map_location="cpu" if device is not None else map_location)
+        except DataError:  # a pickled type it refuses: its own line
+            raise
         except Exception as exc:  # noqa: BLE001
             raise DataError(path, f"cannot be read as a torch checkpoint ({type(exc).__name__}: "
                                   f"{torch_error_line(exc)})") from None
@@ -229,11 +297,13 @@ def load_place_model(ckpt_path: str | Path, map_location: str | torch.device = "
     sd = {k[len("model."):]: v for k, v in ckpt["state_dict"].items() if k.startswith("model.")}
     if not sd:
         raise DataError(path, "state_dict has no 'model.*' keys (not a fine-tuning checkpoint?)")
-    bcfg = _to_plain(model_cfg["backbone"])
+    bcfg, acfg = _to_plain(model_cfg["backbone"]), _to_plain(model_cfg["aggregator"])
+    _check_checkpoint_targets(path, "backbone", bcfg)
+    _check_checkpoint_targets(path, "aggregator", acfg)
     bcfg.update(pretrained=False, weights=None, init_from=None)
     pca_dim = int(sd["pca.proj"].shape[0]) if "pca.proj" in sd else None
     try:
-        model = build_place_model(bcfg, model_cfg["aggregator"], pca_dim=pca_dim, input_norm=norm_cfg)
+        model = build_place_model(bcfg, acfg, pca_dim=pca_dim, input_norm=norm_cfg)
         # fused MSGC kernels (inference-only) are derived, not stored
         sd = {k: v for k, v in sd.items() if ".fused." not in k}
         model.load_state_dict(sd, strict=True)

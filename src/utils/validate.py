@@ -6,10 +6,11 @@
 * outputs: :func:`check_writable` (the parent is a folder we may write to; checked before an
   evaluation, not after it);
 * checkpoints: :func:`checkpoint_info` / :func:`check_checkpoint` read a checkpoint once
-  (:func:`load_checkpoint`: ``weights_only=True``, else -- an older checkpoint of this project with
-  pickled objects -- ``weights_only=False``) and tell its kind -- ``finetune`` (a place model: ``model_cfg`` + ``model.*``
-  weights), ``pretrain`` (scene classifier: ``backbone_cfg`` + ``num_classes``) or ``plain`` (a bare
-  state dict) -- and its backbone, so the wrong kind or backbone is named before loading.
+  (:func:`load_checkpoint`: ``weights_only=True``, allowing only the types this project's own checkpoints
+  hold; anything else is refused unless ``PDR_VPR_TRUST_CHECKPOINTS=1``) and tell its kind -- ``finetune``
+  (a place model: ``model_cfg`` + ``model.*`` weights), ``pretrain`` (scene classifier: ``backbone_cfg`` +
+  ``num_classes``) or ``plain`` (a bare state dict) -- and its backbone, so the wrong kind or backbone is
+  named before loading.
 """
 from __future__ import annotations
 
@@ -278,21 +279,106 @@ def torch_error_line(exc: BaseException, limit: int = 160) -> str:
     return line if len(line) <= limit else line[:limit - 3].rstrip() + "..."
 
 
+TRUST_ENV = "PDR_VPR_TRUST_CHECKPOINTS"
+
+
+class CheckpointRefused(DataError):
+    """A checkpoint holding a pickled type the weights-only load refuses (:func:`load_checkpoint`)."""
+
+
+def trust_checkpoints() -> bool:
+    """Whether the user opted in (``PDR_VPR_TRUST_CHECKPOINTS=1``) to the full, unsafe unpickling of a
+    checkpoint that the weights-only load refuses."""
+    return os.environ.get(TRUST_ENV, "").strip().lower() in ("1", "true", "yes")
+
+
+def _own_checkpoint_globals() -> list[Any]:
+    """The non-tensor types this project's own checkpoints hold, for ``torch.serialization.safe_globals``.
+
+    Checkpoints written by ``python -m src.train`` now hold plain data only. Those written before 7d4ddc6
+    hold, in ``hyper_parameters``, the optimiser / scheduler factories of Hydra's ``_partial_: true``
+    (``functools.partial``, or Hydra 1.3.8's subclass ``_DeferredTarget``, of the classes conf/task/*.yaml
+    named, and Adam / AdamW), ``recall_ns`` as an omegaconf ``ListConfig`` (with its metadata and nodes),
+    and the datamodule's negative cache as an int64 numpy array."""
+    import collections
+    import functools
+    import typing
+
+    import numpy as np
+    import torch
+    from omegaconf import nodes
+    from omegaconf.base import ContainerMetadata, Metadata
+
+    try:
+        from numpy._core.multiarray import _reconstruct
+    except ImportError:  # numpy < 2
+        from numpy.core.multiarray import _reconstruct  # type: ignore[no-redef]
+    own: list[Any] = [
+        functools.partial, torch.optim.SGD, torch.optim.Adam, torch.optim.AdamW,
+        torch.optim.lr_scheduler.StepLR, torch.optim.lr_scheduler.CosineAnnealingLR,
+        DictConfig, ListConfig, ContainerMetadata, Metadata, nodes.AnyNode, nodes.StringNode, nodes.IntegerNode,
+        nodes.FloatNode, nodes.BooleanNode, typing.Any, int, float, str, bool, dict, list, collections.defaultdict,
+        np.ndarray, np.dtype, type(np.dtype(np.int64)), (_reconstruct, "numpy._core.multiarray._reconstruct"),
+        (_reconstruct, "numpy.core.multiarray._reconstruct"),  # written with numpy 1.x
+    ]
+    try:
+        from hydra._internal.target_policy import _DeferredTarget  # Hydra 1.3.8's partial
+    except ImportError:
+        pass
+    else:
+        own.append(_DeferredTarget)
+    return own
+
+
+def _plain_pickle_error(path: str | Path) -> Exception | None:
+    """For a file the weights-only load refuses for no type (not a pickle at all: an HTML error page), the
+    plain unpickler's own error (``invalid load key, '<'.``), read with no global allowed (nothing can run);
+    None for a zip checkpoint or a pickle whose first object reads."""
+    import pickle
+    import zipfile
+
+    class _NoGlobals(pickle.Unpickler):
+        def find_class(self, module: str, name: str) -> Any:
+            raise pickle.UnpicklingError(f"global {module}.{name}")
+
+        def persistent_load(self, pid: Any) -> Any:
+            raise pickle.UnpicklingError("persistent id")
+
+    try:
+        if zipfile.is_zipfile(path):
+            return None
+        with open(path, "rb") as f:
+            _NoGlobals(f).load()
+    except (pickle.UnpicklingError, EOFError, ValueError, OSError) as exc:
+        return None if str(exc).startswith(("global ", "persistent id")) else exc
+    return None
+
+
 def load_checkpoint(path: str | Path, map_location: Any = "cpu") -> Any:
-    """``torch.load`` of one of this project's checkpoints: ``weights_only=True`` first, and -- when that
-    refuses the file's pickled objects (checkpoints written before 7d4ddc6 hold ``functools.partial``
-    optimiser / scheduler factories in ``hyper_parameters``; others omegaconf containers) -- again with
-    ``weights_only=False``, as :func:`src.models.place_model.load_place_model` does: for trusted
-    checkpoints only (a pickle can run code). Raises the load's own exception (the second one when the
-    fallback fails too); :func:`torch_error_line` shortens it for a message."""
+    """``torch.load`` of one of this project's checkpoints with ``weights_only=True``, allowing exactly the
+    types this project's own checkpoints hold (:func:`_own_checkpoint_globals`: today's plain data, and the
+    optimiser factories / omegaconf / numpy objects of checkpoints written before 7d4ddc6). A file holding
+    any other type (a pickled object can run code when it is loaded) is refused with a one-line
+    :class:`CheckpointRefused` (a DataError) naming the type torch reported -- unless the user opted in
+    with the environment variable ``PDR_VPR_TRUST_CHECKPOINTS=1``: then (a file the user trusts) it is
+    loaded with ``weights_only=False``. Otherwise raises the load's own exception (a file that is no
+    checkpoint); :func:`torch_error_line` shortens it for a message."""
     import pickle
 
     import torch
 
     try:
-        return torch.load(path, map_location=map_location, weights_only=True)
-    except pickle.UnpicklingError:  # weights-only refusal (or not a pickle at all: the retry says which)
-        return torch.load(path, map_location=map_location, weights_only=False)
+        with torch.serialization.safe_globals(_own_checkpoint_globals()):
+            return torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as exc:  # weights-only refusal, or not a pickle at all
+        if trust_checkpoints():
+            return torch.load(path, map_location=map_location, weights_only=False)
+        plain = _plain_pickle_error(path)
+        if plain is not None:  # not a checkpoint: the plain unpickler's words for it
+            raise plain from None
+        raise CheckpointRefused(path, f"{torch_error_line(exc)} (no type of this project's checkpoints); only "
+                                      f"if you trust this file, set {TRUST_ENV}=1 to load it with full "
+                                      f"unpickling, which can run code in it") from None
 
 
 def checkpoint_info(path: str | Path, key: str = "ckpt_path") -> dict[str, Any]:
@@ -304,6 +390,8 @@ def checkpoint_info(path: str | Path, key: str = "ckpt_path") -> dict[str, Any]:
         raise DataError(p, f"checkpoint not found ({key})")
     try:
         ckpt = load_checkpoint(p, map_location="cpu")
+    except CheckpointRefused as exc:  # a type the weights-only load refuses
+        raise CheckpointRefused(p, f"{key}: {exc.problem}") from None
     except Exception as exc:  # noqa: BLE001 - garbage, truncated, or not a torch file
         raise DataError(p, f"{key}: not a readable checkpoint ({type(exc).__name__}: "
                            f"{torch_error_line(exc)})") from None

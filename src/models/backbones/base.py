@@ -195,18 +195,22 @@ def pretrained_error(key: str, exc: BaseException) -> PretrainedWeightsError:
 # state-dict loading
 
 def _torch_load(path: str | Path) -> Any:
+    """The file of ``backbone.weights`` / ``init_from`` under :func:`src.utils.validate.load_checkpoint`'s rule:
+    ``weights_only=True`` with the types of this project's own checkpoints; a file with any other pickled
+    object is a one-line DataError, loaded with ``weights_only=False`` only when the user opts in with
+    ``PDR_VPR_TRUST_CHECKPOINTS=1`` (unpickling can run code)."""
+    from src.utils.validate import load_checkpoint
+
     path = Path(path)
     if not path.is_file():
         raise DataError(path, "file not found")
     try:
-        return torch.load(path, map_location="cpu", weights_only=True)
-    except Exception:  # noqa: BLE001 - Lightning checkpoints may pickle hyper-parameter objects
-        try:
-            # trusted input only: this project's own checkpoints
-            return torch.load(path, map_location="cpu", weights_only=False)
-        except Exception as exc:  # noqa: BLE001
-            raise DataError(path, f"cannot be read as a torch checkpoint ({type(exc).__name__}: "
-                                  f"{str(exc).splitlines()[0] if str(exc) else ''})") from exc
+        return load_checkpoint(path, map_location="cpu")
+    except DataError:  # a pickled type the weights-only load refuses: its own line
+        raise
+    except Exception as exc:  # noqa: BLE001
+        raise DataError(path, f"cannot be read as a torch checkpoint ({type(exc).__name__}: "
+                              f"{str(exc).splitlines()[0] if str(exc) else ''})") from exc
 
 
 def _as_state_dict(obj: Any, path: str | Path) -> dict[str, torch.Tensor]:
