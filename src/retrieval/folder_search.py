@@ -9,7 +9,8 @@ extract the query descriptors, search the top-k, and write
   a position); east/north in metres to the millimetre, lat/lon as in ``retrieval.json`` (every digit);
   lat/lon are each database image's own, as read (CSV or EXIF GPS), never converted back from the
   local east/north plane;
-* ``retrieval.json`` -- the same per query, plus the settings, the index information and Recall@N;
+* ``retrieval.json`` -- the same per query, plus the settings, the index information, Recall@N and
+  the database images left out as unreadable with ``on_error=skip`` (``num_db_readable``, ``db_skipped``);
 * ``grids/<query>.png`` (sub-folders joined by ``__``; distinct per query, each result names its ``grid``) -- the query and its top-5, framed green / red (within / beyond
   ``pos_thr`` of the query) when the query has a position, blue otherwise, grey where the database
   image has no position. A rerun into the same folder removes the previous run's grids that this run
@@ -35,6 +36,7 @@ import numpy as np
 import torch
 
 from src.data.folders import ImageFolder, load_folder, to_local
+from src.retrieval.evaluation import AllSkipped
 from src.retrieval.index import CACHE_DIRNAME, DatabaseIndex, load_or_build
 from src.utils.errors import DataError
 from src.utils.io import atomic_path, atomic_write_json, atomic_write_text, output_set
@@ -79,7 +81,10 @@ def open_database(model: torch.nn.Module, db: ImageFolder, cache_dir: str | Path
                   device: str | torch.device = "cpu", num_workers: int = 0, index: str = "exact",
                   index_params: dict | None = None, rebuild: bool = False, on_error: str = "raise",
                   progress: bool = True, log: Callable[[str], None] = print) -> DatabaseIndex:
-    """Load or build the cached index of a database folder (see :mod:`src.retrieval.index`)."""
+    """Load or build the cached index of a database folder (see :mod:`src.retrieval.index`).
+
+    With ``on_error="skip"`` the unreadable images are left out of the search and counted in one line
+    (on a cache hit too); none readable at all is an error naming the folder."""
     cache = Path(cache_dir) if cache_dir else db.root / CACHE_DIRNAME
     size = None if image_size is None else [int(v) for v in image_size]
 
@@ -87,8 +92,21 @@ def open_database(model: torch.nn.Module, db: ImageFolder, cache_dir: str | Path
         return extract(model, paths, size, batch_size, device, num_workers, on_error, progress,
                        desc=f"indexing {len(paths)} database images")
 
-    return load_or_build(model, db.paths, db.names, cache, _extract, {"image_size": size}, kind=index,
-                         index_params=index_params, rebuild=rebuild, log=log, require_all=on_error == "raise")
+    none = f"none of the {len(db)} database images could be read (on_error=skip skipped every one)"
+    try:   # a shared cache_dir holds one cache file per database folder (scope)
+        dbi = load_or_build(model, db.paths, db.names, cache, _extract, {"image_size": size}, kind=index,
+                            index_params=index_params, rebuild=rebuild, log=log, require_all=on_error == "raise",
+                            scope=db.root if cache_dir else None)
+    except AllSkipped:
+        raise DataError(db.root, none) from None
+    n_bad = int(len(dbi.valid) - dbi.valid.sum())
+    if n_bad and n_bad == len(dbi.valid):
+        raise DataError(db.root, none)
+    if n_bad:
+        bad = [db.names[i] for i in np.flatnonzero(~dbi.valid)]
+        log(f"database: {n_bad} of {len(db)} images unreadable, skipped (not searched): " + ", ".join(bad[:5])
+            + (f", ... ({n_bad - 5} more)" if n_bad > 5 else ""))
+    return dbi
 
 
 def search_topk(dbi: DatabaseIndex, q_desc: np.ndarray, q_valid: np.ndarray, k: int,
@@ -223,8 +241,12 @@ def retrieve_folders(model: torch.nn.Module, database: str | Path, queries: str 
     timings["index_s"] = round(time.perf_counter() - t1, 3)
     t2 = time.perf_counter()
     size = None if image_size is None else [int(v) for v in image_size]
-    q_desc, q_valid = extract(model, qf.paths, size, batch_size, device, num_workers, on_error, progress,
-                              desc="queries")
+    try:
+        q_desc, q_valid = extract(model, qf.paths, size, batch_size, device, num_workers, on_error, progress,
+                                  desc="queries")
+    except AllSkipped:   # on_error=skip and no query readable: each is written with readable: false
+        log(f"queries: none of the {len(qf)} query images could be read (skipped); no results")
+        q_desc, q_valid = np.full((len(qf), 0), np.nan, np.float32), np.zeros(len(qf), bool)
     if dbi.valid.any() and q_valid.any() and q_desc.shape[1] != dbi.descriptors.shape[1]:
         raise DataError(dbi.path, f"cached descriptors are {dbi.descriptors.shape[1]}-D, the model gives "
                                   f"{q_desc.shape[1]}-D; delete the cache or pass rebuild=true")
@@ -270,7 +292,9 @@ def retrieve_folders(model: torch.nn.Module, database: str | Path, queries: str 
         results.append({"query": qname, "position": qpos, "readable": bool(q_valid[qi]), "top": top})
     report: dict[str, Any] = {
         "database": str(db.root), "queries": str(qf.root), "k": k, "image_size": size,
-        "num_db": len(db), "num_db_with_position": int(db_has.sum()), "num_queries": len(qf),
+        "num_db": len(db), "num_db_with_position": int(db_has.sum()),
+        "num_db_readable": int(dbi.valid.sum()),   # searched; the others (on_error=skip) are in db_skipped
+        "db_skipped": [db.names[i] for i in np.flatnonzero(~dbi.valid)], "num_queries": len(qf),
         "num_queries_with_position": int(q_has.sum()),
         "num_queries_scored": int(len(scored)) if recall is not None else 0,  # the base of recall: positioned, readable
         "pos_thr_m": float(pos_thr), "origin_wgs84": origin,

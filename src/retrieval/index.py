@@ -15,13 +15,18 @@ On a later call (:func:`load_or_build`):
 * another model or image size: another cache file (the old one stays for that model).
 
 Location: ``<database>/.pdr_vpr_index/`` by default (hidden, so the image listing skips it) or
-``cache_dir``.
+``cache_dir``; there the file name also holds a hash of the database folder (``scope``), so databases
+sharing one ``cache_dir`` keep one cache file each.
+
+A listed image that is not there (a broken symbolic link) or cannot be read gets the hash
+:data:`MISSING`: with every image required it is an error naming it, else extraction skips it.
 """
 from __future__ import annotations
 
 import hashlib
 import io
 import json
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,11 +41,12 @@ from src.utils.errors import DataError
 from src.utils.io import atomic_path
 
 __all__ = ["DatabaseIndex", "load_or_build", "model_fingerprint", "architecture_fingerprint", "content_hashes",
-           "INDEX_KINDS", "CACHE_DIRNAME", "CACHE_VERSION"]
+           "INDEX_KINDS", "CACHE_DIRNAME", "CACHE_VERSION", "MISSING"]
 
 INDEX_KINDS = ("exact", "ivf", "hnsw", "auto")
 CACHE_DIRNAME = ".pdr_vpr_index"
 CACHE_VERSION = 2   #: 2: images decoded upright (EXIF Orientation applied), so caches of version 1 are rebuilt
+MISSING = "missing"  #: the content hash of a listed image that is not there or cannot be read (never reused)
 
 
 def architecture_fingerprint(model: torch.nn.Module) -> str:
@@ -87,14 +93,19 @@ def content_hashes(paths: Sequence[str], previous: dict[str, tuple] | None = Non
     for p in paths:
         try:
             st = Path(p).stat()
-        except OSError:
-            raise DataError(p, "database image disappeared while indexing") from None
+        except OSError:   # a broken symbolic link, or removed since the listing: MISSING (extraction decides)
+            hashes.append(MISSING)
+            stats.append((-1, -1, -1, -1))
+            continue
         stat = (int(st.st_size), int(st.st_mtime_ns), int(st.st_ino), int(st.st_ctime_ns))
         old = previous.get(p)
         if old is not None and tuple(old[:-1]) == stat:
             hashes.append(old[-1])
         else:
-            hashes.append(_file_sha1(p))
+            try:
+                hashes.append(_file_sha1(p))
+            except OSError:
+                hashes.append(MISSING)
             n_read += 1
         stats.append(stat)
     return hashes, stats, n_read
@@ -163,6 +174,13 @@ def _deserialise(kind: str, blob: np.ndarray) -> Any:
     return FaissIndex(faiss.deserialize_index(np.ascontiguousarray(blob)), kind)
 
 
+def _missing_problem(path: str) -> str:
+    p = Path(path)
+    if p.is_symlink() and not p.exists():
+        return f"database image not found: a broken symbolic link (to {os.readlink(p)})"
+    return "database image not found" if not p.exists() else "database image cannot be read"
+
+
 def _read_cache(path: Path) -> dict[str, Any] | None:
     if not path.is_file():
         return None
@@ -180,7 +198,8 @@ def _read_cache(path: Path) -> dict[str, Any] | None:
 def load_or_build(model: torch.nn.Module, paths: Sequence[str], names: Sequence[str], cache_dir: str | Path,
                   extract: Callable[[list[str]], tuple[np.ndarray, np.ndarray]], settings: dict[str, Any],
                   kind: str = "exact", index_params: dict[str, Any] | None = None, rebuild: bool = False,
-                  log: Callable[[str], None] = print, require_all: bool = False) -> DatabaseIndex:
+                  log: Callable[[str], None] = print, require_all: bool = False,
+                  scope: str | Path | None = None) -> DatabaseIndex:
     """Load the database index from ``cache_dir`` or (re)build it.
 
     Parameters
@@ -195,6 +214,9 @@ def load_or_build(model: torch.nn.Module, paths: Sequence[str], names: Sequence[
     index_params : keyword arguments of :func:`src.retrieval.search.build_index` (checked first, one
         line naming a wrong one: :func:`~src.retrieval.search.check_index_params`).
     rebuild : ignore the cache.
+    require_all : every image must be readable (``on_error="raise"``): a missing one is an error naming it.
+    scope : the database folder, for a ``cache_dir`` that several databases may share: its hash is part of
+        the cache file name (one file per database; the default cache inside the database needs none).
     """
     from src.retrieval.search import check_index_params, ivf_lists
 
@@ -208,7 +230,8 @@ def load_or_build(model: torch.nn.Module, paths: Sequence[str], names: Sequence[
     key = {"model": fp, "settings": settings, "kind": kind, "params": params}
     digest = hashlib.sha1(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:12]
     cache_dir = Path(cache_dir)
-    path = cache_dir / f"index_{fp}_{digest}.npz"
+    where = "" if scope is None else "_" + hashlib.sha1(str(Path(scope).resolve()).encode()).hexdigest()[:8]
+    path = cache_dir / f"index_{fp}_{digest}{where}.npz"
     old = None if rebuild else _read_cache(path)
     prev = {}
     if old is not None and old["meta"].get("key") == key:
@@ -217,6 +240,9 @@ def load_or_build(model: torch.nn.Module, paths: Sequence[str], names: Sequence[
     else:
         old = None
     hashes, stats, n_hashed = content_hashes(list(paths), prev)
+    if require_all and MISSING in hashes:
+        p = paths[hashes.index(MISSING)]
+        raise DataError(p, _missing_problem(p))
     info: dict[str, Any] = {"cache": str(path), "model": fp, "hashed": n_hashed, "num_db": len(paths)}
     # an image a skip-mode run could not read is tried again when every image is required (on_error=raise)
     complete = old is not None and (not require_all or bool(np.all(old["valid"])))

@@ -13,14 +13,22 @@ WHITE = (255, 255, 255)
 
 
 def _thumb(path: str | None, thumb: tuple[int, int]) -> np.ndarray:
-    """(H, W, 3) uint8 thumbnail; a grey tile when the image is missing or unreadable."""
+    """(H, W, 3) uint8 thumbnail; a grey tile when the image is missing or unreadable.
+
+    Decoded as the descriptors are (:func:`src.data.images.load_image`: upright, RGB), so a grid never
+    shows an image the retrieval read as unreadable, or the other way round."""
     import cv2
+
+    from src.data.images import load_image
+    from src.utils.errors import DataError
 
     h, w = thumb
     if path is not None:
-        img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        try:
+            img = np.asarray(load_image(path))
+        except DataError:
+            img = None
         if img is not None and img.size:
-            img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
             return cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
     tile = np.full((h, w, 3), 64, np.uint8)
     cv2.line(tile, (0, 0), (w - 1, h - 1), GREY, 1)
