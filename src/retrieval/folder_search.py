@@ -14,7 +14,8 @@ extract the query descriptors, search the top-k, and write
 * ``grids/<query>.png`` (sub-folders joined by ``__``; distinct per query, each result names its ``grid``) -- the query and its top-5, framed green / red (within / beyond
   ``pos_thr`` of the query) when the query has a position, blue otherwise, grey where the database
   image has no position. A rerun into the same folder removes the previous run's grids that this run
-  does not write (all of them with ``grids=False``).
+  does not write (all of them with ``grids=False``): the grids its ``retrieval.json`` names, never other
+  files in ``grids/``.
 
 The outputs are replaced as one set (:func:`src.utils.io.output_set`): a run that fails or is interrupted
 while writing them leaves the previous run's files as they were.
@@ -27,6 +28,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import io
+import json
 import math
 import time
 from pathlib import Path
@@ -197,6 +199,18 @@ def _fmt_deg(v: float) -> str:
     return "" if not np.isfinite(v) else repr(float(v))
 
 
+def _previous_grids(out: Path, gdir: Path) -> list[Path]:
+    """The grid PNGs the previous run into ``out`` wrote (the ``grid`` names of its ``retrieval.json``), so a
+    rerun replaces them; other files in ``grids/`` (a user's figures) are never touched. Bare names only."""
+    try:
+        prev = json.loads((out / "retrieval.json").read_text(encoding="utf-8"))
+        names = {r.get("grid") for r in prev.get("results", []) if isinstance(r, dict)}
+    except (OSError, ValueError, AttributeError, TypeError):
+        return []
+    return sorted(gdir / n for n in names
+                  if isinstance(n, str) and n.endswith(".png") and n == Path(n).name and (gdir / n).is_file())
+
+
 def retrieve_folders(model: torch.nn.Module, database: str | Path, queries: str | Path, k: int = 25,
                      output_dir: str | Path = "retrieval", image_size: Sequence[int] | None = (120, 160),
                      batch_size: int = 32, device: str | torch.device = "cpu", num_workers: int = 0,
@@ -302,7 +316,7 @@ def retrieve_folders(model: torch.nn.Module, database: str | Path, queries: str 
         "index": {**dbi.info, "kind": dbi.kind}, "recall": recall, "results": results,
     }
     gdir = out / "grids"
-    old_grids = sorted(p for p in gdir.glob("*.png") if p.is_file()) if gdir.is_dir() else []  # a previous run's
+    old_grids = _previous_grids(out, gdir)   # only the grids a previous run into ``out`` wrote, never other PNGs
     # one set: a failure or Ctrl-C part-way keeps the previous run's grids, CSV and JSON as they were
     with output_set(stale=old_grids) as stage:  # the old grids this run does not write are removed at the end
         if grids:

@@ -104,3 +104,19 @@ def test_grid_thumbnail_of_oriented_tiff_is_the_decoded_image(tmp_path):
     np.testing.assert_array_equal(t, cv2.resize(np.asarray(load_image(p)), (128, 96), interpolation=cv2.INTER_AREA))
     assert tuple(t[10, 64]) == (40, 40, 200) and tuple(t[85, 64]) == (200, 40, 40)   # upright: blue on top
     assert (_thumb(str(tmp_path / "none.jpg"), (96, 128))[48, 10] == 64).all()          # missing: the grey tile
+
+
+def test_rerun_removes_only_the_grids_a_previous_run_wrote(tmp_path):
+    """Review 9: every *.png already in <output>/grids/ counted as a previous run's grid, so a user's figures
+    there were deleted (all of them, and the folder, with grids=false)."""
+    from tests.retrieval.test_outputs_review7 import _folders, _retrieve
+
+    db, q = _folders(tmp_path)
+    out = tmp_path / "out"
+    (out / "grids").mkdir(parents=True)
+    Image.new("RGB", (8, 8), (1, 2, 3)).save(out / "grids" / "fig1_my_figure.png")
+    rep = _retrieve(db, q, out)
+    written = sorted(r["grid"] for r in rep["results"])
+    assert written and sorted(p.name for p in (out / "grids").iterdir()) == sorted(written + ["fig1_my_figure.png"])
+    _retrieve(db, q, out, grids=False)   # the run's own grids go, the user's figure stays
+    assert sorted(p.name for p in (out / "grids").iterdir()) == ["fig1_my_figure.png"]
