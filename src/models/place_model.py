@@ -8,6 +8,7 @@ Checkpoint contract (fine-tuning LightningModule of the training code):
 from __future__ import annotations
 
 import copy
+import functools
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -34,9 +35,10 @@ _HYDRA_KEYS = ("_args_", "_partial_", "_recursive_", "_convert_")
 _OWN_AGGREGATOR = "src.models.netvlad.NetVLAD"
 
 
-def _conf_targets(group: str) -> set[str]:
+@functools.lru_cache(maxsize=None)
+def _conf_targets(group: str) -> frozenset[str]:
     """The ``_target_`` of each ``conf/<group>/*.yaml`` of this checkout (a new backbone is one module and
-    one config)."""
+    one config); read once per process, not at every checkpoint load."""
     from omegaconf import OmegaConf
 
     targets = set()
@@ -47,7 +49,7 @@ def _conf_targets(group: str) -> set[str]:
             continue
         if isinstance(t, str):
             targets.add(t)
-    return targets
+    return frozenset(targets)
 
 
 def _nested_target(value: Any, where: str) -> tuple[str, Any] | None:
