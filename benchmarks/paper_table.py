@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -436,33 +437,61 @@ def missing_line(missing: Sequence[str]) -> str:
     return f"**missing / failed jobs** (not in the table): {'; '.join(missing)}."
 
 
-def _key(r: dict[str, Any], split: str) -> tuple[float, float]:
+def _finite(v) -> bool:
+    try:
+        return math.isfinite(float(v))
+    except (TypeError, ValueError):
+        return False
+
+
+def _is_ranked(r: dict[str, Any], split: str) -> bool:
+    """A job with an R@1 figure (``_num`` turns a metrics.json ``null``, a NaN / infinite value, into NaN)."""
+    return _finite(r[split]["recall"]["R@1"])
+
+
+def _key(r: dict[str, Any], split: str) -> tuple[bool, float, bool, float]:
+    """Sort key: higher R@1 first, then higher R@5; a job without an R@1 (NaN) after every job with one, and a
+    missing R@5 after a present one (a NaN compared nothing: such a job came first and shared no place)."""
     rec = r[split]["recall"]
-    return (-round(float(rec["R@1"]), 6), -round(float(rec["R@5"]), 6))
+    r1, r5 = rec["R@1"], rec["R@5"]
+    return (not _finite(r1), -round(float(r1), 6) if _finite(r1) else 0.0,
+            not _finite(r5), -round(float(r5), 6) if _finite(r5) else 0.0)
 
 
 def _ranked(rows: list[dict[str, Any]], split: str = "synthetic_test") -> list[dict[str, Any]]:
-    """By R@1, ties broken by R@5 (exact ties: by name, so that the job order does not matter)."""
+    """By R@1, ties broken by R@5 (exact ties: by name, so that the job order does not matter); the jobs
+    without an R@1 figure last."""
     return sorted(rows, key=lambda r: (_key(r, split), DISPLAY.get(r["backbone"], r["backbone"])))
 
 
 def places(rows: list[dict[str, Any]], split: str = "synthetic_test") -> list[str]:
     """Competition ranking of :func:`_ranked`'s rows: the same (R@1, R@5) the same place, marked ``=``
-    (``1=``, ``1=``, ``3``)."""
-    keys = [_key(r, split) for r in _ranked(rows, split)]
-    return [f"{1 + sum(o < k for o in keys)}{'=' if keys.count(k) > 1 else ''}" for k in keys]
+    (``1=``, ``1=``, ``3``); a job without an R@1 figure has no place (``-``)."""
+    ranked = _ranked(rows, split)
+    keys = [_key(r, split) for r in ranked if _is_ranked(r, split)]
+    out = []
+    for r in ranked:
+        k = _key(r, split)
+        out.append(f"{1 + sum(o < k for o in keys)}{'=' if keys.count(k) > 1 else ''}" if _is_ranked(r, split)
+                   else "-")
+    return out
 
 
 def ranking(rows: list[dict[str, Any]], split: str = "synthetic_test") -> str:
-    """``A > B = C`` by R@1 (``=``: the same R@1, the order then by R@5)."""
+    """``A > B = C`` by R@1 (``=``: the same R@1, the order then by R@5); the jobs without an R@1 figure are
+    named after it as not ranked."""
     out = ""
     prev = None
-    for r in _ranked(rows, split):
+    ranked = [r for r in _ranked(rows, split) if _is_ranked(r, split)]
+    for r in ranked:
         r1 = r[split]["recall"]["R@1"]
         if prev is not None:
             out += " = " if abs(r1 - prev) < 1e-9 else " > "
         out += DISPLAY.get(r["backbone"], r["backbone"])
         prev = r1
+    unranked = [DISPLAY.get(r["backbone"], r["backbone"]) for r in _ranked(rows, split) if not _is_ranked(r, split)]
+    if unranked:
+        out += ("; " if ranked else "none; ") + f"not ranked (no R@1 figure): {', '.join(unranked)}"
     return out
 
 
@@ -511,7 +540,8 @@ def real_tables(rows: list[dict[str, Any]]) -> str:
 
 
 def figure(rows: list[dict[str, Any]], path: Path, split: str = "synthetic_test") -> None:
-    """R@1 and R@5 against MACs (log scale), marker size ~ parameters, the chance level dashed."""
+    """R@1 and R@5 against MACs (log scale), marker size ~ parameters, the chance level dashed. A job whose
+    figure is not a number (NaN R@N) cannot be drawn: the panel's title names it."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -521,7 +551,12 @@ def figure(rows: list[dict[str, Any]], path: Path, split: str = "synthetic_test"
     chance = rows[0].get(f"{split}_chance") if rows else None
     for ax, n in zip(axes, (1, 5)):
         top = 0.0
-        for i, r in enumerate(sorted(rows, key=lambda r: r["macs_224_M"])):
+        drawn = [r for r in rows if _finite(r[split]["recall"][f"R@{n}"]) and _finite(r["macs_224_M"])
+                 and r["macs_224_M"] > 0]
+        left_out = [DISPLAY.get(r["backbone"], r["backbone"]) for r in rows if not any(r is d for d in drawn)]
+        if left_out:  # a NaN point is silently invisible; say which jobs are not in this panel
+            ax.set_title(f"not drawn (no R@{n} / MACs figure): {', '.join(left_out)}", fontsize=8, color="tab:red")
+        for i, r in enumerate(sorted(drawn, key=lambda r: r["macs_224_M"])):
             x, y = r["macs_224_M"], r[split]["recall"][f"R@{n}"]
             top = max(top, y)
             ax.scatter([x], [y], s=40 + 40 * r["params_M"], alpha=0.8)
@@ -536,12 +571,14 @@ def figure(rows: list[dict[str, Any]], path: Path, split: str = "synthetic_test"
         ax.set_xlabel("MACs at 224x224 (M, log); marker size ~ params")
         ax.set_ylabel(f"R@{n} (%), {split.replace('_', ' ')}")
         ax.grid(alpha=0.3)
-    fig.tight_layout()
     from src.utils.io import atomic_path
 
-    with atomic_path(path) as tmp:  # the temporary keeps the suffix; the format is the suffix's
-        fig.savefig(tmp, dpi=100, format=figure_format(path))
-    plt.close(fig)
+    try:
+        fig.tight_layout()
+        with atomic_path(path) as tmp:  # the temporary keeps the suffix; the format is the suffix's
+            fig.savefig(tmp, dpi=100, format=figure_format(path))
+    finally:
+        plt.close(fig)
 
 
 def figure_format(path: Path) -> str:

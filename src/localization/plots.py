@@ -9,7 +9,7 @@ from typing import Mapping
 
 import numpy as np
 
-from src.localization.metrics import empirical_cdf, percentile
+from src.localization.metrics import percentile, percentile_cdf
 from src.utils.io import atomic_write_with, remove_previous_outputs  # the latter re-exported (file management)
 
 __all__ = ["plot_error_cdf", "plot_trajectories", "plot_city_walk", "remove_previous_outputs"]
@@ -39,7 +39,13 @@ def finish_plan_view(fig, ax, path: str | Path, title: str, legend_fontsize: int
 
 def plot_error_cdf(errors_by_method: Mapping[str, np.ndarray], path: str | Path, title: str = "Error CDF",
                    mark_percentile: float | None = 75.0, pooled: bool = False) -> Path:
-    """Write a step plot of the empirical error CDF of each method (PNG or any matplotlib format).
+    """Write the error CDF of each method (PNG or any matplotlib format).
+
+    The curve of a method is :func:`~src.localization.metrics.percentile_cdf`: the sorted errors at fractions
+    ``i / (n - 1)`` joined by straight lines, the CDF that the tables' percentile (numpy's linear
+    interpolation, :func:`~src.localization.metrics.percentile`) inverts. So the value in the legend is where the
+    curve meets the dashed line, also with the few points of a semi-real ablation (a step CDF ``(i + 1) / n``
+    would cross it further right). The legend's title says so.
 
     Parameters
     ----------
@@ -55,19 +61,23 @@ def plot_error_cdf(errors_by_method: Mapping[str, np.ndarray], path: str | Path,
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
     try:
         for name, err in errors_by_method.items():
-            x, f = empirical_cdf(err)
-            stat = f"{'pooled ' if pooled else ''}p{mark_percentile:g}"
-            label = name if mark_percentile is None else f"{name} ({stat} = {percentile(err, mark_percentile):.2f} m)"
-            ax.step(np.concatenate([[0.0], x]), np.concatenate([[0.0], f]), where="post", label=label)
+            x, f = percentile_cdf(err)
+            label = name
+            if mark_percentile is not None:
+                stat = f"{'pooled ' if pooled else ''}p{mark_percentile:g}"
+                label = f"{name} ({stat} = {percentile(err, mark_percentile):.2f} m)"
+            ax.plot(np.concatenate([[0.0], x]), np.concatenate([[0.0], f]), label=label)
         if mark_percentile is not None:
             ax.axhline(mark_percentile / 100.0, color="0.6", lw=0.8, ls="--")
         ax.set_xlabel("horizontal error (m)")
-        ax.set_ylabel("fraction of points")
+        ax.set_ylabel("fraction of points (linear between sorted errors)")
         ax.set_ylim(0, 1.02)
         ax.set_xlim(left=0)
         ax.grid(alpha=0.3)
         ax.set_title(title)
-        ax.legend(loc="lower right", fontsize=8)
+        legend_title = None if mark_percentile is None else \
+            f"p{mark_percentile:g}: linear-interpolated percentile, where a curve meets the dashed line"
+        ax.legend(loc="lower right", fontsize=8, title=legend_title, title_fontsize=7)
         fig.tight_layout()
         atomic_write_with(path, lambda tmp: fig.savefig(tmp, dpi=120))
     finally:

@@ -38,6 +38,7 @@ import numpy as np
 
 from src.imu.compressed import COMPRESSED_SUFFIXES, open_text
 from src.imu.recording import Recording
+from src.localization.metrics import percentile_cdf
 from src.pdr.config import PDRConfig
 from src.pdr.evaluate import evaluate_pdr
 from src.pdr.phone import run_phone_pdr
@@ -268,7 +269,9 @@ def _markdown(rows: list[dict[str, Any]], summary: dict[str, dict[str, float]],
 
 def _cdf_label(method: str, mode: str, errors: np.ndarray, summary: dict[str, dict[str, float]]) -> str:
     """Legend entry of one curve: the curve is ALL points pooled, so its p75 is the pooled one; the table's
-    p75 is the mean of the per-file p75s (:func:`_summary`), given next to it so the two are never confused."""
+    p75 is the mean of the per-file p75s (:func:`_summary`), given next to it so the two are never confused.
+    Both are numpy's linearly interpolated percentile, the one whose CDF :func:`_plot_cdf` draws (the pooled
+    value is where the curve meets the dashed 0.75 line)."""
     label = f"{method} [{mode}]: p75 of all points {np.percentile(errors, 75):.2f} m"
     s = summary.get(f"{method} [{mode}]")
     if s is not None:
@@ -279,6 +282,9 @@ def _cdf_label(method: str, mode: str, errors: np.ndarray, summary: dict[str, di
 def _plot_cdf(rows: list[dict[str, Any]], path: Path, summary: dict[str, dict[str, float]] | None = None,
               write_to: Path | None = None) -> Path:
     """Error CDF of every method (all ground-truth points of all files pooled); legend: :func:`_cdf_label`.
+    Each curve is :func:`src.localization.metrics.percentile_cdf` (sorted errors at ``i / (n - 1)``, joined by
+    lines): the CDF that the legend's and the tables' interpolated p75 inverts, so the pooled p75 of the legend
+    lies where the curve meets the dashed 0.75 line (the step CDF ``(i + 1) / n`` crossed it further right).
     Written to ``write_to`` (a staged name, :func:`src.utils.io.output_set`) when given, else ``path``;
     returns ``path``."""
     import matplotlib
@@ -290,12 +296,14 @@ def _plot_cdf(rows: list[dict[str, Any]], path: Path, summary: dict[str, dict[st
     for key in dict.fromkeys((r["method"], r["heading_mode"]) for r in rows):
         e = np.sort(np.concatenate([r["errors_m"] for r in rows if (r["method"], r["heading_mode"]) == key] or [[]]))
         if e.size:
-            ax.step(e, np.arange(1, e.size + 1) / e.size, where="post",
-                    label=_cdf_label(key[0], key[1], e, summary if summary is not None else _summary(rows)))
+            x, f = percentile_cdf(e)
+            ax.plot(x, f, label=_cdf_label(key[0], key[1], e, summary if summary is not None else _summary(rows)))
+    ax.axhline(0.75, color="0.6", lw=0.8, ls="--")
     ax.set_xlabel("horizontal error at the ground-truth points (m)")
-    ax.set_ylabel("fraction of points")
+    ax.set_ylabel("fraction of points (linear between sorted errors)")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7, loc="lower right")
+    ax.legend(fontsize=7, loc="lower right", title_fontsize=6,
+              title="p75: linear-interpolated percentile; the pooled one is where a curve meets the dashed line")
     try:
         fig.tight_layout()
         atomic_write_with(write_to or path, lambda p: fig.savefig(p, dpi=110))

@@ -68,12 +68,18 @@ def plot_pdr(rec: Recording, res: PDRResult, path: str | Path) -> Path:
     ax2.plot(t, np.degrees(np.unwrap(res.heading_samples)), lw=0.6, label="heading (deg)")
     ax2.set_xlabel("time (s)")
     ax2.set_ylabel("heading, deg CCW from east")
-    ax3 = ax2.twinx()
-    ax3.fill_between(t, 0, 1 - res.alpha, color="tab:orange", alpha=0.3, step="pre", label="magnetometer rejected")
-    ax3.set_ylim(0, 4)
-    ax3.set_yticks([])
     ax2.legend(loc="upper left", fontsize=8)
-    ax3.legend(loc="upper right", fontsize=8)
+    if rec.mag is not None:
+        # res.alpha is all zeros without a magnetometer (nothing to use): that is not "rejected" (the JSON's
+        # magnetometer_used_fraction is None then, by the same test), so the band is drawn only with one.
+        ax3 = ax2.twinx()
+        ax3.fill_between(t, 0, 1 - res.alpha, color="tab:orange", alpha=0.3, step="pre",
+                         label="magnetometer rejected")
+        ax3.set_ylim(0, 4)
+        ax3.set_yticks([])
+        ax3.legend(loc="upper right", fontsize=8)
+    else:
+        ax2.text(0.99, 0.99, "no magnetometer", transform=ax2.transAxes, ha="right", va="top", fontsize=8)
     ax2.grid(True, alpha=0.3)
     fig.tight_layout()
     path = Path(path)
