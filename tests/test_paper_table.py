@@ -1,6 +1,6 @@
 """benchmarks/paper_table.py on a tiny two-backbone `experiment=paper_synthetic` sweep.
 
-The README's table command runs here exactly as written (tests/test_readme_commands.py exempts it),
+The README's table command, read from README.md, runs here exactly as written (tests/test_readme_commands.py exempts it),
 over ``logs/paper_synthetic/multiruns`` (its latest sweep) of a tiny two-backbone sweep of the
 README's multirun (the tiny city, a few steps; the five-backbone multirun itself runs in
 tests/test_readme_commands.py). The table must carry the jobs' own test
@@ -49,10 +49,16 @@ def sweep(tmp_path_factory, tiny_city) -> Path:
 def test_table_from_a_two_backbone_sweep(sweep):
     from benchmarks.paper_table import cpu_model
 
+    from tests.test_readme_commands import EXEMPT, entry_of, readme_commands
+
     w = sweep.parents[3]
-    # the README's command, as written
-    p = _run(["benchmarks/paper_table.py", "logs/paper_synthetic/multiruns", "--figure",
-              "docs/figures/recall_vs_cost.png"], w)
+    # the README's command, as written: read from the README (its EXEMPT entry points here), so that an edit
+    # of the README's command is run, not a copy of it (review 10)
+    cmds = [c for c in readme_commands() if entry_of(c)[0] == "benchmarks/paper_table.py"]
+    assert len(cmds) == 1 and cmds[0] in EXEMPT, cmds
+    script, args = entry_of(cmds[0])
+    assert args[:1] == ["logs/paper_synthetic/multiruns"] and "docs/figures/recall_vs_cost.png" in args, args
+    p = _run([script, *args], w)
     assert p.returncode == 0, p.stderr[-4000:]
     assert (w / "docs" / "figures" / "recall_vs_cost.png").read_bytes()[:4] == b"\x89PNG"
     assert f"latest sweep under logs/paper_synthetic/multiruns: {sweep.name}" in p.stdout
