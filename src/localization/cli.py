@@ -65,8 +65,9 @@ def ensure_city(data: Any) -> Path:
     or of an older generator with the same settings; a city of other settings is used as it was generated when
     no ``data.overrides`` are asked for (one line on stderr), else refused with one line naming the knobs."""
     from src.data.synthetic import prepare
+    from src.data.synthetic.naming import expand_data_root
 
-    root = Path(str(data.root))
+    root = Path(str(expand_data_root(data)))   # '~/city': $HOME/city here and for every later read of data.root
     overrides = OmegaConf.to_container(data.overrides, resolve=True) if data.get("overrides") else {}
     try:
         prepare(root, preset=str(data.preset), seed=int(data.seed), overrides=overrides,

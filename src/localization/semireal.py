@@ -501,11 +501,37 @@ def find_recordings(folder: str | Path) -> list[Path]:
 
     A log present both plain and compressed at the same path (``x.txt`` and ``x.txt.xz``) is taken once
     (the plain file); logs of the same name in different subfolders are all taken. Sorted by file name.
+    Sub-folders reached through symbolic links are followed (paths keep the link's name), as image folders'
+    are (:func:`src.data.folders.list_images`); a real folder reached twice (a link loop, two links to one
+    folder) is read once: under its own path when it is also reached without a link, else under the first
+    link in sorted order. A sub-folder that cannot be read is a :class:`DataError` naming it (never a log
+    silently left out).
     """
-    from src.imu.compressed import strip_compression_suffix
+    import os
 
+    from src.imu.compressed import strip_compression_suffix
+    from src.utils.errors import DataError
+
+    def unreadable(exc: OSError) -> None:
+        raise DataError(exc.filename, f"cannot read this folder ({exc.strerror or exc})")
+
+    folder = Path(folder)
+    plain_dirs: set[str] = set()   # folders reached without following a link: read under their own path
+    for dirpath, _, _ in os.walk(folder, onerror=unreadable):
+        plain_dirs.add(dirpath)
+    plain_real = {os.path.realpath(d) for d in plain_dirs}
+    seen: set[str] = set()
+    candidates: list[Path] = []
+    for dirpath, dirnames, filenames in os.walk(folder, followlinks=True, onerror=unreadable):
+        real = os.path.realpath(dirpath)
+        if real in seen or (dirpath not in plain_dirs and real in plain_real):
+            dirnames[:] = []   # a loop, or a folder read (or to be read) under another path
+            continue
+        seen.add(real)
+        dirnames.sort()
+        candidates += [Path(dirpath) / f for f in filenames]
     found: dict[Path, Path] = {}
-    for f in sorted(Path(folder).rglob("*")):
+    for f in sorted(candidates):
         if not f.is_file():
             continue
         plain = Path(strip_compression_suffix(str(f)))
@@ -545,7 +571,8 @@ def run_folder(folder: str | Path, output: str | Path | None, fusion: FusionConf
 
     Returns ``{"logs": {name: {p: {method: p75 mean over seeds}}}, "mean": {p: {method: mean over
     logs}}, "table", "per_log_table", "checks"}`` and writes ``ablation_all.json`` (plus each log's
-    ``<name>/ablation.json``, ``name`` from :func:`log_names`) to ``output``.
+    ``<name>/ablation.json``, ``name`` from :func:`log_names`) to ``output``: only once every log has run, and
+    as one set (:func:`_write_folder`), so a run that fails on some log leaves the previous run's files whole.
     """
     from src.localization.methods import note_both_tracks
     from src.utils.errors import DataError
@@ -556,10 +583,12 @@ def run_folder(folder: str | Path, output: str | Path | None, fusion: FusionConf
     if note_both_tracks(pdr_overrides):   # once for the folder; run_pdr_pair sets use_mdr per track anyway
         pdr_overrides = {k: v for k, v in pdr_overrides.items() if k != "use_mdr"}
     logs: dict[str, dict[str, dict[str, float]]] = {}
+    reports: dict[str, dict[str, Any]] = {}   # every log's report, written only once all logs have run
     for f, name in zip(files, log_names(folder, files)):
-        rep = run_recording(f, None if output is None else Path(output) / name, fusion, sim,
+        rep = run_recording(f, None, fusion, sim,
                             seeds=seeds, ps=ps, pdr_overrides=pdr_overrides, plots=False, compare_white=compare_white,
                             oracle=oracle, ext_base=ext_base, ext_fusion=ext_fusion, reader=reader)
+        reports[name] = rep
         logs[name] = {p: {m: v["p75_mean"] for m, v in r["methods"].items()} for p, r in rep["sweep"].items()}
     cols = list(next(iter(logs.values())))
     methods = list(next(iter(logs.values()))[cols[0]])
@@ -578,11 +607,23 @@ def run_folder(folder: str | Path, output: str | Path | None, fusion: FusionConf
               "table": "\n".join(rows), "per_log_table": "\n".join(per), "checks": checks,
               "fusion": dataclasses.asdict(fusion), "sim": dataclasses.asdict(sim), "ext_base": ext_base}
     if output is not None:
-        from src.utils.io import atomic_write_json
-
-        report["json"] = str(Path(output) / "ablation_all.json")
-        atomic_write_json(Path(output) / "ablation_all.json", report)
+        _write_folder(Path(output), reports, report)
     return report
+
+
+def _write_folder(out: Path, reports: Mapping[str, dict[str, Any]], report: dict[str, Any]) -> None:
+    """The outputs of :func:`run_folder`, replaced as one set (:func:`src.utils.io.output_set`): every log's
+    ``<name>/ablation.json`` (as :func:`run_recording` writes it without figures: a figure an earlier run left
+    there is removed) and ``ablation_all.json``. Called only once every log has run, so a run that fails on a
+    log leaves the previous run's files as they were, and the renames are done together at the end."""
+    from src.utils.io import atomic_write_json, output_set
+
+    with output_set(stale=[out / name / n for name in reports for n in OUTPUT_FILES]) as stage:
+        for name, rep in reports.items():
+            rep["json"] = str(out / name / "ablation.json")
+            atomic_write_json(stage(out / name / "ablation.json"), rep)
+        report["json"] = str(out / "ablation_all.json")
+        atomic_write_json(stage(out / "ablation_all.json"), report)
 
 
 def _checks(logs: Mapping[str, Any], mean: Mapping[str, Any], cols: Sequence[str], main_p: str) -> list[str]:

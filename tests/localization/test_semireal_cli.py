@@ -160,18 +160,23 @@ def test_run_folder_writes_one_output_folder_per_log(tmp_path, monkeypatch):
         (logs / rel).write_text("x")
     seen = {}
 
-    def one_log(f, out, *a, **k):   # stands in for the PDR + ablation of one log; records where it writes
-        seen[Path(f).relative_to(logs).as_posix()] = Path(out).relative_to(tmp_path / "out").as_posix()
+    def one_log(f, out, *a, **k):   # stands in for the PDR + ablation of one log (run_folder writes its report)
+        rel = Path(f).relative_to(logs).as_posix()
+        seen[rel] = out
         value = float(len(seen))
-        return {"name": Path(f).stem, "sweep": {"0.7": {"methods": {m: {"p75_mean": value} for m in
-                                                                   ("PDR", "MDR-PDR", sr.DEFAULT_METHOD)}}}}
+        return {"name": Path(f).stem, "log": rel, "sweep": {"0.7": {"methods": {m: {"p75_mean": value} for m in
+                                                                    ("PDR", "MDR-PDR", sr.DEFAULT_METHOD)}}}}
 
     monkeypatch.setattr(sr, "run_recording", one_log)
-    rep = sr.run_folder(logs, tmp_path / "out", FusionConfig(), sr.SimConfig(), seeds=1, ps=[0.7], oracle=False)
-    assert seen == {"phoneA/walk.txt": "phoneA/walk.txt", "phoneB/walk.txt": "phoneB/walk.txt",
-                    "trial.rep01.txt": "trial.rep01", "trial.rep02.txt": "trial.rep02", "x.csv": "x.csv",
-                    "x.txt": "x.txt"}
-    assert sorted(rep["logs"]) == sorted(seen.values()) and len(set(seen.values())) == 6
+    out = tmp_path / "out"
+    rep = sr.run_folder(logs, out, FusionConfig(), sr.SimConfig(), seeds=1, ps=[0.7], oracle=False)
+    written = {json.loads(p.read_text())["log"]: p.parent.relative_to(out).as_posix()
+               for p in out.rglob("ablation.json")}
+    assert written == {"phoneA/walk.txt": "phoneA/walk.txt", "phoneB/walk.txt": "phoneB/walk.txt",
+                       "trial.rep01.txt": "trial.rep01", "trial.rep02.txt": "trial.rep02", "x.csv": "x.csv",
+                       "x.txt": "x.txt"}
+    assert set(seen.values()) == {None}     # the logs' files are written together, once every log has run
+    assert sorted(rep["logs"]) == sorted(written.values()) and len(set(written.values())) == 6
     assert rep["mean"]["0.7"]["PDR"] == pytest.approx(3.5)   # the mean over all six logs
 
 

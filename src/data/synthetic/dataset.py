@@ -448,10 +448,24 @@ def _lock(root: Path, blocking: bool = True) -> Iterator[bool]:
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
-def _leftovers(root: Path) -> list[Path]:
-    """``.<root>.tmp-<pid>-<hex>`` / ``.<root>.old-<pid>-<hex>`` folders of a (possibly killed) regeneration."""
-    name = glob.escape(root.name)
-    return sorted(p for kind in ("tmp", "old") for p in root.parent.glob(f".{name}.{kind}-*"))
+def _leftovers(*roots: Path) -> list[Path]:
+    """``.<root>.tmp-<pid>-<hex>`` / ``.<root>.old-<pid>-<hex>`` folders of a (possibly killed) regeneration
+    (of each of ``roots``: the folder, and the link to it that older versions named them after)."""
+    found: set[Path] = set()
+    for root in dict.fromkeys(roots):
+        name = glob.escape(root.name)
+        found |= {p for kind in ("tmp", "old") for p in root.parent.glob(f".{name}.{kind}-*")}
+    return sorted(found)
+
+
+def _remove_tree(p: Path) -> None:
+    """Remove a leftover: a folder tree, or a link (never its target; older versions renamed a linked root
+    aside as ``.<link>.old-*``, which ``shutil.rmtree`` refuses, silently with ``ignore_errors``)."""
+    if p.is_symlink() or not p.is_dir():
+        with contextlib.suppress(FileNotFoundError):
+            p.unlink()
+    else:
+        shutil.rmtree(p, ignore_errors=True)
 
 
 def _leftover_pid_alive(p: Path) -> bool:
@@ -470,19 +484,40 @@ def _leftover_pid_alive(p: Path) -> bool:
     return True
 
 
-def _remove_dead_leftovers(root: Path, locked: bool) -> None:
+def _remove_dead_leftovers(root: Path, locked: bool, named: Path | None = None) -> None:
     """Remove the leftovers of killed regenerations on the reuse path (``locked``: the caller holds the lock;
-    else only if the lock is free right now, never waiting). A live process's folder is never removed."""
-    if not any(not _leftover_pid_alive(p) for p in _leftovers(root)):
+    else only if the lock is free right now, never waiting). A live process's folder is never removed.
+    ``root`` is the real folder (:func:`_real_root`); ``named``: the path it was given as (a link to it), whose
+    leftovers older versions left."""
+    roots = (root,) if named is None else (root, named)
+    if not any(not _leftover_pid_alive(p) for p in _leftovers(*roots)):
         return
     try:
         with (contextlib.nullcontext(True) if locked else _lock(root, blocking=False)) as free:
             if free:
-                for stale in _leftovers(root):   # again, under the lock
+                for stale in _leftovers(*roots):   # again, under the lock
                     if not _leftover_pid_alive(stale):
-                        shutil.rmtree(stale, ignore_errors=True)
+                        _remove_tree(stale)
     except OSError:  # a read-only parent folder (no lock file possible): leave them
         pass
+
+
+def _real_root(root: Path) -> Path:
+    """The folder a city at ``root`` is written to: absolute, with every link resolved, so that a root that is
+    a symlink has its target regenerated (the link stays) and ``root=.`` is the working folder itself (its lock
+    and temporary folders go beside it, as for any root, never inside it). A link loop is a DataError."""
+    real = Path(os.path.realpath(root))
+    if real.is_symlink():   # realpath stops (non-strict) at a link it cannot resolve: a loop
+        raise DataError(root, "symlink loop")
+    return real
+
+
+def _is_cwd(path: Path) -> bool:
+    """``path`` is the process's working folder (the same folder, by any name)."""
+    try:
+        return os.path.samefile(os.getcwd(), path)
+    except OSError:
+        return False
 
 
 def prepare(root: str | Path, preset: str = "small", seed: int = 0, overrides: Mapping[str, Any] | None = None,
@@ -505,11 +540,14 @@ def prepare(root: str | Path, preset: str = "small", seed: int = 0, overrides: M
     ``.<root>.tmp-*`` / ``.<root>.old-*`` folders a killed run left are removed under the lock, on the
     reuse path too (only if the lock is free and the process named in the folder is gone). ``workers``
     processes render in parallel (output does not depend on it). A ``root`` that cannot be created is a
-    :class:`DataError` before any work.
+    :class:`DataError` before any work. A leading ``~`` of ``root`` is the home folder, as the loaders read it
+    (:func:`src.data.sources.load_pitts`). A ``root`` that is a symlink (or lies under one) is resolved first:
+    the link's target is what is generated or replaced, the link itself is kept. Returns ``root`` as given
+    (``~`` expanded).
     """
     from src.utils.validate import check_writable_dir
 
-    root = Path(root)
+    root = Path(os.path.expanduser(str(root)))
     cfg = make_config(preset, seed, {**dict(overrides or {}), **kw})
     h = config_hash(cfg)
 
@@ -518,38 +556,52 @@ def prepare(root: str | Path, preset: str = "small", seed: int = 0, overrides: M
                 and (m.get("hash") == h or _keep_other(root, m, cfg, overrides or kw, other_settings_hint)))
 
     if reusable(read_manifest(root)):
-        _remove_dead_leftovers(root, locked=False)
+        _remove_dead_leftovers(_real_root(root), locked=False, named=Path(os.path.abspath(root)))
         return root
+    named = Path(os.path.abspath(root))   # the path as given (a link's own name), for older leftovers
+    real = _real_root(root)
     check_writable_dir(root, "root")
-    with _lock(root):
-        m = read_manifest(root)  # again: another process may have written it meanwhile
+    if real.exists() and not os.access(real.parent, os.W_OK | os.X_OK):
+        raise DataError(root, f"root: folder {real.parent} is not writable (the city is generated beside "
+                              f"{real.name} and renamed onto it)")
+    if real.is_dir() and os.path.ismount(real):
+        raise DataError(root, "root is a mount point (the city is generated beside it and renamed onto it); "
+                              "use a folder inside it")
+    with _lock(real):
+        m = read_manifest(real)  # again: another process may have written it meanwhile
         if reusable(m):
-            _remove_dead_leftovers(root, locked=True)
+            _remove_dead_leftovers(real, locked=True, named=named)
             return root
-        if root.exists() and not root.is_dir():
+        if real.exists() and not real.is_dir():
             raise DataError(root, "exists and is not a folder; cannot write the synthetic city there")
-        if root.is_dir() and any(root.iterdir()):
+        if real.is_dir() and any(real.iterdir()):
             if not _is_city_manifest(m):
                 raise DataError(root, "folder is not empty and holds no synthetic-city manifest.json; "
                                       "refusing to overwrite it (choose another root)")
-            foreign = _foreign_entries(root)
+            foreign = _foreign_entries(real)
             if foreign:
                 raise DataError(root, f"folder is not empty and holds {foreign[0]!r}, which is no part of a "
                                       f"synthetic city; refusing to overwrite it (choose another root)")
-        for stale in _leftovers(root):
-            shutil.rmtree(stale, ignore_errors=True)   # left by a killed run (we hold the lock)
-        tmp = root.parent / f".{root.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        for stale in _leftovers(real):
+            _remove_tree(stale)   # left by a killed run (we hold the lock)
+        for stale in _leftovers(named):   # older versions' names after a link (another lock): only dead ones
+            if not _leftover_pid_alive(stale):
+                _remove_tree(stale)
+        tmp = real.parent / f".{real.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
         try:
             generate(cfg, tmp, workers=workers, progress=progress)
             old = None
-            if root.exists():
-                old = root.parent / f".{root.name}.old-{os.getpid()}-{uuid.uuid4().hex[:8]}"
-                os.rename(root, old)
-            os.rename(tmp, root)
+            in_root = _is_cwd(real)   # root=. (or the working folder by any name)
+            if real.exists():
+                old = real.parent / f".{real.name}.old-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+                os.rename(real, old)
+            os.rename(tmp, real)
+            if in_root:
+                os.chdir(real)   # the working folder was renamed aside: relative paths mean the new city
             if old is not None:
-                shutil.rmtree(old, ignore_errors=True)
+                _remove_tree(old)
         except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
+            _remove_tree(tmp)
             raise
     return root
 
@@ -571,7 +623,8 @@ def _keep_other(root: Path, m: Mapping[str, Any], cfg: Mapping[str, Any], asked:
 
     have = dict(m.get("config") or {})
     diff = _settings_diff(have, cfg)
-    if not diff or root.name.endswith(Path(city_dir(".", cfg.get("preset"), cfg.get("seed"), asked)).name):
+    name = Path(os.path.abspath(root)).name   # root=. : the working folder's name
+    if not diff or name.endswith(Path(city_dir(".", cfg.get("preset"), cfg.get("seed"), asked)).name):
         return False
     knobs = ", ".join(diff[:6]) + (", ..." if len(diff) > 6 else "")
     if not asked:

@@ -57,3 +57,28 @@ def _settings_changed(name: str, seed: Any, overrides: Any) -> dict[str, Any] | 
         return None
     base = preset_config(preset)
     return {k: v for k, v in cfg.items() if k in base and k not in RUNTIME_KEYS and v != base[k]}
+
+
+def expand_data_root(data: Any) -> str | None:
+    """Expand a leading ``~`` of ``data.root`` (a composed ``data`` node) once, in the node itself, so that every
+    later reader -- the city's ``prepare``, the split loaders, the run's record -- sees the same folder
+    (``data.root='~/city'`` is ``$HOME/city`` everywhere, never a folder literally named ``~``). Returns the
+    (expanded) root, or None when the node has none or it cannot be resolved yet (left as it is: its reader
+    reports that). A plain mapping or another object is read, not changed."""
+    import os
+
+    from omegaconf import open_dict, read_write
+    from omegaconf.errors import OmegaConfBaseException
+
+    try:
+        root = data.get("root") if hasattr(data, "get") else getattr(data, "root", None)
+    except OmegaConfBaseException:   # an interpolation that does not resolve: its reader's error, as before
+        return None
+    if root is None:
+        return None
+    root = str(root)
+    expanded = os.path.expanduser(root)
+    if expanded != root and isinstance(data, DictConfig):
+        with read_write(data), open_dict(data):
+            data.root = expanded
+    return expanded
