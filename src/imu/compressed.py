@@ -40,15 +40,46 @@ def strip_compression_suffix(path: str | Path) -> Path:
     return p.with_suffix("") if p.suffix.lower() in COMPRESSED_SUFFIXES else p
 
 
+#: byte-order marks of the Unicode encodings other than UTF-8 (longest first: UTF-32 LE starts like UTF-16 LE)
+_BOMS = ((b"\xff\xfe\x00\x00", "utf-32"), (b"\x00\x00\xfe\xff", "utf-32"), (b"\xff\xfe", "utf-16"),
+         (b"\xfe\xff", "utf-16"))
+
+
+def _text_encoding(head: bytes) -> str | None:
+    """``"utf-16"`` / ``"utf-32"`` (which read the byte-order mark and drop it) for text that starts with
+    such a mark, or that is UTF-16 without one (Windows' "Unicode text": every second byte of its first
+    ASCII characters is NUL); None for anything else (UTF-8, or not text)."""
+    for bom, enc in _BOMS:
+        if head.startswith(bom):
+            return enc
+    even, odd = head[0::2], head[1::2]
+    n = min(len(even), len(odd))
+    if n >= 4:
+        if not any(odd[:n]) and all(0x09 <= b < 0x80 for b in even[:n]):
+            return "utf-16-le"
+        if not any(even[:n]) and all(0x09 <= b < 0x80 for b in odd[:n]):
+            return "utf-16-be"
+    return None
+
+
 def open_text(path: str | Path, encoding: str = "utf-8", errors: str = "replace") -> IO[str]:
     """Text-mode handle on a plain or compressed file (newline translation as :func:`open`).
 
-    A corrupt or truncated compressed stream raises :class:`DataError` naming the file when read.
+    A file saved as UTF-16 or UTF-32 (a byte-order mark, or UTF-16 text without one) is decoded as such,
+    whatever ``encoding`` says (Windows' "Unicode text" re-save of a CSV), so every reader sees its text
+    rather than NUL-laced characters. A corrupt or truncated compressed stream raises :class:`DataError`
+    naming the file when read.
     """
     kind = compression_of(path)
-    if kind is None:
+    opener = None if kind is None else {"xz": lzma.open, "gz": gzip.open, "bz2": bz2.open}[kind]
+    try:
+        with (open(path, "rb") if opener is None else opener(path, "rb")) as f:
+            head = f.read(64)
+    except (EOFError, OSError, lzma.LZMAError):
+        head = b""  # unreadable: the text open below raises (or _Checked reports the corrupt stream)
+    encoding = _text_encoding(head) or encoding
+    if opener is None:
         return open(path, "r", encoding=encoding, errors=errors)
-    opener = {"xz": lzma.open, "gz": gzip.open, "bz2": bz2.open}[kind]
     return _Checked(opener(path, "rt", encoding=encoding, errors=errors), path)
 
 

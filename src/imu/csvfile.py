@@ -19,11 +19,16 @@ Presets (:data:`PRESETS`):
 
 Without a layout or a preset, a header that names the sensor columns (``acc_x, acc_y, acc_z``,
 ``gyr_x``/``gyro_x``/``gx``, ``mag_x``/``magn_x``/``mx``, ``accelerometer_x`` ...; any order, an optional
-unit in parentheses such as ``gyr_x (deg/s)``) gives the column map (:func:`_named_layout`); the time
-column is a ``t``/``time``/``timestamp`` column, else column 0, in seconds unless ``time_unit`` says
-otherwise. A header without such names, and a file without a header, are read as time in column 0 and
-the accelerometer in columns 1-3. A layout may also be given as a mapping of :class:`CsvLayout`
-fields (``{"t": 0, "acc": [1, 2, 3], "gyr": [4, 5, 6], "mag": [7, 8, 9]}``).
+unit in parentheses such as ``gyr_x (deg/s)``) gives the column map (:func:`_named_layout`); bare ``x``,
+``y``, ``z`` columns and no sensor named (Sensor Logger's ``time,seconds_elapsed,z,y,x``) are the
+accelerometer's, read by name (refused when the file's name says another sensor: ``Gyroscope.csv``,
+``Gravity.csv``). The time column is a ``t``/``time``/``timestamp`` column, else column 0, in seconds unless
+``time_unit`` says otherwise (checked, when nothing says so, on the spacing of the distinct time stamps).
+A header without such names, and a file without a header, are read as time in column 0 and the
+accelerometer in columns 1-3: a header naming one of those a time (``seconds_elapsed``) is refused, and
+columns past the fourth are left unread with a warning (``meta["warnings"]``) saying how to map them.
+A layout may also be given as a mapping of :class:`CsvLayout` fields
+(``{"t": 0, "acc": [1, 2, 3], "gyr": [4, 5, 6], "mag": [7, 8, 9]}``).
 
 Cells: a number, or an empty / ``nan`` cell (a missing value, bridged or trimmed by
 :func:`src.imu.streams.build_recording`, which reports it). Any other text is a
@@ -249,19 +254,32 @@ def _xio_layout(path: Path, toks: list[str]) -> CsvLayout:
 _NAMED = re.compile(r"^(acc|accel|accelerometer|a|gyr|gyro|gyroscope|g|mag|magn|magnetometer|m)[ _.-]?([xyz])"
                     r"\s*(?:[(\[]([^)\]]*)[)\]])?$", re.IGNORECASE)
 _NAMED_SENSOR = {"a": "acc", "g": "gyr", "m": "mag"}
+#: a bare axis name (Sensor Logger's ``time,seconds_elapsed,z,y,x``): the accelerometer's, as the default layout's
+_BARE_AXIS = re.compile(r"^([xyz])\s*(?:[(\[]([^)\]]*)[)\]])?$", re.IGNORECASE)
+#: file names of a single-sensor export whose bare x, y, z are not an accelerometer with gravity
+_NOT_ACC_FILE = re.compile(r"gyro|magnet|compass|gravity|orientation|rotation|uncalibrated|linear|barometer",
+                           re.IGNORECASE)
+#: a header cell that is plainly a time column, not an axis (``seconds_elapsed``, ``Timestamp``, ``elapsed (s)``)
+_TIME_LIKE = re.compile(r"time|elapsed|^t$|^t[ _(\[]|seconds|^s$", re.IGNORECASE)
 _NAMED_TIME = re.compile(r"^(t|time|timestamp)(?:[ _(\[].*)?$", re.IGNORECASE)
 
 
 def _named_layout(path: Path, toks: list[str]) -> CsvLayout | None:
     """The column map a header gives by its names (see the module docstring), or None when it names no
     sensor column. Each named sensor needs its x, y and z columns (one unit for the three, canonical when
-    none is given); the accelerometer must be among them. Raises :class:`DataError` naming the columns."""
+    none is given); the accelerometer must be among them. Bare ``x``, ``y``, ``z`` columns, when no sensor is
+    named, are the accelerometer's (refused when the file's name says another sensor's). Raises
+    :class:`DataError` naming the columns."""
     axes: dict[str, dict[str, tuple[int, str | None]]] = {}
+    bare: dict[str, list[tuple[int, str | None]]] = {}
     t_col = None
     for i, tok in enumerate(toks):
         m = _NAMED.match(tok.strip())
         if m is None:
-            if t_col is None and _NAMED_TIME.match(tok.strip()):
+            b = _BARE_AXIS.match(tok.strip())
+            if b is not None:
+                bare.setdefault(b.group(1).lower(), []).append((i, b.group(2)))
+            elif t_col is None and _NAMED_TIME.match(tok.strip()):
                 t_col = i
             continue
         sensor = _NAMED_SENSOR.get(m.group(1).lower(), m.group(1).lower()[:3])
@@ -270,6 +288,19 @@ def _named_layout(path: Path, toks: list[str]) -> CsvLayout | None:
             raise DataError(path, f"header has two {sensor} {axis} columns "
                                   f"({toks[axes[sensor][axis][0]]!r}, {tok!r})")
         axes[sensor][axis] = (i, m.group(3))
+    if bare and not axes:   # x, y, z and no sensor named: the accelerometer's (as columns 1-3 are by default)
+        cols = ", ".join(repr(toks[c]) for a in bare.values() for c, _ in a)
+        for axis, a in bare.items():
+            if len(a) > 1:
+                raise DataError(path, f"header has {len(a)} {axis} columns ({cols}): which are the accelerometer's "
+                                      "is ambiguous", "a layout naming the columns to read")
+        fname = strip_compression_suffix(path).name
+        if _NOT_ACC_FILE.search(fname):
+            raise DataError(path, f"header names bare axis columns ({cols}) and the file name {fname!r} says they "
+                                  "are not an accelerometer with gravity",
+                            "the accelerometer's file (Sensor Logger: TotalAcceleration.csv), or a layout "
+                            "{t: ..., acc: [x, y, z]} if they are")
+        axes["acc"] = {axis: a[0] for axis, a in bare.items()}
     if not axes:
         return None
     names = "; ".join(f"{s}: {', '.join(repr(toks[c]) for c, _ in a.values())}" for s, a in axes.items())
@@ -450,8 +481,11 @@ def _resolve(col: Col, names: list[str] | None, path: Path) -> int:
 def _check_assumed_time_unit(path: Path, t: np.ndarray, layout: CsvLayout, max_gap_s: float = 0.5) -> None:
     """With no layout given and no preset matched, the time column is assumed to be in seconds:
     say so, and which unit would fit, when its spacing is no sensor's (a median spacing over
-    ``max_gap_s``, every row a gap, or over 1 s: a 1 kHz log in ms has 1 "s" between rows)."""
-    d = np.diff(t[np.isfinite(t)])
+    ``max_gap_s``, every row a gap, or over 1 s: a 1 kHz log in ms has 1 "s" between rows).
+
+    The spacing is that of the distinct time stamps: with one line per sensor reading, the sensors
+    share stamps (acc, gyr and mag lines at one ms), and the spacing of the rows would be 0."""
+    d = np.diff(np.unique(t[np.isfinite(t)]))
     if d.size == 0:
         return
     step = float(np.median(d))
@@ -515,8 +549,12 @@ def read_csv(path: str | Path, layout: CsvLayout | str | None = None, *, fs: flo
                         f"one of {sorted(PRESETS)} or {{t: 0, acc: [1, 2, 3], gyr: [4, 5, 6], mag: [7, 8, 9]}}")
     _not_another_format(path)
     delim, toks, is_header = _sniff(path)
+    by_name = None
     if named and is_header:   # no layout, no preset: the sensor columns the header names (never left unread)
-        layout = _named_layout(path, toks) or layout
+        by_name = _named_layout(path, toks)
+        layout = by_name or layout
+    # the default columns (time 0, accelerometer 1-3) read because nothing names the sensor columns
+    default_cols = named and by_name is None and not {"t", "acc", "gyr", "mag"} & set(layout_overrides)
     if layout == PRESETS["xio"]:  # columns and units from the header; overrides still win
         layout = _xio_layout(path, toks)
     if layout_overrides:
@@ -527,6 +565,13 @@ def read_csv(path: str | Path, layout: CsvLayout | str | None = None, *, fs: flo
         delim = layout.delimiter
     header = is_header if layout.header is None else layout.header
     names = toks if header else None
+    if default_cols and header:
+        for j in layout.acc or ():
+            if isinstance(j, int) and j < len(toks) and _TIME_LIKE.search(toks[j]):
+                raise DataError(path, f"header {', '.join(toks)!r} names no sensor columns (acc_x, .. or x, y, z), "
+                                      f"so columns 1-3 would be the accelerometer, but column {j} is {toks[j]!r}, "
+                                      "not an axis", "a layout naming the accelerometer columns, e.g. "
+                                                     "csv_layout={t: 0, acc: [2, 3, 4]}")
     try:
         data = _read_numbers(path, delim, header)
     except UnicodeDecodeError as e:
@@ -539,6 +584,13 @@ def read_csv(path: str | Path, layout: CsvLayout | str | None = None, *, fs: flo
     if data.shape[0] < 2:
         raise DataError(path, f"only {data.shape[0]} data rows")
     ncol = data.shape[1]
+    read_warnings = []
+    if default_cols and ncol > 4:   # the columns past the accelerometer would be dropped without a word
+        what = "no header" if not header else "no sensor names in its header"
+        read_warnings.append(
+            f"{path}: {ncol} columns and {what}, so only time (column 0) and the accelerometer (columns 1-3) are "
+            f"read; columns 4-{ncol - 1} are not: map them with csv_layout={{t: 0, acc: [1, 2, 3], gyr: [4, 5, 6], "
+            "mag: [7, 8, 9]} (recorded.csv_layout in src.localize), or name them in a header (acc_x, gyr_x, mag_x, ...)")
 
     def take(cols: Sequence[Col]) -> np.ndarray:
         idx = [_resolve(c, names, path) for c in cols]
@@ -571,4 +623,5 @@ def read_csv(path: str | Path, layout: CsvLayout | str | None = None, *, fs: flo
     return build_recording(streams, fs=fs, name=name or strip_compression_suffix(path).stem, source=str(path), required=required,
                            units={k: v for k, v in u.items() if streams.get(k) is not None},
                            max_nan_s=max_nan_s, max_gap_s=max_gap_s, allow_gaps=allow_gaps,
-                           meta={"reader": "csv", "layout": repr(layout)}, **gt)
+                           meta={"reader": "csv", "layout": repr(layout),
+                                 **({"warnings": read_warnings} if read_warnings else {})}, **gt)

@@ -2,7 +2,9 @@
 
 Each file has a quoted header such as ``"Time (s)","X (m/s^2)","Y (m/s^2)","Z (m/s^2)"`` and one
 row per sample; the first column is seconds since the start of the experiment, common to all
-files. Units are read from the header (``m/s^2`` or ``g``; ``rad/s`` or ``deg/s``; ``µT``/``uT``)
+files. The x, y, z columns are those the header names (any order); a header without a time in s or
+without them is refused (Sensor Logger's ``time,seconds_elapsed,z,y,x`` under the same file names), and
+so is phyphox's ``Linear Acceleration`` (gravity removed) as the accelerometer. Units are read from the header (``m/s^2`` or ``g``; ``rad/s`` or ``deg/s``; ``µT``/``uT``)
 and converted; the unit checks of :mod:`src.imu.streams` still apply.
 """
 from __future__ import annotations
@@ -47,11 +49,54 @@ def is_phyphox_dir(path: str | Path) -> bool:
     return p.is_dir() and _find(p, PHYPHOX_FILES["acc"]) is not None
 
 
+_CELL = re.compile(r"^\s*(.*?)\s*(?:\(([^)]*)\))?\s*$")
+_PHYPHOX_HEADER = '"Time (s)","X (m/s^2)","Y (m/s^2)","Z (m/s^2)"'
+
+
+def _header_columns(path: Path, header: list[str], first: str, sensor: str) -> tuple[tuple[int, int, int, int], str | None]:
+    """The time, x, y and z columns a phyphox header names, and the x column's unit.
+
+    phyphox writes ``"Time (s)"`` first, then ``X (..)``, ``Y (..)``, ``Z (..)`` (or ``Acceleration x (..)``,
+    ``Gyroscope x (..)``, ``Magnetic field x (..)``; an ``Absolute ..`` column may follow): the axes are read
+    by the name's last word, in any order. A header whose first column is not in s, or without one x, one y and
+    one z column is no phyphox export (e.g. Sensor Logger's ``time,seconds_elapsed,z,y,x``, time in ns,
+    under the same file names): a :class:`DataError`, never columns 1-3 taken blindly. So is phyphox's
+    ``Linear Acceleration`` (gravity removed) as the accelerometer.
+    """
+    shown = first.strip()
+    shown = shown if len(shown) <= 80 else shown[:77] + "..."
+    cells = [_CELL.match(c).groups() for c in header]
+    names = [(n or "").strip().lower() for n, _ in cells]
+    units = [(u or "").strip() for _, u in cells]
+    not_phyphox = f"header {shown!r} is not a phyphox export's (e.g. {_PHYPHOX_HEADER})"
+    other = ("; a Sensor Logger export (time in ns)? read its TotalAcceleration.csv as a CSV with time_unit=ns"
+             if "seconds_elapsed" in names else "")
+    if units[0].lower() != "s":   # phyphox names it "Time (s)" (a translated name is kept, its unit is not)
+        raise DataError(path, f"{not_phyphox}: its first column is not a time in s{other}")
+    axes: dict[str, list[int]] = {"x": [], "y": [], "z": []}
+    for i, n in enumerate(names[1:], start=1):
+        words = n.split()
+        if words and words[-1] in axes:
+            axes[words[-1]].append(i)
+    if any(len(c) != 1 for c in axes.values()):
+        bad = ", ".join(f"{len(c)} {a} columns" for a, c in axes.items() if len(c) != 1)
+        raise DataError(path, f"{not_phyphox}: it names {bad} (one each expected){other}")
+    col = (axes["x"][0], axes["y"][0], axes["z"][0])
+    if sensor == "acc" and ("linear" in names[col[0]] or "without g" in header[col[0]].lower()):
+        raise DataError(path, f"column {header[col[0]].strip()!r}: linear acceleration, gravity removed (phyphox's "
+                              "'Acceleration (without g)'); step detection and the attitude need gravity",
+                        "phyphox's 'Acceleration with g' experiment (its Accelerometer.csv: \"Acceleration x (m/s^2)\"...)")
+    if len({units[c] for c in col}) != 1:
+        raise DataError(path, f"header {shown!r}: the x, y, z columns give different units")
+    return (0,) + col, units[col[0]] or None
+
+
 def _read_csv_3axis(path: Path, sensor: str) -> tuple[Stream, str | None]:
     """Time and x, y, z columns of one phyphox CSV, and the unit its header gives.
 
-    phyphox writes no line end after the last row, so a file cut mid-line is recognised by its last
-    row lacking the number format of the others (:func:`src.imu.csvfile._check_last_line`).
+    The columns are those the header names (:func:`_header_columns`). phyphox writes no line end after the
+    last row, so a file cut mid-line is recognised by its last row lacking the number format of the others
+    (:func:`src.imu.csvfile._check_last_line`).
     """
     try:
         with open_text(path, encoding="utf-8-sig") as f:
@@ -64,10 +109,9 @@ def _read_csv_3axis(path: Path, sensor: str) -> tuple[Stream, str | None]:
     header = next(csv.reader([first], delimiter=delim))
     if len(header) < 4:
         raise DataError(path, f"expected 4 columns (time, x, y, z), header has {len(header)}: {first.strip()!r}")
+    usecols, u = _header_columns(path, header, first, sensor)
     unit = None
-    m = re.search(r"\(([^)]*)\)", header[1])
-    if m:
-        u = m.group(1).strip()
+    if u is not None:
         key = u.lower()
         if sensor == "mag" and key == "g":
             key = "g_mag"
@@ -79,7 +123,7 @@ def _read_csv_3axis(path: Path, sensor: str) -> tuple[Stream, str | None]:
     try:
         with warnings.catch_warnings():  # a header-only file: "input contained no data", said below
             warnings.simplefilter("ignore", UserWarning)
-            data = np.loadtxt(io.StringIO(text), delimiter=delim, skiprows=1, usecols=(0, 1, 2, 3), ndmin=2)
+            data = np.loadtxt(io.StringIO(text), delimiter=delim, skiprows=1, usecols=usecols, ndmin=2)
     except ValueError as e:
         raise DataError(path, f"malformed numeric data: {e}")
     if data.shape[0] == 0:

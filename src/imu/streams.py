@@ -22,6 +22,8 @@ Errors (:class:`~src.utils.errors.DataError`, naming the file)
     * a sensor that starts more than ``max_gap_s`` after the others or ends more than ``max_gap_s``
       before them (the recording is the span all sensors cover: the others' data outside it would be
       lost) unless ``allow_gaps=True`` (then the cut is listed in ``meta["repairs"]`` and warned about);
+    * an accelerometer without gravity (linear acceleration: its moving mean is ~0; no unit fixes it);
+    * an output grid of more than :data:`MAX_GRID_SAMPLES` samples (time stamps in ns or ms read as s);
     * units that do not look like canonical ones when no unit is declared (acceleration in g,
       angular rate in deg/s, magnetic field in nT, gauss or mG). Declare the unit (``acc_unit="g"``,
       ``gyr_unit="deg/s"``, ``mag_unit="nT"``) to have it converted. A declared gyroscope or
@@ -178,6 +180,11 @@ def clean_stream(stream: Stream, sensor: str, *, max_nan_s: float = 0.1, max_gap
     if big.size:
         if not allow_gaps:
             k = int(big[np.argmax(dt[big])])
+            med = float(np.median(dt))
+            if med > max_gap_s:   # most samples are a "gap" apart: no gap to interpolate across, a wrong time unit
+                raise DataError(path, f"{label} has a gap of {dt[k]:.3f} s after t={t[k]:.3f} s, and its samples' "
+                                      f"median spacing of {med:g} s is over max_gap_s={max_gap_s} s too: no sensor "
+                                      "rate; are the time stamps in seconds?")
             raise DataError(path, f"{label} has a gap of {dt[k]:.3f} s after t={t[k]:.3f} s "
                                   f"(max {max_gap_s} s; pass allow_gaps=True to interpolate across)")
         if gaps is not None:
@@ -222,6 +229,27 @@ MAG_DECLARED_RANGE = (1.0, 1000.0)
 
 _CANONICAL = {"acc": "m/s^2", "gyr": "rad/s", "mag": "uT"}
 
+#: samples over which the accelerometer's steady part (gravity, in the phone's frame) is averaged
+_STEADY_WINDOW = 400
+#: an accelerometer whose steady part is below this fraction of its median |a| has no gravity in it
+#: (linear acceleration: a mean of ~0). With gravity the ratio is ~1 (0.99..1.3 on every recording of data/imu;
+#: a phone swung +-45 degrees still ~0.7); a 1 s moving average removed from a walk: 0.03
+GRAVITY_FREE_RATIO = 0.3
+#: most samples the output grid of :func:`build_recording` may have (2e7: 55 h at 100 Hz, 1.4 GB of arrays);
+#: more means time stamps in another unit than s (ns read as s: centuries), not a walk
+MAX_GRID_SAMPLES = 20_000_000
+
+
+def _steady_norm(x: np.ndarray) -> float:
+    """Median norm of the moving mean (over :data:`_STEADY_WINDOW` samples, at most all) of ``x``: the
+    part of an accelerometer that does not average out, gravity."""
+    x = np.asarray(x, dtype=np.float64)
+    w = min(x.shape[0], _STEADY_WINDOW)
+    if w < 1:
+        return 0.0
+    c = np.cumsum(np.vstack([np.zeros((1, x.shape[1])), x]), axis=0)
+    return float(np.median(np.linalg.norm((c[w:] - c[:-w]) / w, axis=1)))
+
 
 def _loader_hint(sensor: str, unit: str | None) -> str:
     """A reader's advice for data in ``unit`` (None: no unit fits; say how to keep them)."""
@@ -239,7 +267,9 @@ def check_units(x: np.ndarray, sensor: str, path: str | None = None, *, declared
 
     * accelerometer: the median norm must be 5..15 m/s^2 (gravity dominates any phone
       recording). A median near 1 means the data are in g. Checked for a declared unit too: no
-      unit makes a phone on Earth read 1 m/s^2.
+      unit makes a phone on Earth read 1 m/s^2. Data whose moving mean (over 400 samples) has a
+      median norm under 0.3 of the median norm have no gravity at all (linear acceleration, "without
+      g"): refused as such, whatever the unit, rather than offered acc_unit='g'.
     * gyroscope: the 99.5th percentile of the norm must be below 17.5 rad/s (~1000 deg/s; phones
       saturate at 35 rad/s and people do not spin their phone at that rate for long). Larger
       values are said to mean deg/s only when, read as deg/s, they are a moving phone's (99.5th
@@ -279,8 +309,17 @@ def check_units(x: np.ndarray, sensor: str, path: str | None = None, *, declared
 
     if sensor == "acc":
         med = float(np.median(norm))
+        steady = _steady_norm(x)
+        if steady < GRAVITY_FREE_RATIO * med:
+            conv = f" (converted from {declared})" if declared not in (None, canon) else ""
+            raise DataError(path, f"accelerometer median |a| = {med:.3f} m/s^2{conv} "
+                                  f"but its mean over {min(len(x), _STEADY_WINDOW)} samples only {steady:.3f}: gravity "
+                                  "seems removed (linear acceleration, 'without g'); no unit option adds it back",
+                            "the accelerometer with gravity (phyphox 'Acceleration (with g)', Sensor Logger "
+                            "TotalAcceleration, Android TYPE_ACCELEROMETER)")
         if 0.5 <= med <= 2.0:
-            raise DataError(path, f"accelerometer median |a| = {med:.3f}: data look like g, not m/s^2", expected("g"))
+            said = "" if declared is None else f", though the unit {declared!r} was declared"
+            raise DataError(path, f"accelerometer median |a| = {med:.3f}: data look like g, not m/s^2{said}", expected("g"))
         if not 5.0 <= med <= 15.0:
             raise DataError(path, f"accelerometer median |a| = {med:.3f} m/s^2 is not near gravity (9.81)")
         return None
@@ -424,7 +463,12 @@ def build_recording(streams: dict[str, Stream | None], *, fs: float = 100.0, nam
         t0 = max(t0, float(t_start))
     if t_end is not None:
         t1 = min(t1, float(t_end))
-    n = int(np.floor((t1 - t0) * fs + 1e-9)) + 1
+    span = (t1 - t0) * fs
+    if span >= MAX_GRID_SAMPLES:
+        raise DataError(source or None, f"the recording would span {t1 - t0:.6g} s ({(t1 - t0) / 86400:.3g} days), "
+                                        f"{span:.3g} samples at {fs:g} Hz (at most {MAX_GRID_SAMPLES:.3g}): are the "
+                                        "time stamps in seconds? (ms / us / ns read as s)")
+    n = int(np.floor(span + 1e-9)) + 1
     if n < 2:
         raise DataError(source or None, "the sensors do not overlap in time (no common interval)")
     grid = t0 + np.arange(n, dtype=np.float64) / fs
@@ -433,8 +477,9 @@ def build_recording(streams: dict[str, Stream | None], *, fs: float = 100.0, nam
                          "interpolation": "linear", "units_in": {k: units.get(k, "canonical") for k in clean}}
     if meta:
         m.update(meta)
-    if warns:
-        m["warnings"] = list(m.get("warnings", [])) + warns
+    if warns or m.get("warnings"):   # the reader's own warnings (meta["warnings"]) first, all logged
+        warns = list(m.get("warnings", [])) + warns
+        m["warnings"] = warns
         for w in warns:
             log.warning(w)
     return Recording(t=grid, fs=fs, acc=out["acc"], gyr=out.get("gyr"), mag=out.get("mag"), name=name,
