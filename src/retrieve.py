@@ -5,15 +5,20 @@ CSV beside the images, ``@UTM`` file names or EXIF GPS (:mod:`src.data.folders`)
 the search index are cached next to the database and reused (:mod:`src.retrieval.index`). Writes
 ``retrieval.csv``, ``retrieval.json`` and ``grids/`` (see :mod:`src.retrieval.folder_search`);
 prints Recall@N when the queries have positions. ``ckpt_path`` is required (one clear line if not);
-every other option is checked first too (:func:`validate_retrieve`), one line naming it.
+every other option is checked first too (:func:`validate_retrieve`), one line naming it, and so are the paths
+(:func:`check_retrieve_paths`): ``output=`` inside the database or query folder is refused (its grids would be
+listed as images on the next run), and so is an index cache folder that cannot be written (a read-only database:
+set ``cache_dir=``) unless it already holds caches to reuse.
 """
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
+from src.utils.errors import DataError
 from src.utils.runtime import cli_errors, require_values
 
 
@@ -55,6 +60,51 @@ def validate_retrieve(cfg: DictConfig) -> None:
     check_origin(OmegaConf.to_container(origin) if OmegaConf.is_config(origin) else origin)
 
 
+def _folder_root(path: object) -> Path | None:
+    """The folder that :func:`src.data.folders.load_folder` lists for ``database=`` / ``queries=`` (resolved, as it
+    does), or None for one image file or a path that is not there (the listing says so, one line)."""
+    p = Path(str(path)).expanduser()
+    try:
+        return p.resolve() if p.is_dir() else None
+    except OSError:   # the listing names the problem
+        return None
+
+
+def _listed_below(out: Path, root: Path) -> bool:
+    """``out`` is ``root`` or inside it, in a folder the listing enters (hidden folders are skipped)."""
+    try:
+        rel = Path(os.path.realpath(out)).relative_to(root)
+    except ValueError:
+        return False
+    return not any(part.startswith(".") for part in rel.parts)
+
+
+def check_retrieve_paths(cfg: DictConfig, out: Path) -> None:
+    """Before any work: ``output`` is not inside the database or query folder (the next run would list its own
+    ``grids/*.png`` as images), and the index cache folder can be written unless it already holds caches to
+    reuse (a read-only database with a prebuilt cache is searched as it is; otherwise the run would end,
+    after extracting every descriptor, on the cache write)."""
+    from src.retrieval.index import CACHE_DIRNAME, cache_dir_error, cache_dir_problem
+
+    for key, what in (("database", "database"), ("queries", "query")):
+        root = _folder_root(cfg.get(key))
+        if root is not None and _listed_below(out, root):
+            raise DataError(out, f"output is inside the {key} folder {root}: its grids/*.png would be listed as "
+                                 f"{what} images on the next run; set output= to a folder outside it")
+    db_root = _folder_root(cfg.get("database"))
+    cache = Path(str(cfg.cache_dir)) if cfg.get("cache_dir") else (db_root / CACHE_DIRNAME if db_root else None)
+    if cache is None:
+        return
+    problem = cache_dir_problem(cache)
+    if problem is not None:
+        try:
+            reusable = any(cache.glob("index_*.npz"))
+        except OSError:
+            reusable = False
+        if not reusable:
+            raise cache_dir_error(cache, problem)
+
+
 def retrieve(cfg: DictConfig) -> dict:
     from src.retrieval.folder_search import device_of, load_model, retrieve_folders
 
@@ -63,6 +113,7 @@ def retrieve(cfg: DictConfig) -> dict:
     require_values(cfg)
     validate_retrieve(cfg)
     out = check_output_dir(cfg)
+    check_retrieve_paths(cfg, out)
     device = device_of(str(cfg.device))
     model = load_model(cfg.get("ckpt_path"), device)
     plain = OmegaConf.to_container(cfg, resolve=True)

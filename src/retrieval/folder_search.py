@@ -15,10 +15,12 @@ extract the query descriptors, search the top-k, and write
   ``pos_thr`` of the query) when the query has a position, blue otherwise, grey where the database
   image has no position. A rerun into the same folder removes the previous run's grids that this run
   does not write (all of them with ``grids=False``): the grids its ``retrieval.json`` names, never other
-  files in ``grids/``.
+  files in ``grids/``. Names are cut at :data:`GRID_NAME_MAX` UTF-8 bytes (with a hash of the whole name); a grid
+  that cannot be written (no space left ...) drops every grid of the run with one ``[warn]`` line, and the CSV and
+  JSON are written all the same.
 
 The outputs are replaced as one set (:func:`src.utils.io.output_set`): a run that fails or is interrupted
-while writing them leaves the previous run's files as they were.
+while writing them leaves the previous run's files as they were (and no empty ``grids/`` or output folder).
 
 Recall@N is computed over the queries that have a position (database images without one are
 never correct).
@@ -30,6 +32,7 @@ import csv
 import io
 import json
 import math
+import os
 import time
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -154,13 +157,22 @@ def query_grid(query_path: str, db_paths: Sequence[str], pred: np.ndarray, corre
     return np.concatenate(row[:-1] if len(cells) > 1 else row, axis=1)
 
 
-def _safe_name(name: str, max_len: int = 120) -> str:
-    """A file name for ``name`` (sub-folders joined by ``__``); long names are cut and end in a short hash."""
+GRID_NAME_MAX = 120  #: bytes (UTF-8) of a grid file name before ``.png`` (file systems allow 255 bytes a name)
+
+
+def _safe_name(name: str, max_len: int = GRID_NAME_MAX) -> str:
+    """A file name for ``name`` (sub-folders joined by ``__``); long names are cut and end in a short hash.
+
+    ``max_len`` counts UTF-8 bytes, not characters (a CJK character is 3 bytes: 120 of them would pass the
+    255-byte limit of a file name); the cut never splits a character, and the hash is of the whole ``name``,
+    so two long names that share their start keep distinct files."""
     safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name.replace("/", "__"))
-    if len(safe) > max_len:
+    raw = safe.encode("utf-8")
+    if len(raw) > max_len:
         import hashlib
 
-        safe = safe[: max_len - 9] + "_" + hashlib.sha1(name.encode()).hexdigest()[:8]
+        head = raw[: max(0, max_len - 9)].decode("utf-8", errors="ignore")
+        safe = head + "_" + hashlib.sha1(name.encode("utf-8", errors="surrogateescape")).hexdigest()[:8]
     return safe
 
 
@@ -209,6 +221,32 @@ def _previous_grids(out: Path, gdir: Path) -> list[Path]:
         return []
     return sorted(gdir / n for n in names
                   if isinstance(n, str) and n.endswith(".png") and n == Path(n).name and (gdir / n).is_file())
+
+
+def _stage_grids(stage: Callable, gdir: Path, qf: ImageFolder, db: ImageFolder, pred: np.ndarray,
+                 correct: np.ndarray, q_has: np.ndarray, db_has: np.ndarray, results: list[dict], grid_k: int,
+                 max_grids: int, timings: dict[str, float], log: Callable[[str], None]) -> bool:
+    """Write the grids of the first ``max_grids`` queries into ``output_set`` staging (``stage``) and name each
+    in its result (``grid``). The grids are a view of the results, not the results: a grid that cannot be
+    written (no space left, a file-system limit) drops every staged grid with one warning line, and the run
+    still writes its CSV and JSON (False is returned; no result names a grid). An interrupt propagates."""
+    t4 = time.perf_counter()
+    n_grid = min(len(qf), int(max_grids))
+    gnames = _grid_names(qf.names[:n_grid])
+    try:
+        for qi in range(n_grid):
+            img = query_grid(qf.paths[qi], db.paths, pred[qi], correct[qi] if q_has[qi] else None, db_has, grid_k)
+            _write_png(stage(gdir / gnames[qi]), img, shown=gdir / gnames[qi])
+            results[qi]["grid"] = gnames[qi]
+    except (OSError, DataError) as exc:
+        for qi in range(n_grid):
+            with contextlib.suppress(OSError):   # nothing staged under a name the file system refused
+                stage.discard(gdir / gnames[qi])
+            results[qi].pop("grid", None)
+        log(f"[warn] grids not written ({exc}); retrieval.csv and retrieval.json are written without them")
+        return False
+    timings["grids_s"] = round(time.perf_counter() - t4, 3)
+    return True
 
 
 def retrieve_folders(model: torch.nn.Module, database: str | Path, queries: str | Path, k: int = 25,
@@ -317,24 +355,26 @@ def retrieve_folders(model: torch.nn.Module, database: str | Path, queries: str 
     }
     gdir = out / "grids"
     old_grids = _previous_grids(out, gdir)   # only the grids a previous run into ``out`` wrote, never other PNGs
-    # one set: a failure or Ctrl-C part-way keeps the previous run's grids, CSV and JSON as they were
-    with output_set(stale=old_grids) as stage:  # the old grids this run does not write are removed at the end
-        if grids:
-            t4 = time.perf_counter()
-            n_grid = min(len(qf), int(max_grids))
-            gnames = _grid_names(qf.names[:n_grid])
-            for qi in range(n_grid):
-                img = query_grid(qf.paths[qi], db.paths, pred[qi], correct[qi] if q_has[qi] else None, db_has,
-                                 grid_k)
-                _write_png(stage(gdir / gnames[qi]), img, shown=gdir / gnames[qi])
-                results[qi]["grid"] = gnames[qi]
-            timings["grids_s"] = round(time.perf_counter() - t4, 3)
-            report["grids"] = str(gdir)
-        report["timings_s"] = timings
-        report["csv"], report["json"] = str(out / "retrieval.csv"), str(out / "retrieval.json")
-        atomic_write_text(stage(out / "retrieval.csv"), buf.getvalue())
-        atomic_write_json(stage(out / "retrieval.json"), report)
-    if not grids:
+    new_dirs = [d for d in (gdir, out) if not os.path.lexists(d)]   # created by this run: removed if left empty
+    grids_written = False
+    try:
+        # one set: a failure or Ctrl-C part-way keeps the previous run's grids, CSV and JSON as they were
+        with output_set(stale=old_grids) as stage:  # the old grids this run does not write are removed at the end
+            if grids:
+                grids_written = _stage_grids(stage, gdir, qf, db, pred, correct, q_has, db_has, results, grid_k,
+                                             max_grids, timings, log)
+                if grids_written:
+                    report["grids"] = str(gdir)
+            report["timings_s"] = timings
+            report["csv"], report["json"] = str(out / "retrieval.csv"), str(out / "retrieval.json")
+            atomic_write_text(stage(out / "retrieval.csv"), buf.getvalue())
+            atomic_write_json(stage(out / "retrieval.json"), report)
+    except BaseException:
+        for d in new_dirs:   # no empty grids/ (or output folder) left behind by a run that wrote nothing
+            with contextlib.suppress(OSError):
+                d.rmdir()
+        raise
+    if not grids_written:
         with contextlib.suppress(OSError):
             gdir.rmdir()  # the grids folder too when the old grids were all it held
     report["predictions"], report["distances"], report["db_folder"], report["query_folder"] = pred, dist, db, qf

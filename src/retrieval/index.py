@@ -40,8 +40,8 @@ from src.utils.cache import prune, touch
 from src.utils.errors import DataError
 from src.utils.io import atomic_path
 
-__all__ = ["DatabaseIndex", "load_or_build", "model_fingerprint", "architecture_fingerprint", "content_hashes",
-           "INDEX_KINDS", "CACHE_DIRNAME", "CACHE_VERSION", "MISSING"]
+__all__ = ["DatabaseIndex", "load_or_build", "cache_dir_problem", "cache_dir_error", "model_fingerprint",
+           "architecture_fingerprint", "content_hashes", "INDEX_KINDS", "CACHE_DIRNAME", "CACHE_VERSION", "MISSING"]
 
 INDEX_KINDS = ("exact", "ivf", "hnsw", "auto")
 CACHE_DIRNAME = ".pdr_vpr_index"
@@ -174,6 +174,27 @@ def _deserialise(kind: str, blob: np.ndarray) -> Any:
     return FaissIndex(faiss.deserialize_index(np.ascontiguousarray(blob)), kind)
 
 
+def cache_dir_problem(cache_dir: str | Path) -> str | None:
+    """Why the index cache cannot be written to ``cache_dir`` (it, or the first existing folder above it, is not a
+    writable folder: a read-only database mount), or None. Checked before any descriptor is extracted."""
+    anc = Path(cache_dir)
+    try:
+        while not os.path.lexists(anc) and anc != anc.parent:
+            anc = anc.parent
+        if not anc.is_dir():
+            return f"{anc} is not a folder"
+        if not os.access(anc, os.W_OK | os.X_OK):
+            return f"folder {anc} is not writable"
+    except OSError as exc:
+        return exc.strerror or str(exc)
+    return None
+
+
+def cache_dir_error(cache_dir: str | Path, problem: str) -> DataError:
+    """The one line for an index cache that cannot be written, pointing to ``cache_dir=``."""
+    return DataError(cache_dir, f"cannot write the index cache ({problem}); set cache_dir= to a writable folder")
+
+
 def _missing_problem(path: str) -> str:
     p = Path(path)
     if p.is_symlink() and not p.exists():
@@ -250,7 +271,9 @@ def load_or_build(model: torch.nn.Module, paths: Sequence[str], names: Sequence[
         kind_used = old["meta"]["kind"]
         index = _deserialise(kind_used, old["index"])
         info.update(reused=True, extracted=0, load_s=round(time.perf_counter() - t0, 3))
-        if old["meta"]["stats"] != [list(s) for s in stats]:  # touched, same bytes: refresh the stats only
+        if old["meta"]["stats"] != [list(s) for s in stats] and cache_dir_problem(cache_dir) is None:
+            # touched, same bytes: refresh the stats only (a read-only cache is used as it is: the files are
+            # hashed again next time, the result is the same)
             _write(path, old["descriptors"], old["valid"], old["index"], {**old["meta"], "paths": list(paths),
                                                                          "stats": [list(s) for s in stats]})
         touch(path)
@@ -263,6 +286,9 @@ def load_or_build(model: torch.nn.Module, paths: Sequence[str], names: Sequence[
             if old["valid"][j]:
                 reuse.setdefault(h, j)
     todo = [i for i, h in enumerate(hashes) if h not in reuse]
+    problem = cache_dir_problem(cache_dir)   # said now, not after every descriptor has been extracted
+    if problem is not None:
+        raise cache_dir_error(cache_dir, problem)
     t1 = time.perf_counter()
     try:
         new_desc, new_valid = extract([paths[i] for i in todo]) if todo else (np.zeros((0, 0), np.float32),
@@ -305,5 +331,4 @@ def _write(path: Path, desc: np.ndarray, valid: np.ndarray, index_blob: np.ndarr
         with atomic_path(path) as tmp:
             tmp.write_bytes(buf.getvalue())
     except OSError as exc:
-        raise DataError(path.parent, f"cannot write the index cache ({exc.strerror or exc}); "
-                                     "set cache_dir= to a writable folder") from None
+        raise cache_dir_error(path.parent, str(exc.strerror or exc)) from None

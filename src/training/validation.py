@@ -106,6 +106,18 @@ def validate_train(cfg: DictConfig) -> None:
     if init_from:
         check_checkpoint(init_from, "backbone.init_from", kinds=("pretrain", "finetune", "plain"), backbone=backbone)
     _check_frozen_layers_are_loaded(cfg)
+    _check_metrics_file(cfg)
+
+
+def _check_metrics_file(cfg: DictConfig) -> None:
+    """``metrics_file`` (written after fit and test, :func:`src.training.pipeline.run`, relative to the run folder)
+    can be written: not a folder, device or FIFO, under a writable folder. Said before any work: otherwise the
+    run would end, after training, on the write, and its run folder would be removed."""
+    name = cfg.get("metrics_file")
+    if name in (None, ""):
+        return
+    out_dir = OmegaConf.select(cfg, "paths.output_dir", default=None, throw_on_resolution_failure=False)
+    check_writable((Path(str(out_dir)) if out_dir is not None else Path()) / str(name), "metrics_file")
 
 
 def _check_task_options(cfg: DictConfig, prefix: str) -> None:
