@@ -10,7 +10,10 @@ For a training query ``q``:
   query's *negative cache* (its hardest negatives from the previous time it was mined);
   among them the up to ``num_negs`` (10) hardest **violating** ones are kept, violating meaning
   ``d^2(q, n) < d^2(q, p*) + m`` (squared distances, as in the loss);
-* a query with no violating negative contributes nothing this time (as in NetVLAD).
+* a query with no violating negative contributes nothing this time (as in NetVLAD);
+* a database image without a descriptor (unreadable and skipped, ``db_valid`` False) takes no part
+  in the mining: it is never a positive nor a negative candidate, so the query's readable positives
+  and negatives take its place (with every image readable the draws are the same as without the mask).
 
 Distances come from a descriptor cache refreshed every ``refresh_every`` queries by the training
 module; the miner itself is pure numpy and deterministic given its seed, the epoch and the query.
@@ -86,25 +89,44 @@ class TripletMiner:
         """Per-(epoch, query) generator: the same draw whatever the batch order or process."""
         return np.random.default_rng([self.seed, int(epoch), int(query)])
 
-    def sample_negatives(self, query: int, rng: np.random.Generator) -> np.ndarray:
-        pool = np.flatnonzero(negatives_mask(self.potential_positives[query], self.num_db))
+    def sample_negatives(self, query: int, rng: np.random.Generator, db_valid: np.ndarray | None = None) -> np.ndarray:
+        """Up to ``num_neg_samples`` random negatives of ``query``; only database images with
+        ``db_valid`` True (default: all) are drawn from."""
+        mask = negatives_mask(self.potential_positives[query], self.num_db)
+        if db_valid is not None:
+            mask = mask & db_valid
+        pool = np.flatnonzero(mask)
         if len(pool) == 0:
             return pool
         n = min(self.num_neg_samples, len(pool))
         return rng.choice(pool, size=n, replace=False)
 
     def mine(self, query: int, q_desc: np.ndarray, db_desc: np.ndarray, epoch: int = 0,
-             update_cache: bool = True) -> Triplet | None:
-        """Mine one query against cached descriptors ``q_desc`` (D,) and ``db_desc`` (N, D)."""
+             update_cache: bool = True, db_valid: np.ndarray | None = None) -> Triplet | None:
+        """Mine one query against cached descriptors ``q_desc`` (D,) and ``db_desc`` (N, D).
+
+        ``db_valid``: (N,) bool mask of the database images that have a descriptor (False: unreadable
+        and skipped; their ``db_desc`` rows are ignored). Such an image is neither a positive nor a
+        negative candidate, and never enters the negative cache. None (default): all are valid.
+        """
+        if db_valid is not None:
+            db_valid = np.asarray(db_valid, dtype=bool).reshape(-1)
+            if len(db_valid) != self.num_db:
+                raise ValueError(f"db_valid has {len(db_valid)} entries for {self.num_db} database images")
         pos = self.positives[query]
+        if db_valid is not None:
+            pos = pos[db_valid[pos]]
         if len(pos) == 0:
             return None
         d_pos = np.sum((db_desc[pos] - q_desc) ** 2, axis=1)
         best = int(pos[int(np.argmin(d_pos))])
         d_best = float(d_pos.min())
         cached = self.neg_cache[query]
-        cand = np.unique(np.concatenate([self.sample_negatives(query, self.rng_for(epoch, query)),
-                                         cached[cached >= 0]]))
+        cached = cached[cached >= 0]
+        if db_valid is not None:
+            cached = cached[db_valid[cached]]
+        cand = np.unique(np.concatenate([self.sample_negatives(query, self.rng_for(epoch, query), db_valid),
+                                         cached]))
         if len(cand) == 0:
             return None
         d_neg = np.sum((db_desc[cand] - q_desc) ** 2, axis=1)

@@ -103,15 +103,24 @@ class FinetuneModule(L.LightningModule):
         self.refresh_every = int(refresh_every)
         self.recall_ns = tuple(int(n) for n in recall_ns)
         self._cache: np.ndarray | None = None  # descriptors of the training database, then queries
+        self._cache_valid: np.ndarray | None = None  # rows of _cache with a descriptor (False: unreadable, skipped)
         self._since_refresh = 0
         self._refresh_seconds: list[float] = []
-        self.skipped_train_images = 0
+        self._unreadable_train: set[str] = set()  # distinct unreadable training images (skip mode)
         self._n_refresh = 0
         self._loader: ThreadedImageLoader | None = None
         self._eval_buffers: dict[str, dict[str, torch.Tensor]] = {}
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.model(x)
+
+    @property
+    def skipped_train_images(self) -> int:
+        """Distinct training images (database and queries) found unreadable and skipped by this process
+        (``on_error_train=skip``) -- by a mining-cache refresh or the triplet loader; each file counts
+        once however often it is read (not the number of skip events). Logged as ``train/skipped_images``,
+        so that it agrees with the training files in the run's ``skipped_images`` report (metrics.json)."""
+        return len(self._unreadable_train)
 
     # ------------------------------------------------------------------ setup
     @property
@@ -172,8 +181,14 @@ class FinetuneModule(L.LightningModule):
                                         batch_size=dm.eval_batch_size, device=self.device,
                                         num_workers=dm.num_workers, desc="mining cache", return_valid=True,
                                         channels_last=bool(self.hparams.channels_last))
-        cache[~ok] = 0.0  # an unreadable image (skip mode) has a zero descriptor
-        self._cache = cache
+        # an unreadable image (skip mode) has no descriptor: mine() keeps its row out of the mining (_cache_valid).
+        # The zeros below only replace extract_descriptors' NaN and are never used as a descriptor: a zero row
+        # sits at squared distance 1 from every unit-length query, closer than most real negatives, and would be
+        # mined as a hard negative -- or chosen as the positive -- almost everywhere
+        cache[~ok] = 0.0
+        paths = src.db_paths + src.q_paths
+        self._unreadable_train.update(paths[i] for i in np.flatnonzero(~ok))
+        self._cache, self._cache_valid = cache, ok
         self._since_refresh = 0
         self._refresh_seconds.append(time.perf_counter() - t0)
 
@@ -216,9 +231,15 @@ class FinetuneModule(L.LightningModule):
             raise ValueError("FinetuneModule(miner=...) is needed for training (the training split's TripletMiner)")
         n_db = len(self.dm.source("train").db_paths)
         db_desc, q_desc = self._cache[:n_db], self._cache[n_db:]
+        valid = self._cache_valid
+        # unreadable images (skip mode) take no part: a query without a descriptor is not mined (its negative
+        # cache row is kept), and no unreadable database image is a positive or negative candidate
+        db_valid = None if valid is None or valid[:n_db].all() else valid[:n_db]
         out = []
         for q in queries:
-            t = self.miner.mine(int(q), q_desc[int(q)], db_desc, epoch=self.current_epoch)
+            if valid is not None and not valid[n_db + int(q)]:
+                continue
+            t = self.miner.mine(int(q), q_desc[int(q)], db_desc, epoch=self.current_epoch, db_valid=db_valid)
             if t is not None:
                 out.append(t)
         # DDP: every process mined its own queries; share the updated negative-cache rows so that each
@@ -269,7 +290,7 @@ class FinetuneModule(L.LightningModule):
                 continue
             images.extend([q_img, p_img, *negs])
             counts.append(len(negs))
-        self.skipped_train_images += sum(im is None for im in loaded)
+        self._unreadable_train.update(path for path, im in zip(flat, loaded) if im is None)
         if not counts:
             return sum(p.sum() * 0.0 for p in self.model.parameters() if p.requires_grad)
         images = torch.stack(images).to(self.device)
