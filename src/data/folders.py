@@ -26,6 +26,13 @@ kind of frame than its database (e.g. EXIF GPS phone photos against ``@UTM`` nam
 unscored, with a note saying why. Sub-folders reached through symbolic links are followed (each
 real folder once).
 
+Image files (:data:`IMAGE_SUFFIXES`, any case): JPEG, PNG, BMP, TIFF, WebP, and AVIF where the installed
+Pillow decodes it (HEIC/HEIF where pillow-heif is installed). Phone photos of a format this
+installation cannot decode (:func:`unsupported_format`: HEIC/HEIF without pillow-heif, AVIF without a
+Pillow that reads it) are never dropped silently: :func:`list_images` leaves them out with one
+``[warn]`` line naming how many and an example, and a folder (or a file) with only such images is one
+error line saying why.
+
 Times (:func:`exif_datetime`): EXIF ``DateTimeOriginal`` (+ ``SubSecTimeOriginal``; with
 ``OffsetTimeOriginal`` the time is converted to UTC, without it the wall-clock time is read as
 if it were UTC) in seconds since the Unix epoch; without it ``DateTimeDigitized`` or ``DateTime``,
@@ -38,6 +45,7 @@ import datetime as _dt
 import io
 import math
 import os
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
@@ -47,9 +55,67 @@ import numpy as np
 from src.utils.errors import DataError
 
 __all__ = ["ImageFolder", "list_images", "read_name_table", "read_positions_csv", "exif_gps", "exif_datetime",
-           "load_folder", "to_local", "check_origin", "read_text", "IMAGE_SUFFIXES", "POSITIONS_LAYOUT"]
+           "load_folder", "to_local", "check_origin", "read_text", "IMAGE_SUFFIXES", "POSITIONS_LAYOUT",
+           "unsupported_format", "heif_plugin_installed", "HEIF_SUFFIXES"]
 
-IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
+
+def _pillow_reads_avif() -> bool:
+    """The installed Pillow decodes AVIF (Pillow >= 11.3 built with libavif)."""
+    try:
+        from PIL import features
+
+        return bool(features.check_module("avif"))
+    except Exception:  # noqa: BLE001 - an older Pillow: "Unknown module avif"
+        return False
+
+
+def heif_plugin_installed() -> bool:
+    """pillow-heif is installed: :func:`src.data.images.load_image` registers its HEIC/HEIF opener."""
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec("pillow_heif") is not None
+    except (ImportError, ValueError):  # pragma: no cover
+        return False
+
+
+HEIF_SUFFIXES = (".heic", ".heif", ".hif")
+_AVIF_SUFFIXES = (".avif",)
+_READS_AVIF, _READS_HEIF = _pillow_reads_avif(), heif_plugin_installed()
+#: image files the loader (:func:`src.data.images.load_image`) decodes in this installation
+IMAGE_SUFFIXES = ((".jpg", ".jpeg", ".jfif", ".png", ".bmp", ".tif", ".tiff", ".webp")
+                  + (_AVIF_SUFFIXES if _READS_AVIF else ()) + (HEIF_SUFFIXES if _READS_HEIF else ()))
+HEIF_UNSUPPORTED = "HEIC/HEIF is not supported (install pillow-heif, or convert the photos to JPEG)"
+#: photo formats a folder may hold that this installation cannot decode: suffix -> why (and what to do)
+_UNSUPPORTED = {**({} if _READS_HEIF else dict.fromkeys(HEIF_SUFFIXES, HEIF_UNSUPPORTED)),
+                **({} if _READS_AVIF else dict.fromkeys(
+                    _AVIF_SUFFIXES, "AVIF is not supported by the installed Pillow (Pillow >= 11.3 reads it; "
+                                    "or convert the photos to JPEG)"))}
+
+
+def unsupported_format(path: str | Path) -> str | None:
+    """Why an image file of a format this installation cannot decode is not read (e.g. ``.HEIC`` without
+    pillow-heif), else None (a supported image, or not an image file at all)."""
+    return _UNSUPPORTED.get(Path(path).suffix.lower())
+
+
+def _left_out_message(files: Sequence[Path], root: Path) -> str:
+    """``IMG_0002.HEIC: HEIC/HEIF is not supported (...)``, or ``3 HEIC files (e.g. IMG_0002.HEIC): ...``;
+    one part per reason."""
+    by: dict[str, list[Path]] = {}
+    for f in files:
+        by.setdefault(unsupported_format(f) or "not a format it reads", []).append(f)
+    parts = []
+    for why, fs in by.items():
+        try:
+            name = fs[0].relative_to(root).as_posix()
+        except ValueError:
+            name = str(fs[0])
+        kinds = "/".join(sorted({f.suffix.lstrip(".").upper() for f in fs}))
+        parts.append(f"{name}: {why}" if len(fs) == 1 else f"{len(fs)} {kinds} files (e.g. {name}): {why}")
+    return "; ".join(parts)
+
+
 POSITIONS_LAYOUT = "CSV header 'name,east,north' or 'name,lat,lon'"
 _NAME_COLS = ("name", "file", "filename", "image", "path")
 _EAST_COLS = ("east", "easting", "x", "utm_east")
@@ -119,12 +185,16 @@ class ImageFolder:
         return "\n".join([line, *(f"note: {n}" for n in self.notes)])
 
 
-def list_images(folder: str | Path) -> list[Path]:
+def list_images(folder: str | Path, left_out: list[Path] | None = None) -> list[Path]:
     """Image files under ``folder`` (recursively, sorted; hidden files and folders skipped).
 
     Folder links are followed (paths keep the link's name); a real folder reached twice (a link
     loop, or two links to one folder) is listed once: under its own path when it is also reached
-    without a link, else under the first link in sorted order."""
+    without a link, else under the first link in sorted order.
+
+    Photos of a format this installation cannot decode (:func:`unsupported_format`, e.g. ``.HEIC``
+    without pillow-heif) are not listed: they are appended to ``left_out`` when it is given (the caller
+    says so), else one ``[warn]`` line on stderr names how many and one of them."""
     folder = Path(folder)
     out = []
     plain: set[str] = set()      # folders reached without following a link: listed by their own path
@@ -133,6 +203,7 @@ def list_images(folder: str | Path) -> list[Path]:
         dirnames[:] = [d for d in dirnames if not d.startswith(".")]
     plain_real = {os.path.realpath(d) for d in plain}
     seen: set[str] = set()
+    unread: list[Path] = []
     for dirpath, dirnames, filenames in os.walk(folder, followlinks=True):
         real = os.path.realpath(dirpath)
         if real in seen or (dirpath not in plain and real in plain_real):
@@ -141,8 +212,18 @@ def list_images(folder: str | Path) -> list[Path]:
         seen.add(real)
         dirnames[:] = sorted(d for d in dirnames if not d.startswith("."))
         for f in filenames:
-            if not f.startswith(".") and Path(f).suffix.lower() in IMAGE_SUFFIXES:
+            if f.startswith("."):
+                continue
+            if Path(f).suffix.lower() in IMAGE_SUFFIXES:
                 out.append(Path(dirpath) / f)
+            elif unsupported_format(f):
+                unread.append(Path(dirpath) / f)
+    unread.sort(key=lambda p: p.relative_to(folder).as_posix())
+    if left_out is not None:
+        left_out.extend(unread)
+    elif unread:
+        print(f"[warn] {folder}: {len(unread)} photo(s) left out, of a format it cannot read: "
+              f"{_left_out_message(unread, folder)}", file=sys.stderr)
     return sorted(out, key=lambda p: p.relative_to(folder).as_posix())
 
 
@@ -391,15 +472,23 @@ def load_folder(path: str | Path, csv_path: str | Path | None = None, use_exif: 
 
     p = Path(path).expanduser()
     if p.is_file():
+        if unsupported_format(p):
+            raise DataError(p, f"{what}: {unsupported_format(p)}")
         if p.suffix.lower() not in IMAGE_SUFFIXES:
             raise DataError(p, f"{what}: not an image file", f"one of {', '.join(IMAGE_SUFFIXES)} or a folder")
         root = p.parent.resolve()
         files = [root / p.name]     # a link keeps its own name, as in a folder listing
     elif p.is_dir():
         root = p.resolve()
-        files = list_images(root)
+        left_out: list[Path] = []
+        files = list_images(root, left_out)
+        if not files and left_out:
+            raise DataError(p, f"{what}: no images it can read; {_left_out_message(left_out, root)}")
         if not files:
             raise DataError(p, f"{what}: no images found", f"a folder of {', '.join(IMAGE_SUFFIXES)} files")
+        if left_out:  # never dropped silently (a summary of "3 images" would not say that 6 were there)
+            print(f"[warn] {what}: {len(left_out)} of {len(files) + len(left_out)} photos in {root} left out, of a "
+                  f"format it cannot read: {_left_out_message(left_out, root)}", file=sys.stderr)
     else:
         raise DataError(p, f"{what}: folder or image not found")
     names = [f.relative_to(root).as_posix() for f in files]

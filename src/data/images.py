@@ -8,12 +8,18 @@
 fallback for files PIL cannot parse; a file cut short or with broken data is unreadable, not decoded
 by cv2 with its missing part filled in). With ``on_error="raise"`` a corrupt or missing file raises one
 :class:`~src.utils.errors.DataError` naming it; with ``"skip"`` the item is ``None``, the path is
-appended to ``dataset.skipped`` (only visible in the main process when ``num_workers=0``) and
-:func:`collate_skip_none` drops such items from a batch.
+recorded for :func:`skipped_images` / :func:`skipped_report` -- also when it was read in a DataLoader
+worker process (``num_workers > 0``): a worker writes its skips to a folder of the process that built
+the dataset, which that process reads back -- and :func:`collate_skip_none` drops such items from a
+batch. (``dataset.skipped``, the dataset's own list, only holds the skips of the process it lives in.)
 """
 from __future__ import annotations
 
+import json
 import logging
+import os
+import shutil
+import tempfile
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -23,6 +29,7 @@ from PIL import Image, ImageOps
 from torch.utils.data import Dataset, default_collate
 from torchvision.transforms import v2
 
+from src.data.folders import HEIF_SUFFIXES, HEIF_UNSUPPORTED
 from src.utils.errors import DataError
 
 log = logging.getLogger(__name__)
@@ -35,11 +42,34 @@ IMAGENET_STD = (0.229, 0.224, 0.225)
 _DAMAGED = ("image file is truncated", "broken data stream", "unrecognized data stream contents")
 
 
+_HEIF_OPENER: bool | None = None   # pillow-heif's opener registered (None: not tried yet)
+
+
+def _heif_opener() -> bool:
+    """Register pillow-heif's HEIC/HEIF opener with Pillow, once; False when it is not installed."""
+    global _HEIF_OPENER
+    if _HEIF_OPENER is None:
+        try:
+            from pillow_heif import register_heif_opener
+
+            register_heif_opener()
+            _HEIF_OPENER = True
+        except Exception:  # noqa: BLE001 - not installed (or broken): HEIC files are unsupported
+            _HEIF_OPENER = False
+    return _HEIF_OPENER
+
+
 def load_image(path: str | Path) -> Image.Image:
-    """Decode ``path`` as an RGB PIL image; raise :class:`DataError` naming it if unreadable."""
+    """Decode ``path`` as an RGB PIL image; raise :class:`DataError` naming it if unreadable.
+
+    HEIC/HEIF photos are read through pillow-heif when it is installed; without it such a file is one
+    DataError line saying so (not "corrupt")."""
     path = Path(path)
     if not path.is_file():
         raise DataError(path, "image file not found")
+    heif = path.suffix.lower() in HEIF_SUFFIXES
+    if heif:
+        _heif_opener()  # pillow-heif's opener, where installed
     try:
         with Image.open(path) as im:
             im.load()
@@ -62,6 +92,8 @@ def load_image(path: str | Path) -> Image.Image:
             return Image.fromarray(cv2.cvtColor(arr, cv2.COLOR_BGR2RGB))
     except Exception:  # pragma: no cover - cv2 missing or crashing
         pass
+    if heif and not _heif_opener():
+        raise DataError(path, HEIF_UNSUPPORTED)
     raise DataError(path, f"corrupt or unreadable image ({pil_err})")
 
 
@@ -148,6 +180,9 @@ ON_ERROR_CHOICES = ("raise", "skip")
 
 _SKIPPED: dict[str, str] = {}
 
+#: ``(pid, folder)``: where DataLoader workers of this process's datasets record the images they skip
+_RECORD: tuple[int, str] | None = None
+
 
 def check_on_error(value: str, key: str = "on_error") -> str:
     """``value`` if it is a valid corrupt-image policy, else a DataError naming the config key."""
@@ -156,34 +191,130 @@ def check_on_error(value: str, key: str = "on_error") -> str:
     return value
 
 
+def _record_dir() -> str:
+    """This process's folder for the skips of DataLoader workers (made on first use, removed at exit).
+
+    Each :class:`ImageListDataset` carries it to its workers (forked or spawned): a worker process has
+    its own copy of ``_SKIPPED``, which the process iterating the DataLoader never sees."""
+    global _RECORD
+    if _RECORD is None or _RECORD[0] != os.getpid():   # a forked child does not share its parent's folder
+        import atexit
+
+        folder = tempfile.mkdtemp(prefix="pdr-vpr-skipped-")
+        _RECORD = (os.getpid(), folder)
+        atexit.register(_remove_record, os.getpid(), folder)
+    return _RECORD[1]
+
+
+def _remove_record(pid: int, folder: str) -> None:
+    if os.getpid() == pid:  # never a worker's exit removing its parent's folder
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def _worker_record(dataset: Any) -> str | None:
+    """The record folder of the dataset a DataLoader worker reads (also inside ``Subset`` / ``ConcatDataset``)."""
+    todo, seen = [dataset], 0
+    while todo and seen < 64:
+        d = todo.pop(0)
+        seen += 1
+        folder = getattr(d, "_skip_record", None)
+        if isinstance(folder, str):
+            return folder
+        todo += [x for x in [getattr(d, "dataset", None), *getattr(d, "datasets", ())] if x is not None]
+    return None
+
+
+def _record_name(path: str) -> str:
+    import hashlib
+
+    return hashlib.sha1(path.encode("utf-8", "surrogatepass")).hexdigest() + ".json"
+
+
+def _worker_skips() -> dict[str, str]:
+    """The skips DataLoader workers recorded for this process's datasets (path -> problem)."""
+    if _RECORD is None or _RECORD[0] != os.getpid():
+        return {}
+    out: dict[str, str] = {}
+    try:
+        names = sorted(os.listdir(_RECORD[1]))
+    except OSError:
+        return {}
+    for name in names:
+        try:
+            with open(os.path.join(_RECORD[1], name), encoding="utf-8") as f:
+                path, problem = json.load(f)
+        except (OSError, ValueError, TypeError):  # being written, or cut short by a worker killed meanwhile
+            continue
+        out[str(path)] = str(problem)
+    return out
+
+
+def _record_skip(path: str, problem: str) -> bool:
+    """Record a skip; True if it is the first of this image (to be logged). In a DataLoader worker
+    process the skip goes to the record folder of the process that built the dataset: one file per
+    image, created exclusively (the first worker to meet an image records it), written before the
+    item is returned."""
+    from torch.utils.data import get_worker_info
+
+    first = path not in _SKIPPED
+    _SKIPPED[path] = problem
+    info = get_worker_info()
+    if info is None:  # the reading process itself: one of its workers may have met the image before
+        return first and not (_RECORD is not None and _RECORD[0] == os.getpid()
+                              and os.path.exists(os.path.join(_RECORD[1], _record_name(path))))
+    folder = _worker_record(info.dataset)
+    if folder is None:
+        return first
+    try:
+        fd = os.open(os.path.join(folder, _record_name(path)), os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+    except FileExistsError:  # another worker, or an earlier loader, recorded it
+        return False
+    except OSError as exc:  # pragma: no cover - the folder removed under a running loader
+        log.warning("could not record the skip of %s for the main process: %s", path, exc)
+        return first
+    with os.fdopen(fd, "w", encoding="utf-8") as f:
+        f.write(json.dumps([path, problem]))
+    return first
+
+
 def read_image(path: str | Path, on_error: str = "raise") -> Image.Image | None:
-    """The one place that decides what an unreadable image does: raise, or skip (``None``) and record it."""
+    """The one place that decides what an unreadable image does: raise, or skip (``None``) and record it
+    (in a DataLoader worker, also for the process that iterates the loader: :func:`skipped_images`);
+    each image is logged once."""
     try:
         return load_image(path)
     except DataError as err:
         if on_error != "skip":
             raise
-        if str(path) not in _SKIPPED:
+        if _record_skip(str(path), err.problem):
             log.warning("skipping %s", err)
-        _SKIPPED[str(path)] = err.problem
         return None
 
 
 def skipped_images() -> dict[str, str]:
-    """Images skipped so far in this process (path -> problem), e.g. for a run's metrics.json.
-
-    With DataLoader worker processes (``num_workers > 0``) the workers' skips are not seen here.
-    """
-    return dict(_SKIPPED)
+    """Images skipped so far in this process (path -> problem), e.g. for a run's metrics.json; with
+    those skipped in the DataLoader worker processes (``num_workers > 0``) of its datasets."""
+    return {**_worker_skips(), **_SKIPPED}
 
 
 def reset_skipped() -> None:
+    """Forget the skips so far (this process's and its workers'): the next report covers what follows."""
     _SKIPPED.clear()
+    if _RECORD is not None and _RECORD[0] == os.getpid():
+        try:
+            names = os.listdir(_RECORD[1])
+        except OSError:
+            names = []
+        for name in names:
+            try:
+                os.remove(os.path.join(_RECORD[1], name))
+            except OSError:
+                pass
 
 
 def skipped_report() -> dict[str, Any]:
     """``{"count": n, "files": [first 20 paths]}`` of the skipped images (for JSON outputs)."""
-    files = sorted(_SKIPPED)
+    files = sorted(skipped_images())
     return {"count": len(files), "files": files[:20]}
 
 
@@ -195,7 +326,8 @@ class ImageListDataset(Dataset):
     paths : image paths.
     transform : callable applied to the decoded RGB PIL image (default :func:`make_transform`).
     on_error : ``"raise"`` -> :class:`DataError` naming the file; ``"skip"`` -> the item is
-        ``None`` and the path is recorded in :attr:`skipped` (use :func:`collate_skip_none`).
+        ``None`` (use :func:`collate_skip_none`) and the path is recorded for :func:`skipped_images`,
+        whatever the DataLoader's ``num_workers``, and in :attr:`skipped` (this process's reads only).
     """
 
     def __init__(self, paths: Sequence[str | Path], transform: Callable | None = None,
@@ -205,6 +337,8 @@ class ImageListDataset(Dataset):
         self.transform = transform if transform is not None else make_transform()
         self.on_error = on_error
         self.skipped: list[str] = []
+        # where its DataLoader workers record skips for this (the building) process; see read_image
+        self._skip_record = _record_dir() if on_error == "skip" else None
 
     def __len__(self) -> int:
         return len(self.paths)
