@@ -97,9 +97,21 @@ def test_speed_a_plain_string_is_a_one_item_list(monkeypatch):
 
 # -------------------------------------------------------------- bench_pdr / bench_render labels ----
 
-def _load(script: str):
+#: what the benchmark scripts set on import for a run as a script (``os.environ.setdefault``): set here first
+#: through monkeypatch, to the value the script would keep, so that the end of the test restores the
+#: environment (before: these stayed set for every later test and the subprocesses they start)
+_SCRIPT_ENV = ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _script_env(monkeypatch) -> None:
+    for var in _SCRIPT_ENV:
+        monkeypatch.setenv(var, os.environ.get(var, "1"))
+
+
+def _load(script: str, monkeypatch):
     import importlib.util
 
+    _script_env(monkeypatch)
     spec = importlib.util.spec_from_file_location(script.replace(".py", "_under_test"), REPO / "benchmarks" / script)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
@@ -109,7 +121,7 @@ def _load(script: str):
 def test_bench_pdr_speed_rates_use_the_samples_run(monkeypatch, capsys):
     """Every figure is a best-of in CPU time (no wall-clock row) and every rate divides the samples
     actually run: with best_of fixed at 1 s, each rate is a sample count."""
-    bp = _load("bench_pdr.py")
+    bp = _load("bench_pdr.py", monkeypatch)
     calls = []
 
     def best_of(fn, reps=5):
@@ -149,7 +161,7 @@ def test_bench_pdr_band_rows_are_the_band_preset(monkeypatch, tmp_path, capsys):
     from src.pdr.config import PDRConfig
     from src.pdr.crossval import IPIN_DECLINATION_DEG
 
-    bp = _load("bench_pdr.py")
+    bp = _load("bench_pdr.py", monkeypatch)
     (tmp_path / "xio-fusion").mkdir()
     (tmp_path / "xio-fusion" / "sensor_data.csv").write_text("")
     monkeypatch.setattr(bp, "DATA", tmp_path)
@@ -180,7 +192,7 @@ def test_bench_pdr_band_rows_are_the_band_preset(monkeypatch, tmp_path, capsys):
 
 
 def test_bench_render_prints_the_passes_it_runs(monkeypatch, capsys):
-    br = _load("bench_render.py")
+    br = _load("bench_render.py", monkeypatch)
     passes = []
     fake_city = type("FakeCity", (), {"seg_a": [], "spr_xy": []})
     monkeypatch.setattr(br.SyntheticCity, "generate", staticmethod(lambda **k: fake_city()))

@@ -5,6 +5,7 @@ stats.csv row with no steps."""
 from __future__ import annotations
 
 import importlib.util
+import os
 import sys
 import tempfile
 from pathlib import Path
@@ -17,7 +18,19 @@ import torch
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _load(script: str):
+#: what the benchmark scripts set on import for a run as a script (``os.environ.setdefault``): set here first
+#: through monkeypatch, to the value the script would keep, so that the end of the test restores the
+#: environment (before: these stayed set for every later test and the subprocesses they start)
+_SCRIPT_ENV = ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _script_env(monkeypatch) -> None:
+    for var in _SCRIPT_ENV:
+        monkeypatch.setenv(var, os.environ.get(var, "1"))
+
+
+def _load(script: str, monkeypatch):
+    _script_env(monkeypatch)
     spec = importlib.util.spec_from_file_location(script.replace(".py", "_review7"), REPO / "benchmarks" / script)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
@@ -61,7 +74,7 @@ def _run_main(monkeypatch, mod, script: str, args: list[str]):
     (["--size", "31", "64"], "--size must be H W with both sides at least 32 pixels, got 31 64"),
 ])
 def test_bench_train_refuses_bad_counts(monkeypatch, capsys, args, flag):
-    bt = _load("bench_train.py")
+    bt = _load("bench_train.py", monkeypatch)
     monkeypatch.setattr(bt, "run", _no_work)
     _refused(capsys, lambda: bt.main(["--models", "msgc", "--min-time", "0", *args]), flag)
 
@@ -80,7 +93,7 @@ def test_bench_train_refuses_bad_counts(monkeypatch, capsys, args, flag):
 def test_bench_retrieve_refuses_before_rendering(monkeypatch, capsys, args, flag):
     from src.data.synthetic import SyntheticCity
 
-    br = _load("bench_retrieve.py")
+    br = _load("bench_retrieve.py", monkeypatch)
     monkeypatch.setattr(SyntheticCity, "generate", staticmethod(_no_work))
     _refused(capsys, lambda: _run_main(monkeypatch, br, "bench_retrieve.py", args), flag)
 
@@ -89,7 +102,7 @@ def test_bench_retrieve_refuses_before_rendering(monkeypatch, capsys, args, flag
 
 @pytest.mark.parametrize("n", ["0", "-5", "1"])
 def test_bench_pdr_refuses_fewer_than_two_samples(monkeypatch, capsys, n):
-    bp = _load("bench_pdr.py")
+    bp = _load("bench_pdr.py", monkeypatch)
     monkeypatch.setattr(bp, "speed", _no_work)
     monkeypatch.setattr(bp, "real", _no_work)
     _refused(capsys, lambda: _run_main(monkeypatch, bp, "bench_pdr.py", ["--samples", n, "--no-real"]),
@@ -104,14 +117,14 @@ def test_bench_pdr_refuses_fewer_than_two_samples(monkeypatch, capsys, n):
     (["--ckpt", "no/such.ckpt"], "--ckpt no/such.ckpt: no such file"),
 ])
 def test_bench_localize_refuses_before_simulating(monkeypatch, capsys, tmp_path, args, flag):
-    bl = _load("bench_localize.py")
+    bl = _load("bench_localize.py", monkeypatch)
     monkeypatch.setattr("src.localization.walk.simulate_walk", _no_work)
     _refused(capsys, lambda: _run_main(monkeypatch, bl, "bench_localize.py", ["--data-root", str(tmp_path), *args]),
              flag)
 
 
 def test_bench_localize_ckpt_needs_the_city_database(monkeypatch, capsys, tmp_path):
-    bl = _load("bench_localize.py")
+    bl = _load("bench_localize.py", monkeypatch)
     monkeypatch.setattr("src.localization.walk.simulate_walk", _no_work)
     ckpt = tmp_path / "m.ckpt"
     ckpt.write_bytes(b"")
@@ -126,7 +139,7 @@ def test_bench_localize_times_the_default_filter(monkeypatch, capsys, tmp_path):
     from benchmarks.bench_fusion import default_config
     from src.data.synthetic import SyntheticCity
 
-    bl = _load("bench_localize.py")
+    bl = _load("bench_localize.py", monkeypatch)
     walk = SimpleNamespace(recording=SimpleNamespace(n=10, duration=60.0), beacons=[], distance=1.0, step_t=[])
     monkeypatch.setattr(SyntheticCity, "generate", staticmethod(lambda **k: object()))
     monkeypatch.setattr("src.localization.walk.simulate_walk", lambda city, cfg: walk)
@@ -153,7 +166,7 @@ class _Obs:
 
 @pytest.mark.parametrize("steps", [15, 115])
 def test_bench_fusion_steps_runs_that_many_steps(monkeypatch, capsys, steps):
-    bf = _load("bench_fusion.py")
+    bf = _load("bench_fusion.py", monkeypatch)
     _run_main(monkeypatch, bf, "bench_fusion.py", ["--steps", str(steps), "--repeat", "1", "--particles", "10",
                                                    "--fixes", "1"])
     first = capsys.readouterr().out.splitlines()[0]
@@ -163,7 +176,7 @@ def test_bench_fusion_steps_runs_that_many_steps(monkeypatch, capsys, steps):
 # ------------------------------------------------------------------ bench_render / bench_retrieval ----
 
 def test_bench_render_unknown_preset_is_a_parser_error(monkeypatch, capsys):
-    br = _load("bench_render.py")
+    br = _load("bench_render.py", monkeypatch)
     monkeypatch.setattr(br.SyntheticCity, "generate", staticmethod(_no_work))
     _refused(capsys, lambda: _run_main(monkeypatch, br, "bench_render.py", ["--preset", "foo"]),
              "argument --preset: invalid choice: 'foo'")
@@ -172,7 +185,7 @@ def test_bench_render_unknown_preset_is_a_parser_error(monkeypatch, capsys):
 def _retrieval(monkeypatch):
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         monkeypatch.setenv(var, "1")   # the script sets them on import
-    mod = _load("bench_retrieval.py")
+    mod = _load("bench_retrieval.py", monkeypatch)
     monkeypatch.setattr(mod, "bench_search", _no_work)
     monkeypatch.setattr(mod, "bench_ground_truth", _no_work)
     return mod
@@ -193,8 +206,8 @@ def test_bench_retrieval_cuda_without_a_device_is_refused(monkeypatch, capsys):
 
 # ------------------------------------------------------------------------------- measure_imu_noise ----
 
-def test_measure_imu_noise_help_describes_the_windows(capsys):
-    mn = _load("measure_imu_noise.py")
+def test_measure_imu_noise_help_describes_the_windows(monkeypatch, capsys):
+    mn = _load("measure_imu_noise.py", monkeypatch)
     with pytest.raises(SystemExit):
         mn.main(["--help"])
     text = " ".join(capsys.readouterr().out.split())
@@ -205,7 +218,7 @@ def test_measure_imu_noise_help_describes_the_windows(capsys):
 def test_measure_imu_noise_reads_xz_without_temporary_copies(monkeypatch, tmp_path, capsys):
     import shutil
 
-    mn = _load("measure_imu_noise.py")
+    mn = _load("measure_imu_noise.py", monkeypatch)
     data = tmp_path / "imu"
     f = data / "ipin2023" / "more" / "IPIN2023_T3_TrainingTrial02_repetition01.txt.xz"
     f.parent.mkdir(parents=True)
@@ -221,7 +234,7 @@ def test_measure_imu_noise_reads_xz_without_temporary_copies(monkeypatch, tmp_pa
 
 # -------------------------------------------------------------------------------- oxford_positions ----
 
-def test_oxford_positions_refuses_a_row_with_no_steps(tmp_path, capsys):
+def test_oxford_positions_refuses_a_row_with_no_steps(monkeypatch, tmp_path, capsys):
     from tests.pdr.synthetic_walk import synthetic_walk
 
     root = tmp_path / "optimisation"
@@ -233,7 +246,7 @@ def test_oxford_positions_refuses_a_row_with_no_steps(tmp_path, capsys):
     (d / "accelerometer.csv").write_text("".join(rows))
     (root / "stats.csv").write_text("#dir, user, phone, position, surface, duration(s), steps\n"
                                     "W_0, X, Pixel, Hand, Hard, 5, 0\n")
-    op = _load("oxford_positions.py")
+    op = _load("oxford_positions.py", monkeypatch)
     assert op.main(["--root", str(root)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [f"error: {root / 'stats.csv'}: line 2: steps must be > 0, got 0"]

@@ -58,14 +58,57 @@ def _about_other_file(exc: OSError, tmp: Path) -> bool:
     return not any(n.startswith(str(tmp)) for n in names)
 
 
-def special_file_kind(path: str | Path, follow: bool = True) -> str | None:
-    """What ``path`` is when it exists and is not a regular file: ``"a folder"``, ``"a character device"``,
-    ``"a block device"``, ``"a FIFO"``, ``"a socket"`` (``"a special file"`` otherwise); None for a regular
-    file or a path that does not exist. ``follow``: look through a symlink at its target."""
+class UnusablePathError(DataError):
+    """A path whose lookup (``stat``) failed with something other than "does not exist": a part over the file
+    system's name limit (ENAMETOOLONG), a symlink loop (ELOOP), a folder on the way that may not be searched
+    (EACCES). One line, ``<path>: [<key>: ]cannot use this path (<strerror>)``; ``errno`` / ``strerror`` kept."""
+
+    def __init__(self, path: str | Path | None, problem: str | None = None, expected: str | None = None, *,
+                 errno: int | None = None, strerror: str | None = None):
+        super().__init__(path, problem, expected)
+        self.errno, self.strerror = errno, strerror
+
+    @classmethod
+    def of(cls, path: str | Path, exc: OSError, key: str | None = None) -> "UnusablePathError":
+        reason = exc.strerror or str(exc) or type(exc).__name__
+        return cls(path, f"{key + ': ' if key else ''}cannot use this path ({reason})", errno=exc.errno,
+                   strerror=reason)
+
+
+def unusable_path(path: str | Path, exc: OSError, key: str | None = None) -> UnusablePathError:
+    """The one-line DataError (:class:`UnusablePathError`) for a path whose lookup raised ``exc``."""
+    return UnusablePathError.of(path, exc, key)
+
+
+def stat_path(path: str | Path, follow: bool = True, key: str | None = None) -> os.stat_result | None:
+    """``os.stat`` (``follow=False``: ``os.lstat``) of ``path``; None when it does not exist (or a part of it
+    is a file). Any other OSError -- a name over 255 bytes, a symlink loop, no search permission -- is the
+    one-line DataError of :func:`unusable_path` naming ``path`` (and the option ``key``), not a traceback."""
     try:
-        mode = (os.stat if follow else os.lstat)(path).st_mode
+        return (os.stat if follow else os.lstat)(path)
     except (FileNotFoundError, NotADirectoryError):
         return None
+    except OSError as exc:
+        raise unusable_path(path, exc, key) from None
+
+
+def is_folder(path: str | Path, key: str | None = None) -> bool:
+    """``path`` is a folder (or a link to one); False when it does not exist or is not a folder. Unlike
+    ``Path.is_dir`` a path that cannot be looked up (a name over 255 bytes, a symlink loop) is a one-line
+    DataError naming it (:func:`stat_path`), not a traceback or a silent False."""
+    st = stat_path(path, key=key)
+    return st is not None and stat.S_ISDIR(st.st_mode)
+
+
+def special_file_kind(path: str | Path, follow: bool = True, key: str | None = None) -> str | None:
+    """What ``path`` is when it exists and is not a regular file: ``"a folder"``, ``"a character device"``,
+    ``"a block device"``, ``"a FIFO"``, ``"a socket"`` (``"a special file"`` otherwise); None for a regular
+    file or a path that does not exist. ``follow``: look through a symlink at its target. A path that cannot
+    be looked up (ENAMETOOLONG, ELOOP, EACCES) is a one-line DataError naming it (:func:`stat_path`)."""
+    st = stat_path(path, follow, key)
+    if st is None:
+        return None
+    mode = st.st_mode
     if stat.S_ISREG(mode):
         return None
     for test, word in ((stat.S_ISDIR, "a folder"), (stat.S_ISCHR, "a character device"),
@@ -79,7 +122,7 @@ def check_regular_target(path: str | Path, key: str | None = None) -> None:
     """An output ``path`` that exists must be a regular file: renaming a new file onto a device or FIFO
     (``/dev/null``, a named pipe) would replace that node with a regular file. A one-line DataError naming
     ``path`` (and the option ``key``) otherwise."""
-    kind = special_file_kind(path)
+    kind = special_file_kind(path, key=key)
     if kind is None:
         return
     where = f"{key}: " if key else ""
@@ -110,9 +153,15 @@ def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
     ``path`` is left as it was.
     """
     path = Path(path)
-    if path.is_symlink():
-        path = Path(os.path.realpath(path))  # write through to the link's target, keep the link
-    check_regular_target(path)
+    try:
+        if path.is_symlink():
+            path = Path(os.path.realpath(path))  # write through to the link's target, keep the link
+        check_regular_target(path)
+    except OSError as exc:  # a name over 255 bytes (is_symlink's lstat)
+        raise OutputWriteError.of(path, exc) from exc
+    except UnusablePathError as exc:  # the target's stat: a symlink loop, no search permission
+        raise OutputWriteError(path, f"cannot write ({exc.strerror})", errno=exc.errno,
+                               strerror=exc.strerror) from exc
     sfx = suffix if suffix is not None else path.suffix
     if len(os.fsencode(sfx)) > _MAX_SUFFIX:
         sfx = ""
@@ -302,7 +351,10 @@ def output_set(stale: Iterable[str | Path] = ()) -> Iterator[Callable[[str | Pat
         return Path(os.path.abspath(os.path.realpath(final) if final.is_symlink() else final))
 
     def stage(final: str | Path) -> Path:
-        final = key(final)
+        try:
+            final = key(final)
+        except OSError as exc:  # is_symlink's lstat: a name over 255 bytes
+            raise OutputWriteError.of(final, exc) from exc
         if final in staged:
             return staged[final]
         try:

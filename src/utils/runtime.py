@@ -1,7 +1,9 @@
 """Helpers shared by the command-line entry points."""
 from __future__ import annotations
 
+import errno
 import functools
+import os
 import re
 import sys
 import time
@@ -42,7 +44,13 @@ def cli_errors(fn: Callable) -> Callable:
     failed and runs the next ones (a plain ``sys.exit`` would end the sweep); the sweep then ends non-zero
     (Hydra's exit code 1), naming the failed job's overrides and this line again.
 
-    ``hydra.job.chdir=true`` is refused here, before the job (:func:`refuse_chdir`)."""
+    ``hydra.job.chdir=true`` is refused here, before the job (:func:`refuse_chdir`).
+
+    An OSError that says a given path cannot be looked up at all -- a part over the file system's 255-byte
+    name limit (ENAMETOOLONG), a symlink loop (ELOOP) -- is about the user's input wherever it comes up: it
+    is the same one line, ``error: <path>: cannot use this path (<reason>)`` (:func:`_unusable_path_in`).
+    The checks before any work say so themselves (:func:`src.utils.io.stat_path`); this is the net for a
+    lookup that was not checked first."""
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any):
@@ -57,7 +65,7 @@ def cli_errors(fn: Callable) -> Callable:
             line = (f"error: config value '{key}' is required but not set; pass it on the command line, "
                     f"e.g. {key}={example_value(key)}")
         except Exception as exc:  # noqa: BLE001 - e.g. Hydra's InstantiationException around a DataError
-            cause = _data_error_in(exc)
+            cause = _data_error_in(exc) or _unusable_path_in(exc)
             if cause is None:
                 raise
             line = f"error: {_one_line(cause)}"
@@ -76,8 +84,6 @@ def refuse_chdir() -> None:
     logs would move into it (a full re-render of the city) and every relative input path (``recording=``,
     ``folder=``, ...) would be read from there. The working directory goes back to the launch folder first, so
     that :func:`_drop_empty_run_dir` removes the run folder the refused job made. No-op outside a Hydra run."""
-    import os
-
     from hydra.core.hydra_config import HydraConfig
 
     if not HydraConfig.initialized():
@@ -136,6 +142,24 @@ def _data_error_in(exc: BaseException) -> BaseException | None:
     while exc is not None and seen < 10:
         if isinstance(exc, DataError) or _from_worker(exc):
             return exc
+        exc = exc.__cause__ or exc.__context__
+        seen += 1
+    return None
+
+
+#: lookup errors that say the path as given cannot be used at all (not "missing", not "no permission")
+_PATH_ERRNOS = (errno.ENAMETOOLONG, errno.ELOOP)
+
+
+def _unusable_path_in(exc: BaseException) -> BaseException | None:
+    """An ENAMETOOLONG / ELOOP OSError naming a file, in ``exc`` or what it wraps, as the one-line DataError
+    of :func:`src.utils.io.unusable_path`; None otherwise."""
+    from src.utils.io import unusable_path
+
+    seen = 0
+    while exc is not None and seen < 10:
+        if isinstance(exc, OSError) and exc.errno in _PATH_ERRNOS and exc.filename is not None:
+            return unusable_path(os.fsdecode(exc.filename), exc)
         exc = exc.__cause__ or exc.__context__
         seen += 1
     return None

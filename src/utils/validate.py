@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import os
 import re
+import stat
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
@@ -150,12 +151,26 @@ def check_limit(cfg: DictConfig, key: str) -> None:
     raise _bad(key, v, "an integer >= 0 (batches) or a fraction in [0, 1]")
 
 
+def given_path(value: Any) -> Path:
+    """A path option as the user gave it (``output=``, ``recording=``), with ``~`` / ``~user`` expanded as the
+    shell would have (one meaning of ``~`` everywhere, not a folder literally named ``~``)."""
+    return Path(os.path.expanduser(str(value)))
+
+
+def names_a_folder(value: Any) -> bool:
+    """The option's text ends in ``/``: the user means a folder (``Path`` would drop the slash)."""
+    return str(value).endswith(("/", os.sep))
+
+
 def _check_creatable(p: Path, start: Path, key: str) -> None:
-    """The first existing folder at or above ``start`` is a writable folder (so ``p`` can be created)."""
+    """The first existing folder at or above ``start`` is a writable folder (so ``p`` can be created). A
+    path that cannot be looked up (a name over 255 bytes, a symlink loop) is a one-line DataError."""
+    from src.utils.io import stat_path
+
     anc = start
-    while not anc.exists() and anc != anc.parent:
+    while (st := stat_path(anc, key=key)) is None and anc != anc.parent:
         anc = anc.parent
-    if not anc.is_dir():
+    if st is None or not stat.S_ISDIR(st.st_mode):
         raise DataError(p, f"{key}: cannot create it, {anc} is a file, not a folder")
     if not os.access(anc, os.W_OK | os.X_OK):
         raise DataError(p, f"{key}: folder {anc} is not writable")
@@ -164,11 +179,12 @@ def _check_creatable(p: Path, start: Path, key: str) -> None:
 def check_writable(path: str | Path, key: str) -> Path:
     """``path`` can be created: not a folder, not an existing device / FIFO / socket (writing there would
     replace that node with a regular file: ``output=/dev/null``), and its first existing ancestor is a
-    writable folder."""
+    writable folder. A path that cannot be looked up (a part over 255 bytes, a symlink loop) is a one-line
+    DataError naming it and the reason (:func:`src.utils.io.stat_path`)."""
     from src.utils.io import special_file_kind
 
     p = Path(path)
-    kind = special_file_kind(p)
+    kind = special_file_kind(p, key=key)
     if kind == "a folder":
         raise DataError(p, f"{key} is a folder, expected a file path")
     if kind is not None:
@@ -179,11 +195,13 @@ def check_writable(path: str | Path, key: str) -> Path:
 
 def check_writable_dir(path: str | Path, key: str) -> Path:
     """``path`` is an output folder that exists or can be created: not a file, and its first existing
-    ancestor is a writable folder (checked before a run, so a run never ends on an unwritable output)."""
-    from src.utils.io import special_file_kind
+    ancestor is a writable folder (checked before a run, so a run never ends on an unwritable output). A path
+    that cannot be looked up (a part over 255 bytes, a symlink loop) is a one-line DataError."""
+    from src.utils.io import special_file_kind, stat_path
 
     p = Path(path)
-    if p.exists() and not p.is_dir():
+    st = stat_path(p, key=key)
+    if st is not None and not stat.S_ISDIR(st.st_mode):
         kind = special_file_kind(p)
         raise DataError(p, f"{key} is {kind or 'a file'}, expected a folder")
     _check_creatable(p, p, key)
@@ -251,10 +269,10 @@ def check_sweep_output(cfg: DictConfig, target: str | Path | None = None, key: s
 
 
 def check_output_dir(cfg: DictConfig) -> Path:
-    """The app's output folder (``output=``, else the run folder ``paths.output_dir``), checked by
-    :func:`check_writable_dir` (and, in a multirun, :func:`check_sweep_output`) before the run."""
+    """The app's output folder (``output=``, ``~`` expanded, else the run folder ``paths.output_dir``), checked
+    by :func:`check_writable_dir` (and, in a multirun, :func:`check_sweep_output`) before the run."""
     check_sweep_output(cfg)
-    return check_writable_dir(Path(str(cfg.output)) if cfg.get("output") else Path(str(cfg.paths.output_dir)),
+    return check_writable_dir(given_path(cfg.output) if cfg.get("output") else Path(str(cfg.paths.output_dir)),
                               "output")
 
 # ------------------------------------------------------------------------------- checkpoints ----
@@ -385,8 +403,11 @@ def checkpoint_info(path: str | Path, key: str = "ckpt_path") -> dict[str, Any]:
     """``{"kind": finetune|pretrain|plain, "backbone": name|None, "ckpt": the loaded dict}``."""
     import torch
 
+    from src.utils.io import stat_path
+
     p = Path(path)
-    if not p.is_file():
+    st = stat_path(p, key=key)  # a name over 255 bytes, a symlink loop: one line, not a traceback
+    if st is None or not stat.S_ISREG(st.st_mode):
         raise DataError(p, f"checkpoint not found ({key})")
     try:
         ckpt = load_checkpoint(p, map_location="cpu")

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import importlib.util
+import os
 from pathlib import Path
 
 import numpy as np
@@ -12,15 +13,27 @@ FIX = REPO / "tests" / "fixtures" / "imu"
 ILC = REPO / ".." / "shared" / "data" / "imu" / "ilc2020"
 
 
-def _mod():
+#: what the benchmark scripts set on import for a run as a script (``os.environ.setdefault``): set here first
+#: through monkeypatch, to the value the script would keep, so that the end of the test restores the
+#: environment (before: these stayed set for every later test and the subprocesses they start)
+_SCRIPT_ENV = ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _script_env(monkeypatch) -> None:
+    for var in _SCRIPT_ENV:
+        monkeypatch.setenv(var, os.environ.get(var, "1"))
+
+
+def _mod(monkeypatch):
+    _script_env(monkeypatch)
     spec = importlib.util.spec_from_file_location("ilc_baseline", REPO / "benchmarks" / "ilc_baseline.py")
     m = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(m)
     return m
 
 
-def test_baseline_pieces_on_synthetic_input():
-    b = _mod()
+def test_baseline_pieces_on_synthetic_input(monkeypatch):
+    b = _mod(monkeypatch)
     # 1.8 Hz walking bounce on gravity, 50 Hz, 20 s: the detector counts about 36 steps
     t = np.arange(0, 20, 0.02)
     acc = np.column_stack([t * 1000.0, 0 * t, 0 * t, 9.81 + 2.5 * np.sin(2 * np.pi * 1.8 * t)])
@@ -34,24 +47,24 @@ def test_baseline_pieces_on_synthetic_input():
     np.testing.assert_allclose(b.baseline_headings(rot, ts), -0.4, atol=1e-9)
 
 
-def test_baseline_reads_the_excerpt():
-    b = _mod()
+def test_baseline_reads_the_excerpt(monkeypatch):
+    b = _mod(monkeypatch)
     raw = b.read_raw(FIX / "ilc_excerpt.txt.gz")
     assert raw["acc"].shape[1] == 4 and raw["way"].shape == (2, 3) and len(raw["rot"]) > 50
 
 
 @pytest.mark.skipif(not ILC.is_dir(), reason="../shared/data/imu/ilc2020 not present")
-def test_benchmark_runs(capsys):
-    assert _mod().main(["--folder", str(ILC), "--limit", "2"]) == 0
+def test_benchmark_runs(monkeypatch, capsys):
+    assert _mod(monkeypatch).main(["--folder", str(ILC), "--limit", "2"]) == 0
     out = capsys.readouterr().out
     assert "baseline p75" in out and "**mean over 2 files**" in out
 
 
 @pytest.mark.skipif(not ILC.is_dir(), reason="../shared/data/imu/ilc2020 not present")
-def test_benchmark_takes_a_pdr_preset(capsys):
-    assert _mod().main(["--folder", str(ILC), "--limit", "1", "--pdr", "kf_smooth"]) == 0
+def test_benchmark_takes_a_pdr_preset(monkeypatch, capsys):
+    assert _mod(monkeypatch).main(["--folder", str(ILC), "--limit", "1", "--pdr", "kf_smooth"]) == 0
     assert "**mean over 1 files**" in capsys.readouterr().out
-    assert _mod().main(["--folder", str(ILC), "--limit", "1", "--pdr", "kf_blend"]) == 0
+    assert _mod(monkeypatch).main(["--folder", str(ILC), "--limit", "1", "--pdr", "kf_blend"]) == 0
     assert "**mean over 1 files**" in capsys.readouterr().out
-    assert _mod().main(["--folder", str(ILC), "--limit", "1", "--pdr", "nope"]) == 2
+    assert _mod(monkeypatch).main(["--folder", str(ILC), "--limit", "1", "--pdr", "nope"]) == 2
     assert "--pdr nope" in capsys.readouterr().err

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import importlib.util
+import os
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +15,19 @@ from tests.pdr.synthetic_walk import synthetic_walk
 REPO = Path(__file__).resolve().parents[2]
 
 
-def _mod():
+#: what the benchmark scripts set on import for a run as a script (``os.environ.setdefault``): set here first
+#: through monkeypatch, to the value the script would keep, so that the end of the test restores the
+#: environment (before: these stayed set for every later test and the subprocesses they start)
+_SCRIPT_ENV = ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _script_env(monkeypatch) -> None:
+    for var in _SCRIPT_ENV:
+        monkeypatch.setenv(var, os.environ.get(var, "1"))
+
+
+def _mod(monkeypatch):
+    _script_env(monkeypatch)
     spec = importlib.util.spec_from_file_location("oxford_positions", REPO / "benchmarks" / "oxford_positions.py")
     m = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(m)
@@ -37,8 +50,8 @@ def _folder(tmp_path: Path, gt_steps: int) -> Path:
     return tmp_path / "optimisation"
 
 
-def test_counts_and_per_position_table(tmp_path, capsys):
-    b = _mod()
+def test_counts_and_per_position_table(monkeypatch, tmp_path, capsys):
+    b = _mod(monkeypatch)
     root = _folder(tmp_path, gt_steps=54)
     rows = b.count_errors(root, PDRConfig(heading_mode="initial"))
     assert [r["trace"] for r in rows] == ["Pixel_X_Hard_BackPocket_1"]      # the trace without data is skipped
@@ -52,8 +65,8 @@ def test_counts_and_per_position_table(tmp_path, capsys):
     assert "| backpocket | 1 |" in out and "| **all** | 1 |" in out
 
 
-def test_bad_folder_and_bad_stats_are_one_line(tmp_path, capsys):
-    b = _mod()
+def test_bad_folder_and_bad_stats_are_one_line(monkeypatch, tmp_path, capsys):
+    b = _mod(monkeypatch)
     assert b.main(["--root", str(tmp_path)]) == 2
     assert "no stats.csv" in capsys.readouterr().err
     root = _folder(tmp_path, gt_steps=54)

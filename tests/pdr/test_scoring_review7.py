@@ -4,6 +4,7 @@ error is 0 by construction), like the walk metric and the ILC baseline; a negati
 from __future__ import annotations
 
 import importlib.util
+import os
 from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
@@ -71,15 +72,27 @@ def test_a_single_point_is_the_start_only_nothing_to_score(walk):
         score_matrix([one], [{}], PDRConfig(heading_mode="initial"))
 
 
-def _ilc_baseline():
+#: what the benchmark scripts set on import for a run as a script (``os.environ.setdefault``): set here first
+#: through monkeypatch, to the value the script would keep, so that the end of the test restores the
+#: environment (before: these stayed set for every later test and the subprocesses they start)
+_SCRIPT_ENV = ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _script_env(monkeypatch) -> None:
+    for var in _SCRIPT_ENV:
+        monkeypatch.setenv(var, os.environ.get(var, "1"))
+
+
+def _ilc_baseline(monkeypatch):
+    _script_env(monkeypatch)
     spec = importlib.util.spec_from_file_location("ilc_baseline", REPO / "benchmarks" / "ilc_baseline.py")
     m = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(m)
     return m
 
 
-def test_ilc_baseline_scores_the_waypoints_after_the_first():
-    b = _ilc_baseline()
+def test_ilc_baseline_scores_the_waypoints_after_the_first(monkeypatch):
+    b = _ilc_baseline(monkeypatch)
     # a track standing still at waypoint 0; waypoints 1..3 at 1, 2, 3 m: p75 of (1, 2, 3) = 2.5 (with the
     # start's 0 it was p75 of (0, 1, 2, 3) = 2.25)
     way_t = np.array([0.0, 1.0, 2.0, 3.0])

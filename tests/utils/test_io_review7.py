@@ -72,7 +72,9 @@ def test_output_write_error_pickles_with_its_message(tmp_path):
 
 def test_the_cli_prints_one_line_and_exits_2_under_ulimit_f(tmp_path):
     """``python -m src.pdr`` under ``ulimit -f``: rc 2, ``error: <file>: cannot write (File too large)``, no
-    traceback, no run folder."""
+    traceback, no run folder -- whether or not the numba cache is filled (with an empty one, a fresh clone, each
+    compiled kernel's cache save fails under the limit too; before review 10 that was numba's ``OSError: [Errno
+    27] File too large`` traceback, rc 1; tests/utils/test_numba_cache_save.py shows the save is not fatal)."""
     folder = tmp_path / "walks"
     folder.mkdir()
     for i in range(8):  # a JSON of ~14 KB, past the 8 KB limit; Hydra's own files (~4 KB) within it
@@ -85,7 +87,7 @@ def test_the_cli_prints_one_line_and_exits_2_under_ulimit_f(tmp_path):
 
     p = subprocess.run([sys.executable, "-m", "src.pdr", f"recording={folder}", f"output={tmp_path / 'res'}/",
                         f"hydra.run.dir={run_dir}", "plot=false"], cwd=REPO, capture_output=True, text=True,
-                       timeout=120, preexec_fn=limit)
+                       timeout=300, preexec_fn=limit)
     assert p.returncode == 2, p.stderr
     lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
     assert lines == [f"error: {tmp_path / 'res' / 'pdr_folder.json'}: cannot write (File too large)"], p.stderr
