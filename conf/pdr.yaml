@@ -14,7 +14,7 @@ defaults:
 task_name: pdr
 recording: ???          # GetSensorData .txt, ILC 2.0 path file, phyphox export folder, or CSV file
 format: auto            # auto | ipin | ilc | phyphox | csv
-output: null            # JSON path (null: <hydra run dir>/pdr.json); folder mode: the folder of pdr_folder.* when
+output: null            # JSON path (null: <hydra run dir>/pdr.json; ending in /: DIR/pdr.json; ~ expanded); folder mode: the folder of pdr_folder.* when
                         # output is a folder or ends in /, else the folder this path is in
 plot: true
 # reader options
