@@ -1,17 +1,26 @@
-"""torch.hub entry points for the five place-recognition models of this project.
+"""torch.hub entry points for the place-recognition models of this project.
 
     model = torch.hub.load("<owner>/pdr-vpr", "msgc_netvlad", ckpt="path/or/url.ckpt")
     model = torch.hub.load("/path/to/pdr-vpr", "vgg16_netvlad", source="local", ckpt="best.ckpt")
+    model = torch.hub.load("/path/to/pdr-vpr", "place_model", source="local", ckpt="best.ckpt")  # any model
 
 Each entry point returns a :class:`src.models.place_model.PlaceModel` in eval mode: ``(B, 3, H, W)``
-ImageNet-normalised images -> ``(B, K*D)`` L2-normalised NetVLAD descriptors. ``ckpt`` is a
-checkpoint written by ``python -m src.train`` (a local path or an http(s) URL, downloaded once to
-the torch hub cache as ``<name>-<hash of the URL>.<ext>``; a download that is no readable checkpoint is
-not cached); its backbone must be the entry point's. ``map_location`` (default ``"cpu"``): the device
-the returned model lives on (a device this machine lacks is a one-line error).
-Without ``ckpt`` the network is built from ``conf/backbone/<name>.yaml`` and
-``conf/aggregator/netvlad.yaml`` with random weights (``pretrained=True``: torchvision/timm
-ImageNet weights for the four reference backbones).
+ImageNet-normalised images -> ``(B, D)`` L2-normalised descriptors. ``ckpt`` is a checkpoint written by
+``python -m src.train`` (a local path or an http(s) URL, downloaded once to the torch hub cache as
+``<name>-<hash of the URL>.<ext>``; a download that is no readable checkpoint is not cached).
+``map_location`` (default ``"cpu"``): the device the returned model lives on (a device this machine lacks
+is a one-line error).
+
+* ``<name>_netvlad`` (``msgc``, ``vgg16``, ``alexnet``, ``mobilenetv3``, ``ghostnet``): the paper's five
+  NetVLAD models, ``(B, K*D)`` NetVLAD descriptors. A checkpoint's backbone must be the entry point's and its
+  aggregator NetVLAD (another, e.g. GeM, is a one-line error naming it: load it with ``place_model``).
+  Without ``ckpt`` the network is built from ``conf/backbone/<name>.yaml`` and
+  ``conf/aggregator/netvlad.yaml`` with random weights (``pretrained=True``: torchvision/timm ImageNet
+  weights for the four reference backbones).
+* ``place_model(ckpt=...)``: whatever model the checkpoint holds -- any backbone of ``conf/backbone/`` (a
+  new one is one module and one YAML, no entry point to add here) with any aggregator of
+  ``conf/aggregator/`` (``D`` is then the aggregator's ``output_dim``, e.g. ``K*D`` for NetVLAD, ``D`` for
+  GeM). ``ckpt`` is required.
 
 A checkpoint (local or downloaded) is read with ``weights_only=True``, allowing only the types of this
 project's own checkpoints, and may build only this project's backbone / aggregator classes; a file with
@@ -90,46 +99,68 @@ def _resolve_ckpt(ckpt: str) -> tuple[Path, dict | None]:
     return dest, loaded
 
 
-def _load(name: str, ckpt: str | None, pretrained: bool, map_location):
-    from omegaconf import OmegaConf
+def _target(module) -> str:
+    cls = type(module)
+    return f"{cls.__module__}.{cls.__qualname__}"
 
-    from src.models.place_model import _check_map_location, build_place_model, load_place_model
+
+def _load_ckpt(ckpt: str, map_location):
+    """The checkpoint's model as :func:`src.models.place_model.load_place_model` rebuilds it, the local path
+    and the checkpoint's dict (read once)."""
+    from src.models.place_model import _check_map_location, load_place_model
     from src.utils.errors import DataError
     from src.utils.validate import load_checkpoint
 
     device = _check_map_location(map_location)  # before any download: one line for a missing device
-    bcfg = OmegaConf.to_container(OmegaConf.load(_ROOT / "conf" / "backbone" / f"{name}.yaml"), resolve=True)
-    if ckpt is not None:
-        path, loaded = _resolve_ckpt(ckpt)  # the file's dict, read once for load_place_model and _ckpt_backbone
-        if loaded is not None and device is None:  # map_location a dict / callable: torch.load applies it
-            loaded = None
-        if loaded is None and path.is_file():
-            try:
-                loaded = load_checkpoint(path, map_location="cpu" if device is not None else map_location)
-            except DataError:  # a pickled type the weights-only load refuses: its own line
-                raise
-            except Exception:  # noqa: BLE001 - unreadable: load_place_model names the problem
-                pass
+    path, loaded = _resolve_ckpt(ckpt)  # the file's dict, read once for load_place_model and _ckpt_backbone
+    if loaded is not None and device is None:  # map_location a dict / callable: torch.load applies it
+        loaded = None
+    if loaded is None and path.is_file():
         try:
-            model = load_place_model(path, map_location=map_location, loaded=loaded)
-        except DataError as exc:
-            if _is_pretrain(path):  # readable, but the scene-classification backbone without a NetVLAD head
-                raise DataError(path, "a scene-pretraining checkpoint (task=pretrain): a backbone without the "
-                                      "NetVLAD head; give a fine-tuning checkpoint (python -m src.train)") from None
-            if _is_url(ckpt):  # the cached download of an older run of this code, or a changed file
-                raise DataError(None, f"{exc}; it is the cached download of {ckpt}: delete {path} to "
-                                      "re-download it") from None
+            loaded = load_checkpoint(path, map_location="cpu" if device is not None else map_location)
+        except DataError:  # a pickled type the weights-only load refuses: its own line
             raise
-        cls = type(model.backbone)
-        target = f"{cls.__module__}.{cls.__qualname__}"
+        except Exception:  # noqa: BLE001 - unreadable: load_place_model names the problem
+            pass
+    try:
+        model = load_place_model(path, map_location=map_location, loaded=loaded)
+    except DataError as exc:
+        if _is_pretrain(path):  # readable, but the scene-classification backbone without a NetVLAD head
+            raise DataError(path, "a scene-pretraining checkpoint (task=pretrain): a backbone without the "
+                                  "place-recognition head; give a fine-tuning checkpoint (python -m src.train)") \
+                from None
+        if _is_url(ckpt):  # the cached download of an older run of this code, or a changed file
+            raise DataError(None, f"{exc}; it is the cached download of {ckpt}: delete {path} to "
+                                  "re-download it") from None
+        raise
+    return model, path, loaded
+
+
+def _load(name: str, ckpt: str | None, pretrained: bool, map_location):
+    from omegaconf import OmegaConf
+
+    from src.models.place_model import _check_map_location, build_place_model, without_weights
+    from src.utils.errors import DataError
+
+    bcfg = OmegaConf.to_container(OmegaConf.load(_ROOT / "conf" / "backbone" / f"{name}.yaml"), resolve=True)
+    acfg = OmegaConf.to_container(OmegaConf.load(_ROOT / "conf" / "aggregator" / "netvlad.yaml"), resolve=True)
+    if ckpt is not None:
+        model, path, loaded = _load_ckpt(ckpt, map_location)
+        target = _target(model.backbone)
         if target != bcfg["_target_"]:
             got = _ckpt_backbone(loaded, target)
             if got in _ENTRY_BACKBONES:
                 raise DataError(path, f"holds a {got} model, not {name} (use the {got}_netvlad entry point)")
-            raise DataError(path, f"holds a {got} model, not {name} (no entry point of this hubconf builds it)")
+            raise DataError(path, f"holds a {got} model, not {name} (load it with the place_model entry point)")
+        agg = _target(model.aggregator)
+        if agg != acfg["_target_"]:  # the entry point promises NetVLAD descriptors
+            raise DataError(path, f"holds a {name} model with the {type(model.aggregator).__name__} aggregator "
+                                  f"({agg}), not NetVLAD (load it with the place_model entry point)")
         return model.eval()
-    acfg = OmegaConf.to_container(OmegaConf.load(_ROOT / "conf" / "aggregator" / "netvlad.yaml"), resolve=True)
-    bcfg.update(pretrained=bool(pretrained), weights=None, init_from=None)
+    device = _check_map_location(map_location)
+    bcfg = without_weights(bcfg, pretrained=bool(pretrained))
+    if pretrained and "pretrained" not in bcfg:
+        raise DataError(None, f"pretrained=True: backbone {name} ({bcfg['_target_']}) has no pretrained option")
     model = build_place_model(bcfg, acfg)
     return (model.to(device) if device is not None else model).eval()
 
@@ -161,6 +192,20 @@ def _ckpt_backbone(ckpt: dict, target: str) -> str:
         if OmegaConf.load(_ROOT / "conf" / "backbone" / f"{name}.yaml").get("_target_") == target:
             return name
     return target
+
+
+def place_model(ckpt: str | None = None, map_location="cpu"):
+    """The place model a checkpoint of ``python -m src.train`` holds, whatever its backbone (any of
+    conf/backbone/, a new one included) and aggregator (any of conf/aggregator/: NetVLAD, GeM, ...);
+    ``(B, 3, H, W)`` ImageNet-normalised images -> ``(B, D)`` L2-normalised descriptors, ``D`` the model's
+    ``descriptor_dim``. ``ckpt`` (a path or an http(s) URL) is required."""
+    from src.utils.errors import DataError
+
+    if ckpt is None:
+        raise DataError(None, "place_model: give ckpt=PATH_OR_URL (a checkpoint of python -m src.train); for a "
+                              "model with random weights use a <name>_netvlad entry point")
+    model, _, _ = _load_ckpt(ckpt, map_location)
+    return model.eval()
 
 
 def msgc_netvlad(ckpt: str | None = None, pretrained: bool = False, map_location="cpu"):

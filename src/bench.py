@@ -1,4 +1,4 @@
-"""CPU inference speed of the five NetVLAD models: ``python -m src.bench [speed=quick] [output=PATH]``.
+"""CPU inference speed of the place models: ``python -m src.bench [speed=quick] [output=PATH] [+aggregator=NAME]``.
 
 images/s per model and setting (``conf/speed/``), timed interleaved on a shared machine; the
 method is :mod:`src.models.speed`.

@@ -1,7 +1,10 @@
 """Model complexity (paper Table 1): ``python -m src.complexity [output=PATH] [only=[msgc]]``.
 
 FLOPS (MACs) and parameters of the five backbones topped with NetVLAD, in the paper's thop
-convention next to the real totals; the counting rules are :mod:`src.models.complexity`.
+convention next to the real totals; the counting rules are :mod:`src.models.complexity`. Another
+aggregator (``aggregator=<name>``) or backbone options (``models.msgc.widths=...``,
+``+backbone@models.<key>=<name>``) are counted too, named from backbone and aggregator; the paper's
+figures are shown only for the paper's own configuration (otherwise: "no paper figure").
 """
 from __future__ import annotations
 

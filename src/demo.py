@@ -2,7 +2,8 @@
 
 Generates the `demo` synthetic city (the `small` city with Pitts30k-like queries; cached after the
 first run), initialises MSGC-NetVLAD
-(k-means; ``backbone=...`` another, named so in the report), reports test-split Recall@N of the
+(k-means; ``backbone=...`` / ``aggregator=...`` another, named so in the report from its backbone and its
+aggregator's class, the untrained row saying whether the k-means init ran), reports test-split Recall@N of the
 untrained model, trains it with the NetVLAD triplet protocol, reports Recall@N of the trained model
 side by side, the time of each stage and where the TensorBoard logs are. Any ``python -m src.train``
 override works here too.
@@ -24,6 +25,24 @@ from src.utils.runtime import cli_errors
 from src.utils.validate import check_bool, check_int
 
 
+def model_info(cfg: DictConfig) -> dict:
+    """What the report names the model by: ``aggregator`` (the class name of ``cfg.aggregator._target_``) and
+    ``kmeans_init`` (whether :func:`src.training.stages.init_finetune` ran the k-means init: enabled, not
+    resuming, and an aggregator with ``init_from_centroids`` such as NetVLAD; skipped for e.g. GeM)."""
+    from hydra.utils import get_class
+
+    from src.models.complexity import aggregator_name
+
+    target = str(cfg.aggregator._target_)
+    try:
+        has_init = callable(getattr(get_class(target), "init_from_centroids", None))
+    except Exception:  # noqa: BLE001 - the training built it, so this does not happen; never claim k-means then
+        has_init = False
+    init_cfg = cfg.task.get("netvlad_init")
+    ran = bool(init_cfg is not None and init_cfg.enabled and cfg.get("ckpt_path") is None and has_init)
+    return {"aggregator": aggregator_name(target), "kmeans_init": ran}
+
+
 @hydra.main(version_base="1.3", config_path="../conf", config_name="demo")
 @cli_errors
 def main(cfg: DictConfig) -> None:
@@ -37,7 +56,7 @@ def main(cfg: DictConfig) -> None:
         check_int(cfg, "localize_walks", lo=1)
     t0 = time.perf_counter()
     result = train(cfg)
-    print(report(result, time.perf_counter() - t0), flush=True)
+    print(report({**result, **model_info(cfg)}, time.perf_counter() - t0), flush=True)
     if localize_stage and result.get("best_checkpoint"):
         demo_stage(cfg, result["best_checkpoint"])
 

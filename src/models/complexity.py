@@ -5,6 +5,12 @@ FLOPS (M) and parameters (M) as the paper reports them, next to the real totals;
 ``output=PATH`` writes JSON (per backbone: ``macs_224``, ``params_paper``, ``params_total``,
 ``params_trainable``, ``descriptor_dim`` plus the extra fields below).
 
+The paper's figures are compared only with the paper's own configuration: the model has the
+architecture of ``conf/backbone/<name>.yaml`` topped with ``conf/aggregator/netvlad.yaml`` (another
+aggregator, e.g. ``aggregator=gem``, or other backbone options such as MSGC ``widths`` give no paper
+figure: the record's ``paper_config`` is false, the table's paper column ``-`` and a line says why).
+Rows are named from the backbone and the aggregator (``MSGC-NetVLAD``, ``MSGC-GeM``).
+
 ``input_size=[H,W]`` counts at another input size: the ``macs_224*`` fields then hold the MACs at
 that size (the record's ``input_size``; the key names stay for the JSON's readers), and the
 paper's figures (``paper_*``, ``*_rel_err``, the table's paper column), which are for 224x224,
@@ -49,6 +55,7 @@ Real totals (reported next to it)
 from __future__ import annotations
 
 import copy
+import functools
 import warnings
 from pathlib import Path
 from typing import Any, Mapping
@@ -65,6 +72,64 @@ PAPER_TABLE1 = {  # paper Table 1: FLOPS (M) at 224x224, params (M)
 }
 DISPLAY = {"vgg16": "VGG16-NetVLAD", "alexnet": "AlexNet-NetVLAD", "mobilenetv3": "MobileNetV3-NetVLAD",
            "ghostnet": "GhostNet-NetVLAD", "msgc": "MSGC-NetVLAD"}
+BACKBONE_DISPLAY = {k: v.removesuffix("-NetVLAD") for k, v in DISPLAY.items()}  # the backbone's own name
+_CONF = Path(__file__).resolve().parents[2] / "conf"
+
+
+def aggregator_name(target_or_module: Any) -> str:
+    """The aggregator's class name (``NetVLAD``, ``GeM``) from a module, a class or a ``_target_`` string."""
+    if isinstance(target_or_module, str):
+        return target_or_module.rsplit(".", 1)[-1]
+    cls = target_or_module if isinstance(target_or_module, type) else type(target_or_module)
+    return cls.__name__
+
+
+def display_name(backbone: str, aggregator: str | None = None) -> str:
+    """A model's label from its backbone (the paper's spelling where it has one) and its aggregator's class
+    name: ``MSGC-NetVLAD``, ``MSGC-GeM``, ``tinycnn-NetVLAD``. ``aggregator=None``: the paper's name
+    (``DISPLAY``), else ``backbone`` as it is (a record without an aggregator)."""
+    if aggregator is None:
+        return DISPLAY.get(backbone, backbone)
+    return f"{BACKBONE_DISPLAY.get(backbone, backbone)}-{aggregator}"
+
+
+def _structure(module: nn.Module) -> str:
+    """Every sub-module's name, class and ``extra_repr`` (channels, kernel sizes, strides, dilations, groups):
+    the rule of :func:`src.retrieval.index.architecture_fingerprint` (not imported: it pulls in the data
+    stack), so weights and ``requires_grad`` (``trainable_from``) do not count."""
+    return "\n".join(f"{n}|{type(m).__module__}.{type(m).__qualname__}|{m.extra_repr()}"
+                     for n, m in module.named_modules())
+
+
+def _architecture(model: nn.Module) -> tuple[str, str]:
+    return _structure(model.backbone), _structure(model.aggregator)
+
+
+@functools.lru_cache(maxsize=None)
+def _paper_architecture(name: str) -> tuple[str, str] | None:
+    """The architecture (backbone, aggregator) of the paper's ``name`` model: ``conf/backbone/<name>.yaml``
+    with ``conf/aggregator/netvlad.yaml`` (built once per process, without weights); None when absent."""
+    from omegaconf import OmegaConf
+
+    from src.models.place_model import build_place_model, without_weights
+
+    bfile, afile = _CONF / "backbone" / f"{name}.yaml", _CONF / "aggregator" / "netvlad.yaml"
+    if name not in PAPER_TABLE1 or not bfile.is_file() or not afile.is_file():
+        return None
+    bcfg = without_weights(OmegaConf.to_container(OmegaConf.load(bfile), resolve=True))
+    bcfg["trainable_from"] = None
+    return _architecture(build_place_model(bcfg, OmegaConf.to_container(OmegaConf.load(afile), resolve=True)))
+
+
+def is_paper_config(model: nn.Module, name: str | None) -> bool:
+    """Whether ``model`` is the paper's ``name`` model (Table 1 has figures for it): the architecture of
+    ``conf/backbone/<name>.yaml`` topped with ``conf/aggregator/netvlad.yaml`` (every module's class and
+    options; not the weights, ``trainable_from`` nor a per-image ``input_norm``, which thop does not count),
+    without PCA. ``name`` alone (a label) is not enough: ``aggregator=gem`` or other MSGC ``widths`` under the
+    label ``msgc`` are other networks."""
+    if name not in PAPER_TABLE1 or getattr(model, "pca", None) is not None:
+        return False
+    return _architecture(model) == _paper_architecture(name)
 
 
 def thop_counts(model: nn.Module, input_size: tuple[int, int] = (224, 224),
@@ -143,10 +208,12 @@ def model_complexity(model: nn.Module, name: str | None = None,
     """Complexity record of a :class:`~src.models.place_model.PlaceModel`.
 
     The ``macs_224*`` fields are the MACs at ``input_size`` (recorded as ``input_size``); the
-    paper's Table 1 figures and the relative errors are added only at 224x224, their size.
+    paper's Table 1 figures and the relative errors are added only at 224x224, their size, and only when the
+    model is the paper's ``name`` configuration (:func:`is_paper_config`, recorded as ``paper_config``).
     """
     macs, params = thop_counts(model, input_size)
     aten, fshape = aten_macs(model, input_size)
+    paper = is_paper_config(model, name)
     rec: dict[str, Any] = {
         "macs_224": macs / 1e6,
         "params_paper": params / 1e6,
@@ -157,11 +224,13 @@ def model_complexity(model: nn.Module, name: str | None = None,
         "macs_224_aten": aten / 1e6,
         "local_dim": int(model.backbone.out_channels),
         "input_size": list(input_size),
+        "aggregator": aggregator_name(model.aggregator),
+        "paper_config": paper,  # the paper's backbone + NetVLAD: Table 1 has figures for it
     }
     if name == "ghostnet":
         ref_macs, ref_params = thop_counts(model, input_size, timm_reference_rules())
         rec["macs_224_ref_impl"], rec["params_paper_ref_impl"] = ref_macs / 1e6, ref_params / 1e6
-    if name in PAPER_TABLE1 and tuple(input_size) == (224, 224):
+    if paper and tuple(input_size) == (224, 224):
         pm, pp = PAPER_TABLE1[name]
         rec["paper_macs"], rec["paper_params"] = pm, pp
         rec["macs_rel_err"] = rec["macs_224"] / pm - 1.0
@@ -177,8 +246,9 @@ def complexity_table(models: Mapping[str, Mapping], aggregator: Mapping,
 
     out: dict[str, dict[str, Any]] = {}
     for name, bcfg in models.items():
-        bcfg = dict(bcfg)
-        bcfg["pretrained"] = False  # counting needs no weights
+        from src.models.place_model import without_weights
+
+        bcfg = without_weights(bcfg)  # counting needs no weights (only the weight options the class has)
         try:
             model = build_place_model(bcfg, aggregator)
         except (ValueError, KeyError) as exc:  # a bad architecture option: one line naming the model's key
@@ -198,7 +268,8 @@ def markdown_table(results: Mapping[str, Mapping[str, Any]]) -> str:
     rows = []
     for name, r in results.items():
         paper = (f"{r['paper_macs']:.2f} / {r['paper_params']:.2f}" if "paper_macs" in r else "-")
-        rows.append(f"| {DISPLAY.get(name, name)} | {r['macs_224']:.2f} | {r['params_paper']:.2f} | {paper} | "
+        rows.append(f"| {display_name(name, r.get('aggregator'))} | {r['macs_224']:.2f} | {r['params_paper']:.2f} | "
+                    f"{paper} | "
                     f"{r['macs_224_total']:.2f} | {r['params_total']:.3f} | {r['params_trainable']:.3f} | "
                     f"{r['descriptor_dim']} |")
     return head + "\n".join(rows) + "\n"
@@ -232,7 +303,13 @@ def run_complexity(cfg: Any) -> dict[str, dict[str, Any]]:
     print(markdown_table(results), end="")
     print("FLOPS/Params: paper convention (thop MACs of the nn modules; params without NetVLAD centroids). "
           "total MACs: that plus the NetVLAD aggregation matmul; params total includes the centroids.")
-    if tuple(cfg.input_size) != (224, 224):
+    if tuple(cfg.input_size) == (224, 224):
+        for name, r in results.items():
+            if not r.get("paper_config"):
+                print(f"{display_name(name, r.get('aggregator'))}: no paper figure (Table 1 is for the paper's "
+                      "backbones as in conf/backbone/<name>.yaml topped with conf/aggregator/netvlad.yaml; this "
+                      "model's backbone options or aggregator differ)")
+    else:
         print(f"MACs at {cfg.input_size[0]}x{cfg.input_size[1]} input (JSON keys macs_224* kept); the paper's "
               f"figures are for 224x224 and are not compared.")
     if cfg.get("output"):

@@ -162,7 +162,9 @@ def export_model(model: nn.Module, output: str | Path, fmt: str = "onnx",
     info: dict[str, Any] = {"path": str(out), "format": fmt, "descriptor_dim": dim}
     if fmt == "onnx":
         check_opset(opset)
-    with atomic_path(out) as tmp:
+    # torch.jit.save names the archive inside the file after the file's stem: the temporary of an output without
+    # a suffix (``.tmp-XXXX``) has none ("invalid file name"), so it gets the format's suffix (``.tmp-XXXX.pt``)
+    with atomic_path(out, suffix=out.suffix or FORMATS[fmt]) as tmp:
         if fmt == "onnx":
             try:
                 with _native_output_on_success():

@@ -169,6 +169,45 @@ def _instantiate(cfg: dict) -> Any:
         raise
 
 
+# The weight options of the project's backbones (src.models.backbones.base): optional for a new backbone class
+WEIGHT_OPTIONS = ("pretrained", "weights", "init_from")
+
+
+def _accepted_options(target: Any) -> set[str] | None:
+    """The keyword parameters that the class ``target`` (a dotted name) names in its constructor, or None
+    when unknown (not importable here: the build then names the problem)."""
+    import inspect
+
+    from hydra.utils import get_class
+
+    if not isinstance(target, str):
+        return None
+    try:
+        params = inspect.signature(get_class(target)).parameters.values()
+    except Exception:  # noqa: BLE001 - not importable / no signature
+        return None
+    return {p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)}
+
+
+def without_weights(backbone_cfg: Mapping, pretrained: bool = False) -> dict:
+    """A copy of ``backbone_cfg`` that builds the backbone without loading weights: ``pretrained`` (False,
+    or the value given), ``weights=None`` and ``init_from=None`` -- each set only when the config has the key
+    or the class names that parameter. :mod:`src.models.backbones.base` makes these options optional for a
+    backbone class (its contract is ``out_channels``, ``layers()``, ``stages``): a class without them is built
+    with its own options only, not refused for an unexpected keyword."""
+    cfg = _to_plain(backbone_cfg)
+    target = cfg.get("_target_")
+    if target == LEGACY_BACKBONE_FACTORY:  # the old factory takes them all
+        accepted: set[str] | None = set(WEIGHT_OPTIONS)
+    else:
+        accepted = _accepted_options(target)
+    values = {"pretrained": bool(pretrained), "weights": None, "init_from": None}
+    for key in WEIGHT_OPTIONS:
+        if key in cfg or (accepted is not None and key in accepted):
+            cfg[key] = values[key]
+    return cfg
+
+
 def build_place_model(backbone_cfg: Mapping, aggregator_cfg: Mapping, pca_dim: int | None = None,
                       input_norm: Mapping | None = None) -> PlaceModel:
     """Instantiate backbone and aggregator from ``_target_`` configs.
@@ -252,7 +291,9 @@ def load_place_model(ckpt_path: str | Path, map_location: str | torch.device = "
     """Rebuild the fine-tuned model of a Lightning checkpoint and load its weights (eval mode).
 
     The backbone is rebuilt with ``pretrained=False, weights=None, init_from=None`` (the
-    checkpoint holds all weights). A ``model.pca.*`` block in the state dict attaches a
+    checkpoint holds all weights): each of these set only where the checkpoint's backbone config has
+    the key or its class takes it (:func:`without_weights`; a backbone class without weight options is
+    rebuilt with its own options). A ``model.pca.*`` block in the state dict attaches a
     PCA-whitening layer of the stored size. ``loaded``: the checkpoint's dict when the caller has
     already read ``ckpt_path`` (e.g. to validate it), so the file is read once. ``map_location``: a
     device (``"cpu"``, ``"cuda:0"``, ``torch.device``) the returned model lives on -- checked first, a
@@ -302,7 +343,7 @@ def load_place_model(ckpt_path: str | Path, map_location: str | torch.device = "
     bcfg, acfg = _to_plain(model_cfg["backbone"]), _to_plain(model_cfg["aggregator"])
     _check_checkpoint_targets(path, "backbone", bcfg)
     _check_checkpoint_targets(path, "aggregator", acfg)
-    bcfg.update(pretrained=False, weights=None, init_from=None)
+    bcfg = without_weights(bcfg)  # only the weight options the config has / the class takes (base.py)
     pca_dim = int(sd["pca.proj"].shape[0]) if "pca.proj" in sd else None
     try:
         model = build_place_model(bcfg, acfg, pca_dim=pca_dim, input_norm=norm_cfg)

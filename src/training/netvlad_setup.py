@@ -6,6 +6,10 @@ depends on the backbone's weights and architecture, so the cache key hashes the 
 and its structure (:func:`src.retrieval.index.architecture_fingerprint`: MSGC strides / dilations change
 the features but no weight's shape) together with the dataset, the sampled images, the image size and
 the sampling settings; a second run with the same inputs loads the cache.
+
+Only an aggregator with clusters has this initialisation (``num_clusters``, ``dim`` and
+``init_from_centroids``: NetVLAD); for another one (e.g. GeM pooling, a ``conf/aggregator/`` of a user)
+it is skipped with one note (:func:`has_kmeans_init`), not an error.
 """
 from __future__ import annotations
 
@@ -30,10 +34,30 @@ def weights_fingerprint(module: torch.nn.Module) -> str:
     return h.hexdigest()[:16]
 
 
+def has_kmeans_init(aggregator: torch.nn.Module) -> bool:
+    """Whether ``aggregator`` has the k-means (vladv1) initialisation: clusters (``num_clusters``, ``dim``)
+    and ``init_from_centroids``, as :class:`~src.models.netvlad.NetVLAD` has."""
+    return (callable(getattr(aggregator, "init_from_centroids", None)) and hasattr(aggregator, "num_clusters")
+            and hasattr(aggregator, "dim"))
+
+
+def skip_note(aggregator: torch.nn.Module) -> str:
+    """The one line saying that the k-means init is skipped for ``aggregator``."""
+    return (f"[note] netvlad k-means init skipped: the aggregator {type(aggregator).__name__} has no clusters "
+            "(no num_clusters / init_from_centroids); task.netvlad_init applies to NetVLAD only")
+
+
 def init_netvlad(model: torch.nn.Module, dm, num_descriptors: int = 50000, num_images: int = 500,
                  cache_dir: str | Path | None = None, seed: int = 0, dataset_name: str = "data",
                  backbone_name: str = "backbone") -> dict[str, Any]:
-    """Initialise ``model.aggregator`` from the training database of ``dm``; returns a small report."""
+    """Initialise ``model.aggregator`` from the training database of ``dm``; returns a small report.
+
+    An aggregator without clusters (:func:`has_kmeans_init` false, e.g. GeM) is left as it is, with one
+    note; the report is then ``{"skipped": <the note>}``."""
+    if not has_kmeans_init(model.aggregator):
+        note = skip_note(model.aggregator)
+        print(note, flush=True)
+        return {"skipped": note}
     src = dm.source("train")
     n_img = min(int(num_images), len(src.db_paths))
     loader = DataLoader(dm.image_dataset(src.db_paths, train=False, split="train"), batch_size=dm.eval_batch_size,

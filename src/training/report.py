@@ -5,16 +5,23 @@ __all__ = ["report"]
 
 
 def report(result: dict, elapsed: float) -> str:
-    from src.models.complexity import DISPLAY  # the paper's names; another backbone: <name>-NetVLAD
+    """The demo's text. ``result``: :func:`src.training.pipeline.run`'s, plus what :mod:`src.demo` adds from the
+    run's config: ``aggregator`` (its class name, e.g. ``NetVLAD``, ``GeM``) and ``kmeans_init`` (whether the
+    k-means init ran before the untrained test); without them the model is taken for a k-means NetVLAD."""
+    from src.models.complexity import DISPLAY, display_name  # the paper's names; another: <backbone>-<aggregator>
     from src.utils.overrides import shell_override
 
     ns = [k.split("/", 1)[1] for k in result["metrics"] if k.startswith("test/R@")]
     ns = sorted(set(ns), key=lambda s: int(s[2:]))
     backbone = str(result.get("backbone") or "msgc")
-    head = f"| {DISPLAY.get(backbone, backbone + '-NetVLAD')} | " + " | ".join(ns) + " |"
+    agg = result.get("aggregator")
+    label = display_name(backbone, str(agg)) if agg else DISPLAY.get(backbone, backbone + "-NetVLAD")
+    head = f"| {label} | " + " | ".join(ns) + " |"
     sep = "|---|" + "---|" * len(ns)
     rows = []
-    table = [("untrained (random init, k-means NetVLAD)", result.get("untrained_metrics", {}))]
+    agg = str(agg or "NetVLAD")
+    init = f"k-means {agg}" if result.get("kmeans_init", True) else f"{agg}, no k-means init"
+    table = [(f"untrained (random init, {init})", result.get("untrained_metrics", {}))]
     if result.get("pretrained_metrics"):
         table.append(("after pretraining, before fine-tuning", result["pretrained_metrics"]))
     table.append(("trained" + (" (pretraining + fine-tuning)" if result.get("pretrain") else ""), result["metrics"]))

@@ -25,7 +25,14 @@ from src.utils.runtime import stage, to_dict
 
 
 def prepare_dataset(data_cfg: DictConfig, timings: dict[str, float] | None = None) -> None:
-    """Run the dataset's preparation step, if it has one (the synthetic city: generate or reuse)."""
+    """Run the dataset's preparation step, if it has one (the synthetic city: generate or reuse).
+
+    First a leading ``~`` of ``data.root`` is expanded in ``data_cfg`` itself
+    (:func:`src.data.synthetic.naming.expand_data_root`): the preparation, the split loaders and the run's
+    record then all read the same folder."""
+    from src.data.synthetic.naming import expand_data_root
+
+    expand_data_root(data_cfg)
     if data_cfg.get("prepare") is not None:
         with stage(f"prepare dataset ({data_cfg.name})", timings):
             instantiate(data_cfg.prepare)
@@ -69,18 +76,27 @@ def build_finetune(cfg: DictConfig, sources: dict[str, Any]):
 
 
 def init_finetune(cfg: DictConfig, dm, module, timings: dict[str, float]) -> None:
-    """BatchNorm statistics on this data, then the k-means NetVLAD init (not when resuming)."""
-    init_cfg = cfg.task.get("netvlad_init")
-    if cfg.get("ckpt_path") is not None or init_cfg is None or not init_cfg.enabled or "train" not in dm.sources:
+    """BatchNorm statistics on this data (``bn_mode=recalibrate``), then the k-means NetVLAD init
+    (``task.netvlad_init.enabled``, an aggregator with clusters); neither when resuming.
+
+    The recalibration depends on ``bn_mode`` only: with the k-means init off (or skipped for an aggregator
+    without clusters, e.g. GeM) the test before fine-tuning still sees this data's BatchNorm statistics."""
+    if cfg.get("ckpt_path") is not None or "train" not in dm.sources:
         return
     from src.training.batchnorm import recalibrate_batchnorm
-    from src.training.netvlad_setup import init_netvlad
+    from src.training.netvlad_setup import has_kmeans_init, init_netvlad, skip_note
 
+    init_cfg = cfg.task.get("netvlad_init")
     if cfg.task.module.get("bn_mode", "train") == "recalibrate":
         # BatchNorm statistics of the (untrained or pretrained) backbone on this data first:
         # the k-means init and the test before fine-tuning then see well-scaled features
         recalibrate_batchnorm(module.model, dm, int(cfg.task.module.get("bn_images", 256)), seed=cfg.seed,
                               query_frac=float(cfg.task.module.get("bn_query_frac", 0.5)))
+    if init_cfg is None or not init_cfg.enabled:
+        return
+    if not has_kmeans_init(module.model.aggregator):  # e.g. GeM: nothing to initialise, one note
+        print(skip_note(module.model.aggregator), flush=True)
+        return
     with stage("netvlad k-means init", timings):
         init_netvlad(module.model, dm, num_descriptors=init_cfg.num_descriptors, num_images=init_cfg.num_images,
                      cache_dir=cfg.paths.cache_dir if init_cfg.cache else None, seed=cfg.seed,
