@@ -49,11 +49,11 @@ def build(name: str, trainable_all: bool = False) -> torch.nn.Module:
     sys.path.insert(0, str(ROOT))
     from omegaconf import OmegaConf
 
-    from src.models.place_model import build_place_model
+    from src.models.place_model import build_place_model, without_weights
 
     bcfg = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "backbone" / f"{name}.yaml"))
     acfg = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "aggregator" / "netvlad.yaml"))
-    bcfg["pretrained"] = False
+    bcfg = without_weights(bcfg)   # no download; a backbone class without weight options is built as it is
     if trainable_all:  # experiment=paper_synthetic: random init, every layer trained (VGG16 too)
         bcfg["trainable_from"] = None
     return build_place_model(bcfg, acfg)
