@@ -23,6 +23,12 @@ under that table). Writes ``paper_table.md``, ``paper_table.json`` (``rows``,
 writes the figure elsewhere too, in its suffix's format). A moved or copied sweep reads its own
 checkpoints (the recorded paths are rebased onto the job folders found); the synthetic city is the
 one each job recorded (``data_root`` of its ``metrics.json``), wherever this runs.
+
+Rows are named from the backbone and the aggregator the checkpoint holds (each JSON row's ``backbone`` and
+``aggregator``, the class name): the paper's five backbones with NetVLAD keep the paper's names
+(``MSGC-NetVLAD``), any other model is ``<backbone>-<aggregator>`` (``MSGC-GeM``, ``tinycnn-NetVLAD``). The
+paper's place is given only to the paper's configurations (its backbones with NetVLAD); another aggregator on
+a paper backbone has none (``-``).
 """
 from __future__ import annotations
 
@@ -43,6 +49,8 @@ sys.path.insert(0, str(ROOT))
 
 DISPLAY = {"vgg16": "VGG16-NetVLAD", "alexnet": "AlexNet-NetVLAD", "mobilenetv3": "MobileNetV3-NetVLAD",
            "ghostnet": "GhostNet-NetVLAD", "msgc": "MSGC-NetVLAD"}
+BACKBONE_DISPLAY = {k: v.removesuffix("-NetVLAD") for k, v in DISPLAY.items()}  # the backbone alone: MSGC
+PAPER_AGGREGATOR = "NetVLAD"  # the paper's aggregator: its figures and places are for <backbone>-NetVLAD
 NS = (1, 5, 10, 20, 25)
 CONDS = ("day", "sunset", "night")
 # The paper's ranking (Tables 2-3, as issue 14 states it; the paper's recall figures are not in this
@@ -52,6 +60,26 @@ PAPER_PLACE = {"vgg16": "1", "msgc": "2 (close to VGG16)", "mobilenetv3": "3-5",
                "alexnet": "3-5"}
 PAPER_RANKING = ("paper (Tables 2-3, Pitts30k and Tokyo 24/7): MSGC-NetVLAD close to VGG16-NetVLAD's recall "
                  "and ahead of MobileNetV3-, GhostNet- and AlexNet-NetVLAD (their order not stated here)")
+
+
+def label(r: dict[str, Any]) -> str:
+    """A row's model name: the paper's for its backbones with NetVLAD (``MSGC-NetVLAD``), else ``<backbone>-
+    <aggregator>`` (``MSGC-GeM``, ``tinycnn-NetVLAD``); a row that records no aggregator (a JSON written before
+    the rows had one): the backbone's paper name, or the backbone itself."""
+    b, agg = str(r["backbone"]), r.get("aggregator")
+    if agg is None or (agg == PAPER_AGGREGATOR and b in DISPLAY):
+        return DISPLAY.get(b, b)
+    return f"{BACKBONE_DISPLAY.get(b, b)}-{agg}"
+
+
+def is_paper_config(r: dict[str, Any]) -> bool:
+    """The row is one of the paper's models (a backbone of its Table 1 with NetVLAD): it has a paper's place."""
+    return str(r["backbone"]) in PAPER_PLACE and r.get("aggregator", PAPER_AGGREGATOR) == PAPER_AGGREGATOR
+
+
+def paper_place(r: dict[str, Any]) -> str:
+    """The paper's place of the row's model (:data:`PAPER_PLACE`), ``-`` for a model the paper has not."""
+    return PAPER_PLACE[str(r["backbone"])] if is_paper_config(r) else "-"
 
 
 def cpu_model() -> str:
@@ -383,10 +411,13 @@ def build_table(sweep: Path, pitts_root: str | None = None, tokyo_root: str | No
         size = tuple(int(v) for v in cfg.task.image_size)
         ckpt = str(job_file(job["best_checkpoint"], job, out_dir, "best checkpoint"))
         model = load_place_model(ckpt)
-        name = str(job.get("backbone", cfg.backbone.name))
+        name = str(job.get("backbone") or cfg.backbone.get("name") or
+                   str(cfg.backbone.get("_target_", "backbone")).rsplit(".", 1)[-1])
+        aggregator = type(model.aggregator).__name__  # the class the checkpoint holds: NetVLAD, GeM, ...
         pre = job.get("pretrain") or {}
         ps = cfg.get("pretrain_stage") or {}
-        row: dict[str, Any] = {"job": job["job"], "backbone": name, "image_size": list(size),
+        row: dict[str, Any] = {"job": job["job"], "backbone": name, "aggregator": aggregator,
+                               "image_size": list(size),
                                "global_step": job.get("global_step"), "epochs": int(cfg.trainer.max_epochs),
                                "batch_queries": int(cfg.task.datamodule.batch_size),
                                "num_negs": int(cfg.task.datamodule.mining.num_negs),
@@ -409,7 +440,7 @@ def build_table(sweep: Path, pitts_root: str | None = None, tokyo_root: str | No
         if speed:
             row["images_per_s"] = images_per_s(model, size)
         rows.append(row)
-        print(f"{name}: test R@1 {row['synthetic_test']['recall']['R@1']:.1f}", flush=True)
+        print(f"{label(row)}: test R@1 {row['synthetic_test']['recall']['R@1']:.1f}", flush=True)
     return rows, missing
 
 
@@ -430,7 +461,18 @@ def header(rows: list[dict[str, Any]], sweep: Path, threads: int, missing: Seque
         f"({os.cpu_count()} logical CPUs); img/s: batch 1 at {size}, {threads} thread(s).",
         f"Budget, the same for every job: {budget}.",
         f"Ranking here (test R@1; '=' the same R@1, then by R@5): {ranking(rows)}; "
-        f"{PAPER_RANKING}.", *([missing_line(missing)] if missing else []), ""])
+        f"{PAPER_RANKING}.", *([not_paper_line(rows)] if not_paper_line(rows) else []),
+        *([missing_line(missing)] if missing else []), ""])
+
+
+def not_paper_line(rows: list[dict[str, Any]]) -> str:
+    """A line naming the rows of a paper backbone with another aggregator (no paper's place: the paper's
+    figures are for its backbones with NetVLAD), "" when none."""
+    other = [label(r) for r in rows if str(r["backbone"]) in PAPER_PLACE and not is_paper_config(r)]
+    if not other:
+        return ""
+    return (f"No paper's place for {', '.join(other)}: the paper ranks its backbones with {PAPER_AGGREGATOR} "
+            f"only.")
 
 
 def missing_line(missing: Sequence[str]) -> str:
@@ -461,7 +503,7 @@ def _key(r: dict[str, Any], split: str) -> tuple[bool, float, bool, float]:
 def _ranked(rows: list[dict[str, Any]], split: str = "synthetic_test") -> list[dict[str, Any]]:
     """By R@1, ties broken by R@5 (exact ties: by name, so that the job order does not matter); the jobs
     without an R@1 figure last."""
-    return sorted(rows, key=lambda r: (_key(r, split), DISPLAY.get(r["backbone"], r["backbone"])))
+    return sorted(rows, key=lambda r: (_key(r, split), label(r)))
 
 
 def places(rows: list[dict[str, Any]], split: str = "synthetic_test") -> list[str]:
@@ -487,9 +529,9 @@ def ranking(rows: list[dict[str, Any]], split: str = "synthetic_test") -> str:
         r1 = r[split]["recall"]["R@1"]
         if prev is not None:
             out += " = " if abs(r1 - prev) < 1e-9 else " > "
-        out += DISPLAY.get(r["backbone"], r["backbone"])
+        out += label(r)
         prev = r1
-    unranked = [DISPLAY.get(r["backbone"], r["backbone"]) for r in _ranked(rows, split) if not _is_ranked(r, split)]
+    unranked = [label(r) for r in _ranked(rows, split) if not _is_ranked(r, split)]
     if unranked:
         out += ("; " if ranked else "none; ") + f"not ranked (no R@1 figure): {', '.join(unranked)}"
     return out
@@ -507,7 +549,7 @@ def markdown(rows: list[dict[str, Any]], split: str = "synthetic_test") -> str:
         cells += [f"{bc[c]['R@1']:.1f}/{bc[c]['R@5']:.1f}" if c in bc else "-" for c in CONDS]
         ips = f"{r['images_per_s']:.0f}" if "images_per_s" in r else "-"
         cells += [f"{r['params_M']:.2f}", f"{r['macs_224_M']:.0f}", ips]
-        cells += [place, PAPER_PLACE.get(r["backbone"], "-")]
+        cells += [place, paper_place(r)]
         top1 = r.get("pretrain_val_top1")
         of = "" if r.get("pretrain_val_top1_of") == "best epoch" else " (last epoch: no best score recorded)"
         cells.append(f"{100 * top1:.1f}{of}" if isinstance(top1, (int, float)) else "-")
@@ -516,7 +558,7 @@ def markdown(rows: list[dict[str, Any]], split: str = "synthetic_test") -> str:
         cells.append(f"{loss[0]:.3f} -> {loss[-1]:.3f}" if loss else "-")
         wall = ((r.get("timings_s") or {}).get("total"))
         cells.append(f"{wall / 60:.1f}" if isinstance(wall, (int, float)) else "-")
-        lines.append(f"| {DISPLAY.get(r['backbone'], r['backbone'])} | " + " | ".join(cells) + " |")
+        lines.append(f"| {label(r)} | " + " | ".join(cells) + " |")
     chance = rows[0].get(f"{split}_chance") if rows else None
     if chance:
         lines.append("| chance (random ranking) | " + " | ".join(f"{chance[f'R@{n}']:.1f}" for n in NS)
@@ -553,14 +595,14 @@ def figure(rows: list[dict[str, Any]], path: Path, split: str = "synthetic_test"
         top = 0.0
         drawn = [r for r in rows if _finite(r[split]["recall"][f"R@{n}"]) and _finite(r["macs_224_M"])
                  and r["macs_224_M"] > 0]
-        left_out = [DISPLAY.get(r["backbone"], r["backbone"]) for r in rows if not any(r is d for d in drawn)]
+        left_out = [label(r) for r in rows if not any(r is d for d in drawn)]
         if left_out:  # a NaN point is silently invisible; say which jobs are not in this panel
             ax.set_title(f"not drawn (no R@{n} / MACs figure): {', '.join(left_out)}", fontsize=8, color="tab:red")
         for i, r in enumerate(sorted(drawn, key=lambda r: r["macs_224_M"])):
             x, y = r["macs_224_M"], r[split]["recall"][f"R@{n}"]
             top = max(top, y)
             ax.scatter([x], [y], s=40 + 40 * r["params_M"], alpha=0.8)
-            ax.annotate(DISPLAY.get(r["backbone"], r["backbone"]).replace("-NetVLAD", ""), (x, y),
+            ax.annotate(label(r).removesuffix("-NetVLAD"), (x, y),
                         textcoords="offset points", xytext=(6, 8 if i % 2 == 0 else -12), fontsize=8)
         if chance:
             ax.axhline(chance[f"R@{n}"], ls="--", color="grey", lw=1, label="chance (random ranking)")

@@ -30,7 +30,7 @@ from omegaconf import DictConfig, open_dict
 
 from src.data.images import reset_skipped, skipped_report
 from src.training import stages
-from src.training.validation import check_batch_limits, check_devices_present, validate_train
+from src.training.validation import backbone_label, check_batch_limits, check_devices_present, validate_train
 from src.utils.errors import DataError
 from src.utils.io import atomic_write_json
 from src.utils.runtime import require_values, stage
@@ -192,7 +192,7 @@ def _result(cfg, trainer, metrics, before, best, timings, pretrain_result) -> di
     if skipped["count"]:
         print(f"[warn] {skipped['count']} unreadable image(s) skipped (task.datamodule.on_error_train=skip), "
               f"e.g. {skipped['files'][0]}; listed in {cfg.get('metrics_file') or 'the result'}", file=sys.stderr)
-    result = {"task": str(cfg.task.name), "backbone": str(cfg.backbone.name), "data": str(cfg.data.name),
+    result = {"task": str(cfg.task.name), "backbone": backbone_label(cfg), "data": str(cfg.data.name),
               "metrics": metrics, "untrained_metrics": before.get("untrained_metrics", {}),
               "pretrained_metrics": before.get("pretrained_metrics", {}), "best_checkpoint": best,
               "global_step": int(trainer.global_step), "epoch": int(trainer.current_epoch), "timings_s": timings,

@@ -21,6 +21,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from src.utils.errors import DataError
+from src.training.validation import backbone_label
 from src.utils.runtime import stage, to_dict
 
 
@@ -53,7 +54,7 @@ def _network(cfg: DictConfig, build: Callable):
         if isinstance(exc, DataError):
             raise
         msg = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)  # no KeyError quotes
-        raise DataError(None, f"backbone={cfg.backbone.name}: {msg}") from None
+        raise DataError(None, f"backbone={backbone_label(cfg)}: {msg}") from None
 
 
 def build_finetune(cfg: DictConfig, sources: dict[str, Any]):
@@ -100,7 +101,7 @@ def init_finetune(cfg: DictConfig, dm, module, timings: dict[str, float]) -> Non
     with stage("netvlad k-means init", timings):
         init_netvlad(module.model, dm, num_descriptors=init_cfg.num_descriptors, num_images=init_cfg.num_images,
                      cache_dir=cfg.paths.cache_dir if init_cfg.cache else None, seed=cfg.seed,
-                     dataset_name=f"{cfg.data.name}", backbone_name=str(cfg.backbone.name))
+                     dataset_name=f"{cfg.data.name}", backbone_name=backbone_label(cfg))
 
 
 def build_pretrain(cfg: DictConfig):

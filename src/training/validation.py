@@ -2,9 +2,12 @@
 from __future__ import annotations
 
 import re
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
 from src.utils.errors import DataError
 from src.utils.validate import (check_bool, check_checkpoint, check_choice, check_device, check_float, check_int,
@@ -94,7 +97,10 @@ def validate_train(cfg: DictConfig) -> None:
     if OmegaConf.select(cfg, "callbacks.last_checkpoint") is not None:
         check_int(cfg, "callbacks.last_checkpoint.every_n_train_steps", lo=0, allow_none=True)
 
-    backbone = str(cfg.backbone.name)
+    _check_model_targets(cfg)
+    # ``name`` is an optional label (base.py): without it the checkpoints' labels are not compared
+    label = cfg.backbone.get("name")
+    backbone = None if label is None else str(label)
     if cfg.get("ckpt_path"):
         info = check_checkpoint(cfg.ckpt_path, "ckpt_path", kinds=(task,), backbone=backbone,
                                 hint=f" to resume task={task}")
@@ -102,11 +108,179 @@ def validate_train(cfg: DictConfig) -> None:
             raise DataError(cfg.ckpt_path, "ckpt_path: a weights-only checkpoint (the best one of a run, for "
                                            "evaluation and deployment); resume from that run's last.ckpt, or start "
                                            "a new run from these weights with backbone.init_from=")
+        _check_resumed_model(cfg, info)
     init_from = cfg.backbone.get("init_from")
     if init_from:
         check_checkpoint(init_from, "backbone.init_from", kinds=("pretrain", "finetune", "plain"), backbone=backbone)
     _check_frozen_layers_are_loaded(cfg)
     _check_metrics_file(cfg)
+
+
+def backbone_label(cfg: DictConfig) -> str:
+    """The backbone's label for messages: its ``name`` (optional, :mod:`src.models.backbones.base`), else the
+    class name of its ``_target_``."""
+    name = cfg.backbone.get("name")
+    if name is not None:
+        return str(name)
+    target = cfg.backbone.get("_target_")
+    return str(target).rsplit(".", 1)[-1] if target else "backbone"
+
+
+_CKPT_WHERE = re.compile(r"^hyper_parameters\['model_cfg'\]\['(\w+)'\]((?:\[[^\]]*\])*)\s*(?:=\s*)?")
+
+
+def _run_key(problem: str) -> tuple[str | None, str]:
+    """A checkpoint reader's ``hyper_parameters['model_cfg']['backbone']['act'] holds ...`` as this run's key
+    and problem: ``("backbone.act", "holds ...")``; ``(None, problem)`` when it names no such key."""
+    m = _CKPT_WHERE.match(problem)
+    if m is None:
+        return None, problem
+    key = m.group(1)
+    for item in re.findall(r"\[([^\]]*)\]", m.group(2)):
+        key += f"[{item}]" if item.isdigit() else f".{item.strip(chr(39)).strip(chr(34))}"
+    return key, problem[m.end():]
+
+
+def _check_model_targets(cfg: DictConfig) -> None:
+    """The backbone and aggregator configs follow the rule every reader of this run's checkpoint applies
+    (:func:`src.models.place_model._check_checkpoint_targets`: a class of conf/backbone/*.yaml or
+    conf/aggregator/*.yaml, no nested ``_target_``, none of Hydra's ``_partial_`` / ``_recursive_`` /
+    ``_args_`` / ``_convert_`` keys). Said before any work: the run itself would train to the end, and then
+    src.evaluate, src.export, src.retrieve and torch.hub would all refuse its checkpoint."""
+    from src.models.place_model import _check_checkpoint_targets
+
+    parts = ("backbone", "aggregator") if cfg.task.name == "finetune" else ("backbone",)
+    for part in parts:
+        node = cfg.get(part)
+        if not isinstance(node, DictConfig):
+            continue
+        try:
+            plain = OmegaConf.to_container(node, resolve=True)
+        except OmegaConfBaseException:  # an unresolvable value: building the network says it
+            continue
+        try:
+            _check_checkpoint_targets(None, part, plain)
+        except DataError as exc:
+            key, problem = _run_key(str(exc.problem))
+            raise DataError(None, f"{key or part}: {problem}; this run's checkpoint would be refused by every reader "
+                                  f"(src.evaluate, src.export, src.retrieve, torch.hub), so it does not start: give "
+                                  f"the {part} class plain options and build the module inside it "
+                                  f"(src/models/backbones/base.py)") from None
+
+
+_WEIGHT_SOURCES = ("pretrained", "weights", "init_from")  # replaced by the checkpoint's own weights on resume
+_UNSET = object()
+
+
+def _stored_model(info: dict) -> dict[str, Any]:
+    """``{part: config}`` the checkpoint was trained with: ``model_cfg``'s backbone and aggregator
+    (fine-tuning), ``backbone_cfg`` (pretraining); the parts that are no mapping are left out."""
+    hp = info["ckpt"].get("hyper_parameters") or {}
+    if not isinstance(hp, Mapping):
+        return {}
+    if info["kind"] == "finetune":
+        mc = hp.get("model_cfg") or {}
+        stored = {p: mc.get(p) for p in ("backbone", "aggregator")} if isinstance(mc, Mapping) else {}
+    else:
+        stored = {"backbone": hp.get("backbone_cfg")}
+    return {p: dict(c) for p, c in stored.items() if isinstance(c, Mapping)}
+
+
+def _comparable(part: str, c: Mapping) -> dict[str, Any]:
+    """``c`` without what does not make the network: the label ``name`` (compared by check_checkpoint) and,
+    for the backbone, its weight sources; the old single factory's config as its backbone's own class."""
+    from src.models.place_model import LEGACY_BACKBONE_FACTORY, LEGACY_BACKBONE_TARGETS
+
+    out = dict(c)
+    if part == "backbone":
+        if out.get("_target_") == LEGACY_BACKBONE_FACTORY and out.get("name") in LEGACY_BACKBONE_TARGETS:
+            out["_target_"] = LEGACY_BACKBONE_TARGETS[out["name"]]
+        for k in ("name", *_WEIGHT_SOURCES):
+            out.pop(k, None)
+    return out
+
+
+def _first_difference(old: Any, new: Any, key: str) -> tuple[str, Any, Any] | None:
+    """``(key, old value, new value)`` of the first option that differs (``_target_`` first; an absent key
+    and null are the same), else None."""
+    if isinstance(old, Mapping) and isinstance(new, Mapping):
+        keys = list(dict.fromkeys(["_target_", *old, *new]))
+        for k in keys:
+            a, b = old.get(k, _UNSET), new.get(k, _UNSET)
+            if a in (None, _UNSET) and b in (None, _UNSET):
+                continue
+            found = _first_difference(a, b, f"{key}.{k}")
+            if found is not None:
+                return found
+        return None
+    if isinstance(old, (list, tuple)) and isinstance(new, (list, tuple)):
+        return None if len(old) == len(new) and all(
+            _first_difference(a, b, key) is None for a, b in zip(old, new)) else (key, old, new)
+    same = old is not _UNSET and new is not _UNSET and type(old) is type(new) or (
+        isinstance(old, (int, float)) and isinstance(new, (int, float))
+        and not isinstance(old, bool) and not isinstance(new, bool))
+    return None if same and old == new else (key, old, new)
+
+
+def _shown(v: Any) -> str:
+    """A value as a command-line override writes it."""
+    import json
+
+    if isinstance(v, str):
+        return v
+    return json.dumps(v, separators=(",", ":"), default=str)
+
+
+def _group_choice(part: str, target: Any) -> str | None:
+    """The ``conf/<part>/<name>.yaml`` whose ``_target_`` is ``target`` (one only), e.g. ``gem``."""
+    root = Path(__file__).resolve().parents[2] / "conf" / part
+    names = []
+    for f in sorted(root.glob("*.yaml")):
+        try:
+            if OmegaConf.load(f).get("_target_") == target:
+                names.append(f.stem)
+        except Exception:  # noqa: BLE001 - an unreadable config names no class
+            continue
+    return names[0] if len(names) == 1 else None
+
+
+def _check_resumed_model(cfg: DictConfig, info: dict) -> None:
+    """Resuming (``ckpt_path``) continues the checkpoint's network, its weights and its optimiser state: the
+    run must build the same one. Its backbone options (all but ``name`` and the weight sources ``pretrained``,
+    ``weights``, ``init_from``, which the checkpoint's weights replace) and, for fine-tuning, its aggregator
+    are compared with those the checkpoint was trained with (``hyper_parameters['model_cfg']``, or
+    ``['backbone_cfg']`` of a pretraining checkpoint); the first differing key is one line. Else Lightning
+    stopped on a state_dict (or optimiser param-group) mismatch with a traceback, its run folder left."""
+    path = cfg.ckpt_path
+    for part, old in _stored_model(info).items():
+        node = cfg.get(part)
+        if not isinstance(node, DictConfig):
+            continue
+        try:
+            new = OmegaConf.to_container(node, resolve=True)
+        except OmegaConfBaseException:  # an unresolvable value: building the network says it
+            continue
+        old, new = _comparable(part, old), _comparable(part, new)
+        if part == "aggregator" and (old.get("dim") is None or new.get("dim") is None):
+            old.pop("dim", None)  # null: filled from the backbone's out_channels (build_place_model)
+            new.pop("dim", None)
+        found = _first_difference(old, new, part)
+        if found is None:
+            continue
+        key, a, b = found
+        choice = _group_choice(part, a) if key == f"{part}._target_" else None
+        if choice is not None:
+            fix = f"{part}={choice}"
+        elif a is _UNSET:
+            fix = f"~{key}"
+        else:
+            fix = f"{'+' if b is _UNSET else ''}{key}={_shown(a)}"
+        new_run = ("start a new run from its backbone weights with backbone.init_from=<the checkpoint> (no ckpt_path)"
+                   if part == "aggregator" else "start a new run (no ckpt_path)")
+        was, has = (f"no {key}" if v is _UNSET else f"{key}={_shown(v)}" for v in (a, b))
+        raise DataError(path, f"ckpt_path: the checkpoint was trained with {was}, this run has {has}: resuming "
+                              f"continues the checkpoint's network and optimiser state; "
+                              f"resume with {fix}, or {new_run}")
 
 
 def _check_metrics_file(cfg: DictConfig) -> None:
@@ -401,7 +575,7 @@ def _check_frozen_layers_are_loaded(cfg: DictConfig) -> None:
         span = frozen[0] if len(frozen) == 1 else f"{frozen[0]} .. {frozen[-1]}"
         layers = f"{len(frozen)} layer{'s' if len(frozen) > 1 else ''}"
         stage = ", no pretrain_stage" if cfg.task.name == "finetune" else ""
-        raise DataError(None, f"backbone.trainable_from={spec} freezes {layers} of {bb.name} ({span}) "
+        raise DataError(None, f"backbone.trainable_from={spec} freezes {layers} of {backbone_label(cfg)} ({span}) "
                               f"that nothing loads (backbone.pretrained=false, no backbone.weights or init_from"
                               f"{stage}): they would stay at their random initialisation; set "
                               f"backbone.trainable_from=null or give the backbone weights")
