@@ -8,6 +8,25 @@ import pytest
 import torch
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+#: what the benchmark scripts set on import for a run as a script (``os.environ.setdefault``)
+_SCRIPT_ENV = ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def load_benchmark(script: str, monkeypatch, module_name: str | None = None):
+    """Import ``benchmarks/<script>`` in the test process. The variables it sets on import are set first through
+    ``monkeypatch``, to the value the script would keep, so that the end of the test restores the environment
+    (review 10: before, they stayed set for every later test and the subprocesses those start)."""
+    import importlib.util
+
+    for var in _SCRIPT_ENV:
+        monkeypatch.setenv(var, os.environ.get(var, "1"))
+    spec = importlib.util.spec_from_file_location(module_name or script.removesuffix(".py"),
+                                                  REPO / "benchmarks" / script)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
 CONF = REPO / "conf"
 SHARED = (REPO / ".." / "shared").resolve()
 

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.conftest import load_benchmark
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -97,25 +99,8 @@ def test_speed_a_plain_string_is_a_one_item_list(monkeypatch):
 
 # -------------------------------------------------------------- bench_pdr / bench_render labels ----
 
-#: what the benchmark scripts set on import for a run as a script (``os.environ.setdefault``): set here first
-#: through monkeypatch, to the value the script would keep, so that the end of the test restores the
-#: environment (before: these stayed set for every later test and the subprocesses they start)
-_SCRIPT_ENV = ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-
-
-def _script_env(monkeypatch) -> None:
-    for var in _SCRIPT_ENV:
-        monkeypatch.setenv(var, os.environ.get(var, "1"))
-
-
 def _load(script: str, monkeypatch):
-    import importlib.util
-
-    _script_env(monkeypatch)
-    spec = importlib.util.spec_from_file_location(script.replace(".py", "_under_test"), REPO / "benchmarks" / script)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_benchmark(script, monkeypatch, script.replace(".py", "_under_test"))
 
 
 def test_bench_pdr_speed_rates_use_the_samples_run(monkeypatch, capsys):

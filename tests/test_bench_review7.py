@@ -4,8 +4,6 @@ steps, measure_imu_noise reads .xz files without leaving temporary copies, oxfor
 stats.csv row with no steps."""
 from __future__ import annotations
 
-import importlib.util
-import os
 import sys
 import tempfile
 from pathlib import Path
@@ -15,26 +13,13 @@ import numpy as np
 import pytest
 import torch
 
+from tests.conftest import load_benchmark
+
 REPO = Path(__file__).resolve().parents[1]
 
 
-#: what the benchmark scripts set on import for a run as a script (``os.environ.setdefault``): set here first
-#: through monkeypatch, to the value the script would keep, so that the end of the test restores the
-#: environment (before: these stayed set for every later test and the subprocesses they start)
-_SCRIPT_ENV = ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-
-
-def _script_env(monkeypatch) -> None:
-    for var in _SCRIPT_ENV:
-        monkeypatch.setenv(var, os.environ.get(var, "1"))
-
-
 def _load(script: str, monkeypatch):
-    _script_env(monkeypatch)
-    spec = importlib.util.spec_from_file_location(script.replace(".py", "_review7"), REPO / "benchmarks" / script)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_benchmark(script, monkeypatch, script.replace(".py", "_review7"))
 
 
 @pytest.fixture(autouse=True)

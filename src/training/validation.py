@@ -141,6 +141,18 @@ def _run_key(problem: str) -> tuple[str | None, str]:
     return key, problem[m.end():]
 
 
+def _plain_part(cfg: DictConfig, part: str) -> dict | None:
+    """``cfg.<part>`` (backbone / aggregator) as a resolved plain dict; None when it is not a mapping or a value
+    does not resolve (building the network says so then)."""
+    node = cfg.get(part)
+    if not isinstance(node, DictConfig):
+        return None
+    try:
+        return OmegaConf.to_container(node, resolve=True)
+    except OmegaConfBaseException:
+        return None
+
+
 def _check_model_targets(cfg: DictConfig) -> None:
     """The backbone and aggregator configs follow the rule every reader of this run's checkpoint applies
     (:func:`src.models.place_model._check_checkpoint_targets`: a class of conf/backbone/*.yaml or
@@ -151,12 +163,8 @@ def _check_model_targets(cfg: DictConfig) -> None:
 
     parts = ("backbone", "aggregator") if cfg.task.name == "finetune" else ("backbone",)
     for part in parts:
-        node = cfg.get(part)
-        if not isinstance(node, DictConfig):
-            continue
-        try:
-            plain = OmegaConf.to_container(node, resolve=True)
-        except OmegaConfBaseException:  # an unresolvable value: building the network says it
+        plain = _plain_part(cfg, part)
+        if plain is None:
             continue
         try:
             _check_checkpoint_targets(None, part, plain)
@@ -253,12 +261,8 @@ def _check_resumed_model(cfg: DictConfig, info: dict) -> None:
     stopped on a state_dict (or optimiser param-group) mismatch with a traceback, its run folder left."""
     path = cfg.ckpt_path
     for part, old in _stored_model(info).items():
-        node = cfg.get(part)
-        if not isinstance(node, DictConfig):
-            continue
-        try:
-            new = OmegaConf.to_container(node, resolve=True)
-        except OmegaConfBaseException:  # an unresolvable value: building the network says it
+        new = _plain_part(cfg, part)
+        if new is None:
             continue
         old, new = _comparable(part, old), _comparable(part, new)
         if part == "aggregator" and (old.get("dim") is None or new.get("dim") is None):

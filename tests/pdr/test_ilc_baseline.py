@@ -1,35 +1,20 @@
 """benchmarks/ilc_baseline.py: the competition's baseline PDR re-implemented as a reference."""
 from __future__ import annotations
 
-import importlib.util
-import os
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+from tests.conftest import load_benchmark
 
 REPO = Path(__file__).resolve().parents[2]
 FIX = REPO / "tests" / "fixtures" / "imu"
 ILC = REPO / ".." / "shared" / "data" / "imu" / "ilc2020"
 
 
-#: what the benchmark scripts set on import for a run as a script (``os.environ.setdefault``): set here first
-#: through monkeypatch, to the value the script would keep, so that the end of the test restores the
-#: environment (before: these stayed set for every later test and the subprocesses they start)
-_SCRIPT_ENV = ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-
-
-def _script_env(monkeypatch) -> None:
-    for var in _SCRIPT_ENV:
-        monkeypatch.setenv(var, os.environ.get(var, "1"))
-
-
 def _mod(monkeypatch):
-    _script_env(monkeypatch)
-    spec = importlib.util.spec_from_file_location("ilc_baseline", REPO / "benchmarks" / "ilc_baseline.py")
-    m = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(m)
-    return m
+    return load_benchmark("ilc_baseline.py", monkeypatch)
 
 
 def test_baseline_pieces_on_synthetic_input(monkeypatch):

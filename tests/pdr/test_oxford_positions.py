@@ -1,8 +1,6 @@
 """benchmarks/oxford_positions.py: reads the Oxford DataSet's optimisation/ layout and reports count errors."""
 from __future__ import annotations
 
-import importlib.util
-import os
 from pathlib import Path
 
 import numpy as np
@@ -12,26 +10,13 @@ from src.pdr.config import PDRConfig
 from src.pdr.pipeline import run_pdr
 from tests.pdr.synthetic_walk import synthetic_walk
 
+from tests.conftest import load_benchmark
+
 REPO = Path(__file__).resolve().parents[2]
 
 
-#: what the benchmark scripts set on import for a run as a script (``os.environ.setdefault``): set here first
-#: through monkeypatch, to the value the script would keep, so that the end of the test restores the
-#: environment (before: these stayed set for every later test and the subprocesses they start)
-_SCRIPT_ENV = ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-
-
-def _script_env(monkeypatch) -> None:
-    for var in _SCRIPT_ENV:
-        monkeypatch.setenv(var, os.environ.get(var, "1"))
-
-
 def _mod(monkeypatch):
-    _script_env(monkeypatch)
-    spec = importlib.util.spec_from_file_location("oxford_positions", REPO / "benchmarks" / "oxford_positions.py")
-    m = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(m)
-    return m
+    return load_benchmark("oxford_positions.py", monkeypatch)
 
 
 def _folder(tmp_path: Path, gt_steps: int) -> Path:

@@ -3,8 +3,6 @@ error is 0 by construction), like the walk metric and the ILC baseline; a negati
 (an iOS-convention accelerometer, or a southern-hemisphere site) is a warning."""
 from __future__ import annotations
 
-import importlib.util
-import os
 from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
@@ -18,6 +16,8 @@ from src.pdr.evaluate import evaluate_pdr, point_errors
 from src.pdr.pipeline import PDRConfig, run_pdr
 from src.utils.errors import DataError
 from tests.pdr.synthetic_walk import synthetic_walk
+
+from tests.conftest import load_benchmark
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -72,23 +72,8 @@ def test_a_single_point_is_the_start_only_nothing_to_score(walk):
         score_matrix([one], [{}], PDRConfig(heading_mode="initial"))
 
 
-#: what the benchmark scripts set on import for a run as a script (``os.environ.setdefault``): set here first
-#: through monkeypatch, to the value the script would keep, so that the end of the test restores the
-#: environment (before: these stayed set for every later test and the subprocesses they start)
-_SCRIPT_ENV = ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-
-
-def _script_env(monkeypatch) -> None:
-    for var in _SCRIPT_ENV:
-        monkeypatch.setenv(var, os.environ.get(var, "1"))
-
-
 def _ilc_baseline(monkeypatch):
-    _script_env(monkeypatch)
-    spec = importlib.util.spec_from_file_location("ilc_baseline", REPO / "benchmarks" / "ilc_baseline.py")
-    m = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(m)
-    return m
+    return load_benchmark("ilc_baseline.py", monkeypatch)
 
 
 def test_ilc_baseline_scores_the_waypoints_after_the_first(monkeypatch):
