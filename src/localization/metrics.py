@@ -9,6 +9,8 @@ from typing import Sequence
 
 import numpy as np
 
+from src.utils.cdf import percentile_cdf  # re-exported: the figures' CDF (src.pdr draws it too)
+
 __all__ = ["percentile", "empirical_cdf", "percentile_cdf", "cdf_at", "summarize"]
 
 
@@ -36,27 +38,6 @@ def empirical_cdf(errors: Sequence[float] | np.ndarray) -> tuple[np.ndarray, np.
     if len(e) == 0:
         raise ValueError("empirical_cdf: no errors given")
     return e, np.arange(1, len(e) + 1, dtype=np.float64) / len(e)
-
-
-def percentile_cdf(errors: Sequence[float] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The CDF that :func:`percentile` inverts, as points of a piecewise-linear curve (draw with ``plot``).
-
-    Sorted errors ``x_i`` with ``F_i = i / (n - 1)``: joined by straight lines, the curve meets ``F = q/100`` at
-    exactly ``percentile(errors, q)`` (numpy's linear interpolation between order statistics), so a figure that
-    marks p75 with a line at 0.75 and quotes :func:`percentile` in its legend agrees with itself and with the
-    tables. (The step CDF of :func:`empirical_cdf`, ``(i + 1) / n``, reaches ``q`` only at ``x[ceil(q n) - 1]``,
-    which with few points is visibly to the right of the interpolated percentile.) It is 0 at the smallest error
-    and 1 at the largest; one error gives a vertical segment ``(x_0, 0) -> (x_0, 1)``. Ties give vertical
-    segments too. Non-finite errors are an error, as for :func:`percentile`.
-    """
-    e = np.sort(np.asarray(errors, dtype=np.float64).ravel())
-    if len(e) == 0:
-        raise ValueError("percentile_cdf: no errors given")
-    if not np.all(np.isfinite(e)):
-        raise ValueError(f"percentile_cdf: {int(np.sum(~np.isfinite(e)))} non-finite errors")
-    if len(e) == 1:
-        return np.repeat(e, 2), np.array([0.0, 1.0])
-    return e, np.arange(len(e), dtype=np.float64) / (len(e) - 1)
 
 
 def cdf_at(errors: Sequence[float] | np.ndarray, x: float | np.ndarray) -> float | np.ndarray:

@@ -38,11 +38,11 @@ import numpy as np
 
 from src.imu.compressed import COMPRESSED_SUFFIXES, open_text
 from src.imu.recording import Recording
-from src.localization.metrics import percentile_cdf
 from src.pdr.config import PDRConfig
 from src.pdr.evaluate import evaluate_pdr
 from src.pdr.phone import run_phone_pdr
 from src.pdr.pipeline import run_pdr
+from src.utils.cdf import percentile_cdf
 from src.utils.errors import DataError
 from src.utils.io import atomic_write_json, atomic_write_text, atomic_write_with, output_set
 
@@ -282,7 +282,7 @@ def _cdf_label(method: str, mode: str, errors: np.ndarray, summary: dict[str, di
 def _plot_cdf(rows: list[dict[str, Any]], path: Path, summary: dict[str, dict[str, float]] | None = None,
               write_to: Path | None = None) -> Path:
     """Error CDF of every method (all ground-truth points of all files pooled); legend: :func:`_cdf_label`.
-    Each curve is :func:`src.localization.metrics.percentile_cdf` (sorted errors at ``i / (n - 1)``, joined by
+    Each curve is :func:`src.utils.cdf.percentile_cdf` (sorted errors at ``i / (n - 1)``, joined by
     lines): the CDF that the legend's and the tables' interpolated p75 inverts, so the pooled p75 of the legend
     lies where the curve meets the dashed 0.75 line (the step CDF ``(i + 1) / n`` crossed it further right).
     Written to ``write_to`` (a staged name, :func:`src.utils.io.output_set`) when given, else ``path``;
