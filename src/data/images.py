@@ -192,15 +192,19 @@ def check_on_error(value: str, key: str = "on_error") -> str:
 
 
 def _record_dir() -> str:
-    """This process's folder for the skips of DataLoader workers (made on first use, removed at exit).
+    """This process's folder for the skips of DataLoader workers (its name chosen on first use; the folder
+    itself is made by the first worker that records a skip, and removed at this process's exit), so that a
+    run without a skip in a worker leaves nothing in the temporary folder, even when it ends without running
+    its exit handlers (``os._exit``, a killed process).
 
     Each :class:`ImageListDataset` carries it to its workers (forked or spawned): a worker process has
     its own copy of ``_SKIPPED``, which the process iterating the DataLoader never sees."""
     global _RECORD
     if _RECORD is None or _RECORD[0] != os.getpid():   # a forked child does not share its parent's folder
         import atexit
+        import uuid
 
-        folder = tempfile.mkdtemp(prefix="pdr-vpr-skipped-")
+        folder = os.path.join(tempfile.gettempdir(), f"pdr-vpr-skipped-{os.getpid()}-{uuid.uuid4().hex}")
         _RECORD = (os.getpid(), folder)
         atexit.register(_remove_record, os.getpid(), folder)
     return _RECORD[1]
@@ -266,6 +270,7 @@ def _record_skip(path: str, problem: str) -> bool:
     if folder is None:
         return first
     try:
+        os.makedirs(folder, mode=0o700, exist_ok=True)   # the first skip in a worker makes it
         fd = os.open(os.path.join(folder, _record_name(path)), os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
     except FileExistsError:  # another worker, or an earlier loader, recorded it
         return False
