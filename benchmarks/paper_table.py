@@ -47,9 +47,8 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-DISPLAY = {"vgg16": "VGG16-NetVLAD", "alexnet": "AlexNet-NetVLAD", "mobilenetv3": "MobileNetV3-NetVLAD",
-           "ghostnet": "GhostNet-NetVLAD", "msgc": "MSGC-NetVLAD"}
-BACKBONE_DISPLAY = {k: v.removesuffix("-NetVLAD") for k, v in DISPLAY.items()}  # the backbone alone: MSGC
+from src.models.complexity import aggregator_name, display_name  # noqa: E402 - after the path
+
 PAPER_AGGREGATOR = "NetVLAD"  # the paper's aggregator: its figures and places are for <backbone>-NetVLAD
 NS = (1, 5, 10, 20, 25)
 CONDS = ("day", "sunset", "night")
@@ -66,10 +65,7 @@ def label(r: dict[str, Any]) -> str:
     """A row's model name: the paper's for its backbones with NetVLAD (``MSGC-NetVLAD``), else ``<backbone>-
     <aggregator>`` (``MSGC-GeM``, ``tinycnn-NetVLAD``); a row that records no aggregator (a JSON written before
     the rows had one): the backbone's paper name, or the backbone itself."""
-    b, agg = str(r["backbone"]), r.get("aggregator")
-    if agg is None or (agg == PAPER_AGGREGATOR and b in DISPLAY):
-        return DISPLAY.get(b, b)
-    return f"{BACKBONE_DISPLAY.get(b, b)}-{agg}"
+    return display_name(str(r["backbone"]), r.get("aggregator"))   # a paper backbone with NetVLAD: its DISPLAY name
 
 
 def is_paper_config(r: dict[str, Any]) -> bool:
@@ -413,7 +409,7 @@ def build_table(sweep: Path, pitts_root: str | None = None, tokyo_root: str | No
         model = load_place_model(ckpt)
         name = str(job.get("backbone") or cfg.backbone.get("name") or
                    str(cfg.backbone.get("_target_", "backbone")).rsplit(".", 1)[-1])
-        aggregator = type(model.aggregator).__name__  # the class the checkpoint holds: NetVLAD, GeM, ...
+        aggregator = aggregator_name(model.aggregator)  # the class the checkpoint holds: NetVLAD, GeM, ...
         pre = job.get("pretrain") or {}
         ps = cfg.get("pretrain_stage") or {}
         row: dict[str, Any] = {"job": job["job"], "backbone": name, "aggregator": aggregator,
