@@ -75,21 +75,16 @@ class UnusablePathError(DataError):
                    strerror=reason)
 
 
-def unusable_path(path: str | Path, exc: OSError, key: str | None = None) -> UnusablePathError:
-    """The one-line DataError (:class:`UnusablePathError`) for a path whose lookup raised ``exc``."""
-    return UnusablePathError.of(path, exc, key)
-
-
 def stat_path(path: str | Path, follow: bool = True, key: str | None = None) -> os.stat_result | None:
     """``os.stat`` (``follow=False``: ``os.lstat``) of ``path``; None when it does not exist (or a part of it
     is a file). Any other OSError -- a name over 255 bytes, a symlink loop, no search permission -- is the
-    one-line DataError of :func:`unusable_path` naming ``path`` (and the option ``key``), not a traceback."""
+    one-line DataError of :meth:`UnusablePathError.of` naming ``path`` (and the option ``key``), not a traceback."""
     try:
         return (os.stat if follow else os.lstat)(path)
     except (FileNotFoundError, NotADirectoryError):
         return None
     except OSError as exc:
-        raise unusable_path(path, exc, key) from None
+        raise UnusablePathError.of(path, exc, key) from None
 
 
 def is_folder(path: str | Path, key: str | None = None) -> bool:

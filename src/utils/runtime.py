@@ -136,15 +136,23 @@ def _one_line(exc: BaseException) -> str:
     return re.sub(r"^(?:[\w.]+\.)?DataError: ", "", last)
 
 
-def _data_error_in(exc: BaseException) -> BaseException | None:
-    """The DataError an exception wraps (``raise ... from``), if any; also a worker's re-raised one."""
+def _in_chain(exc: BaseException | None,
+              pick: Callable[[BaseException], BaseException | None]) -> BaseException | None:
+    """The first ``pick(e)`` that is not None for ``exc`` and what it wraps (``__cause__`` / ``__context__``, at most
+    10 deep); None otherwise."""
     seen = 0
     while exc is not None and seen < 10:
-        if isinstance(exc, DataError) or _from_worker(exc):
-            return exc
+        found = pick(exc)
+        if found is not None:
+            return found
         exc = exc.__cause__ or exc.__context__
         seen += 1
     return None
+
+
+def _data_error_in(exc: BaseException) -> BaseException | None:
+    """The DataError an exception wraps (``raise ... from``), if any; also a worker's re-raised one."""
+    return _in_chain(exc, lambda e: e if isinstance(e, DataError) or _from_worker(e) else None)
 
 
 #: lookup errors that say the path as given cannot be used at all (not "missing", not "no permission")
@@ -153,16 +161,11 @@ _PATH_ERRNOS = (errno.ENAMETOOLONG, errno.ELOOP)
 
 def _unusable_path_in(exc: BaseException) -> BaseException | None:
     """An ENAMETOOLONG / ELOOP OSError naming a file, in ``exc`` or what it wraps, as the one-line DataError
-    of :func:`src.utils.io.unusable_path`; None otherwise."""
-    from src.utils.io import unusable_path
+    of :class:`src.utils.io.UnusablePathError`; None otherwise."""
+    from src.utils.io import UnusablePathError
 
-    seen = 0
-    while exc is not None and seen < 10:
-        if isinstance(exc, OSError) and exc.errno in _PATH_ERRNOS and exc.filename is not None:
-            return unusable_path(os.fsdecode(exc.filename), exc)
-        exc = exc.__cause__ or exc.__context__
-        seen += 1
-    return None
+    return _in_chain(exc, lambda e: UnusablePathError.of(os.fsdecode(e.filename), e)
+                     if isinstance(e, OSError) and e.errno in _PATH_ERRNOS and e.filename is not None else None)
 
 
 # what a logger writes into the run folder (conf/logger/: TensorBoard events, the CSV logger's table, both
